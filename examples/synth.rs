@@ -1,0 +1,198 @@
+//! Writes a synthetic OCT (or IVUS) stream distorted by known NURD, its true warps and
+//! pictures.
+//!
+//! ```text
+//! cargo run --release --example synth -- --frames 100 --alines 832 --depth 512 --seed 1 \
+//!     --mode pullback --out video.npy --truth warp.npy --png pics
+//! cargo run --release --example synth            # a small sample in a fresh folder
+//! ```
+//! Outputs: the raw stream as NPY `[N, H, W]` (f32 in [0, 1], or u8 with `--dtype u8`;
+//! `.tif` writes a multi-page TIFF instead), the true warps as f32 NPY `[N, H]` (frame 0 all
+//! zeros, `raw[i] = true[(i + P[i]) mod H]`), optionally the frame-0 surfaces as f32 NPY
+//! `[objects, 3, H]` (upper, lower, presence), and PNGs: Cartesian B-scans of the clean
+//! and the distorted first / last frames, en-face images before and after distortion.
+
+mod common;
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::{Parser, ValueEnum};
+use ndarray::{Array2, Array3, Axis};
+use oct_core::display::DisplayMap;
+use oct_core::enface::{Projection, project};
+use oct_core::io::{WriteMode, npy, png, tiff};
+use oct_core::synth::nurd::{NurdGenerator, VideoMode};
+use oct_core::synth::{IvusParams, IvusScene, NurdParams, OctScene};
+use oct_core::{ScanConverter, ScanGeometry, SurfaceSet};
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+enum Kind {
+    Oct,
+    Ivus,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Mode {
+    Noise,
+    Speckle,
+    Pullback,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+enum OutType {
+    F32,
+    U8,
+}
+
+#[derive(Parser, Debug)]
+#[command(about = "Synthetic OCT / IVUS streams with known NURD")]
+struct Args {
+    /// Number of frames.
+    #[arg(long, default_value_t = 16)]
+    frames: usize,
+    /// A-lines per frame.
+    #[arg(long, default_value_t = 832)]
+    alines: usize,
+    /// Depth samples per A-line.
+    #[arg(long, default_value_t = 512)]
+    depth: usize,
+    /// Seed of everything random.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// What the video shows.
+    #[arg(long, value_enum, default_value_t = Mode::Pullback)]
+    mode: Mode,
+    /// OCT or IVUS scene (IVUS: noise mode only).
+    #[arg(long, value_enum, default_value_t = Kind::Oct)]
+    kind: Kind,
+    /// Maximum non-uniform shift m_s (A-line pixels).
+    #[arg(long, default_value_t = 20.0)]
+    max_shift: f32,
+    /// Maximum group-rotation step per frame (A-line pixels).
+    #[arg(long, default_value_t = 2.0)]
+    max_rotation_step: f32,
+    /// Output stream (.npy or .tif).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Output true warps (.npy).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Output frame-0 surfaces (.npy, [objects, 3, H]).
+    #[arg(long)]
+    surfaces: Option<PathBuf>,
+    /// Folder for pictures.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Element type of the stream file.
+    #[arg(long, value_enum, default_value_t = OutType::F32)]
+    dtype: OutType,
+    /// Replace existing output files.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+fn main() {
+    if let Err(e) = run(Args::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    if args.out.is_none() && args.truth.is_none() && args.png.is_none() && args.surfaces.is_none() {
+        let dir = common::fresh_dir("synth-sample")?;
+        args.out = Some(dir.join("video.npy"));
+        args.truth = Some(dir.join("warp.npy"));
+        args.surfaces = Some(dir.join("surfaces.npy"));
+        args.png = Some(dir.join("png"));
+        println!("no outputs given: writing a sample into {}/", dir.display());
+    }
+    let mode = match args.mode {
+        Mode::Noise => VideoMode::Noise,
+        Mode::Speckle => VideoMode::Speckle,
+        Mode::Pullback => VideoMode::Pullback,
+    };
+    let params =
+        NurdParams { max_shift: args.max_shift, max_rotation_step: args.max_rotation_step, ..NurdParams::default() };
+    let t0 = Instant::now();
+    let (generator, sheath_end) = match args.kind {
+        Kind::Oct => {
+            let scene = OctScene::builder(args.alines, args.depth).seed(args.seed).build()?;
+            let sheath_end = (scene.params().sheath_outer_m / scene.pixel_size_m()).ceil() as usize + 4;
+            (NurdGenerator::new(&scene, mode, args.frames, params, args.seed)?, sheath_end)
+        }
+        Kind::Ivus => {
+            let scene = IvusScene::new(args.alines, args.depth, args.seed, IvusParams::default())?;
+            let sheath_end = (IvusParams::default().catheter_radius_m / scene.pixel_size_m()).ceil() as usize + 4;
+            let s = scene.render()?;
+            (NurdGenerator::from_image(s.image, s.surfaces, mode, args.frames, params, args.seed)?, sheath_end)
+        }
+    };
+    let (n, h, w) = (args.frames, args.alines, args.depth);
+    let mut raw = Array3::<f32>::zeros((n, h, w));
+    let mut clean_enface = Array2::<f32>::zeros((h, n));
+    let mut warps = Array2::<f32>::zeros((n, h));
+    let mut first_clean = None;
+    let mut surfaces0: Option<SurfaceSet> = None;
+    let band = (sheath_end.min(w - 1), w);
+    for (k, frame) in generator.enumerate() {
+        let f = frame?;
+        raw.index_axis_mut(Axis(0), k).assign(&f.raw);
+        warps.row_mut(k).assign(&ndarray::ArrayView1::from(f.warp.as_slice()));
+        let e = project(f.clean.view().insert_axis(Axis(0)), band.0, band.1, Projection::Mean)?;
+        clean_enface.column_mut(k).assign(&e.column(0));
+        if k == 0 {
+            first_clean = Some(f.clean);
+            surfaces0 = Some(f.surfaces);
+        }
+    }
+    let gen_s = t0.elapsed().as_secs_f64();
+    let mode_w = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    if let Some(out) = &args.out {
+        let is_tif = out.extension().is_some_and(|e| e == "tif" || e == "tiff");
+        match (args.dtype, is_tif) {
+            (OutType::F32, false) => npy::write(out, raw.view().into_dyn(), mode_w)?,
+            (OutType::F32, true) => tiff::write(out, raw.view(), mode_w)?,
+            (OutType::U8, false) => npy::write(out, raw.mapv(common::to_u8).view().into_dyn(), mode_w)?,
+            (OutType::U8, true) => tiff::write(out, raw.mapv(common::to_u8).view(), mode_w)?,
+        }
+        println!("stream   {} ({n} x {h} x {w}, {:?})", out.display(), args.dtype);
+    }
+    if let Some(t) = &args.truth {
+        npy::write(t, warps.view().into_dyn(), mode_w)?;
+        println!("truth    {} ({n} x {h} f32 warps, frame 0 zeros)", t.display());
+    }
+    if let (Some(p), Some(s)) = (&args.surfaces, &surfaces0) {
+        let mut arr = Array3::<f32>::zeros((s.len(), 3, h));
+        for (o, surf) in s.surfaces().iter().enumerate() {
+            arr.slice_mut(ndarray::s![o, 0, ..]).assign(&ndarray::ArrayView1::from(surf.upper()));
+            arr.slice_mut(ndarray::s![o, 1, ..]).assign(&ndarray::ArrayView1::from(surf.lower()));
+            arr.slice_mut(ndarray::s![o, 2, ..]).assign(&ndarray::ArrayView1::from(surf.presence()));
+        }
+        npy::write(p, arr.view().into_dyn(), mode_w)?;
+        let names: Vec<&str> = s.surfaces().iter().map(|s| s.name()).collect();
+        println!("surfaces {} (objects {:?} x [upper, lower, presence] x {h})", p.display(), names);
+    }
+    if let Some(dir) = &args.png {
+        common::ensure_dir(dir)?;
+        let conv = ScanConverter::new(ScanGeometry::builder(h, w).output_size(1024.min(2 * w)).build()?);
+        let fixed = DisplayMap { log: false, window: oct_core::display::Window::Fixed(0.0, 1.0) };
+        let clean0 = first_clean.expect("at least one frame");
+        png::write_mapped(dir.join("cartesian_clean_first.png"), conv.convert(clean0.view())?.view(), &fixed, mode_w)?;
+        png::write_mapped(
+            dir.join("cartesian_raw_last.png"),
+            conv.convert(raw.index_axis(Axis(0), n - 1))?.view(),
+            &fixed,
+            mode_w,
+        )?;
+        png::write_mapped(dir.join("polar_raw_last.png"), raw.index_axis(Axis(0), n - 1), &fixed, mode_w)?;
+        let raw_enface = project(raw.view(), band.0, band.1, Projection::Mean)?;
+        let map = DisplayMap::default();
+        png::write_mapped(dir.join("enface_before_distortion.png"), clean_enface.view(), &map, mode_w)?;
+        png::write_mapped(dir.join("enface_after_distortion.png"), raw_enface.view(), &map, mode_w)?;
+        println!("pictures {}/ (Cartesian clean/raw, polar raw, en-face before/after distortion)", dir.display());
+    }
+    println!("generated {n} frames of {h} x {w} in {gen_s:.2} s ({:.1} ms/frame)", 1e3 * gen_s / n as f64);
+    Ok(())
+}

@@ -1,0 +1,130 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `oct-core`.
+///
+/// Library code never panics on user data: every bad shape, non-finite pixel, hostile file
+/// or absurd parameter ends up here with enough context to say what and where.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An array had no elements along some axis.
+    #[error("{what} is empty (shape {shape:?})")]
+    Empty {
+        /// What was empty.
+        what: &'static str,
+        /// The shape that was given.
+        shape: Vec<usize>,
+    },
+    /// Two things that must agree in size did not.
+    #[error("shape mismatch for {what}: expected {expected:?}, got {got:?}")]
+    ShapeMismatch {
+        /// What was checked.
+        what: &'static str,
+        /// The expected shape.
+        expected: Vec<usize>,
+        /// The shape that was given.
+        got: Vec<usize>,
+    },
+    /// A pixel or value was NaN or infinite where the policy rejects that.
+    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
+    NonFinite {
+        /// What held the value.
+        what: &'static str,
+        /// Multi-dimensional index of the first offending element.
+        index: Vec<usize>,
+        /// The value itself.
+        value: f32,
+    },
+    /// A parameter outside its valid range.
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The value, formatted.
+        value: String,
+        /// Why it is rejected.
+        reason: String,
+    },
+    /// An I/O error, with the file it concerned.
+    #[error("I/O error on {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A writer refused to replace an existing file.
+    #[error("{path} already exists; pass an explicit overwrite to replace it")]
+    WouldOverwrite {
+        /// The existing file.
+        path: PathBuf,
+    },
+    /// A file is malformed: what is wrong and the byte offset where it was found.
+    #[error("malformed {format} file {path} at byte {offset}: {reason}")]
+    Format {
+        /// "NPY", "TIFF", "raw", ...
+        format: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// Byte offset of the problem (0 when not known more precisely).
+        offset: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file's header claims more data than the reader is allowed to allocate.
+    #[error("{path}: header claims {claimed} bytes, above the limit of {limit} bytes")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Bytes the header asks for.
+        claimed: u128,
+        /// The reader's limit.
+        limit: u64,
+    },
+    /// A file is shorter than its header says.
+    #[error("{path} is truncated: header needs {needed} bytes of data from byte {offset}, file has {available}")]
+    Truncated {
+        /// The file.
+        path: PathBuf,
+        /// Where the data starts.
+        offset: u64,
+        /// Bytes needed.
+        needed: u64,
+        /// Bytes present after `offset`.
+        available: u64,
+    },
+    /// The file's element type is not the one asked for or not supported.
+    #[error("{path}: unsupported or unexpected data type {found}; {expected}")]
+    DType {
+        /// The file.
+        path: PathBuf,
+        /// What the file holds.
+        found: String,
+        /// What is supported / expected.
+        expected: String,
+    },
+    /// An error from the PNG encoder.
+    #[error("PNG encoding of {path} failed: {reason}")]
+    Png {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's message.
+        reason: String,
+    },
+}
+
+/// `Result` with [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub(crate) fn param(name: &'static str, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
+        Error::InvalidParameter { name, value: value.to_string(), reason: reason.into() }
+    }
+
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}

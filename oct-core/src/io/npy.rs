@@ -1,0 +1,261 @@
+//! NumPy `.npy` files (format versions 1.0, 2.0 and 3.0), element types u8, u16 and f32 in
+//! either byte order, C or Fortran order, any number of dimensions.
+//!
+//! The header is parsed with a small strict parser (no `eval`): it must be a dict with
+//! exactly the keys `descr`, `fortran_order` and `shape`. The claimed size is checked
+//! against the file length and [`ReadLimits`] before any data buffer is allocated.
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::Path;
+
+use ndarray::{ArrayD, ArrayViewD};
+
+use super::{ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, write_file};
+use crate::{Error, Result};
+
+const MAGIC: &[u8; 6] = b"\x93NUMPY";
+/// Longest header accepted (NumPy itself writes far less; 64 KiB covers any real shape).
+const MAX_HEADER: usize = 1 << 16;
+
+/// The parsed header of an `.npy` file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NpyHeader {
+    /// Element type.
+    pub dtype: DType,
+    /// Byte order.
+    pub endian: Endian,
+    /// Fortran (column-major) order.
+    pub fortran_order: bool,
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Byte offset of the data.
+    pub data_offset: u64,
+}
+
+fn fmt_err(path: &Path, offset: u64, reason: impl Into<String>) -> Error {
+    Error::Format { format: "NPY", path: path.to_path_buf(), offset, reason: reason.into() }
+}
+
+/// Reads an `.npy` file with default [`ReadLimits`].
+///
+/// ```no_run
+/// let data = oct_core::io::npy::read("examples/data/sample_oct.npy")?;
+/// println!("{:?} {}", data.shape(), data.dtype());
+/// # Ok::<(), oct_core::Error>(())
+/// ```
+pub fn read(path: impl AsRef<Path>) -> Result<ArrayData> {
+    read_with_limits(path, ReadLimits::default())
+}
+
+/// Reads only the header of an `.npy` file.
+pub fn read_header(path: impl AsRef<Path>) -> Result<NpyHeader> {
+    let path = path.as_ref();
+    let mut f = File::open(path).map_err(|e| Error::io(path, e))?;
+    parse_header(&mut f, path)
+}
+
+/// Reads an `.npy` file, refusing arrays larger than `limits.max_bytes`.
+pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<ArrayData> {
+    let path = path.as_ref();
+    let mut f = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    let h = parse_header(&mut f, path)?;
+    let count = h
+        .shape
+        .iter()
+        .try_fold(1u128, |acc, &d| acc.checked_mul(d as u128))
+        .ok_or_else(|| fmt_err(path, 8, "shape product overflows"))?;
+    let bytes = count * h.dtype.size() as u128;
+    if bytes > limits.max_bytes as u128 {
+        return Err(Error::TooLarge { path: path.to_path_buf(), claimed: bytes, limit: limits.max_bytes });
+    }
+    let bytes = bytes as u64;
+    let available = file_len.saturating_sub(h.data_offset);
+    if available < bytes {
+        return Err(Error::Truncated { path: path.to_path_buf(), offset: h.data_offset, needed: bytes, available });
+    }
+    if available > bytes {
+        return Err(fmt_err(
+            path,
+            h.data_offset + bytes,
+            format!("{} bytes of trailing data after the array", available - bytes),
+        ));
+    }
+    let mut buf = vec![0u8; bytes as usize];
+    f.read_exact(&mut buf).map_err(|e| Error::io(path, e))?;
+    let shape = h.shape.clone();
+    if !h.fortran_order {
+        return Ok(decode_elements(&buf, h.dtype, h.endian, &shape));
+    }
+    // Fortran order: decode with reversed shape then transpose into standard layout.
+    let rev: Vec<usize> = shape.iter().rev().copied().collect();
+    let to_std = |d: ArrayData| -> ArrayData {
+        fn t<T: Clone>(a: ArrayD<T>) -> ArrayD<T> {
+            a.reversed_axes().as_standard_layout().into_owned()
+        }
+        match d {
+            ArrayData::U8(a) => ArrayData::U8(t(a)),
+            ArrayData::U16(a) => ArrayData::U16(t(a)),
+            ArrayData::F32(a) => ArrayData::F32(t(a)),
+        }
+    };
+    Ok(to_std(decode_elements(&buf, h.dtype, h.endian, &rev)))
+}
+
+fn parse_header(f: &mut File, path: &Path) -> Result<NpyHeader> {
+    let mut pre = [0u8; 8];
+    f.read_exact(&mut pre).map_err(|_| fmt_err(path, 0, "file shorter than the 8-byte NPY preamble"))?;
+    if &pre[..6] != MAGIC {
+        return Err(fmt_err(path, 0, "missing \\x93NUMPY magic: not an NPY file"));
+    }
+    let (major, minor) = (pre[6], pre[7]);
+    let (len, start) = match major {
+        1 => {
+            let mut b = [0u8; 2];
+            f.read_exact(&mut b).map_err(|_| fmt_err(path, 8, "truncated header length"))?;
+            (u16::from_le_bytes(b) as usize, 10u64)
+        }
+        2 | 3 => {
+            let mut b = [0u8; 4];
+            f.read_exact(&mut b).map_err(|_| fmt_err(path, 8, "truncated header length"))?;
+            (u32::from_le_bytes(b) as usize, 12u64)
+        }
+        _ => return Err(fmt_err(path, 6, format!("unsupported NPY format version {major}.{minor}"))),
+    };
+    if len > MAX_HEADER {
+        return Err(fmt_err(path, 8, format!("header length {len} exceeds the {MAX_HEADER}-byte limit")));
+    }
+    let mut hb = vec![0u8; len];
+    f.read_exact(&mut hb)
+        .map_err(|_| fmt_err(path, start, format!("header claims {len} bytes but the file ends first")))?;
+    let text = std::str::from_utf8(&hb).map_err(|_| fmt_err(path, start, "header is not valid text"))?;
+    let mut h = parse_dict(text).map_err(|r| fmt_err(path, start, r))?;
+    h.data_offset = start + len as u64;
+    Ok(h)
+}
+
+/// Parses `{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }`.
+fn parse_dict(text: &str) -> std::result::Result<NpyHeader, String> {
+    let t = text.trim_end_matches(['\n', ' ', '\0']).trim();
+    let inner = t.strip_prefix('{').and_then(|s| s.strip_suffix('}')).ok_or("header is not a {...} dict")?;
+    let mut descr = None;
+    let mut fortran = None;
+    let mut shape = None;
+    let mut rest = inner.trim();
+    while !rest.is_empty() {
+        let (key, after) = parse_str(rest).ok_or("expected a quoted key")?;
+        let after = after.trim_start().strip_prefix(':').ok_or("expected ':' after a key")?.trim_start();
+        let after = match key.as_str() {
+            "descr" => {
+                let (v, a) = parse_str(after).ok_or("descr must be a quoted string")?;
+                descr = Some(v);
+                a
+            }
+            "fortran_order" => {
+                if let Some(a) = after.strip_prefix("True") {
+                    fortran = Some(true);
+                    a
+                } else if let Some(a) = after.strip_prefix("False") {
+                    fortran = Some(false);
+                    a
+                } else {
+                    return Err("fortran_order must be True or False".into());
+                }
+            }
+            "shape" => {
+                let body = after.strip_prefix('(').ok_or("shape must be a tuple")?;
+                let end = body.find(')').ok_or("unterminated shape tuple")?;
+                let mut dims = Vec::new();
+                for part in body[..end].split(',').map(str::trim).filter(|p| !p.is_empty()) {
+                    let d: usize =
+                        part.parse().map_err(|_| format!("shape entry '{part}' is not a non-negative integer"))?;
+                    dims.push(d);
+                }
+                if dims.len() > 32 {
+                    return Err(format!("{} dimensions is more than the 32 supported", dims.len()));
+                }
+                shape = Some(dims);
+                &body[end + 1..]
+            }
+            other => return Err(format!("unexpected header key '{other}'")),
+        };
+        rest = after.trim_start();
+        rest = rest.strip_prefix(',').unwrap_or(rest).trim_start();
+    }
+    let descr = descr.ok_or("header has no 'descr'")?;
+    let (endian, dtype) = match descr.as_str() {
+        "|u1" | "<u1" | ">u1" | "u1" => (Endian::Little, DType::U8),
+        "<u2" => (Endian::Little, DType::U16),
+        ">u2" => (Endian::Big, DType::U16),
+        "<f4" => (Endian::Little, DType::F32),
+        ">f4" => (Endian::Big, DType::F32),
+        other => return Err(format!("element type '{other}' is not supported (u1, u2, f4 are)")),
+    };
+    Ok(NpyHeader {
+        dtype,
+        endian,
+        fortran_order: fortran.ok_or("header has no 'fortran_order'")?,
+        shape: shape.ok_or("header has no 'shape'")?,
+        data_offset: 0,
+    })
+}
+
+fn parse_str(s: &str) -> Option<(String, &str)> {
+    let q = s.chars().next()?;
+    if q != '\'' && q != '"' {
+        return None;
+    }
+    let body = &s[1..];
+    let end = body.find(q)?;
+    Some((body[..end].to_string(), &body[end + 1..]))
+}
+
+/// Writes `array` as a version 1.0 (or 2.0 for huge headers) little-endian, C-order `.npy`.
+///
+/// Refuses to replace an existing file unless `mode` is [`WriteMode::Overwrite`].
+pub fn write<T: Element>(path: impl AsRef<Path>, array: ArrayViewD<'_, T>, mode: WriteMode) -> Result<()> {
+    let path = path.as_ref();
+    let descr = match T::DTYPE {
+        DType::U8 => "|u1",
+        DType::U16 => "<u2",
+        DType::F32 => "<f4",
+    };
+    let dims: Vec<String> = array.shape().iter().map(|d| d.to_string()).collect();
+    let shape = match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!("({})", dims.join(", ")),
+    };
+    let dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let std = array.as_standard_layout();
+    let data = encode_elements(std.iter(), std.len(), Endian::Little);
+    write_file(path, mode, |w| {
+        let (ver, pre) = if dict.len() + 11 < 65536 { (1u8, 10usize) } else { (2u8, 12usize) };
+        let total = (pre + dict.len() + 1).div_ceil(64) * 64;
+        let mut header = dict.clone().into_bytes();
+        header.resize(total - pre - 1, b' ');
+        header.push(b'\n');
+        let mut out = Vec::with_capacity(total);
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&[ver, 0]);
+        if ver == 1 {
+            out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        } else {
+            out.extend_from_slice(&(header.len() as u32).to_le_bytes());
+        }
+        out.extend_from_slice(&header);
+        w.write_all(&out).map_err(|e| Error::io(path, e))?;
+        w.write_all(&data).map_err(|e| Error::io(path, e))
+    })
+}
+
+/// Convenience: reads an `.npy` file expected to hold f32 (or integer) data of `ndim`
+/// dimensions, converting integers to f32.
+pub fn read_f32(path: impl AsRef<Path>, ndim: usize) -> Result<ArrayD<f32>> {
+    let path = path.as_ref();
+    let data = read(path)?;
+    if data.shape().len() != ndim {
+        return Err(Error::ShapeMismatch { what: "NPY dimensions", expected: vec![ndim], got: data.shape().to_vec() });
+    }
+    Ok(data.to_f32())
+}

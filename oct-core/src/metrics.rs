@@ -1,0 +1,120 @@
+//! Evaluation metrics: warp error, stack standard deviation `sigma_n` (eq. 2.12), en-face
+//! drift, and overlap / boundary metrics for surfaces.
+
+use ndarray::{ArrayView2, ArrayView3, Axis};
+
+use crate::warp::circular_diff;
+use crate::{Error, Result, Surface, WarpVector};
+
+/// Mean squared error between an estimated and a true warp, in px^2, with differences taken
+/// on the circle (so 831 vs 0 on 832 A-lines is an error of 1, not 831).
+///
+/// ```
+/// use oct_core::{metrics::warp_mse, WarpVector};
+/// let t = WarpVector::new(vec![0.0, 1.0])?;
+/// let e = WarpVector::new(vec![2.0, 1.0])?;
+/// assert_eq!(warp_mse(&e, &t)?, 2.0);
+/// # Ok::<(), oct_core::Error>(())
+/// ```
+pub fn warp_mse(estimate: &WarpVector, truth: &WarpVector) -> Result<f64> {
+    if estimate.len() != truth.len() {
+        return Err(Error::ShapeMismatch {
+            what: "warp lengths",
+            expected: vec![truth.len()],
+            got: vec![estimate.len()],
+        });
+    }
+    let n = truth.len();
+    let s: f64 =
+        estimate.as_slice().iter().zip(truth.as_slice()).map(|(&a, &b)| (circular_diff(a, b, n) as f64).powi(2)).sum();
+    Ok(s / n as f64)
+}
+
+/// `sigma_n` of eq. 2.12 for every window of `n` consecutive frames: the per-pixel standard
+/// deviation over the window, averaged over the pixels of depth range `start..end`.
+/// Returns one value per window (`n_frames - n + 1` of them); a good stabiliser lowers them.
+pub fn stack_std(stream: ArrayView3<'_, f32>, n: usize, start: usize, end: usize) -> Result<Vec<f64>> {
+    let (nf, _, depth) = stream.dim();
+    if n < 2 || n > nf {
+        return Err(Error::param("n", n, format!("window must be in 2..={nf} frames")));
+    }
+    crate::frame::check_depth_range(start, end, depth)?;
+    let band = stream.slice(ndarray::s![.., .., start..end]);
+    Ok((0..=nf - n)
+        .map(|k| {
+            let win = band.slice(ndarray::s![k..k + n, .., ..]);
+            let var = win.map_axis(Axis(0), |v| {
+                let m = v.iter().map(|&x| x as f64).sum::<f64>() / n as f64;
+                v.iter().map(|&x| (x as f64 - m).powi(2)).sum::<f64>() / n as f64
+            });
+            var.iter().map(|v| v.sqrt()).sum::<f64>() / var.len() as f64
+        })
+        .collect())
+}
+
+/// En-face max-intensity drift: for every frame (column of an `(n_alines, n_frames)` en-face
+/// image) the A-line of maximum intensity, and the mean absolute circular change of that
+/// A-line between consecutive frames (A-line pixels). A stabilised stream drifts less.
+pub fn enface_max_drift(enface: ArrayView2<'_, f32>) -> Result<f64> {
+    let (n, nf) = enface.dim();
+    if n == 0 || nf < 2 {
+        return Err(Error::param("en-face frames", nf, "need at least 2 frames and 1 A-line"));
+    }
+    let peaks: Vec<f32> = enface
+        .axis_iter(Axis(1))
+        .map(|col| {
+            let (i, _) =
+                col.iter().enumerate().fold((0, f32::NEG_INFINITY), |b, (i, &v)| if v > b.1 { (i, v) } else { b });
+            i as f32
+        })
+        .collect();
+    Ok(peaks.windows(2).map(|w| circular_diff(w[1], w[0], n).abs() as f64).sum::<f64>() / (nf - 1) as f64)
+}
+
+/// Overlap counts between two masks of the same shape.
+fn overlap(a: ArrayView2<'_, bool>, b: ArrayView2<'_, bool>) -> Result<(usize, usize, usize)> {
+    if a.dim() != b.dim() {
+        return Err(Error::ShapeMismatch { what: "masks", expected: a.shape().to_vec(), got: b.shape().to_vec() });
+    }
+    let (mut inter, mut na, mut nb) = (0, 0, 0);
+    for (&x, &y) in a.iter().zip(b.iter()) {
+        inter += (x && y) as usize;
+        na += x as usize;
+        nb += y as usize;
+    }
+    Ok((inter, na, nb))
+}
+
+/// Jaccard index |A ∩ B| / |A ∪ B| of two masks (1 for two empty masks).
+pub fn jaccard(a: ArrayView2<'_, bool>, b: ArrayView2<'_, bool>) -> Result<f64> {
+    let (i, na, nb) = overlap(a, b)?;
+    let u = na + nb - i;
+    Ok(if u == 0 { 1.0 } else { i as f64 / u as f64 })
+}
+
+/// Dice coefficient 2 |A ∩ B| / (|A| + |B|) of two masks (1 for two empty masks).
+pub fn dice(a: ArrayView2<'_, bool>, b: ArrayView2<'_, bool>) -> Result<f64> {
+    let (i, na, nb) = overlap(a, b)?;
+    Ok(if na + nb == 0 { 1.0 } else { 2.0 * i as f64 / (na + nb) as f64 })
+}
+
+/// Mean boundary distance (px along depth) between two surfaces of one object: the mean of
+/// `|upper_a - upper_b|` and `|lower_a - lower_b|` over A-lines where both are present.
+/// `None` when they share no present A-line.
+pub fn mean_boundary_distance(a: &Surface, b: &Surface) -> Result<Option<f64>> {
+    if a.n_alines() != b.n_alines() {
+        return Err(Error::ShapeMismatch {
+            what: "surface A-lines",
+            expected: vec![a.n_alines()],
+            got: vec![b.n_alines()],
+        });
+    }
+    let (mut s, mut k) = (0.0f64, 0usize);
+    for i in 0..a.n_alines() {
+        if a.is_present(i) && b.is_present(i) {
+            s += (a.upper()[i] - b.upper()[i]).abs() as f64 + (a.lower()[i] - b.lower()[i]).abs() as f64;
+            k += 2;
+        }
+    }
+    Ok((k > 0).then(|| s / k as f64))
+}

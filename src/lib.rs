@@ -1,0 +1,13 @@
+//! # endoscopic-oct
+//!
+//! One dependency for the whole family of crates for robotic endoscopic OCT:
+//!
+//! - [`core`] (`oct-core`): polar B-scans and streams, scan conversion, A-line warping,
+//!   en-face projection, file I/O, synthetic OCT / IVUS scenes with known NURD, metrics.
+//!
+//! Further crates (NURD correction, surface segmentation, kinematics, contact control) are
+//! re-exported here as they land. The examples and benches of the workspace live in this
+//! package, so `cargo run --release --example synth` works from the repository root.
+#![deny(missing_docs)]
+
+pub use oct_core as core;
