@@ -1,0 +1,258 @@
+//! File I/O: round trips, refusals to overwrite, hostile and truncated input.
+
+use std::path::PathBuf;
+
+use ndarray::{Array2, Array3, ArrayD, IxDyn};
+use oct_core::io::raw::RawSpec;
+use oct_core::io::{self, ArrayData, DType, Endian, ReadLimits, WriteMode, npy, png, raw, tiff};
+use oct_core::{Error, NonFinitePolicy};
+use proptest::prelude::*;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("oct-core-io-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+fn npy_bytes(header: &str, data: &[u8]) -> Vec<u8> {
+    let mut h = header.as_bytes().to_vec();
+    while (10 + h.len() + 1) % 64 != 0 {
+        h.push(b' ');
+    }
+    h.push(b'\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(h.len() as u16).to_le_bytes());
+    out.extend_from_slice(&h);
+    out.extend_from_slice(data);
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn npy_round_trip_all_types(a in 1usize..6, b in 1usize..9, c in 1usize..7, seed in any::<u32>()) {
+        let f = ArrayD::from_shape_fn(IxDyn(&[a, b, c]), |i| (i[0] * 100 + i[1] * 10 + i[2]) as f32 * 0.5 + seed as f32);
+        let p = tmp(&format!("rt-{a}-{b}-{c}-{seed}.npy"));
+        npy::write(&p, f.view(), WriteMode::CreateNew).unwrap();
+        prop_assert_eq!(npy::read(&p).unwrap(), ArrayData::F32(f.clone()));
+        let u = f.mapv(|v| (v as u32 % 65536) as u16);
+        npy::write(&p, u.view(), WriteMode::Overwrite).unwrap();
+        prop_assert_eq!(npy::read(&p).unwrap(), ArrayData::U16(u));
+        let u8s = Array2::from_shape_fn((a, b), |(i, j)| (i * 7 + j) as u8).into_dyn();
+        npy::write(&p, u8s.view(), WriteMode::Overwrite).unwrap();
+        prop_assert_eq!(npy::read(&p).unwrap(), ArrayData::U8(u8s));
+        std::fs::remove_file(&p).unwrap();
+    }
+}
+
+#[test]
+fn writers_never_overwrite_unless_asked() {
+    let p = tmp("keep.npy");
+    std::fs::write(&p, b"precious").unwrap();
+    let a = Array2::<f32>::zeros((2, 2)).into_dyn();
+    assert!(matches!(npy::write(&p, a.view(), WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
+    let s = Array3::<u8>::zeros((1, 2, 2));
+    assert!(matches!(tiff::write(&p, s.view(), WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
+    assert!(matches!(
+        png::write_gray(&p, Array2::<u8>::zeros((2, 2)).view(), WriteMode::CreateNew),
+        Err(Error::WouldOverwrite { .. })
+    ));
+    assert!(matches!(
+        raw::write(&p, a.view(), Endian::Little, WriteMode::CreateNew),
+        Err(Error::WouldOverwrite { .. })
+    ));
+    assert_eq!(std::fs::read(&p).unwrap(), b"precious");
+    npy::write(&p, a.view(), WriteMode::Overwrite).unwrap();
+    assert_eq!(npy::read(&p).unwrap().shape(), &[2, 2]);
+    // No temporary file is left behind.
+    let leftovers = std::fs::read_dir(p.parent().unwrap())
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp-"))
+        .count();
+    assert_eq!(leftovers, 0);
+}
+
+#[test]
+fn npy_hostile_headers_are_refused_before_allocating() {
+    // Claims 10^12 f32 elements in a 200-byte file.
+    let p = tmp("huge.npy");
+    std::fs::write(&p, npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (1000000, 1000000), }", &[0; 16]))
+        .unwrap();
+    assert!(matches!(npy::read(&p), Err(Error::TooLarge { claimed, .. }) if claimed == 4_000_000_000_000));
+    // Overflowing shape product.
+    std::fs::write(&p, npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (18446744073709551615, 18446744073709551615, 18446744073709551615), }", &[])).unwrap();
+    assert!(matches!(npy::read(&p), Err(Error::Format { .. } | Error::TooLarge { .. })));
+    // Within limits but truncated: says how much is missing and from where.
+    std::fs::write(&p, npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (4, 4), }", &[0; 20])).unwrap();
+    match npy::read(&p) {
+        Err(Error::Truncated { offset, needed, available, .. }) => {
+            assert_eq!((offset, needed, available), (npy::read_header(&p).unwrap().data_offset, 64, 20))
+        }
+        other => panic!("expected Truncated, got {other:?}"),
+    }
+    // A small explicit limit.
+    std::fs::write(&p, npy_bytes("{'descr': '|u1', 'fortran_order': False, 'shape': (4, 4), }", &[0; 16])).unwrap();
+    assert!(npy::read(&p).is_ok());
+    assert!(matches!(npy::read_with_limits(&p, ReadLimits { max_bytes: 15 }), Err(Error::TooLarge { .. })));
+}
+
+#[test]
+fn npy_malformed_files_say_what_and_where() {
+    let p = tmp("bad.npy");
+    for (bytes, needle) in [
+        (b"\x93NUMPX\x01\x00\x00\x00".to_vec(), "magic"),
+        (b"\x93NUM".to_vec(), "preamble"),
+        (npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (2,), }", &[0; 16]), "'<f8'"),
+        (npy_bytes("{'descr': '<f4', 'fortran_order': Maybe, 'shape': (2,), }", &[0; 8]), "fortran_order"),
+        (npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (2, -1), }", &[0; 8]), "-1"),
+        (npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (2,), 'x': 1}", &[0; 8]), "'x'"),
+        (npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }", &[0; 9]), "trailing"),
+        (b"\x93NUMPY\x09\x00\x00\x00".to_vec(), "version"),
+        (b"\x93NUMPY\x01\x00\xff\xff".to_vec(), "ends first"),
+    ] {
+        std::fs::write(&p, &bytes).unwrap();
+        let e = npy::read(&p).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(needle) && msg.contains("bad.npy"), "{msg} should mention {needle}");
+    }
+}
+
+#[test]
+fn npy_big_endian_and_fortran_order_are_read_correctly() {
+    let p = tmp("be.npy");
+    let vals = [1.5f32, -2.0, 3.25, 4.0, 5.0, 6.0];
+    let data: Vec<u8> = vals.iter().flat_map(|v| v.to_be_bytes()).collect();
+    std::fs::write(&p, npy_bytes("{'descr': '>f4', 'fortran_order': True, 'shape': (2, 3), }", &data)).unwrap();
+    let a = match npy::read(&p).unwrap() {
+        ArrayData::F32(a) => a,
+        other => panic!("{other:?}"),
+    };
+    // Fortran order: element (i, j) is at j * 2 + i.
+    assert_eq!(a.shape(), &[2, 3]);
+    assert_eq!(a[[0, 1]], 3.25);
+    assert_eq!(a[[1, 0]], -2.0);
+    assert_eq!(a[[1, 2]], 6.0);
+}
+
+#[test]
+fn tiff_stacks_round_trip_in_all_types() {
+    let s = Array3::from_shape_fn((3, 5, 7), |(k, i, j)| (k * 35 + i * 7 + j) as f32 + 0.25);
+    let p = tmp("stack.tif");
+    tiff::write(&p, s.view(), WriteMode::CreateNew).unwrap();
+    assert_eq!(tiff::read(&p).unwrap(), ArrayData::F32(s.clone().into_dyn()));
+    let s16 = s.mapv(|v| (v * 100.0) as u16);
+    tiff::write(&p, s16.view(), WriteMode::Overwrite).unwrap();
+    assert_eq!(tiff::read(&p).unwrap(), ArrayData::U16(s16.into_dyn()));
+    let s8 = s.mapv(|v| v as u8);
+    tiff::write(&p, s8.view(), WriteMode::Overwrite).unwrap();
+    assert_eq!(tiff::read(&p).unwrap(), ArrayData::U8(s8.into_dyn()));
+    let stream = io::read_stream(&p, NonFinitePolicy::Reject).unwrap();
+    assert_eq!((stream.n_frames(), stream.n_alines(), stream.depth()), (3, 5, 7));
+}
+
+/// A minimal little-endian TIFF whose one IFD claims `w x h` f32 pixels at offset 8.
+fn tiny_tiff(w: u32, h: u32, data_len: usize) -> Vec<u8> {
+    let ifd_off = 8 + data_len as u32;
+    let mut b = b"II\x2a\x00".to_vec();
+    b.extend_from_slice(&ifd_off.to_le_bytes());
+    b.extend(std::iter::repeat_n(0u8, data_len));
+    let entries: [(u16, u16, u32, u32); 9] = [
+        (256, 4, 1, w),                                     // ImageWidth
+        (257, 4, 1, h),                                     // ImageLength
+        (258, 3, 1, 32),                                    // BitsPerSample
+        (259, 3, 1, 1),                                     // Compression none
+        (262, 3, 1, 1),                                     // BlackIsZero
+        (273, 4, 1, 8),                                     // StripOffsets
+        (278, 4, 1, h),                                     // RowsPerStrip
+        (279, 4, 1, w.saturating_mul(h).saturating_mul(4)), // StripByteCounts
+        (339, 3, 1, 3),                                     // SampleFormat float
+    ];
+    b.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for (tag, ty, count, val) in entries {
+        b.extend_from_slice(&tag.to_le_bytes());
+        b.extend_from_slice(&ty.to_le_bytes());
+        b.extend_from_slice(&count.to_le_bytes());
+        if ty == 3 {
+            b.extend_from_slice(&(val as u16).to_le_bytes());
+            b.extend_from_slice(&[0, 0]);
+        } else {
+            b.extend_from_slice(&val.to_le_bytes());
+        }
+    }
+    b.extend_from_slice(&0u32.to_le_bytes());
+    b
+}
+
+#[test]
+fn tiff_hostile_and_truncated_files_are_refused() {
+    let p = tmp("hostile.tif");
+    std::fs::write(&p, tiny_tiff(2, 2, 16)).unwrap();
+    assert_eq!(tiff::read(&p).unwrap().shape(), &[1, 2, 2]);
+    // Claims 60000 x 60000 f32 (14.4 GB) in a tiny file.
+    std::fs::write(&p, tiny_tiff(60_000, 60_000, 16)).unwrap();
+    assert!(matches!(tiff::read(&p), Err(Error::TooLarge { .. })));
+    // Claims 64 x 64 but holds 16 bytes of pixels.
+    std::fs::write(&p, tiny_tiff(64, 64, 16)).unwrap();
+    let e = tiff::read(&p).unwrap_err();
+    assert!(matches!(e, Error::Format { .. } | Error::Truncated { .. }), "{e}");
+    // Not a TIFF at all.
+    std::fs::write(&p, b"GIF89a....").unwrap();
+    assert!(matches!(tiff::read(&p), Err(Error::Format { .. })));
+    let full = {
+        let s = Array3::<u16>::ones((2, 8, 8));
+        let q = tmp("full.tif");
+        tiff::write(&q, s.view(), WriteMode::CreateNew).unwrap();
+        std::fs::read(&q).unwrap()
+    };
+    std::fs::write(&p, &full[..full.len() / 2]).unwrap();
+    assert!(tiff::read(&p).is_err());
+}
+
+#[test]
+fn raw_files_need_the_exact_stated_size() {
+    let p = tmp("frames.raw");
+    let a = Array3::from_shape_fn((2, 3, 4), |(k, i, j)| (k * 12 + i * 4 + j) as u16 * 300).into_dyn();
+    for endian in [Endian::Little, Endian::Big] {
+        raw::write(&p, a.view(), endian, WriteMode::Overwrite).unwrap();
+        let spec = RawSpec { shape: vec![2, 3, 4], dtype: DType::U16, endian, offset: 0 };
+        assert_eq!(raw::read(&p, &spec).unwrap(), ArrayData::U16(a.clone()));
+    }
+    let wrong = RawSpec { shape: vec![2, 3, 5], dtype: DType::U16, endian: Endian::Big, offset: 0 };
+    assert!(matches!(raw::read(&p, &wrong), Err(Error::Truncated { needed: 60, available: 48, .. })));
+    let small = RawSpec { shape: vec![2, 3, 3], dtype: DType::U16, endian: Endian::Big, offset: 0 };
+    assert!(matches!(raw::read(&p, &small), Err(Error::Format { .. })));
+    let f32s = RawSpec { shape: vec![2, 3, 2], dtype: DType::F32, endian: Endian::Big, offset: 0 };
+    assert!(raw::read(&p, &f32s).is_ok(), "same byte count, different type: allowed, caller's statement");
+    let huge = RawSpec { shape: vec![1 << 20, 1 << 20], dtype: DType::F32, endian: Endian::Big, offset: 0 };
+    assert!(matches!(raw::read(&p, &huge), Err(Error::TooLarge { .. })));
+    assert!(raw::read(&p, &RawSpec { shape: vec![0], ..wrong }).is_err());
+}
+
+#[test]
+fn png_pictures_decode_with_their_size() {
+    let p = tmp("pic.png");
+    let img = Array2::from_shape_fn((30, 50), |(i, j)| (i * j) as f32);
+    png::write_mapped(&p, img.view(), &oct_core::display::DisplayMap::default(), WriteMode::CreateNew).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    // IHDR: width and height, big-endian, at bytes 16..24.
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 50);
+    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 30);
+}
+
+#[test]
+fn streams_from_files_apply_the_non_finite_policy() {
+    let p = tmp("nan.npy");
+    let mut a = Array2::<f32>::zeros((3, 4));
+    a[[1, 2]] = f32::NAN;
+    npy::write(&p, a.view().into_dyn(), WriteMode::CreateNew).unwrap();
+    match io::read_stream(&p, NonFinitePolicy::Reject) {
+        Err(Error::NonFinite { index, .. }) => assert_eq!(index, vec![0, 1, 2]),
+        other => panic!("{other:?}"),
+    }
+    let s = io::read_stream(&p, NonFinitePolicy::Replace(0.5)).unwrap();
+    assert_eq!(s.frame(0).unwrap()[[1, 2]], 0.5);
+    assert!(io::read_stream(tmp("x.bmp"), NonFinitePolicy::Reject).is_err());
+}

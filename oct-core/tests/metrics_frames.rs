@@ -1,0 +1,99 @@
+//! Metrics and validated containers.
+
+use ndarray::{Array2, Array3};
+use oct_core::enface::{Projection, project};
+use oct_core::metrics::{dice, enface_max_drift, jaccard, mean_boundary_distance, stack_std, warp_mse};
+use oct_core::{Error, FrameStream, NonFinitePolicy, PolarFrame, Surface, SurfaceSet, WarpVector};
+
+#[test]
+fn warp_mse_is_circular() {
+    let t = WarpVector::new(vec![0.0; 4]).unwrap();
+    let e = WarpVector::new(vec![3.0, 1.0, -1.0, 0.0]).unwrap(); // 3 ≡ -1 on 4 A-lines
+    assert_eq!(warp_mse(&e, &t).unwrap(), 0.75);
+    assert!(warp_mse(&e, &WarpVector::zeros(5).unwrap()).is_err());
+}
+
+#[test]
+fn stack_std_is_zero_for_a_still_stream_and_grows_with_motion() {
+    let still = Array3::from_shape_fn((6, 8, 10), |(_, i, d)| (i * d) as f32);
+    assert!(stack_std(still.view(), 3, 0, 10).unwrap().iter().all(|&v| v == 0.0));
+    let moving = Array3::from_shape_fn((6, 8, 10), |(k, i, d)| (((i + k) % 8) * d) as f32);
+    let s = stack_std(moving.view(), 3, 0, 10).unwrap();
+    assert_eq!(s.len(), 4);
+    assert!(s.iter().all(|&v| v > 1.0));
+    assert!(stack_std(still.view(), 7, 0, 10).is_err());
+    assert!(stack_std(still.view(), 3, 5, 5).is_err());
+}
+
+#[test]
+fn enface_projection_and_drift() {
+    let mut st = Array3::<f32>::zeros((4, 16, 8));
+    for k in 0..4 {
+        st[[k, (3 + 2 * k) % 16, 5]] = 10.0; // a bright spot that moves 2 A-lines per frame
+    }
+    let mean = project(st.view(), 2, 8, Projection::Mean).unwrap();
+    let max = project(st.view(), 2, 8, Projection::Max).unwrap();
+    assert_eq!(mean.dim(), (16, 4));
+    assert_eq!(max[[3, 0]], 10.0);
+    assert!((mean[[3, 0]] - 10.0 / 6.0).abs() < 1e-6);
+    assert_eq!(enface_max_drift(max.view()).unwrap(), 2.0);
+    // Excluding the spot's depth removes it.
+    assert_eq!(project(st.view(), 6, 8, Projection::Max).unwrap().sum(), 0.0);
+    assert!(project(st.view(), 0, 9, Projection::Mean).is_err());
+}
+
+#[test]
+fn overlap_and_boundary_metrics() {
+    let a = Surface::new("t", vec![2.0; 4], vec![5.0; 4], vec![1.0; 4]).unwrap();
+    let b = Surface::new("t", vec![3.0; 4], vec![5.0; 4], vec![1.0, 1.0, 0.0, 0.0]).unwrap();
+    let (ma, mb) = (a.mask(8), b.mask(8));
+    assert_eq!(jaccard(ma.view(), ma.view()).unwrap(), 1.0);
+    // a: 4 px per A-line x 4 = 16; b: 3 px x 2 = 6; intersection 6.
+    assert!((jaccard(ma.view(), mb.view()).unwrap() - 6.0 / 16.0).abs() < 1e-12);
+    assert!((dice(ma.view(), mb.view()).unwrap() - 12.0 / 22.0).abs() < 1e-12);
+    assert_eq!(mean_boundary_distance(&a, &b).unwrap(), Some(0.5));
+    let none = Surface::new("t", vec![0.0; 4], vec![0.0; 4], vec![0.0; 4]).unwrap();
+    assert_eq!(mean_boundary_distance(&a, &none).unwrap(), None);
+    assert!(jaccard(ma.view(), Array2::from_elem((4, 9), false).view()).is_err());
+}
+
+#[test]
+fn containers_validate_their_input() {
+    let mut a = Array2::<f32>::zeros((3, 4));
+    a[[2, 1]] = f32::INFINITY;
+    match PolarFrame::new(a.clone()) {
+        Err(Error::NonFinite { index, .. }) => assert_eq!(index, vec![2, 1]),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(PolarFrame::with_policy(a.clone(), NonFinitePolicy::Replace(0.0)).unwrap().view()[[2, 1]], 0.0);
+    assert!(PolarFrame::with_policy(a, NonFinitePolicy::Replace(f32::NAN)).is_err());
+    assert!(matches!(PolarFrame::new(Array2::zeros((0, 4))), Err(Error::Empty { .. })));
+    assert!(FrameStream::new(Array3::zeros((2, 0, 3))).is_err());
+    let f = PolarFrame::new(Array2::from_shape_fn((3, 6), |(_, d)| d as f32)).unwrap();
+    assert_eq!(f.crop_depth(2, 5).unwrap().view().row(0).to_vec(), vec![2.0, 3.0, 4.0]);
+    assert!(f.crop_depth(4, 7).is_err());
+    let g = PolarFrame::new(Array2::zeros((3, 5))).unwrap();
+    assert!(matches!(FrameStream::from_frames(&[f.clone(), g]), Err(Error::ShapeMismatch { .. })));
+    let st = FrameStream::from_frames(&[f.clone(), f]).unwrap();
+    assert_eq!((st.n_frames(), st.n_alines(), st.depth()), (2, 3, 6));
+    assert!(st.frame(2).is_none());
+    // Non-standard layout input is normalised.
+    let t = PolarFrame::new(Array2::from_shape_fn((4, 3), |(i, j)| (i * 3 + j) as f32).reversed_axes()).unwrap();
+    assert_eq!(t.as_slice()[1], 3.0);
+}
+
+#[test]
+fn surfaces_validate_their_input() {
+    assert!(Surface::new("x", vec![1.0; 3], vec![2.0; 2], vec![1.0; 3]).is_err());
+    assert!(Surface::new("x", vec![1.0; 3], vec![2.0; 3], vec![1.5; 3]).is_err());
+    assert!(Surface::new("x", vec![f32::NAN; 3], vec![2.0; 3], vec![1.0; 3]).is_err());
+    assert!(
+        Surface::new("x", vec![3.0; 3], vec![2.0; 3], vec![0.0; 3]).is_ok(),
+        "absent A-lines may hold anything finite"
+    );
+    let a = Surface::new("a", vec![1.0; 3], vec![2.0; 3], vec![1.0; 3]).unwrap();
+    let b = Surface::new("a", vec![1.0; 3], vec![2.0; 3], vec![1.0; 3]).unwrap();
+    let c = Surface::new("c", vec![1.0; 4], vec![2.0; 4], vec![1.0; 4]).unwrap();
+    assert!(SurfaceSet::new(vec![a.clone(), b]).is_err(), "duplicate names");
+    assert!(SurfaceSet::new(vec![a, c]).is_err(), "different A-line counts");
+}
