@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use crate::frame::check_depth_range;
 use crate::{Error, Result};
 
-/// Largest axis the tables index (they store 16-bit coordinates).
+/// Largest polar axis accepted (the tables store 32-bit offsets into the padded frame).
 pub const MAX_AXIS: usize = u16::MAX as usize;
 
 /// The mapping between polar `(aline, depth)` and Cartesian `(col, row)` coordinates.
@@ -70,6 +70,9 @@ impl ScanGeometryBuilder {
         }
         if self.depth == 0 || self.depth > MAX_AXIS {
             return Err(Error::param("depth", self.depth, format!("must be in 1..={MAX_AXIS}")));
+        }
+        if (self.n_alines + 1) * (self.depth + 1) >= u32::MAX as usize {
+            return Err(Error::param("n_alines x depth", self.n_alines * self.depth, "frame too large for the tables"));
         }
         check_depth_range(start, end, self.depth)?;
         if !(2..=16384).contains(&self.size) {
@@ -174,54 +177,37 @@ impl ScanGeometry {
     }
 }
 
-/// One bilinear tap set: top-left source coordinates and 16-bit fixed-point weights.
+/// One bilinear tap: flat index of the top-left source pixel in the padded source (see
+/// [`Table::run`]) and 16-bit fixed-point weights along rows and columns.
 #[derive(Debug, Clone, Copy)]
 struct Tap {
-    r0: u16,
-    c0: u16,
+    idx: u32,
     fr: u16,
     fc: u16,
 }
 
 const W1: f32 = 65536.0;
-const OUTSIDE: u16 = u16::MAX;
 
 impl Tap {
-    fn new(r: f64, c: f64) -> Tap {
+    const OUT: Tap = Tap { idx: u32::MAX, fr: 0, fc: 0 };
+
+    fn new(r: f64, c: f64, padded_cols: usize) -> Tap {
         let (r0, c0) = (r.floor(), c.floor());
         // Weights in 1/65536 units; 65535 at most so that they fit (error < 2e-5).
         let q = |f: f64| ((f * W1 as f64).round() as u32).min(65535) as u16;
-        Tap { r0: r0 as u16, c0: c0 as u16, fr: q(r - r0), fc: q(c - c0) }
-    }
-
-    const OUT: Tap = Tap { r0: OUTSIDE, c0: 0, fr: 0, fc: 0 };
-
-    #[inline(always)]
-    fn sample(&self, src: &[f32], cols: usize, rows: usize, wrap_rows: bool) -> Option<f32> {
-        if self.r0 == OUTSIDE {
-            return None;
-        }
-        let (r0, c0) = (self.r0 as usize, self.c0 as usize);
-        let r1 = if r0 + 1 < rows {
-            r0 + 1
-        } else if wrap_rows {
-            0
-        } else {
-            r0
-        };
-        let c1 = (c0 + 1).min(cols - 1);
-        let (fr, fc) = (self.fr as f32 / W1, self.fc as f32 / W1);
-        let top = src[r0 * cols + c0] * (1.0 - fc) + src[r0 * cols + c1] * fc;
-        let bot = src[r1 * cols + c0] * (1.0 - fc) + src[r1 * cols + c1] * fc;
-        Some(top + (bot - top) * fr)
+        Tap { idx: (r0 as usize * padded_cols + c0 as usize) as u32, fr: q(r - r0), fc: q(c - c0) }
     }
 }
 
 /// A precomputed bilinear resampling table from one grid to another.
+///
+/// The source is copied into a padded buffer with one extra row (row 0 again when rows wrap,
+/// the last row again otherwise) and one extra column (the last column again), so every tap
+/// reads its four neighbours at fixed offsets without branches.
 #[derive(Debug, Clone)]
 struct Table {
     taps: Vec<Tap>,
-    /// Per output row: first column with a tap, and offset of that row's taps in `taps`.
+    /// Per output row: first column with a tap, number of taps, offset in `taps`.
     rows: Vec<(u32, u32, u32)>,
     out_cols: usize,
     src_rows: usize,
@@ -230,6 +216,23 @@ struct Table {
 }
 
 impl Table {
+    fn padded(&self, src: ArrayView2<'_, f32>) -> Vec<f32> {
+        let (rows, cols) = (self.src_rows, self.src_cols);
+        let pc = cols + 1;
+        let mut p = vec![0.0f32; (rows + 1) * pc];
+        for (r, row) in src.outer_iter().enumerate() {
+            let dst = &mut p[r * pc..(r + 1) * pc];
+            match row.as_slice() {
+                Some(s) => dst[..cols].copy_from_slice(s),
+                None => dst[..cols].iter_mut().zip(row.iter()).for_each(|(d, &v)| *d = v),
+            }
+            dst[cols] = dst[cols - 1];
+        }
+        let extra = if self.wrap_rows { 0 } else { rows - 1 };
+        p.copy_within(extra * pc..(extra + 1) * pc, rows * pc);
+        p
+    }
+
     fn run(&self, src: ArrayView2<'_, f32>, mut out: ArrayViewMut2<'_, f32>, fill: f32) -> Result<()> {
         if src.dim() != (self.src_rows, self.src_cols) {
             return Err(Error::ShapeMismatch {
@@ -245,21 +248,34 @@ impl Table {
                 got: out.shape().to_vec(),
             });
         }
-        let src = src.as_standard_layout();
-        let s = src.as_slice().expect("standard layout");
-        let (cols, rows, wrap) = (self.src_cols, self.src_rows, self.wrap_rows);
+        if !out.is_standard_layout() {
+            let mut tmp = Array2::zeros(out.dim());
+            self.run(src, tmp.view_mut(), fill)?;
+            out.assign(&tmp);
+            return Ok(());
+        }
+        let p = self.padded(src);
+        let stride = self.src_cols + 1;
         let work = |(r, mut orow): (usize, ndarray::ArrayViewMut1<'_, f32>)| {
+            let o = orow.as_slice_mut().expect("standard layout checked above");
             let (first, count, off) = self.rows[r];
             let (first, count, off) = (first as usize, count as usize, off as usize);
-            for (c, v) in orow.iter_mut().enumerate() {
-                *v = if c >= first && c < first + count {
-                    self.taps[off + c - first].sample(s, cols, rows, wrap).unwrap_or(fill)
-                } else {
+            let taps = &self.taps[off..off + count];
+            o[..first].fill(fill);
+            for (v, t) in o[first..first + count].iter_mut().zip(taps) {
+                *v = if t.idx == u32::MAX {
                     fill
+                } else {
+                    let i = t.idx as usize;
+                    let (fr, fc) = (t.fr as f32 * (1.0 / W1), t.fc as f32 * (1.0 / W1));
+                    let top = p[i] + (p[i + 1] - p[i]) * fc;
+                    let bot = p[i + stride] + (p[i + stride + 1] - p[i + stride]) * fc;
+                    top + (bot - top) * fr
                 };
             }
+            o[first + count..].fill(fill);
         };
-        if out.is_standard_layout() && self.taps.len() > 1 << 16 {
+        if self.taps.len() > 1 << 16 {
             out.outer_iter_mut().into_par_iter().enumerate().for_each(work);
         } else {
             out.outer_iter_mut().enumerate().for_each(work);
@@ -281,7 +297,8 @@ fn build_table(
     let per_row: Vec<(usize, Vec<Tap>)> = (0..out_rows)
         .into_par_iter()
         .map(|r| {
-            let taps: Vec<Option<Tap>> = (0..out_cols).map(|c| map(r, c).map(|(a, b)| Tap::new(a, b))).collect();
+            let taps: Vec<Option<Tap>> =
+                (0..out_cols).map(|c| map(r, c).map(|(a, b)| Tap::new(a, b, src_cols + 1))).collect();
             let first = taps.iter().position(Option::is_some);
             match first {
                 None => (0, Vec::new()),
