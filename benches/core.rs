@@ -39,7 +39,7 @@ fn warping(c: &mut Criterion) {
 fn scenes(c: &mut Criterion) {
     let mut g = c.benchmark_group("synth");
     g.sample_size(20);
-    for (n, d) in [(832usize, 512usize)] {
+    for (n, d) in [(512usize, 512usize), (832, 512)] {
         g.bench_with_input(BenchmarkId::new("oct_scene_build_render", format!("{n}x{d}")), &(n, d), |b, &(n, d)| {
             b.iter(|| OctScene::builder(n, d).seed(3).build().unwrap().render().unwrap())
         });

@@ -71,6 +71,37 @@ pub fn enface_max_drift(enface: ArrayView2<'_, f32>) -> Result<f64> {
     Ok(peaks.windows(2).map(|w| circular_diff(w[1], w[0], n).abs() as f64).sum::<f64>() / (nf - 1) as f64)
 }
 
+/// En-face shift drift: for each pair of consecutive frames (columns of an
+/// `(n_alines, n_frames)` en-face image), the circular shift (sub-pixel, parabolic peak)
+/// that best aligns the two mean-removed columns, and the mean of its absolute value in
+/// A-line pixels. Less sensitive to flat or noisy profiles than [`enface_max_drift`], whose
+/// single argmax can jump across the circle.
+pub fn enface_drift(enface: ArrayView2<'_, f32>) -> Result<f64> {
+    let (n, nf) = enface.dim();
+    if n < 3 || nf < 2 {
+        return Err(Error::param("en-face size", format!("{n}x{nf}"), "need at least 3 A-lines and 2 frames"));
+    }
+    let cols: Vec<Vec<f64>> = enface
+        .axis_iter(Axis(1))
+        .map(|c| {
+            let m = c.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+            c.iter().map(|&v| v as f64 - m).collect()
+        })
+        .collect();
+    let mut total = 0.0;
+    for w in cols.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let xc: Vec<f64> = (0..n).map(|s| (0..n).map(|i| a[(i + s) % n] * b[i]).sum()).collect();
+        let best = (0..n).max_by(|&i, &j| xc[i].total_cmp(&xc[j])).unwrap_or(0);
+        let (l, c, r) = (xc[(best + n - 1) % n], xc[best], xc[(best + 1) % n]);
+        let den = l - 2.0 * c + r;
+        let frac = if den.abs() > 1e-12 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 };
+        let shift = circular_diff(best as f32 + frac as f32, 0.0, n);
+        total += shift.abs() as f64;
+    }
+    Ok(total / (nf - 1) as f64)
+}
+
 /// Overlap counts between two masks of the same shape.
 fn overlap(a: ArrayView2<'_, bool>, b: ArrayView2<'_, bool>) -> Result<(usize, usize, usize)> {
     if a.dim() != b.dim() {

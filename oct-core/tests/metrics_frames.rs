@@ -2,7 +2,7 @@
 
 use ndarray::{Array2, Array3};
 use oct_core::enface::{Projection, project};
-use oct_core::metrics::{dice, enface_max_drift, jaccard, mean_boundary_distance, stack_std, warp_mse};
+use oct_core::metrics::{dice, enface_drift, enface_max_drift, jaccard, mean_boundary_distance, stack_std, warp_mse};
 use oct_core::{Error, FrameStream, NonFinitePolicy, PolarFrame, Surface, SurfaceSet, WarpVector};
 
 #[test]
@@ -37,6 +37,12 @@ fn enface_projection_and_drift() {
     assert_eq!(max[[3, 0]], 10.0);
     assert!((mean[[3, 0]] - 10.0 / 6.0).abs() < 1e-6);
     assert_eq!(enface_max_drift(max.view()).unwrap(), 2.0);
+    // A smooth profile rotating by 3 A-lines per frame drifts 3 px/frame, a still one 0.
+    let rot =
+        Array2::from_shape_fn((64, 5), |(i, k)| ((i as f32 - 3.0 * k as f32) * std::f32::consts::TAU / 64.0).cos());
+    assert!((enface_drift(rot.view()).unwrap() - 3.0).abs() < 0.05);
+    let still = Array2::from_shape_fn((64, 5), |(i, _)| (i as f32 * 0.3).sin());
+    assert!(enface_drift(still.view()).unwrap() < 1e-6);
     // Excluding the spot's depth removes it.
     assert_eq!(project(st.view(), 6, 8, Projection::Max).unwrap().sum(), 0.0);
     assert!(project(st.view(), 0, 9, Projection::Mean).is_err());

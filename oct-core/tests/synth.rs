@@ -136,7 +136,9 @@ fn ivus_surfaces_and_calcium_shadow() {
             assert!(plaque.is_present(i), "calcium lies in plaque");
             let behind = cal.lower()[i].ceil() as usize + 1;
             assert!(sc.mean_intensity.row(i).slice(s![behind..]).iter().all(|&v| v == 0.0), "acoustic shadow");
-            assert!(sc.mean_intensity[[i, cal.upper()[i].ceil() as usize]] > 1.0, "bright calcium edge");
+            let edge = cal.upper()[i].ceil() as usize;
+            let before = sc.mean_intensity[[i, edge - 2]];
+            assert!(sc.mean_intensity[[i, edge]] > 5.0 * before && before > 0.0, "bright calcium edge over plaque");
         }
     }
 }
@@ -145,8 +147,7 @@ fn ivus_surfaces_and_calcium_shadow() {
 fn absurd_scene_parameters_are_refused() {
     assert!(OctScene::builder(4, 512).build().is_err());
     assert!(OctScene::builder(832, 0).build().is_err());
-    let mut p = OctParams::default();
-    p.sheath_outer_m = 1.0;
+    let p = OctParams { sheath_outer_m: 1.0, ..OctParams::default() };
     assert!(matches!(OctScene::builder(64, 64).params(p).build(), Err(Error::InvalidParameter { .. })));
     let mut p = OctParams::default();
     p.layers[1].mu_t = f64::NAN;
@@ -154,8 +155,7 @@ fn absurd_scene_parameters_are_refused() {
     let mut p = OctParams::default();
     p.acquisition.dynamic_range_db = 0.0;
     assert!(OctScene::builder(64, 64).params(p).build().is_err());
-    let mut ip = IvusParams::default();
-    ip.lumen_radius_m = 0.1e-3;
+    let ip = IvusParams { lumen_radius_m: 0.1e-3, ..IvusParams::default() };
     assert!(IvusScene::new(64, 64, 0, ip).is_err());
 }
 

@@ -8,7 +8,8 @@ use proptest::prelude::*;
 /// An image that is smooth along the A-line axis (low angular harmonics), varied in depth.
 fn smooth_image(n: usize, depth: usize, seed: u64) -> Array2<f32> {
     let mut rng = Rng::new(seed);
-    let terms: Vec<(f64, f64, f64)> = (1..=3).map(|k| (k as f64, rng.range(0.2, 1.0), rng.range(0.0, 6.28))).collect();
+    let terms: Vec<(f64, f64, f64)> =
+        (1..=3).map(|k| (k as f64, rng.range(0.2, 1.0), rng.range(0.0, std::f64::consts::TAU))).collect();
     Array2::from_shape_fn((n, depth), |(i, d)| {
         let t = std::f64::consts::TAU * i as f64 / n as f64;
         let v: f64 = terms.iter().map(|&(k, a, p)| a * (k * t + p + 0.05 * d as f64).sin()).sum();

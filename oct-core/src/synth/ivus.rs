@@ -59,8 +59,8 @@ impl Default for IvusParams {
             plaque_thickness_m: 0.6e-3,
             calcium_half_width_rad: 0.45,
             calcium_thickness_m: 0.12e-3,
-            backscatter: [0.006, 0.25, 0.02, 0.30, 0.12, 1.2],
-            mu_t: 0.4e3,
+            backscatter: [0.0015, 0.20, 0.01, 0.10, 0.08, 1.2],
+            mu_t: 0.9e3,
             acquisition: Acquisition {
                 speckle_sigma_aline: 1.2,
                 speckle_sigma_depth: 1.5,

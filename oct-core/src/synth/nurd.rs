@@ -317,7 +317,7 @@ impl NurdGenerator {
         if frames == 0 {
             return Err(Error::param("frames", 0, "must be at least 1"));
         }
-        if !(pb.step_m.is_finite() && pb.step_m >= 0.0) || !(0.0..=1.0).contains(&pb.speckle_correlation) {
+        if !(pb.step_m.is_finite() && pb.step_m >= 0.0 && (0.0..=1.0).contains(&pb.speckle_correlation)) {
             return Err(Error::param("pullback", format!("{pb:?}"), "needs step >= 0 and correlation in [0, 1]"));
         }
         let (n, d) = scene.shape();
