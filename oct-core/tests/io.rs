@@ -256,3 +256,22 @@ fn streams_from_files_apply_the_non_finite_policy() {
     assert_eq!(s.frame(0).unwrap()[[1, 2]], 0.5);
     assert!(io::read_stream(tmp("x.bmp"), NonFinitePolicy::Reject).is_err());
 }
+
+/// Files written by NumPy 2.4 and tifffile 2026.3 (`imagej=True` writes the ImageJ / Fiji
+/// hyperstack layout). Regenerate with the Python lines in `tests/data/README.md`.
+#[test]
+fn files_from_numpy_and_imagej_writers_are_read() {
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let be = npy::read(data.join("numpy_be_u16.npy")).unwrap();
+    let expect = ArrayD::from_shape_fn(IxDyn(&[2, 3, 4]), |i| (i[0] * 12 + i[1] * 4 + i[2]) as u16);
+    assert_eq!(be, ArrayData::U16(expect));
+    let fo = npy::read(data.join("numpy_fortran_f32.npy")).unwrap();
+    assert_eq!(fo, ArrayData::F32(ArrayD::from_shape_fn(IxDyn(&[3, 4]), |i| (i[0] * 4 + i[1]) as f32)));
+    let ij = tiff::read(data.join("imagej_f32.tif")).unwrap();
+    assert_eq!(ij, ArrayData::F32(ArrayD::from_shape_fn(IxDyn(&[2, 5, 7]), |i| (i[0] * 35 + i[1] * 7 + i[2]) as f32)));
+    let z = tiff::read(data.join("deflate_u8.tif")).unwrap();
+    assert_eq!(
+        z,
+        ArrayData::U8(ArrayD::from_shape_fn(IxDyn(&[5, 16, 9]), |i| ((i[0] * 144 + i[1] * 9 + i[2]) % 251) as u8))
+    );
+}

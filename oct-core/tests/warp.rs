@@ -23,6 +23,14 @@ fn smooth_warp(n: usize, max: f32, seed: u64) -> WarpVector {
     random_warp(n, &p, &mut Rng::new(seed)).unwrap()
 }
 
+/// Bound on the loss of two or three linear interpolations of `smooth_image` (3 harmonics of
+/// amplitude <= 1): each costs at most h^2 max|f''| / 8 with |f''| <= 3 (2 pi 3 / n)^2 per
+/// A-line pixel; the warp's own interpolation adds a comparable term. Plus f32 round-off.
+fn interp_tol(n: usize) -> f32 {
+    let f2 = 3.0 * (std::f32::consts::TAU * 3.0 / n as f32).powi(2);
+    4.0 * f2 / 8.0 + 0.005
+}
+
 fn max_abs_diff(a: &Array2<f32>, b: &Array2<f32>) -> f32 {
     a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
@@ -43,8 +51,7 @@ proptest! {
         let p = smooth_warp(n, max, seed ^ 1);
         let raw = warp::apply(img.view(), &p).unwrap();
         let back = warp::correct(raw.view(), &p).unwrap();
-        // Two linear interpolations of a function with at most 3 harmonics on n >= 64 A-lines.
-        prop_assert!(max_abs_diff(&back, &img) < 0.03, "error {}", max_abs_diff(&back, &img));
+            prop_assert!(max_abs_diff(&back, &img) < interp_tol(n), "error {}", max_abs_diff(&back, &img));
     }
 
     #[test]
@@ -60,7 +67,7 @@ proptest! {
         let img = smooth_image(n, 5, seed);
         let ab = warp::rotate(warp::rotate(img.view(), a).unwrap().view(), b).unwrap();
         let direct = warp::rotate(img.view(), a + b).unwrap();
-        prop_assert!(max_abs_diff(&ab, &direct) < 0.03);
+        prop_assert!(max_abs_diff(&ab, &direct) < interp_tol(n));
     }
 
     #[test]
@@ -72,7 +79,7 @@ proptest! {
         let rel = smooth_warp(n, 15.0, seed ^ 3);
         let seq = warp::apply(warp::apply(img.view(), &prev).unwrap().view(), &rel).unwrap();
         let once = warp::apply(img.view(), &prev.compose(&rel).unwrap()).unwrap();
-        prop_assert!(max_abs_diff(&seq, &once) < 0.03);
+        prop_assert!(max_abs_diff(&seq, &once) < interp_tol(n), "error {} vs bound {}", max_abs_diff(&seq, &once), interp_tol(n));
     }
 
     #[test]
