@@ -11,9 +11,10 @@ use crate::{Error, Result, Surface, WarpVector};
 ///
 /// ```
 /// use oct_core::{metrics::warp_mse, WarpVector};
-/// let t = WarpVector::new(vec![0.0, 1.0])?;
-/// let e = WarpVector::new(vec![2.0, 1.0])?;
-/// assert_eq!(warp_mse(&e, &t)?, 2.0);
+/// let t = WarpVector::zeros(8)?;
+/// // 7 is -1 on a circle of 8 A-lines: errors (1, 1, 0, ...) give 2 / 8.
+/// let e = WarpVector::new(vec![7.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])?;
+/// assert_eq!(warp_mse(&e, &t)?, 0.25);
 /// # Ok::<(), oct_core::Error>(())
 /// ```
 pub fn warp_mse(estimate: &WarpVector, truth: &WarpVector) -> Result<f64> {
