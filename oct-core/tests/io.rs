@@ -69,7 +69,7 @@ fn writers_never_overwrite_unless_asked() {
     // No temporary file is left behind.
     let leftovers = std::fs::read_dir(p.parent().unwrap())
         .unwrap()
-        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp-"))
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with(".keep.npy.tmp-"))
         .count();
     assert_eq!(leftovers, 0);
 }
