@@ -413,15 +413,11 @@ impl NurdGenerator {
             WarpVector::new(pa.as_slice().iter().map(|v| v - mean + self.rotation).collect())?
         };
         let mut raw = warp::apply(clean.view(), &warp)?;
-        if k > 0 || self.mode != VideoMode::Noise || p.noise.gaussian_std > 0.0 {
-            let mut nrng = Rng::derive(frame_seed, 7);
-            if self.mode == VideoMode::Speckle {
-                add_bright_alines(&mut raw, p.bright_alines.max(4), p.bright_gain, &mut nrng);
-            } else if p.bright_alines > 0 {
-                add_bright_alines(&mut raw, p.bright_alines, p.bright_gain, &mut nrng);
-            }
-            add_noise(&mut raw, &p.noise, &mut nrng);
-        }
+        // Acquisition artefacts hit every frame, the reference included.
+        let mut nrng = Rng::derive(frame_seed, 7);
+        let bright = if self.mode == VideoMode::Speckle { p.bright_alines.max(4) } else { p.bright_alines };
+        add_bright_alines(&mut raw, bright, p.bright_gain, &mut nrng);
+        add_noise(&mut raw, &p.noise, &mut nrng);
         let rotation = if k == 0 { 0.0 } else { self.rotation };
         Ok(VideoFrame { raw, clean, warp, rotation, surfaces })
     }

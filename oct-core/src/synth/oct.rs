@@ -348,11 +348,14 @@ impl OctScene {
             self.fill_aline(row.as_slice_mut().expect("standard layout"), &g, &vessels, dz);
         });
         // Sheath speckle up to just past the sheath, tissue speckle beyond.
-        let mut speckle = tissue_speckle.clone();
-        if !std::ptr::eq(sheath_speckle, tissue_speckle) {
+        let speckle = if std::ptr::eq(sheath_speckle, tissue_speckle) {
+            std::borrow::Cow::Borrowed(tissue_speckle)
+        } else {
+            let mut s = tissue_speckle.clone();
             let e = sheath_end_px.min(self.depth);
-            speckle.slice_mut(ndarray::s![.., ..e]).assign(&sheath_speckle.slice(ndarray::s![.., ..e]));
-        }
+            s.slice_mut(ndarray::s![.., ..e]).assign(&sheath_speckle.slice(ndarray::s![.., ..e]));
+            std::borrow::Cow::Owned(s)
+        };
         let (image, intensity) = p.acquisition.finish(&mean, &speckle, noise_seed);
         let surfaces = self.surfaces(&geo, dz)?;
         Ok(SceneImage { image, intensity, mean_intensity: mean, surfaces })
