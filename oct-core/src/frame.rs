@@ -41,6 +41,16 @@ pub(crate) fn apply_policy<D: Dimension>(
     Ok(())
 }
 
+/// Checks a borrowed frame without copying it: non-empty axes and finite pixels, with the
+/// same errors as [`PolarFrame::new`].
+pub(crate) fn check_frame_view(view: ArrayView2<'_, f32>, what: &'static str) -> Result<()> {
+    check_non_empty(view.shape(), what)?;
+    if let Some((flat, v)) = view.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(Error::NonFinite { what, index: unravel(flat, view.shape()), value: *v });
+    }
+    Ok(())
+}
+
 /// Multi-dimensional index of the `flat`-th element in logical (row-major) order.
 pub(crate) fn unravel(mut flat: usize, shape: &[usize]) -> Vec<usize> {
     let mut idx = vec![0; shape.len()];

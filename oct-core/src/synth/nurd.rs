@@ -16,6 +16,7 @@
 use ndarray::Array2;
 
 use super::{OctScene, Rng, ScattererField, SceneImage};
+use crate::frame::check_frame_view;
 use crate::{Error, Result, SurfaceSet, WarpVector, warp};
 
 /// How random warping vectors are shaped.
@@ -349,7 +350,7 @@ impl NurdGenerator {
         if mode != VideoMode::Noise {
             return Err(Error::param("mode", format!("{mode:?}"), "a fixed image supports only VideoMode::Noise"));
         }
-        crate::PolarFrame::new(image.clone())?;
+        check_frame_view(image.view(), "video image")?;
         if frames == 0 {
             return Err(Error::param("frames", 0, "must be at least 1"));
         }
@@ -454,7 +455,7 @@ pub struct WarpPair {
 /// Draws a branch-A pair from `image` (sec. 2.6.2). Noise from `params.noise` is applied
 /// independently to both images.
 pub fn warp_pair(image: &Array2<f32>, params: &NurdParams, rng: &mut Rng) -> Result<WarpPair> {
-    crate::PolarFrame::from_view(image.view())?;
+    check_frame_view(image.view(), "training image")?;
     let warp = random_warp(image.nrows(), params, rng)?;
     let mut distorted = warp::apply(image.view(), &warp)?;
     let mut reference = image.clone();
@@ -490,7 +491,7 @@ pub fn rotation_sample(
     max_delta: f32,
     rng: &mut Rng,
 ) -> Result<RotationSample> {
-    crate::PolarFrame::from_view(image.view())?;
+    check_frame_view(image.view(), "training image")?;
     for (name, v) in [("max_rotation", max_rotation), ("max_delta", max_delta)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(Error::param(name, v, "must be finite and >= 0"));
