@@ -1,0 +1,476 @@
+//! Correlation matrices between consecutive frames (sec. 2.4.1, eq. 2.3).
+//!
+//! `M[i][j]` is the Pearson correlation of the `h`-A-line patch of the newest frame centred
+//! at A-line `i` with the patch of the previous frame centred at `i - w/2 + j` (circular).
+//! A patch centred at `i` spans A-lines `i - h/2 .. i - h/2 + h` (integer division), the
+//! full depth. A zero-variance patch correlates to 0, never NaN.
+//!
+//! With `raw_k[i] = raw_{k-1}[i + P̄[i]]`, the best match of row `i` is at column
+//! `j = w/2 + P̄[i]`: see [`CorrelationMatrix::shift_of_column`].
+
+use multiversion::multiversion;
+use ndarray::{Array2, ArrayView2};
+use rayon::prelude::*;
+
+use crate::{Error, Result};
+
+/// Window `w` (number of shifts) and patch height `h` (A-lines).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CorrelationParams {
+    /// Number of shifts `w`; shifts `-w/2 .. w - w/2` are tested. Default 64.
+    pub window: usize,
+    /// Patch height `h` in A-lines. Default 3.
+    pub patch: usize,
+}
+
+impl Default for CorrelationParams {
+    fn default() -> Self {
+        Self { window: 64, patch: 3 }
+    }
+}
+
+impl CorrelationParams {
+    /// Checks the parameters against frames of `n_alines` A-lines.
+    pub fn check(&self, n_alines: usize) -> Result<()> {
+        if self.window == 0 || self.window >= n_alines {
+            return Err(Error::param(
+                "window",
+                self.window,
+                format!("must be in 1..{n_alines} (below the number of A-lines)"),
+            ));
+        }
+        if self.patch == 0 || self.patch > n_alines {
+            return Err(Error::param("patch", self.patch, format!("must be in 1..={n_alines}")));
+        }
+        Ok(())
+    }
+}
+
+/// A correlation matrix `(n_alines, w)` with the parameters that made it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CorrelationMatrix {
+    /// Pearson coefficients in `[-1, 1]`.
+    pub values: Array2<f32>,
+    /// The parameters.
+    pub params: CorrelationParams,
+}
+
+impl CorrelationMatrix {
+    /// The relative shift (A-line pixels) that column `j` stands for: `j - w/2`.
+    pub fn shift_of_column(&self, j: f32) -> f32 {
+        j - (self.params.window / 2) as f32
+    }
+
+    /// Number of A-lines (rows).
+    pub fn n_alines(&self) -> usize {
+        self.values.nrows()
+    }
+}
+
+/// Computes correlation matrices between two frames.
+pub trait Correlator: Send + Sync {
+    /// The window and patch used.
+    fn params(&self) -> CorrelationParams;
+    /// Correlates `newest` against `previous` (both `(n_alines, depth)`).
+    fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix>;
+}
+
+fn check_inputs(newest: &ArrayView2<'_, f32>, previous: &ArrayView2<'_, f32>, p: &CorrelationParams) -> Result<()> {
+    if newest.dim() != previous.dim() {
+        return Err(Error::ShapeMismatch {
+            what: "frames to correlate",
+            expected: previous.shape().to_vec(),
+            got: newest.shape().to_vec(),
+        });
+    }
+    if newest.is_empty() {
+        return Err(Error::ShapeMismatch {
+            what: "frames to correlate (empty)",
+            expected: vec![],
+            got: newest.shape().to_vec(),
+        });
+    }
+    p.check(newest.nrows())
+}
+
+#[inline]
+fn wrap(i: isize, n: usize) -> usize {
+    i.rem_euclid(n as isize) as usize
+}
+
+/// The direct formula of eq. 2.3 in f64: slow and obviously right; the test oracle.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReferenceCorrelator {
+    /// Window and patch.
+    pub params: CorrelationParams,
+}
+
+impl Correlator for ReferenceCorrelator {
+    fn params(&self) -> CorrelationParams {
+        self.params
+    }
+
+    fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+        let p = self.params;
+        check_inputs(&newest, &previous, &p)?;
+        if newest.iter().chain(previous.iter()).any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "frame to correlate" });
+        }
+        let (n, depth) = newest.dim();
+        let (w, h) = (p.window as isize, p.patch as isize);
+        let count = (p.patch * depth) as f64;
+        let mut out = Array2::zeros((n, p.window));
+        for i in 0..n {
+            for j in 0..p.window {
+                let rows =
+                    |t: isize| (wrap(i as isize + t - h / 2, n), wrap(i as isize - w / 2 + j as isize + t - h / 2, n));
+                // Two passes: means, then centred sums (no cancellation).
+                let (mut sa, mut sb) = (0.0f64, 0.0f64);
+                for t in 0..h {
+                    let (ra, rb) = rows(t);
+                    for d in 0..depth {
+                        sa += newest[[ra, d]] as f64;
+                        sb += previous[[rb, d]] as f64;
+                    }
+                }
+                let (ma, mb) = (sa / count, sb / count);
+                let (mut va, mut vb, mut cov, mut ea, mut eb) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+                for t in 0..h {
+                    let (ra, rb) = rows(t);
+                    for d in 0..depth {
+                        let (a, b) = (newest[[ra, d]] as f64, previous[[rb, d]] as f64);
+                        va += (a - ma) * (a - ma);
+                        vb += (b - mb) * (b - mb);
+                        cov += (a - ma) * (b - mb);
+                        ea += a * a;
+                        eb += b * b;
+                    }
+                }
+                out[[i, j]] = pearson(cov, va, vb, ea, eb);
+            }
+        }
+        Ok(CorrelationMatrix { values: out, params: p })
+    }
+}
+
+/// A patch is flat (zero variance) when its variance is below this fraction of its energy
+/// `sum f^2`: what rounding leaves of an exactly constant patch.
+const FLAT: f64 = 1e-10;
+
+#[inline]
+fn pearson(cov: f64, va: f64, vb: f64, ea: f64, eb: f64) -> f32 {
+    if va <= FLAT * ea + f64::MIN_POSITIVE || vb <= FLAT * eb + f64::MIN_POSITIVE {
+        return 0.0;
+    }
+    (cov / (va * vb).sqrt()).clamp(-1.0, 1.0) as f32
+}
+
+/// The production kernel.
+///
+/// Every patch statistic is a box sum over `h` A-lines of per-A-line quantities: means and
+/// centred sums of squares (computed once per frame, see [`PreparedFrame`]) and the dot
+/// products `<A_k^r, A_{k-1}^{r + s}>` for the `w` shifts `s` (a band of the Gram matrix,
+/// the only `O(n w depth)` part). Rows are centred first, so the dot products carry no
+/// large offset; the offset terms are added back exactly in f64. The band is split over
+/// A-line blocks with rayon; the dot products are compiled for AVX-512 / AVX2 / NEON and
+/// dispatched at run time (`multiversion`), so a portable build still runs wide vectors.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FastCorrelator {
+    /// Window and patch.
+    pub params: CorrelationParams,
+}
+
+/// A frame prepared for [`FastCorrelator`]: centred rows (padded stride), row means and
+/// centred sums of squares. A stabiliser prepares each frame once and reuses it as the
+/// "previous" frame of the next pair.
+#[derive(Debug, Clone)]
+pub struct PreparedFrame {
+    data: Vec<f32>,
+    stride: usize,
+    n: usize,
+    depth: usize,
+    mean: Vec<f64>,
+    ss: Vec<f64>,
+}
+
+impl PreparedFrame {
+    /// Centres the rows of `frame` `(n_alines, depth)`; refuses non-finite pixels.
+    pub fn new(frame: ArrayView2<'_, f32>) -> Result<Self> {
+        let mut p = Self { data: Vec::new(), stride: 0, n: 0, depth: 0, mean: Vec::new(), ss: Vec::new() };
+        p.refill(frame)?;
+        Ok(p)
+    }
+
+    /// Prepares `frame` in place, reusing this buffer (no allocation when the shape is
+    /// unchanged). On error the contents are unspecified but the buffer stays usable.
+    pub fn refill(&mut self, frame: ArrayView2<'_, f32>) -> Result<()> {
+        let (n, depth) = frame.dim();
+        if n == 0 || depth == 0 {
+            return Err(Error::ShapeMismatch {
+                what: "frame to correlate (empty)",
+                expected: vec![],
+                got: vec![n, depth],
+            });
+        }
+        // Pad rows to a multiple of 16 floats, and away from multiples of 4 KiB (cache aliasing).
+        let mut stride = depth.div_ceil(16) * 16;
+        if (stride * 4) % 4096 == 0 {
+            stride += 16;
+        }
+        let mut data = std::mem::take(&mut self.data);
+        let mut mean = std::mem::take(&mut self.mean);
+        let mut ss = std::mem::take(&mut self.ss);
+        if data.len() != n * stride {
+            data.clear();
+            data.resize(n * stride, 0.0);
+        }
+        mean.resize(n, 0.0);
+        ss.resize(n, 0.0);
+        let bad = std::sync::atomic::AtomicBool::new(false);
+        data.par_chunks_mut(stride * 32).zip(mean.par_chunks_mut(32)).zip(ss.par_chunks_mut(32)).enumerate().for_each(
+            |(blk, ((rows, ms), qs))| {
+                for (k, ((dst, m), q)) in rows.chunks_mut(stride).zip(ms.iter_mut()).zip(qs.iter_mut()).enumerate() {
+                    let row = frame.row(blk * 32 + k);
+                    let (mu, sq) = match row.as_slice() {
+                        Some(s) => centre_row(s, dst),
+                        None => centre_row(&row.to_vec(), dst),
+                    };
+                    if !(mu.is_finite() && sq.is_finite()) {
+                        bad.store(true, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    *m = mu;
+                    *q = sq;
+                }
+            },
+        );
+        *self = Self { data, stride, n, depth, mean, ss };
+        if bad.into_inner() {
+            return Err(Error::NonFinite { what: "frame to correlate" });
+        }
+        Ok(())
+    }
+
+    /// `(n_alines, depth)`.
+    pub fn dim(&self) -> (usize, usize) {
+        (self.n, self.depth)
+    }
+
+    fn row(&self, r: usize) -> &[f32] {
+        &self.data[r * self.stride..(r + 1) * self.stride]
+    }
+}
+
+/// Dot products of `RA` A-lines with `RB` B-lines over the whole depth, in a register
+/// tile: each 8-float step loads `RA + RB` vectors and does `RA * RB` multiply-adds into
+/// independent accumulators (2 FMAs per load for 4 x 4), so the band runs near the FMA
+/// peak instead of the load or add-latency limit.
+#[inline(always)]
+fn tile<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], fma: bool) -> [[f32; RB]; RA] {
+    let len = a[0].len() / 8 * 8;
+    let mut acc = [[[0.0f32; 8]; RB]; RA];
+    let mut c = 0;
+    while c < len {
+        let av: [[f32; 8]; RA] = std::array::from_fn(|x| a[x][c..c + 8].try_into().expect("8 floats"));
+        let bv: [[f32; 8]; RB] = std::array::from_fn(|y| b[y][c..c + 8].try_into().expect("8 floats"));
+        for x in 0..RA {
+            for y in 0..RB {
+                for k in 0..8 {
+                    acc[x][y][k] =
+                        if fma { av[x][k].mul_add(bv[y][k], acc[x][y][k]) } else { acc[x][y][k] + av[x][k] * bv[y][k] };
+                }
+            }
+        }
+        c += 8;
+    }
+    std::array::from_fn(|x| std::array::from_fn(|y| acc[x][y].iter().sum()))
+}
+
+/// The Gram band for `RA` consecutive A-lines: `out[x * w + j] = <a[x], b[x + j]>`, where
+/// `b` lists the `RA - 1 + w` B-lines from the first A-line's shift `-w/2` on.
+#[inline(always)]
+fn band_rows<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32], fma: bool) {
+    let need = RA - 1 + w;
+    let mut t = 0;
+    while t < need {
+        // Pad the last tile with the last B-line; those products fall outside the band.
+        let idx: [usize; RB] = std::array::from_fn(|y| (t + y).min(need - 1));
+        let bt: [&[f32]; RB] = std::array::from_fn(|y| b[idx[y]]);
+        let d = tile::<RA, RB>(a, &bt, fma);
+        for (x, dx) in d.iter().enumerate() {
+            for (y, &v) in dx.iter().enumerate() {
+                let k = t + y;
+                if k < need && k >= x && k - x < w {
+                    out[x * w + k - x] = v;
+                }
+            }
+        }
+        t += RB;
+    }
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn gram_rows(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+    let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
+    // 4 x 4 tiles need 16 accumulators + 8 operands: 32 vector registers (AVX-512, NEON);
+    // AVX2 and baseline x86 have 16, so use 2 x 4 there to avoid spills.
+    let wide = multiversion::target::target_cfg_f!(any(target_feature = "avx512f", target_arch = "aarch64"));
+    let ra = if wide { 4 } else { 2 };
+    let mut x = 0;
+    while x < a.len() {
+        let rows = (a.len() - x).min(ra);
+        let o = &mut out[x * w..(x + rows) * w];
+        let (ax, bx) = (&a[x..x + rows], &b[x..]);
+        match (rows, wide) {
+            (4, _) => band_rows::<4, 4>(ax, bx, w, o, fma),
+            (2, _) => band_rows::<2, 4>(ax, bx, w, o, fma),
+            (3, _) => band_rows::<3, 4>(ax, bx, w, o, fma),
+            _ => band_rows::<1, 4>(ax, bx, w, o, fma),
+        }
+        x += rows;
+    }
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn centre_row(row: &[f32], dst: &mut [f32]) -> (f64, f64) {
+    // 64-lane partial sums: independent chains; f32 is exact enough per lane.
+    const M: usize = 64;
+    let n = row.len();
+    let main = n / M * M;
+    let mut acc = [0.0f32; M];
+    for c in row[..main].chunks_exact(M) {
+        for k in 0..M {
+            acc[k] += c[k];
+        }
+    }
+    let sum = acc.iter().map(|&v| v as f64).sum::<f64>() + row[main..].iter().map(|&v| v as f64).sum::<f64>();
+    let mu = sum / n as f64;
+    let muf = mu as f32;
+    let mut sq = [0.0f32; M];
+    for (d, r) in dst[..main].chunks_exact_mut(M).zip(row[..main].chunks_exact(M)) {
+        for k in 0..M {
+            d[k] = r[k] - muf;
+            sq[k] += d[k] * d[k];
+        }
+    }
+    let mut tail = 0.0f64;
+    for (d, &r) in dst[main..n].iter_mut().zip(&row[main..]) {
+        *d = r - muf;
+        tail += (*d as f64) * (*d as f64);
+    }
+    (mu, sq.iter().map(|&v| v as f64).sum::<f64>() + tail)
+}
+
+impl FastCorrelator {
+    /// Correlates two prepared frames (see [`PreparedFrame`]); same result as
+    /// [`Correlator::correlate`] on the original frames.
+    pub fn correlate_prepared(&self, a: &PreparedFrame, b: &PreparedFrame) -> Result<CorrelationMatrix> {
+        let mut out = CorrelationMatrix { values: Array2::zeros((0, 0)), params: self.params };
+        self.correlate_prepared_into(a, b, &mut out)?;
+        Ok(out)
+    }
+
+    /// As [`FastCorrelator::correlate_prepared`], writing into `out` and reusing its buffer
+    /// (a stabiliser keeps one matrix for the whole stream; no allocation per frame).
+    pub fn correlate_prepared_into(
+        &self,
+        a: &PreparedFrame,
+        b: &PreparedFrame,
+        out: &mut CorrelationMatrix,
+    ) -> Result<()> {
+        let p = self.params;
+        if a.dim() != b.dim() {
+            return Err(Error::ShapeMismatch {
+                what: "frames to correlate",
+                expected: vec![b.n, b.depth],
+                got: vec![a.n, a.depth],
+            });
+        }
+        p.check(a.n)?;
+        self.finish(a, b, out)
+    }
+
+    fn finish(&self, a: &PreparedFrame, b: &PreparedFrame, result: &mut CorrelationMatrix) -> Result<()> {
+        let p = self.params;
+        let (n, depth) = a.dim();
+        let (w, h) = (p.window, p.patch);
+        let half = (w / 2) as isize;
+        let hh = (h / 2) as isize;
+        // Patch statistics of B for every patch start k of the circularly extended row
+        // range: with row means m_t, patch mean mu and centred sums of squares ss_t,
+        // var = sum_t [ss_t + depth (m_t - mu)^2] (exact, no cancellation).
+        let wd = depth as f64;
+        let off = half as usize + h + 1;
+        let next = n + 2 * off;
+        let bm: Vec<f64> = (0..next).map(|k| b.mean[wrap(k as isize - off as isize, n)]).collect();
+        let bs: Vec<f64> = (0..next).map(|k| b.ss[wrap(k as isize - off as isize, n)]).collect();
+        let starts = next - h + 1;
+        let mut pvar = vec![0.0f64; starts];
+        let mut pen = vec![0.0f64; starts];
+        for k in 0..starts {
+            let mu = bm[k..k + h].iter().sum::<f64>() / h as f64;
+            pvar[k] = (0..h).map(|t| bs[k + t] + wd * (bm[k + t] - mu).powi(2)).sum();
+            pen[k] = (0..h).map(|t| bs[k + t] + wd * bm[k + t] * bm[k + t]).sum();
+        }
+        if result.values.dim() != (n, w) {
+            result.values = Array2::zeros((n, w));
+        }
+        result.params = p;
+        // One parallel region (thread wake-ups are costly on small VMs): each task computes
+        // the Gram band for its A-lines plus the h - 1 halo lines its patches need, then
+        // the Pearson coefficients of its rows.
+        const TASK_ROWS: usize = 64;
+        result.values.as_slice_mut().expect("standard layout").par_chunks_mut(w * TASK_ROWS).enumerate().for_each(
+            |(task, out_rows)| {
+                let i0 = task * TASK_ROWS;
+                let rows = out_rows.len() / w;
+                // Gram rows cover A-lines i0 - h/2 .. i0 + rows - h/2 + h - 1 (circular).
+                let g_rows = rows + h - 1;
+                let first = i0 as isize - hh;
+                let arows: Vec<&[f32]> = (0..g_rows).map(|t| a.row(wrap(first + t as isize, n))).collect();
+                let brows: Vec<&[f32]> =
+                    (0..g_rows + w - 1).map(|t| b.row(wrap(first + t as isize - half, n))).collect();
+                let mut g = vec![0.0f32; g_rows * w];
+                if !crate::simd::gram_band(&arows, &brows, w, &mut g) {
+                    gram_rows(&arows, &brows, w, &mut g);
+                }
+                let mut dma = vec![0.0f64; h];
+                for (li, row) in out_rows.chunks_mut(w).enumerate() {
+                    let i = i0 + li;
+                    // A-line of patch row t is first + li + t, i.e. local Gram row li + t.
+                    let ra = |t: usize| wrap(first + (li + t) as isize, n);
+                    let mua = (0..h).map(|t| a.mean[ra(t)]).sum::<f64>() / h as f64;
+                    let (mut va, mut ea) = (0.0f64, 0.0f64);
+                    for (t, d) in dma.iter_mut().enumerate() {
+                        let r = ra(t);
+                        *d = a.mean[r] - mua;
+                        va += a.ss[r] + wd * *d * *d;
+                        ea += a.ss[r] + wd * a.mean[r] * a.mean[r];
+                    }
+                    // Extended index of B's patch start for column 0.
+                    let k0 = (i as isize - hh - half + off as isize) as usize;
+                    for (j, o) in row.iter_mut().enumerate() {
+                        let k = k0 + j;
+                        // sum_t dma_t (m_t - mu_b) = sum_t dma_t m_t, since sum_t dma_t = 0.
+                        let mut cov = 0.0f64;
+                        for (t, &d) in dma.iter().enumerate() {
+                            cov += g[(li + t) * w + j] as f64 + wd * d * bm[k + t];
+                        }
+                        *o = pearson(cov, va, pvar[k], ea, pen[k]);
+                    }
+                }
+            },
+        );
+        Ok(())
+    }
+}
+
+impl Correlator for FastCorrelator {
+    fn params(&self) -> CorrelationParams {
+        self.params
+    }
+
+    fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+        check_inputs(&newest, &previous, &self.params)?;
+        self.correlate_prepared(&PreparedFrame::new(newest)?, &PreparedFrame::new(previous)?)
+    }
+}

@@ -1,0 +1,55 @@
+//! The crate's error type.
+
+/// Everything that can go wrong in `oct-denurd`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An error from `oct-core` (shapes, non-finite pixels, I/O, ...).
+    #[error(transparent)]
+    Core(#[from] oct_core::Error),
+    /// A parameter outside its valid range.
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The value, formatted.
+        value: String,
+        /// Why it is rejected.
+        reason: String,
+    },
+    /// A frame whose shape differs from the stream's.
+    #[error("frame {frame} has shape {got:?}, the stream has {expected:?}")]
+    FrameShape {
+        /// Index of the offending frame in the stream.
+        frame: usize,
+        /// The stream's frame shape.
+        expected: [usize; 2],
+        /// The frame's shape.
+        got: [usize; 2],
+    },
+    /// Two inputs that must agree in shape did not.
+    #[error("shape mismatch for {what}: expected {expected:?}, got {got:?}")]
+    ShapeMismatch {
+        /// What was checked.
+        what: &'static str,
+        /// The expected shape.
+        expected: Vec<usize>,
+        /// The shape that was given.
+        got: Vec<usize>,
+    },
+    /// Non-finite input where finite values are required.
+    #[error("{what} holds a non-finite value")]
+    NonFinite {
+        /// What held it.
+        what: &'static str,
+    },
+}
+
+/// `Result` with [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub(crate) fn param(name: &'static str, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
+        Error::InvalidParameter { name, value: value.to_string(), reason: reason.into() }
+    }
+}

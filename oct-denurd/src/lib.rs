@@ -1,0 +1,23 @@
+//! # oct-denurd
+//!
+//! Online correction of non-uniform rotational distortion (NURD) in rotational OCT
+//! (thesis ch. 2), classical estimators first:
+//!
+//! - [`correlation`]: correlation matrices between consecutive frames (eq. 2.3), a reference
+//!   implementation and a fast kernel;
+//! - [`graph_search`]: relative warp `P̄_k` from a correlation matrix by dynamic programming;
+//! - [`rotation`]: group rotation `r̄_k` from the sheath by FFT cross-correlation;
+//! - [`fusion`]: dead reckoning `Φ` and the PI complementary filter (eq. 2.10 - 2.11);
+//! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`].
+//!
+//! Sign convention (DESIGN.md): a warp `P` means `raw[i] = true[(i + P[i]) mod n]`.
+#![deny(missing_docs)]
+
+pub mod correlation;
+mod error;
+mod simd;
+
+pub use correlation::{
+    CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame, ReferenceCorrelator,
+};
+pub use error::{Error, Result};

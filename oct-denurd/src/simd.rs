@@ -1,0 +1,167 @@
+//! Hand-vectorised Gram-band kernel for x86-64 (AVX2 + FMA, and AVX-512VL for its 32
+//! registers), selected at run time.
+//!
+//! Why intrinsics: the auto-vectorised versions of this register tile measured 3 - 5x
+//! slower here (LLVM packed the 8-lane accumulators into zmm halves and spilled them), and
+//! the Gram band is the one `O(n w depth)` part of the correlation.
+//!
+//! Safety: every `unsafe` block either calls a `#[target_feature]` function after
+//! `is_x86_feature_detected!` confirmed those features, or loads 8 floats from a slice
+//! whose length was checked to cover them.
+#![allow(unsafe_code)]
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// Which kernel the CPU supports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Kernel {
+    /// AVX-512VL: 4 x 4 tiles of 256-bit vectors (needs 21 of 32 registers).
+    Avx512,
+    /// AVX2 + FMA: 3 x 4 tiles (16 registers).
+    Avx2,
+    /// No wide kernel: the caller uses portable code.
+    Portable,
+}
+
+/// Detects the best kernel once.
+pub(crate) fn kernel() -> Kernel {
+    static K: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+    *K.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512vl")
+                && is_x86_feature_detected!("fma")
+            {
+                return Kernel::Avx512;
+            }
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                return Kernel::Avx2;
+            }
+        }
+        Kernel::Portable
+    })
+}
+
+/// The Gram band of consecutive A-lines: `out[x * w + j] = <a[x], b[x + j]>`, where `b`
+/// holds `a.len() - 1 + w` B-lines. All lines have the same length, a multiple of 8.
+/// Returns false (and writes nothing) when no wide kernel is available.
+pub(crate) fn gram_band(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) -> bool {
+    let len = a.first().map_or(0, |r| r.len());
+    debug_assert!(len % 8 == 0 && a.iter().chain(b).all(|r| r.len() == len));
+    debug_assert!(b.len() + 1 >= a.len() + w && out.len() >= a.len() * w);
+    if len % 8 != 0 || a.iter().chain(b).any(|r| r.len() != len) || b.len() + 1 < a.len() + w || out.len() < a.len() * w
+    {
+        return false;
+    }
+    match kernel() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: features checked by `kernel()`.
+        Kernel::Avx512 => unsafe { band_avx512(a, b, w, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: features checked by `kernel()`.
+        Kernel::Avx2 => unsafe { band_avx2(a, b, w, out) },
+        _ => return false,
+    }
+    true
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+fn band_avx512(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+    band::<4, 4>(a, b, w, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn band_avx2(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+    band::<3, 4>(a, b, w, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn band<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+    let mut x = 0;
+    while x < a.len() {
+        let rows = (a.len() - x).min(RA);
+        let (ax, bx, o) = (&a[x..x + rows], &b[x..], &mut out[x * w..(x + rows) * w]);
+        match rows {
+            r if r == RA => rows_tiles::<RA, RB>(ax, bx, w, o),
+            3 => rows_tiles::<3, RB>(ax, bx, w, o),
+            2 => rows_tiles::<2, RB>(ax, bx, w, o),
+            _ => rows_tiles::<1, RB>(ax, bx, w, o),
+        }
+        x += rows;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn rows_tiles<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+    let need = RA - 1 + w;
+    let mut t = 0;
+    while t < need {
+        // Pad the last tile with the last B-line; those products fall outside the band.
+        let bt: [&[f32]; RB] = std::array::from_fn(|y| b[(t + y).min(need - 1)]);
+        let at: [&[f32]; RA] = std::array::from_fn(|x| a[x]);
+        let d = tile::<RA, RB>(&at, &bt);
+        for (x, dx) in d.iter().enumerate() {
+            for (y, &v) in dx.iter().enumerate() {
+                let k = t + y;
+                if k < need && k >= x && k - x < w {
+                    out[x * w + k - x] = v;
+                }
+            }
+        }
+        t += RB;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn tile<const RA: usize, const RB: usize>(a: &[&[f32]; RA], b: &[&[f32]; RB]) -> [[f32; RB]; RA] {
+    let len = a[0].len();
+    // SAFETY: only called from the target_feature functions above (AVX2 + FMA present);
+    // every load reads 8 floats at `c < len`, `len` a multiple of 8, all rows `len` long.
+    unsafe {
+        let mut acc = [[_mm256_setzero_ps(); RB]; RA];
+        let ap: [*const f32; RA] = std::array::from_fn(|x| a[x].as_ptr());
+        let bp: [*const f32; RB] = std::array::from_fn(|y| b[y].as_ptr());
+        let mut c = 0;
+        while c < len {
+            let mut av = [_mm256_setzero_ps(); RA];
+            for x in 0..RA {
+                av[x] = _mm256_loadu_ps(ap[x].add(c));
+            }
+            for y in 0..RB {
+                let bv = _mm256_loadu_ps(bp[y].add(c));
+                for x in 0..RA {
+                    acc[x][y] = _mm256_fmadd_ps(av[x], bv, acc[x][y]);
+                }
+            }
+            c += 8;
+        }
+        let mut out = [[0.0f32; RB]; RA];
+        for x in 0..RA {
+            for y in 0..RB {
+                out[x][y] = hsum(acc[x][y]);
+            }
+        }
+        out
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn hsum(v: __m256) -> f32 {
+    // SAFETY: AVX is implied by the callers' target features.
+    unsafe {
+        let lo = _mm256_castps256_ps128(v);
+        let hi = _mm256_extractf128_ps(v, 1);
+        let s = _mm_add_ps(lo, hi);
+        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+        let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
+        _mm_cvtss_f32(s)
+    }
+}

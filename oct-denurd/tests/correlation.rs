@@ -1,0 +1,84 @@
+//! The fast kernel against the direct formula, and the meaning of the matrix.
+
+use ndarray::Array2;
+use oct_core::synth::{OctScene, Rng};
+use oct_core::{WarpVector, warp};
+use oct_denurd::{CorrelationParams, Correlator, Error, FastCorrelator, ReferenceCorrelator};
+use proptest::prelude::*;
+
+fn random_frame(n: usize, depth: usize, seed: u64, offset: f32) -> Array2<f32> {
+    let mut r = Rng::new(seed);
+    Array2::from_shape_fn((n, depth), |_| offset + r.uniform() as f32)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+    #[test]
+    fn fast_agrees_with_reference(
+        n in 3usize..300, depth in 1usize..40, w in 1usize..80, h in 1usize..8,
+        seed in any::<u64>(), offset in prop::sample::select(vec![0.0f32, 100.0, -3.0]),
+    ) {
+        let w = w.min(n - 1).max(1);
+        let h = h.min(n);
+        let params = CorrelationParams { window: w, patch: h };
+        let a = random_frame(n, depth, seed, offset);
+        let mut b = random_frame(n, depth, seed ^ 1, offset);
+        // Make some patches flat and some rows correlated.
+        if n > 4 { b.row_mut(2).fill(offset); b.row_mut(3).assign(&a.row(1)); }
+        let r = ReferenceCorrelator { params }.correlate(a.view(), b.view()).unwrap();
+        let f = FastCorrelator { params }.correlate(a.view(), b.view()).unwrap();
+        let err = r.values.iter().zip(f.values.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        prop_assert!(err < 1e-4, "max error {err} for n {n} depth {depth} w {w} h {h}");
+    }
+}
+
+#[test]
+fn flat_patches_give_zero_not_nan() {
+    let a = Array2::from_elem((10, 8), 0.5f32);
+    let b = random_frame(10, 8, 1, 0.0);
+    let params = CorrelationParams { window: 5, patch: 3 };
+    let fast = FastCorrelator { params }.correlate(a.view(), b.view()).unwrap();
+    let reference = ReferenceCorrelator { params }.correlate(a.view(), b.view()).unwrap();
+    assert!(fast.values.iter().chain(reference.values.iter()).all(|&v| v == 0.0));
+}
+
+#[test]
+fn the_peak_column_is_w_half_plus_the_shift() {
+    // raw_k[i] = raw_{k-1}[i + s]: the best column of every row is w/2 + s.
+    let prev = OctScene::builder(256, 128).seed(4).build().unwrap().render().unwrap().image;
+    for s in [-7i32, 0, 5] {
+        let newest = warp::apply(prev.view(), &WarpVector::constant(256, s as f32).unwrap()).unwrap();
+        let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3 } }
+            .correlate(newest.view(), prev.view())
+            .unwrap();
+        let hits = m
+            .values
+            .outer_iter()
+            .filter(|row| {
+                let best = row.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
+                m.shift_of_column(best as f32) == s as f32
+            })
+            .count();
+        assert!(hits > 240, "shift {s}: {hits}/256 rows peak at the right column");
+    }
+}
+
+#[test]
+fn bad_inputs_are_refused() {
+    let a = Array2::<f32>::zeros((16, 8));
+    let c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3 } };
+    assert!(matches!(c.correlate(a.view(), a.view()), Err(Error::InvalidParameter { name: "window", .. })));
+    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0 } };
+    assert!(c.correlate(a.view(), a.view()).is_err());
+    let c = FastCorrelator::default();
+    let b = Array2::<f32>::zeros((16, 9));
+    assert!(matches!(c.correlate(a.view(), b.view()), Err(Error::ShapeMismatch { .. })));
+    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 3 } };
+    let mut nan = a.clone();
+    nan[[3, 3]] = f32::NAN;
+    assert!(matches!(c.correlate(nan.view(), a.view()), Err(Error::NonFinite { .. })));
+    assert!(matches!(
+        ReferenceCorrelator { params: c.params }.correlate(a.view(), nan.view()),
+        Err(Error::NonFinite { .. })
+    ));
+}
