@@ -8,7 +8,7 @@ use oct_denurd::{CorrelationParams, Correlator, FastCorrelator, PreparedFrame, R
 use std::hint::black_box;
 
 fn correlation(c: &mut Criterion) {
-    let params = CorrelationParams { window: 64, patch: 3 };
+    let params = CorrelationParams { window: 64, patch: 3, normalize_rows: false };
     let mut g = c.benchmark_group("correlation");
     for depth in [512usize, 1024] {
         let prev = OctScene::builder(832, depth).seed(1).build().unwrap().render().unwrap().image;

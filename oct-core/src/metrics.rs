@@ -53,6 +53,100 @@ pub fn stack_std(stream: ArrayView3<'_, f32>, n: usize, start: usize, end: usize
         .collect())
 }
 
+/// Streaming `sigma_n` (eq. 2.12) for long streams: push frames one by one; keeps the last
+/// `n` frames' depth band and running per-pixel sums, so each push costs `O(pixels)` and
+/// memory is `n` frames, not the whole stream. [`StackStdStream::mean`] equals the mean of
+/// [`stack_std`] over all windows (up to f64 rounding).
+#[derive(Debug, Clone)]
+pub struct StackStdStream {
+    n: usize,
+    start: usize,
+    end: usize,
+    step: usize,
+    ring: std::collections::VecDeque<Vec<f32>>,
+    sum: Vec<f64>,
+    sum_sq: Vec<f64>,
+    total: f64,
+    windows: usize,
+}
+
+impl StackStdStream {
+    /// Windows of `n >= 2` frames over depth samples `start..end`, every `step`-th sample
+    /// (1 = all; 2 halves the work with little change on speckle).
+    pub fn new(n: usize, start: usize, end: usize, step: usize) -> Result<Self> {
+        if n < 2 {
+            return Err(Error::param("n", n, "window must be at least 2 frames"));
+        }
+        if start >= end || step == 0 {
+            return Err(Error::param(
+                "depth band",
+                format!("{start}..{end} step {step}"),
+                "needs start < end, step >= 1",
+            ));
+        }
+        Ok(Self {
+            n,
+            start,
+            end,
+            step,
+            ring: Default::default(),
+            sum: Vec::new(),
+            sum_sq: Vec::new(),
+            total: 0.0,
+            windows: 0,
+        })
+    }
+
+    /// Adds the next frame `(n_alines, depth)`.
+    pub fn push(&mut self, frame: ArrayView2<'_, f32>) -> Result<()> {
+        crate::frame::check_depth_range(self.start, self.end, frame.ncols())?;
+        let px: Vec<f32> =
+            frame.outer_iter().flat_map(|r| r.slice(ndarray::s![self.start..self.end;self.step]).to_vec()).collect();
+        if self.sum.is_empty() {
+            self.sum = vec![0.0; px.len()];
+            self.sum_sq = vec![0.0; px.len()];
+        } else if px.len() != self.sum.len() {
+            return Err(Error::ShapeMismatch {
+                what: "frame in sigma_n stream",
+                expected: vec![self.sum.len()],
+                got: vec![px.len()],
+            });
+        }
+        for ((s, q), &v) in self.sum.iter_mut().zip(self.sum_sq.iter_mut()).zip(&px) {
+            *s += v as f64;
+            *q += (v as f64) * (v as f64);
+        }
+        self.ring.push_back(px);
+        if self.ring.len() > self.n {
+            let old = self.ring.pop_front().expect("longer than n");
+            for ((s, q), &v) in self.sum.iter_mut().zip(self.sum_sq.iter_mut()).zip(&old) {
+                *s -= v as f64;
+                *q -= (v as f64) * (v as f64);
+            }
+        }
+        if self.ring.len() == self.n {
+            let nf = self.n as f64;
+            let std: f64 = self
+                .sum
+                .iter()
+                .zip(&self.sum_sq)
+                .map(|(&s, &q)| {
+                    let m = s / nf;
+                    (q / nf - m * m).max(0.0).sqrt()
+                })
+                .sum();
+            self.total += std / self.sum.len() as f64;
+            self.windows += 1;
+        }
+        Ok(())
+    }
+
+    /// Mean `sigma_n` over the windows so far (`None` before `n` frames).
+    pub fn mean(&self) -> Option<f64> {
+        (self.windows > 0).then(|| self.total / self.windows as f64)
+    }
+}
+
 /// En-face max-intensity drift: for every frame (column of an `(n_alines, n_frames)` en-face
 /// image) the A-line of maximum intensity, and the mean absolute circular change of that
 /// A-line between consecutive frames (A-line pixels). A stabilised stream drifts less.

@@ -2,7 +2,9 @@
 
 use ndarray::{Array2, Array3};
 use oct_core::enface::{Projection, project};
-use oct_core::metrics::{dice, enface_drift, enface_max_drift, jaccard, mean_boundary_distance, stack_std, warp_mse};
+use oct_core::metrics::{
+    StackStdStream, dice, enface_drift, enface_max_drift, jaccard, mean_boundary_distance, stack_std, warp_mse,
+};
 use oct_core::{Error, FrameStream, NonFinitePolicy, PolarFrame, Surface, SurfaceSet, WarpVector};
 
 #[test]
@@ -102,4 +104,25 @@ fn surfaces_validate_their_input() {
     let c = Surface::new("c", vec![1.0; 4], vec![2.0; 4], vec![1.0; 4]).unwrap();
     assert!(SurfaceSet::new(vec![a.clone(), b]).is_err(), "duplicate names");
     assert!(SurfaceSet::new(vec![a, c]).is_err(), "different A-line counts");
+}
+
+#[test]
+fn streaming_stack_std_matches_the_batch_version() {
+    let st = Array3::from_shape_fn((12, 9, 20), |(k, i, d)| {
+        ((k * 7 + i * 3 + d) % 11) as f32 * 0.1 + (k as f32 * 0.37).sin()
+    });
+    for n in [2usize, 3, 10] {
+        let batch = stack_std(st.view(), n, 4, 20).unwrap();
+        let batch_mean = batch.iter().sum::<f64>() / batch.len() as f64;
+        let mut s = StackStdStream::new(n, 4, 20, 1).unwrap();
+        for f in st.outer_iter() {
+            s.push(f).unwrap();
+        }
+        assert!((s.mean().unwrap() - batch_mean).abs() < 1e-9, "n {n}");
+    }
+    let mut s = StackStdStream::new(3, 0, 5, 1).unwrap();
+    assert!(s.mean().is_none());
+    s.push(Array2::<f32>::zeros((4, 5)).view()).unwrap();
+    assert!(s.push(Array2::<f32>::zeros((5, 5)).view()).is_err());
+    assert!(StackStdStream::new(1, 0, 5, 1).is_err());
 }

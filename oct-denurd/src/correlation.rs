@@ -21,11 +21,16 @@ pub struct CorrelationParams {
     pub window: usize,
     /// Patch height `h` in A-lines. Default 3.
     pub patch: usize,
+    /// Standardise every A-line (zero mean, unit variance) before eq. 2.3. An A-line
+    /// brightened or scaled as a whole (bright A-line artefacts, source power drift) then
+    /// looks like its neighbours instead of dominating the patch variance and producing a
+    /// false peak. Default false (eq. 2.3 as printed); the [`crate::Stabilizer`] turns it on.
+    pub normalize_rows: bool,
 }
 
 impl Default for CorrelationParams {
     fn default() -> Self {
-        Self { window: 64, patch: 3 }
+        Self { window: 64, patch: 3, normalize_rows: false }
     }
 }
 
@@ -93,6 +98,20 @@ fn check_inputs(newest: &ArrayView2<'_, f32>, previous: &ArrayView2<'_, f32>, p:
     p.check(newest.nrows())
 }
 
+/// Each row minus its mean, divided by its standard deviation (flat rows become 0), in f64.
+fn standardize_rows(img: ArrayView2<'_, f32>) -> Array2<f32> {
+    let mut out = img.to_owned();
+    for mut row in out.outer_iter_mut() {
+        let n = row.len() as f64;
+        let m = row.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = row.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / n;
+        let e = row.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / n;
+        let s = if var > FLAT * e + f64::MIN_POSITIVE { 1.0 / var.sqrt() } else { 0.0 };
+        row.mapv_inplace(|v| ((v as f64 - m) * s) as f32);
+    }
+    out
+}
+
 #[inline]
 fn wrap(i: isize, n: usize) -> usize {
     i.rem_euclid(n as isize) as usize
@@ -116,6 +135,11 @@ impl Correlator for ReferenceCorrelator {
         if newest.iter().chain(previous.iter()).any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "frame to correlate" });
         }
+        let (newest, previous) = if p.normalize_rows {
+            (standardize_rows(newest), standardize_rows(previous))
+        } else {
+            (newest.to_owned(), previous.to_owned())
+        };
         let (n, depth) = newest.dim();
         let (w, h) = (p.window as isize, p.patch as isize);
         let count = (p.patch * depth) as f64;
@@ -185,6 +209,7 @@ pub struct FastCorrelator {
 /// "previous" frame of the next pair.
 #[derive(Debug, Clone)]
 pub struct PreparedFrame {
+    normalized: bool,
     data: Vec<f32>,
     stride: usize,
     n: usize,
@@ -196,9 +221,28 @@ pub struct PreparedFrame {
 impl PreparedFrame {
     /// Centres the rows of `frame` `(n_alines, depth)`; refuses non-finite pixels.
     pub fn new(frame: ArrayView2<'_, f32>) -> Result<Self> {
-        let mut p = Self { data: Vec::new(), stride: 0, n: 0, depth: 0, mean: Vec::new(), ss: Vec::new() };
+        Self::with_normalization(frame, false)
+    }
+
+    /// As [`PreparedFrame::new`], standardising every A-line when `normalize_rows` (see
+    /// [`CorrelationParams::normalize_rows`]); [`PreparedFrame::refill`] keeps the choice.
+    pub fn with_normalization(frame: ArrayView2<'_, f32>, normalize_rows: bool) -> Result<Self> {
+        let mut p = Self {
+            normalized: normalize_rows,
+            data: Vec::new(),
+            stride: 0,
+            n: 0,
+            depth: 0,
+            mean: Vec::new(),
+            ss: Vec::new(),
+        };
         p.refill(frame)?;
         Ok(p)
+    }
+
+    /// Whether the A-lines were standardised.
+    pub fn is_normalized(&self) -> bool {
+        self.normalized
     }
 
     /// Prepares `frame` in place, reusing this buffer (no allocation when the shape is
@@ -226,6 +270,7 @@ impl PreparedFrame {
         }
         mean.resize(n, 0.0);
         ss.resize(n, 0.0);
+        let normalized = self.normalized;
         let bad = std::sync::atomic::AtomicBool::new(false);
         data.par_chunks_mut(stride * 32).zip(mean.par_chunks_mut(32)).zip(ss.par_chunks_mut(32)).enumerate().for_each(
             |(blk, ((rows, ms), qs))| {
@@ -238,12 +283,24 @@ impl PreparedFrame {
                     if !(mu.is_finite() && sq.is_finite()) {
                         bad.store(true, std::sync::atomic::Ordering::Relaxed);
                     }
-                    *m = mu;
-                    *q = sq;
+                    if normalized {
+                        // Unit variance per A-line; the patch statistics below then see
+                        // mean 0 and sum of squares `depth` (0 for a flat A-line).
+                        let energy = sq + depth as f64 * mu * mu;
+                        let scale =
+                            if sq > FLAT * energy + f64::MIN_POSITIVE { (depth as f64 / sq).sqrt() } else { 0.0 };
+                        let sf = scale as f32;
+                        dst[..depth].iter_mut().for_each(|v| *v *= sf);
+                        *m = 0.0;
+                        *q = if scale > 0.0 { depth as f64 } else { 0.0 };
+                    } else {
+                        *m = mu;
+                        *q = sq;
+                    }
                 }
             },
         );
-        *self = Self { data, stride, n, depth, mean, ss };
+        *self = Self { normalized, data, stride, n, depth, mean, ss };
         if bad.into_inner() {
             return Err(Error::NonFinite { what: "frame to correlate" });
         }
@@ -386,6 +443,13 @@ impl FastCorrelator {
             });
         }
         p.check(a.n)?;
+        if a.normalized != p.normalize_rows || b.normalized != p.normalize_rows {
+            return Err(Error::param(
+                "normalize_rows",
+                p.normalize_rows,
+                "the prepared frames were made with the other setting",
+            ));
+        }
         self.finish(a, b, out)
     }
 
@@ -471,6 +535,10 @@ impl Correlator for FastCorrelator {
 
     fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
         check_inputs(&newest, &previous, &self.params)?;
-        self.correlate_prepared(&PreparedFrame::new(newest)?, &PreparedFrame::new(previous)?)
+        let norm = self.params.normalize_rows;
+        self.correlate_prepared(
+            &PreparedFrame::with_normalization(newest, norm)?,
+            &PreparedFrame::with_normalization(previous, norm)?,
+        )
     }
 }

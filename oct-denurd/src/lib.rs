@@ -15,9 +15,17 @@
 
 pub mod correlation;
 mod error;
+pub mod fusion;
+pub mod graph_search;
+pub mod rotation;
 mod simd;
+pub mod stabilizer;
 
 pub use correlation::{
     CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame, ReferenceCorrelator,
 };
 pub use error::{Error, Result};
+pub use fusion::{FusionMode, FusionParams, PiFusion};
+pub use graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
+pub use rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
+pub use stabilizer::{Corrected, Reference, Stabilizer, StabilizerBuilder, StepTimings};

@@ -20,7 +20,7 @@ proptest! {
     ) {
         let w = w.min(n - 1).max(1);
         let h = h.min(n);
-        let params = CorrelationParams { window: w, patch: h };
+        let params = CorrelationParams { window: w, patch: h, normalize_rows: false };
         let a = random_frame(n, depth, seed, offset);
         let mut b = random_frame(n, depth, seed ^ 1, offset);
         // Make some patches flat and some rows correlated.
@@ -36,7 +36,7 @@ proptest! {
 fn flat_patches_give_zero_not_nan() {
     let a = Array2::from_elem((10, 8), 0.5f32);
     let b = random_frame(10, 8, 1, 0.0);
-    let params = CorrelationParams { window: 5, patch: 3 };
+    let params = CorrelationParams { window: 5, patch: 3, normalize_rows: false };
     let fast = FastCorrelator { params }.correlate(a.view(), b.view()).unwrap();
     let reference = ReferenceCorrelator { params }.correlate(a.view(), b.view()).unwrap();
     assert!(fast.values.iter().chain(reference.values.iter()).all(|&v| v == 0.0));
@@ -48,7 +48,7 @@ fn the_peak_column_is_w_half_plus_the_shift() {
     let prev = OctScene::builder(256, 128).seed(4).build().unwrap().render().unwrap().image;
     for s in [-7i32, 0, 5] {
         let newest = warp::apply(prev.view(), &WarpVector::constant(256, s as f32).unwrap()).unwrap();
-        let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3 } }
+        let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3, normalize_rows: false } }
             .correlate(newest.view(), prev.view())
             .unwrap();
         let hits = m
@@ -66,14 +66,14 @@ fn the_peak_column_is_w_half_plus_the_shift() {
 #[test]
 fn bad_inputs_are_refused() {
     let a = Array2::<f32>::zeros((16, 8));
-    let c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3 } };
+    let c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3, normalize_rows: false } };
     assert!(matches!(c.correlate(a.view(), a.view()), Err(Error::InvalidParameter { name: "window", .. })));
-    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0 } };
+    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0, normalize_rows: false } };
     assert!(c.correlate(a.view(), a.view()).is_err());
     let c = FastCorrelator::default();
     let b = Array2::<f32>::zeros((16, 9));
     assert!(matches!(c.correlate(a.view(), b.view()), Err(Error::ShapeMismatch { .. })));
-    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 3 } };
+    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 3, normalize_rows: false } };
     let mut nan = a.clone();
     nan[[3, 3]] = f32::NAN;
     assert!(matches!(c.correlate(nan.view(), a.view()), Err(Error::NonFinite { .. })));

@@ -43,6 +43,9 @@ pub struct OctParams {
     pub sheath_backscatter: f64,
     /// Mean radius of the tissue surface (m).
     pub lumen_radius_m: f64,
+    /// Rectangular lumen (half-width, half-height in m) instead of a round one, like the
+    /// thesis' rectangular phantom tube; folds and polyps still add to it.
+    pub lumen_rectangle_m: Option<(f64, f64)>,
     /// Amplitude of the mucosal folds (m).
     pub fold_amplitude_m: f64,
     /// Number of polyps.
@@ -78,6 +81,7 @@ impl Default for OctParams {
             sheath_reflection: 1.0,
             sheath_backscatter: 0.002,
             lumen_radius_m: 0.95e-3,
+            lumen_rectangle_m: None,
             fold_amplitude_m: 0.12e-3,
             polyps: 1,
             polyp_height_m: 0.30e-3,
@@ -130,6 +134,10 @@ impl OctParams {
         positive("range_m", self.range_m)?;
         non_negative("sheath_inner_m", self.sheath_inner_m)?;
         non_negative("lumen_radius_m", self.lumen_radius_m)?;
+        if let Some((hw, hh)) = self.lumen_rectangle_m {
+            positive("lumen_rectangle_m.0", hw)?;
+            positive("lumen_rectangle_m.1", hh)?;
+        }
         if self.sheath_outer_m < self.sheath_inner_m || !self.sheath_outer_m.is_finite() {
             return Err(Error::param("sheath_outer_m", self.sheath_outer_m, "must be >= sheath_inner_m"));
         }
@@ -364,7 +372,11 @@ impl OctScene {
     fn aline_geometry(&self, i: usize, z: f64) -> ALineGeometry {
         let p = &self.params;
         let theta = TAU * i as f64 / self.n_alines as f64;
-        let mut s = p.lumen_radius_m + self.folds.eval(theta, z);
+        let base = match p.lumen_rectangle_m {
+            Some((hw, hh)) => (hw / theta.cos().abs().max(1e-9)).min(hh / theta.sin().abs().max(1e-9)),
+            None => p.lumen_radius_m,
+        };
+        let mut s = base + self.folds.eval(theta, z);
         for poly in &self.polyps {
             let a = ang_dist(theta, poly.theta);
             let along = ((z - poly.z) / 1.5e-3).powi(2);

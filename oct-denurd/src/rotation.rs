@@ -1,0 +1,290 @@
+//! Group rotation `r̄_k` of the newest raw frame against the reference (sec. 2.4.2, the
+//! classical counterpart of branch B).
+//!
+//! [`SheathRotation`] cross-correlates, circularly in angle and by FFT, a depth band of the
+//! newest frame with the same band of the reference frame, and takes the sub-pixel peak.
+//! The band is chosen from the data: candidate bands tile the upper part of the depth range
+//! (where the sheath is), every candidate is scored per frame by its normalised peak
+//! correlation, and the most confident one wins. So a faint or textured sheath, a static or
+//! an evolving scene (where the tissue decorrelates but the sheath does not) need no tuning;
+//! an explicit band overrides the search. When the reference match is weak, the previous
+//! corrected frame, if given and more confident, is used instead.
+
+use std::sync::Arc;
+
+use ndarray::ArrayView2;
+use rustfft::num_complex::Complex32;
+use rustfft::{Fft, FftPlanner};
+
+use crate::{Error, Result};
+
+/// A group rotation with its confidence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotationEstimate {
+    /// Rotation `r̄_k` in A-line pixels: `newest[i] ≈ reference[i + r]`.
+    pub rotation: f32,
+    /// Normalised peak correlation in `[-1, 1]` of the band that was used.
+    pub confidence: f32,
+    /// The depth band `start..end` that was used.
+    pub band: (usize, usize),
+}
+
+/// The images a rotation estimator sees (sec. 2.4: `F̃_k`, `F̂_{k-1}`, `F_0`).
+#[derive(Debug, Clone, Copy)]
+pub struct RotationInput<'a> {
+    /// Newest raw frame `F̃_k`.
+    pub newest: ArrayView2<'a, f32>,
+    /// Previous corrected frame `F̂_{k-1}`, if there is one.
+    pub previous_corrected: Option<ArrayView2<'a, f32>>,
+    /// Reference frame `F_0` (or the reference-stack frame for this position).
+    pub reference: ArrayView2<'a, f32>,
+}
+
+/// Estimates the group rotation of the newest frame against the reference.
+pub trait RotationEstimator: Send {
+    /// Estimates `r̄_k`.
+    fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate>;
+}
+
+/// FFT cross-correlation of sheath bands (see the module docs).
+pub struct SheathRotation {
+    /// Fixed band `start..end`; `None` searches candidate bands (default).
+    pub band: Option<(usize, usize)>,
+    /// Fraction of the depth range searched for bands, from the top (default 0.5).
+    pub search_fraction: f32,
+    /// Below this reference confidence the previous corrected frame may be used (default 0.3).
+    pub fallback_below: f32,
+    planner: FftPlanner<f32>,
+    plans: Option<Plans>,
+    /// Cached spectra of the reference, identified by address, shape and a checksum of
+    /// strided samples (so a reused buffer with new contents is not mistaken for it).
+    cache: Option<(RefKey, Spectra)>,
+}
+
+impl std::fmt::Debug for SheathRotation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SheathRotation")
+            .field("band", &self.band)
+            .field("search_fraction", &self.search_fraction)
+            .field("fallback_below", &self.fallback_below)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Default for SheathRotation {
+    fn default() -> Self {
+        Self {
+            band: None,
+            search_fraction: 0.5,
+            fallback_below: 0.3,
+            planner: FftPlanner::new(),
+            plans: None,
+            cache: None,
+        }
+    }
+}
+
+/// Forward and inverse FFT plans for one length.
+type Plans = (usize, Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RefKey {
+    ptr: usize,
+    dim: (usize, usize),
+    checksum: f64,
+    region: (usize, usize),
+}
+
+fn checksum(img: ArrayView2<'_, f32>) -> f64 {
+    let step = (img.len() / 512).max(1);
+    img.iter().step_by(step).enumerate().map(|(k, &v)| v as f64 * (1.0 + (k % 7) as f64)).sum()
+}
+
+/// Per-column spectra of a frame's search region, columns paired two by two
+/// (depth samples 2c and 2c + 1 averaged) to halve the FFT count.
+#[derive(Debug, Clone)]
+struct Spectra {
+    /// `cols x n` spectra of the mean-removed, pair-averaged columns.
+    spec: Vec<Vec<Complex32>>,
+    /// Energy of each mean-removed column.
+    energy: Vec<f32>,
+    /// First depth sample covered.
+    start: usize,
+}
+
+impl SheathRotation {
+    /// A fixed band `start..end`.
+    pub fn with_band(start: usize, end: usize) -> Self {
+        Self { band: Some((start, end)), ..Self::default() }
+    }
+
+    fn region(&self, depth: usize) -> Result<(usize, usize)> {
+        match self.band {
+            Some((a, b)) => {
+                if a >= b || b > depth {
+                    return Err(Error::param(
+                        "band",
+                        format!("{a}..{b}"),
+                        format!("must be a non-empty range inside 0..{depth}"),
+                    ));
+                }
+                Ok((a, b))
+            }
+            None => {
+                if !(self.search_fraction > 0.0 && self.search_fraction <= 1.0) {
+                    return Err(Error::param("search_fraction", self.search_fraction, "must be in (0, 1]"));
+                }
+                Ok((0, ((depth as f32 * self.search_fraction) as usize).clamp(2.min(depth), depth)))
+            }
+        }
+    }
+
+    fn plans(&mut self, n: usize) -> (Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>) {
+        match &self.plans {
+            Some((m, f, i)) if *m == n => (f.clone(), i.clone()),
+            _ => {
+                let f = self.planner.plan_fft_forward(n);
+                let i = self.planner.plan_fft_inverse(n);
+                self.plans = Some((n, f.clone(), i.clone()));
+                (f, i)
+            }
+        }
+    }
+
+    fn spectra(fft: &Arc<dyn Fft<f32>>, img: ArrayView2<'_, f32>, start: usize, end: usize) -> Result<Spectra> {
+        let n = img.nrows();
+        let mut spec = Vec::new();
+        let mut energy = Vec::new();
+        let mut buf = vec![Complex32::new(0.0, 0.0); n];
+        let mut c = start;
+        while c < end {
+            let c2 = (c + 1).min(end - 1);
+            let mut mean = 0.0f64;
+            for i in 0..n {
+                let v = 0.5 * (img[[i, c]] + img[[i, c2]]);
+                if !v.is_finite() {
+                    return Err(Error::NonFinite { what: "frame for rotation estimation" });
+                }
+                buf[i] = Complex32::new(v, 0.0);
+                mean += v as f64;
+            }
+            let mean = (mean / n as f64) as f32;
+            let mut e = 0.0f32;
+            for z in buf.iter_mut() {
+                z.re -= mean;
+                e += z.re * z.re;
+            }
+            fft.process(&mut buf);
+            spec.push(buf.clone());
+            energy.push(e);
+            c += 2;
+        }
+        Ok(Spectra { spec, energy, start })
+    }
+
+    /// Sub-pixel circular peak of the band-summed cross-correlation of columns `c0..c1`.
+    fn peak(inv: &Arc<dyn Fft<f32>>, a: &Spectra, b: &Spectra, c0: usize, c1: usize) -> (f32, f32) {
+        let n = a.spec[0].len();
+        let mut acc = vec![Complex32::new(0.0, 0.0); n];
+        let (mut ea, mut eb) = (0.0f32, 0.0f32);
+        for c in c0..c1 {
+            for ((z, x), y) in acc.iter_mut().zip(&a.spec[c]).zip(&b.spec[c]) {
+                *z += x.conj() * y;
+            }
+            ea += a.energy[c];
+            eb += b.energy[c];
+        }
+        inv.process(&mut acc);
+        let norm = (ea * eb).sqrt() * n as f32;
+        if norm <= f32::MIN_POSITIVE {
+            return (0.0, 0.0);
+        }
+        let xc: Vec<f32> = acc.iter().map(|z| z.re / norm).collect();
+        let best = (0..n).max_by(|&i, &j| xc[i].total_cmp(&xc[j])).unwrap_or(0);
+        let (l, c, r) = (xc[(best + n - 1) % n], xc[best], xc[(best + 1) % n]);
+        let den = l - 2.0 * c + r;
+        let frac = if den < 0.0 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 };
+        let nf = n as f32;
+        let shift = (best as f32 + frac + nf / 2.0).rem_euclid(nf) - nf / 2.0;
+        (shift, c)
+    }
+
+    /// Best band of `a` against `b`: (shift, confidence, band in depth samples).
+    fn best(&self, inv: &Arc<dyn Fft<f32>>, a: &Spectra, b: &Spectra, depth_span: usize) -> RotationEstimate {
+        let cols = a.spec.len();
+        let candidates: Vec<(usize, usize)> = if self.band.is_some() {
+            vec![(0, cols)]
+        } else {
+            // Bands of about depth/32 samples (>= 6), half-overlapping.
+            let h = (depth_span.div_ceil(16)).max(3).min(cols);
+            let stride = (h / 2).max(1);
+            let mut v: Vec<(usize, usize)> =
+                (0..).map(|k| k * stride).take_while(|&s| s + h <= cols).map(|s| (s, s + h)).collect();
+            if v.is_empty() {
+                v.push((0, cols));
+            }
+            v
+        };
+        let mut best = RotationEstimate { rotation: 0.0, confidence: f32::NEG_INFINITY, band: (0, 0) };
+        for (c0, c1) in candidates {
+            let (shift, conf) = Self::peak(inv, a, b, c0, c1);
+            if conf > best.confidence {
+                best =
+                    RotationEstimate { rotation: shift, confidence: conf, band: (a.start + 2 * c0, a.start + 2 * c1) };
+            }
+        }
+        best
+    }
+}
+
+impl RotationEstimator for SheathRotation {
+    fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
+        let (n, depth) = input.newest.dim();
+        if input.reference.dim() != (n, depth) {
+            return Err(Error::ShapeMismatch {
+                what: "reference frame",
+                expected: vec![n, depth],
+                got: input.reference.shape().to_vec(),
+            });
+        }
+        if let Some(p) = input.previous_corrected {
+            if p.dim() != (n, depth) {
+                return Err(Error::ShapeMismatch {
+                    what: "previous corrected frame",
+                    expected: vec![n, depth],
+                    got: p.shape().to_vec(),
+                });
+            }
+        }
+        if n < 3 || depth == 0 {
+            return Err(Error::param("frame", format!("{n}x{depth}"), "needs at least 3 A-lines and 1 depth sample"));
+        }
+        let (start, end) = self.region(depth)?;
+        let (fft, inv) = self.plans(n);
+        let key = RefKey {
+            ptr: input.reference.as_ptr() as usize,
+            dim: (n, depth),
+            checksum: checksum(input.reference),
+            region: (start, end),
+        };
+        if self.cache.as_ref().is_none_or(|(k, _)| *k != key) {
+            self.cache = Some((key, Self::spectra(&fft, input.reference, start, end)?));
+        }
+        let reference = &self.cache.as_ref().expect("filled above").1;
+        let newest = Self::spectra(&fft, input.newest, start, end)?;
+        let mut est = self.best(&inv, &newest, reference, end - start);
+        if est.confidence < self.fallback_below {
+            if let Some(prev) = input.previous_corrected {
+                let ps = Self::spectra(&fft, prev, start, end)?;
+                let alt = self.best(&inv, &newest, &ps, end - start);
+                if alt.confidence > est.confidence {
+                    est = alt;
+                }
+            }
+        }
+        if !est.confidence.is_finite() {
+            est.confidence = 0.0;
+        }
+        Ok(est)
+    }
+}

@@ -1,0 +1,353 @@
+//! The online, causal stabiliser: one frame in, one corrected frame out (sec. 2.4).
+//!
+//! ```text
+//! raw F_k ──► correlation with F_{k-1} ──► M_k ──► WarpEstimator ──► P̄_k (+ quality)
+//!    └──► RotationEstimator(F_k, F̂_{k-1}, reference) ──► r̄_k
+//!         fusion: P̂_k from Φ(P̄_k, P̂_{k-1}) and r̄_k  (eq. 2.10 - 2.11)
+//!         F̂_k = correct(F_k, P̂_k)
+//! ```
+
+use std::time::Instant;
+
+use ndarray::{Array2, ArrayView2};
+use oct_core::{WarpVector, warp};
+
+use crate::correlation::{CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame};
+use crate::fusion::{FusionParams, PiFusion};
+use crate::graph_search::{GraphSearch, WarpEstimator};
+use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
+use crate::{Error, Result};
+
+/// What the group rotation is measured against.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reference {
+    /// The first pushed frame (the thesis' `F_0`).
+    FirstFrame,
+    /// A given frame, e.g. a chosen frame of the recording.
+    Frame(Array2<f32>),
+    /// A reference stack indexed by pullback position (sec. 2.5): frame `k` is compared with
+    /// `stack[position]`, the position given with [`Stabilizer::push_at`].
+    Stack(Vec<Array2<f32>>),
+}
+
+/// Wall time of each stage of one step, in milliseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepTimings {
+    /// Correlation matrix (including preparing the newest frame).
+    pub correlation_ms: f64,
+    /// Warp estimation.
+    pub warp_estimate_ms: f64,
+    /// Rotation estimation.
+    pub rotation_ms: f64,
+    /// Fusion and the corrective warp.
+    pub fusion_warp_ms: f64,
+}
+
+impl StepTimings {
+    /// Sum of the stages.
+    pub fn total_ms(&self) -> f64 {
+        self.correlation_ms + self.warp_estimate_ms + self.rotation_ms + self.fusion_warp_ms
+    }
+}
+
+/// The result of one [`Stabilizer::push`].
+#[derive(Debug, Clone)]
+pub struct Corrected {
+    /// Index of the frame in the stream.
+    pub index: usize,
+    /// The corrected frame `F̂_k`.
+    pub frame: Array2<f32>,
+    /// The final warp `P̂_k` of the raw frame (raw A-line `i` shows true position
+    /// `i + P̂_k[i]`).
+    pub warp: WarpVector,
+    /// The relative warp `P̄_k` against the previous raw frame (`None` for the first frame).
+    pub relative: Option<WarpVector>,
+    /// Quality of the relative warp (mean path correlation); `None` for the first frame.
+    pub quality: Option<f32>,
+    /// The group rotation estimate.
+    pub rotation: RotationEstimate,
+    /// The correlation matrix, when diagnostics are on.
+    pub correlation: Option<CorrelationMatrix>,
+    /// Stage timings.
+    pub timings: StepTimings,
+}
+
+enum CorrelatorChoice {
+    Fast(FastCorrelator),
+    Custom(Box<dyn Correlator>),
+}
+
+/// Builder for [`Stabilizer`] with validated parameters.
+pub struct StabilizerBuilder {
+    correlation: CorrelationParams,
+    custom_correlator: Option<Box<dyn Correlator>>,
+    warp: Box<dyn WarpEstimator>,
+    rotation: Box<dyn RotationEstimator>,
+    fusion: FusionParams,
+    reference: Reference,
+    diagnostics: bool,
+}
+
+impl StabilizerBuilder {
+    /// Correlation window `w`, patch `h` and row standardisation (default 64, 3, on).
+    pub fn correlation(mut self, params: CorrelationParams) -> Self {
+        self.correlation = params;
+        self
+    }
+    /// A custom correlator instead of [`FastCorrelator`] (its own parameters then apply).
+    pub fn correlator(mut self, c: Box<dyn Correlator>) -> Self {
+        self.custom_correlator = Some(c);
+        self
+    }
+    /// The warp estimator (default [`GraphSearch`]).
+    pub fn warp_estimator(mut self, e: Box<dyn WarpEstimator>) -> Self {
+        self.warp = e;
+        self
+    }
+    /// The rotation estimator (default [`SheathRotation`] with band search).
+    pub fn rotation_estimator(mut self, e: Box<dyn RotationEstimator>) -> Self {
+        self.rotation = e;
+        self
+    }
+    /// Fusion gains and mode.
+    pub fn fusion(mut self, p: FusionParams) -> Self {
+        self.fusion = p;
+        self
+    }
+    /// The reference (default the first frame).
+    pub fn reference(mut self, r: Reference) -> Self {
+        self.reference = r;
+        self
+    }
+    /// Keep the correlation matrix of every step in [`Corrected::correlation`].
+    pub fn diagnostics(mut self, on: bool) -> Self {
+        self.diagnostics = on;
+        self
+    }
+    /// Validates and builds.
+    pub fn build(self) -> Result<Stabilizer> {
+        self.fusion.check()?;
+        if self.correlation.window == 0 || self.correlation.patch == 0 {
+            return Err(Error::param(
+                "correlation",
+                format!("{:?}", self.correlation),
+                "window and patch must be >= 1",
+            ));
+        }
+        let check_ref = |a: &Array2<f32>, what: &'static str| -> Result<()> {
+            if a.is_empty() {
+                return Err(Error::param(what, "empty", "the reference must not be empty"));
+            }
+            if a.iter().any(|v| !v.is_finite()) {
+                return Err(Error::NonFinite { what });
+            }
+            Ok(())
+        };
+        match &self.reference {
+            Reference::FirstFrame => {}
+            Reference::Frame(f) => check_ref(f, "reference frame")?,
+            Reference::Stack(s) => {
+                if s.is_empty() {
+                    return Err(Error::param("reference stack", 0, "must hold at least one frame"));
+                }
+                for f in s {
+                    check_ref(f, "reference stack frame")?;
+                    if f.dim() != s[0].dim() {
+                        return Err(Error::ShapeMismatch {
+                            what: "reference stack frames",
+                            expected: s[0].shape().to_vec(),
+                            got: f.shape().to_vec(),
+                        });
+                    }
+                }
+            }
+        }
+        let correlator = match self.custom_correlator {
+            Some(c) => CorrelatorChoice::Custom(c),
+            None => CorrelatorChoice::Fast(FastCorrelator { params: self.correlation }),
+        };
+        Ok(Stabilizer {
+            correlator,
+            warp: self.warp,
+            rotation: self.rotation,
+            fusion: PiFusion::new(self.fusion)?,
+            reference: self.reference,
+            first: None,
+            diagnostics: self.diagnostics,
+            prev_raw: None,
+            prev_prepared: None,
+            next_prepared: None,
+            prev_corrected: None,
+            matrix: None,
+            normalize_rows: self.correlation.normalize_rows,
+            k: 0,
+            shape: None,
+        })
+    }
+}
+
+/// The online NURD stabiliser. Causal: frame `k` uses frames `<= k` only.
+///
+/// ```
+/// use oct_core::synth::{nurd::NurdGenerator, NurdParams, OctScene, VideoMode};
+/// use oct_denurd::Stabilizer;
+/// let scene = OctScene::builder(256, 128).seed(1).build()?;
+/// let mut stab = Stabilizer::builder().build()?;
+/// for frame in NurdGenerator::new(&scene, VideoMode::Noise, 5, NurdParams::default(), 2)? {
+///     let f = frame?;
+///     let out = stab.push(f.raw.view())?;
+///     assert_eq!(out.frame.dim(), (256, 128));
+/// }
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct Stabilizer {
+    correlator: CorrelatorChoice,
+    warp: Box<dyn WarpEstimator>,
+    rotation: Box<dyn RotationEstimator>,
+    fusion: PiFusion,
+    reference: Reference,
+    first: Option<Array2<f32>>,
+    diagnostics: bool,
+    prev_raw: Option<Array2<f32>>,
+    prev_prepared: Option<PreparedFrame>,
+    next_prepared: Option<PreparedFrame>,
+    prev_corrected: Option<Array2<f32>>,
+    matrix: Option<CorrelationMatrix>,
+    normalize_rows: bool,
+    k: usize,
+    shape: Option<(usize, usize)>,
+}
+
+impl Stabilizer {
+    /// A builder with the defaults: [`FastCorrelator`] (w 64, h 3, rows standardised), [`GraphSearch`],
+    /// [`SheathRotation`], [`FusionParams::default`], first-frame reference.
+    pub fn builder() -> StabilizerBuilder {
+        StabilizerBuilder {
+            correlation: CorrelationParams { normalize_rows: true, ..CorrelationParams::default() },
+            custom_correlator: None,
+            warp: Box::new(GraphSearch::default()),
+            rotation: Box::new(SheathRotation::default()),
+            fusion: FusionParams::default(),
+            reference: Reference::FirstFrame,
+            diagnostics: false,
+        }
+    }
+
+    /// Frames pushed so far.
+    pub fn frames_seen(&self) -> usize {
+        self.k
+    }
+
+    /// Corrects the next frame (reference: first frame or a fixed frame).
+    pub fn push(&mut self, frame: ArrayView2<'_, f32>) -> Result<Corrected> {
+        if matches!(self.reference, Reference::Stack(_)) {
+            return Err(Error::param("reference", "stack", "a reference stack needs push_at(frame, position)"));
+        }
+        self.step(frame, None)
+    }
+
+    /// Corrects the next frame against `stack[position]` of a [`Reference::Stack`]
+    /// (or as [`Stabilizer::push`] for other references, ignoring `position`).
+    pub fn push_at(&mut self, frame: ArrayView2<'_, f32>, position: usize) -> Result<Corrected> {
+        self.step(frame, Some(position))
+    }
+
+    fn step(&mut self, frame: ArrayView2<'_, f32>, position: Option<usize>) -> Result<Corrected> {
+        let dim = frame.dim();
+        let shape = *self.shape.get_or_insert(dim);
+        if dim != shape {
+            return Err(Error::FrameShape { frame: self.k, expected: [shape.0, shape.1], got: [dim.0, dim.1] });
+        }
+        if dim.0 < 3 || dim.1 == 0 {
+            return Err(Error::FrameShape { frame: self.k, expected: [3, 1], got: [dim.0, dim.1] });
+        }
+        if frame.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "pushed frame" });
+        }
+        let raw = frame.to_owned();
+        let mut t = StepTimings::default();
+        // Reference for this frame.
+        if self.k == 0 && matches!(self.reference, Reference::FirstFrame) {
+            self.first = Some(raw.clone());
+        }
+        let reference: &Array2<f32> = match &self.reference {
+            Reference::FirstFrame => self.first.as_ref().expect("set at frame 0"),
+            Reference::Frame(f) => f,
+            Reference::Stack(s) => {
+                let p = position.ok_or(Error::param("position", "none", "a reference stack needs push_at"))?;
+                s.get(p)
+                    .ok_or_else(|| Error::param("position", p, format!("reference stack has {} frames", s.len())))?
+            }
+        };
+        if reference.dim() != dim {
+            return Err(Error::ShapeMismatch {
+                what: "reference vs frame",
+                expected: reference.shape().to_vec(),
+                got: vec![dim.0, dim.1],
+            });
+        }
+        let t0 = Instant::now();
+        let rotation = self.rotation.estimate(&RotationInput {
+            newest: raw.view(),
+            previous_corrected: self.prev_corrected.as_ref().map(|a| a.view()),
+            reference: reference.view(),
+        })?;
+        t.rotation_ms = t0.elapsed().as_secs_f64() * 1e3;
+
+        let (warp, relative, quality, matrix) = if self.k == 0 {
+            let t1 = Instant::now();
+            if let CorrelatorChoice::Fast(_) = &self.correlator {
+                self.prev_prepared = Some(PreparedFrame::with_normalization(raw.view(), self.normalize_rows)?);
+            }
+            t.correlation_ms = t1.elapsed().as_secs_f64() * 1e3;
+            (self.fusion.start(dim.0, rotation.rotation)?, None, None, None)
+        } else {
+            let t1 = Instant::now();
+            let prev_raw = self.prev_raw.as_ref().expect("set after frame 0");
+            match &self.correlator {
+                CorrelatorChoice::Fast(c) => {
+                    match &mut self.next_prepared {
+                        Some(p) => p.refill(raw.view())?,
+                        None => {
+                            self.next_prepared =
+                                Some(PreparedFrame::with_normalization(raw.view(), self.normalize_rows)?)
+                        }
+                    }
+                    let (Some(next), Some(prev)) = (&self.next_prepared, &self.prev_prepared) else {
+                        return Err(Error::param("stabilizer", "state", "prepared frames missing"));
+                    };
+                    let m = self
+                        .matrix
+                        .get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params: c.params });
+                    c.correlate_prepared_into(next, prev, m)?;
+                    std::mem::swap(&mut self.prev_prepared, &mut self.next_prepared);
+                }
+                CorrelatorChoice::Custom(c) => self.matrix = Some(c.correlate(raw.view(), prev_raw.view())?),
+            }
+            let m = self.matrix.as_ref().expect("set just above");
+            t.correlation_ms = t1.elapsed().as_secs_f64() * 1e3;
+            let t2 = Instant::now();
+            let est = self.warp.estimate(m)?;
+            if est.warp.len() != dim.0 {
+                return Err(Error::ShapeMismatch {
+                    what: "warp estimate",
+                    expected: vec![dim.0],
+                    got: vec![est.warp.len()],
+                });
+            }
+            t.warp_estimate_ms = t2.elapsed().as_secs_f64() * 1e3;
+            let t3 = Instant::now();
+            let fused = self.fusion.step(&est.warp, est.quality, rotation.rotation)?;
+            t.fusion_warp_ms = t3.elapsed().as_secs_f64() * 1e3;
+            (fused, Some(est.warp), Some(est.quality), self.diagnostics.then(|| m.clone()))
+        };
+        let t4 = Instant::now();
+        let corrected = warp::correct(raw.view(), &warp)?;
+        t.fusion_warp_ms += t4.elapsed().as_secs_f64() * 1e3;
+        self.prev_corrected = Some(corrected.clone());
+        self.prev_raw = Some(raw);
+        let index = self.k;
+        self.k += 1;
+        Ok(Corrected { index, frame: corrected, warp, relative, quality, rotation, correlation: matrix, timings: t })
+    }
+}
