@@ -4,10 +4,13 @@
 //!
 //! - [`core`] (`oct-core`): polar B-scans and streams, scan conversion, A-line warping,
 //!   en-face projection, file I/O, synthetic OCT / IVUS scenes with known NURD, metrics.
+//! - [`denurd`] (`oct-denurd`): online NURD correction (correlation, graph search, sheath
+//!   rotation, PI fusion, `Stabilizer`).
 //!
-//! Further crates (NURD correction, surface segmentation, kinematics, contact control) are
-//! re-exported here as they land. The examples and benches of the workspace live in this
+//! Further crates (surface segmentation, kinematics, contact control) are re-exported here
+//! as they land. The examples and benches of the workspace live in this
 //! package, so `cargo run --release --example synth` works from the repository root.
 #![deny(missing_docs)]
 
 pub use oct_core as core;
+pub use oct_denurd as denurd;

@@ -228,6 +228,7 @@ impl SheathRotation {
         let mut best = RotationEstimate { rotation: 0.0, confidence: f32::NEG_INFINITY, band: (0, 0) };
         for (c0, c1) in candidates {
             let (shift, conf) = Self::peak(inv, a, b, c0, c1);
+
             if conf > best.confidence {
                 best =
                     RotationEstimate { rotation: shift, confidence: conf, band: (a.start + 2 * c0, a.start + 2 * c1) };

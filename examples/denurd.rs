@@ -1,0 +1,284 @@
+//! Corrects NURD in a polar OCT stream, frame by frame (online, causal).
+//!
+//! ```text
+//! cargo run --release --example denurd                  # the bundled sample -> ./denurd-out/
+//! cargo run --release --example denurd -- --input video.npy --output corrected.npy \
+//!     --warp-out warp.npy [--estimator gs] [--kp 0.85 --ki 1e-4] [--window 64 --patch 3] \
+//!     [--band A:B] [--reference N] [--report DIR] [--timings] [--truth true_warp.npy]
+//! ```
+//! Input: NPY (u8, u16 or f32) `[n_frames, n_alines, depth]` or a TIFF stack. Outputs:
+//! the corrected stream (f32 NPY, same shape, same value scale as the input) and the final
+//! warp `P̂_k` of every frame (f32 NPY `[n_frames, n_alines]`, DESIGN.md convention: raw
+//! A-line `i` shows true position `i + P[i]`; frame 0 zeros with the default reference).
+//! `--report DIR`: en-face before / after, the correlation matrix of one frame with the
+//! estimated path, three consecutive frames as RGB before / after (fig. 2.14 style).
+//! `--timings`: one JSON line of per-frame medians at the end.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Parser;
+use ndarray::{Array2, Array3, Axis, s};
+use oct_core::display::DisplayMap;
+use oct_core::enface::{Projection, project};
+use oct_core::io::{self, WriteMode, npy, png};
+use oct_core::metrics::warp_mse;
+use oct_core::{NonFinitePolicy, ScanConverter, ScanGeometry, WarpVector};
+use oct_denurd::{CorrelationParams, FusionParams, GraphSearch, Reference, SheathRotation, Stabilizer};
+
+#[derive(Parser, Debug)]
+#[command(about = "Online NURD correction of a polar OCT stream")]
+struct Args {
+    /// Input stream (.npy or .tif). Default: the bundled sample.
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// Corrected stream (f32 NPY).
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Final warps (f32 NPY [frames, A-lines]).
+    #[arg(long)]
+    warp_out: Option<PathBuf>,
+    /// Warp estimator: gs (graph search).
+    #[arg(long, default_value = "gs")]
+    estimator: String,
+    /// Proportional fusion gain.
+    #[arg(long, default_value_t = 0.85)]
+    kp: f32,
+    /// Integral fusion gain.
+    #[arg(long, default_value_t = 1e-4)]
+    ki: f32,
+    /// Correlation window w (shifts).
+    #[arg(long, default_value_t = 64)]
+    window: usize,
+    /// Correlation patch h (A-lines).
+    #[arg(long, default_value_t = 3)]
+    patch: usize,
+    /// Sheath band for the rotation, START:END (default: searched per frame).
+    #[arg(long)]
+    band: Option<String>,
+    /// Use frame N of the input as the reference (default: the first frame).
+    #[arg(long)]
+    reference: Option<usize>,
+    /// Folder for report pictures.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Frame shown in the report's correlation matrix (default: the middle one).
+    #[arg(long)]
+    report_frame: Option<usize>,
+    /// Print per-frame median timings as one JSON line.
+    #[arg(long)]
+    timings: bool,
+    /// True warps, to print the warp MSE (default for the sample: its truth).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Replace existing output files.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+fn main() {
+    if let Err(e) = run(Args::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn parse_band(b: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
+    let (a, c) = b.split_once(':').ok_or("--band must be START:END")?;
+    Ok((a.trim().parse()?, c.trim().parse()?))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    if args.input.is_none() {
+        let dir = common::fresh_dir("denurd-out")?;
+        println!("no input given: correcting the bundled sample into {}/", dir.display());
+        args.input = Some(root.join("examples/data/sample_oct.npy"));
+        args.truth = args.truth.or(Some(root.join("examples/data/sample_oct_warp.npy")));
+        args.output = args.output.or(Some(dir.join("corrected.npy")));
+        args.warp_out = args.warp_out.or(Some(dir.join("warp.npy")));
+        args.report = args.report.or(Some(dir.join("report")));
+    }
+    let input = args.input.clone().expect("set above");
+    if args.estimator != "gs" {
+        return Err(format!("--estimator {}: only gs (graph search) is available", args.estimator).into());
+    }
+    let stream = io::read_stream(&input, NonFinitePolicy::Reject)?;
+    let raw = stream.into_inner();
+    let (n, h, w) = raw.dim();
+    println!("input    {} ({n} frames x {h} A-lines x {w} depth)", input.display());
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    for p in [&args.output, &args.warp_out].into_iter().flatten() {
+        if p.exists() && !args.overwrite {
+            return Err(format!("{} exists; pass --overwrite to replace it", p.display()).into());
+        }
+    }
+    let reference = match args.reference {
+        None => Reference::FirstFrame,
+        Some(k) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
+        Some(k) => return Err(format!("--reference {k}: the input has {n} frames").into()),
+    };
+    let rotation = match &args.band {
+        Some(b) => {
+            let (a, c) = parse_band(b)?;
+            SheathRotation::with_band(a, c)
+        }
+        None => SheathRotation::default(),
+    };
+    let mut stab = Stabilizer::builder()
+        .correlation(CorrelationParams { window: args.window, patch: args.patch, normalize_rows: true })
+        .warp_estimator(Box::new(GraphSearch::default()))
+        .rotation_estimator(Box::new(rotation))
+        .fusion(FusionParams { kp: args.kp, ki: args.ki, ..FusionParams::default() })
+        .reference(reference)
+        .build()?;
+    let report_frame = args.report_frame.unwrap_or(n / 2).min(n - 1).max(1.min(n - 1));
+    let mut corrected = Array3::<f32>::zeros((n, h, w));
+    let mut warps = Array2::<f32>::zeros((n, h));
+    let mut stage: [Vec<f64>; 5] = Default::default();
+    let t_all = Instant::now();
+    for k in 0..n {
+        let t = Instant::now();
+        let out = stab.push(raw.index_axis(Axis(0), k))?;
+        let total = t.elapsed().as_secs_f64() * 1e3;
+        if k > 0 {
+            let tm = out.timings;
+            for (v, x) in
+                stage.iter_mut().zip([tm.correlation_ms, tm.warp_estimate_ms, tm.rotation_ms, tm.fusion_warp_ms, total])
+            {
+                v.push(x);
+            }
+        }
+        corrected.index_axis_mut(Axis(0), k).assign(&out.frame);
+        warps.row_mut(k).assign(&ndarray::ArrayView1::from(out.warp.as_slice()));
+    }
+    let secs = t_all.elapsed().as_secs_f64();
+    println!("corrected {n} frames in {secs:.2} s ({:.1} frames/s)", n as f64 / secs);
+    if let Some(o) = &args.output {
+        npy::write(o, corrected.view().into_dyn(), mode)?;
+        println!("output   {} (f32, {n} x {h} x {w})", o.display());
+    }
+    if let Some(o) = &args.warp_out {
+        npy::write(o, warps.view().into_dyn(), mode)?;
+        println!("warps    {} (f32, {n} x {h})", o.display());
+    }
+    if let Some(tp) = args.truth.as_ref().filter(|p| p.exists()) {
+        let truth = npy::read_f32(tp, 2)?;
+        if truth.shape() != [n, h] {
+            return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), truth.shape()).into());
+        }
+        let mut before = 0.0;
+        let mut after = 0.0;
+        for k in 1..n {
+            let t = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
+            before += warp_mse(&WarpVector::zeros(h)?, &t)?;
+            after += warp_mse(&WarpVector::new(warps.row(k).to_vec())?, &t)?;
+        }
+        let m = (n - 1).max(1) as f64;
+        println!(
+            "warp MSE vs {}: uncorrected {:.2} px^2, corrected {:.2} px^2 (frames 1..{})",
+            tp.display(),
+            before / m,
+            after / m,
+            n - 1
+        );
+    }
+    if let Some(dir) = &args.report {
+        common::ensure_dir(dir)?;
+        write_report(dir, &raw, &corrected, report_frame, args.window, args.patch)?;
+        println!(
+            "report   {}/ (enface_before/after, correlation_frame{report_frame}, rgb_before/after)",
+            dir.display()
+        );
+    }
+    if args.timings {
+        let [mut c, mut e, mut r, mut f, mut t] = stage;
+        let tot = median(&mut t);
+        println!(
+            "{{\"frames\": {n}, \"correlation_ms\": {:.3}, \"warp_estimate_ms\": {:.3}, \"rotation_ms\": {:.3}, \"fusion_warp_ms\": {:.3}, \"total_ms\": {:.3}, \"fps\": {:.1}}}",
+            median(&mut c),
+            median(&mut e),
+            median(&mut r),
+            median(&mut f),
+            tot,
+            if tot > 0.0 { 1e3 / tot } else { 0.0 }
+        );
+    }
+    Ok(())
+}
+
+/// Report pictures: en-face before / after, the correlation matrix of `frame` with the
+/// graph-search path, and three consecutive Cartesian frames as RGB before / after.
+fn write_report(
+    dir: &Path,
+    raw: &Array3<f32>,
+    fixed: &Array3<f32>,
+    frame: usize,
+    window: usize,
+    patch: usize,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (n, h, w) = raw.dim();
+    let band = (w / 4, w);
+    let map = DisplayMap::default();
+    let m = WriteMode::Overwrite;
+    png::write_mapped(
+        dir.join("enface_before.png"),
+        project(raw.view(), band.0, band.1, Projection::Mean)?.view(),
+        &map,
+        m,
+    )?;
+    png::write_mapped(
+        dir.join("enface_after.png"),
+        project(fixed.view(), band.0, band.1, Projection::Mean)?.view(),
+        &map,
+        m,
+    )?;
+    if frame >= 1 && frame < n {
+        use oct_denurd::{Correlator, FastCorrelator, WarpEstimator};
+        let c = FastCorrelator { params: CorrelationParams { window, patch, normalize_rows: true } };
+        let mat = c.correlate(raw.index_axis(Axis(0), frame), raw.index_axis(Axis(0), frame - 1))?;
+        let est = GraphSearch::default().estimate(&mat)?;
+        // 255 (1 - M) as in the thesis' figures, path in red; scaled 4x horizontally.
+        let sx = 4;
+        let mut rgb = ndarray::Array3::<u8>::zeros((h, window * sx, 3));
+        for i in 0..h {
+            for j in 0..window * sx {
+                let v = mat.values[[i, j / sx]];
+                let g = (255.0 * (1.0 - v).clamp(0.0, 2.0) / 2.0) as u8;
+                rgb.slice_mut(s![i, j, ..]).fill(g);
+            }
+            let col = (est.warp.as_slice()[i] + (window / 2) as f32) * sx as f32;
+            let c0 = (col.round() as isize).clamp(0, (window * sx - 1) as isize) as usize;
+            rgb[[i, c0, 0]] = 255;
+            rgb[[i, c0, 1]] = 0;
+            rgb[[i, c0, 2]] = 0;
+        }
+        png::write_rgb(dir.join(format!("correlation_frame{frame}.png")), rgb.view(), m)?;
+    }
+    if n >= 3 {
+        let k = frame.clamp(1, n - 2);
+        let conv = ScanConverter::new(ScanGeometry::builder(h, w).output_size(768).build()?);
+        for (name, s3) in [("rgb_before.png", raw), ("rgb_after.png", fixed)] {
+            let lo = s3.iter().copied().fold(f32::INFINITY, f32::min);
+            let hi = s3.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut rgb = ndarray::Array3::<u8>::zeros((768, 768, 3));
+            for (ch, kk) in [k - 1, k, k + 1].into_iter().enumerate() {
+                let cart = conv.convert(s3.index_axis(Axis(0), kk))?;
+                let to = |v: f32| (((v - lo) / (hi - lo).max(1e-12)).clamp(0.0, 1.0) * 255.0) as u8;
+                rgb.slice_mut(s![.., .., ch]).assign(&cart.mapv(to));
+            }
+            png::write_rgb(dir.join(name), rgb.view(), m)?;
+        }
+    }
+    Ok(())
+}
