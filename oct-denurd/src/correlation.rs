@@ -342,29 +342,6 @@ fn tile<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], fma: bool)
     std::array::from_fn(|x| std::array::from_fn(|y| acc[x][y].iter().sum()))
 }
 
-/// The Gram band for `RA` consecutive A-lines: `out[x * w + j] = <a[x], b[x + j]>`, where
-/// `b` lists the `RA - 1 + w` B-lines from the first A-line's shift `-w/2` on.
-#[inline(always)]
-fn band_rows<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32], fma: bool) {
-    let need = RA - 1 + w;
-    let mut t = 0;
-    while t < need {
-        // Pad the last tile with the last B-line; those products fall outside the band.
-        let idx: [usize; RB] = std::array::from_fn(|y| (t + y).min(need - 1));
-        let bt: [&[f32]; RB] = std::array::from_fn(|y| b[idx[y]]);
-        let d = tile::<RA, RB>(a, &bt, fma);
-        for (x, dx) in d.iter().enumerate() {
-            for (y, &v) in dx.iter().enumerate() {
-                let k = t + y;
-                if k < need && k >= x && k - x < w {
-                    out[x * w + k - x] = v;
-                }
-            }
-        }
-        t += RB;
-    }
-}
-
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
 fn gram_rows(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
     let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
@@ -378,10 +355,10 @@ fn gram_rows(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
         let o = &mut out[x * w..(x + rows) * w];
         let (ax, bx) = (&a[x..x + rows], &b[x..]);
         match (rows, wide) {
-            (4, _) => band_rows::<4, 4>(ax, bx, w, o, fma),
-            (2, _) => band_rows::<2, 4>(ax, bx, w, o, fma),
-            (3, _) => band_rows::<3, 4>(ax, bx, w, o, fma),
-            _ => band_rows::<1, 4>(ax, bx, w, o, fma),
+            (4, _) => crate::simd::band_rows::<4, 4>(ax, bx, w, o, |at, bt| tile::<4, 4>(at, bt, fma)),
+            (2, _) => crate::simd::band_rows::<2, 4>(ax, bx, w, o, |at, bt| tile::<2, 4>(at, bt, fma)),
+            (3, _) => crate::simd::band_rows::<3, 4>(ax, bx, w, o, |at, bt| tile::<3, 4>(at, bt, fma)),
+            _ => crate::simd::band_rows::<1, 4>(ax, bx, w, o, |at, bt| tile::<1, 4>(at, bt, fma)),
         }
         x += rows;
     }
@@ -540,5 +517,38 @@ impl Correlator for FastCorrelator {
             &PreparedFrame::with_normalization(newest, norm)?,
             &PreparedFrame::with_normalization(previous, norm)?,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The portable Gram kernel (used where no wide kernel exists) against plain dot
+    /// products, and against the dispatched kernel when the CPU has one.
+    #[test]
+    fn portable_and_dispatched_gram_kernels_agree_with_plain_dots() {
+        let mut rng = oct_core::synth::Rng::new(3);
+        for (rows, w, len) in [(1usize, 1usize, 16usize), (4, 7, 48), (7, 64, 528), (13, 5, 32)] {
+            let av: Vec<Vec<f32>> =
+                (0..rows).map(|_| (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect()).collect();
+            let bv: Vec<Vec<f32>> =
+                (0..rows + w - 1).map(|_| (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect()).collect();
+            let a: Vec<&[f32]> = av.iter().map(|v| v.as_slice()).collect();
+            let b: Vec<&[f32]> = bv.iter().map(|v| v.as_slice()).collect();
+            let mut portable = vec![0.0f32; rows * w];
+            gram_rows(&a, &b, w, &mut portable);
+            let mut dispatched = vec![0.0f32; rows * w];
+            let wide = crate::simd::gram_band(&a, &b, w, &mut dispatched);
+            for x in 0..rows {
+                for j in 0..w {
+                    let exact: f64 = a[x].iter().zip(b[x + j]).map(|(&p, &q)| p as f64 * q as f64).sum();
+                    assert!((portable[x * w + j] as f64 - exact).abs() < 1e-3, "portable ({x},{j})");
+                    if wide {
+                        assert!((dispatched[x * w + j] as f64 - exact).abs() < 1e-3, "dispatched ({x},{j})");
+                    }
+                }
+            }
+        }
     }
 }

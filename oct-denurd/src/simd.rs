@@ -96,16 +96,24 @@ fn band<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, 
     }
 }
 
-#[cfg(target_arch = "x86_64")]
+/// The Gram band for `RA` consecutive A-lines, `out[x * w + j] = <a[x], b[x + j]>` (`b`
+/// lists the `RA - 1 + w` B-lines from the first A-line's shift `-w/2` on), computed in
+/// `RA x RB` tiles by `tile`. Shared by the intrinsics kernels and the portable fallback.
 #[inline(always)]
-fn rows_tiles<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+pub(crate) fn band_rows<const RA: usize, const RB: usize>(
+    a: &[&[f32]],
+    b: &[&[f32]],
+    w: usize,
+    out: &mut [f32],
+    tile: impl Fn(&[&[f32]; RA], &[&[f32]; RB]) -> [[f32; RB]; RA],
+) {
     let need = RA - 1 + w;
+    let at: [&[f32]; RA] = std::array::from_fn(|x| a[x]);
     let mut t = 0;
     while t < need {
         // Pad the last tile with the last B-line; those products fall outside the band.
         let bt: [&[f32]; RB] = std::array::from_fn(|y| b[(t + y).min(need - 1)]);
-        let at: [&[f32]; RA] = std::array::from_fn(|x| a[x]);
-        let d = tile::<RA, RB>(&at, &bt);
+        let d = tile(&at, &bt);
         for (x, dx) in d.iter().enumerate() {
             for (y, &v) in dx.iter().enumerate() {
                 let k = t + y;
@@ -116,6 +124,19 @@ fn rows_tiles<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: u
         }
         t += RB;
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn rows_tiles<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
+    band_rows::<RA, RB>(
+        a,
+        b,
+        w,
+        out,
+        #[inline(always)]
+        |at, bt| tile::<RA, RB>(at, bt),
+    );
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -163,5 +184,49 @@ fn hsum(v: __m256) -> f32 {
         let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
         let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
         _mm_cvtss_f32(s)
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// Both intrinsics kernels against plain dot products, whichever this CPU dispatches to.
+    #[test]
+    fn avx2_and_avx512_kernels_match_plain_dots() {
+        let mut s = 1u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+        };
+        for (rows, w, len) in [(1usize, 3usize, 8usize), (5, 9, 40), (9, 64, 528)] {
+            let av: Vec<Vec<f32>> = (0..rows).map(|_| (0..len).map(|_| next()).collect()).collect();
+            let bv: Vec<Vec<f32>> = (0..rows + w - 1).map(|_| (0..len).map(|_| next()).collect()).collect();
+            let a: Vec<&[f32]> = av.iter().map(|v| v.as_slice()).collect();
+            let b: Vec<&[f32]> = bv.iter().map(|v| v.as_slice()).collect();
+            let check = |out: &[f32], name: &str| {
+                for x in 0..rows {
+                    for j in 0..w {
+                        let exact: f64 = a[x].iter().zip(b[x + j]).map(|(&p, &q)| p as f64 * q as f64).sum();
+                        assert!((out[x * w + j] as f64 - exact).abs() < 1e-3, "{name} ({x},{j})");
+                    }
+                }
+            };
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                let mut out = vec![0.0f32; rows * w];
+                // SAFETY: features detected just above.
+                unsafe { band_avx2(&a, &b, w, &mut out) };
+                check(&out, "avx2");
+            }
+            if is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512vl")
+                && is_x86_feature_detected!("fma")
+            {
+                let mut out = vec![0.0f32; rows * w];
+                // SAFETY: features detected just above.
+                unsafe { band_avx512(&a, &b, w, &mut out) };
+                check(&out, "avx512");
+            }
+        }
     }
 }
