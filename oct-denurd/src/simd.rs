@@ -129,14 +129,7 @@ pub(crate) fn band_rows<const RA: usize, const RB: usize>(
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn rows_tiles<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
-    band_rows::<RA, RB>(
-        a,
-        b,
-        w,
-        out,
-        #[inline(always)]
-        |at, bt| tile::<RA, RB>(at, bt),
-    );
+    band_rows::<RA, RB>(a, b, w, out, tile::<RA, RB>);
 }
 
 #[cfg(target_arch = "x86_64")]
