@@ -167,7 +167,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 "pullback" => (VideoMode::Pullback, NurdParams::default()),
                 other => return Err(format!("unknown condition '{other}' (noise, bright, pullback)").into()),
             };
-            let video = NurdGenerator::new(&scene, mode, nf, nurd, args.seed ^ 0xE7A1)?;
+            let video_seed = args.seed ^ 0xE7A1 ^ (scene_name.len() as u64 * 7919 + cond.len() as u64 * 104_729);
+            let video = NurdGenerator::new(&scene, mode, nf, nurd, video_seed)?;
             let mk = |f: FusionParams| Stabilizer::builder().fusion(f).build();
             let fusion = FusionParams::default();
             let mut variants = vec![

@@ -4,11 +4,18 @@
 //! [`SheathRotation`] cross-correlates, circularly in angle and by FFT, a depth band of the
 //! newest frame with the same band of the reference frame, and takes the sub-pixel peak.
 //! The band is chosen from the data: candidate bands tile the upper part of the depth range
-//! (where the sheath is), every candidate is scored per frame by its normalised peak
-//! correlation, and the most confident one wins. So a faint or textured sheath, a static or
-//! an evolving scene (where the tissue decorrelates but the sheath does not) need no tuning;
-//! an explicit band overrides the search. When the reference match is weak, the previous
-//! corrected frame, if given and more confident, is used instead.
+//! (where the sheath is) and every candidate is scored per frame by its normalised peak
+//! correlation. Of the bands within `shallow_tolerance` (default 0.9) of the best score the
+//! one nearest the probe wins: the sheath lies nearest the probe and never changes, while
+//! deeper tissue bands of an evolving scene can match confidently but with a shift biased by
+//! the tissue's own motion. So a faint or textured sheath, a static or an evolving scene
+//! need no tuning; an explicit band overrides the search. Bright A-line artefacts (single
+//! A-lines far brighter or darker than their neighbours) are replaced by their neighbours
+//! before the FFTs, so they cannot pair up into a false peak. After the first frame the
+//! peak is searched within `max_step` of the previous estimate, so a scene with rotational
+//! symmetry (a rectangular tube has two equal peaks 180 degrees apart) cannot flip. When the
+//! reference match is weak, the previous corrected frame, if given and more confident, is
+//! used instead.
 
 use std::sync::Arc;
 
@@ -54,6 +61,14 @@ pub struct SheathRotation {
     pub search_fraction: f32,
     /// Below this reference confidence the previous corrected frame may be used (default 0.3).
     pub fallback_below: f32,
+    /// Bands scoring at least this fraction of the best confidence compete; the shallowest
+    /// wins (default 0.9; 1.0 = always the most confident).
+    pub shallow_tolerance: f32,
+    /// Largest change of the rotation between consecutive calls (A-line pixels, default
+    /// `Some(32)`): peaks farther from the previous estimate are ignored. The first call, or
+    /// `None`, searches the whole circle.
+    pub max_step: Option<f32>,
+    last: Option<f32>,
     planner: FftPlanner<f32>,
     plans: Option<Plans>,
     /// Cached spectra of the reference, identified by address, shape and a checksum of
@@ -67,6 +82,8 @@ impl std::fmt::Debug for SheathRotation {
             .field("band", &self.band)
             .field("search_fraction", &self.search_fraction)
             .field("fallback_below", &self.fallback_below)
+            .field("shallow_tolerance", &self.shallow_tolerance)
+            .field("max_step", &self.max_step)
             .finish_non_exhaustive()
     }
 }
@@ -77,6 +94,9 @@ impl Default for SheathRotation {
             band: None,
             search_fraction: 0.5,
             fallback_below: 0.3,
+            shallow_tolerance: 0.9,
+            max_step: Some(32.0),
+            last: None,
             planner: FftPlanner::new(),
             plans: None,
             cache: None,
@@ -100,6 +120,45 @@ fn checksum(img: ArrayView2<'_, f32>) -> f64 {
     img.iter().step_by(step).enumerate().map(|(k, &v)| v as f64 * (1.0 + (k % 7) as f64)).sum()
 }
 
+/// Replaces A-lines whose mean over the region is an outlier against their neighbours
+/// (bright or dark A-line artefacts) by the mean of the nearest regular A-lines on both
+/// sides. Outliers: more than 5 robust standard deviations (1.4826 MAD) from the running
+/// median of 9 A-lines; if more than a quarter of the A-lines qualify, nothing is changed.
+fn clean_outlier_alines(region: ArrayView2<'_, f32>) -> ndarray::Array2<f32> {
+    let mut out = region.to_owned();
+    let n = out.nrows();
+    if n < 9 || out.ncols() == 0 {
+        return out;
+    }
+    let means: Vec<f32> = out.outer_iter().map(|r| r.mean().unwrap_or(0.0)).collect();
+    let resid: Vec<f32> = (0..n)
+        .map(|i| {
+            let mut w: Vec<f32> = (0..9).map(|t| means[(i + n + t - 4) % n]).collect();
+            w.sort_by(f32::total_cmp);
+            means[i] - w[4]
+        })
+        .collect();
+    let mut abs: Vec<f32> = resid.iter().map(|r| r.abs()).collect();
+    abs.sort_by(f32::total_cmp);
+    let scale = 1.4826 * abs[n / 2];
+    if scale <= 0.0 {
+        return out;
+    }
+    let bad: Vec<bool> = resid.iter().map(|r| r.abs() > 5.0 * scale).collect();
+    if bad.iter().filter(|&&b| b).count() * 4 > n {
+        return out;
+    }
+    for i in (0..n).filter(|&i| bad[i]) {
+        let prev = (1..n).map(|k| (i + n - k) % n).find(|&j| !bad[j]);
+        let next = (1..n).map(|k| (i + k) % n).find(|&j| !bad[j]);
+        if let (Some(p), Some(q)) = (prev, next) {
+            let fill = (&out.row(p) + &out.row(q)) * 0.5;
+            out.row_mut(i).assign(&fill);
+        }
+    }
+    out
+}
+
 /// Per-column spectra of a frame's search region, columns paired two by two
 /// (depth samples 2c and 2c + 1 averaged) to halve the FFT count.
 #[derive(Debug, Clone)]
@@ -110,6 +169,8 @@ struct Spectra {
     energy: Vec<f32>,
     /// First depth sample covered.
     start: usize,
+    /// One past the last depth sample covered.
+    end: usize,
 }
 
 impl SheathRotation {
@@ -152,6 +213,13 @@ impl SheathRotation {
     }
 
     fn spectra(fft: &Arc<dyn Fft<f32>>, img: ArrayView2<'_, f32>, start: usize, end: usize) -> Result<Spectra> {
+        let region = img.slice(ndarray::s![.., start..end]);
+        if region.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "frame for rotation estimation" });
+        }
+        let img = clean_outlier_alines(region);
+        let (offset, width) = (start, end - start);
+        let (start, end) = (0usize, width);
         let n = img.nrows();
         let mut spec = Vec::new();
         let mut energy = Vec::new();
@@ -162,9 +230,6 @@ impl SheathRotation {
             let mut mean = 0.0f64;
             for i in 0..n {
                 let v = 0.5 * (img[[i, c]] + img[[i, c2]]);
-                if !v.is_finite() {
-                    return Err(Error::NonFinite { what: "frame for rotation estimation" });
-                }
                 buf[i] = Complex32::new(v, 0.0);
                 mean += v as f64;
             }
@@ -179,11 +244,18 @@ impl SheathRotation {
             energy.push(e);
             c += 2;
         }
-        Ok(Spectra { spec, energy, start })
+        Ok(Spectra { spec, energy, start: offset, end: offset + width })
     }
 
     /// Sub-pixel circular peak of the band-summed cross-correlation of columns `c0..c1`.
-    fn peak(inv: &Arc<dyn Fft<f32>>, a: &Spectra, b: &Spectra, c0: usize, c1: usize) -> (f32, f32) {
+    fn peak(
+        inv: &Arc<dyn Fft<f32>>,
+        a: &Spectra,
+        b: &Spectra,
+        c0: usize,
+        c1: usize,
+        window: Option<(f32, f32)>,
+    ) -> (f32, f32) {
         let n = a.spec[0].len();
         let mut acc = vec![Complex32::new(0.0, 0.0); n];
         let (mut ea, mut eb) = (0.0f32, 0.0f32);
@@ -200,11 +272,23 @@ impl SheathRotation {
             return (0.0, 0.0);
         }
         let xc: Vec<f32> = acc.iter().map(|z| z.re / norm).collect();
-        let best = (0..n).max_by(|&i, &j| xc[i].total_cmp(&xc[j])).unwrap_or(0);
+        let nf = n as f32;
+        // With a prior (previous estimate, largest step), only shifts near it compete:
+        // symmetric scenes (a rectangular tube: 180-degree twin peaks) cannot flip.
+        let allowed = |i: usize| match window {
+            Some((centre, half)) => ((i as f32 - centre + nf / 2.0).rem_euclid(nf) - nf / 2.0).abs() <= half,
+            None => true,
+        };
+        // Ties (exactly symmetric scenes) go to the smallest rotation.
+        let dist = |i: usize| ((i as f32 + nf / 2.0).rem_euclid(nf) - nf / 2.0).abs();
+        let top = (0..n).filter(|&i| allowed(i)).map(|i| xc[i]).fold(f32::NEG_INFINITY, f32::max);
+        let best = (0..n)
+            .filter(|&i| allowed(i) && xc[i] >= top - 1e-5)
+            .min_by(|&i, &j| dist(i).total_cmp(&dist(j)))
+            .unwrap_or(0);
         let (l, c, r) = (xc[(best + n - 1) % n], xc[best], xc[(best + 1) % n]);
         let den = l - 2.0 * c + r;
         let frac = if den < 0.0 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 };
-        let nf = n as f32;
         let shift = (best as f32 + frac + nf / 2.0).rem_euclid(nf) - nf / 2.0;
         (shift, c)
     }
@@ -225,16 +309,28 @@ impl SheathRotation {
             }
             v
         };
-        let mut best = RotationEstimate { rotation: 0.0, confidence: f32::NEG_INFINITY, band: (0, 0) };
-        for (c0, c1) in candidates {
-            let (shift, conf) = Self::peak(inv, a, b, c0, c1);
-
-            if conf > best.confidence {
-                best =
-                    RotationEstimate { rotation: shift, confidence: conf, band: (a.start + 2 * c0, a.start + 2 * c1) };
-            }
-        }
-        best
+        // Candidates are in depth order; keep the shallowest within tolerance of the best.
+        let scored: Vec<RotationEstimate> = candidates
+            .into_iter()
+            .map(|(c0, c1)| {
+                let window = match (self.last, self.max_step) {
+                    (Some(prev), Some(step)) => Some((prev, step)),
+                    _ => None,
+                };
+                let (shift, conf) = Self::peak(inv, a, b, c0, c1, window);
+                RotationEstimate {
+                    rotation: shift,
+                    confidence: conf,
+                    band: (a.start + 2 * c0, (a.start + 2 * c1).min(a.end)),
+                }
+            })
+            .collect();
+        let top = scored.iter().map(|e| e.confidence).fold(f32::NEG_INFINITY, f32::max);
+        let tol = self.shallow_tolerance.clamp(0.0, 1.0);
+        scored
+            .into_iter()
+            .find(|e| (e.confidence > 0.0 && e.confidence >= top * tol) || e.confidence == top)
+            .unwrap_or(RotationEstimate { rotation: 0.0, confidence: 0.0, band: (0, 0) })
     }
 }
 
@@ -285,6 +381,9 @@ impl RotationEstimator for SheathRotation {
         }
         if !est.confidence.is_finite() {
             est.confidence = 0.0;
+        }
+        if est.confidence > 0.0 {
+            self.last = Some(est.rotation);
         }
         Ok(est)
     }

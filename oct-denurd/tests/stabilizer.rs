@@ -193,3 +193,34 @@ fn stabilizer_refuses_bad_input() {
     bad_ref[[0, 0]] = f32::NAN;
     assert!(Stabilizer::builder().reference(Reference::Frame(bad_ref)).build().is_err());
 }
+
+#[test]
+fn sheath_rotation_ignores_bright_alines_and_twin_peaks() {
+    // A bright A-line in both frames at different angles must not pair up.
+    let sc = scene(416, 256, 11);
+    let reference = sc.render().unwrap().image;
+    let mut est = SheathRotation::default();
+    let mut r_img = reference.clone();
+    oct_core::synth::nurd::add_bright_alines(&mut r_img, 6, 0.9, &mut Rng::new(1));
+    let mut newest = warp::rotate(reference.view(), 12.5).unwrap();
+    oct_core::synth::nurd::add_bright_alines(&mut newest, 6, 0.9, &mut Rng::new(2));
+    let e = est
+        .estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: r_img.view() })
+        .unwrap();
+    assert!((e.rotation - 12.5).abs() < 0.3, "{}", e.rotation);
+    // A pattern with 180-degree symmetry: after the first estimate the peak is tracked
+    // within max_step, so a rotation of 150 px reached in steps of 10 never flips by 208.
+    let sym = Array2::from_shape_fn((416, 64), |(i, d)| {
+        (i as f32 * std::f32::consts::TAU * 2.0 / 416.0).cos() * (1.0 + d as f32 * 0.01)
+    });
+    let mut est = SheathRotation::default();
+    for k in 0..=15 {
+        let r = 10.0 * k as f32;
+        let newest = warp::rotate(sym.view(), r).unwrap();
+        let e = est
+            .estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: sym.view() })
+            .unwrap();
+        let d = (e.rotation - r + 208.0).rem_euclid(416.0) - 208.0;
+        assert!(d.abs() < 0.5, "step {k}: {} for {r}", e.rotation);
+    }
+}
