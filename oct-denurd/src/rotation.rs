@@ -3,7 +3,10 @@
 //!
 //! [`SheathRotation`] cross-correlates, circularly in angle and by FFT, a depth band of the
 //! newest frame with the same band of the reference frame, and takes the sub-pixel peak.
-//! The band is chosen from the data: candidate bands tile the upper part of the depth range
+//! The band is chosen from the data. First the sheath is looked for in the reference: the
+//! thin bright ring nearest the probe in the angle-averaged depth profile. While that band
+//! still matches (confidence >= 0.3) it is used. Otherwise candidate bands tile the upper
+//! part of the depth range
 //! (where the sheath is) and every candidate is scored per frame by its normalised peak
 //! correlation. Of the bands within `shallow_tolerance` (default 0.9) of the best score the
 //! one nearest the probe wins: the sheath lies nearest the probe and never changes, while
@@ -68,12 +71,16 @@ pub struct SheathRotation {
     /// `Some(32)`): peaks farther from the previous estimate are ignored. The first call, or
     /// `None`, searches the whole circle.
     pub max_step: Option<f32>,
+    /// Angular Gaussian blur (A-line pixels) applied before correlating (default 4). Fine
+    /// sheath texture decorrelates under the non-uniform part of NURD (local stretches of a
+    /// few pixels); blurred, it keeps matching while the peak still gives the mean shift.
+    pub angular_sigma: f32,
     last: Option<f32>,
     planner: FftPlanner<f32>,
     plans: Option<Plans>,
     /// Cached spectra of the reference, identified by address, shape and a checksum of
     /// strided samples (so a reused buffer with new contents is not mistaken for it).
-    cache: Option<(RefKey, Spectra)>,
+    cache: Option<(RefKey, Spectra, Option<(usize, usize)>)>,
 }
 
 impl std::fmt::Debug for SheathRotation {
@@ -96,6 +103,7 @@ impl Default for SheathRotation {
             fallback_below: 0.3,
             shallow_tolerance: 0.9,
             max_step: Some(32.0),
+            angular_sigma: 4.0,
             last: None,
             planner: FftPlanner::new(),
             plans: None,
@@ -118,6 +126,37 @@ struct RefKey {
 fn checksum(img: ArrayView2<'_, f32>) -> f64 {
     let step = (img.len() / 512).max(1);
     img.iter().step_by(step).enumerate().map(|(k, &v)| v as f64 * (1.0 + (k % 7) as f64)).sum()
+}
+
+/// Confidence the detected sheath band must keep to be used (else the band search runs).
+const SHEATH_MIN_CONFIDENCE: f32 = 0.3;
+
+/// Finds the sheath in the reference: in the angle-averaged depth profile of the search
+/// region, the first depth reaching 70 % of the profile's range above its median starts the
+/// sheath; it ends at the last such depth within a quarter of the region after it (the
+/// outer wall of a double ring). Two samples of margin on each side. `None` when the
+/// profile is flat or the run fills more than a quarter of the region (no thin ring).
+fn find_sheath(reference: ArrayView2<'_, f32>, start: usize, end: usize) -> Option<(usize, usize)> {
+    let region = clean_outlier_alines(reference.slice(ndarray::s![.., start..end]));
+    let w = region.ncols();
+    if w < 8 {
+        return None;
+    }
+    let profile: Vec<f32> = (0..w).map(|d| region.column(d).mean().unwrap_or(0.0)).collect();
+    let mut sorted = profile.clone();
+    sorted.sort_by(f32::total_cmp);
+    let (median, top) = (sorted[w / 2], sorted[w - 1]);
+    if !(top > median) || (top - median) <= 1e-6 * top.abs().max(1e-12) {
+        return None;
+    }
+    let thr = median + 0.7 * (top - median);
+    let first = profile.iter().position(|&v| v >= thr)?;
+    let reach = (first + w / 4).min(w - 1);
+    let last = (first..=reach).rev().find(|&d| profile[d] >= thr)?;
+    if last - first + 1 > w / 4 {
+        return None;
+    }
+    Some((start + first.saturating_sub(2), (start + last + 3).min(end)))
 }
 
 /// Replaces A-lines whose mean over the region is an outlier against their neighbours
@@ -212,12 +251,27 @@ impl SheathRotation {
         }
     }
 
-    fn spectra(fft: &Arc<dyn Fft<f32>>, img: ArrayView2<'_, f32>, start: usize, end: usize) -> Result<Spectra> {
+    fn spectra(
+        fft: &Arc<dyn Fft<f32>>,
+        img: ArrayView2<'_, f32>,
+        start: usize,
+        end: usize,
+        sigma: f32,
+    ) -> Result<Spectra> {
         let region = img.slice(ndarray::s![.., start..end]);
         if region.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "frame for rotation estimation" });
         }
         let img = clean_outlier_alines(region);
+        let nn = img.nrows();
+        let blur: Vec<f32> = (0..nn)
+            .map(|f| {
+                let fs = if f <= nn / 2 { f as f32 } else { f as f32 - nn as f32 };
+                let x = std::f32::consts::TAU * fs * sigma / nn as f32;
+                (-0.5 * x * x).exp()
+            })
+            .collect();
+        let blur = &blur;
         let (offset, width) = (start, end - start);
         let (start, end) = (0usize, width);
         let n = img.nrows();
@@ -234,12 +288,17 @@ impl SheathRotation {
                 mean += v as f64;
             }
             let mean = (mean / n as f64) as f32;
-            let mut e = 0.0f32;
             for z in buf.iter_mut() {
                 z.re -= mean;
-                e += z.re * z.re;
             }
             fft.process(&mut buf);
+            // Angular Gaussian blur in the frequency domain; energy by Parseval.
+            let mut e = 0.0f32;
+            for (z, &g) in buf.iter_mut().zip(blur) {
+                *z *= g;
+                e += z.norm_sqr();
+            }
+            let e = e / n as f32;
             spec.push(buf.clone());
             energy.push(e);
             c += 2;
@@ -294,8 +353,29 @@ impl SheathRotation {
     }
 
     /// Best band of `a` against `b`: (shift, confidence, band in depth samples).
-    fn best(&self, inv: &Arc<dyn Fft<f32>>, a: &Spectra, b: &Spectra, depth_span: usize) -> RotationEstimate {
+    fn best(
+        &self,
+        inv: &Arc<dyn Fft<f32>>,
+        a: &Spectra,
+        b: &Spectra,
+        depth_span: usize,
+        sheath: Option<(usize, usize)>,
+    ) -> RotationEstimate {
         let cols = a.spec.len();
+        let window = match (self.last, self.max_step) {
+            (Some(prev), Some(step)) => Some((prev, step)),
+            _ => None,
+        };
+        // The sheath found in the reference wins whenever it still matches.
+        if let (None, Some((d0, d1))) = (self.band, sheath) {
+            let (c0, c1) = ((d0 - a.start) / 2, (d1 - a.start).div_ceil(2).min(cols));
+            if c1 > c0 {
+                let (shift, conf) = Self::peak(inv, a, b, c0, c1, window);
+                if conf >= SHEATH_MIN_CONFIDENCE {
+                    return RotationEstimate { rotation: shift, confidence: conf, band: (d0, d1) };
+                }
+            }
+        }
         let candidates: Vec<(usize, usize)> = if self.band.is_some() {
             vec![(0, cols)]
         } else {
@@ -313,10 +393,6 @@ impl SheathRotation {
         let scored: Vec<RotationEstimate> = candidates
             .into_iter()
             .map(|(c0, c1)| {
-                let window = match (self.last, self.max_step) {
-                    (Some(prev), Some(step)) => Some((prev, step)),
-                    _ => None,
-                };
                 let (shift, conf) = Self::peak(inv, a, b, c0, c1, window);
                 RotationEstimate {
                     rotation: shift,
@@ -364,16 +440,18 @@ impl RotationEstimator for SheathRotation {
             checksum: checksum(input.reference),
             region: (start, end),
         };
-        if self.cache.as_ref().is_none_or(|(k, _)| *k != key) {
-            self.cache = Some((key, Self::spectra(&fft, input.reference, start, end)?));
+        if self.cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
+            let sheath = if self.band.is_none() { find_sheath(input.reference, start, end) } else { None };
+            self.cache = Some((key, Self::spectra(&fft, input.reference, start, end, self.angular_sigma)?, sheath));
         }
-        let reference = &self.cache.as_ref().expect("filled above").1;
-        let newest = Self::spectra(&fft, input.newest, start, end)?;
-        let mut est = self.best(&inv, &newest, reference, end - start);
+        let (_, reference, sheath) = self.cache.as_ref().expect("filled above");
+        let sheath = *sheath;
+        let newest = Self::spectra(&fft, input.newest, start, end, self.angular_sigma)?;
+        let mut est = self.best(&inv, &newest, reference, end - start, sheath);
         if est.confidence < self.fallback_below {
             if let Some(prev) = input.previous_corrected {
-                let ps = Self::spectra(&fft, prev, start, end)?;
-                let alt = self.best(&inv, &newest, &ps, end - start);
+                let ps = Self::spectra(&fft, prev, start, end, self.angular_sigma)?;
+                let alt = self.best(&inv, &newest, &ps, end - start, sheath);
                 if alt.confidence > est.confidence {
                     est = alt;
                 }
