@@ -80,7 +80,7 @@ pub struct SheathRotation {
     plans: Option<Plans>,
     /// Cached spectra of the reference, identified by address, shape and a checksum of
     /// strided samples (so a reused buffer with new contents is not mistaken for it).
-    cache: Option<(RefKey, Spectra, Option<(usize, usize)>)>,
+    cache: Option<CachedReference>,
 }
 
 impl std::fmt::Debug for SheathRotation {
@@ -111,6 +111,9 @@ impl Default for SheathRotation {
         }
     }
 }
+
+/// The reference's key, spectra and detected sheath band.
+type CachedReference = (RefKey, Spectra, Option<(usize, usize)>);
 
 /// Forward and inverse FFT plans for one length.
 type Plans = (usize, Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>);
@@ -146,7 +149,7 @@ fn find_sheath(reference: ArrayView2<'_, f32>, start: usize, end: usize) -> Opti
     let mut sorted = profile.clone();
     sorted.sort_by(f32::total_cmp);
     let (median, top) = (sorted[w / 2], sorted[w - 1]);
-    if !(top > median) || (top - median) <= 1e-6 * top.abs().max(1e-12) {
+    if top.is_nan() || median.is_nan() || top - median <= 1e-6 * top.abs().max(1e-12) {
         return None;
     }
     let thr = median + 0.7 * (top - median);
