@@ -98,7 +98,7 @@ fn band<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, 
 
 /// The Gram band for `RA` consecutive A-lines, `out[x * w + j] = <a[x], b[x + j]>` (`b`
 /// lists the `RA - 1 + w` B-lines from the first A-line's shift `-w/2` on), computed in
-/// `RA x RB` tiles by `tile`. Shared by the intrinsics kernels and the portable fallback.
+/// `RA x RB` tiles by `tile` (the portable fallback; see `rows_tiles` for the intrinsics).
 #[inline(always)]
 pub(crate) fn band_rows<const RA: usize, const RB: usize>(
     a: &[&[f32]],
@@ -126,10 +126,28 @@ pub(crate) fn band_rows<const RA: usize, const RB: usize>(
     }
 }
 
+/// The same loop as [`band_rows`], with the intrinsics tile called directly: passed as a
+/// function value, `tile` was compiled apart from the `#[target_feature]` caller and every
+/// `_mm256_fmadd_ps` became a function call (1.6 ms instead of 0.8 ms per frame pair).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn rows_tiles<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
-    band_rows::<RA, RB>(a, b, w, out, tile::<RA, RB>);
+    let need = RA - 1 + w;
+    let at: [&[f32]; RA] = std::array::from_fn(|x| a[x]);
+    let mut t = 0;
+    while t < need {
+        let bt: [&[f32]; RB] = std::array::from_fn(|y| b[(t + y).min(need - 1)]);
+        let d = tile::<RA, RB>(&at, &bt);
+        for (x, dx) in d.iter().enumerate() {
+            for (y, &v) in dx.iter().enumerate() {
+                let k = t + y;
+                if k < need && k >= x && k - x < w {
+                    out[x * w + k - x] = v;
+                }
+            }
+        }
+        t += RB;
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
