@@ -225,8 +225,9 @@ pub fn add_bright_alines(img: &mut Array2<f32>, count: usize, gain: f32, rng: &m
 pub enum VideoMode {
     /// A static scene; each raw frame gets fresh Gaussian, shot and salt-and-pepper noise.
     Noise,
-    /// A static scene whose speckle partly decorrelates every frame, with bright A-line
-    /// artefacts and noise (the thesis' "high-intensity A-line speckle" condition).
+    /// A static scene whose tissue speckle partly decorrelates every frame (correlation 0.8
+    /// frame to frame; the sheath keeps its speckle), with bright A-line artefacts and noise
+    /// (the thesis' "high-intensity A-line speckle" condition).
     Speckle,
     /// An evolving pullback: the tissue surface drifts, vessels move and speckle decorrelates
     /// from frame to frame while the sheath stays; plus noise.
@@ -381,11 +382,12 @@ impl NurdGenerator {
         let frame_seed = self.seed.wrapping_add(0x9E37_79B9 * (k as u64 + 1));
         let (clean, surfaces) = match &mut self.source {
             Source::Static { clean, surfaces, speckle } => match speckle {
-                Some((scene, field, _)) if k > 0 => {
+                Some((scene, field, sheath)) if k > 0 => {
+                    // Tissue speckle decorrelates; the sheath, a rigid object, keeps its own.
                     field.evolve(0.8, frame_seed);
                     let acq = scene.params().acquisition;
                     let sp = field.intensity(acq.speckle_sigma_aline, acq.speckle_sigma_depth);
-                    let s = scene.render_with(0.0, &sp, &sp, frame_seed ^ 1)?;
+                    let s = scene.render_with(0.0, sheath, &sp, frame_seed ^ 1)?;
                     (s.image, s.surfaces)
                 }
                 _ => (clean.clone(), surfaces.clone()),
