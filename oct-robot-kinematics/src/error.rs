@@ -1,0 +1,91 @@
+//! The crate's one error type.
+
+use crate::model::JointVector;
+
+/// Everything that can go wrong in this crate.
+///
+/// Library code never panics on user input: wrong joint counts, non-finite values,
+/// impossible parameters and solver failures all come back as one of these.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A model or solver parameter is out of its valid range.
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Parameter name, as in the builder.
+        name: &'static str,
+        /// The value given (SI units).
+        value: f64,
+        /// What the value must satisfy.
+        reason: &'static str,
+    },
+    /// A joint or actuator vector has the wrong length for the model.
+    #[error("{what}: expected {expected} values, got {got}")]
+    Length {
+        /// Which vector (joints, actuators, target, ...).
+        what: &'static str,
+        /// Length the model needs.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
+    /// A NaN or infinite value where a finite one is needed.
+    #[error("{what}[{index}] is not finite ({value})")]
+    NonFinite {
+        /// Which input.
+        what: &'static str,
+        /// Index of the offending element.
+        index: usize,
+        /// The value itself.
+        value: f64,
+    },
+    /// The inverse-kinematics solver stopped before reaching the tolerance.
+    ///
+    /// `best` is the joint vector with the smallest residual found, within the joint
+    /// limits; a controller may still use it (for example as a saturated command).
+    #[error(
+        "inverse kinematics did not converge after {iterations} iterations: residual {residual:.3e} > tolerance {tolerance:.3e}{}",
+        if *at_limit { " (stopped at a joint limit: the target is out of reach)" } else { "" }
+    )]
+    NoConvergence {
+        /// Iterations run.
+        iterations: usize,
+        /// Weighted task residual of `best` (m).
+        residual: f64,
+        /// Tolerance that was asked for (m).
+        tolerance: f64,
+        /// Whether the solver stopped because every free joint sat on a limit.
+        at_limit: bool,
+        /// Best joint vector found.
+        best: JointVector,
+    },
+    /// Too few or degenerate samples for a fit.
+    #[error("cannot fit {what}: {reason}")]
+    Fit {
+        /// What was being fitted.
+        what: &'static str,
+        /// Why it failed.
+        reason: &'static str,
+    },
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Checks that `value` is finite and satisfies `ok`, naming it otherwise.
+pub(crate) fn check_param(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<f64> {
+    if value.is_finite() && ok { Ok(value) } else { Err(Error::InvalidParameter { name, value, reason }) }
+}
+
+/// Checks a slice for length and finiteness.
+pub(crate) fn check_vector(what: &'static str, values: &[f64], expected: usize) -> Result<()> {
+    if values.len() != expected {
+        return Err(Error::Length { what, expected, got: values.len() });
+    }
+    for (index, &value) in values.iter().enumerate() {
+        if !value.is_finite() {
+            return Err(Error::NonFinite { what, index, value });
+        }
+    }
+    Ok(())
+}
