@@ -1,6 +1,8 @@
 //! Helpers shared by the examples (included with `mod common;`).
 #![allow(dead_code)]
 
+pub mod plot;
+
 use std::path::{Path, PathBuf};
 
 /// The first of `base`, `base-2`, `base-3`, ... that does not exist yet, created.

@@ -53,6 +53,11 @@ pub struct ContactParams {
     pub law: CompressionLaw,
 }
 
+/// Imaging range outside the OCT sheath (m, thesis sec. 4.7): tissue farther than this
+/// from the sheath is out of view.
+pub const SHEATH_FIELD_OF_VIEW: f64 = 4e-3;
+/// Outer radius of the thesis' OCT catheter sheath (m; 3.5 mm diameter, sec. 4.3.2).
+pub const SHEATH_RADIUS: f64 = 1.75e-3;
 /// Young's modulus of the soft phantom of the experiments (Pa, sec. 4.3.3).
 pub const SOFT_PHANTOM_MODULUS: f64 = 26.25e3;
 /// Young's modulus of the stiff phantom of the experiments (Pa, sec. 4.3.3).
@@ -64,7 +69,7 @@ impl ContactParams {
     /// of axial contact length.
     pub fn stras(tissue_modulus: f64) -> Self {
         Self {
-            sheath_radius: 1.75e-3,
+            sheath_radius: SHEATH_RADIUS,
             tissue_modulus,
             tissue_thickness: 0.010,
             contact_length: 0.010,
