@@ -260,3 +260,40 @@ fn noise_modes_change_the_raw_frames() {
     let rows = b2.outer_iter().filter(|r| r.iter().all(|&v| v > 0.2)).count();
     assert!((1..=3).contains(&rows));
 }
+
+#[test]
+fn render_surface_places_the_given_tissue_and_refuses_bad_radii() {
+    use oct_core::synth::ScattererField;
+    let p = OctParams { guide_wire: false, ..OctParams::default() };
+    let (n, d) = (128, 256);
+    let scene = OctScene::builder(n, d).params(p.clone()).seed(5).build().unwrap();
+    let dz = scene.pixel_size_m();
+    // Tissue 1.0 mm out on the first half, pressed into the sheath on A-lines 70..80, none beyond.
+    let surface: Vec<f64> = (0..n)
+        .map(|i| match i {
+            0..64 => 1.0e-3,
+            70..80 => 0.2e-3,
+            _ => f64::INFINITY,
+        })
+        .collect();
+    let speckle = ScattererField::new(n, d, 1).intensity(0.8, 1.0);
+    let img = scene.render_surface(&surface, &speckle, &speckle, 9).unwrap();
+    let tissue = img.surfaces.get("mucosa").unwrap();
+    for i in 0..64 {
+        assert!(tissue.is_present(i));
+        assert!((tissue.upper()[i] - (1.0e-3 / dz) as f32).abs() < 1e-3);
+    }
+    for i in 70..80 {
+        assert!((tissue.upper()[i] - (p.sheath_outer_m / dz) as f32).abs() < 1e-3, "pressed onto the sheath");
+    }
+    for i in 96..n {
+        assert!(!tissue.is_present(i));
+    }
+    // Tissue brightens the image where it is, and only there.
+    let mean_after = |i: usize| img.mean_intensity.row(i).iter().skip((1.05e-3 / dz) as usize).sum::<f32>();
+    assert!(mean_after(10) > 10.0 * mean_after(110).max(1e-9));
+    let mut bad = surface.clone();
+    bad[3] = f64::NAN;
+    assert!(scene.render_surface(&bad, &speckle, &speckle, 9).is_err());
+    assert!(scene.render_surface(&surface[..10], &speckle, &speckle, 9).is_err());
+}

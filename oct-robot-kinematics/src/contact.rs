@@ -184,6 +184,40 @@ impl ContactModel {
     }
 }
 
+/// The contact produced by pressing the sheath `indentation` metres into the tissue.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactState {
+    /// Indentation depth (m).
+    pub indentation: f64,
+    /// Contact arc on the sheath (m), at most half the circumference.
+    pub arc: f64,
+    /// Contact ratio `delta = c / (d pi)`, at most 0.5.
+    pub ratio: f64,
+    /// Contact force (N).
+    pub force: f64,
+}
+
+impl ContactModel {
+    /// Arc, ratio and force for an indentation depth (m, >= 0, any size).
+    ///
+    /// Up to `r_s` this is [`ContactModel::force`] of the arc; deeper, the sheath is
+    /// buried to its equator, the arc stays at half the circumference and the layer keeps
+    /// compressing under the full width `2 r_s`: `F = F(pi r_s) + 2 E l_c r_s (depth - r_s) / d_p`,
+    /// which continues the force with a continuous slope.
+    pub fn contact(&self, indentation: f64) -> Result<ContactState> {
+        check_param("indentation", indentation, indentation >= 0.0, "must be finite and >= 0 (m)")?;
+        let r = self.p.sheath_radius;
+        let (arc, force) = if indentation <= r {
+            let arc = 2.0 * r * (1.0 - indentation / r).clamp(-1.0, 1.0).acos();
+            (arc, self.force_of_half_angle(arc / (2.0 * r)))
+        } else {
+            let slope = 2.0 * self.p.tissue_modulus * self.p.contact_length * r / self.p.tissue_thickness;
+            (self.max_arc(), self.max_force() + slope * (indentation - r))
+        };
+        Ok(ContactState { indentation, arc, ratio: self.contact_ratio(arc), force })
+    }
+}
+
 /// Result of identifying the probe stiffness from force / deflection pairs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StiffnessFit {

@@ -350,3 +350,25 @@ fn posture_rule_reduces_the_arm_bending_and_still_meets_the_target() {
     let small = r.solve_axial(&q, x0 + 0.0005, AxialDrive::Endoscope, Some(rule), &opts).unwrap();
     assert_eq!(small.joints[joint::BETA_A], q[joint::BETA_A]);
 }
+
+#[test]
+fn deep_indentation_continues_the_force_smoothly() {
+    for law in [CompressionLaw::PeakIndentation, CompressionLaw::Winkler] {
+        let m = ContactParams { law, ..ContactParams::stras(SOFT_PHANTOM_MODULUS) }.build().unwrap();
+        let r = m.params().sheath_radius;
+        let h = 1e-9;
+        let below = m.contact(r - h).unwrap();
+        let at = m.contact(r).unwrap();
+        let above = m.contact(r + h).unwrap();
+        assert!(close(at.ratio, 0.5, 1e-12) && close(above.ratio, 0.5, 1e-15));
+        // Continuous value and slope across the equator.
+        let s_below = (at.force - below.force) / h;
+        let s_above = (above.force - at.force) / h;
+        assert!(close(s_below / s_above, 1.0, 1e-3), "{law:?}: {s_below} vs {s_above}");
+        // Shallow contact agrees with the arc form.
+        let shallow = m.contact(0.1 * r).unwrap();
+        assert!(close(shallow.force, m.force(shallow.arc).unwrap(), 1e-15));
+        assert!(m.contact(-1e-6).is_err() && m.contact(f64::NAN).is_err());
+        assert!(m.contact(3.0 * r).unwrap().force > above.force);
+    }
+}

@@ -324,6 +324,62 @@ impl OctScene {
         tissue_speckle: &Array2<f32>,
         noise_seed: u64,
     ) -> Result<SceneImage> {
+        self.render_inner(z_m, None, sheath_speckle, tissue_speckle, noise_seed)
+    }
+
+    /// Renders the scene with a caller-given tissue surface: `surface_m[i]` is the distance
+    /// (m) from the probe axis to the tissue surface along A-line `i`, or `+inf` where no
+    /// tissue lies on the A-line. Values inside the sheath are pressed onto its outer
+    /// radius (tissue in contact). Layers, vessels and speckle follow as in
+    /// [`OctScene::render_with`]; the scene's own folds, polyps and contact arc are not
+    /// used. This is how a simulator turns its geometry (a flat phantom at some distance,
+    /// indented by the sheath) into B-scans.
+    ///
+    /// ```
+    /// use oct_core::synth::{OctParams, OctScene};
+    /// let p = OctParams { guide_wire: false, ..OctParams::default() };
+    /// let scene = OctScene::builder(64, 128).params(p).seed(3).build()?;
+    /// // Flat tissue 1.2 mm from the axis towards A-line 16, absent on the far side.
+    /// let surface: Vec<f64> = (0..64)
+    ///     .map(|i| {
+    ///         let a = std::f64::consts::TAU * (i as f64 - 16.0) / 64.0;
+    ///         if a.cos() > 0.0 { 1.2e-3 / a.cos() } else { f64::INFINITY }
+    ///     })
+    ///     .collect();
+    /// let speckle = oct_core::synth::ScattererField::new(64, 128, 1).intensity(0.8, 1.0);
+    /// let img = scene.render_surface(&surface, &speckle, &speckle, 2)?;
+    /// let tissue = img.surfaces.get("mucosa").unwrap();
+    /// assert!(tissue.is_present(16) && !tissue.is_present(48));
+    /// # Ok::<(), oct_core::Error>(())
+    /// ```
+    pub fn render_surface(
+        &self,
+        surface_m: &[f64],
+        sheath_speckle: &Array2<f32>,
+        tissue_speckle: &Array2<f32>,
+        noise_seed: u64,
+    ) -> Result<SceneImage> {
+        if surface_m.len() != self.n_alines {
+            return Err(Error::ShapeMismatch {
+                what: "surface radii",
+                expected: vec![self.n_alines],
+                got: vec![surface_m.len()],
+            });
+        }
+        if let Some((i, &v)) = surface_m.iter().enumerate().find(|(_, v)| v.is_nan() || **v < 0.0) {
+            return Err(Error::param("surface_m", format!("[{i}] = {v}"), "must be >= 0 or +inf"));
+        }
+        self.render_inner(0.0, Some(surface_m), sheath_speckle, tissue_speckle, noise_seed)
+    }
+
+    fn render_inner(
+        &self,
+        z_m: f64,
+        surface_m: Option<&[f64]>,
+        sheath_speckle: &Array2<f32>,
+        tissue_speckle: &Array2<f32>,
+        noise_seed: u64,
+    ) -> Result<SceneImage> {
         let shape = (self.n_alines, self.depth);
         for s in [sheath_speckle, tissue_speckle] {
             if s.dim() != shape {
@@ -337,7 +393,8 @@ impl OctScene {
         if !z_m.is_finite() {
             return Err(Error::param("z_m", z_m, "must be finite"));
         }
-        let geo: Vec<ALineGeometry> = (0..self.n_alines).map(|i| self.aline_geometry(i, z_m)).collect();
+        let geo: Vec<ALineGeometry> =
+            (0..self.n_alines).map(|i| self.aline_geometry(i, z_m, surface_m.map(|s| s[i]))).collect();
         let dz = self.pixel_size_m();
         let p = &self.params;
         let sheath_end_px = (p.sheath_outer_m / dz + 3.0).ceil() as usize;
@@ -369,9 +426,25 @@ impl OctScene {
         Ok(SceneImage { image, intensity, mean_intensity: mean, surfaces })
     }
 
-    fn aline_geometry(&self, i: usize, z: f64) -> ALineGeometry {
+    fn aline_geometry(&self, i: usize, z: f64, surface: Option<f64>) -> ALineGeometry {
         let p = &self.params;
         let theta = TAU * i as f64 / self.n_alines as f64;
+        let s = match surface {
+            Some(s) => s,
+            None => self.model_surface(theta, z),
+        };
+        let s = s.max(p.sheath_outer_m);
+        let t = |k: usize| p.layers[k].thickness_m * (1.0 + self.thick[k].eval(theta, z).clamp(-0.9, 0.9));
+        let b1 = s + t(0);
+        let b2 = b1 + t(1);
+        let b3 = b2 + t(2);
+        let shadowed = p.guide_wire && ang_dist(theta, self.wire_theta) < p.wire_width_rad;
+        let wire_r = p.sheath_outer_m + 0.35 * (s - p.sheath_outer_m).max(0.0) + 0.03e-3;
+        ALineGeometry { surface: s, b1, b2, b3, shadowed, wire_r }
+    }
+
+    fn model_surface(&self, theta: f64, z: f64) -> f64 {
+        let p = &self.params;
         let base = match p.lumen_rectangle_m {
             Some((hw, hh)) => (hw / theta.cos().abs().max(1e-9)).min(hh / theta.sin().abs().max(1e-9)),
             None => p.lumen_radius_m,
@@ -386,14 +459,7 @@ impl OctScene {
             let a = ang_dist(theta, self.contact_theta);
             s -= (p.lumen_radius_m - p.sheath_outer_m + 0.1e-3).max(0.0) * (-(a / 0.35).powi(2)).exp();
         }
-        let s = s.max(p.sheath_outer_m);
-        let t = |k: usize| p.layers[k].thickness_m * (1.0 + self.thick[k].eval(theta, z).clamp(-0.9, 0.9));
-        let b1 = s + t(0);
-        let b2 = b1 + t(1);
-        let b3 = b2 + t(2);
-        let shadowed = p.guide_wire && ang_dist(theta, self.wire_theta) < p.wire_width_rad;
-        let wire_r = p.sheath_outer_m + 0.35 * (s - p.sheath_outer_m).max(0.0) + 0.03e-3;
-        ALineGeometry { surface: s, b1, b2, b3, shadowed, wire_r }
+        s
     }
 
     fn fill_aline(&self, out: &mut [f32], g: &ALineGeometry, vessels: &[(f64, f64)], dz: f64) {
@@ -484,6 +550,8 @@ impl OctScene {
 
     /// A-lines where the tissue touches the sheath (the contact arc), as a mask.
     pub fn contact_mask(&self, z_m: f64) -> Vec<bool> {
-        (0..self.n_alines).map(|i| self.aline_geometry(i, z_m).surface <= self.params.sheath_outer_m + 1e-12).collect()
+        (0..self.n_alines)
+            .map(|i| self.aline_geometry(i, z_m, None).surface <= self.params.sheath_outer_m + 1e-12)
+            .collect()
     }
 }
