@@ -6,14 +6,17 @@
 //!   en-face projection, file I/O, synthetic OCT / IVUS scenes with known NURD, metrics.
 //! - [`denurd`] (`oct-denurd`): online NURD correction (correlation, graph search, sheath
 //!   rotation, PI fusion, `Stabilizer`).
+//! - [`acenet`] (`oct-acenet`): surface segmentation in the A-line coordinate encoding
+//!   (`SurfaceEncoder`, the classical path-search baseline).
 //! - [`kinematics`] (`oct-robot-kinematics`): continuum models of the endoscope and the
 //!   compliant OCT arm, Jacobians, inverse kinematics, contact force.
 //!
-//! Further crates (surface segmentation, contact control) are re-exported here
+//! Further crates (contact control, ACE-Net) are re-exported here
 //! as they land. The examples and benches of the workspace live in this
 //! package, so `cargo run --release --example synth` works from the repository root.
 #![deny(missing_docs)]
 
+pub use oct_acenet as acenet;
 pub use oct_core as core;
 pub use oct_denurd as denurd;
 pub use oct_robot_kinematics as kinematics;

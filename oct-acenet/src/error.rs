@@ -1,0 +1,41 @@
+//! The crate's error type.
+
+/// Everything that can go wrong in surface encoding.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An error from oct-core (frame checks, surface construction).
+    #[error(transparent)]
+    Core(#[from] oct_core::Error),
+    /// A parameter is out of range.
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The value given, formatted.
+        value: String,
+        /// What it must satisfy.
+        reason: &'static str,
+    },
+    /// The frame does not fit the encoder (too small, band outside the frame, ...).
+    #[error("frame {got:?} does not fit: {reason}")]
+    FrameShape {
+        /// `(n_alines, depth)` given.
+        got: (usize, usize),
+        /// Why.
+        reason: String,
+    },
+    /// A pixel is NaN or infinite.
+    #[error("pixel ({aline}, {depth}) is not finite ({value})")]
+    NonFinite {
+        /// A-line index.
+        aline: usize,
+        /// Depth index.
+        depth: usize,
+        /// The value.
+        value: f32,
+    },
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

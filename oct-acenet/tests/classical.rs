@@ -1,0 +1,155 @@
+//! The classical path-search encoder against ground truth of synthetic scenes.
+
+use ndarray::{Array2, s};
+use oct_acenet::{Error, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_core::SurfaceSet;
+use oct_core::synth::{OctParams, OctScene, ScattererField};
+
+struct Scores {
+    sheath_mae: f64,
+    tissue_mae: f64,
+    presence_agreement: f64,
+    compared: usize,
+}
+
+fn score(found: &SurfaceSet, truth: &SurfaceSet) -> Scores {
+    let (fs, ft) = (found.get("sheath").unwrap(), found.get("tissue").unwrap());
+    let (ts, tt) = (truth.get("sheath").unwrap(), truth.get("mucosa").unwrap());
+    let n = fs.n_alines();
+    let sheath_mae = (0..n).map(|i| (fs.lower()[i] - ts.lower()[i]).abs() as f64).sum::<f64>() / n as f64;
+    let both: Vec<usize> = (0..n).filter(|&i| ft.is_present(i) && tt.is_present(i)).collect();
+    let tissue_mae =
+        both.iter().map(|&i| (ft.upper()[i] - tt.upper()[i]).abs() as f64).sum::<f64>() / both.len().max(1) as f64;
+    let agree = (0..n).filter(|&i| ft.is_present(i) == tt.is_present(i)).count();
+    Scores { sheath_mae, tissue_mae, presence_agreement: agree as f64 / n as f64, compared: both.len() }
+}
+
+#[test]
+fn finds_sheath_and_tissue_on_generated_scenes() {
+    let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    let mut worst_tissue: f64 = 0.0;
+    for (seed, (n, d)) in [(1u64, (256, 256)), (2, (256, 256)), (3, (832, 512)), (4, (512, 256)), (5, (256, 256))] {
+        let scene = OctScene::builder(n, d).seed(seed).build().unwrap().render().unwrap();
+        let found = enc.encode(scene.image.view()).unwrap();
+        let sc = score(&found, &scene.surfaces);
+        eprintln!(
+            "seed {seed} {n}x{d}: sheath {:.2} px, tissue {:.2} px on {} A-lines, presence {:.3}",
+            sc.sheath_mae, sc.tissue_mae, sc.compared, sc.presence_agreement
+        );
+        assert!(sc.sheath_mae < 1.5, "seed {seed}: sheath error {:.2} px", sc.sheath_mae);
+        assert!(sc.presence_agreement > 0.9, "seed {seed}: presence agreement {:.3}", sc.presence_agreement);
+        assert!(sc.compared > n / 2);
+        worst_tissue = worst_tissue.max(sc.tissue_mae * 256.0 / d as f64);
+    }
+    assert!(worst_tissue < 3.0, "tissue surface error {worst_tissue:.2} px (256-px depth scale)");
+}
+
+fn flat_scene(n: usize, d: usize, h_m: f64, seed: u64) -> (OctScene, Vec<f64>) {
+    let p = OctParams {
+        range_m: 5.75e-3,
+        sheath_inner_m: 1.55e-3,
+        sheath_outer_m: 1.75e-3,
+        guide_wire: false,
+        ..OctParams::default()
+    };
+    let scene = OctScene::builder(n, d).params(p).seed(seed).build().unwrap();
+    let surface = (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * (i as f64 - n as f64 / 4.0) / n as f64;
+            if a.cos() > 1e-6 { (h_m / a.cos()).max(1.75e-3) } else { f64::INFINITY }
+        })
+        .collect();
+    (scene, surface)
+}
+
+#[test]
+fn contact_arcs_and_gaps_on_a_flat_phantom() {
+    let (n, d) = (256, 256);
+    let mut enc = PathSearchEncoder::new(PathSearchParams {
+        sheath_band: Some((72, 82)),
+        tissue_step: 16,
+        ..PathSearchParams::default()
+    })
+    .unwrap();
+    for (k, h) in [1.2e-3, 1.6e-3, 2.0e-3, 2.6e-3].into_iter().enumerate() {
+        let (scene, surface) = flat_scene(n, d, h, 10 + k as u64);
+        let speckle = ScattererField::new(n, d, 20 + k as u64).intensity(0.8, 1.0);
+        let img = scene.render_surface(&surface, &speckle, &speckle, 30 + k as u64).unwrap();
+        let found = enc.encode(img.image.view()).unwrap();
+        let sc = score(&found, &img.surfaces);
+        // Contact A-lines: truth at the sheath; found within the guard of the sheath.
+        let truth = img.surfaces.get("mucosa").unwrap();
+        let sheath_px = img.surfaces.get("sheath").unwrap().lower()[0];
+        let contact_truth: Vec<usize> =
+            (0..n).filter(|&i| truth.is_present(i) && truth.upper()[i] <= sheath_px + 0.5).collect();
+        let ft = found.get("tissue").unwrap();
+        let fs = found.get("sheath").unwrap();
+        let hits = contact_truth.iter().filter(|&&i| ft.is_present(i) && ft.upper()[i] - fs.lower()[i] <= 3.5).count();
+        // Near the probe (what the tactile state uses) the surface is accurate; on the steep
+        // flanks far out the A-line averaging pulls it up a few px.
+        let near: Vec<usize> = (0..n).filter(|&i| truth.is_present(i) && truth.upper()[i] < sheath_px + 50.0).collect();
+        let near_mae =
+            near.iter().map(|&i| (ft.upper()[i] - truth.upper()[i]).abs() as f64).sum::<f64>() / near.len() as f64;
+        eprintln!(
+            "h {:.1} mm: tissue {:.2} px ({near_mae:.2} px within 50 px of the sheath), presence {:.3}, contact {} of {}",
+            h * 1e3,
+            sc.tissue_mae,
+            sc.presence_agreement,
+            hits,
+            contact_truth.len()
+        );
+        assert!(near_mae < 1.5, "h {h}: near tissue error {near_mae:.2} px");
+        assert!(sc.tissue_mae < 3.5, "h {h}: tissue error {:.2} px", sc.tissue_mae);
+        assert!(sc.presence_agreement > 0.9);
+        if !contact_truth.is_empty() {
+            assert!(
+                hits as f64 >= 0.85 * contact_truth.len() as f64,
+                "h {h}: {hits} of {} contact A-lines",
+                contact_truth.len()
+            );
+        } else {
+            let false_contacts = (0..n).filter(|&i| ft.is_present(i) && ft.upper()[i] - fs.lower()[i] <= 3.5).count();
+            assert!(false_contacts <= 2, "h {h}: {false_contacts} false contact A-lines");
+        }
+    }
+}
+
+#[test]
+fn the_path_is_continuous_across_the_seam_and_rotates_with_the_image() {
+    let scene = OctScene::builder(256, 256).seed(8).build().unwrap().render().unwrap();
+    let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    let a = enc.encode(scene.image.view()).unwrap();
+    let mut rolled = Array2::zeros((256, 256));
+    rolled.slice_mut(s![..128, ..]).assign(&scene.image.slice(s![128.., ..]));
+    rolled.slice_mut(s![128.., ..]).assign(&scene.image.slice(s![..128, ..]));
+    let b = enc.encode(rolled.view()).unwrap();
+    let (ta, tb) = (a.get("tissue").unwrap(), b.get("tissue").unwrap());
+    let same = (0..256).filter(|&i| (ta.upper()[(i + 128) % 256] - tb.upper()[i]).abs() <= 1.0).count();
+    assert!(same >= 250, "only {same} of 256 A-lines agree after rolling the image");
+    let seam = (ta.upper()[0] - ta.upper()[255]).abs();
+    assert!(seam <= PathSearchParams::default().tissue_step as f32 || !ta.is_present(0));
+}
+
+#[test]
+fn refuses_bad_frames_and_parameters() {
+    let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    let mut img = Array2::<f32>::from_elem((64, 64), 0.1);
+    img[[3, 7]] = f32::NAN;
+    assert!(matches!(enc.encode(img.view()), Err(Error::NonFinite { aline: 3, depth: 7, .. })));
+    assert!(matches!(enc.encode(Array2::<f32>::zeros((4, 64)).view()), Err(Error::FrameShape { .. })));
+    let mut banded =
+        PathSearchEncoder::new(PathSearchParams { sheath_band: Some((50, 90)), ..PathSearchParams::default() })
+            .unwrap();
+    assert!(matches!(banded.encode(Array2::<f32>::zeros((64, 64)).view()), Err(Error::FrameShape { .. })));
+    for bad in [
+        PathSearchParams { sheath_band: Some((10, 10)), ..PathSearchParams::default() },
+        PathSearchParams { aline_smoothing: 2, ..PathSearchParams::default() },
+        PathSearchParams { presence_contrast: f32::NAN, ..PathSearchParams::default() },
+        PathSearchParams { tissue_step: 0, ..PathSearchParams::default() },
+    ] {
+        assert!(matches!(PathSearchEncoder::new(bad), Err(Error::InvalidParameter { .. })));
+    }
+    // A featureless frame: no tissue anywhere.
+    let flat = enc.encode(Array2::<f32>::from_elem((64, 64), 0.2).view()).unwrap();
+    assert!((0..64).all(|i| !flat.get("tissue").unwrap().is_present(i)));
+}
