@@ -10,13 +10,15 @@
 //!   (`SurfaceEncoder`, the classical path-search baseline).
 //! - [`kinematics`] (`oct-robot-kinematics`): continuum models of the endoscope and the
 //!   compliant OCT arm, Jacobians, inverse kinematics, contact force.
+//! - [`control`] (`oct-control`): tactile perception, contact controllers, the scanning
+//!   loop, force regression and the closed-loop tissue simulator.
 //!
-//! Further crates (contact control, ACE-Net) are re-exported here
-//! as they land. The examples and benches of the workspace live in this
+//! The learned estimators (De-NURD CNNs, ACE-Net) join these crates as they land. The examples and benches of the workspace live in this
 //! package, so `cargo run --release --example synth` works from the repository root.
 #![deny(missing_docs)]
 
 pub use oct_acenet as acenet;
+pub use oct_control as control;
 pub use oct_core as core;
 pub use oct_denurd as denurd;
 pub use oct_robot_kinematics as kinematics;

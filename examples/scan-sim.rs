@@ -1,0 +1,290 @@
+//! Closed-loop contact scanning of a moving soft phantom, in simulation: B-scans are
+//! synthesised from the geometry, segmented, turned into tactile feedback, and the
+//! contact controller bends the OCT arm (or the endoscope) to follow the tissue.
+//!
+//! ```text
+//! cargo run --release --example scan-sim -- --controller adaptive --tissue-speed 3.6 \
+//!     --tissue-range 12 --tissue-modulus 569.2 --arm-translation off --frames 650 --seed 1 --json
+//! cargo run --release --example scan-sim -- --controller fixed --bend-deg 65 --out scan-sim-out
+//! ```
+
+mod common;
+
+use std::path::Path;
+
+use clap::Parser;
+use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
+use ndarray::Array2;
+use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_control::controller::{AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits};
+use oct_control::scan::ScanParams;
+use oct_control::sim::{Drive, Motion, SimConfig, SimResult, Simulator, TissueParams};
+use oct_core::io::{WriteMode, png};
+
+#[derive(Parser, Debug)]
+#[command(about = "Simulated contact-regulated OCT scanning of moving soft tissue")]
+struct Args {
+    /// `adaptive` (eq. 4.6 - 4.9) or `fixed` (open-loop bending).
+    #[arg(long, default_value = "adaptive")]
+    controller: String,
+    /// Fixed arm bending for `--controller fixed` (degrees).
+    #[arg(long, default_value_t = 39.0)]
+    bend_deg: f64,
+    /// Tissue ramp speed (mm/s).
+    #[arg(long, default_value_t = 3.6)]
+    tissue_speed: f64,
+    /// Tissue motion range, peak to peak (mm).
+    #[arg(long, default_value_t = 12.0)]
+    tissue_range: f64,
+    /// Tissue Young's modulus (kPa): 26.25 (softer) or 569.2 (stiffer) in the thesis.
+    #[arg(long, default_value_t = 26.25)]
+    tissue_modulus: f64,
+    /// `trapezoid` (the thesis' stage) or `sinusoid`.
+    #[arg(long, default_value = "trapezoid")]
+    motion: String,
+    /// Arm translation scan (13 mm at 1.13 mm/s): on or off.
+    #[arg(long, default_value = "off")]
+    arm_translation: String,
+    /// Which bending the controller drives: `arm` or `endoscope`.
+    #[arg(long, default_value = "arm")]
+    drive: String,
+    /// Adaptive controller variant: `thesis` (eq. 4.6 - 4.9), `distance` (distance-form
+    /// error) or `distance-ff` (distance form + tissue-velocity feed-forward).
+    #[arg(long, default_value = "thesis")]
+    variant: String,
+
+    /// Override K_p of eq. 4.7 (rad/s per unit error).
+    #[arg(long)]
+    kp: Option<f64>,
+    /// Override K_d of eq. 4.7.
+    #[arg(long)]
+    kd: Option<f64>,
+    /// Override the leakage alpha of eq. 4.9.
+    #[arg(long)]
+    leak: Option<f64>,
+    /// Override the contact ratio that c_t = 1 stands for.
+    #[arg(long)]
+    target_scale: Option<f64>,
+    /// Override mu of eq. 4.6.
+    #[arg(long)]
+    mu: Option<f64>,
+    /// Frames at 8 Hz.
+    #[arg(long, default_value_t = 650)]
+    frames: usize,
+    /// Seed of speckle and noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// `classical` (path search), `truth` (perfect perception) or `acenet`.
+    #[arg(long, default_value = "classical")]
+    encoder: String,
+    /// Print the metrics as one JSON line, last.
+    #[arg(long)]
+    json: bool,
+    /// Write every frame (time, tissue, force, ratios, gap, bending, mode) as CSV here.
+    #[arg(long)]
+    csv: Option<String>,
+    /// Write plots, the en-face image and B-scans here (must not exist).
+    #[arg(long)]
+    out: Option<String>,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let a = Args::parse();
+    let motion = match a.motion.as_str() {
+        "trapezoid" => Motion::Trapezoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3, dwell: 0.0 },
+        "sinusoid" => Motion::Sinusoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3 },
+        other => return Err(format!("--motion must be trapezoid or sinusoid, not {other}").into()),
+    };
+    let motion = if a.tissue_speed == 0.0 || a.tissue_range == 0.0 { Motion::Static } else { motion };
+    let tissue = TissueParams::with_modulus(a.tissue_modulus * 1e3, motion);
+    let mut config = SimConfig::thesis(tissue, a.frames, a.seed);
+    config.drive = match a.drive.as_str() {
+        "arm" => Drive::Arm,
+        "endoscope" => Drive::Endoscope,
+        other => return Err(format!("--drive must be arm or endoscope, not {other}").into()),
+    };
+    config.scan = match a.arm_translation.as_str() {
+        "on" => Some(ScanParams::thesis(0.0)),
+        "off" => None,
+        other => return Err(format!("--arm-translation must be on or off, not {other}").into()),
+    };
+    config.keep_frames = (0..4).map(|k| k * a.frames / 4 + a.frames / 8).collect();
+    let (limits, params) = match config.drive {
+        Drive::Arm => (SafetyLimits::arm(), AdaptiveParams::arm()),
+        Drive::Endoscope => (SafetyLimits::endoscope(), AdaptiveParams::endoscope()),
+    };
+    let mut controller: Box<dyn ContactController> = match a.controller.as_str() {
+        "adaptive" => {
+            let base = match a.variant.as_str() {
+                "thesis" => params,
+                "distance" => AdaptiveParams { feedforward: false, ..AdaptiveParams::distance_feedforward() },
+                "distance-ff" => AdaptiveParams::distance_feedforward(),
+                other => return Err(format!("--variant must be thesis, distance or distance-ff, not {other}").into()),
+            };
+            let params = base;
+            let p = AdaptiveParams {
+                kp: a.kp.unwrap_or(params.kp),
+                kd: a.kd.unwrap_or(params.kd),
+                leak: a.leak.unwrap_or(params.leak),
+                mu: a.mu.unwrap_or(params.mu),
+                target_scale: a.target_scale.unwrap_or(params.target_scale),
+                ..params
+            };
+            Box::new(AdaptiveContact::new(p, limits)?)
+        }
+        "fixed" => {
+            if config.drive != Drive::Arm {
+                return Err("--controller fixed bends the arm; use --drive arm".into());
+            }
+            config.initial_arm_bending = a.bend_deg.to_radians();
+            Box::new(FixedBending::new(a.bend_deg.to_radians(), limits)?)
+        }
+        other => return Err(format!("--controller must be adaptive or fixed, not {other}").into()),
+    };
+    let sim = Simulator::new(config.clone())?;
+    let band = sim.sheath_band();
+    let mut classical =
+        PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })?;
+    let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder.as_str() {
+        "classical" => Some(&mut classical),
+        "truth" => None,
+        "acenet" => {
+            return Err("the ACE-Net encoder is not built yet (issue 5); use --encoder classical or truth".into());
+        }
+        other => return Err(format!("--encoder must be classical, truth or acenet, not {other}").into()),
+    };
+    let started = std::time::Instant::now();
+    let result = sim.run(controller.as_mut(), encoder)?;
+    let m = result.metrics;
+    println!(
+        "{} controller ({}), {} drive, tissue {:.2} mm/s over {:.1} mm ({:.1} cycles/min), {:.2} kPa, translation {}, {} frames, encoder {}",
+        a.controller,
+        if a.controller == "fixed" { format!("{:.0} deg", a.bend_deg) } else { a.variant.clone() },
+        a.drive,
+        a.tissue_speed,
+        a.tissue_range,
+        motion.cycles_per_minute(),
+        a.tissue_modulus,
+        a.arm_translation,
+        a.frames,
+        a.encoder
+    );
+    println!(
+        "visible {:.3}  good quality {:.3}  force {:.1} +- {:.1} mN  low force {:.3}  (perceived visible {:.3}, contact-ratio RMSE {:.4})",
+        m.visible_rate,
+        m.good_quality_rate,
+        m.force_mean_mn,
+        m.force_std_mn,
+        m.low_force_rate,
+        m.perceived_visible_rate,
+        m.ratio_rmse
+    );
+    println!(
+        "time per frame: perception + control {:.1} us, rendering + segmentation {:.2} ms; run {:.1} s",
+        m.control_us,
+        m.perception_ms,
+        started.elapsed().as_secs_f64()
+    );
+    if let Some(path) = &a.csv {
+        if Path::new(path).exists() {
+            return Err(format!("{path} exists; choose another --csv file").into());
+        }
+        let mut text = String::from(
+            "time_s,tissue_mm,force_mN,true_ratio,measured_ratio,true_gap_mm,measured_distance_mm,bending_deg,translation_mm,mode\n",
+        );
+        for f in &result.frames {
+            text += &format!(
+                "{:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.4},{:?}\n",
+                f.time,
+                f.tissue_displacement * 1e3,
+                f.force * 1e3,
+                f.true_ratio,
+                f.measured_ratio,
+                f.true_gap * 1e3,
+                f.measured_distance * 1e3,
+                f.bending.to_degrees(),
+                f.translation * 1e3,
+                f.mode
+            );
+        }
+        std::fs::write(path, text)?;
+    }
+    if let Some(dir) = &a.out {
+        let dir = Path::new(dir);
+        if dir.exists() {
+            return Err(format!("{} exists; choose a new --out folder", dir.display()).into());
+        }
+        std::fs::create_dir_all(dir)?;
+        write_outputs(dir, &result, band.1 as f32)?;
+        println!("wrote {}", dir.display());
+    }
+    if a.json {
+        println!(
+            "{{\"visible_rate\": {:.4}, \"good_quality_rate\": {:.4}, \"force_mean_mN\": {:.3}, \"force_std_mN\": {:.3}, \"low_force_rate\": {:.4}}}",
+            m.visible_rate, m.good_quality_rate, m.force_mean_mn, m.force_std_mn, m.low_force_rate
+        );
+    }
+    Ok(())
+}
+
+fn write_outputs(dir: &Path, r: &SimResult, _sheath_px: f32) -> Result<(), Box<dyn std::error::Error>> {
+    // Force and contact ratio over time.
+    let t_end = r.frames.last().map_or(1.0, |f| f.time);
+    let fmax = r.frames.iter().map(|f| f.force * 1e3).fold(10.0f64, f64::max) * 1.1;
+    let mut c = Canvas::new(1100, 640, WHITE);
+    let top = Axes { left: 80.0, top: 40.0, width: 980.0, height: 230.0, x: (0.0, t_end), y: (0.0, fmax) };
+    top.draw(&mut c, "CONTACT FORCE", "TIME (S)", "MN");
+    let force: Vec<(f64, f64)> = r.frames.iter().map(|f| (f.time, f.force * 1e3)).collect();
+    top.polyline(&mut c, &force, CYCLE[1], 1.5, None);
+    top.polyline(&mut c, &[(0.0, 100.0), (t_end, 100.0)], GREY, 1.0, Some((6.0, 4.0)));
+    let bottom = Axes { left: 80.0, top: 340.0, width: 980.0, height: 230.0, x: (0.0, t_end), y: (0.0, 0.5) };
+    bottom.draw(&mut c, "CONTACT RATIO DELTA", "TIME (S)", "DELTA");
+    let truth: Vec<(f64, f64)> = r.frames.iter().map(|f| (f.time, f.true_ratio)).collect();
+    let meas: Vec<(f64, f64)> = r.frames.iter().map(|f| (f.time, f.measured_ratio)).collect();
+    bottom.polyline(&mut c, &truth, CYCLE[0], 1.5, None);
+    bottom.polyline(&mut c, &meas, CYCLE[2], 1.0, None);
+    bottom.polyline(&mut c, &[(0.0, 0.05), (t_end, 0.05)], GREY, 1.0, Some((6.0, 4.0)));
+    bottom.legend(&mut c, 0, "TRUE", CYCLE[0], None);
+    bottom.legend(&mut c, 1, "MEASURED (SEGMENTATION)", CYCLE[2], None);
+    bottom.legend(&mut c, 2, "QUALITY THRESHOLD 0.05", GREY, Some((6.0, 4.0)));
+    c.save(&dir.join("force_delta.png"))?;
+    // En-face: frames down, A-lines across.
+    let e = &r.enface;
+    let img: Array2<u8> = e.mapv(|v| (v.clamp(0.0, 1.0) * 255.0) as u8);
+    png::write_gray(dir.join("enface.png"), img.view(), WriteMode::CreateNew)?;
+    // B-scans (polar) with the segmentation drawn: sheath red, tissue green, contact orange.
+    for k in &r.kept {
+        let (n, d) = k.image.dim();
+        let mut rgb = ndarray::Array3::<u8>::zeros((d, n, 3));
+        for i in 0..n {
+            for z in 0..d {
+                let v = (k.image[[i, z]].clamp(0.0, 1.0) * 255.0) as u8;
+                for ch in 0..3 {
+                    rgb[[z, i, ch]] = v;
+                }
+            }
+        }
+        let sheath = k.surfaces.get("sheath").expect("encoder output");
+        let tissue = k.surfaces.get("tissue").expect("encoder output");
+        for i in 0..n {
+            let s = sheath.lower()[i].round() as usize;
+            let put = |rgb: &mut ndarray::Array3<u8>, z: usize, c: [u8; 3]| {
+                if z < d {
+                    for ch in 0..3 {
+                        rgb[[z, i, ch]] = c[ch];
+                    }
+                }
+            };
+            put(&mut rgb, s, [230, 40, 40]);
+            if tissue.is_present(i) {
+                let t = tissue.upper()[i].round() as usize;
+                let contact = t <= s;
+                put(&mut rgb, t + 1, if contact { [255, 150, 0] } else { [40, 220, 60] });
+                put(&mut rgb, t + 2, if contact { [255, 150, 0] } else { [40, 220, 60] });
+            }
+        }
+        png::write_rgb(dir.join(format!("bscan_{:04}.png", k.index)), rgb.view(), WriteMode::CreateNew)?;
+    }
+    let _ = BLACK;
+    Ok(())
+}

@@ -1,0 +1,60 @@
+//! The crate's error type.
+
+/// Everything that can go wrong in perception, control and simulation.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// From oct-core (surfaces, scene rendering).
+    #[error(transparent)]
+    Core(#[from] oct_core::Error),
+    /// From the surface encoder.
+    #[error(transparent)]
+    Encoder(#[from] oct_acenet::Error),
+    /// From the kinematics.
+    #[error(transparent)]
+    Kinematics(#[from] oct_robot_kinematics::Error),
+    /// A parameter is out of range.
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Name.
+        name: &'static str,
+        /// The value, formatted.
+        value: String,
+        /// What it must satisfy.
+        reason: &'static str,
+    },
+    /// A NaN or infinite input where a finite one is needed.
+    #[error("`{what}` is not finite ({value})")]
+    NonFinite {
+        /// Which input.
+        what: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// A surface the tactile state needs is missing from the surface set.
+    #[error("surface set has no object named `{0}`")]
+    MissingObject(String),
+    /// Too little or degenerate data for a fit.
+    #[error("cannot fit {what}: {reason}")]
+    Fit {
+        /// What.
+        what: &'static str,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+pub(crate) fn param(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<f64> {
+    if value.is_finite() && ok {
+        Ok(value)
+    } else {
+        Err(Error::InvalidParameter { name, value: value.to_string(), reason })
+    }
+}
+
+pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() { Ok(value) } else { Err(Error::NonFinite { what, value }) }
+}

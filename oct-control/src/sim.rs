@@ -1,0 +1,652 @@
+//! A closed-loop simulator of the thesis' experiments (sec. 4.5 - 4.6): a flat soft
+//! phantom moving along the probe's axial direction, the STRAS-like endoscope with its
+//! compliant OCT arm, contact mechanics between sheath and tissue, actuator limits and
+//! latency, B-scans synthesised from the geometry by oct-core and segmented by a
+//! [`SurfaceEncoder`], and the metrics of sec. 4.6.
+//!
+//! Geometry: the tissue surface is a plane normal to `x` of `F^0` (the axial tip
+//! coordinate `T^0[0]`). Its undeformed position is `x_c + m(t) + tilt (z - z_ref)`: `m(t)`
+//! the platform motion, `tilt` the slope the arm translation scans along. The probe axis
+//! sits at the unloaded tip position `x_free` of the kinematic model; the contact force `F`
+//! pushes it back by `F |c_x|` (the arm's compliance, eq. 4.1), and the sheath indents the
+//! tissue by `r_s - h` where `h = x_t - x_free + F |c_x|` is the axis-to-surface distance.
+//! `F` solves `F = F_contact(indentation)` (monotonic, bisection). In the B-scan the
+//! surface is the line at distance `h` from the axis, pressed onto the sheath over the
+//! contact arc. The B-scan is taken as the cross-section normal to the probe with the
+//! probe parallel to the tissue (the probe's tilt is not drawn).
+
+use std::f64::consts::{PI, TAU};
+use std::time::Instant;
+
+use ndarray::Array2;
+use oct_acenet::SurfaceEncoder;
+use oct_core::synth::{OctParams, OctScene, ScattererField};
+use oct_core::{Surface, SurfaceSet};
+use oct_robot_kinematics::contact::{ContactModel, ContactParams, SHEATH_FIELD_OF_VIEW, SHEATH_RADIUS};
+use oct_robot_kinematics::serial::joint;
+use oct_robot_kinematics::{ArmMount, ArmParams, ContinuumModel, EndoscopeParams, EndoscopeWithArm};
+
+use crate::controller::{Command, ContactController, ControlMode, RobotState};
+use crate::error::{Error, Result, param};
+use crate::scan::{ScanLoop, ScanParams};
+use crate::tactile::{TactileEstimate, TactileFilter, TactileParams, TactileState};
+
+/// Platform motion along the axial direction (+ = away from the probe).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Motion {
+    /// No motion.
+    Static,
+    /// Constant-speed ramps between `-range/2` and `+range/2` with `dwell` s at each end:
+    /// the programmable stage of sec. 4.5 (3.6 mm/s over 12 mm is 9 cycles/min).
+    Trapezoid {
+        /// Peak-to-peak range (m).
+        range: f64,
+        /// Ramp speed (m/s).
+        speed: f64,
+        /// Pause at each end (s).
+        dwell: f64,
+    },
+    /// `range/2 sin(2 speed t / range)`: peak speed `speed`.
+    Sinusoid {
+        /// Peak-to-peak range (m).
+        range: f64,
+        /// Peak speed (m/s).
+        speed: f64,
+    },
+}
+
+impl Motion {
+    fn check(&self) -> Result<()> {
+        match *self {
+            Motion::Static => Ok(()),
+            Motion::Trapezoid { range, speed, dwell } => {
+                param("motion range", range, range > 0.0, "must be positive (m)")?;
+                param("motion speed", speed, speed > 0.0, "must be positive (m/s)")?;
+                param("motion dwell", dwell, dwell >= 0.0, "must be >= 0 (s)")?;
+                Ok(())
+            }
+            Motion::Sinusoid { range, speed } => {
+                param("motion range", range, range > 0.0, "must be positive (m)")?;
+                param("motion speed", speed, speed > 0.0, "must be positive (m/s)")?;
+                Ok(())
+            }
+        }
+    }
+
+    /// Displacement at time `t` (s), starting at 0 and moving away from the probe.
+    pub fn displacement(&self, t: f64) -> f64 {
+        match *self {
+            Motion::Static => 0.0,
+            Motion::Sinusoid { range, speed } => 0.5 * range * (2.0 * speed / range * t).sin(),
+            Motion::Trapezoid { range, speed, dwell } => {
+                let ramp = range / speed; // full ramp time
+                let period = 2.0 * (ramp + dwell);
+                // Phase so that t = 0 is mid-ramp going up.
+                let u = (t + ramp / 2.0).rem_euclid(period);
+                let a = 0.5 * range;
+                if u < ramp {
+                    -a + speed * u
+                } else if u < ramp + dwell {
+                    a
+                } else if u < 2.0 * ramp + dwell {
+                    a - speed * (u - ramp - dwell)
+                } else {
+                    -a
+                }
+            }
+        }
+    }
+
+    /// Cycles per minute.
+    pub fn cycles_per_minute(&self) -> f64 {
+        match *self {
+            Motion::Static => 0.0,
+            Motion::Sinusoid { range, speed } => 60.0 * (2.0 * speed / range) / TAU,
+            Motion::Trapezoid { range, speed, dwell } => 60.0 / (2.0 * (range / speed + dwell)),
+        }
+    }
+}
+
+/// The phantom.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TissueParams {
+    /// Young's modulus (Pa): 26.25 kPa or 569.2 kPa in the thesis.
+    pub modulus: f64,
+    /// Layer thickness `d_p` (m).
+    pub thickness: f64,
+    /// Axial contact length along the probe `l_c` (m).
+    pub contact_length: f64,
+    /// Slope of the surface along the arm's translation (dx/dz): what makes the arm
+    /// translation alone change the distance (sec. 4.6.2).
+    pub tilt: f64,
+    /// Platform motion.
+    pub motion: Motion,
+}
+
+impl TissueParams {
+    /// A phantom of modulus `modulus` (Pa) with the contact model's assumed geometry
+    /// (10 mm thick, 10 mm axial contact) and a 0.15 slope.
+    pub fn with_modulus(modulus: f64, motion: Motion) -> Self {
+        let c = ContactParams::stras(modulus);
+        Self { modulus, thickness: c.tissue_thickness, contact_length: c.contact_length, tilt: 0.15, motion }
+    }
+}
+
+/// Which bending the contact controller drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drive {
+    /// The OCT arm bending `beta_a` (sec. 4.6.1 - 4.6.2).
+    Arm,
+    /// The main endoscope bending `beta_e`, arm fixed (sec. 4.6.4).
+    Endoscope,
+}
+
+/// Everything a run needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Frames to simulate.
+    pub frames: usize,
+    /// OCT processing / control rate (Hz): 8 in the thesis.
+    pub frame_rate: f64,
+    /// Seed of speckle and noise.
+    pub seed: u64,
+    /// Which bending is controlled.
+    pub drive: Drive,
+    /// The phantom.
+    pub tissue: TissueParams,
+    /// Time from a B-scan to its command taking effect (s).
+    pub latency: f64,
+    /// Arm translation scan (Algorithm 1), or none.
+    pub scan: Option<ScanParams>,
+    /// Arm bending at which the sheath just touches the tissue's mean position (rad).
+    pub reference_bending: f64,
+    /// Arm bending at the start (rad); also the fixed arm bending when the endoscope drives.
+    pub initial_arm_bending: f64,
+    /// B-scan size `(n_alines, depth)`.
+    pub image: (usize, usize),
+    /// Gates of the tactile filter: `(d_m / H, contact ratio)` per frame.
+    pub filter_gates: (f64, f64),
+    /// Actuator integration steps per frame.
+    pub substeps: usize,
+    /// Frames whose B-scans and surfaces are kept in the result (for pictures).
+    pub keep_frames: Vec<usize>,
+}
+
+impl SimConfig {
+    /// The thesis' setting: 8 Hz, one frame of latency, 256 x 256 B-scans, tissue touching
+    /// at 39 degrees of arm bending, arm drive, no translation.
+    pub fn thesis(tissue: TissueParams, frames: usize, seed: u64) -> Self {
+        Self {
+            frames,
+            frame_rate: 8.0,
+            seed,
+            drive: Drive::Arm,
+            tissue,
+            latency: 0.125,
+            scan: None,
+            reference_bending: 39f64.to_radians(),
+            initial_arm_bending: 39f64.to_radians(),
+            image: (256, 256),
+            filter_gates: (0.3, 0.15),
+            substeps: 10,
+            keep_frames: Vec::new(),
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        if self.frames == 0 {
+            return Err(Error::InvalidParameter { name: "frames", value: "0".into(), reason: "must be >= 1" });
+        }
+        param(
+            "frame_rate",
+            self.frame_rate,
+            self.frame_rate > 0.0 && self.frame_rate <= 1000.0,
+            "must be in (0, 1000] Hz",
+        )?;
+        param("latency", self.latency, self.latency >= 0.0 && self.latency <= 10.0, "must be in [0, 10] s")?;
+        param("tissue.modulus", self.tissue.modulus, self.tissue.modulus > 0.0, "must be positive (Pa)")?;
+        param("tissue.tilt", self.tissue.tilt, self.tissue.tilt.abs() < 10.0, "must be finite, |tilt| < 10")?;
+        self.tissue.motion.check()?;
+        if let Some(s) = self.scan {
+            s.check()?;
+        }
+        if self.substeps == 0 {
+            return Err(Error::InvalidParameter { name: "substeps", value: "0".into(), reason: "must be >= 1" });
+        }
+        if self.image.0 < 16 || self.image.1 < 64 {
+            return Err(Error::InvalidParameter {
+                name: "image",
+                value: format!("{:?}", self.image),
+                reason: "needs at least 16 A-lines and 64 depth samples",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Ground truth and perception of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameLog {
+    /// Time (s).
+    pub time: f64,
+    /// Platform displacement (m).
+    pub tissue_displacement: f64,
+    /// Contact force (N).
+    pub force: f64,
+    /// True contact ratio.
+    pub true_ratio: f64,
+    /// True sheath-to-tissue gap (m), 0 in contact.
+    pub true_gap: f64,
+    /// Measured contact ratio (this frame, unfiltered).
+    pub measured_ratio: f64,
+    /// Measured `d_m` (m, inf when no tissue seen).
+    pub measured_distance: f64,
+    /// Controlled bending (rad).
+    pub bending: f64,
+    /// Arm translation (m).
+    pub translation: f64,
+    /// Mode of the command active at the end of the frame.
+    pub mode: ControlMode,
+    /// Perception + control time of this frame, excluding B-scan rendering and segmentation (s).
+    pub control_seconds: f64,
+    /// B-scan rendering + segmentation time (s).
+    pub perception_seconds: f64,
+}
+
+/// A kept B-scan with what the encoder found.
+#[derive(Debug, Clone)]
+pub struct KeptFrame {
+    /// Frame index.
+    pub index: usize,
+    /// The B-scan (display-scaled).
+    pub image: Array2<f32>,
+    /// The encoder's surfaces.
+    pub surfaces: SurfaceSet,
+}
+
+/// The metrics of sec. 4.6.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimMetrics {
+    /// Frames with the true gap below `0.1 H` (contact included).
+    pub visible_rate: f64,
+    /// Frames with the true contact ratio above 0.05.
+    pub good_quality_rate: f64,
+    /// Mean force (mN).
+    pub force_mean_mn: f64,
+    /// Standard deviation of the force (mN).
+    pub force_std_mn: f64,
+    /// Frames with force below 100 mN.
+    pub low_force_rate: f64,
+    /// Frames the perception called visible.
+    pub perceived_visible_rate: f64,
+    /// RMS error of the measured contact ratio against the truth.
+    pub ratio_rmse: f64,
+    /// Mean perception + control time per frame without rendering and segmentation (us).
+    pub control_us: f64,
+    /// Mean rendering + segmentation time per frame (ms).
+    pub perception_ms: f64,
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct SimResult {
+    /// One log per frame.
+    pub frames: Vec<FrameLog>,
+    /// Per frame, the maximum intensity beyond the sheath of every A-line (en-face rows).
+    pub enface: Array2<f32>,
+    /// The kept B-scans.
+    pub kept: Vec<KeptFrame>,
+    /// Metrics over all frames.
+    pub metrics: SimMetrics,
+}
+
+struct Pending {
+    at: f64,
+    estimate: TactileEstimate,
+}
+
+/// The simulator; [`Simulator::run`] is the usual entry point, [`Simulator::step`] advances
+/// one frame for programs that drive the loop themselves.
+pub struct Simulator {
+    config: SimConfig,
+    robot: EndoscopeWithArm,
+    contact: ContactModel,
+    scene: OctScene,
+    sheath_speckle: Array2<f32>,
+    tissue_speckle: Vec<Array2<f32>>,
+    tactile: TactileParams,
+    filter: TactileFilter,
+    q: Vec<f64>,
+    x_center: f64,
+    z_ref: f64,
+    time: f64,
+    frame: usize,
+    pending: Vec<Pending>,
+    active: Command,
+    translation_target: f64,
+    scan: Option<ScanLoop<NoController>>,
+    limits_speed: f64,
+}
+
+/// A stand-in so [`ScanLoop`] can run only the translation part (the simulator calls the
+/// user's controller itself).
+#[derive(Debug, Clone)]
+struct NoController(crate::controller::SafetyLimits);
+
+impl ContactController for NoController {
+    fn command(&mut self, _: &TactileEstimate, robot: &RobotState, dt: f64) -> Result<Command> {
+        Ok(self.0.command(robot.bending, 0.0, dt, ControlMode::Hold))
+    }
+    fn reset(&mut self) {}
+    fn limits(&self) -> &crate::controller::SafetyLimits {
+        &self.0
+    }
+}
+
+impl Simulator {
+    /// Sets up the robot, the phantom and the imaging for `config`.
+    pub fn new(config: SimConfig) -> Result<Self> {
+        config.check()?;
+        let robot = EndoscopeWithArm::endoscope_with_arm(
+            EndoscopeParams::stras().build()?,
+            ArmParams::stras().build()?,
+            ArmMount::Channel { channel_offset: [0.0; 3] },
+        )?;
+        let t = config.tissue;
+        let contact = ContactParams {
+            sheath_radius: SHEATH_RADIUS,
+            tissue_modulus: t.modulus,
+            tissue_thickness: t.thickness,
+            contact_length: t.contact_length,
+            law: Default::default(),
+        }
+        .build()?;
+        let (n, d) = config.image;
+        let scene_params = OctParams {
+            range_m: SHEATH_RADIUS + SHEATH_FIELD_OF_VIEW,
+            sheath_inner_m: SHEATH_RADIUS - 0.2e-3,
+            sheath_outer_m: SHEATH_RADIUS,
+            guide_wire: false,
+            polyps: 0,
+            contact: false,
+            ..OctParams::default()
+        };
+        let scene = OctScene::builder(n, d).params(scene_params).seed(config.seed).build()?;
+        let acq = scene.params().acquisition;
+        let sheath_speckle =
+            ScattererField::new(n, d, config.seed ^ 0x5A).intensity(acq.speckle_sigma_aline, acq.speckle_sigma_depth);
+        let tissue_speckle = (0..6)
+            .map(|k| {
+                ScattererField::new(n, d, config.seed.wrapping_add(100 + k))
+                    .intensity(acq.speckle_sigma_aline, acq.speckle_sigma_depth)
+            })
+            .collect();
+        let tactile = TactileParams::stras(scene.pixel_size_m());
+        let filter = TactileFilter::new(config.filter_gates.0, config.filter_gates.1, &tactile)?;
+
+        let mut q = robot.home().to_vec();
+        q[joint::BETA_A] = config.reference_bending;
+        if let Some(s) = config.scan {
+            q[joint::T_K] = s.proximal;
+        }
+        let reference = robot.forward(&q)?.translation;
+        let x_center = reference[0] + SHEATH_RADIUS;
+        let z_ref = reference[2];
+        q[joint::BETA_A] = config.initial_arm_bending;
+        let limits = crate::controller::SafetyLimits::arm();
+        let scan = match config.scan {
+            Some(s) => Some(ScanLoop::new(s, NoController(limits))?),
+            None => None,
+        };
+        let bending = match config.drive {
+            Drive::Arm => q[joint::BETA_A],
+            Drive::Endoscope => q[joint::BETA_E],
+        };
+        let translation_target = q[joint::T_K];
+        Ok(Self {
+            config,
+            robot,
+            contact,
+            scene,
+            sheath_speckle,
+            tissue_speckle,
+            tactile,
+            filter,
+            q,
+            x_center,
+            z_ref,
+            time: 0.0,
+            frame: 0,
+            pending: Vec::new(),
+            active: Command { bending, speed: 0.0, mode: ControlMode::Hold },
+            translation_target,
+            scan,
+            limits_speed: f64::INFINITY,
+        })
+    }
+
+    /// The tactile parameters of the simulated catheter (pixel size, field of view).
+    pub fn tactile_params(&self) -> &TactileParams {
+        &self.tactile
+    }
+
+    /// Depth band (px) of the sheath's outer boundary in the simulated B-scans.
+    pub fn sheath_band(&self) -> (usize, usize) {
+        let px = (SHEATH_RADIUS / self.scene.pixel_size_m()).round() as usize;
+        (px.saturating_sub(5), px + 6)
+    }
+
+    fn controlled_joint(&self) -> usize {
+        match self.config.drive {
+            Drive::Arm => joint::BETA_A,
+            Drive::Endoscope => joint::BETA_E,
+        }
+    }
+
+    /// Contact equilibrium at the current time: (force, h, contact state).
+    fn physics(&self) -> Result<(f64, f64, oct_robot_kinematics::contact::ContactState)> {
+        let free = self.robot.forward(&self.q)?.translation;
+        let base = self.robot.second_base(&self.q)?;
+        let cx = base.rotate_vector(self.robot.second().compliance_direction(&self.q[joint::BETA_A..])?)[0];
+        let t = &self.config.tissue;
+        let x_t = self.x_center + t.motion.displacement(self.time) + t.tilt * (free[2] - self.z_ref);
+        let h_free = x_t - free[0];
+        let r = SHEATH_RADIUS;
+        let comp = cx.abs();
+        if h_free >= r {
+            return Ok((0.0, h_free, self.contact.contact(0.0)?));
+        }
+        let f_hi = self.contact.contact(r - h_free)?.force;
+        let (mut lo, mut hi) = (0.0f64, f_hi);
+        for _ in 0..80 {
+            let mid = 0.5 * (lo + hi);
+            let ind = (r - h_free - mid * comp).max(0.0);
+            if mid - self.contact.contact(ind)?.force < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let force = 0.5 * (lo + hi);
+        let h = h_free + force * comp;
+        let state = self.contact.contact((r - h).max(0.0))?;
+        Ok((state.force, h, state))
+    }
+
+    /// Tissue radius per A-line for a surface line at distance `h` (m) from the probe axis.
+    fn surface_radii(&self, h: f64) -> Vec<f64> {
+        let n = self.config.image.0;
+        (0..n)
+            .map(|i| {
+                let c = (TAU * i as f64 / n as f64 - PI / 2.0).cos();
+                if c <= 1e-9 {
+                    f64::INFINITY
+                } else if h <= 0.0 {
+                    SHEATH_RADIUS
+                } else {
+                    (h / c).max(SHEATH_RADIUS)
+                }
+            })
+            .collect()
+    }
+
+    fn truth_surfaces(&self, radii: &[f64]) -> Result<SurfaceSet> {
+        let n = radii.len();
+        let dz = self.scene.pixel_size_m();
+        let last = (self.config.image.1 - 1) as f32;
+        let s = (SHEATH_RADIUS / dz) as f32;
+        let up: Vec<f32> = radii.iter().map(|&r| ((r / dz) as f32).min(last)).collect();
+        let pres: Vec<f32> = up.iter().map(|&u| if u < last { 1.0 } else { 0.0 }).collect();
+        Ok(SurfaceSet::new(vec![
+            Surface::new("sheath", vec![s - 9.0; n], vec![s; n], vec![1.0; n])?,
+            Surface::new("tissue", up.clone(), up, pres)?,
+        ])?)
+    }
+
+    /// Advances one frame: actuators and tissue move for one period, the B-scan is taken,
+    /// segmented by `encoder` (or read from the true geometry when `None`), and `controller`
+    /// issues the command that takes effect after the latency.
+    pub fn step(
+        &mut self,
+        controller: &mut dyn ContactController,
+        encoder: Option<&mut dyn SurfaceEncoder>,
+    ) -> Result<(FrameLog, Option<KeptFrame>, Vec<f32>)> {
+        let dt = 1.0 / self.config.frame_rate;
+        let sub = dt / self.config.substeps as f64;
+        let cj = self.controlled_joint();
+        self.limits_speed = controller.limits().max_speed;
+        let mut control_seconds = 0.0;
+        let mut mode = self.active.mode;
+        for _ in 0..self.config.substeps {
+            self.time += sub;
+            // A processed frame's command is computed when its processing ends, from the
+            // robot state at that moment (Algorithm 1, step 12), and takes effect at once.
+            while let Some(k) = self.pending.iter().position(|p| p.at <= self.time + 1e-12) {
+                let p = self.pending.remove(k);
+                let t1 = Instant::now();
+                let ts = self.robot.tip_state(&self.q)?;
+                let robot = RobotState {
+                    bending: self.q[cj],
+                    axial_position: ts.pose.translation[0],
+                    axial_sensitivity: ts.jacobian.linear(cj)[0],
+                };
+                self.active = controller.command(&p.estimate, &robot, dt)?;
+                mode = self.active.mode;
+                if let Some(scan) = self.scan.as_mut() {
+                    self.translation_target = scan.step(self.q[joint::T_K], &p.estimate, &robot, dt)?.translation;
+                }
+                control_seconds += t1.elapsed().as_secs_f64();
+            }
+            let speed = self.active.speed.abs().min(self.limits_speed).max(1e-9);
+            let diff = self.active.bending - self.q[cj];
+            self.q[cj] += diff.clamp(-speed * sub, speed * sub);
+            if let Some(s) = self.config.scan {
+                let td = self.translation_target - self.q[joint::T_K];
+                self.q[joint::T_K] += td.clamp(-s.speed * sub * 1.5, s.speed * sub * 1.5);
+            }
+        }
+        let (force, h, state) = self.physics()?;
+        let gap = (h - SHEATH_RADIUS).max(0.0);
+        let radii = self.surface_radii(h);
+
+        let t0 = Instant::now();
+        let mut kept = None;
+        let mut enface_row = vec![0.0f32; self.config.image.0];
+        let perceived = match encoder {
+            Some(enc) => {
+                let k = self.frame % self.tissue_speckle.len();
+                let img = self.scene.render_surface(
+                    &radii,
+                    &self.sheath_speckle,
+                    &self.tissue_speckle[k],
+                    self.config.seed ^ (self.frame as u64 * 7919),
+                )?;
+                let start = (SHEATH_RADIUS / self.scene.pixel_size_m()) as usize + 6;
+                for (i, row) in img.image.rows().into_iter().enumerate() {
+                    enface_row[i] = row.iter().skip(start).fold(0.0f32, |m, &v| m.max(v));
+                }
+                match enc.encode(img.image.view()) {
+                    Ok(s) => {
+                        if self.config.keep_frames.contains(&self.frame) {
+                            kept = Some(KeptFrame { index: self.frame, image: img.image.clone(), surfaces: s.clone() });
+                        }
+                        Some(s)
+                    }
+                    Err(_) => None,
+                }
+            }
+            None => Some(self.truth_surfaces(&radii)?),
+        };
+        let perception_seconds = t0.elapsed().as_secs_f64();
+
+        let t1 = Instant::now();
+        let (estimate, measured) = match perceived.as_ref().map(|s| TactileState::from_surfaces(s, &self.tactile)) {
+            Some(Ok(m)) => (self.filter.update(&m), Some(m)),
+            _ => (TactileEstimate::failed(), None),
+        };
+        self.pending.push(Pending { at: self.time + self.config.latency, estimate });
+        control_seconds += t1.elapsed().as_secs_f64();
+
+        let log = FrameLog {
+            time: self.time,
+            tissue_displacement: self.config.tissue.motion.displacement(self.time),
+            force,
+            true_ratio: state.ratio,
+            true_gap: gap,
+            measured_ratio: measured.as_ref().map_or(0.0, |m| m.contact_ratio),
+            measured_distance: measured.as_ref().map_or(f64::INFINITY, |m| m.min_distance),
+            bending: self.q[cj],
+            translation: self.q[joint::T_K],
+            mode,
+            control_seconds,
+            perception_seconds,
+        };
+        self.frame += 1;
+        Ok((log, kept, enface_row))
+    }
+
+    /// Runs all frames of the configuration.
+    pub fn run(
+        mut self,
+        controller: &mut dyn ContactController,
+        mut encoder: Option<&mut dyn SurfaceEncoder>,
+    ) -> Result<SimResult> {
+        let n = self.config.frames;
+        let mut frames = Vec::with_capacity(n);
+        let mut kept = Vec::new();
+        let mut enface = Array2::<f32>::zeros((n, self.config.image.0));
+        for k in 0..n {
+            let enc: Option<&mut dyn SurfaceEncoder> = match encoder.as_mut() {
+                Some(e) => Some(&mut **e),
+                None => None,
+            };
+            let (log, keep, row) = self.step(controller, enc)?;
+            enface.row_mut(k).assign(&ndarray::Array1::from(row));
+            frames.push(log);
+            if let Some(kf) = keep {
+                kept.push(kf);
+            }
+        }
+        let metrics = metrics(&frames, self.tactile.visible_fraction * self.tactile.field_of_view);
+        Ok(SimResult { frames, enface, kept, metrics })
+    }
+}
+
+/// The sec. 4.6 metrics of a run.
+pub fn metrics(frames: &[FrameLog], visible_gap: f64) -> SimMetrics {
+    let n = frames.len().max(1) as f64;
+    let rate = |f: &dyn Fn(&FrameLog) -> bool| frames.iter().filter(|x| f(x)).count() as f64 / n;
+    let mean = frames.iter().map(|f| f.force).sum::<f64>() / n;
+    let var = frames.iter().map(|f| (f.force - mean).powi(2)).sum::<f64>() / n;
+    SimMetrics {
+        visible_rate: rate(&|f| f.true_gap < visible_gap),
+        good_quality_rate: rate(&|f| f.true_ratio > 0.05),
+        force_mean_mn: mean * 1e3,
+        force_std_mn: var.sqrt() * 1e3,
+        low_force_rate: rate(&|f| f.force < 0.1),
+        perceived_visible_rate: rate(&|f| f.measured_distance < visible_gap),
+        ratio_rmse: (frames.iter().map(|f| (f.measured_ratio - f.true_ratio).powi(2)).sum::<f64>() / n).sqrt(),
+        control_us: frames.iter().map(|f| f.control_seconds).sum::<f64>() / n * 1e6,
+        perception_ms: frames.iter().map(|f| f.perception_seconds).sum::<f64>() / n * 1e3,
+    }
+}

@@ -1,0 +1,290 @@
+//! Tactile perception from segmented surfaces (sec. 4.4.2, 4.4.4).
+//!
+//! From the sheath's outer boundary and the tissue surface of one B-scan: the distance
+//! vector `D` (per A-line, tissue minus sheath, m), the minimum distance `d_m`, the contact
+//! arc `c` (A-lines with `D = 0`, as arc length on the sheath), the contact ratio
+//! `delta = c / (d pi)`, image quality `S` (eq. 4.8: `delta >= delta_s`) and visibility
+//! (`d_m < 0.1 H`). [`TactileFilter`] turns the per-frame states into the filtered
+//! `d_m`, `c` the controller uses, robust to single-frame segmentation outliers and
+//! consistent with eq. 4.5 (`d_m > 0` exactly when `c = 0`).
+
+use std::f64::consts::PI;
+
+use oct_core::SurfaceSet;
+
+use crate::error::{Error, Result, param};
+
+/// How to read surfaces as tactile information.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TactileParams {
+    /// Metres per depth sample.
+    pub pixel_size: f64,
+    /// Imaging range beyond the sheath `H` (m): 4 mm for the thesis' catheter.
+    pub field_of_view: f64,
+    /// Outer radius of the sheath (m), to turn A-line counts into arc length.
+    pub sheath_radius: f64,
+    /// `D` at or below this (px) counts as contact.
+    pub contact_tolerance_px: f32,
+    /// Contact runs shorter than this many A-lines are ignored (segmentation specks).
+    pub min_contact_run: usize,
+    /// Quality threshold `delta_s` of eq. 4.8 (0.05 in sec. 4.6.1).
+    pub quality_threshold: f64,
+    /// Visible when `d_m < visible_fraction * H` (0.1 in sec. 4.6.2).
+    pub visible_fraction: f64,
+    /// Name of the sheath object in the surface set (its lower boundary is used).
+    pub sheath_object: String,
+    /// Name of the tissue object (its upper boundary is used).
+    pub tissue_object: String,
+}
+
+impl TactileParams {
+    /// The thesis' catheter (1.75 mm sheath radius, 4 mm field of view) at `pixel_size` m
+    /// per depth sample, reading the objects of `oct_acenet::PathSearchEncoder`.
+    pub fn stras(pixel_size: f64) -> Self {
+        Self {
+            pixel_size,
+            field_of_view: oct_robot_kinematics::contact::SHEATH_FIELD_OF_VIEW,
+            sheath_radius: oct_robot_kinematics::contact::SHEATH_RADIUS,
+            contact_tolerance_px: 0.5,
+            min_contact_run: 2,
+            quality_threshold: 0.05,
+            visible_fraction: 0.1,
+            sheath_object: "sheath".into(),
+            tissue_object: "tissue".into(),
+        }
+    }
+
+    /// Checks the parameters.
+    pub fn check(&self) -> Result<()> {
+        param("pixel_size", self.pixel_size, self.pixel_size > 0.0, "must be positive (m)")?;
+        param("field_of_view", self.field_of_view, self.field_of_view > 0.0, "must be positive (m)")?;
+        param("sheath_radius", self.sheath_radius, self.sheath_radius > 0.0, "must be positive (m)")?;
+        param(
+            "contact_tolerance_px",
+            self.contact_tolerance_px as f64,
+            self.contact_tolerance_px >= 0.0,
+            "must be >= 0",
+        )?;
+        param(
+            "quality_threshold",
+            self.quality_threshold,
+            (0.0..=0.5).contains(&self.quality_threshold),
+            "must be in [0, 0.5]",
+        )?;
+        param(
+            "visible_fraction",
+            self.visible_fraction,
+            self.visible_fraction > 0.0 && self.visible_fraction <= 1.0,
+            "must be in (0, 1]",
+        )?;
+        Ok(())
+    }
+}
+
+/// What one B-scan says about the contact.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TactileState {
+    /// `D` per A-line (m); `f32::INFINITY` where no tissue is seen.
+    pub distance: Vec<f32>,
+    /// `d_m` (m): 0 in contact, `f64::INFINITY` when no tissue is seen.
+    pub min_distance: f64,
+    /// A-lines in contact.
+    pub contact_alines: usize,
+    /// Contact arc `c` on the sheath (m).
+    pub contact_arc: f64,
+    /// Contact ratio `delta = c / (d pi)`.
+    pub contact_ratio: f64,
+    /// A-lines where tissue is seen.
+    pub tissue_alines: usize,
+    /// Image quality `S` (eq. 4.8).
+    pub quality: bool,
+    /// `d_m < 0.1 H`.
+    pub visible: bool,
+}
+
+impl TactileState {
+    /// Computes the state from a surface set.
+    ///
+    /// ```
+    /// use oct_control::tactile::{TactileParams, TactileState};
+    /// use oct_core::{Surface, SurfaceSet};
+    /// let n = 100;
+    /// let sheath = Surface::new("sheath", vec![70.0; n], vec![80.0; n], vec![1.0; n])?;
+    /// // Tissue on the sheath over 10 A-lines, 20 px away elsewhere.
+    /// let t: Vec<f32> = (0..n).map(|i| if (40..50).contains(&i) { 80.0 } else { 100.0 }).collect();
+    /// let tissue = Surface::new("tissue", t.clone(), t, vec![1.0; n])?;
+    /// let set = SurfaceSet::new(vec![sheath, tissue])?;
+    /// let s = TactileState::from_surfaces(&set, &TactileParams::stras(20e-6))?;
+    /// assert_eq!(s.contact_alines, 10);
+    /// assert!((s.contact_ratio - 0.1).abs() < 1e-12 && s.min_distance == 0.0 && s.quality);
+    /// # Ok::<(), oct_control::Error>(())
+    /// ```
+    pub fn from_surfaces(surfaces: &SurfaceSet, p: &TactileParams) -> Result<Self> {
+        p.check()?;
+        let sheath = surfaces.get(&p.sheath_object).ok_or_else(|| Error::MissingObject(p.sheath_object.clone()))?;
+        let tissue = surfaces.get(&p.tissue_object).ok_or_else(|| Error::MissingObject(p.tissue_object.clone()))?;
+        let n = tissue.n_alines();
+        let mut distance = vec![f32::INFINITY; n];
+        let mut contact = vec![false; n];
+        let mut tissue_alines = 0;
+        for i in 0..n {
+            if tissue.is_present(i) {
+                tissue_alines += 1;
+                let d_px = (tissue.upper()[i] - sheath.lower()[i]).max(0.0);
+                contact[i] = d_px <= p.contact_tolerance_px;
+                distance[i] = if contact[i] { 0.0 } else { d_px * p.pixel_size as f32 };
+            }
+        }
+        // Drop contact runs shorter than min_contact_run (circular).
+        if p.min_contact_run > 1 && contact.iter().any(|&c| !c) {
+            let start = contact.iter().position(|&c| !c).expect("checked");
+            let mut k = 0;
+            while k < n {
+                let i = (start + k) % n;
+                if contact[i] {
+                    let mut len = 0;
+                    while len < n && contact[(i + len) % n] {
+                        len += 1;
+                    }
+                    if len < p.min_contact_run {
+                        for j in 0..len {
+                            let a = (i + j) % n;
+                            contact[a] = false;
+                            let d_px = (tissue.upper()[a] - sheath.lower()[a]).max(p.contact_tolerance_px + 1e-3);
+                            distance[a] = d_px * p.pixel_size as f32;
+                        }
+                    }
+                    k += len;
+                } else {
+                    k += 1;
+                }
+            }
+        }
+        let contact_alines = contact.iter().filter(|&&c| c).count();
+        let ratio = contact_alines as f64 / n as f64;
+        let min_distance = distance.iter().fold(f64::INFINITY, |m, &d| m.min(d as f64));
+        let visible = min_distance < p.visible_fraction * p.field_of_view;
+        Ok(Self {
+            distance,
+            min_distance,
+            contact_alines,
+            contact_arc: ratio * 2.0 * PI * p.sheath_radius,
+            contact_ratio: ratio,
+            tissue_alines,
+            quality: ratio >= p.quality_threshold,
+            visible,
+        })
+    }
+
+    /// Whether any tissue is seen.
+    pub fn tissue_found(&self) -> bool {
+        self.tissue_alines > 0
+    }
+}
+
+/// What the controller reads each frame: filtered `d_m` and `delta`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TactileEstimate {
+    /// Filtered `d_m / H` in `[0, 1]` (1 when the tissue is farther than `H` or unseen).
+    pub distance_ratio: f64,
+    /// Filtered contact ratio `delta`.
+    pub contact_ratio: f64,
+    /// Image quality `S` from the filtered ratio.
+    pub quality: bool,
+    /// Whether tissue was seen in this frame.
+    pub tissue_found: bool,
+    /// Whether perception worked at all this frame (false: segmentation failed).
+    pub perception_ok: bool,
+}
+
+impl TactileEstimate {
+    /// An estimate for a frame whose segmentation failed.
+    pub fn failed() -> Self {
+        Self { distance_ratio: 1.0, contact_ratio: 0.0, quality: false, tissue_found: false, perception_ok: false }
+    }
+}
+
+/// A gated filter for `d_m` and `c`: each new measurement is compared with the value
+/// predicted from the last two accepted ones; a jump beyond the gate is taken for a
+/// segmentation outlier and replaced by the prediction, unless it persists for a second
+/// frame (then it is real and accepted). Unlike a median it adds no delay to consistent
+/// measurements. The output satisfies eq. 4.5: a contact forces the distance to 0, no
+/// contact keeps it above 0.
+#[derive(Debug, Clone)]
+pub struct TactileFilter {
+    gate_distance: f64,
+    gate_ratio: f64,
+    quality_threshold: f64,
+    field_of_view: f64,
+    last: Option<(f64, f64)>,
+    velocity: (f64, f64),
+    rejected: usize,
+}
+
+impl TactileFilter {
+    /// A filter that gates jumps above `gate_distance` (in `d_m / H`) and `gate_ratio`
+    /// (contact ratio) per frame; 0.3 and 0.15 in the simulator.
+    pub fn new(gate_distance: f64, gate_ratio: f64, params: &TactileParams) -> Result<Self> {
+        params.check()?;
+        param("gate_distance", gate_distance, gate_distance > 0.0, "must be positive")?;
+        param("gate_ratio", gate_ratio, gate_ratio > 0.0, "must be positive")?;
+        Ok(Self {
+            gate_distance,
+            gate_ratio,
+            quality_threshold: params.quality_threshold,
+            field_of_view: params.field_of_view,
+            last: None,
+            velocity: (0.0, 0.0),
+            rejected: 0,
+        })
+    }
+
+    /// Forgets the history.
+    pub fn reset(&mut self) {
+        self.last = None;
+        self.velocity = (0.0, 0.0);
+        self.rejected = 0;
+    }
+
+    /// Adds a frame's state and returns the filtered estimate.
+    pub fn update(&mut self, state: &TactileState) -> TactileEstimate {
+        let d = (state.min_distance / self.field_of_view).min(1.0);
+        let c = state.contact_ratio;
+        let (mut distance_ratio, contact_ratio) = match self.last {
+            None => {
+                self.last = Some((d, c));
+                (d, c)
+            }
+            Some((ld, lc)) => {
+                let pd = (ld + self.velocity.0).clamp(0.0, 1.0);
+                let pc = (lc + self.velocity.1).clamp(0.0, 0.5);
+                let outlier = (d - pd).abs() > self.gate_distance || (c - pc).abs() > self.gate_ratio;
+                if outlier && self.rejected == 0 {
+                    self.rejected = 1;
+                    (pd, pc)
+                } else {
+                    self.rejected = 0;
+                    self.velocity = (0.5 * (d - ld), 0.5 * (c - lc));
+                    if outlier {
+                        self.velocity = (0.0, 0.0);
+                    }
+                    self.last = Some((d, c));
+                    (d, c)
+                }
+            }
+        };
+        // Eq. 4.5.
+        if contact_ratio > 0.0 {
+            distance_ratio = 0.0;
+        } else if distance_ratio <= 0.0 {
+            distance_ratio = f64::MIN_POSITIVE;
+        }
+        TactileEstimate {
+            distance_ratio,
+            contact_ratio,
+            quality: contact_ratio >= self.quality_threshold,
+            tissue_found: state.tissue_found(),
+            perception_ok: true,
+        }
+    }
+}
