@@ -65,10 +65,19 @@ struct Args {
     /// Override the contact ratio that c_t = 1 stands for.
     #[arg(long)]
     target_scale: Option<f64>,
+    /// Override the gain multiplier while pressing too hard.
+    #[arg(long)]
+    pressing_gain: Option<f64>,
     /// Override mu of eq. 4.6.
     #[arg(long)]
     mu: Option<f64>,
-    /// Frames at 8 Hz.
+    /// Control / OCT processing rate (Hz); 8 in the thesis.
+    #[arg(long, default_value_t = 8.0)]
+    rate: f64,
+    /// Processing latency (s); one frame at 8 Hz by default.
+    #[arg(long)]
+    latency: Option<f64>,
+    /// Frames.
     #[arg(long, default_value_t = 650)]
     frames: usize,
     /// Seed of speckle and noise.
@@ -108,6 +117,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "off" => None,
         other => return Err(format!("--arm-translation must be on or off, not {other}").into()),
     };
+    config.frame_rate = a.rate;
+    config.latency = a.latency.unwrap_or(1.0 / a.rate);
     config.keep_frames = (0..4).map(|k| k * a.frames / 4 + a.frames / 8).collect();
     let (limits, params) = match config.drive {
         Drive::Arm => (SafetyLimits::arm(), AdaptiveParams::arm()),
@@ -127,6 +138,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 kd: a.kd.unwrap_or(params.kd),
                 leak: a.leak.unwrap_or(params.leak),
                 mu: a.mu.unwrap_or(params.mu),
+                pressing_gain: a.pressing_gain.unwrap_or(params.pressing_gain),
                 target_scale: a.target_scale.unwrap_or(params.target_scale),
                 ..params
             };

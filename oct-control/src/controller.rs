@@ -83,34 +83,34 @@ pub enum OutOfView {
 
 impl SafetyLimits {
     /// Limits for the OCT arm bending: 0 - 90 degrees, 90 degrees/s, contact ratio <= 0.35
-    /// (retreat at >= 45 degrees/s), hold 4 frames (0.5 s at 8 Hz), back off at 10 degrees/s,
-    /// seek at 30 degrees/s when the tissue is out of view.
+    /// (retreat at >= 20 degrees/s), hold 2 frames (0.25 s at 8 Hz), back off at 10
+    /// degrees/s, seek at up to 45 degrees/s when the tissue is out of view.
     pub fn arm() -> Self {
         Self {
             min_bending: 0.0,
             max_bending: PI / 2.0,
             max_speed: 90f64.to_radians(),
             max_contact_ratio: 0.35,
-            hold_frames: 4,
+            hold_frames: 2,
             backoff_speed: 10f64.to_radians(),
-            force_limit_speed: 45f64.to_radians(),
-            out_of_view: OutOfView::Seek(30f64.to_radians()),
+            force_limit_speed: 20f64.to_radians(),
+            out_of_view: OutOfView::Seek(45f64.to_radians()),
         }
     }
 
     /// Limits for the main endoscope bending: -60 - 60 degrees, 40 degrees/s, contact
-    /// ratio <= 0.35 (retreat at >= 20 degrees/s), hold 4 frames, back off at 5 degrees/s,
-    /// seek at 10 degrees/s.
+    /// ratio <= 0.35 (retreat at >= 20 degrees/s), hold 2 frames, back off at 5 degrees/s,
+    /// seek at up to 20 degrees/s.
     pub fn endoscope() -> Self {
         Self {
             min_bending: -PI / 3.0,
             max_bending: PI / 3.0,
             max_speed: 40f64.to_radians(),
             max_contact_ratio: 0.35,
-            hold_frames: 4,
+            hold_frames: 2,
             backoff_speed: 5f64.to_radians(),
             force_limit_speed: 20f64.to_radians(),
-            out_of_view: OutOfView::Seek(10f64.to_radians()),
+            out_of_view: OutOfView::Seek(20f64.to_radians()),
         }
     }
 
@@ -239,6 +239,10 @@ pub struct AdaptiveParams {
     pub target_scale: f64,
     /// Which error the PD acts on.
     pub error: ErrorForm,
+    /// Gain multiplier while pressing harder than the target (negative error). The probe's
+    /// compliance absorbs part of every bending change in contact, so the contact side of
+    /// the loop is slower and tolerates a larger gain (1 = the thesis' symmetric PD).
+    pub pressing_gain: f64,
     /// Add a feed-forward bending speed from the tissue's estimated axial velocity (not in
     /// the thesis; see docs/control.md). The thesis' controller is `false`.
     pub feedforward: bool,
@@ -259,6 +263,7 @@ impl AdaptiveParams {
             kd: 0.5,
             mu: 1.0,
             error: ErrorForm::Thesis,
+            pressing_gain: 1.0,
             quality_threshold: 0.05,
             leak: 0.9,
             initial_target: 0.3,
@@ -276,6 +281,14 @@ impl AdaptiveParams {
         Self { kp: 0.33, kd: 0.11, ..Self::arm() }
     }
 
+    /// The thesis' controller for the main endoscope at 32 Hz processing: a four times
+    /// faster loop allows a larger gain, and a contact-side gain three times the approach
+    /// gain makes it press no harder on the stiff phantom than on the soft one
+    /// (docs/control.md). Not the thesis' rate or symmetric PD.
+    pub fn endoscope_32hz() -> Self {
+        Self { kp: 1.0, kd: 0.0, pressing_gain: 3.0, ..Self::arm() }
+    }
+
     /// The distance-form controller with tissue-velocity feed-forward (gains in 1/s and
     /// dimensionless, the same for any drive; docs/control.md).
     pub fn distance_feedforward() -> Self {
@@ -287,6 +300,12 @@ impl AdaptiveParams {
         param("kp", self.kp, self.kp >= 0.0, "must be >= 0")?;
         param("kd", self.kd, self.kd >= 0.0, "must be >= 0")?;
         param("mu", self.mu, self.mu >= 0.0, "must be >= 0")?;
+        param(
+            "pressing_gain",
+            self.pressing_gain,
+            self.pressing_gain > 0.0 && self.pressing_gain <= 20.0,
+            "must be in (0, 20]",
+        )?;
         param(
             "quality_threshold",
             self.quality_threshold,
@@ -425,7 +444,8 @@ impl ContactController for AdaptiveContact {
         };
         let de = self.previous_error.map_or(0.0, |prev| e - prev);
         self.previous_error = Some(e);
-        let mut speed = (p.kp * e + p.kd * de) * to_speed;
+        let gain = if e < 0.0 { p.pressing_gain } else { 1.0 };
+        let mut speed = gain * (p.kp * e + p.kd * de) * to_speed;
         if p.feedforward && tactile.distance_ratio < 1.0 {
             let x = robot.axial_position + self.tissue_offset(tactile);
             if let Some(prev) = self.tissue_position {

@@ -331,3 +331,23 @@ fn simulator_refuses_absurd_settings() {
     assert!(Simulator::new(SimConfig { tissue: bad_motion, ..ok.clone() }).is_err());
     assert!(Simulator::new(SimConfig { image: (4, 4), ..ok }).is_err());
 }
+
+#[test]
+fn pressing_gain_only_scales_the_contact_side() {
+    let base = AdaptiveParams { kd: 0.0, ..AdaptiveParams::arm() };
+    let boosted = AdaptiveParams { pressing_gain: 3.0, ..base };
+    let mut a = AdaptiveContact::new(base, SafetyLimits::arm()).unwrap();
+    let mut b = AdaptiveContact::new(boosted, SafetyLimits::arm()).unwrap();
+    // Apart: positive error, same command.
+    let ca = a.command(&estimate(0.3, 0.0), &robot(0.6), 0.125).unwrap();
+    let cb = b.command(&estimate(0.3, 0.0), &robot(0.6), 0.125).unwrap();
+    assert!((ca.speed - cb.speed).abs() < 1e-12);
+    // Pressing: negative error, three times the speed away.
+    a.reset();
+    b.reset();
+    let ca = a.command(&estimate(0.0, 0.3), &robot(0.6), 0.125).unwrap();
+    let cb = b.command(&estimate(0.0, 0.3), &robot(0.6), 0.125).unwrap();
+    assert!(ca.speed < 0.0 && (cb.speed - 3.0 * ca.speed).abs() < 1e-9, "{} vs {}", ca.speed, cb.speed);
+    assert!(AdaptiveContact::new(AdaptiveParams { pressing_gain: 0.0, ..base }, SafetyLimits::arm()).is_err());
+    assert!(AdaptiveContact::new(AdaptiveParams::endoscope_32hz(), SafetyLimits::endoscope()).is_ok());
+}
