@@ -54,7 +54,7 @@ impl Method {
             Method::Fixed(d) => format!("Fix-{d:.0}°"),
             Method::Thesis => "Adaptive (eq. 4.6-4.9)".into(),
             Method::DistanceFf => "Adaptive, distance + FF".into(),
-            Method::Fast32 => "Adaptive at 32 Hz, pressing gain 3".into(),
+            Method::Fast32 => "Adaptive at 32 Hz, pressing gain".into(),
         }
     }
 }
@@ -81,7 +81,13 @@ fn run(job: &Job) -> Result<SimResult, oct_control::Error> {
         Method::Fixed(d) => Box::new(FixedBending::new(d.to_radians(), limits)?),
         Method::Thesis => Box::new(AdaptiveContact::new(params, limits)?),
         Method::DistanceFf => Box::new(AdaptiveContact::new(AdaptiveParams::distance_feedforward(), limits)?),
-        Method::Fast32 => Box::new(AdaptiveContact::new(AdaptiveParams::endoscope_32hz(), limits)?),
+        Method::Fast32 => {
+            let p = match job.config.drive {
+                Drive::Arm => AdaptiveParams::arm_32hz(),
+                Drive::Endoscope => AdaptiveParams::endoscope_32hz(),
+            };
+            Box::new(AdaptiveContact::new(p, limits)?)
+        }
     };
     let encoder: &mut dyn SurfaceEncoder = &mut enc;
     sim.run(ctrl.as_mut(), Some(encoder))
@@ -124,7 +130,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let started = std::time::Instant::now();
     let stiffness = [("softer", SOFT_PHANTOM_MODULUS), ("stiffer", STIFF_PHANTOM_MODULUS)];
     let conditions = ["Moving phantom only", "Arm translation only", "Moving phantom + arm translation"];
-    let methods = [Method::Fixed(13.0), Method::Fixed(39.0), Method::Fixed(65.0), Method::Thesis, Method::DistanceFf];
+    let methods = [
+        Method::Fixed(13.0),
+        Method::Fixed(39.0),
+        Method::Fixed(65.0),
+        Method::Thesis,
+        Method::DistanceFf,
+        Method::Fast32,
+    ];
     let moving = Motion::Trapezoid { range: 0.012, speed: 0.0036, dwell: 0.0 };
 
     // Table 4.2.
@@ -133,7 +146,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for ci in 0..3 {
             for (mi, &m) in methods.iter().enumerate() {
                 let motion = if ci == 1 { Motion::Static } else { moving };
-                let mut cfg = SimConfig::thesis(TissueParams::with_modulus(e, motion), frames, a.seed);
+                let fast = m == Method::Fast32;
+                let mut cfg = SimConfig::thesis(
+                    TissueParams::with_modulus(e, motion),
+                    if fast { 4 * frames } else { frames },
+                    a.seed,
+                );
+                if fast {
+                    cfg.frame_rate = 32.0;
+                    cfg.latency = 1.0 / 32.0;
+                }
                 if ci > 0 {
                     cfg.scan = Some(ScanParams::thesis(0.0));
                 }

@@ -281,6 +281,12 @@ impl AdaptiveParams {
         Self { kp: 0.33, kd: 0.11, ..Self::arm() }
     }
 
+    /// The thesis' controller for the OCT arm at 32 Hz processing, with a contact-side
+    /// gain twice the approach gain (docs/control.md). Not the thesis' rate or symmetric PD.
+    pub fn arm_32hz() -> Self {
+        Self { kp: 4.0, kd: 0.0, pressing_gain: 2.0, ..Self::arm() }
+    }
+
     /// The thesis' controller for the main endoscope at 32 Hz processing: a four times
     /// faster loop allows a larger gain, and a contact-side gain three times the approach
     /// gain makes it press no harder on the stiff phantom than on the soft one
