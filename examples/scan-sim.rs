@@ -68,6 +68,12 @@ struct Args {
     /// Override the gain multiplier while pressing too hard.
     #[arg(long)]
     pressing_gain: Option<f64>,
+    /// Override the error beyond which the pressing gain applies.
+    #[arg(long)]
+    pressing_margin: Option<f64>,
+    /// Override the controller's quality threshold delta_s (eq. 4.8).
+    #[arg(long)]
+    quality_threshold: Option<f64>,
     /// Override mu of eq. 4.6.
     #[arg(long)]
     mu: Option<f64>,
@@ -139,6 +145,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 leak: a.leak.unwrap_or(params.leak),
                 mu: a.mu.unwrap_or(params.mu),
                 pressing_gain: a.pressing_gain.unwrap_or(params.pressing_gain),
+                pressing_margin: a.pressing_margin.unwrap_or(params.pressing_margin),
+                quality_threshold: a.quality_threshold.unwrap_or(params.quality_threshold),
                 target_scale: a.target_scale.unwrap_or(params.target_scale),
                 ..params
             };

@@ -305,11 +305,41 @@ impl SurfaceEncoder for PathSearchEncoder {
         let last = (depth - 1) as f32;
         let sheath_lower: Vec<f32> = sheath.iter().map(|&d| d as f32).collect();
         let sheath_upper: Vec<f32> = sheath_lower.iter().map(|&d| (d - p.sheath_thickness).max(0.0)).collect();
-        // Anywhere inside the guard scores the same: that is contact, at the sheath itself.
-        let tissue_px: Vec<f32> = tissue
-            .iter()
-            .zip(&sheath)
-            .map(|(&d, &s)| if d <= s + p.sheath_guard + 1 { s as f32 } else { (d as f32).min(last) })
+        // Anywhere inside the guard scores the same: that is contact, at the sheath itself,
+        // unless the profile dips to the background between the sheath's reflection and
+        // the tissue (a thin gap the guard hid): then the tissue starts at the rising edge
+        // after the dip.
+        let tissue_px: Vec<f32> = (0..n)
+            .map(|i| {
+                let (d, s) = (tissue[i], sheath[i]);
+                if d > s + p.sheath_guard + 1 {
+                    return (d as f32).min(last);
+                }
+                let g_end = (s + p.sheath_guard + 2).min(depth - 1);
+                let level = {
+                    let a = (g_end + 1).min(depth - 1);
+                    let b = (a + p.edge_window).min(depth);
+                    (a..b).map(|k| img[[i, k]]).sum::<f32>() / (b - a).max(1) as f32
+                };
+                let (k_min, v_min) = (s + 2..=g_end)
+                    .map(|k| (k, img[[i, k]]))
+                    .fold((s, f32::INFINITY), |m, x| if x.1 < m.1 { x } else { m });
+                if v_min.is_finite() && level - v_min > 0.5 * (level - dark).max(p.presence_contrast) {
+                    // Rising edge after the dip.
+                    let mut edge = k_min;
+                    let mut best = f32::NEG_INFINITY;
+                    for k in k_min..g_end.min(depth - 2) + 1 {
+                        let grad = img[[i, k + 1]] - img[[i, k]];
+                        if grad > best {
+                            best = grad;
+                            edge = k + 1;
+                        }
+                    }
+                    (edge as f32).min(last)
+                } else {
+                    s as f32
+                }
+            })
             .collect();
         Ok(SurfaceSet::new(vec![
             Surface::new("sheath", sheath_upper, sheath_lower, vec![1.0; n])?,

@@ -243,6 +243,10 @@ pub struct AdaptiveParams {
     /// compliance absorbs part of every bending change in contact, so the contact side of
     /// the loop is slower and tolerates a larger gain (1 = the thesis' symmetric PD).
     pub pressing_gain: f64,
+    /// Error (below zero) where the pressing gain starts: errors between `-pressing_margin`
+    /// and 0 use the normal gain, so the loop does not chatter at first contact, where the
+    /// contact ratio jumps from 0 within micrometres of indentation (0 = from zero error).
+    pub pressing_margin: f64,
     /// Add a feed-forward bending speed from the tissue's estimated axial velocity (not in
     /// the thesis; see docs/control.md). The thesis' controller is `false`.
     pub feedforward: bool,
@@ -264,6 +268,7 @@ impl AdaptiveParams {
             mu: 1.0,
             error: ErrorForm::Thesis,
             pressing_gain: 1.0,
+            pressing_margin: 0.0,
             quality_threshold: 0.05,
             leak: 0.9,
             initial_target: 0.3,
@@ -450,8 +455,11 @@ impl ContactController for AdaptiveContact {
         };
         let de = self.previous_error.map_or(0.0, |prev| e - prev);
         self.previous_error = Some(e);
-        let gain = if e < 0.0 { p.pressing_gain } else { 1.0 };
-        let mut speed = gain * (p.kp * e + p.kd * de) * to_speed;
+        // Piecewise-linear in the error: the pressing gain only beyond the margin.
+        let shaped =
+            if e < -p.pressing_margin { -p.pressing_margin + p.pressing_gain * (e + p.pressing_margin) } else { e };
+        let gain = if e < -p.pressing_margin { p.pressing_gain } else { 1.0 };
+        let mut speed = (p.kp * shaped + gain * p.kd * de) * to_speed;
         if p.feedforward && tactile.distance_ratio < 1.0 {
             let x = robot.axial_position + self.tissue_offset(tactile);
             if let Some(prev) = self.tissue_position {

@@ -27,6 +27,12 @@ pub struct TactileParams {
     pub contact_tolerance_px: f32,
     /// Contact runs shorter than this many A-lines are ignored (segmentation specks).
     pub min_contact_run: usize,
+    /// Contact-arc refinement: re-estimate each contact run from the distances of the next
+    /// `refine_edges` A-lines on either side, assuming a locally flat surface. Gaps thinner
+    /// than the sheath reflection's tail (a few px) cannot be seen, so near a shallow
+    /// contact edge the raw count over-states the arc (a refinement never lengthens it);
+    /// 0 turns this off.
+    pub refine_edges: usize,
     /// Quality threshold `delta_s` of eq. 4.8 (0.05 in sec. 4.6.1).
     pub quality_threshold: f64,
     /// Visible when `d_m < visible_fraction * H` (0.1 in sec. 4.6.2).
@@ -47,6 +53,7 @@ impl TactileParams {
             sheath_radius: oct_robot_kinematics::contact::SHEATH_RADIUS,
             contact_tolerance_px: 0.5,
             min_contact_run: 2,
+            refine_edges: 6,
             quality_threshold: 0.05,
             visible_fraction: 0.1,
             sheath_object: "sheath".into(),
@@ -161,7 +168,11 @@ impl TactileState {
             }
         }
         let contact_alines = contact.iter().filter(|&&c| c).count();
-        let ratio = contact_alines as f64 / n as f64;
+        let mut contact_len = contact_alines as f64;
+        if p.refine_edges >= 2 && contact_alines > 0 && contact_alines < n {
+            contact_len = refined_contact_length(&contact, &distance, p.refine_edges, p.sheath_radius);
+        }
+        let ratio = contact_len / n as f64;
         let min_distance = distance.iter().fold(f64::INFINITY, |m, &d| m.min(d as f64));
         let visible = min_distance < p.visible_fraction * p.field_of_view;
         Ok(Self {
@@ -180,6 +191,53 @@ impl TactileState {
     pub fn tissue_found(&self) -> bool {
         self.tissue_alines > 0
     }
+}
+
+/// Total contact length (in A-lines, fractional), each run re-estimated from the A-lines
+/// just outside it under a locally flat surface: an A-line at angle `phi` from the run's
+/// centre with distance `D` puts the surface plane at `h = (r_s + D) cos(phi)` from the
+/// probe axis; the median `h` gives the half-angle `acos(h / r_s)` of the true contact.
+fn refined_contact_length(contact: &[bool], distance: &[f32], k: usize, sheath_radius: f64) -> f64 {
+    let n = contact.len();
+    let start = contact.iter().position(|&c| !c).expect("some A-line is not in contact");
+    let step = std::f64::consts::TAU / n as f64;
+    let mut total = 0.0;
+    let mut i = 0;
+    while i < n {
+        let a = (start + i) % n;
+        if !contact[a] {
+            i += 1;
+            continue;
+        }
+        let mut len = 0;
+        while len < n && contact[(a + len) % n] {
+            len += 1;
+        }
+        let centre = a as f64 + (len as f64 - 1.0) / 2.0;
+        let mut hs = Vec::with_capacity(2 * k);
+        for (from, dir) in [(a as isize, -1isize), ((a + len - 1) as isize, 1)] {
+            for j in 1..=k as isize {
+                let idx = (from + dir * j).rem_euclid(n as isize) as usize;
+                let d = distance[idx];
+                if contact[idx] || !d.is_finite() {
+                    break;
+                }
+                let offset = (from + dir * j) as f64 - centre;
+                hs.push((sheath_radius + d as f64) * (offset * step).cos());
+            }
+        }
+        let mut refined = len as f64;
+        if hs.len() >= 2 {
+            hs.sort_by(f64::total_cmp);
+            let h = hs[hs.len() / 2];
+            if h < sheath_radius && h > 0.0 {
+                refined = ((h / sheath_radius).acos() * n as f64 / std::f64::consts::PI).min(len as f64);
+            }
+        }
+        total += refined;
+        i += len;
+    }
+    total
 }
 
 /// What the controller reads each frame: filtered `d_m` and `delta`.

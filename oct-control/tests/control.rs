@@ -351,3 +351,39 @@ fn pressing_gain_only_scales_the_contact_side() {
     assert!(AdaptiveContact::new(AdaptiveParams { pressing_gain: 0.0, ..base }, SafetyLimits::arm()).is_err());
     assert!(AdaptiveContact::new(AdaptiveParams::endoscope_32hz(), SafetyLimits::endoscope()).is_ok());
 }
+
+#[test]
+fn contact_edges_are_refined_past_the_resolution_limit() {
+    // A flat surface pressed 20 um into the 1.75 mm sheath, seen on 256 A-lines at 22.5 um/px;
+    // gaps under 4 px are invisible (they merge with the sheath reflection) and read as contact.
+    let (n, px, r, h) = (256usize, 22.5e-6f64, 1.75e-3f64, 1.73e-3f64);
+    let true_ratio = (h / r).acos() / std::f64::consts::PI;
+    let sheath_px = (r / px) as f32;
+    let tissue: Vec<f32> = (0..n)
+        .map(|i| {
+            let c = (std::f64::consts::TAU * (i as f64 - 64.0) / n as f64).cos();
+            if c <= 0.05 {
+                return 255.0;
+            }
+            let gap_px = ((h / c - r).max(0.0) / px) as f32;
+            if gap_px < 4.0 { sheath_px } else { sheath_px + gap_px }
+        })
+        .map(|t: f32| t.min(255.0))
+        .collect();
+    let presence: Vec<f32> = tissue.iter().map(|&t| if t < 255.0 { 1.0 } else { 0.0 }).collect();
+    let set = SurfaceSet::new(vec![
+        Surface::new("sheath", vec![sheath_px - 8.0; n], vec![sheath_px; n], vec![1.0; n]).unwrap(),
+        Surface::new("tissue", tissue.clone(), tissue, presence).unwrap(),
+    ])
+    .unwrap();
+    let raw = TactileState::from_surfaces(&set, &TactileParams { refine_edges: 0, ..params() }).unwrap();
+    let refined = TactileState::from_surfaces(&set, &params()).unwrap();
+    let (e_raw, e_ref) = ((raw.contact_ratio - true_ratio).abs(), (refined.contact_ratio - true_ratio).abs());
+    assert!(raw.contact_ratio > true_ratio + 0.02, "raw {} vs true {true_ratio}", raw.contact_ratio);
+    assert!(
+        e_ref < 0.5 * e_raw && e_ref < 0.012,
+        "refined {} vs true {true_ratio} (raw {})",
+        refined.contact_ratio,
+        raw.contact_ratio
+    );
+}
