@@ -168,7 +168,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let table = run_all(jobs);
     println!(
-        "## Table 4.2 (simulated): {frames} frames at 8 Hz, 3.6 mm/s over 12 mm (9 cycles/min), arm translation 13 mm at 1.13 mm/s, classical segmentation in the loop\n"
+        "## Table 4.2 (simulated): {:.2} s per run ({frames} frames at 8 Hz, 4x as many at 32 Hz), 3.6 mm/s over 12 mm (9 cycles/min), arm translation 13 mm at 1.13 mm/s, arm bending, classical segmentation in the loop\n",
+        frames as f64 / 8.0
     );
     for (ci, cname) in conditions.iter().enumerate() {
         println!("### {cname}\n");

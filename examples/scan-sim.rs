@@ -48,8 +48,9 @@ struct Args {
     /// Which bending the controller drives: `arm` or `endoscope`.
     #[arg(long, default_value = "arm")]
     drive: String,
-    /// Adaptive controller variant: `thesis` (eq. 4.6 - 4.9), `distance` (distance-form
-    /// error) or `distance-ff` (distance form + tissue-velocity feed-forward).
+    /// Adaptive controller variant: `thesis` (eq. 4.6 - 4.9 at 8 Hz), `fast32` (the same
+    /// law at 32 Hz with a contact-side gain), `distance` (distance-form error) or
+    /// `distance-ff` (distance form + tissue-velocity feed-forward).
     #[arg(long, default_value = "thesis")]
     variant: String,
 
@@ -77,13 +78,13 @@ struct Args {
     /// Override mu of eq. 4.6.
     #[arg(long)]
     mu: Option<f64>,
-    /// Control / OCT processing rate (Hz); 8 in the thesis.
-    #[arg(long, default_value_t = 8.0)]
-    rate: f64,
+    /// Control / OCT processing rate (Hz); 8 in the thesis, 32 for `--variant fast32`.
+    #[arg(long)]
+    rate: Option<f64>,
     /// Processing latency (s); one frame at 8 Hz by default.
     #[arg(long)]
     latency: Option<f64>,
-    /// Frames.
+    /// Frames (at the control rate).
     #[arg(long, default_value_t = 650)]
     frames: usize,
     /// Seed of speckle and noise.
@@ -123,8 +124,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "off" => None,
         other => return Err(format!("--arm-translation must be on or off, not {other}").into()),
     };
-    config.frame_rate = a.rate;
-    config.latency = a.latency.unwrap_or(1.0 / a.rate);
+    let rate = a.rate.unwrap_or(if a.variant == "fast32" { 32.0 } else { 8.0 });
+    config.frame_rate = rate;
+    config.latency = a.latency.unwrap_or(1.0 / rate);
     config.keep_frames = (0..4).map(|k| k * a.frames / 4 + a.frames / 8).collect();
     let (limits, params) = match config.drive {
         Drive::Arm => (SafetyLimits::arm(), AdaptiveParams::arm()),
@@ -134,9 +136,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "adaptive" => {
             let base = match a.variant.as_str() {
                 "thesis" => params,
+                "fast32" => match config.drive {
+                    Drive::Arm => AdaptiveParams::arm_32hz(),
+                    Drive::Endoscope => AdaptiveParams::endoscope_32hz(),
+                },
                 "distance" => AdaptiveParams { feedforward: false, ..AdaptiveParams::distance_feedforward() },
                 "distance-ff" => AdaptiveParams::distance_feedforward(),
-                other => return Err(format!("--variant must be thesis, distance or distance-ff, not {other}").into()),
+                other => return Err(format!("--variant must be thesis, fast32, distance or distance-ff, not {other}").into()),
             };
             let params = base;
             let p = AdaptiveParams {
