@@ -143,7 +143,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "distance" => AdaptiveParams { feedforward: false, ..AdaptiveParams::distance_feedforward() },
                 "distance-ff" => AdaptiveParams::distance_feedforward(),
                 other => {
-                    return Err(format!("--variant must be thesis, fast32, distance or distance-ff, not {other}").into());
+                    return Err(
+                        format!("--variant must be thesis, fast32, distance or distance-ff, not {other}").into()
+                    );
                 }
             };
             let params = base;

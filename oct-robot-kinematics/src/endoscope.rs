@@ -3,7 +3,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
-use crate::error::{Error, Result, check_param, check_vector};
+use crate::error::{Error, Result, check_param, check_range, check_vector};
 use crate::model::{ContinuumModel, Jacobian, Joint, JointKind, TipState};
 use crate::pose::{Pose, add, cross, mat_mul, mat_vec, rot_z, sub};
 use crate::section::arc;
@@ -65,12 +65,8 @@ impl EndoscopeParams {
             self.max_bending > 0.0 && self.max_bending <= PI,
             "must be in (0, pi]",
         )?;
-        let (t0, t1) = self.translation_range;
-        check_param("translation_range.0", t0, t0 < t1, "must be finite and below the upper limit")?;
-        check_param("translation_range.1", t1, t1 > t0, "must be finite and above the lower limit")?;
-        let (r0, r1) = self.roll_range;
-        check_param("roll_range.0", r0, r0 < r1, "must be finite and below the upper limit")?;
-        check_param("roll_range.1", r1, r1 > r0, "must be finite and above the lower limit")?;
+        let (t0, t1) = check_range(("translation_range.0", "translation_range.1"), self.translation_range)?;
+        let (r0, r1) = check_range(("roll_range.0", "roll_range.1"), self.roll_range)?;
         Ok(Endoscope {
             params: self,
             joints: [

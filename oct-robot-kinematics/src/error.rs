@@ -77,6 +77,14 @@ pub(crate) fn check_param(name: &'static str, value: f64, ok: bool, reason: &'st
     if value.is_finite() && ok { Ok(value) } else { Err(Error::InvalidParameter { name, value, reason }) }
 }
 
+/// Checks a `(low, high)` range: both finite, `low < high`; names each end in the error.
+pub(crate) fn check_range(names: (&'static str, &'static str), range: (f64, f64)) -> Result<(f64, f64)> {
+    let (a, b) = range;
+    check_param(names.0, a, a < b, "must be finite and below the upper limit")?;
+    check_param(names.1, b, b > a, "must be finite and above the lower limit")?;
+    Ok(range)
+}
+
 /// Checks a slice for length and finiteness.
 pub(crate) fn check_vector(what: &'static str, values: &[f64], expected: usize) -> Result<()> {
     if values.len() != expected {

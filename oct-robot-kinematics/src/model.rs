@@ -250,50 +250,34 @@ pub trait ContinuumModel {
     }
 }
 
-impl<M: ContinuumModel + ?Sized> ContinuumModel for &M {
-    fn joints(&self) -> &[Joint] {
-        (**self).joints()
-    }
-    fn tip_state(&self, q: &[f64]) -> Result<TipState> {
-        (**self).tip_state(q)
-    }
-    fn forward(&self, q: &[f64]) -> Result<Pose> {
-        (**self).forward(q)
-    }
-    fn actuator_count(&self) -> usize {
-        (**self).actuator_count()
-    }
-    fn actuators_from_joints(&self, q: &[f64], a: &mut [f64]) -> Result<()> {
-        (**self).actuators_from_joints(q, a)
-    }
-    fn joints_from_actuators(&self, a: &[f64], q: &mut [f64]) -> Result<()> {
-        (**self).joints_from_actuators(a, q)
-    }
-    fn home(&self) -> JointVector {
-        (**self).home()
-    }
+/// Forwards every method to the pointee, so `&M` and `Box<M>` (including
+/// `Box<dyn ContinuumModel>`) are models too.
+macro_rules! forward_model {
+    ($($ty:ty),*) => {$(
+        impl<M: ContinuumModel + ?Sized> ContinuumModel for $ty {
+            fn joints(&self) -> &[Joint] {
+                (**self).joints()
+            }
+            fn tip_state(&self, q: &[f64]) -> Result<TipState> {
+                (**self).tip_state(q)
+            }
+            fn forward(&self, q: &[f64]) -> Result<Pose> {
+                (**self).forward(q)
+            }
+            fn actuator_count(&self) -> usize {
+                (**self).actuator_count()
+            }
+            fn actuators_from_joints(&self, q: &[f64], a: &mut [f64]) -> Result<()> {
+                (**self).actuators_from_joints(q, a)
+            }
+            fn joints_from_actuators(&self, a: &[f64], q: &mut [f64]) -> Result<()> {
+                (**self).joints_from_actuators(a, q)
+            }
+            fn home(&self) -> JointVector {
+                (**self).home()
+            }
+        }
+    )*};
 }
 
-impl<M: ContinuumModel + ?Sized> ContinuumModel for Box<M> {
-    fn joints(&self) -> &[Joint] {
-        (**self).joints()
-    }
-    fn tip_state(&self, q: &[f64]) -> Result<TipState> {
-        (**self).tip_state(q)
-    }
-    fn forward(&self, q: &[f64]) -> Result<Pose> {
-        (**self).forward(q)
-    }
-    fn actuator_count(&self) -> usize {
-        (**self).actuator_count()
-    }
-    fn actuators_from_joints(&self, q: &[f64], a: &mut [f64]) -> Result<()> {
-        (**self).actuators_from_joints(q, a)
-    }
-    fn joints_from_actuators(&self, a: &[f64], q: &mut [f64]) -> Result<()> {
-        (**self).joints_from_actuators(a, q)
-    }
-    fn home(&self) -> JointVector {
-        (**self).home()
-    }
-}
+forward_model!(&M, Box<M>);
