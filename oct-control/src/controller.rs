@@ -497,21 +497,3 @@ impl ContactController for AdaptiveContact {
         &self.limits
     }
 }
-
-/// Builds either controller from a name (`fixed` or `adaptive`), for examples and tools.
-pub fn by_name(
-    name: &str,
-    fixed_bending: f64,
-    params: AdaptiveParams,
-    limits: SafetyLimits,
-) -> Result<Box<dyn ContactController>> {
-    match name {
-        "fixed" => Ok(Box::new(FixedBending::new(fixed_bending, limits)?)),
-        "adaptive" => Ok(Box::new(AdaptiveContact::new(params, limits)?)),
-        other => Err(Error::InvalidParameter {
-            name: "controller",
-            value: other.into(),
-            reason: "must be `fixed` or `adaptive`",
-        }),
-    }
-}

@@ -53,6 +53,53 @@ pub struct ScanCommand {
     pub passes: usize,
 }
 
+/// The translation half of Algorithm 1 (steps 2 - 8 and 15): the set-point moves at `V_t`
+/// and turns around at the limits. [`ScanLoop`] pairs it with a contact controller.
+#[derive(Debug, Clone)]
+pub struct ScanTranslation {
+    params: ScanParams,
+    phase: ScanPhase,
+    passes: usize,
+}
+
+impl ScanTranslation {
+    /// Starts towards the distal limit.
+    pub fn new(params: ScanParams) -> Result<Self> {
+        params.check()?;
+        Ok(Self { params, phase: ScanPhase::ToDistal, passes: 0 })
+    }
+
+    /// The current direction.
+    pub fn phase(&self) -> ScanPhase {
+        self.phase
+    }
+
+    /// Completed one-way passes.
+    pub fn passes(&self) -> usize {
+        self.passes
+    }
+
+    /// The next translation set-point (m) from the measured translation, `dt` s later.
+    pub fn step(&mut self, translation: f64, dt: f64) -> Result<f64> {
+        finite("translation", translation)?;
+        param("dt", dt, dt > 0.0, "must be a positive period (s)")?;
+        let p = self.params;
+        if self.phase == ScanPhase::ToDistal && translation >= p.distal - 1e-12 {
+            self.phase = ScanPhase::ToProximal;
+            self.passes += 1;
+        } else if self.phase == ScanPhase::ToProximal && translation <= p.proximal + 1e-12 {
+            self.phase = ScanPhase::ToDistal;
+            self.passes += 1;
+        }
+        let step = p.speed * dt;
+        Ok(match self.phase {
+            ScanPhase::ToDistal => (translation + step).min(p.distal),
+            ScanPhase::ToProximal => (translation - step).max(p.proximal),
+        }
+        .clamp(p.proximal, p.distal))
+    }
+}
+
 /// Algorithm 1 as a state machine a robot program drives frame by frame: give it the
 /// translation it measured, the tactile estimate and the robot state; it returns the next
 /// translation set-point and the bending command.
@@ -75,22 +122,19 @@ pub struct ScanCommand {
 /// ```
 #[derive(Debug, Clone)]
 pub struct ScanLoop<C> {
-    params: ScanParams,
+    translation: ScanTranslation,
     controller: C,
-    phase: ScanPhase,
-    passes: usize,
 }
 
 impl<C: ContactController> ScanLoop<C> {
     /// A loop that starts towards the distal limit.
     pub fn new(params: ScanParams, controller: C) -> Result<Self> {
-        params.check()?;
-        Ok(Self { params, controller, phase: ScanPhase::ToDistal, passes: 0 })
+        Ok(Self { translation: ScanTranslation::new(params)?, controller })
     }
 
     /// The current direction.
     pub fn phase(&self) -> ScanPhase {
-        self.phase
+        self.translation.phase()
     }
 
     /// The contact controller.
@@ -106,25 +150,13 @@ impl<C: ContactController> ScanLoop<C> {
         robot: &RobotState,
         dt: f64,
     ) -> Result<ScanCommand> {
-        finite("translation", translation)?;
-        let p = self.params;
-        // Steps 4 - 8: turn around at the limits.
-        if self.phase == ScanPhase::ToDistal && translation >= p.distal - 1e-12 {
-            self.phase = ScanPhase::ToProximal;
-            self.passes += 1;
-        } else if self.phase == ScanPhase::ToProximal && translation <= p.proximal + 1e-12 {
-            self.phase = ScanPhase::ToDistal;
-            self.passes += 1;
-        }
-        // Steps 9 - 14: the contact controller.
+        let next = self.translation.step(translation, dt)?;
         let bending = self.controller.command(tactile, robot, dt)?;
-        // Step 15: next translation set-point at V_t, never past a limit.
-        let step = p.speed * dt;
-        let next = match self.phase {
-            ScanPhase::ToDistal => (translation + step).min(p.distal),
-            ScanPhase::ToProximal => (translation - step).max(p.proximal),
-        }
-        .clamp(p.proximal, p.distal);
-        Ok(ScanCommand { translation: next, bending, phase: self.phase, passes: self.passes })
+        Ok(ScanCommand {
+            translation: next,
+            bending,
+            phase: self.translation.phase(),
+            passes: self.translation.passes(),
+        })
     }
 }

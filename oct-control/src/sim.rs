@@ -28,7 +28,7 @@ use oct_robot_kinematics::{ArmMount, ArmParams, ContinuumModel, EndoscopeParams,
 
 use crate::controller::{Command, ContactController, ControlMode, RobotState};
 use crate::error::{Error, Result, param};
-use crate::scan::{ScanLoop, ScanParams};
+use crate::scan::{ScanParams, ScanTranslation};
 use crate::tactile::{TactileEstimate, TactileFilter, TactileParams, TactileState};
 
 /// Platform motion along the axial direction (+ = away from the probe).
@@ -324,23 +324,7 @@ pub struct Simulator {
     pending: Vec<Pending>,
     active: Command,
     translation_target: f64,
-    scan: Option<ScanLoop<NoController>>,
-    limits_speed: f64,
-}
-
-/// A stand-in so [`ScanLoop`] can run only the translation part (the simulator calls the
-/// user's controller itself).
-#[derive(Debug, Clone)]
-struct NoController(crate::controller::SafetyLimits);
-
-impl ContactController for NoController {
-    fn command(&mut self, _: &TactileEstimate, robot: &RobotState, dt: f64) -> Result<Command> {
-        Ok(self.0.command(robot.bending, 0.0, dt, ControlMode::Hold))
-    }
-    fn reset(&mut self) {}
-    fn limits(&self) -> &crate::controller::SafetyLimits {
-        &self.0
-    }
+    scan: Option<ScanTranslation>,
 }
 
 impl Simulator {
@@ -393,11 +377,7 @@ impl Simulator {
         let x_center = reference[0] + SHEATH_RADIUS;
         let z_ref = reference[2];
         q[joint::BETA_A] = config.initial_arm_bending;
-        let limits = crate::controller::SafetyLimits::arm();
-        let scan = match config.scan {
-            Some(s) => Some(ScanLoop::new(s, NoController(limits))?),
-            None => None,
-        };
+        let scan = config.scan.map(ScanTranslation::new).transpose()?;
         let bending = match config.drive {
             Drive::Arm => q[joint::BETA_A],
             Drive::Endoscope => q[joint::BETA_E],
@@ -421,7 +401,6 @@ impl Simulator {
             active: Command { bending, speed: 0.0, mode: ControlMode::Hold },
             translation_target,
             scan,
-            limits_speed: f64::INFINITY,
         })
     }
 
@@ -514,7 +493,6 @@ impl Simulator {
         let dt = 1.0 / self.config.frame_rate;
         let sub = dt / self.config.substeps as f64;
         let cj = self.controlled_joint();
-        self.limits_speed = controller.limits().max_speed;
         let mut control_seconds = 0.0;
         let mut mode = self.active.mode;
         for _ in 0..self.config.substeps {
@@ -533,11 +511,11 @@ impl Simulator {
                 self.active = controller.command(&p.estimate, &robot, dt)?;
                 mode = self.active.mode;
                 if let Some(scan) = self.scan.as_mut() {
-                    self.translation_target = scan.step(self.q[joint::T_K], &p.estimate, &robot, dt)?.translation;
+                    self.translation_target = scan.step(self.q[joint::T_K], dt)?;
                 }
                 control_seconds += t1.elapsed().as_secs_f64();
             }
-            let speed = self.active.speed.abs().min(self.limits_speed).max(1e-9);
+            let speed = self.active.speed.abs().max(1e-9);
             let diff = self.active.bending - self.q[cj];
             self.q[cj] += diff.clamp(-speed * sub, speed * sub);
             if let Some(s) = self.config.scan {
