@@ -191,9 +191,18 @@ proptest! {
     fn no_command_ever_leaves_the_limits(
         d in 0.0f64..1.0, c in 0.0f64..0.5, bend in -1.0f64..2.5, found in any::<bool>(), ok in any::<bool>(),
         kp in 0.0f64..50.0, kd in 0.0f64..50.0, steps in 1usize..12, ff in any::<bool>(), distance in any::<bool>(),
+        pressing in 0.1f64..20.0, margin in 0.0f64..0.3,
     ) {
         let limits = SafetyLimits::arm();
-        let params = AdaptiveParams { kp, kd, feedforward: ff, error: if distance { ErrorForm::Distance } else { ErrorForm::Thesis }, ..AdaptiveParams::arm() };
+        let params = AdaptiveParams {
+            kp,
+            kd,
+            feedforward: ff,
+            pressing_gain: pressing,
+            pressing_margin: margin,
+            error: if distance { ErrorForm::Distance } else { ErrorForm::Thesis },
+            ..AdaptiveParams::arm()
+        };
         let mut ctrl = AdaptiveContact::new(params, limits).unwrap();
         let mut fixed = FixedBending::new(0.6, limits).unwrap();
         let mut b = bend;
@@ -231,6 +240,8 @@ fn scan_loop_turns_at_both_limits() {
     assert_eq!(last_passes, 5);
     assert!(scan.phase() == ScanPhase::ToDistal || scan.phase() == ScanPhase::ToProximal);
     assert!(ScanParams { proximal: 0.01, distal: 0.0, speed: 1e-3 }.check().is_err());
+    let mut t = oct_control::scan::ScanTranslation::new(p).unwrap();
+    assert!(t.step(f64::NAN, 0.125).is_err() && t.step(0.0, 0.0).is_err());
 }
 
 #[test]
