@@ -25,6 +25,14 @@ pub enum Error {
         /// Why.
         reason: String,
     },
+    /// An annotation file could not be read or does not make sense.
+    #[error("annotation {file}: {reason}")]
+    Annotation {
+        /// The file (or `<memory>`).
+        file: String,
+        /// What is wrong, with the shape index where it applies.
+        reason: String,
+    },
     /// A pixel is NaN or infinite.
     #[error("pixel ({aline}, {depth}) is not finite ({value})")]
     NonFinite {

@@ -9,11 +9,16 @@
 //!   dynamic-programming path search for the sheath and the tissue surface, with the
 //!   ordering constraint tissue >= sheath and a smoothness limit.
 //!
+//! - [`encoding`]: masks, Cartesian polygons and polylines -> per-A-line boundaries and
+//!   presence; [`labelme`]: LabelMe JSON annotations.
+//!
 //! ACE-Net (the learned encoder) and federated training build on this crate (open issues).
 #![deny(missing_docs)]
 
 pub mod classical;
+pub mod encoding;
 pub mod error;
+pub mod labelme;
 
 pub use classical::{PathSearchEncoder, PathSearchParams};
 pub use error::{Error, Result};
