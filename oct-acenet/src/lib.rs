@@ -11,6 +11,8 @@
 //!
 //! - [`encoding`]: masks, Cartesian polygons and polylines -> per-A-line boundaries and
 //!   presence; [`labelme`]: LabelMe JSON annotations.
+//! - [`metrics`]: Jaccard, Dice and the mean boundary distance with the depth-`H` penalty
+//!   (sec. 3.4.2).
 //!
 //! ACE-Net (the learned encoder) and federated training build on this crate (open issues).
 #![deny(missing_docs)]
@@ -19,6 +21,7 @@ pub mod classical;
 pub mod encoding;
 pub mod error;
 pub mod labelme;
+pub mod metrics;
 
 pub use classical::{PathSearchEncoder, PathSearchParams};
 pub use error::{Error, Result};

@@ -153,3 +153,31 @@ fn refuses_bad_frames_and_parameters() {
     let flat = enc.encode(Array2::<f32>::from_elem((64, 64), 0.2).view()).unwrap();
     assert!((0..64).all(|i| !flat.get("tissue").unwrap().is_present(i)));
 }
+
+#[test]
+fn metrics_score_the_baseline_sheath_and_penalise_false_presence() {
+    use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
+    let scene = OctScene::builder(256, 256).seed(6).build().unwrap().render().unwrap();
+    let mut enc = PathSearchEncoder::new(PathSearchParams { sheath_thickness: 10.0, ..Default::default() }).unwrap();
+    let found = enc.encode(scene.image.view()).unwrap();
+    let truth = SurfaceSet::new(vec![scene.surfaces.get("sheath").unwrap().clone()]).unwrap();
+    let s = &score(&found, &truth, 256, PRESENCE_THRESHOLD).unwrap()[0];
+    eprintln!("sheath: JI {:.3}, DSC {:.3}, MBD {:.2} px", s.jaccard, s.dice, s.mbd);
+    assert!(s.dice > 0.85 && s.jaccard > 0.75 && s.mbd < 1.5, "{s:?}");
+    // The tissue surface read as an object present everywhere is penalised on shadowed A-lines.
+    let tissue = found.get("tissue").unwrap();
+    let everywhere =
+        oct_core::Surface::new("tissue", tissue.upper().to_vec(), tissue.lower().to_vec(), vec![1.0; 256]).unwrap();
+    let pred = SurfaceSet::new(vec![tissue.clone()]).unwrap();
+    let over = SurfaceSet::new(vec![everywhere]).unwrap();
+    let mucosa = scene.surfaces.get("mucosa").unwrap();
+    let t = SurfaceSet::new(vec![
+        oct_core::Surface::new("tissue", mucosa.upper().to_vec(), mucosa.upper().to_vec(), mucosa.presence().to_vec())
+            .unwrap(),
+    ])
+    .unwrap();
+    let honest = score(&pred, &t, 256, PRESENCE_THRESHOLD).unwrap()[0].mbd;
+    let greedy = score(&over, &t, 256, PRESENCE_THRESHOLD).unwrap()[0].mbd;
+    assert!(greedy > honest + 1.0, "false presence must cost: {honest} vs {greedy}");
+    assert!(score(&pred, &truth, 256, PRESENCE_THRESHOLD).is_err(), "no `sheath` in the prediction set");
+}
