@@ -2,7 +2,7 @@
 
 use std::f64::consts::PI;
 
-use crate::error::{Error, Result, check_param, check_range, check_vector};
+use crate::error::{Result, check_len, check_param, check_range, check_vector};
 use crate::model::{ContinuumModel, Jacobian, Joint, JointKind, TipState};
 use crate::pose::{Pose, Vec3, cross, mat_mul, mat_vec, rot_y, rot_z};
 use crate::section::{sinc, sinc_prime, versc, versc_prime};
@@ -203,9 +203,7 @@ impl ContinuumModel for OctArm {
 
     fn actuators_from_joints(&self, q: &[f64], actuators: &mut [f64]) -> Result<()> {
         check_vector("joints", q, 3)?;
-        if actuators.len() != 3 {
-            return Err(Error::Length { what: "actuators", expected: 3, got: actuators.len() });
-        }
+        check_len("actuators", actuators.len(), 3)?;
         actuators[0] = self.cable_from_bending(q[0]);
         actuators[1] = q[1];
         actuators[2] = q[2];
@@ -214,9 +212,7 @@ impl ContinuumModel for OctArm {
 
     fn joints_from_actuators(&self, actuators: &[f64], q: &mut [f64]) -> Result<()> {
         check_vector("actuators", actuators, 3)?;
-        if q.len() != 3 {
-            return Err(Error::Length { what: "joints", expected: 3, got: q.len() });
-        }
+        check_len("joints", q.len(), 3)?;
         q[0] = self.bending_from_cable(actuators[0]);
         q[1] = actuators[1];
         q[2] = actuators[2];

@@ -3,7 +3,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
-use crate::error::{Error, Result, check_param, check_range, check_vector};
+use crate::error::{Result, check_len, check_param, check_range, check_vector};
 use crate::model::{ContinuumModel, Jacobian, Joint, JointKind, TipState};
 use crate::pose::{Pose, add, cross, mat_mul, mat_vec, rot_z, sub};
 use crate::section::arc;
@@ -174,9 +174,7 @@ impl ContinuumModel for Endoscope {
 
     fn actuators_from_joints(&self, q: &[f64], actuators: &mut [f64]) -> Result<()> {
         check_vector("joints", q, 4)?;
-        if actuators.len() != 4 {
-            return Err(Error::Length { what: "actuators", expected: 4, got: actuators.len() });
-        }
+        check_len("actuators", actuators.len(), 4)?;
         let m = self.moment_arm();
         let (s, c) = q[3].sin_cos();
         actuators[0] = q[0];
@@ -188,9 +186,7 @@ impl ContinuumModel for Endoscope {
 
     fn joints_from_actuators(&self, actuators: &[f64], q: &mut [f64]) -> Result<()> {
         check_vector("actuators", actuators, 4)?;
-        if q.len() != 4 {
-            return Err(Error::Length { what: "joints", expected: 4, got: q.len() });
-        }
+        check_len("joints", q.len(), 4)?;
         let m = self.moment_arm();
         let (dx, dy) = (actuators[2], actuators[3]);
         q[0] = actuators[0];

@@ -85,6 +85,11 @@ pub(crate) fn check_range(names: (&'static str, &'static str), range: (f64, f64)
     Ok(range)
 }
 
+/// Checks that an output buffer has the length the model writes.
+pub(crate) fn check_len(what: &'static str, got: usize, expected: usize) -> Result<()> {
+    if got == expected { Ok(()) } else { Err(Error::Length { what, expected, got }) }
+}
+
 /// Checks a slice for length and finiteness.
 pub(crate) fn check_vector(what: &'static str, values: &[f64], expected: usize) -> Result<()> {
     if values.len() != expected {

@@ -1,6 +1,6 @@
 //! The [`ContinuumModel`] trait and the small types it speaks in.
 
-use crate::error::{Error, Result, check_vector};
+use crate::error::{Error, Result, check_len, check_vector};
 use crate::pose::{Pose, Vec3};
 
 /// The most joints a model may have (the endoscope with its arm has 7).
@@ -220,9 +220,7 @@ pub trait ContinuumModel {
     /// translations pass through). The default is the identity.
     fn actuators_from_joints(&self, q: &[f64], actuators: &mut [f64]) -> Result<()> {
         check_vector("joints", q, self.dof())?;
-        if actuators.len() != self.actuator_count() {
-            return Err(Error::Length { what: "actuators", expected: self.actuator_count(), got: actuators.len() });
-        }
+        check_len("actuators", actuators.len(), self.actuator_count())?;
         actuators.copy_from_slice(q);
         Ok(())
     }
@@ -231,9 +229,7 @@ pub trait ContinuumModel {
     /// [`ContinuumModel::actuators_from_joints`].
     fn joints_from_actuators(&self, actuators: &[f64], q: &mut [f64]) -> Result<()> {
         check_vector("actuators", actuators, self.actuator_count())?;
-        if q.len() != self.dof() {
-            return Err(Error::Length { what: "joints", expected: self.dof(), got: q.len() });
-        }
+        check_len("joints", q.len(), self.dof())?;
         q.copy_from_slice(actuators);
         Ok(())
     }

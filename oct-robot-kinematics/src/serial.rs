@@ -4,7 +4,7 @@ use std::f64::consts::FRAC_PI_2;
 
 use crate::arm::OctArm;
 use crate::endoscope::Endoscope;
-use crate::error::{Error, Result, check_param, check_vector};
+use crate::error::{Error, Result, check_len, check_param, check_vector};
 use crate::ik::{IkOptions, IkSolution, JointMask, Task, solve};
 use crate::model::{ContinuumModel, Jacobian, Joint, JointVector, MAX_DOF, TipState};
 use crate::pose::{Pose, Vec3, add, cross, mat_vec, rot_x, sub};
@@ -100,9 +100,7 @@ impl<A: ContinuumModel, B: ContinuumModel> ContinuumModel for Serial<A, B> {
 
     fn actuators_from_joints(&self, q: &[f64], actuators: &mut [f64]) -> Result<()> {
         check_vector("joints", q, self.dof())?;
-        if actuators.len() != self.actuator_count() {
-            return Err(Error::Length { what: "actuators", expected: self.actuator_count(), got: actuators.len() });
-        }
+        check_len("actuators", actuators.len(), self.actuator_count())?;
         let (na, ma) = (self.first.dof(), self.first.actuator_count());
         self.first.actuators_from_joints(&q[..na], &mut actuators[..ma])?;
         self.second.actuators_from_joints(&q[na..], &mut actuators[ma..])
@@ -110,9 +108,7 @@ impl<A: ContinuumModel, B: ContinuumModel> ContinuumModel for Serial<A, B> {
 
     fn joints_from_actuators(&self, actuators: &[f64], q: &mut [f64]) -> Result<()> {
         check_vector("actuators", actuators, self.actuator_count())?;
-        if q.len() != self.dof() {
-            return Err(Error::Length { what: "joints", expected: self.dof(), got: q.len() });
-        }
+        check_len("joints", q.len(), self.dof())?;
         let (na, ma) = (self.first.dof(), self.first.actuator_count());
         self.first.joints_from_actuators(&actuators[..ma], &mut q[..na])?;
         self.second.joints_from_actuators(&actuators[ma..], &mut q[na..])
