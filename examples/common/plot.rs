@@ -59,10 +59,10 @@ impl Canvas {
         let steps = (len * 2.0).ceil().max(1.0) as usize;
         for s in 0..=steps {
             let t = s as f64 / steps as f64;
-            if let Some((on, off)) = dash {
-                if (t * len) % (on + off) > on {
-                    continue;
-                }
+            if let Some((on, off)) = dash
+                && (t * len) % (on + off) > on
+            {
+                continue;
             }
             let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
             if width <= 1.0 {

@@ -66,10 +66,10 @@ impl FusionParams {
         if !(self.ki.is_finite() && (0.0..=1.0).contains(&self.ki)) {
             return Err(Error::param("ki", self.ki, "must be in [0, 1]"));
         }
-        if let Some((lo, hi)) = self.adapt {
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(Error::param("adapt", format!("{lo}..{hi}"), "needs finite q_low < q_high"));
-            }
+        if let Some((lo, hi)) = self.adapt
+            && !(lo.is_finite() && hi.is_finite() && lo < hi)
+        {
+            return Err(Error::param("adapt", format!("{lo}..{hi}"), "needs finite q_low < q_high"));
         }
         Ok(())
     }

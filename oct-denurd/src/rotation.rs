@@ -423,14 +423,14 @@ impl RotationEstimator for SheathRotation {
                 got: input.reference.shape().to_vec(),
             });
         }
-        if let Some(p) = input.previous_corrected {
-            if p.dim() != (n, depth) {
-                return Err(Error::ShapeMismatch {
-                    what: "previous corrected frame",
-                    expected: vec![n, depth],
-                    got: p.shape().to_vec(),
-                });
-            }
+        if let Some(p) = input.previous_corrected
+            && p.dim() != (n, depth)
+        {
+            return Err(Error::ShapeMismatch {
+                what: "previous corrected frame",
+                expected: vec![n, depth],
+                got: p.shape().to_vec(),
+            });
         }
         if n < 3 || depth == 0 {
             return Err(Error::param("frame", format!("{n}x{depth}"), "needs at least 3 A-lines and 1 depth sample"));
@@ -451,13 +451,13 @@ impl RotationEstimator for SheathRotation {
         let sheath = *sheath;
         let newest = Self::spectra(&fft, input.newest, start, end, self.angular_sigma)?;
         let mut est = self.best(&inv, &newest, reference, end - start, sheath);
-        if est.confidence < self.fallback_below {
-            if let Some(prev) = input.previous_corrected {
-                let ps = Self::spectra(&fft, prev, start, end, self.angular_sigma)?;
-                let alt = self.best(&inv, &newest, &ps, end - start, sheath);
-                if alt.confidence > est.confidence {
-                    est = alt;
-                }
+        if est.confidence < self.fallback_below
+            && let Some(prev) = input.previous_corrected
+        {
+            let ps = Self::spectra(&fft, prev, start, end, self.angular_sigma)?;
+            let alt = self.best(&inv, &newest, &ps, end - start, sheath);
+            if alt.confidence > est.confidence {
+                est = alt;
             }
         }
         if !est.confidence.is_finite() {

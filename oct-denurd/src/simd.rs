@@ -49,9 +49,12 @@ pub(crate) fn kernel() -> Kernel {
 /// Returns false (and writes nothing) when no wide kernel is available.
 pub(crate) fn gram_band(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) -> bool {
     let len = a.first().map_or(0, |r| r.len());
-    debug_assert!(len % 8 == 0 && a.iter().chain(b).all(|r| r.len() == len));
+    debug_assert!(len.is_multiple_of(8) && a.iter().chain(b).all(|r| r.len() == len));
     debug_assert!(b.len() + 1 >= a.len() + w && out.len() >= a.len() * w);
-    if len % 8 != 0 || a.iter().chain(b).any(|r| r.len() != len) || b.len() + 1 < a.len() + w || out.len() < a.len() * w
+    if !len.is_multiple_of(8)
+        || a.iter().chain(b).any(|r| r.len() != len)
+        || b.len() + 1 < a.len() + w
+        || out.len() < a.len() * w
     {
         return false;
     }

@@ -407,7 +407,7 @@ impl NurdGenerator {
         let warp = if k == 0 {
             WarpVector::zeros(n)?
         } else {
-            let sign = if (k / p.drift_period) % 2 == 0 { 1.0 } else { -1.0 };
+            let sign = if (k / p.drift_period).is_multiple_of(2) { 1.0 } else { -1.0 };
             let step =
                 sign * self.rng.range(0.0, p.max_rotation_step as f64) as f32 + p.shake_std * self.rng.normal() as f32;
             self.rotation += step;
