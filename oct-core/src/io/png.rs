@@ -12,6 +12,55 @@ fn png_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Png { path: path.to_path_buf(), reason: e.to_string() }
 }
 
+/// Reads a PNG as an 8-bit grey image (`rows x cols`): palettes are expanded, 16-bit
+/// samples reduced to 8, colour converted to luminance (Rec. 601 weights) and alpha dropped.
+/// The decoder may allocate at most 256 MiB; larger, truncated or malformed files give
+/// [`Error::Png`].
+///
+/// ```
+/// # let dir = std::env::temp_dir().join(format!("oct-core-doc-png-{}", std::process::id()));
+/// # std::fs::create_dir_all(&dir)?;
+/// use oct_core::io::{WriteMode, png};
+/// let img = ndarray::Array2::from_shape_fn((3, 5), |(r, c)| (r * 50 + c) as u8);
+/// let path = dir.join("grey.png");
+/// png::write_gray(&path, img.view(), WriteMode::Overwrite)?;
+/// assert_eq!(png::read_gray(&path)?, img);
+/// # std::fs::remove_dir_all(&dir)?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn read_gray(path: impl AsRef<Path>) -> Result<Array2<u8>> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut dec = ::png::Decoder::new_with_limits(std::io::BufReader::new(file), ::png::Limits { bytes: 256 << 20 });
+    dec.set_transformations(::png::Transformations::normalize_to_color8());
+    let mut reader = dec.read_info().map_err(|e| png_err(path, e))?;
+    let size = reader.output_buffer_size().ok_or_else(|| png_err(path, "image too large"))?;
+    let mut buf = vec![0u8; size];
+    let info = reader.next_frame(&mut buf).map_err(|e| png_err(path, e))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    let ch = match info.color_type {
+        ::png::ColorType::Grayscale => 1,
+        ::png::ColorType::GrayscaleAlpha => 2,
+        ::png::ColorType::Rgb => 3,
+        ::png::ColorType::Rgba => 4,
+        ::png::ColorType::Indexed => return Err(png_err(path, "palette not expanded")),
+    };
+    let line = info.line_size;
+    let mut out = Array2::<u8>::zeros((h, w));
+    for r in 0..h {
+        let row = &buf[r * line..r * line + w * ch];
+        for c in 0..w {
+            let px = &row[c * ch..(c + 1) * ch];
+            out[[r, c]] = if ch >= 3 {
+                (0.299 * px[0] as f32 + 0.587 * px[1] as f32 + 0.114 * px[2] as f32).round() as u8
+            } else {
+                px[0]
+            };
+        }
+    }
+    Ok(out)
+}
+
 /// Writes an 8-bit grey image (`rows x cols`).
 pub fn write_gray(path: impl AsRef<Path>, img: ArrayView2<'_, u8>, mode: WriteMode) -> Result<()> {
     let path = path.as_ref();
