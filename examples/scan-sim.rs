@@ -175,12 +175,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let band = sim.sheath_band();
     let mut classical =
         PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })?;
+    // The shipped OCT ACE-Net calls the tissue layer `mucosa`; the tactile perception reads
+    // the tissue surface from an object named `tissue`.
+    let mut acenet = Renamed {
+        inner: oct_acenet::AceNetEncoder::shipped(oct_acenet::data::Task::Oct)?,
+        from: "mucosa",
+        to: "tissue",
+    };
     let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder.as_str() {
         "classical" => Some(&mut classical),
         "truth" => None,
-        "acenet" => {
-            return Err("the ACE-Net encoder is not built yet (issue 5); use --encoder classical or truth".into());
-        }
+        "acenet" => Some(&mut acenet),
         other => return Err(format!("--encoder must be classical, truth or acenet, not {other}").into()),
     };
     let started = std::time::Instant::now();
@@ -317,4 +322,30 @@ fn write_outputs(dir: &Path, r: &SimResult, _sheath_px: f32) -> Result<(), Box<d
     }
     let _ = BLACK;
     Ok(())
+}
+
+/// A surface encoder whose object `from` is reported as `to`.
+struct Renamed<E> {
+    inner: E,
+    from: &'static str,
+    to: &'static str,
+}
+
+impl<E: SurfaceEncoder> SurfaceEncoder for Renamed<E> {
+    fn objects(&self) -> Vec<String> {
+        self.inner.objects().into_iter().map(|o| if o == self.from { self.to.to_string() } else { o }).collect()
+    }
+
+    fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<oct_core::SurfaceSet> {
+        let set = self.inner.encode(frame)?;
+        let renamed = set
+            .surfaces()
+            .iter()
+            .map(|s| {
+                let name = if s.name() == self.from { self.to } else { s.name() };
+                oct_core::Surface::new(name, s.upper().to_vec(), s.lower().to_vec(), s.presence().to_vec())
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(oct_core::SurfaceSet::new(renamed)?)
+    }
 }

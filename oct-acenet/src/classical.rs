@@ -64,10 +64,10 @@ impl Default for PathSearchParams {
 impl PathSearchParams {
     fn check(&self) -> Result<()> {
         let bad = |name, value: String, reason| Err(Error::InvalidParameter { name, value, reason });
-        if let Some((a, b)) = self.sheath_band {
-            if a >= b {
-                return bad("sheath_band", format!("{a}..{b}"), "start must be below end");
-            }
+        if let Some((a, b)) = self.sheath_band
+            && a >= b
+        {
+            return bad("sheath_band", format!("{a}..{b}"), "start must be below end");
         }
         if !(self.sheath_thickness.is_finite() && self.sheath_thickness >= 0.0) {
             return bad("sheath_thickness", self.sheath_thickness.to_string(), "must be finite and >= 0");
@@ -84,7 +84,7 @@ impl PathSearchParams {
         if !(self.presence_contrast.is_finite() && self.presence_contrast > 0.0) {
             return bad("presence_contrast", self.presence_contrast.to_string(), "must be finite and > 0");
         }
-        if self.aline_smoothing == 0 || self.aline_smoothing % 2 == 0 {
+        if self.aline_smoothing == 0 || self.aline_smoothing.is_multiple_of(2) {
             return bad("aline_smoothing", self.aline_smoothing.to_string(), "must be odd and >= 1");
         }
         Ok(())
@@ -167,7 +167,7 @@ impl PathSearchEncoder {
 /// Minimum-cost path through `cost` (n x depth, `f32::INFINITY` = forbidden), with at most
 /// `step` px of change between neighbouring rows, each px costing `lambda`, on the
 /// circularly extended sequence.
-fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec<usize> {
+pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec<usize> {
     let (n, depth) = cost.dim();
     let wrap = n.min(48);
     let m = n + 2 * wrap;

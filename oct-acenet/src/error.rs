@@ -43,6 +43,43 @@ pub enum Error {
         /// The value.
         value: f32,
     },
+    /// A network configuration that does not fit together.
+    #[error("invalid network configuration `{name}` = {value}: {reason}")]
+    Config {
+        /// Field name.
+        name: &'static str,
+        /// The value given.
+        value: usize,
+        /// What it must satisfy.
+        reason: String,
+    },
+    /// A model folder or weights file that cannot be used: missing, corrupt, or made for
+    /// another configuration (the message names what did not match).
+    #[error("model {path}: {reason}")]
+    Model {
+        /// The file or folder.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// An I/O error with the file it concerns.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+}
+
+impl Error {
+    pub(crate) fn config(name: &'static str, value: usize, reason: impl Into<String>) -> Self {
+        Self::Config { name, value, reason: reason.into() }
+    }
+
+    pub(crate) fn model(path: impl AsRef<std::path::Path>, reason: impl Into<String>) -> Self {
+        Self::Model { path: path.as_ref().display().to_string(), reason: reason.into() }
+    }
 }
 
 /// `Result` with this crate's [`Error`].

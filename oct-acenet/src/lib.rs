@@ -5,26 +5,50 @@
 //! boundary depth and a presence probability ([`oct_core::SurfaceSet`]).
 //!
 //! - [`SurfaceEncoder`]: polar frame -> surface set, the trait every segmenter implements.
-//! - [`PathSearchEncoder`]: the classical baseline, a per-A-line edge cost and a circular
-//!   dynamic-programming path search for the sheath and the tissue surface, with the
-//!   ordering constraint tissue >= sheath and a smoothness limit.
-//!
+//! - [`AceNetEncoder`]: ACE-Net (sec. 3.3) in Burn, any frame size in, coordinates at the
+//!   frame's native resolution out, no mask post-processing. [`AceNetEncoder::shipped`]
+//!   gives the trained OCT (sheath, mucosa, submucosa, muscularis) and IVUS (catheter,
+//!   lumen, wall, plaque, calcium) models embedded in the crate.
+//! - [`net`]: the architecture ([`AceNetConfig`], [`AceNet`]); [`train`]: the losses of
+//!   eq. 3.1 - 3.4 and the two-stage schedule; [`data`]: generated training scenes,
+//!   augmentation, resampling and annotated folders.
+//! - [`PathSearchEncoder`] (OCT sheath + tissue surface) and [`IvusPathSearchEncoder`] (all
+//!   five IVUS objects): classical baselines from edge costs and circular
+//!   dynamic-programming path searches.
 //! - [`encoding`]: masks, Cartesian polygons and polylines -> per-A-line boundaries and
 //!   presence; [`labelme`]: LabelMe JSON annotations.
 //! - [`metrics`]: Jaccard, Dice and the mean boundary distance with the depth-`H` penalty
-//!   (sec. 3.4.2).
+//!   (sec. 3.4.2); [`tissue`]: healthy / suspicious sectors from the layer structure
+//!   (sec. 4.7).
 //!
-//! ACE-Net (the learned encoder) and federated training build on this crate (open issues).
+//! ```no_run
+//! use oct_acenet::{AceNetEncoder, SurfaceEncoder, data::Task};
+//! let mut net = AceNetEncoder::shipped(Task::Ivus)?;
+//! let frame = Task::Ivus.generate(512, 256, 1)?.image;   // any polar frame in [0, 1]
+//! let surfaces = net.encode(frame.view())?;
+//! let lumen = surfaces.get("lumen").unwrap();
+//! println!("lumen border at A-line 0: {:.1} px", lumen.lower()[0]);
+//! # Ok::<(), oct_acenet::Error>(())
+//! ```
 #![deny(missing_docs)]
 
 pub mod classical;
+pub mod classical_ivus;
+pub mod data;
 pub mod encoding;
 pub mod error;
 pub mod labelme;
+pub mod learned;
 pub mod metrics;
+pub mod net;
+pub mod tissue;
+pub mod train;
 
 pub use classical::{PathSearchEncoder, PathSearchParams};
+pub use classical_ivus::{IvusPathSearchEncoder, IvusPathSearchParams};
 pub use error::{Error, Result};
+pub use learned::AceNetEncoder;
+pub use net::{AceNet, AceNetConfig};
 
 use ndarray::ArrayView2;
 use oct_core::SurfaceSet;

@@ -1,0 +1,231 @@
+//! ACE-Net against the classical baselines on fixed held-out generated OCT and IVUS frames
+//! (a table like thesis Table 3.1), and the ablation of Table 3.4.
+//!
+//! ```text
+//! cargo run --release --example acenet-eval                       # shipped models, 48 frames each
+//! cargo run --release --example acenet-eval -- --frames 100 --out docs/acenet-eval.txt
+//! cargo run --release --example acenet-eval -- --ablation runs/ablation   # + Table 3.4
+//! ```
+//!
+//! The test frames are 256 x 256, drawn from seeds `TEST_SEED..` that neither training
+//! (`seed << 32 ..`) nor validation (`7 << 56 ..`) uses. Scores are means over frames of
+//! the per-frame JI, DSC and MBD (px, absent = H penalty) with presence binarised at 0.6.
+//! `tissue surface` is the mucosa's upper boundary alone (the classical OCT baseline gives
+//! the surface, not the layer). Times are single-frame `encode` calls on this machine.
+//!
+//! `--ablation DIR` expects model folders `DIR/{full,no-presence,one-branch,no-backbone,no-aux}`
+//! trained with the same `train-acenet --task ivus` budget (the flags of the same names).
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use burn::prelude::*;
+use clap::Parser;
+use oct_acenet::data::{Sample, Task};
+use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
+use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_core::{Surface, SurfaceSet};
+
+/// First seed of the test frames.
+const TEST_SEED: u64 = 9 << 56;
+
+#[derive(Parser, Debug)]
+#[command(about = "Evaluate ACE-Net and the classical baselines on held-out generated frames")]
+struct Args {
+    /// Test frames per modality.
+    #[arg(long, default_value_t = 48)]
+    frames: usize,
+    /// OCT model folder (default: the shipped model).
+    #[arg(long)]
+    oct_model: Option<PathBuf>,
+    /// IVUS model folder (default: the shipped model).
+    #[arg(long)]
+    ivus_model: Option<PathBuf>,
+    /// Folder of ablation models (see the module docs).
+    #[arg(long)]
+    ablation: Option<PathBuf>,
+    /// Also write the report to this file (refuses to replace one unless --overwrite).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Replace `--out`.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+/// Mean JI / DSC / MBD per column and ms per frame.
+struct Row {
+    method: String,
+    cells: Vec<Option<(f64, f64, f64)>>,
+    ms: f64,
+}
+
+/// The columns of a modality: the truth's objects, plus the tissue surface for OCT.
+fn columns(task: Task) -> Vec<String> {
+    let mut c: Vec<String> = task.objects().iter().map(|s| s.to_string()).collect();
+    if task == Task::Oct {
+        c.push("tissue surface".into());
+    }
+    c
+}
+
+/// The upper boundary of `s` alone, as a zero-thickness surface.
+fn surface_only(s: &Surface, name: &str) -> Surface {
+    Surface::new(name, s.upper().to_vec(), s.upper().to_vec(), s.presence().to_vec()).expect("same lengths")
+}
+
+fn evaluate(
+    method: &str,
+    enc: &mut dyn SurfaceEncoder,
+    rename: &[(&str, &str)],
+    task: Task,
+    test: &[Sample],
+) -> Result<Row, Box<dyn std::error::Error>> {
+    let cols = columns(task);
+    let mut sums = vec![(0.0, 0.0, 0.0, 0usize); cols.len()];
+    let mut secs = 0.0;
+    enc.encode(test[0].image.view())?; // warm-up
+    for s in test {
+        let t0 = Instant::now();
+        let pred = enc.encode(s.image.view())?;
+        secs += t0.elapsed().as_secs_f64();
+        // Map the encoder's names onto the truth's.
+        let mut pred_s: Vec<Surface> = pred
+            .surfaces()
+            .iter()
+            .map(|p| {
+                let name = rename.iter().find(|(a, _)| *a == p.name()).map_or(p.name(), |(_, b)| *b);
+                Surface::new(name, p.upper().to_vec(), p.lower().to_vec(), p.presence().to_vec())
+            })
+            .collect::<Result<_, _>>()?;
+        let mut truth_s: Vec<Surface> = s.surfaces.surfaces().to_vec();
+        if task == Task::Oct {
+            if let Some(m) = pred_s.iter().find(|p| p.name() == "mucosa") {
+                let t = surface_only(m, "tissue surface");
+                pred_s.push(t);
+            }
+            let m = s.surfaces.get("mucosa").ok_or("truth lacks mucosa")?;
+            truth_s.push(surface_only(m, "tissue surface"));
+        }
+        let pred = SurfaceSet::new(pred_s)?;
+        for (j, col) in cols.iter().enumerate() {
+            let (Some(p), Some(t)) = (pred.get(col), truth_s.iter().find(|t| t.name() == col)) else { continue };
+            let sc = score(
+                &SurfaceSet::new(vec![p.clone()])?,
+                &SurfaceSet::new(vec![t.clone()])?,
+                s.image.ncols(),
+                PRESENCE_THRESHOLD,
+            )?;
+            sums[j].0 += sc[0].jaccard;
+            sums[j].1 += sc[0].dice;
+            sums[j].2 += sc[0].mbd;
+            sums[j].3 += 1;
+        }
+    }
+    let cells = sums
+        .iter()
+        .enumerate()
+        .map(|(j, &(a, b, c, n))| {
+            let surface = cols[j] == "tissue surface";
+            (n > 0).then(|| {
+                let k = n as f64;
+                // Region scores of a zero-thickness surface mean nothing: MBD only.
+                if surface { (f64::NAN, f64::NAN, c / k) } else { (a / k, b / k, c / k) }
+            })
+        })
+        .collect();
+    Ok(Row { method: method.into(), cells, ms: secs * 1e3 / test.len() as f64 })
+}
+
+fn table(title: &str, cols: &[String], rows: &[Row], report: &mut String) {
+    let _ = writeln!(report, "\n### {title}\n");
+    let mut head = String::from("| method |");
+    let mut rule = String::from("|---|");
+    for c in cols {
+        head += &format!(" {c} JI / DSC / MBD |");
+        rule += "---|";
+    }
+    head += " ms / frame |";
+    rule += "---|";
+    let _ = writeln!(report, "{head}\n{rule}");
+    for r in rows {
+        let mut line = format!("| {} |", r.method);
+        for c in &r.cells {
+            line += &match c {
+                Some((a, b, m)) if a.is_nan() => format!(" - / - / {m:.2} |"),
+                Some((a, b, m)) => format!(" {a:.3} / {b:.3} / {m:.2} |"),
+                None => " n/a |".into(),
+            };
+        }
+        line += &format!(" {:.1} |", r.ms);
+        let _ = writeln!(report, "{line}");
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    if args.frames == 0 {
+        return Err("--frames must be positive".into());
+    }
+    if let Some(o) = &args.out
+        && o.exists()
+        && !args.overwrite
+    {
+        return Err(format!("{} exists; pass --overwrite to replace it", o.display()).into());
+    }
+    let dev = Device::flex();
+    let load = |dir: &Option<PathBuf>, task: Task| -> Result<AceNetEncoder, oct_acenet::Error> {
+        match dir {
+            Some(d) => AceNetEncoder::load(d, &dev),
+            None => AceNetEncoder::shipped(task),
+        }
+    };
+    let mut report = format!(
+        "# acenet-eval: {} held-out generated frames per modality, 256 x 256, seeds from {TEST_SEED}\n\
+         (JI, DSC: means over frames; MBD in px with the depth-H penalty; presence at {PRESENCE_THRESHOLD})\n",
+        args.frames
+    );
+    let started = Instant::now();
+
+    let oct = Task::Oct.generate_many(256, 256, TEST_SEED, args.frames)?;
+    let mut net = load(&args.oct_model, Task::Oct)?;
+    for (task, model) in [("OCT", net.model().clone()), ("IVUS", load(&args.ivus_model, Task::Ivus)?.model().clone())] {
+        let parts = model.param_counts();
+        let total: usize = parts.iter().map(|p| p.1).sum();
+        let list: Vec<String> = parts.iter().map(|(n, c)| format!("{n} {c}")).collect();
+        let _ = writeln!(report, "\n{task} model parameters: {total} ({})", list.join(", "));
+    }
+    let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], Task::Oct, &oct)?];
+    let mut classical = PathSearchEncoder::new(PathSearchParams::default())?;
+    rows.push(evaluate("classical path search", &mut classical, &[("tissue", "tissue surface")], Task::Oct, &oct)?);
+    table("OCT (sheath, mucosa, submucosa, muscularis)", &columns(Task::Oct), &rows, &mut report);
+
+    let ivus = Task::Ivus.generate_many(256, 256, TEST_SEED, args.frames)?;
+    let mut net = load(&args.ivus_model, Task::Ivus)?;
+    let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], Task::Ivus, &ivus)?];
+    let mut classical = IvusPathSearchEncoder::default();
+    rows.push(evaluate("classical path search + rules", &mut classical, &[], Task::Ivus, &ivus)?);
+    table("IVUS (catheter, lumen, wall, plaque, calcium)", &columns(Task::Ivus), &rows, &mut report);
+
+    if let Some(dir) = &args.ablation {
+        let mut rows = Vec::new();
+        for (name, label) in [
+            ("full", "ACE-Net (small)"),
+            ("no-presence", "w/o presence encoder"),
+            ("one-branch", "f1 only (one branch)"),
+            ("no-backbone", "w/o backbone"),
+            ("no-aux", "w/o auxiliary encoder"),
+        ] {
+            let mut m = AceNetEncoder::load(dir.join(name), &dev)?;
+            rows.push(evaluate(label, &mut m, &[], Task::Ivus, &ivus)?);
+        }
+        table(&format!("Ablation on IVUS (models in {})", dir.display()), &columns(Task::Ivus), &rows, &mut report);
+    }
+    let _ = writeln!(report, "\n(total {:.0} s)", started.elapsed().as_secs_f64());
+    print!("{report}");
+    if let Some(o) = &args.out {
+        std::fs::write(o, &report)?;
+        println!("wrote {}", o.display());
+    }
+    Ok(())
+}

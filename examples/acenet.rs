@@ -1,0 +1,305 @@
+//! Segments polar OCT / IVUS frames with ACE-Net and writes per-A-line surfaces.
+//!
+//! ```text
+//! cargo run --release --example acenet                     # the bundled OCT sample
+//! cargo run --release --example acenet -- --input frames.npy --model ivus --out surfaces.npy --overlay pics
+//! cargo run --release --example acenet -- --input stack.tif --model path/to/model-folder --out s.npy
+//! ```
+//!
+//! `FRAMES` is NPY `[n, n_alines, depth]` or `[n_alines, depth]`, or a TIFF stack: u8 and
+//! u16 data are scaled to [0, 1], f32 data are taken as display values in [0, 1].
+//! `SURFACES.npy` is f32 `[n, n_objects, 3, n_alines]` (upper, lower, presence) at the
+//! input's native A-line and depth resolution. Overlays show each frame in polar and
+//! Cartesian views with every object's upper (solid) and lower (dotted) boundary where it
+//! is present. For OCT models the output also reports tissue identification per sector
+//! (sec. 4.7): `H` healthy (submucosa under the surface), `S` suspicious, `-` no tissue.
+
+mod common;
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Parser;
+use common::plot::{CYCLE, Canvas, WHITE};
+use ndarray::{Array2, Array4, Axis};
+use oct_acenet::data::Task;
+use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
+use oct_acenet::tissue::{TissueParams, identify};
+use oct_acenet::{AceNetEncoder, Error as AceError};
+use oct_core::io::{ArrayData, WriteMode, npy, tiff};
+use oct_core::{ScanGeometry, Surface, SurfaceSet};
+
+const SAMPLE: &str = "examples/data/sample_oct.npy";
+const SAMPLE_TRUTH: &str = "examples/data/sample_oct_surfaces.npy";
+
+#[derive(Parser, Debug)]
+#[command(about = "Segment polar OCT / IVUS frames with ACE-Net")]
+struct Args {
+    /// Frames: .npy or .tif / .tiff (default: the bundled OCT sample).
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// `oct`, `ivus` (the shipped models) or a model folder (config.json + model.bpk).
+    #[arg(long, default_value = "oct")]
+    model: String,
+    /// Output NPY (default: surfaces.npy in a fresh `acenet-out` folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Folder for overlay PNGs (default with no --out: the output folder).
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Most frames to draw overlays for.
+    #[arg(long, default_value_t = 8)]
+    max_overlays: usize,
+    /// Replace existing output files.
+    #[arg(long)]
+    overwrite: bool,
+    /// Frames per forward pass.
+    #[arg(long, default_value_t = 4)]
+    batch: usize,
+    /// Draw the A-line encoding of a generated IVUS frame's true surfaces (upper, lower and
+    /// presence per object) to this PNG and exit.
+    #[arg(long)]
+    encoding_figure: Option<PathBuf>,
+    /// True surfaces `[n_objects, 3, n_alines]` of the first frame, to score against
+    /// (default for the bundled sample: its truth).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+}
+
+fn load_frames(path: &PathBuf) -> Result<Vec<Array2<f32>>, Box<dyn std::error::Error>> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+    let data = match ext.as_str() {
+        "npy" => npy::read(path)?,
+        "tif" | "tiff" => tiff::read(path)?,
+        _ => return Err(format!("{}: expected .npy, .tif or .tiff", path.display()).into()),
+    };
+    let scale = match &data {
+        ArrayData::U8(_) => 1.0 / 255.0,
+        ArrayData::U16(_) => 1.0 / 65535.0,
+        ArrayData::F32(_) => 1.0,
+    };
+    let a = data.to_f32();
+    let a = match a.ndim() {
+        2 => a.insert_axis(Axis(0)),
+        3 => a,
+        n => {
+            return Err(
+                format!("{}: {n}-D array; expected [n, n_alines, depth] or [n_alines, depth]", path.display()).into()
+            );
+        }
+    };
+    let a = a.into_dimensionality::<ndarray::Ix3>()?;
+    if a.is_empty() {
+        return Err(format!("{}: no frames", path.display()).into());
+    }
+    Ok(a.outer_iter().map(|f| f.mapv(|v| v * scale)).collect())
+}
+
+fn load_truth(path: &PathBuf, objects: &[String]) -> Result<SurfaceSet, Box<dyn std::error::Error>> {
+    let t = npy::read_f32(path, 3)?.into_dimensionality::<ndarray::Ix3>()?;
+    if t.shape()[0] != objects.len() || t.shape()[1] != 3 {
+        return Err(
+            format!("{}: shape {:?}, expected [{}, 3, n_alines]", path.display(), t.shape(), objects.len()).into()
+        );
+    }
+    let surfaces = objects
+        .iter()
+        .enumerate()
+        .map(|(j, o)| {
+            Surface::new(
+                o.clone(),
+                t.slice(ndarray::s![j, 0, ..]).to_vec(),
+                t.slice(ndarray::s![j, 1, ..]).to_vec(),
+                t.slice(ndarray::s![j, 2, ..]).to_vec(),
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(SurfaceSet::new(surfaces)?)
+}
+
+/// Polar view (left, A-lines across) and Cartesian view (right) with the boundaries.
+fn overlay(frame: &Array2<f32>, set: &SurfaceSet, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    let mut c = Canvas::new(512 + 512 + 30, 512 + 40, WHITE);
+    overlay_into(&mut c, frame, set)?;
+    c.save(path)?;
+    Ok(())
+}
+
+fn overlay_into(c: &mut Canvas, frame: &Array2<f32>, set: &SurfaceSet) -> Result<(), Box<dyn std::error::Error>> {
+    let (na, nd) = frame.dim();
+    let side = 512usize;
+    let pw = 512usize; // polar view width (A-lines resampled), height = side
+    // Polar: x = A-line, y = depth.
+    for y in 0..side {
+        let d = y * nd / side;
+        for x in 0..pw {
+            let i = x * na / pw;
+            let v = common::to_u8(frame[[i, d]]);
+            c.set(x as i64, (y + 30) as i64, [v, v, v]);
+        }
+    }
+    let geo = ScanGeometry::builder(na, nd).output_size(side).build()?;
+    for row in 0..side {
+        for col in 0..side {
+            let (a, d) = geo.cartesian_to_polar(col as f64, row as f64);
+            if d >= 0.0 && d < nd as f64 {
+                let v = common::to_u8(frame[[(a as usize).min(na - 1), d as usize]]);
+                c.set((pw + 30 + col) as i64, (row + 30) as i64, [v, v, v]);
+            }
+        }
+    }
+    for (j, s) in set.surfaces().iter().enumerate() {
+        let col = CYCLE[j % CYCLE.len()];
+        for i in 0..na {
+            if s.presence()[i] < PRESENCE_THRESHOLD {
+                continue;
+            }
+            for (k, y) in [s.upper()[i], s.lower()[i]].into_iter().enumerate() {
+                if k == 1 && i % 3 != 0 {
+                    continue; // dotted lower boundary
+                }
+                let x = i as f64 * pw as f64 / na as f64;
+                let yy = 30.0 + y as f64 * side as f64 / nd as f64;
+                c.disc(x, yy, 1.0, col);
+                let (cc, rr) = geo.polar_to_cartesian(i as f64, y as f64);
+                c.disc(pw as f64 + 30.0 + cc, 30.0 + rr, 1.0, col);
+            }
+        }
+        c.text(4.0 + 130.0 * j as f64, 8.0, s.name(), col, 2);
+    }
+    Ok(())
+}
+
+/// The encoding scheme (sec. 3.3.5) on a generated IVUS frame: polar and Cartesian views
+/// with each object's boundaries, and under them one presence strip per object.
+fn encoding_figure(path: &std::path::Path, overwrite: bool) -> Result<(), Box<dyn std::error::Error>> {
+    if path.exists() && !overwrite {
+        return Err(format!("{} exists; pass --overwrite to replace it", path.display()).into());
+    }
+    // The first seed from 40 whose frame shows both plaque and calcium.
+    let mut seed = 40;
+    let s = loop {
+        let s = Task::Ivus.generate(512, 256, seed)?;
+        let shown = |o: &str| s.surfaces.get(o).is_some_and(|x| x.presence().iter().any(|&p| p > 0.5));
+        if (shown("plaque") && shown("calcium")) || seed > 80 {
+            break s;
+        }
+        seed += 1;
+    };
+    let na = s.image.nrows();
+    let mut c = Canvas::new(512 + 512 + 30, 552 + 18 * s.surfaces.len() + 30, WHITE);
+    overlay_into(&mut c, &s.image, &s.surfaces)?;
+    for (j, surf) in s.surfaces.surfaces().iter().enumerate() {
+        let y0 = 552.0 + 18.0 * j as f64 + 10.0;
+        let col = CYCLE[j % CYCLE.len()];
+        for x in 0..512usize {
+            let i = x * na / 512;
+            let on = surf.presence()[i] >= PRESENCE_THRESHOLD;
+            for dy in 0..12 {
+                c.set(x as i64, (y0 + dy as f64) as i64, if on { col } else { [235, 235, 235] });
+            }
+        }
+        c.text(530.0, y0 + 2.0, &format!("presence of {} (upper: solid, lower: dotted)", surf.name()), col, 1);
+    }
+    c.text(530.0, 552.0 - 4.0, "A-line (angle) ->", [0, 0, 0], 1);
+    c.save(path)?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    if let Some(p) = &args.encoding_figure {
+        return encoding_figure(p, args.overwrite);
+    }
+    let bundled = args.input.is_none();
+    let input = args.input.clone().unwrap_or_else(|| PathBuf::from(SAMPLE));
+    let mut net = match args.model.as_str() {
+        "oct" => AceNetEncoder::shipped(Task::Oct)?,
+        "ivus" => AceNetEncoder::shipped(Task::Ivus)?,
+        dir => AceNetEncoder::load(dir, &burn::prelude::Device::flex())?,
+    };
+    let objects = net.config().objects.clone();
+    let frames = load_frames(&input)?;
+    let (na, nd) = frames[0].dim();
+    println!(
+        "{}: {} frames of {na} A-lines x {nd} depth; model {} ({})",
+        input.display(),
+        frames.len(),
+        args.model,
+        objects.join(", ")
+    );
+
+    let (out, overlay_dir) = match &args.out {
+        Some(o) => (o.clone(), args.overlay.clone()),
+        None => {
+            let dir = common::fresh_dir("acenet-out")?;
+            (dir.join("surfaces.npy"), Some(args.overlay.clone().unwrap_or(dir)))
+        }
+    };
+    if out.exists() && !args.overwrite {
+        return Err(format!("{} exists; pass --overwrite to replace it", out.display()).into());
+    }
+
+    // Warm-up, then timed inference.
+    net.encode_batch(&[frames[0].view()])?;
+    let started = Instant::now();
+    let mut results = Vec::with_capacity(frames.len());
+    for chunk in frames.chunks(args.batch.max(1)) {
+        let views: Vec<_> = chunk.iter().map(|f| f.view()).collect();
+        results.extend(net.encode_batch(&views).map_err(|e: AceError| format!("{}: {e}", input.display()))?);
+    }
+    let ms = started.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
+
+    let n_obj = objects.len();
+    let mut arr = Array4::<f32>::zeros((frames.len(), n_obj, 3, na));
+    for (k, set) in results.iter().enumerate() {
+        for (j, s) in set.surfaces().iter().enumerate() {
+            for i in 0..na {
+                arr[[k, j, 0, i]] = s.upper()[i];
+                arr[[k, j, 1, i]] = s.lower()[i];
+                arr[[k, j, 2, i]] = s.presence()[i];
+            }
+        }
+    }
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    npy::write(&out, arr.view().into_dyn(), mode)?;
+    println!(
+        "wrote {} [{}, {n_obj}, 3, {na}]; {ms:.1} ms per frame (batch {})",
+        out.display(),
+        frames.len(),
+        args.batch
+    );
+
+    if objects.iter().any(|o| o == "submucosa") && objects.iter().any(|o| o == "mucosa") {
+        println!("tissue identification, 16 sectors (H healthy, S suspicious, - no tissue):");
+        for (k, set) in results.iter().enumerate().take(16) {
+            let sectors = identify(set, &TissueParams::default())?;
+            let codes: String = sectors.iter().map(|s| s.class.code()).collect();
+            let layered: f32 = sectors.iter().map(|s| s.layered_fraction).sum::<f32>() / sectors.len() as f32;
+            println!("  frame {k:>3}: {codes}  (mean layered fraction {layered:.2})");
+        }
+    }
+
+    let truth = args.truth.clone().or_else(|| bundled.then(|| PathBuf::from(SAMPLE_TRUTH)));
+    if let Some(t) = truth {
+        let truth = load_truth(&t, &objects)?;
+        println!("frame 0 against {}:", t.display());
+        for (o, sc) in objects.iter().zip(score(&results[0], &truth, nd, PRESENCE_THRESHOLD)?) {
+            println!("  {o:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", sc.jaccard, sc.dice, sc.mbd);
+        }
+    }
+
+    if let Some(dir) = overlay_dir {
+        common::ensure_dir(&dir)?;
+        for (k, (f, set)) in frames.iter().zip(&results).enumerate().take(args.max_overlays) {
+            let p = dir.join(format!("overlay_{k:03}.png"));
+            if p.exists() && !args.overwrite && !bundled {
+                return Err(format!("{} exists; pass --overwrite to replace it", p.display()).into());
+            }
+            overlay(f, set, &p)?;
+        }
+        println!("overlays in {}", dir.display());
+    }
+    Ok(())
+}

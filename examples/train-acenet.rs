@@ -1,0 +1,397 @@
+//! Trains ACE-Net (thesis sec. 3.3.6) on generated OCT or IVUS scenes, on the CPU.
+//!
+//! ```text
+//! cargo run --release --example train-acenet -- --task oct --out acenet-oct --minutes 40
+//! cargo run --release --example train-acenet -- --task ivus --out acenet-ivus --minutes 40 --seed 2
+//! cargo run --release --example train-acenet -- --task oct --out acenet-oct --resume --minutes 10
+//! ```
+//!
+//! Every batch is drawn fresh from the scene generators (the seed fixes the stream, no
+//! sample repeats) and augmented. The first `--stage1` fraction of the time budget is the
+//! early stage (backbone trained by the pixel loss only, lr 1e-3), the rest fine-tuning of
+//! everything (lr 1e-4). Every `--val-every` steps the network is scored on a fixed
+//! validation set (seeds disjoint from training and from `acenet-eval`'s test set), and a
+//! checkpoint is written. The output folder gets `config.json` + `model.bpk` (a model folder
+//! that `acenet --model DIR` loads), `manifest.json`, `history.csv` and `curves.png`.
+//!
+//! Ablations (Table 3.4): `--no-presence`, `--one-branch`, `--no-backbone`, `--no-aux`.
+
+mod common;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::prelude::*;
+use clap::Parser;
+use common::plot::{Axes, CYCLE, Canvas, WHITE};
+use oct_acenet::data::{Sample, Task};
+use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
+use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
+use oct_acenet::train::{Batch, Stage, TrainParams, Trainer};
+use oct_acenet::{AceNet, AceNetConfig, AceNetEncoder};
+use oct_core::synth::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Seeds of the validation set (training draws from `seed << 32`).
+pub const VALIDATION_SEED: u64 = 7 << 56;
+
+#[derive(Parser, Debug)]
+#[command(about = "Train ACE-Net on generated OCT or IVUS scenes")]
+struct Args {
+    /// `oct` or `ivus`.
+    #[arg(long, default_value = "oct")]
+    task: String,
+    /// Output folder (model, manifest, curves, checkpoints).
+    #[arg(long)]
+    out: PathBuf,
+    /// Training time budget in minutes (both stages together).
+    #[arg(long, default_value_t = 30.0)]
+    minutes: f64,
+    /// Seed of the training stream and of the initialisation.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Batch size.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Fraction of the budget spent in the early stage.
+    #[arg(long, default_value_t = 0.6)]
+    stage1: f64,
+    /// Steps between validations and checkpoints.
+    #[arg(long, default_value_t = 100)]
+    val_every: usize,
+    /// Validation frames.
+    #[arg(long, default_value_t = 32)]
+    val_frames: usize,
+    /// Continue from the checkpoint in `--out` (the budget counts from the checkpoint's time).
+    #[arg(long)]
+    resume: bool,
+    /// Replace what is in `--out`.
+    #[arg(long)]
+    overwrite: bool,
+    /// Train on a folder of Cartesian `NAME.png` + LabelMe `NAME.json` files instead of
+    /// generated scenes (labels = the task's objects; every 10th file is held out for
+    /// validation).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Ablation: no presence encoder.
+    #[arg(long)]
+    no_presence: bool,
+    /// Ablation: only the first A-line branch.
+    #[arg(long)]
+    one_branch: bool,
+    /// Ablation: no backbone.
+    #[arg(long)]
+    no_backbone: bool,
+    /// Ablation: no auxiliary encoder.
+    #[arg(long)]
+    no_aux: bool,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Record {
+    step: usize,
+    minutes: f64,
+    stage: String,
+    train_total: f32,
+    train_coord_px: f32,
+    val_coord_px: f32,
+    val_dice: Vec<f64>,
+    val_mbd: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Progress {
+    step: usize,
+    samples: u64,
+    minutes: f64,
+    history: Vec<Record>,
+}
+
+#[derive(Debug, Serialize)]
+struct Manifest<'a> {
+    command: String,
+    task: &'a str,
+    seed: u64,
+    git_revision: String,
+    machine: String,
+    minutes_budget: f64,
+    minutes_trained: f64,
+    steps: usize,
+    samples: u64,
+    batch: usize,
+    stage1_fraction: f64,
+    params: &'a TrainParams,
+    parameters: usize,
+    config: &'a AceNetConfig,
+    validation: Validation,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct Validation {
+    frames: usize,
+    source: String,
+    objects: Vec<String>,
+    jaccard: Vec<f64>,
+    dice: Vec<f64>,
+    mbd_px: Vec<f64>,
+}
+
+fn git_revision() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn validate(
+    model: &AceNet,
+    cfg: &AceNetConfig,
+    val: &[Sample],
+    source: &str,
+) -> Result<Validation, Box<dyn std::error::Error>> {
+    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), &Device::flex())?;
+    let n = cfg.n_objects();
+    let (mut ji, mut dsc, mut mbd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for chunk in val.chunks(8) {
+        let views: Vec<_> = chunk.iter().map(|s| s.image.view()).collect();
+        let preds = enc.encode_batch(&views)?;
+        for (p, s) in preds.iter().zip(chunk) {
+            for (j, sc) in score(p, &s.surfaces, s.image.ncols(), PRESENCE_THRESHOLD)?.iter().enumerate() {
+                ji[j] += sc.jaccard / val.len() as f64;
+                dsc[j] += sc.dice / val.len() as f64;
+                mbd[j] += sc.mbd / val.len() as f64;
+            }
+        }
+    }
+    Ok(Validation {
+        frames: val.len(),
+        source: source.to_string(),
+        objects: cfg.objects.clone(),
+        jaccard: ji,
+        dice: dsc,
+        mbd_px: mbd,
+    })
+}
+
+fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    let mut c = Canvas::new(1000, 420, WHITE);
+    let xmax = history.last().map_or(1.0, |r| r.step as f64).max(1.0);
+    let ymax = history.iter().map(|r| r.train_coord_px.max(r.val_coord_px) as f64).fold(1.0, f64::max).min(60.0);
+    let left = Axes { left: 70.0, top: 40.0, width: 380.0, height: 320.0, x: (0.0, xmax), y: (0.0, ymax) };
+    left.draw(&mut c, "coordinate error", "step", "px");
+    let tr: Vec<_> = history.iter().map(|r| (r.step as f64, r.train_coord_px as f64)).collect();
+    let va: Vec<_> = history.iter().map(|r| (r.step as f64, r.val_coord_px as f64)).collect();
+    left.polyline(&mut c, &tr, CYCLE[0], 1.5, None);
+    left.polyline(&mut c, &va, CYCLE[1], 2.0, None);
+    left.legend(&mut c, 0, "train L_c", CYCLE[0], None);
+    left.legend(&mut c, 1, "validation L_c", CYCLE[1], None);
+    let right = Axes { left: 570.0, top: 40.0, width: 380.0, height: 320.0, x: (0.0, xmax), y: (0.0, 1.0) };
+    right.draw(&mut c, "validation Dice", "step", "DSC");
+    for (j, name) in objects.iter().enumerate() {
+        let pts: Vec<_> =
+            history.iter().filter(|r| r.val_dice.len() > j).map(|r| (r.step as f64, r.val_dice[j])).collect();
+        right.polyline(&mut c, &pts, CYCLE[j % CYCLE.len()], 2.0, None);
+        right.legend(&mut c, j, name, CYCLE[j % CYCLE.len()], None);
+    }
+    c.save(path)?;
+    Ok(())
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    let task = Task::parse(&args.task)?;
+    if args.batch == 0 || args.batch > 64 {
+        return Err("--batch must be 1 to 64".into());
+    }
+    if !(args.minutes > 0.0 && args.minutes.is_finite() && (0.0..=1.0).contains(&args.stage1)) {
+        return Err("--minutes must be positive and --stage1 in [0, 1]".into());
+    }
+    let ckpt = args.out.join("checkpoint");
+    let has_content = args.out.exists() && std::fs::read_dir(&args.out)?.next().is_some();
+    if has_content && !args.resume && !args.overwrite {
+        return Err(format!(
+            "{} is not empty: pass --resume to continue or --overwrite to start over",
+            args.out.display()
+        )
+        .into());
+    }
+    std::fs::create_dir_all(&ckpt)?;
+
+    let mut cfg = AceNetConfig::small(task.objects());
+    cfg.presence = !args.no_presence;
+    cfg.backbone = !args.no_backbone;
+    cfg.auxiliary = !args.no_aux;
+    if args.one_branch {
+        cfg.branches = 1;
+    }
+    let params = TrainParams::default();
+    let device = Device::flex();
+    let (mut trainer, mut progress) = if args.resume {
+        let enc = AceNetEncoder::load(&ckpt, &device)?;
+        if enc.config() != &cfg {
+            return Err("the checkpoint's configuration differs from the flags given".into());
+        }
+        let mut t = Trainer::from_model(cfg.clone(), enc.model().clone(), params.clone(), &device);
+        let opt = ckpt.join("optimizer.bpk");
+        if opt.exists() {
+            t.load_optimizer(&opt)?;
+        }
+        let p: Progress = serde_json::from_str(&std::fs::read_to_string(ckpt.join("progress.json"))?)?;
+        println!("resuming at step {} ({:.1} min)", p.step, p.minutes);
+        (t, p)
+    } else {
+        (
+            Trainer::new(cfg.clone(), params.clone(), &device, args.seed)?,
+            Progress { step: 0, samples: 0, minutes: 0.0, history: Vec::new() },
+        )
+    };
+    println!(
+        "ACE-Net {} ({} parameters), batch {}, {:.1} min budget, validation on {} frames",
+        task.name(),
+        trainer.model.num_params(),
+        args.batch,
+        args.minutes,
+        args.val_frames
+    );
+    let val_source = match &args.data {
+        Some(d) => format!("every 10th file of {}", d.display()),
+        None => format!("generated, seeds {VALIDATION_SEED}.."),
+    };
+    // Training source: generated scenes (never repeated), or the user's annotated folder.
+    let (val, user_train) = match &args.data {
+        Some(dir) => {
+            let all = oct_acenet::data::load_annotated(dir, task.objects(), cfg.alines, cfg.depth)?;
+            let (mut val, mut train) = (Vec::new(), Vec::new());
+            for (k, s) in all.into_iter().enumerate() {
+                if k % 10 == 0 { val.push(s) } else { train.push(s) }
+            }
+            if train.is_empty() {
+                return Err(format!("{}: too few annotated frames (need at least 2)", dir.display()).into());
+            }
+            println!("{}: {} training and {} validation frames", dir.display(), train.len(), val.len());
+            (val, Some(train))
+        }
+        None => (task.generate_many(cfg.alines, cfg.depth, VALIDATION_SEED, args.val_frames)?, None),
+    };
+    let started = Instant::now();
+    let base_minutes = progress.minutes;
+    let now_minutes = || base_minutes + started.elapsed().as_secs_f64() / 60.0;
+    let mut last_train = (0f32, 0f32);
+    let mut acc = (0f32, 0f32, 0usize);
+    loop {
+        let minutes = now_minutes();
+        if minutes >= args.minutes {
+            break;
+        }
+        let stage = if minutes < args.stage1 * args.minutes { Stage::Early } else { Stage::FineTune };
+        // Fresh, never repeated samples: seeds (seed << 32) + sample counter.
+        let first = (args.seed << 32) + progress.samples;
+        let mut rng = Rng::derive(first, 0xA06);
+        let drawn = match &user_train {
+            Some(train) => (0..args.batch).map(|_| train[rng.below(train.len())].clone()).collect(),
+            None => task.generate_many(cfg.alines, cfg.depth, first, args.batch)?,
+        };
+        let samples = drawn.into_iter().map(|s| s.augment(&mut rng)).collect::<Result<Vec<_>, _>>()?;
+        progress.samples += args.batch as u64;
+        let batch = Batch::new(&samples, &cfg, trainer.device())?;
+        let parts = trainer.step(&batch, stage);
+        progress.step += 1;
+        acc = (acc.0 + parts.total, acc.1 + parts.coord_px, acc.2 + 1);
+        if progress.step.is_multiple_of(10) {
+            last_train = (acc.0 / acc.2 as f32, acc.1 / acc.2 as f32);
+            acc = (0.0, 0.0, 0);
+            print!(
+                "\r[{:>5} steps | {:5.1}/{:.0} min | {:?}] loss {:7.3} | L_c {:6.2} px   ",
+                progress.step, minutes, args.minutes, stage, last_train.0, last_train.1
+            );
+            std::io::stdout().flush()?;
+        }
+        if progress.step.is_multiple_of(args.val_every) {
+            let model = trainer.inference_model();
+            let v = validate(&model, &cfg, &val, &val_source)?;
+            let vb = Batch::new(&val[..val.len().min(16)], &cfg, trainer.device())?;
+            let vl = trainer.evaluate(&vb);
+            let rec = Record {
+                step: progress.step,
+                minutes,
+                stage: format!("{stage:?}"),
+                train_total: last_train.0,
+                train_coord_px: last_train.1,
+                val_coord_px: vl.coord_px,
+                val_dice: v.dice.clone(),
+                val_mbd: v.mbd_px.clone(),
+            };
+            println!(
+                "\nvalidation @ {}: L_c {:.2} px | Dice {} | MBD {}",
+                progress.step,
+                vl.coord_px,
+                v.dice.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(" "),
+                v.mbd_px.iter().map(|d| format!("{d:.2}")).collect::<Vec<_>>().join(" ")
+            );
+            progress.history.push(rec);
+            progress.minutes = now_minutes();
+            save_model(&cfg, &model, &ckpt, true)?;
+            trainer.save_optimizer(&ckpt.join("optimizer.bpk"))?;
+            std::fs::write(ckpt.join("progress.json"), serde_json::to_string(&progress)?)?;
+            plot(&progress.history, &cfg.objects, &args.out.join("curves.png"))?;
+        }
+    }
+    progress.minutes = now_minutes();
+    println!();
+    let model = trainer.inference_model();
+    let v = validate(&model, &cfg, &val, &val_source)?;
+    save_model(&cfg, &model, &args.out, true)?;
+    trainer.save_optimizer(&ckpt.join("optimizer.bpk"))?;
+    save_model(&cfg, &model, &ckpt, true)?;
+    std::fs::write(ckpt.join("progress.json"), serde_json::to_string(&progress)?)?;
+    let mut csv = String::from("step,minutes,stage,train_total,train_coord_px,val_coord_px");
+    for o in &cfg.objects {
+        csv += &format!(",dice_{o},mbd_{o}");
+    }
+    csv.push('\n');
+    for r in &progress.history {
+        csv += &format!(
+            "{},{:.3},{},{},{},{}",
+            r.step, r.minutes, r.stage, r.train_total, r.train_coord_px, r.val_coord_px
+        );
+        for (d, m) in r.val_dice.iter().zip(&r.val_mbd) {
+            csv += &format!(",{d:.4},{m:.3}");
+        }
+        csv.push('\n');
+    }
+    std::fs::write(args.out.join("history.csv"), csv)?;
+    plot(&progress.history, &cfg.objects, &args.out.join("curves.png"))?;
+    let manifest = Manifest {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        task: task.name(),
+        seed: args.seed,
+        git_revision: git_revision(),
+        machine: format!("{} CPU threads (rayon), flex backend", rayon::current_num_threads()),
+        minutes_budget: args.minutes,
+        minutes_trained: progress.minutes,
+        steps: progress.step,
+        samples: progress.samples,
+        batch: args.batch,
+        stage1_fraction: args.stage1,
+        params: &params,
+        parameters: model.num_params(),
+        config: &cfg,
+        validation: v.clone(),
+    };
+    std::fs::write(args.out.join("manifest.json"), serde_json::to_string_pretty(&manifest)?)?;
+    println!("final validation ({} frames):", v.frames);
+    for (j, o) in cfg.objects.iter().enumerate() {
+        println!("  {o:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", v.jaccard[j], v.dice[j], v.mbd_px[j]);
+    }
+    println!(
+        "wrote {}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, manifest.json, history.csv, curves.png}} after {} steps, {:.1} min",
+        args.out.display(),
+        progress.step,
+        progress.minutes
+    );
+    Ok(())
+}

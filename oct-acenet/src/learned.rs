@@ -1,0 +1,225 @@
+//! [`AceNetEncoder`]: a trained ACE-Net behind the [`SurfaceEncoder`] trait, with model
+//! folders (`config.json` + `model.bpk`) and the shipped OCT and IVUS models.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::prelude::*;
+use burn::store::ModuleRecord;
+use ndarray::ArrayView2;
+use oct_core::{Surface, SurfaceSet};
+
+use crate::data::{Task, resample, resample_line};
+use crate::net::{AceNet, AceNetConfig};
+use crate::{Error, Result, SurfaceEncoder};
+
+/// Name of the configuration file in a model folder.
+pub const CONFIG_FILE: &str = "config.json";
+/// Name of the weights file (burnpack) in a model folder.
+pub const WEIGHTS_FILE: &str = "model.bpk";
+
+const OCT_CONFIG: &str = include_str!("../models/oct/config.json");
+const OCT_WEIGHTS: &[u8] = include_bytes!("../models/oct/model.bpk");
+const IVUS_CONFIG: &str = include_str!("../models/ivus/config.json");
+const IVUS_WEIGHTS: &[u8] = include_bytes!("../models/ivus/model.bpk");
+
+/// ACE-Net inference: any frame size in, coordinates and presence at the frame's native
+/// A-line and depth resolution out, with no mask post-processing.
+///
+/// Frames are resampled (box average when shrinking, linear when enlarging; circular along
+/// the A-lines) to the network's input size, and the coordinates are scaled back.
+///
+/// ```no_run
+/// use oct_acenet::{AceNetEncoder, SurfaceEncoder, data::Task};
+/// let mut net = AceNetEncoder::shipped(Task::Oct)?;
+/// let frame = ndarray::Array2::<f32>::zeros((832, 512));
+/// let surfaces = net.encode(frame.view())?;
+/// assert_eq!(surfaces.len(), 4);
+/// # Ok::<(), oct_acenet::Error>(())
+/// ```
+#[derive(Debug)]
+pub struct AceNetEncoder {
+    cfg: AceNetConfig,
+    model: AceNet,
+    /// `model` with BatchNorm folded into the convolutions, used for inference.
+    folded: AceNet,
+    device: Device,
+    /// Presence threshold used by [`AceNetEncoder::encode`] to report 0 / 1 presence; `None`
+    /// returns the probabilities.
+    binarize: Option<f32>,
+}
+
+impl AceNetEncoder {
+    /// Wraps a network (moved to `device`, which must not be an autodiff device for
+    /// inference-mode BatchNorm).
+    pub fn new(cfg: AceNetConfig, model: AceNet, device: &Device) -> Result<Self> {
+        cfg.validate()?;
+        let device = device.clone().inner();
+        let model = model.to_device(&device);
+        let folded = model.fold_batchnorm();
+        Ok(Self { model, folded, cfg, device, binarize: None })
+    }
+
+    /// A freshly initialised (untrained) network, for tests and as a starting point.
+    pub fn untrained(cfg: AceNetConfig, device: &Device) -> Result<Self> {
+        let device = device.clone().inner();
+        let model = cfg.init(&device)?;
+        Self::new(cfg, model, &device)
+    }
+
+    /// The shipped model for `task`, embedded in the crate (flex CPU device).
+    pub fn shipped(task: Task) -> Result<Self> {
+        let (cfg, weights) = match task {
+            Task::Oct => (OCT_CONFIG, OCT_WEIGHTS),
+            Task::Ivus => (IVUS_CONFIG, IVUS_WEIGHTS),
+        };
+        let name = format!("<shipped {}>", task.name());
+        let cfg = parse_config(cfg, &name)?;
+        let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(weights.to_vec()))
+            .map_err(|e| Error::model(&name, e.to_string()))?;
+        Self::from_record(cfg, record, &Device::flex(), &name)
+    }
+
+    /// Loads a model folder written by [`AceNetEncoder::save`] (or by `train-acenet`).
+    ///
+    /// A missing or malformed `config.json`, a corrupt `model.bpk` or weights of another
+    /// shape give [`Error::Model`] naming the file and the tensor that did not match.
+    pub fn load(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
+        let dir = dir.as_ref();
+        let cfg_path = dir.join(CONFIG_FILE);
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| Error::model(&cfg_path, e.to_string()))?;
+        let cfg = parse_config(&text, &cfg_path.display().to_string())?;
+        let w = dir.join(WEIGHTS_FILE);
+        let record = ModuleRecord::load(&w).map_err(|e| Error::model(&w, e.to_string()))?;
+        Self::from_record(cfg, record, device, &w.display().to_string())
+    }
+
+    fn from_record(cfg: AceNetConfig, record: ModuleRecord, device: &Device, name: &str) -> Result<Self> {
+        let device = device.clone().inner();
+        let model = cfg.init(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        Self::new(cfg, model, &device)
+    }
+
+    /// Writes `config.json` and `model.bpk` into `dir` (created if needed). Existing files
+    /// are replaced only with `overwrite`.
+    pub fn save(&self, dir: impl AsRef<Path>, overwrite: bool) -> Result<()> {
+        save_model(&self.cfg, &self.model, dir.as_ref(), overwrite)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AceNetConfig {
+        &self.cfg
+    }
+
+    /// The network.
+    pub fn model(&self) -> &AceNet {
+        &self.model
+    }
+
+    /// Reports presence as 0 / 1 at `threshold` (the thesis uses 0.6) instead of the
+    /// probability.
+    pub fn with_threshold(mut self, threshold: Option<f32>) -> Self {
+        self.binarize = threshold;
+        self
+    }
+
+    /// Segments several frames of one size in one forward pass.
+    pub fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+        let Some(first) = frames.first() else { return Ok(Vec::new()) };
+        let (na, nd) = first.dim();
+        if na < 8 || nd < 8 {
+            return Err(Error::FrameShape { got: (na, nd), reason: "at least 8 A-lines and 8 depth samples".into() });
+        }
+        let (a, d, n) = (self.cfg.alines, self.cfg.depth, self.cfg.n_objects());
+        let mut x = Vec::with_capacity(frames.len() * a * d);
+        for f in frames {
+            if f.dim() != (na, nd) {
+                return Err(Error::FrameShape {
+                    got: f.dim(),
+                    reason: format!("frames of one batch must share a size ({na}, {nd})"),
+                });
+            }
+            check_finite(f)?;
+            let r = resample(f.view(), a, d);
+            x.extend(r.iter().copied());
+        }
+        let b = frames.len();
+        let input = Tensor::<4>::from_data(TensorData::new(x, [b, 1, a, d]), &self.device);
+        let out = self.folded.forward(&self.cfg, input, false, false);
+        let coords: Vec<f32> =
+            out.coords.into_data().try_to_vec::<f32>().map_err(|e| Error::model("<inference>", format!("{e:?}")))?;
+        let presence: Option<Vec<f32>> = match out.presence {
+            Some(p) => {
+                Some(p.into_data().try_to_vec::<f32>().map_err(|e| Error::model("<inference>", format!("{e:?}")))?)
+            }
+            None => None,
+        };
+        let scale = nd as f32; // fraction of depth -> native pixels
+        let last = (nd - 1) as f32;
+        (0..b)
+            .map(|bi| {
+                let surfaces = (0..n)
+                    .map(|j| {
+                        let row = |r: usize| &coords[((bi * 2 * n) + r) * a..((bi * 2 * n) + r + 1) * a];
+                        let (u, l) = (row(2 * j), row(2 * j + 1));
+                        let up: Vec<f32> =
+                            u.iter().zip(l).map(|(&u, &l)| (u.min(l) * scale).clamp(0.0, last)).collect();
+                        let lo: Vec<f32> =
+                            u.iter().zip(l).map(|(&u, &l)| (u.max(l) * scale).clamp(0.0, last)).collect();
+                        let pr: Vec<f32> = match &presence {
+                            Some(p) => p[(bi * n + j) * a..(bi * n + j + 1) * a].to_vec(),
+                            None => vec![1.0; a],
+                        };
+                        let mut pr = resample_line(&pr, na);
+                        if let Some(t) = self.binarize {
+                            pr.iter_mut().for_each(|p| *p = if *p >= t { 1.0 } else { 0.0 });
+                        }
+                        Surface::new(self.cfg.objects[j].clone(), resample_line(&up, na), resample_line(&lo, na), pr)
+                    })
+                    .collect::<std::result::Result<Vec<_>, _>>()?;
+                Ok(SurfaceSet::new(surfaces)?)
+            })
+            .collect()
+    }
+}
+
+impl SurfaceEncoder for AceNetEncoder {
+    fn objects(&self) -> Vec<String> {
+        self.cfg.objects.clone()
+    }
+
+    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+        Ok(self.encode_batch(&[frame])?.pop().expect("one frame in, one out"))
+    }
+}
+
+fn check_finite(f: &ArrayView2<'_, f32>) -> Result<()> {
+    if let Some(((aline, depth), &value)) = f.indexed_iter().find(|(_, v)| !v.is_finite()) {
+        return Err(Error::NonFinite { aline, depth, value });
+    }
+    Ok(())
+}
+
+fn parse_config(text: &str, name: &str) -> Result<AceNetConfig> {
+    let cfg: AceNetConfig =
+        serde_json::from_str(text).map_err(|e| Error::model(name, format!("malformed {CONFIG_FILE}: {e}")))?;
+    cfg.validate().map_err(|e| Error::model(name, e.to_string()))?;
+    Ok(cfg)
+}
+
+/// Writes a model folder; refuses to replace existing files unless `overwrite`.
+pub fn save_model(cfg: &AceNetConfig, model: &AceNet, dir: &Path, overwrite: bool) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+    let cfg_path: PathBuf = dir.join(CONFIG_FILE);
+    let w = dir.join(WEIGHTS_FILE);
+    if !overwrite {
+        for p in [&cfg_path, &w] {
+            if p.exists() {
+                return Err(Error::model(p, "exists; pass overwrite to replace it"));
+            }
+        }
+    }
+    let text = serde_json::to_string_pretty(cfg).expect("config serialises");
+    std::fs::write(&cfg_path, text).map_err(|source| Error::Io { path: cfg_path.display().to_string(), source })?;
+    model.clone().save_file(&w).map_err(|e| Error::model(&w, e.to_string()))
+}

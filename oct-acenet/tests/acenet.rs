@@ -1,0 +1,246 @@
+//! ACE-Net: shapes, training, save / load, and the typed errors for bad input and weights.
+
+use std::path::PathBuf;
+
+use burn::prelude::*;
+use ndarray::Array2;
+use oct_acenet::data::{Sample, Task};
+use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE};
+use oct_acenet::train::{Batch, Stage, TrainParams, Trainer};
+use oct_acenet::{AceNetConfig, AceNetEncoder, Error, SurfaceEncoder};
+
+/// A small network for fast tests: 64 A-lines x 128 depth.
+fn tiny(task: Task) -> AceNetConfig {
+    AceNetConfig { alines: 64, depth: 128, seam_pad: 8, nx: 16, ..AceNetConfig::small(task.objects()) }
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("oct-acenet-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn samples(task: Task, cfg: &AceNetConfig, seed: u64, n: usize) -> Vec<Sample> {
+    task.generate_many(cfg.alines, cfg.depth, seed, n).unwrap()
+}
+
+#[test]
+fn output_matches_the_native_size_for_any_frame_size() {
+    let cfg = tiny(Task::Oct);
+    let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
+    for (na, nd) in [(64, 128), (100, 77), (832, 512), (13, 300)] {
+        let frame = Array2::from_shape_fn((na, nd), |(i, d)| ((i * 7 + d * 3) % 11) as f32 / 11.0);
+        let set = net.encode(frame.view()).unwrap();
+        assert_eq!(set.len(), cfg.n_objects());
+        assert_eq!(set.n_alines(), na);
+        for s in set.surfaces() {
+            for i in 0..na {
+                assert!(s.upper()[i] >= 0.0 && s.upper()[i] <= s.lower()[i] && s.lower()[i] <= (nd - 1) as f32);
+                assert!((0.0..=1.0).contains(&s.presence()[i]));
+            }
+        }
+    }
+    assert_eq!(net.objects(), Task::Oct.objects());
+}
+
+#[test]
+fn a_batch_gives_the_same_result_as_single_frames() {
+    let cfg = tiny(Task::Ivus);
+    let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
+    let s = samples(Task::Ivus, &cfg, 5, 3);
+    let views: Vec<_> = s.iter().map(|x| x.image.view()).collect();
+    let batch = net.encode_batch(&views).unwrap();
+    for (x, b) in s.iter().zip(&batch) {
+        let one = net.encode(x.image.view()).unwrap();
+        for (p, q) in one.surfaces().iter().zip(b.surfaces()) {
+            for i in 0..cfg.alines {
+                assert!((p.upper()[i] - q.upper()[i]).abs() < 1e-3);
+                assert!((p.presence()[i] - q.presence()[i]).abs() < 1e-5);
+            }
+        }
+    }
+}
+
+#[test]
+fn training_steps_lower_the_loss_on_a_fixed_batch() {
+    let cfg = tiny(Task::Oct);
+    let mut tr = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 3).unwrap();
+    let batch = Batch::new(&samples(Task::Oct, &cfg, 11, 4), &cfg, tr.device()).unwrap();
+    let first = tr.step(&batch, Stage::Early);
+    let mut last = first;
+    for k in 0..40 {
+        last = tr.step(&batch, if k < 20 { Stage::Early } else { Stage::FineTune });
+    }
+    assert!(last.total < 0.6 * first.total, "loss {} -> {}", first.total, last.total);
+    assert!(last.coord_px < first.coord_px, "coordinate error {} -> {}", first.coord_px, last.coord_px);
+    assert!(last.pixel < first.pixel, "pixel loss {} -> {}", first.pixel, last.pixel);
+}
+
+#[test]
+fn the_early_stage_leaves_the_backbone_to_the_pixel_loss() {
+    // With lambda_I = 0 the early stage must not move the backbone at all (the coordinate
+    // and presence losses stop at f0), while fine-tuning does. The pixel map is compared in
+    // training mode, where BatchNorm uses batch statistics, so only weights matter.
+    let cfg = tiny(Task::Oct);
+    let params = TrainParams { lambda: [20.0, 10.0, 1.0, 0.0], ..TrainParams::default() };
+    let batch_of = |tr: &Trainer| Batch::new(&samples(Task::Oct, &cfg, 21, 2), &cfg, tr.device()).unwrap();
+    let pixel_map = |tr: &Trainer, b: &Batch| {
+        let out = tr.model.forward(&cfg, b.x.clone(), false, false);
+        out.pixel.unwrap().into_data().try_to_vec::<f32>().unwrap()
+    };
+    let diff = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+    for (stage, moves) in [(Stage::Early, false), (Stage::FineTune, true)] {
+        let mut tr = Trainer::new(cfg.clone(), params.clone(), &Device::flex(), 4).unwrap();
+        let batch = batch_of(&tr);
+        let before = pixel_map(&tr, &batch);
+        for _ in 0..3 {
+            tr.step(&batch, stage);
+        }
+        let d = diff(&before, &pixel_map(&tr, &batch));
+        if moves {
+            assert!(d > 1e-4, "fine-tuning left the backbone unchanged ({d})");
+        } else {
+            assert!(d < 1e-6, "the early stage moved the backbone by {d}");
+        }
+    }
+}
+
+#[test]
+fn save_then_load_gives_identical_outputs() {
+    let cfg = tiny(Task::Ivus);
+    let mut tr = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 5).unwrap();
+    let batch = Batch::new(&samples(Task::Ivus, &cfg, 31, 2), &cfg, tr.device()).unwrap();
+    tr.step(&batch, Stage::FineTune);
+    let mut a = AceNetEncoder::new(cfg.clone(), tr.inference_model(), &Device::flex()).unwrap();
+    let dir = temp_dir("save");
+    a.save(&dir, false).unwrap();
+    // A second save without overwrite is refused and leaves the files alone.
+    let before = std::fs::read(dir.join(WEIGHTS_FILE)).unwrap();
+    assert!(matches!(a.save(&dir, false), Err(Error::Model { .. })));
+    assert_eq!(std::fs::read(dir.join(WEIGHTS_FILE)).unwrap(), before);
+    let mut b = AceNetEncoder::load(&dir, &Device::flex()).unwrap();
+    let frame = samples(Task::Ivus, &cfg, 77, 1).remove(0).image;
+    let (p, q) = (a.encode(frame.view()).unwrap(), b.encode(frame.view()).unwrap());
+    for (s, t) in p.surfaces().iter().zip(q.surfaces()) {
+        assert_eq!(s.upper(), t.upper());
+        assert_eq!(s.lower(), t.lower());
+        assert_eq!(s.presence(), t.presence());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_model_folders_give_typed_errors() {
+    let cfg = tiny(Task::Oct);
+    let net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
+    let dir = temp_dir("bad");
+    net.save(&dir, false).unwrap();
+    let dev = Device::flex();
+    let expect_model = |what: &str| match AceNetEncoder::load(&dir, &dev) {
+        Err(Error::Model { path, reason }) => format!("{path}: {reason}"),
+        Err(e) => panic!("{what}: wrong error {e}"),
+        Ok(_) => panic!("{what}: loaded"),
+    };
+    // Weights of another configuration: the message names what did not match.
+    let mut other = cfg.clone();
+    other.nx = 24;
+    std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string(&other).unwrap()).unwrap();
+    let msg = expect_model("mismatched");
+    assert!(msg.contains(WEIGHTS_FILE), "{msg}");
+    assert!(msg.to_lowercase().contains("shape") || msg.contains("24") || msg.contains("16"), "{msg}");
+    // Malformed and invalid configurations.
+    std::fs::write(dir.join(CONFIG_FILE), "{ not json").unwrap();
+    assert!(expect_model("malformed").contains("malformed"));
+    let mut invalid = cfg.clone();
+    invalid.branches = 9;
+    std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string(&invalid).unwrap()).unwrap();
+    assert!(expect_model("invalid").contains("branches"));
+    // Corrupt and truncated weights.
+    std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string(&cfg).unwrap()).unwrap();
+    let good = std::fs::read(dir.join(WEIGHTS_FILE)).unwrap();
+    std::fs::write(dir.join(WEIGHTS_FILE), &good[..good.len() / 2]).unwrap();
+    expect_model("truncated");
+    std::fs::write(dir.join(WEIGHTS_FILE), vec![0x5Au8; 4096]).unwrap();
+    expect_model("garbage");
+    std::fs::remove_file(dir.join(WEIGHTS_FILE)).unwrap();
+    assert!(expect_model("missing").contains(WEIGHTS_FILE));
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(matches!(AceNetEncoder::load(&dir, &dev), Err(Error::Model { .. })));
+}
+
+#[test]
+fn bad_frames_and_configurations_are_refused() {
+    let cfg = tiny(Task::Oct);
+    let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
+    let mut f = Array2::<f32>::zeros((64, 128));
+    f[[3, 40]] = f32::NAN;
+    assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { aline: 3, depth: 40, .. })));
+    f[[3, 40]] = f32::INFINITY;
+    assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { .. })));
+    assert!(matches!(net.encode(Array2::<f32>::zeros((4, 128)).view()), Err(Error::FrameShape { .. })));
+    let (a, b) = (Array2::<f32>::zeros((64, 128)), Array2::<f32>::zeros((64, 100)));
+    assert!(matches!(net.encode_batch(&[a.view(), b.view()]), Err(Error::FrameShape { .. })));
+    assert!(net.encode_batch(&[]).unwrap().is_empty());
+    for bad in [
+        AceNetConfig { branches: 0, ..cfg.clone() },
+        AceNetConfig { branches: 5, ..cfg.clone() },
+        AceNetConfig { depth: 100, ..cfg.clone() },
+        AceNetConfig { alines: 60, ..cfg.clone() },
+        AceNetConfig { seam_pad: 12, ..cfg.clone() },
+        AceNetConfig { nx: 0, ..cfg.clone() },
+        AceNetConfig { objects: vec![], ..cfg.clone() },
+        AceNetConfig { depth: 64, branches: 4, alines: 128, ..cfg.clone() },
+    ] {
+        assert!(matches!(bad.validate(), Err(Error::Config { .. })), "{bad:?}");
+        assert!(AceNetEncoder::untrained(bad, &Device::flex()).is_err());
+    }
+    // A sample with the wrong number of objects for the network.
+    let s = samples(Task::Ivus, &cfg, 1, 1);
+    assert!(matches!(Batch::new(&s, &cfg, &Device::flex()), Err(Error::Config { .. })));
+}
+
+#[test]
+fn ablation_variants_build_and_run() {
+    let base = tiny(Task::Ivus);
+    for cfg in [
+        AceNetConfig { presence: false, ..base.clone() },
+        AceNetConfig { branches: 1, ..base.clone() },
+        AceNetConfig { backbone: false, ..base.clone() },
+        AceNetConfig { auxiliary: false, ..base.clone() },
+    ] {
+        let mut tr = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 9).unwrap();
+        let batch = Batch::new(&samples(Task::Ivus, &cfg, 41, 2), &cfg, tr.device()).unwrap();
+        let parts = tr.step(&batch, Stage::FineTune);
+        assert!(parts.total.is_finite());
+        assert_eq!(parts.presence == 0.0, !cfg.presence);
+        assert_eq!(parts.pixel == 0.0, !cfg.backbone);
+        assert_eq!(parts.aux_px == 0.0, !cfg.auxiliary);
+        let mut enc = AceNetEncoder::new(cfg.clone(), tr.inference_model(), &Device::flex()).unwrap();
+        let set = enc.encode(samples(Task::Ivus, &cfg, 42, 1)[0].image.view()).unwrap();
+        if !cfg.presence {
+            assert!(set.surfaces().iter().all(|s| s.presence().iter().all(|&p| p == 1.0)));
+        }
+    }
+}
+
+#[test]
+fn folding_batchnorm_keeps_the_outputs() {
+    let cfg = tiny(Task::Oct);
+    let mut tr = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 6).unwrap();
+    let batch = Batch::new(&samples(Task::Oct, &cfg, 51, 4), &cfg, tr.device()).unwrap();
+    for _ in 0..3 {
+        tr.step(&batch, Stage::FineTune); // moves the running statistics away from 0 / 1
+    }
+    let model = tr.inference_model();
+    let folded = model.fold_batchnorm();
+    let x = Tensor::<4>::from_data(
+        TensorData::new(samples(Task::Oct, &cfg, 52, 1)[0].image.iter().copied().collect::<Vec<_>>(), [1, 1, 64, 128]),
+        &Device::flex(),
+    );
+    let a = model.forward(&cfg, x.clone(), false, false);
+    let b = folded.forward(&cfg, x, false, false);
+    let max_diff = |p: Tensor<3>, q: Tensor<3>| (p - q).abs().max().into_scalar::<f32>();
+    assert!(max_diff(a.coords.clone(), b.coords) < 1e-4);
+    assert!(max_diff(a.presence.unwrap(), b.presence.unwrap()) < 1e-4);
+    assert!(model.num_params() > folded.num_params());
+}
