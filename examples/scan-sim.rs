@@ -185,7 +185,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder.as_str() {
         "classical" => Some(&mut classical),
         "truth" => None,
-        "acenet" => Some(&mut acenet),
+        "acenet" => {
+            eprintln!(
+                "note: the shipped OCT ACE-Net was trained on the 2.5 mm-range catheter scenes (sheath at 0.4 - 0.5 mm); \
+                 the simulated probe (sheath radius 1.75 mm, 5.75 mm range) lies outside what it has seen"
+            );
+            Some(&mut acenet)
+        }
         other => return Err(format!("--encoder must be classical, truth or acenet, not {other}").into()),
     };
     let started = std::time::Instant::now();
