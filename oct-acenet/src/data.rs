@@ -1,7 +1,7 @@
 //! Training and evaluation samples: generated OCT and IVUS scenes with their true surfaces,
 //! augmentation, and resampling between a frame's native size and the network's.
 
-use ndarray::{Array2, ArrayView2, s};
+use ndarray::{Array2, ArrayView2};
 use oct_core::synth::{IvusParams, IvusScene, OctParams, OctScene, Rng};
 use oct_core::{Surface, SurfaceSet};
 use rayon::prelude::*;
@@ -141,56 +141,56 @@ impl Sample {
 /// Bilinear resampling of a polar frame to `(alines, depth)`, circular along the A-lines.
 ///
 /// Sample `i` of the output lies at `i * n_in / n_out` of the input on both axes, so a
-/// depth coordinate `y` of the output is `y * depth_in / depth_out` in the input.
+/// depth coordinate `y` of the output is `y * depth_in / depth_out` in the input. When an
+/// axis shrinks, each output sample is the box average of the input samples it covers (no
+/// aliasing of the speckle); when it grows, linear interpolation.
 pub fn resample(frame: ArrayView2<'_, f32>, alines: usize, depth: usize) -> Array2<f32> {
     let (na, nd) = frame.dim();
     if (na, nd) == (alines, depth) {
         return frame.to_owned();
     }
-    // Depth first (each A-line), then across A-lines.
-    let mut tmp = Array2::<f32>::zeros((na, depth));
-    let sd = nd as f32 / depth as f32;
-    for i in 0..na {
-        let src = frame.row(i);
-        let mut dst = tmp.row_mut(i);
-        for (k, o) in dst.iter_mut().enumerate() {
-            if sd > 1.0 {
-                // Box-average the input samples the output sample covers.
-                let a = (k as f32 * sd) as usize;
-                let b = (((k + 1) as f32 * sd) as usize).clamp(a + 1, nd);
-                *o = src.slice(s![a..b]).sum() / (b - a) as f32;
+    let frame = frame.as_standard_layout();
+    let src = frame.as_slice().expect("standard layout is contiguous");
+    let taps_d = taps(nd, depth, false);
+    let taps_a = taps(na, alines, true);
+    // Depth first (each A-line), then across A-lines; rows in parallel.
+    let mut tmp = vec![0f32; na * depth];
+    tmp.par_chunks_mut(depth).enumerate().for_each(|(i, row)| {
+        let s = &src[i * nd..(i + 1) * nd];
+        for (o, t) in row.iter_mut().zip(&taps_d) {
+            *o = t.iter().map(|&(j, w)| s[j] * w).sum();
+        }
+    });
+    let mut out = vec![0f32; alines * depth];
+    out.par_chunks_mut(depth).zip(taps_a.par_iter()).for_each(|(row, t)| {
+        for &(j, w) in t {
+            for (o, &v) in row.iter_mut().zip(&tmp[j * depth..(j + 1) * depth]) {
+                *o += w * v;
+            }
+        }
+    });
+    Array2::from_shape_vec((alines, depth), out).expect("sizes match")
+}
+
+/// Input samples and weights of each of `n_out` output samples (see [`resample`]).
+fn taps(n_in: usize, n_out: usize, circular: bool) -> Vec<Vec<(usize, f32)>> {
+    let s = n_in as f32 / n_out as f32;
+    (0..n_out)
+        .map(|k| {
+            if s > 1.0 {
+                let a = (k as f32 * s) as usize;
+                let b = (((k + 1) as f32 * s) as usize).clamp(a + 1, n_in);
+                let w = 1.0 / (b - a) as f32;
+                (a..b).map(|j| (j, w)).collect()
             } else {
-                let x = k as f32 * sd;
-                let j = (x as usize).min(nd - 1);
+                let x = k as f32 * s;
+                let j = (x as usize).min(n_in - 1);
                 let f = x - j as f32;
-                *o = src[j] * (1.0 - f) + src[(j + 1).min(nd - 1)] * f;
+                let next = if circular { (j + 1) % n_in } else { (j + 1).min(n_in - 1) };
+                vec![(j, 1.0 - f), (next, f)]
             }
-        }
-    }
-    if na == alines {
-        return tmp;
-    }
-    let mut out = Array2::<f32>::zeros((alines, depth));
-    let sa = na as f32 / alines as f32;
-    for i in 0..alines {
-        if sa > 1.0 {
-            let a = (i as f32 * sa) as usize;
-            let b = (((i + 1) as f32 * sa) as usize).clamp(a + 1, na);
-            let mut row = out.row_mut(i);
-            for j in a..b {
-                row += &tmp.row(j);
-            }
-            row /= (b - a) as f32;
-        } else {
-            let x = i as f32 * sa;
-            let j = (x as usize).min(na - 1);
-            let f = x - j as f32;
-            let (r0, r1) = (tmp.row(j), tmp.row((j + 1) % na));
-            let mut row = out.row_mut(i);
-            row.assign(&(&r0 * (1.0 - f) + &r1 * f));
-        }
-    }
-    out
+        })
+        .collect()
 }
 
 /// Circular linear interpolation of a per-A-line vector from `v.len()` to `n` A-lines.

@@ -194,6 +194,9 @@ impl SurfaceEncoder for AceNetEncoder {
 }
 
 fn check_finite(f: &ArrayView2<'_, f32>) -> Result<()> {
+    if f.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
     if let Some(((aline, depth), &value)) = f.indexed_iter().find(|(_, v)| !v.is_finite()) {
         return Err(Error::NonFinite { aline, depth, value });
     }
