@@ -227,9 +227,7 @@ impl SurfaceEncoder for PathSearchEncoder {
                 reason: format!("needs at least 8 A-lines and {} depth samples", 16 + 2 * p.edge_window),
             });
         }
-        if let Some(((i, d), &v)) = frame.indexed_iter().find(|(_, v)| !v.is_finite()) {
-            return Err(Error::NonFinite { aline: i, depth: d, value: v });
-        }
+        crate::check_finite(&frame)?;
         // 1. Smooth across A-lines (circular box).
         if self.smooth.dim() != (n, depth) {
             self.smooth = Array2::zeros((n, depth));

@@ -143,9 +143,7 @@ impl SurfaceEncoder for IvusPathSearchEncoder {
                 reason: "needs at least 8 A-lines and 64 depth samples".into(),
             });
         }
-        if let Some(((i, d), &v)) = frame.indexed_iter().find(|(_, v)| !v.is_finite()) {
-            return Err(Error::NonFinite { aline: i, depth: d, value: v });
-        }
+        crate::check_finite(&frame)?;
         if self.smooth.dim() != (n, depth) {
             self.smooth = Array2::zeros((n, depth));
         }

@@ -139,7 +139,7 @@ impl AceNetEncoder {
                     reason: format!("frames of one batch must share a size ({na}, {nd})"),
                 });
             }
-            check_finite(f)?;
+            crate::check_finite(f)?;
             let r = resample(f.view(), a, d);
             x.extend(r.iter().copied());
         }
@@ -191,16 +191,6 @@ impl SurfaceEncoder for AceNetEncoder {
     fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
         Ok(self.encode_batch(&[frame])?.pop().expect("one frame in, one out"))
     }
-}
-
-fn check_finite(f: &ArrayView2<'_, f32>) -> Result<()> {
-    if f.iter().all(|v| v.is_finite()) {
-        return Ok(());
-    }
-    if let Some(((aline, depth), &value)) = f.indexed_iter().find(|(_, v)| !v.is_finite()) {
-        return Err(Error::NonFinite { aline, depth, value });
-    }
-    Ok(())
 }
 
 fn parse_config(text: &str, name: &str) -> Result<AceNetConfig> {

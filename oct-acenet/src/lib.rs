@@ -74,3 +74,15 @@ impl<E: SurfaceEncoder + ?Sized> SurfaceEncoder for Box<E> {
         (**self).encode(frame)
     }
 }
+
+/// Refuses a frame with a NaN or infinite pixel, naming the first one (the check every
+/// encoder runs before touching the data); a fast all-finite pass first.
+pub(crate) fn check_finite(frame: &ArrayView2<'_, f32>) -> Result<()> {
+    if frame.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
+    match frame.indexed_iter().find(|(_, v)| !v.is_finite()) {
+        Some(((aline, depth), &value)) => Err(Error::NonFinite { aline, depth, value }),
+        None => Ok(()),
+    }
+}
