@@ -95,6 +95,18 @@ impl Task {
     }
 }
 
+/// The objects every modality has (sec. 3.5.3: "tissue, lumen, and catheter"), the label
+/// set of federated training across OCT and IVUS sites.
+pub const SHARED_OBJECTS: [&str; 3] = ["catheter", "lumen", "tissue"];
+
+impl Task {
+    /// Draws one scene like [`Task::generate`], labelled with [`SHARED_OBJECTS`]
+    /// (see [`Sample::into_shared`]).
+    pub fn generate_shared(self, alines: usize, depth: usize, seed: u64) -> Result<Sample> {
+        self.generate(alines, depth, seed)?.into_shared(self)
+    }
+}
+
 /// A frame and its true surfaces.
 #[derive(Debug, Clone)]
 pub struct Sample {
@@ -105,6 +117,56 @@ pub struct Sample {
 }
 
 impl Sample {
+    /// Relabels a sample of `task` with [`SHARED_OBJECTS`]:
+    ///
+    /// - `catheter`: the OCT sheath or the IVUS catheter;
+    /// - `lumen`: from the probe's outer wall to the tissue surface (OCT: sheath to mucosa;
+    ///   IVUS: the lumen object), absent where the tissue is not seen or touches the probe;
+    /// - `tissue`: OCT mucosa to muscularis (the whole imaged wall), IVUS the vessel wall.
+    ///
+    /// A sample without the objects of `task` gives [`Error::InvalidParameter`].
+    pub fn into_shared(self, task: Task) -> Result<Self> {
+        let get = |name: &'static str| {
+            self.surfaces.get(name).ok_or(Error::InvalidParameter {
+                name: "sample",
+                value: name.into(),
+                reason: "the sample lacks this object of its task",
+            })
+        };
+        let (probe, lumen, tissue) = match task {
+            Task::Oct => {
+                let (sheath, mucosa, muscularis) = (get("sheath")?, get("mucosa")?, get("muscularis")?);
+                let n = sheath.n_alines();
+                let probe = Surface::new(
+                    "catheter",
+                    sheath.upper().to_vec(),
+                    sheath.lower().to_vec(),
+                    sheath.presence().to_vec(),
+                )?;
+                let present = |i: usize| mucosa.presence()[i];
+                let lumen_pr: Vec<f32> = (0..n)
+                    .map(|i| if mucosa.upper()[i] - sheath.lower()[i] > 0.5 { present(i) } else { 0.0 })
+                    .collect();
+                let lumen = Surface::new("lumen", sheath.lower().to_vec(), mucosa.upper().to_vec(), lumen_pr)?;
+                let tissue = Surface::new(
+                    "tissue",
+                    mucosa.upper().to_vec(),
+                    muscularis.lower().to_vec(),
+                    mucosa.presence().to_vec(),
+                )?;
+                (probe, lumen, tissue)
+            }
+            Task::Ivus => {
+                let (cath, lum, wall) = (get("catheter")?, get("lumen")?, get("wall")?);
+                let rename = |s: &Surface, name: &str| {
+                    Surface::new(name, s.upper().to_vec(), s.lower().to_vec(), s.presence().to_vec())
+                };
+                (rename(cath, "catheter")?, rename(lum, "lumen")?, rename(wall, "tissue")?)
+            }
+        };
+        Ok(Self { image: self.image, surfaces: SurfaceSet::new(vec![probe, lumen, tissue])? })
+    }
+
     /// Augmentation of sec. 3.6: a circular rotation of the A-lines, a mirror, and a random
     /// gain / offset / gamma of the display values. Geometry-preserving, so the surfaces
     /// follow exactly.

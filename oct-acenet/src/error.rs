@@ -62,6 +62,22 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// A site's federated update was refused; the other sites' updates are unaffected.
+    #[error("update from site `{site}` refused: tensor `{tensor}` {reason}")]
+    BadUpdate {
+        /// The site that sent it.
+        site: String,
+        /// The first tensor at fault (`-` when the update as a whole is wrong).
+        tensor: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// No update of a round could be used.
+    #[error("no valid update this round: {reasons}")]
+    NoValidUpdates {
+        /// Every refusal, joined.
+        reasons: String,
+    },
     /// An I/O error with the file it concerns.
     #[error("{path}: {source}")]
     Io {

@@ -17,6 +17,8 @@
 //!   dynamic-programming path searches.
 //! - [`encoding`]: masks, Cartesian polygons and polylines -> per-A-line boundaries and
 //!   presence; [`labelme`]: LabelMe JSON annotations.
+//! - [`federated`]: FedAvg and PartialFed over named tensors, validated updates, the
+//!   pre-train / fine-tune schedule and simulated sites (sec. 3.5).
 //! - [`metrics`]: Jaccard, Dice and the mean boundary distance with the depth-`H` penalty
 //!   (sec. 3.4.2); [`tissue`]: healthy / suspicious sectors from the layer structure
 //!   (sec. 4.7).
@@ -37,6 +39,7 @@ pub mod classical_ivus;
 pub mod data;
 pub mod encoding;
 pub mod error;
+pub mod federated;
 pub mod labelme;
 pub mod learned;
 pub mod metrics;

@@ -81,6 +81,12 @@ impl AceNetConfig {
         }
     }
 
+    /// A tiny configuration (64 A-lines x 128 depth, a few thousand parameters) for tests and
+    /// integration runs where only the plumbing matters, not the accuracy.
+    pub fn tiny(objects: &[&str]) -> Self {
+        Self { alines: 64, depth: 128, seam_pad: 8, backbone_width: 2, n0: 2, nx: 8, ..Self::small(objects) }
+    }
+
     /// Number of objects `N`.
     pub fn n_objects(&self) -> usize {
         self.objects.len()
