@@ -13,7 +13,7 @@ use crate::{Error, Result};
 pub const PRESENCE_THRESHOLD: f32 = 0.6;
 
 /// Scores of one object.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObjectScore {
     /// Object name.
     pub name: String,
