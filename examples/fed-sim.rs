@@ -14,8 +14,8 @@
 //! - `partial`: FedAvg for `--pretrain-rounds`, then PartialFed-fix (the backbone stays
 //!   local, the A-line branches, fusion and encoders are averaged).
 //!
-//! Rounds before `--pretrain-rounds` use ACE-Net's early stage (backbone by the pixel loss
-//! only, lr 1e-3), later rounds fine-tuning (lr 1e-4), in every strategy alike.
+//! Rounds before `--early-rounds` use ACE-Net's early stage (backbone by the pixel loss
+//! only, lr 1e-3), later rounds its fine-tuning (lr 1e-4), in every strategy alike.
 //!
 //! Prints the cross-domain table (each site's model on the other modality, fig. 3.14) and
 //! the local table (each site on its own modality, fig. 3.15), writes `curves.png`,
@@ -52,9 +52,16 @@ struct Args {
     /// `fedavg`, `partial`, `local-only`, or `all` (the three, for both tables).
     #[arg(long, default_value = "all")]
     strategy: String,
-    /// FedAvg pre-training rounds before PartialFed (and early-stage rounds in every strategy).
-    #[arg(long, default_value_t = 12)]
+    /// FedAvg pre-training rounds before PartialFed (strategy `partial`).
+    #[arg(long, default_value_t = 4)]
     pretrain_rounds: usize,
+    /// Rounds in ACE-Net's early stage (lr 1e-3), in every strategy; fine-tuning after.
+    #[arg(long, default_value_t = 12)]
+    early_rounds: usize,
+    /// PartialFed averages the BatchNorm running statistics of the shared part too (the
+    /// thesis' PartialFed-fix to the letter); by default they stay local like the backbone.
+    #[arg(long)]
+    share_bn_stats: bool,
     /// Private training samples per site.
     #[arg(long, default_value_t = 96)]
     train_size: usize,
@@ -125,7 +132,7 @@ fn run(
 ) -> Result<RunResult, Box<dyn std::error::Error>> {
     let t0 = Instant::now();
     let dev = Device::flex();
-    let partition = Partition::default();
+    let partition = if args.share_bn_stats { Partition::backbone_only() } else { Partition::default() };
     let mut sites = specs
         .iter()
         .map(|s| Site::new(s.clone(), cfg.clone(), TrainParams::default(), args.batch, args.seed, &dev))
@@ -140,7 +147,7 @@ fn run(
     };
     let mut records = Vec::new();
     for round in 0..args.rounds {
-        let stage = schedule.stage(round);
+        let stage = Schedule::stage(round, args.early_rounds);
         let this = match strategy {
             Strategy::PartialFed => schedule.strategy(round),
             s => s,
@@ -186,7 +193,12 @@ fn run(
         }
         println!("{line} [{:.0} s]", t0.elapsed().as_secs_f64());
     }
-    Ok(RunResult { strategy: strategy.name().into(), rounds: records, seconds: t0.elapsed().as_secs_f64() })
+    let name = if strategy == Strategy::PartialFed && args.share_bn_stats {
+        "partial-bn".to_string()
+    } else {
+        strategy.name().to_string()
+    };
+    Ok(RunResult { strategy: name, rounds: records, seconds: t0.elapsed().as_secs_f64() })
 }
 
 fn last<'a>(r: &'a RunResult, site: &str) -> Option<&'a RoundRecord> {
@@ -227,7 +239,9 @@ fn plot(results: &[RunResult], specs: &[SiteSpec], path: &std::path::Path) -> Re
     let w = 480.0;
     let mut c = Canvas::new(1120, 860, WHITE);
     let xmax = results.iter().flat_map(|r| r.rounds.iter().map(|x| x.round)).max().unwrap_or(1) as f64;
-    let panels: [(&str, &str, fn(&RoundRecord) -> f64, (f64, f64)); 4] = [
+    // (title, y label, value of a record, y range; (0, 0) = fit)
+    type Panel = (&'static str, &'static str, fn(&RoundRecord) -> f64, (f64, f64));
+    let panels: [Panel; 4] = [
         ("own modality", "mean DSC", |r| mean_dice(&r.own), (0.0, 1.0)),
         ("other modality", "mean DSC", |r| mean_dice(&r.cross), (0.0, 1.0)),
         ("pixel loss L_I (backbone)", "L_I", |r| r.loss_pixel as f64, (0.0, 0.0)),
@@ -345,11 +359,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         results.push(run(*s, &args, &specs, &cfg, &init)?);
     }
     let header = format!(
-        "fed-sim: sites {}, {} rounds ({} FedAvg pre-training for `partial`), {} local epochs, {} train / {} test \
-         per site, batch {}, seed {}{}",
+        "fed-sim: sites {}, {} rounds ({} FedAvg pre-training for `partial`, {} early-stage), {} local epochs, \
+         {} train / {} test per site, batch {}, seed {}{}",
         args.sites,
         args.rounds,
         args.pretrain_rounds,
+        args.early_rounds,
         args.local_epochs,
         args.train_size,
         args.test_size,

@@ -331,25 +331,45 @@ fn le_f32(name: &str, bytes: &[u8]) -> Result<Vec<f32>> {
     Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
-/// Which tensors a site keeps to itself (PartialFed-fix, sec. 3.5.2).
+/// Which tensors a site keeps to itself in PartialFed rounds (PartialFed-fix, sec. 3.5.2).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Partition {
     /// Name prefixes of the local part.
     pub local_prefixes: Vec<String>,
+    /// Name suffixes of the local part (any module).
+    pub local_suffixes: Vec<String>,
 }
 
+/// Suffixes of BatchNorm running statistics.
+pub const BN_STATISTICS: [&str; 2] = [".running_mean", ".running_var"];
+
 impl Default for Partition {
-    /// ACE-Net's: the backbone (`backbone.`) is the local "top model"; the A-line branches,
+    /// ACE-Net's: the backbone (`backbone.`) is the local "top model", and every BatchNorm
+    /// running statistic stays local too; the learned weights of the A-line branches,
     /// auxiliary encoder, expansion, fusion, coordinate and presence encoders are shared.
+    ///
+    /// Running statistics are statistics of a site's own images, not learned weights: their
+    /// average over an OCT and an IVUS site describes neither modality (FedBN's argument),
+    /// and `fed-sim --share-bn-stats` measures the difference.
     fn default() -> Self {
-        Self { local_prefixes: vec!["backbone.".into()] }
+        Self {
+            local_prefixes: vec!["backbone.".into()],
+            local_suffixes: BN_STATISTICS.iter().map(|s| s.to_string()).collect(),
+        }
     }
 }
 
 impl Partition {
+    /// The thesis' PartialFed-fix exactly: only the backbone is local; BatchNorm statistics
+    /// outside it are averaged with the weights.
+    pub fn backbone_only() -> Self {
+        Self { local_prefixes: vec!["backbone.".into()], local_suffixes: Vec::new() }
+    }
+
     /// Whether `name` belongs to the local part.
     pub fn is_local(&self, name: &str) -> bool {
         self.local_prefixes.iter().any(|p| name.starts_with(p.as_str()))
+            || self.local_suffixes.iter().any(|p| name.ends_with(p.as_str()))
     }
 
     /// Whether `name` is in `part`.
@@ -440,10 +460,12 @@ impl Schedule {
         if round < self.pretrain_rounds { Strategy::FedAvg } else { Strategy::PartialFed }
     }
 
-    /// The ACE-Net training stage of round `round`: the early stage (backbone by the pixel
-    /// loss only) while pre-training, fine-tuning after.
-    pub fn stage(&self, round: usize) -> Stage {
-        if round < self.pretrain_rounds { Stage::Early } else { Stage::FineTune }
+    /// The ACE-Net training stage of round `round` when the first `early_rounds` rounds are
+    /// ACE-Net's early stage (backbone by the pixel loss only, lr 1e-3) and the rest
+    /// fine-tuning (lr 1e-4). The ACE-Net stages and the federation's pre-training /
+    /// fine-tuning are separate schedules.
+    pub fn stage(round: usize, early_rounds: usize) -> Stage {
+        if round < early_rounds { Stage::Early } else { Stage::FineTune }
     }
 }
 

@@ -45,7 +45,12 @@ fn the_default_partition_keeps_the_backbone_local() {
     let shared = a.select(Part::Shared, &p);
     assert!(!local.is_empty() && !shared.is_empty());
     assert_eq!(local.len() + shared.len(), a.len());
-    assert!(local.tensors().iter().all(|t| t.name.starts_with("backbone.")));
+    assert!(local.tensors().iter().all(|t| t.name.starts_with("backbone.")
+        || t.name.ends_with(".running_mean")
+        || t.name.ends_with(".running_var")));
+    assert!(shared.tensors().iter().all(|t| !t.name.starts_with("backbone.") && !t.name.contains("running_")));
+    let strict = Partition::backbone_only();
+    assert!(a.select(Part::Shared, &strict).tensors().iter().any(|t| t.name == "fuse_norm.running_mean"));
     assert!(shared.tensors().iter().any(|t| t.name.starts_with("coords")));
     assert!(shared.tensors().iter().any(|t| t.name.starts_with("branches.")));
     // Loading only the shared part leaves the backbone exactly as it was.
@@ -155,9 +160,10 @@ fn a_bad_update_is_refused_by_name_and_the_others_still_count() {
 fn the_schedule_pretrains_with_fedavg_then_fine_tunes_partially() {
     let s = Schedule { pretrain_rounds: 2, finetune_rounds: 3 };
     assert_eq!(s.rounds(), 5);
-    let got: Vec<_> = (0..5).map(|r| (s.strategy(r), s.stage(r))).collect();
+    let got: Vec<_> = (0..5).map(|r| (s.strategy(r), Schedule::stage(r, 3))).collect();
     assert_eq!(got[1], (Strategy::FedAvg, Stage::Early));
-    assert_eq!(got[2], (Strategy::PartialFed, Stage::FineTune));
+    assert_eq!(got[2], (Strategy::PartialFed, Stage::Early));
+    assert_eq!(got[3], (Strategy::PartialFed, Stage::FineTune));
     assert_eq!(Strategy::parse("partial").unwrap(), Strategy::PartialFed);
     assert!(Strategy::parse("fedprox").is_err());
     assert_eq!(Strategy::LocalOnly.part(), None);
