@@ -25,7 +25,7 @@ use burn::prelude::*;
 use burn::store::ModuleRecord;
 use clap::{Parser, Subcommand};
 use oct_acenet::AceNetConfig;
-use oct_acenet::data::{SHARED_OBJECTS, Task};
+use oct_acenet::data::{SHARED_OBJECTS, Task, load_annotated};
 use oct_acenet::federated::{Part, Partition, Site, SiteProgress, SiteSpec, Update, Weights, aggregate};
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
 use oct_acenet::train::{Stage, TrainParams};
@@ -86,6 +86,11 @@ enum Cmd {
         /// Tiny network (must match the server's `init --tiny`).
         #[arg(long)]
         tiny: bool,
+        /// Train on this annotated folder (Cartesian PNG + LabelMe JSON with the labels
+        /// catheter, lumen, tissue; see docs/formats.md) instead of generated scenes. The
+        /// last fifth of the files (sorted by name) is the private test split.
+        #[arg(long)]
+        data: Option<PathBuf>,
     },
     /// Scores the site's network, with the received part loaded, on its private test split.
     Evaluate {
@@ -124,6 +129,9 @@ struct SiteFile {
     spec: SiteSpec,
     batch: usize,
     progress: SiteProgress,
+    /// The annotated folder the site trains on (`None`: generated scenes).
+    #[serde(default)]
+    data: Option<PathBuf>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -157,11 +165,34 @@ fn read_json<T: for<'de> Deserialize<'de>>(p: &Path) -> Res<T> {
 /// How a site is created on its first round.
 struct NewSite<'a> {
     task: Option<&'a str>,
+    data: Option<&'a Path>,
     tiny: bool,
     train_size: usize,
     test_size: usize,
     batch: usize,
     seed: u64,
+}
+
+/// The site's network and private data: an annotated folder, or generated scenes.
+fn make_site(spec: SiteSpec, cfg: AceNetConfig, batch: usize, data: Option<&Path>) -> Res<Site> {
+    let dev = Device::flex();
+    Ok(match data {
+        None => Site::new(spec, cfg, TrainParams::default(), batch, spec_seed(), &dev)?,
+        Some(dir) => {
+            let mut all = load_annotated(dir, &SHARED_OBJECTS, cfg.alines, cfg.depth)?;
+            if all.len() < 2 {
+                return Err(format!("{}: needs at least 2 annotated images (train + test)", dir.display()).into());
+            }
+            let test = all.split_off(all.len() - (all.len() / 5).max(1));
+            Site::with_samples(spec, cfg, TrainParams::default(), batch, spec_seed(), all, test, &dev)?
+        }
+    })
+}
+
+/// Initialisation seed of a new site's network: irrelevant, the first round loads the
+/// broadcast model over it.
+fn spec_seed() -> u64 {
+    0
 }
 
 /// Opens the site folder, or creates it from `received` on the first round; returns the
@@ -173,7 +204,7 @@ fn open_site(dir: &Path, received: &Weights, part: Part, new: &NewSite) -> Res<(
     if site_file.exists() {
         let sf: SiteFile = read_json(&site_file)?;
         let cfg: AceNetConfig = read_json(&dir.join(CONFIG_FILE))?;
-        let mut site = Site::new(sf.spec, cfg.clone(), TrainParams::default(), sf.batch, 0, &dev)?;
+        let mut site = make_site(sf.spec, cfg.clone(), sf.batch, sf.data.as_deref())?;
         let w = dir.join(WEIGHTS_FILE);
         let record = ModuleRecord::load(&w).map_err(|e| format!("{}: {e}", w.display()))?;
         let model = cfg.init(&dev)?.try_load_record(record).map_err(|e| format!("{}: {e}", w.display()))?;
@@ -195,16 +226,16 @@ fn open_site(dir: &Path, received: &Weights, part: Part, new: &NewSite) -> Res<(
     let cfg = if new.tiny { AceNetConfig::tiny(&SHARED_OBJECTS) } else { AceNetConfig::small(&SHARED_OBJECTS) };
     let name = dir.file_name().map_or_else(|| task.name().to_string(), |n| n.to_string_lossy().to_string());
     let spec = SiteSpec { name, task, train_size: new.train_size, test_size: new.test_size, seed: new.seed };
-    let mut site = Site::new(spec, cfg, TrainParams::default(), new.batch, new.seed, &dev)?;
+    let mut site = make_site(spec, cfg, new.batch, new.data)?;
     site.load_global(received, Part::All, &partition)
         .map_err(|e| format!("the received model does not fit this site's network (--tiny {}): {e}", new.tiny))?;
     Ok((site, new.batch))
 }
 
-fn save_site(site: &Site, batch: usize, dir: &Path) -> Res<()> {
+fn save_site(site: &Site, batch: usize, data: Option<PathBuf>, dir: &Path) -> Res<()> {
     save_model(site.config(), &site.model(), dir, true)?;
     site.save_optimizer(&dir.join("optimizer.bpk"))?;
-    let sf = SiteFile { spec: site.spec.clone(), batch, progress: site.progress() };
+    let sf = SiteFile { spec: site.spec.clone(), batch, progress: site.progress(), data };
     std::fs::write(dir.join("site.json"), serde_json::to_string_pretty(&sf)?)?;
     Ok(())
 }
@@ -235,6 +266,7 @@ fn main() -> Res<()> {
             seed,
             log,
             tiny,
+            data,
         } => {
             let part = parse_part(&part)?;
             if part == Part::Local {
@@ -252,14 +284,19 @@ fn main() -> Res<()> {
             };
             let global = Weights::load_dir(&received)?;
             std::fs::create_dir_all(&site_dir)?;
-            let new = NewSite { task: task.as_deref(), tiny, train_size, test_size, batch, seed };
+            let new =
+                NewSite { task: task.as_deref(), data: data.as_deref(), tiny, train_size, test_size, batch, seed };
             let (mut site, batch) = open_site(&site_dir, &global, part, &new)?;
             site.load_global(&global, part, &partition)?;
             if let Some(log) = &log {
                 site.weights()?.save_dir(log.join("start"), true)?;
             }
             let loss = site.train_epochs(local_epochs, stage)?;
-            save_site(&site, batch, &site_dir)?;
+            let data = match data {
+                Some(d) => Some(std::fs::canonicalize(&d)?),
+                None => read_json::<SiteFile>(&site_dir.join("site.json")).ok().and_then(|f| f.data),
+            };
+            save_site(&site, batch, data, &site_dir)?;
             let sent = site.weights()?.select(part, &partition);
             sent.save_dir(&out, false)?;
             let p = site.progress();
@@ -286,7 +323,7 @@ fn main() -> Res<()> {
         Cmd::Evaluate { site_dir, received, part, out } => {
             let part = parse_part(&part)?;
             let global = Weights::load_dir(&received)?;
-            let new = NewSite { task: None, tiny: false, train_size: 1, test_size: 1, batch: 1, seed: 1 };
+            let new = NewSite { task: None, data: None, tiny: false, train_size: 1, test_size: 1, batch: 1, seed: 1 };
             let (mut site, _) = open_site(&site_dir, &global, Part::Shared, &new)?;
             site.load_global(&global, part, &partition)?;
             let scores = site.evaluate(site.test_set())?;

@@ -641,14 +641,35 @@ pub struct Site {
 }
 
 impl Site {
-    /// A site with a fresh network initialised from `init_seed` (give every site the same
-    /// seed for a federation: that is the broadcast initial model).
+    /// A site with its generated private data ([`SiteSpec::generate`]) and a fresh network
+    /// initialised from `init_seed` (a federation then loads the broadcast initial model).
     pub fn new(
         spec: SiteSpec,
         cfg: AceNetConfig,
         params: TrainParams,
         batch: usize,
         init_seed: u64,
+        device: &Device,
+    ) -> Result<Self> {
+        let (train, test) = spec.generate(cfg.alines, cfg.depth)?;
+        Self::with_samples(spec, cfg, params, batch, init_seed, train, test, device)
+    }
+
+    /// A site with its own samples (e.g. an annotated folder read by
+    /// [`crate::data::load_annotated`] with [`SHARED_OBJECTS`]); `spec.train_size` and
+    /// `spec.test_size` are set from them.
+    ///
+    /// Refused: a network or a sample whose objects are not [`SHARED_OBJECTS`], no
+    /// training sample, a batch of 0.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_samples(
+        mut spec: SiteSpec,
+        cfg: AceNetConfig,
+        params: TrainParams,
+        batch: usize,
+        init_seed: u64,
+        train: Vec<Sample>,
+        test: Vec<Sample>,
         device: &Device,
     ) -> Result<Self> {
         if cfg.objects.iter().map(String::as_str).ne(SHARED_OBJECTS) {
@@ -661,7 +682,20 @@ impl Site {
         if batch == 0 {
             return Err(Error::InvalidParameter { name: "batch", value: "0".into(), reason: "at least 1" });
         }
-        let (train, test) = spec.generate(cfg.alines, cfg.depth)?;
+        if train.is_empty() {
+            return Err(Error::InvalidParameter { name: "train", value: "0".into(), reason: "at least one sample" });
+        }
+        for s in train.iter().chain(&test) {
+            if s.surfaces.surfaces().iter().map(|x| x.name()).ne(SHARED_OBJECTS) {
+                return Err(Error::InvalidParameter {
+                    name: "sample",
+                    value: format!("{:?}", s.surfaces.surfaces().iter().map(|x| x.name()).collect::<Vec<_>>()),
+                    reason: "federated samples are labelled catheter, lumen, tissue (in this order)",
+                });
+            }
+        }
+        spec.train_size = train.len();
+        spec.test_size = test.len();
         let trainer = Trainer::new(cfg, params, device, init_seed)?;
         Ok(Self { spec, trainer, train, test, progress: SiteProgress::default(), batch })
     }

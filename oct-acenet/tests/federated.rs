@@ -278,3 +278,26 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_site_with_its_own_samples_checks_their_labels() {
+    let spec = SiteSpec { name: "own".into(), task: Task::Ivus, train_size: 0, test_size: 0, seed: 1 };
+    let dev = Device::flex();
+    let good: Vec<_> = (0..3).map(|k| Task::Ivus.generate_shared(64, 128, k).unwrap()).collect();
+    let site = Site::with_samples(
+        spec.clone(),
+        tiny(),
+        TrainParams::default(),
+        2,
+        1,
+        good[..2].to_vec(),
+        good[2..].to_vec(),
+        &dev,
+    )
+    .unwrap();
+    assert_eq!((site.spec.train_size, site.spec.test_size, site.num_examples()), (2, 1, 2));
+    let raw = vec![Task::Ivus.generate(64, 128, 9).unwrap()]; // IVUS labels, not the shared ones
+    let e = Site::with_samples(spec.clone(), tiny(), TrainParams::default(), 2, 1, raw, vec![], &dev).err().unwrap();
+    assert!(e.to_string().contains("catheter, lumen, tissue"), "{e}");
+    assert!(Site::with_samples(spec, tiny(), TrainParams::default(), 2, 1, vec![], vec![], &dev).is_err());
+}
