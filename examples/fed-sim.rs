@@ -105,11 +105,18 @@ struct RoundRecord {
     loss_pixel: f32,
     own: Vec<ObjectScore>,
     cross: Vec<ObjectScore>,
+    /// On its own modality after the round's local epochs, before the aggregation (what a
+    /// site would keep if it stopped after local training). Equal to `own` for local-only.
+    #[serde(default)]
+    own_local: Vec<ObjectScore>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct RunResult {
     strategy: String,
+    /// Local epochs per round of this run (curves are drawn against epochs).
+    #[serde(default)]
+    local_epochs: usize,
     rounds: Vec<RoundRecord>,
     seconds: f64,
 }
@@ -153,8 +160,10 @@ fn run(
             s => s,
         };
         let mut losses = Vec::new();
+        let mut own_local = Vec::new();
         for s in &mut sites {
             losses.push(s.train_epochs(args.local_epochs, stage)?);
+            own_local.push(if this.part().is_some() { s.evaluate(s.test_set())? } else { Vec::new() });
         }
         if let Some(part) = this.part() {
             let updates = sites.iter().map(|s| s.update(this, &partition)).collect::<Result<Vec<_>, _>>()?;
@@ -170,8 +179,9 @@ fn run(
         }
         let mut line =
             format!("{:>10} round {:>3}/{} ({:?}, {:?})", strategy.name(), round + 1, args.rounds, this, stage);
-        for (s, l) in sites.iter().zip(&losses) {
+        for ((s, l), own_local) in sites.iter().zip(&losses).zip(own_local) {
             let own = s.evaluate(s.test_set())?;
+            let own_local = if own_local.is_empty() { own.clone() } else { own_local };
             let cross_samples = cross_set(&tests, s.spec.task);
             let cross = if cross_samples.is_empty() { Vec::new() } else { s.evaluate(&cross_samples)? };
             line += &format!(
@@ -189,6 +199,7 @@ fn run(
                 loss_pixel: l.pixel,
                 own,
                 cross,
+                own_local,
             });
         }
         println!("{line} [{:.0} s]", t0.elapsed().as_secs_f64());
@@ -198,7 +209,12 @@ fn run(
     } else {
         strategy.name().to_string()
     };
-    Ok(RunResult { strategy: name, rounds: records, seconds: t0.elapsed().as_secs_f64() })
+    Ok(RunResult {
+        strategy: name,
+        local_epochs: args.local_epochs,
+        rounds: records,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
 }
 
 fn last<'a>(r: &'a RunResult, site: &str) -> Option<&'a RoundRecord> {
@@ -237,8 +253,9 @@ fn table(
 
 fn plot(results: &[RunResult], specs: &[SiteSpec], path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     let w = 480.0;
-    let mut c = Canvas::new(1120, 860, WHITE);
-    let xmax = results.iter().flat_map(|r| r.rounds.iter().map(|x| x.round)).max().unwrap_or(1) as f64;
+    let mut c = Canvas::new(1200, 860, WHITE);
+    let epochs = |r: &RunResult, x: &RoundRecord| (x.round * r.local_epochs.max(1)) as f64;
+    let xmax = results.iter().flat_map(|r| r.rounds.iter().map(|x| epochs(r, x))).fold(1.0, f64::max);
     // (title, y label, value of a record, y range; (0, 0) = fit)
     type Panel = (&'static str, &'static str, fn(&RoundRecord) -> f64, (f64, f64));
     let panels: [Panel; 4] = [
@@ -258,15 +275,14 @@ fn plot(results: &[RunResult], specs: &[SiteSpec], path: &std::path::Path) -> Re
             top: 50.0 + (k / 2) as f64 * 410.0,
             width: w,
             height: 320.0,
-            x: (1.0, xmax.max(2.0)),
+            x: (0.0, xmax.max(2.0)),
             y: (0.0, ymax),
         };
-        ax.draw(&mut c, title, "round", ylabel);
+        ax.draw(&mut c, title, "local epochs", ylabel);
         let mut row = 0;
         for (ri, r) in results.iter().enumerate() {
             for (si, s) in specs.iter().enumerate() {
-                let pts: Vec<_> =
-                    r.rounds.iter().filter(|x| x.site == s.name).map(|x| (x.round as f64, f(x))).collect();
+                let pts: Vec<_> = r.rounds.iter().filter(|x| x.site == s.name).map(|x| (epochs(r, x), f(x))).collect();
                 let dash = if si == 0 { None } else { Some((6.0, 4.0)) };
                 ax.polyline(&mut c, &pts, CYCLE[ri % CYCLE.len()], 2.0, dash);
                 ax.legend(&mut c, row, &format!("{} @ {}", r.strategy, s.name), CYCLE[ri % CYCLE.len()], dash);
@@ -393,6 +409,13 @@ fn finish(report: Report, out: &std::path::Path) -> Result<(), Box<dyn std::erro
         results,
         specs,
         |r| &r.own,
+        |s| s.task.name().to_string(),
+    );
+    text += &table(
+        "Local, before the last aggregation: each site's model after its last local epochs, on its own modality",
+        results,
+        specs,
+        |r| if r.own_local.is_empty() { &r.own } else { &r.own_local },
         |s| s.task.name().to_string(),
     );
     text += "\nMBD in pixels of the 256-deep (tiny: 128) frames; presence at 0.6.\n";
