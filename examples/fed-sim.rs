@@ -2,7 +2,7 @@
 //! (thesis sec. 3.5, figs. 3.14 and 3.15). Deterministic for a given seed.
 //!
 //! ```text
-//! cargo run --release --example fed-sim -- --sites oct,ivus --rounds 20 --local-epochs 2 --strategy all
+//! cargo run --release --example fed-sim -- --sites oct,ivus --rounds 40 --local-epochs 1 --strategy all
 //! ```
 //!
 //! Every site holds a private, generated training set of its own modality (`--train-size`)
@@ -44,19 +44,19 @@ struct Args {
     #[arg(long, default_value = "oct,ivus")]
     sites: String,
     /// Federated rounds.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 40)]
     rounds: usize,
     /// Local epochs per round (passes over a site's private training set).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 1)]
     local_epochs: usize,
     /// `fedavg`, `partial`, `local-only`, or `all` (the three, for both tables).
     #[arg(long, default_value = "all")]
     strategy: String,
     /// FedAvg pre-training rounds before PartialFed (strategy `partial`).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 8)]
     pretrain_rounds: usize,
     /// Rounds in ACE-Net's early stage (lr 1e-3), in every strategy; fine-tuning after.
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 24)]
     early_rounds: usize,
     /// PartialFed averages the BatchNorm running statistics of the shared part too (the
     /// thesis' PartialFed-fix to the letter); by default they stay local like the backbone.
@@ -333,6 +333,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     if m.sites != r.sites {
                         return Err(format!("{}: other sites than the first run", path.display()).into());
                     }
+                    if !m.header.contains(&r.header) {
+                        m.header = format!("{}\n{}", m.header, r.header);
+                    }
                     m.runs.extend(r.runs);
                 }
             }
@@ -375,8 +378,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         results.push(run(*s, &args, &specs, &cfg, &init)?);
     }
     let header = format!(
-        "fed-sim: sites {}, {} rounds ({} FedAvg pre-training for `partial`, {} early-stage), {} local epochs, \
-         {} train / {} test per site, batch {}, seed {}{}",
+        "fed-sim {}: sites {}, {} rounds ({} FedAvg pre-training for `partial`, {} early-stage), {} local epochs, \
+         {} train / {} test per site, batch {}, seed {}{}{}",
+        results.iter().map(|r| r.strategy.as_str()).collect::<Vec<_>>().join(","),
         args.sites,
         args.rounds,
         args.pretrain_rounds,
@@ -386,7 +390,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.test_size,
         args.batch,
         args.seed,
-        if args.tiny { ", tiny network" } else { "" }
+        if args.tiny { ", tiny network" } else { "" },
+        if args.share_bn_stats { ", BatchNorm statistics shared" } else { "" }
     );
     finish(Report { header, sites: specs, runs: results }, &out)
 }
