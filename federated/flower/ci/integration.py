@@ -176,29 +176,30 @@ def main() -> int:
               + ", ".join(f"{b - a:.1f} s" for a, b in zip(stamps, stamps[1:])))
         site = {w: tmp / "sites" / w / "rounds" for w in ("oct", "ivus")}
         # (a) FedAvg round = the Rust sample-weighted mean of the returned updates.
-        ref = tmp / "ref-r1"
         for w in site:
             n = json.loads((site[w] / "train-r1" / "returned" / "update.json").read_text())["num-examples"]
             assert n == sizes[w], (w, n)
-        run([fed_client, "aggregate", "--update", f"{site['oct'] / 'train-r1' / 'returned'}:{sizes['oct']}",
-             "--update", f"{site['ivus'] / 'train-r1' / 'returned'}:{sizes['ivus']}", "--out", str(ref)], env, 60)
-        a = run([fed_client, "compare", str(out / "global" / "r1"), str(ref), "--tolerance", "1e-5"], env, 60,
-                check=False)
-        print("(a) Flower FedAvg vs Rust aggregate:", a.stdout.strip())
-        if a.returncode != 0:
+        def rust_mean_matches(rnd: int) -> tuple[bool, str]:
+            """Flower's global model of round `rnd` vs the Rust weighted mean of the updates."""
+            ref = tmp / f"ref-r{rnd}"
+            ups = [x for w in site for x in ("--update", f"{site[w] / f'train-r{rnd}' / 'returned'}:{sizes[w]}")]
+            run([fed_client, "aggregate", *ups, "--out", str(ref)], env, 60)
+            c = run([fed_client, "compare", str(out / "global" / f"r{rnd}"), str(ref), "--tolerance", "1e-5"], env,
+                    60, check=False)
+            return c.returncode == 0, c.stdout.strip()
+
+        ok, msg = rust_mean_matches(1)
+        print("(a) Flower FedAvg vs Rust aggregate:", msg)
+        if not ok:
             failures.append("(a) the FedAvg global model is not the sample-weighted mean")
         same = run([fed_client, "compare", str(out / "global" / "r1"),
                     str(site["oct"] / "train-r1" / "returned"), "--tolerance", "1e-5"], env, 60, check=False)
         if same.returncode == 0:
             failures.append("(a) is vacuous: the global model equals one site's update")
         # ... and the PartialFed round's global model is the mean of the shared tensors sent.
-        ref2 = tmp / "ref-r2"
-        run([fed_client, "aggregate", "--update", f"{site['oct'] / 'train-r2' / 'returned'}:{sizes['oct']}",
-             "--update", f"{site['ivus'] / 'train-r2' / 'returned'}:{sizes['ivus']}", "--out", str(ref2)], env, 60)
-        a2 = run([fed_client, "compare", str(out / "global" / "r2"), str(ref2), "--tolerance", "1e-5"], env, 60,
-                 check=False)
-        print("(a) PartialFed round, shared tensors:", a2.stdout.strip())
-        if a2.returncode != 0:
+        ok, msg = rust_mean_matches(2)
+        print("(a) PartialFed round, shared tensors:", msg)
+        if not ok:
             failures.append("(a) the PartialFed global model is not the mean of the shared tensors")
 
         # (b) PartialFed keeps each site's backbone exactly as that site trained it.
