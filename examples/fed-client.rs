@@ -177,23 +177,21 @@ struct NewSite<'a> {
 fn make_site(spec: SiteSpec, cfg: AceNetConfig, batch: usize, data: Option<&Path>) -> Res<Site> {
     let dev = Device::flex();
     Ok(match data {
-        None => Site::new(spec, cfg, TrainParams::default(), batch, spec_seed(), &dev)?,
+        None => Site::new(spec, cfg, TrainParams::default(), batch, NEW_SITE_INIT_SEED, &dev)?,
         Some(dir) => {
             let mut all = load_annotated(dir, &SHARED_OBJECTS, cfg.alines, cfg.depth)?;
             if all.len() < 2 {
                 return Err(format!("{}: needs at least 2 annotated images (train + test)", dir.display()).into());
             }
             let test = all.split_off(all.len() - (all.len() / 5).max(1));
-            Site::with_samples(spec, cfg, TrainParams::default(), batch, spec_seed(), all, test, &dev)?
+            Site::with_samples(spec, cfg, TrainParams::default(), batch, NEW_SITE_INIT_SEED, all, test, &dev)?
         }
     })
 }
 
 /// Initialisation seed of a new site's network: irrelevant, the first round loads the
 /// broadcast model over it.
-fn spec_seed() -> u64 {
-    0
-}
+const NEW_SITE_INIT_SEED: u64 = 0;
 
 /// Opens the site folder, or creates it from `received` on the first round; returns the
 /// site and its batch size.

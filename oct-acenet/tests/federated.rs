@@ -13,6 +13,9 @@ fn tiny() -> AceNetConfig {
     AceNetConfig::tiny(&SHARED_OBJECTS)
 }
 
+/// A freshly initialised tiny network. The device's seed is global and tests run in
+/// parallel, so two calls with one seed need not give equal weights: a test that needs the
+/// same network twice clones one.
 fn model(seed: u64) -> oct_acenet::AceNet {
     let dev = Device::flex();
     dev.seed(seed);
@@ -54,15 +57,16 @@ fn the_default_partition_keeps_the_backbone_local() {
     assert!(shared.tensors().iter().any(|t| t.name.starts_with("coords")));
     assert!(shared.tensors().iter().any(|t| t.name.starts_with("branches.")));
     // Loading only the shared part leaves the backbone exactly as it was.
-    let before = Weights::from_model(&model(2)).unwrap();
-    let after = Weights::from_model(&a.apply_to(model(2), Part::Shared, &p).unwrap()).unwrap();
+    let m2 = model(2);
+    let before = Weights::from_model(&m2).unwrap();
+    let after = Weights::from_model(&a.apply_to(m2.clone(), Part::Shared, &p).unwrap()).unwrap();
     assert!(after.select(Part::Local, &p) == before.select(Part::Local, &p));
     assert!(after.select(Part::Shared, &p) == shared);
     // ... and a shared-only folder is enough for it.
-    let after2 = Weights::from_model(&shared.apply_to(model(2), Part::Shared, &p).unwrap()).unwrap();
+    let after2 = Weights::from_model(&shared.apply_to(m2.clone(), Part::Shared, &p).unwrap()).unwrap();
     assert!(after2 == after);
     // but not for a full load.
-    assert!(matches!(shared.apply_to(model(2), Part::All, &p), Err(Error::Model { .. })));
+    assert!(matches!(shared.apply_to(m2, Part::All, &p), Err(Error::Model { .. })));
 }
 
 #[test]
