@@ -27,7 +27,6 @@ use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_acenet::data::{Sample, Task};
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
-use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
 use oct_acenet::train::{Batch, Stage, TrainParams, Trainer};
 use oct_acenet::{AceNet, AceNetConfig, AceNetEncoder};
 use oct_core::synth::Rng;
@@ -153,20 +152,10 @@ fn validate(
     val: &[Sample],
     source: &str,
 ) -> Result<Validation, Box<dyn std::error::Error>> {
-    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), &Device::flex())?;
-    let n = cfg.n_objects();
-    let (mut ji, mut dsc, mut mbd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    for chunk in val.chunks(8) {
-        let views: Vec<_> = chunk.iter().map(|s| s.image.view()).collect();
-        let preds = enc.encode_batch(&views)?;
-        for (p, s) in preds.iter().zip(chunk) {
-            for (j, sc) in score(p, &s.surfaces, s.image.ncols(), PRESENCE_THRESHOLD)?.iter().enumerate() {
-                ji[j] += sc.jaccard / val.len() as f64;
-                dsc[j] += sc.dice / val.len() as f64;
-                mbd[j] += sc.mbd / val.len() as f64;
-            }
-        }
-    }
+    let scores = AceNetEncoder::new(cfg.clone(), model.clone(), &Device::flex())?.mean_scores(val)?;
+    let ji = scores.iter().map(|o| o.jaccard).collect();
+    let dsc = scores.iter().map(|o| o.dice).collect();
+    let mbd = scores.iter().map(|o| o.mbd).collect();
     Ok(Validation {
         frames: val.len(),
         source: source.to_string(),

@@ -44,7 +44,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::{SHARED_OBJECTS, Sample, Task};
 use crate::learned::AceNetEncoder;
-use crate::metrics::{ObjectScore, PRESENCE_THRESHOLD, score};
+use crate::metrics::ObjectScore;
 use crate::net::{AceNet, AceNetConfig};
 use crate::train::{Batch, LossParts, Stage, TrainParams, Trainer};
 use crate::{Error, Result};
@@ -610,8 +610,7 @@ impl SiteSpec {
         }
         let base = self.seed.wrapping_mul(1_000_003);
         let gen_range = |first: u64, n: usize| -> Result<Vec<Sample>> {
-            use rayon::prelude::*;
-            (0..n as u64).into_par_iter().map(|i| self.task.generate_shared(alines, depth, first + i)).collect()
+            self.task.generate_many(alines, depth, first, n)?.into_iter().map(|s| s.into_shared(self.task)).collect()
         };
         let train = gen_range(base, self.train_size)?;
         let test = gen_range(base + 500_000, self.test_size)?;
@@ -809,42 +808,6 @@ impl Site {
 
     /// Scores the current network on `samples` (per object, means over the samples).
     pub fn evaluate(&self, samples: &[Sample]) -> Result<Vec<ObjectScore>> {
-        let mut enc = AceNetEncoder::new(self.trainer.cfg.clone(), self.model(), &Device::flex())?;
-        evaluate(&mut enc, samples)
+        AceNetEncoder::new(self.trainer.cfg.clone(), self.model(), &Device::flex())?.mean_scores(samples)
     }
-}
-
-/// Mean JI, DSC and MBD per object of an encoder over samples (presence at
-/// [`PRESENCE_THRESHOLD`]), in batches of 8.
-pub fn evaluate(encoder: &mut AceNetEncoder, samples: &[Sample]) -> Result<Vec<ObjectScore>> {
-    let Some(first) = samples.first() else {
-        return Err(Error::InvalidParameter { name: "samples", value: "0".into(), reason: "at least one test sample" });
-    };
-    let depth = first.image.ncols();
-    let mut sums: Vec<ObjectScore> = Vec::new();
-    for chunk in samples.chunks(8) {
-        let frames: Vec<_> = chunk.iter().map(|s| s.image.view()).collect();
-        let preds = encoder.encode_batch(&frames)?;
-        for (p, s) in preds.iter().zip(chunk) {
-            let sc = score(p, &s.surfaces, depth, PRESENCE_THRESHOLD)?;
-            if sums.is_empty() {
-                sums = sc
-                    .iter()
-                    .map(|o| ObjectScore { name: o.name.clone(), jaccard: 0.0, dice: 0.0, mbd: 0.0 })
-                    .collect();
-            }
-            for (acc, o) in sums.iter_mut().zip(&sc) {
-                acc.jaccard += o.jaccard;
-                acc.dice += o.dice;
-                acc.mbd += o.mbd;
-            }
-        }
-    }
-    let n = samples.len() as f64;
-    for o in &mut sums {
-        o.jaccard /= n;
-        o.dice /= n;
-        o.mbd /= n;
-    }
-    Ok(sums)
 }

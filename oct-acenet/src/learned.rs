@@ -183,6 +183,45 @@ impl AceNetEncoder {
     }
 }
 
+impl AceNetEncoder {
+    /// Mean JI, DSC and MBD per object over `samples` (presence at
+    /// [`crate::metrics::PRESENCE_THRESHOLD`]), segmented in batches of 8: the validation of
+    /// `train-acenet` and the site evaluation of [`crate::federated`].
+    pub fn mean_scores(&mut self, samples: &[crate::data::Sample]) -> Result<Vec<crate::metrics::ObjectScore>> {
+        use crate::metrics::{ObjectScore, PRESENCE_THRESHOLD, score};
+        let Some(first) = samples.first() else {
+            return Err(Error::InvalidParameter { name: "samples", value: "0".into(), reason: "at least one sample" });
+        };
+        let depth = first.image.ncols();
+        let mut sums: Vec<ObjectScore> = Vec::new();
+        for chunk in samples.chunks(8) {
+            let frames: Vec<_> = chunk.iter().map(|s| s.image.view()).collect();
+            let preds = self.encode_batch(&frames)?;
+            for (p, s) in preds.iter().zip(chunk) {
+                let sc = score(p, &s.surfaces, depth, PRESENCE_THRESHOLD)?;
+                if sums.is_empty() {
+                    sums = sc
+                        .iter()
+                        .map(|o| ObjectScore { name: o.name.clone(), jaccard: 0.0, dice: 0.0, mbd: 0.0 })
+                        .collect();
+                }
+                for (acc, o) in sums.iter_mut().zip(&sc) {
+                    acc.jaccard += o.jaccard;
+                    acc.dice += o.dice;
+                    acc.mbd += o.mbd;
+                }
+            }
+        }
+        let n = samples.len() as f64;
+        for o in &mut sums {
+            o.jaccard /= n;
+            o.dice /= n;
+            o.mbd /= n;
+        }
+        Ok(sums)
+    }
+}
+
 impl SurfaceEncoder for AceNetEncoder {
     fn objects(&self) -> Vec<String> {
         self.cfg.objects.clone()
