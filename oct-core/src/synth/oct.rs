@@ -109,6 +109,78 @@ impl Default for OctParams {
 }
 
 impl OctParams {
+    /// The names [`OctParams::preset`] knows, in the order `denurd-eval` reports them.
+    pub const PRESETS: [&'static str; 5] = ["vascular", "airway", "digestive", "tube", "colon"];
+
+    /// Scene types of the thesis' De-NURD evaluation (sec. 2.6.1): `vascular`
+    /// (intravascular OCT: small lumen, thin wall layers, guide wire), `airway` (wide lumen,
+    /// strong folds), `digestive` (capsule-like: large lumen, few features, coarse speckle),
+    /// `tube` (rectangular homogeneous phantom tube) and `colon` (the colon phantom, the
+    /// default parameters).
+    ///
+    /// ```
+    /// use oct_core::synth::OctParams;
+    /// assert!(OctParams::preset("tube")?.lumen_rectangle_m.is_some());
+    /// assert!(OctParams::preset("heart").is_err());
+    /// # Ok::<(), oct_core::Error>(())
+    /// ```
+    pub fn preset(name: &str) -> Result<Self> {
+        let d = Self::default();
+        Ok(match name {
+            "vascular" => Self {
+                lumen_radius_m: 1.1e-3,
+                fold_amplitude_m: 0.05e-3,
+                polyps: 0,
+                contact: false,
+                layers: [
+                    Layer { thickness_m: 0.15e-3, backscatter: 0.05, mu_t: 6e3 },
+                    Layer { thickness_m: 0.20e-3, backscatter: 0.01, mu_t: 4e3 },
+                    Layer { thickness_m: 0.60e-3, backscatter: 0.03, mu_t: 5e3 },
+                ],
+                vessels: 0,
+                ..d
+            },
+            "airway" => Self {
+                range_m: 3.0e-3,
+                lumen_radius_m: 1.5e-3,
+                fold_amplitude_m: 0.25e-3,
+                polyps: 0,
+                guide_wire: false,
+                ..d
+            },
+            "digestive" => {
+                let mut p = Self {
+                    range_m: 3.5e-3,
+                    lumen_radius_m: 2.0e-3,
+                    fold_amplitude_m: 0.1e-3,
+                    polyps: 0,
+                    vessels: 1,
+                    guide_wire: false,
+                    contact: false,
+                    ..d
+                };
+                p.acquisition.speckle_sigma_aline = 1.5;
+                p.acquisition.speckle_sigma_depth = 1.5;
+                p
+            }
+            "tube" => Self {
+                lumen_rectangle_m: Some((0.9e-3, 0.7e-3)),
+                fold_amplitude_m: 0.0,
+                polyps: 0,
+                contact: false,
+                vessels: 0,
+                guide_wire: false,
+                thickness_variation: 0.0,
+                layers: [Layer { thickness_m: 2e-3, backscatter: 0.03, mu_t: 3e3 }; 3],
+                ..d
+            },
+            "colon" => d,
+            other => {
+                return Err(Error::param("scene preset", other, "one of vascular, airway, digestive, tube, colon"));
+            }
+        })
+    }
+
     /// A homogeneous, non-attenuating phantom filling the whole field: no sheath features,
     /// no structure; for speckle statistics.
     pub fn homogeneous(backscatter: f64, mu_t: f64) -> Self {
