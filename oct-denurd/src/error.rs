@@ -37,6 +37,22 @@ pub enum Error {
         /// The shape that was given.
         got: Vec<usize>,
     },
+    /// Network weights or configuration that could not be read, or do not fit the network.
+    #[error("model {path}: {reason}")]
+    Model {
+        /// The file (or `<shipped ...>` for embedded weights).
+        path: String,
+        /// What went wrong, naming the tensor or field that did not match.
+        reason: String,
+    },
+    /// An I/O error on a file the crate wrote or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
     /// Non-finite input where finite values are required.
     #[error("{what} holds a non-finite value")]
     NonFinite {
@@ -51,5 +67,9 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 impl Error {
     pub(crate) fn param(name: &'static str, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
         Error::InvalidParameter { name, value: value.to_string(), reason: reason.into() }
+    }
+
+    pub(crate) fn model(path: impl std::fmt::Display, reason: impl Into<String>) -> Self {
+        Error::Model { path: path.to_string(), reason: reason.into() }
     }
 }

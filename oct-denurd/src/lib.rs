@@ -1,18 +1,21 @@
 //! # oct-denurd
 //!
 //! Online correction of non-uniform rotational distortion (NURD) in rotational OCT
-//! (thesis ch. 2), classical estimators first:
+//! (thesis ch. 2), classical and learned estimators behind the same traits:
 //!
 //! - [`correlation`]: correlation matrices between consecutive frames (eq. 2.3), a reference
 //!   implementation and a fast kernel;
 //! - [`graph_search`]: relative warp `P̄_k` from a correlation matrix by dynamic programming;
 //! - [`rotation`]: group rotation `r̄_k` from the sheath by FFT cross-correlation;
 //! - [`fusion`]: dead reckoning `Φ` and the PI complementary filter (eq. 2.10 - 2.11);
-//! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`].
+//! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`];
+//! - [`cnn`]: the learned branches A (warp vector) and B (group rotation) in Burn, with
+//!   shipped weights and online training.
 //!
 //! Sign convention (DESIGN.md): a warp `P` means `raw[i] = true[(i + P[i]) mod n]`.
 #![deny(missing_docs)]
 
+pub mod cnn;
 pub mod correlation;
 mod error;
 pub mod fusion;

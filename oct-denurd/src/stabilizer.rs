@@ -41,10 +41,13 @@ pub struct StepTimings {
     pub rotation_ms: f64,
     /// Fusion and the corrective warp.
     pub fusion_warp_ms: f64,
+    /// Wall time of the whole step: below the sum of the stages when the rotation runs
+    /// beside the correlation and warp estimate ([`StabilizerBuilder::parallel`]).
+    pub wall_ms: f64,
 }
 
 impl StepTimings {
-    /// Sum of the stages.
+    /// Sum of the stages (the work done; see [`StepTimings::wall_ms`] for the time taken).
     pub fn total_ms(&self) -> f64 {
         self.correlation_ms + self.warp_estimate_ms + self.rotation_ms + self.fusion_warp_ms
     }
@@ -86,9 +89,16 @@ pub struct StabilizerBuilder {
     fusion: FusionParams,
     reference: Reference,
     diagnostics: bool,
+    parallel: bool,
 }
 
 impl StabilizerBuilder {
+    /// Run the rotation estimate beside the correlation and warp estimate (default true;
+    /// the results are the same either way).
+    pub fn parallel(mut self, on: bool) -> Self {
+        self.parallel = on;
+        self
+    }
     /// Correlation window `w`, patch `h` and row standardisation (default 64, 3, on).
     pub fn correlation(mut self, params: CorrelationParams) -> Self {
         self.correlation = params;
@@ -174,6 +184,7 @@ impl StabilizerBuilder {
             reference: self.reference,
             first: None,
             diagnostics: self.diagnostics,
+            parallel: self.parallel,
             prev_raw: None,
             prev_prepared: None,
             next_prepared: None,
@@ -208,6 +219,7 @@ pub struct Stabilizer {
     reference: Reference,
     first: Option<Array2<f32>>,
     diagnostics: bool,
+    parallel: bool,
     prev_raw: Option<Array2<f32>>,
     prev_prepared: Option<PreparedFrame>,
     next_prepared: Option<PreparedFrame>,
@@ -230,6 +242,7 @@ impl Stabilizer {
             fusion: FusionParams::default(),
             reference: Reference::FirstFrame,
             diagnostics: false,
+            parallel: true,
         }
     }
 
@@ -286,64 +299,98 @@ impl Stabilizer {
                 got: vec![dim.0, dim.1],
             });
         }
-        let t0 = Instant::now();
-        let rotation = self.rotation.estimate(&RotationInput {
-            newest: raw.view(),
-            previous_corrected: self.prev_corrected.as_ref().map(|a| a.view()),
-            reference: reference.view(),
-        })?;
-        t.rotation_ms = t0.elapsed().as_secs_f64() * 1e3;
-
-        let (warp, relative, quality, matrix) = if self.k == 0 {
+        let t_step = Instant::now();
+        // The rotation (branch B) does not depend on the correlation and the warp estimate
+        // (branch A): with `parallel` both run at once, as in the thesis (sec. 2.7).
+        let Self {
+            correlator,
+            warp: warp_est,
+            rotation: rot_est,
+            fusion,
+            prev_raw,
+            prev_prepared,
+            next_prepared,
+            prev_corrected,
+            matrix,
+            normalize_rows,
+            k,
+            diagnostics,
+            parallel,
+            ..
+        } = self;
+        let (k, normalize_rows, diagnostics, parallel) = (*k, *normalize_rows, *diagnostics, *parallel);
+        let mut rotation_job = || -> Result<(RotationEstimate, f64)> {
+            let t0 = Instant::now();
+            let r = rot_est.estimate(&RotationInput {
+                newest: raw.view(),
+                previous_corrected: prev_corrected.as_ref().map(|a| a.view()),
+                reference: reference.view(),
+            })?;
+            Ok((r, t0.elapsed().as_secs_f64() * 1e3))
+        };
+        let mut warp_job = || -> Result<(Option<crate::graph_search::WarpEstimate>, f64, f64)> {
             let t1 = Instant::now();
-            if let CorrelatorChoice::Fast(_) = &self.correlator {
-                self.prev_prepared = Some(PreparedFrame::with_normalization(raw.view(), self.normalize_rows)?);
+            if k == 0 {
+                if let CorrelatorChoice::Fast(_) = correlator {
+                    *prev_prepared = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?);
+                }
+                return Ok((None, t1.elapsed().as_secs_f64() * 1e3, 0.0));
             }
-            t.correlation_ms = t1.elapsed().as_secs_f64() * 1e3;
-            (self.fusion.start(dim.0, rotation.rotation)?, None, None, None)
-        } else {
-            let t1 = Instant::now();
-            let prev_raw = self.prev_raw.as_ref().expect("set after frame 0");
-            match &self.correlator {
+            let prev_raw = prev_raw.as_ref().expect("set after frame 0");
+            match correlator {
                 CorrelatorChoice::Fast(c) => {
-                    match &mut self.next_prepared {
+                    match next_prepared {
                         Some(p) => p.refill(raw.view())?,
-                        None => {
-                            self.next_prepared =
-                                Some(PreparedFrame::with_normalization(raw.view(), self.normalize_rows)?)
-                        }
+                        None => *next_prepared = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?),
                     }
-                    let (Some(next), Some(prev)) = (&self.next_prepared, &self.prev_prepared) else {
+                    let (Some(next), Some(prev)) = (&*next_prepared, &*prev_prepared) else {
                         return Err(Error::param("stabilizer", "state", "prepared frames missing"));
                     };
-                    let m = self
-                        .matrix
+                    let m = matrix
                         .get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params: c.params });
                     c.correlate_prepared_into(next, prev, m)?;
-                    std::mem::swap(&mut self.prev_prepared, &mut self.next_prepared);
+                    std::mem::swap(prev_prepared, next_prepared);
                 }
-                CorrelatorChoice::Custom(c) => self.matrix = Some(c.correlate(raw.view(), prev_raw.view())?),
+                CorrelatorChoice::Custom(c) => *matrix = Some(c.correlate(raw.view(), prev_raw.view())?),
             }
-            let m = self.matrix.as_ref().expect("set just above");
-            t.correlation_ms = t1.elapsed().as_secs_f64() * 1e3;
+            let m = matrix.as_ref().expect("set just above");
+            let corr_ms = t1.elapsed().as_secs_f64() * 1e3;
             let t2 = Instant::now();
-            let est = self.warp.estimate(m)?;
-            if est.warp.len() != dim.0 {
-                return Err(Error::ShapeMismatch {
-                    what: "warp estimate",
-                    expected: vec![dim.0],
-                    got: vec![est.warp.len()],
-                });
+            let est = warp_est.estimate(m)?;
+            Ok((Some(est), corr_ms, t2.elapsed().as_secs_f64() * 1e3))
+        };
+        let (rot, wst) = if parallel {
+            rayon::join(rotation_job, warp_job)
+        } else {
+            let r = rotation_job();
+            (r, warp_job())
+        };
+        let (rotation, rot_ms) = rot?;
+        let (est, corr_ms, warp_ms) = wst?;
+        t.rotation_ms = rot_ms;
+        t.correlation_ms = corr_ms;
+        t.warp_estimate_ms = warp_ms;
+        let (warp, relative, quality, matrix) = match est {
+            None => (fusion.start(dim.0, rotation.rotation)?, None, None, None),
+            Some(est) => {
+                if est.warp.len() != dim.0 {
+                    return Err(Error::ShapeMismatch {
+                        what: "warp estimate",
+                        expected: vec![dim.0],
+                        got: vec![est.warp.len()],
+                    });
+                }
+                let t3 = Instant::now();
+                let fused = fusion.step(&est.warp, est.quality, rotation.rotation)?;
+                t.fusion_warp_ms = t3.elapsed().as_secs_f64() * 1e3;
+                let m = diagnostics.then(|| matrix.clone()).flatten();
+                (fused, Some(est.warp), Some(est.quality), m)
             }
-            t.warp_estimate_ms = t2.elapsed().as_secs_f64() * 1e3;
-            let t3 = Instant::now();
-            let fused = self.fusion.step(&est.warp, est.quality, rotation.rotation)?;
-            t.fusion_warp_ms = t3.elapsed().as_secs_f64() * 1e3;
-            (fused, Some(est.warp), Some(est.quality), self.diagnostics.then(|| m.clone()))
         };
         let t4 = Instant::now();
         let corrected = warp::correct(raw.view(), &warp)?;
         t.fusion_warp_ms += t4.elapsed().as_secs_f64() * 1e3;
+        t.wall_ms = t_step.elapsed().as_secs_f64() * 1e3;
         self.prev_corrected = Some(corrected.clone());
         self.prev_raw = Some(raw);
         let index = self.k;

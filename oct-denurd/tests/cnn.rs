@@ -1,0 +1,265 @@
+//! The learned branches: shapes, training, weights I/O, shipped accuracy, bad input.
+
+use burn::prelude::*;
+use ndarray::Array2;
+use oct_core::synth::nurd::{NurdGenerator, VideoMode, warp_pair};
+use oct_core::synth::{NurdParams, OctParams, OctScene, Rng};
+use oct_core::{WarpVector, metrics::warp_mse};
+use oct_denurd::cnn::nets::{RotationNetConfig, WarpNetConfig};
+use oct_denurd::cnn::train::{self, Branch, DataSpec, Samples, Schedule, Trainee};
+use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator, ModelConfig, save_model};
+use oct_denurd::{
+    CorrelationMatrix, CorrelationParams, Correlator, Error, FastCorrelator, RotationEstimator, RotationInput,
+    Stabilizer, WarpEstimator,
+};
+use proptest::prelude::*;
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("oct-denurd-cnn-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn random_matrix(n: usize, w: usize, seed: u64) -> CorrelationMatrix {
+    let mut rng = Rng::new(seed);
+    let values = Array2::from_shape_fn((n, w), |_| rng.range(-1.0, 1.0) as f32);
+    CorrelationMatrix { values, params: CorrelationParams { window: w, ..Default::default() } }
+}
+
+fn untrained_warp() -> CnnWarpEstimator {
+    let cfg = WarpNetConfig::default();
+    CnnWarpEstimator::new(cfg, cfg.init(&Device::flex()).unwrap()).unwrap()
+}
+
+fn correlator() -> FastCorrelator {
+    FastCorrelator { params: CorrelationParams { normalize_rows: true, ..Default::default() } }
+}
+
+#[test]
+fn warp_shapes_for_any_number_of_alines() {
+    let est = untrained_warp();
+    for n in [5, 37, 256, 501, 832, 1001] {
+        let e = est.estimate(&random_matrix(n, 64, n as u64)).unwrap();
+        assert_eq!(e.warp.len(), n, "n = {n}");
+        assert!(e.warp.as_slice().iter().all(|v| v.is_finite() && v.abs() <= 32.0));
+        assert!((-1.0..=1.0).contains(&e.quality));
+    }
+}
+
+#[test]
+fn rotation_shapes_for_any_number_of_alines() {
+    let cfg = RotationNetConfig::default();
+    for (n, d) in [(37, 40), (500, 256), (832, 512)] {
+        let mut est = CnnRotationEstimator::new(cfg, cfg.init(&Device::flex()).unwrap()).unwrap();
+        let scene = OctScene::builder(n, d).seed(5).build().unwrap();
+        let rendered = scene.render().unwrap();
+        let img = &rendered.image;
+        let r = est
+            .estimate(&RotationInput { newest: img.view(), previous_corrected: None, reference: img.view() })
+            .unwrap();
+        assert!(r.rotation.is_finite() && r.rotation.abs() <= n as f32 / 2.0, "n = {n}: {r:?}");
+        assert!(r.band.1 <= d);
+    }
+}
+
+#[test]
+fn the_warp_network_is_equivariant_to_circular_shifts_by_four() {
+    let est = untrained_warp();
+    let m = random_matrix(128, 64, 9);
+    let base = est.estimate(&m).unwrap();
+    for s in [4usize, 20, 64] {
+        let mut rolled = m.clone();
+        for i in 0..128 {
+            rolled.values.row_mut(i).assign(&m.values.row((i + s) % 128));
+        }
+        let e = est.estimate(&rolled).unwrap();
+        for i in 0..128 {
+            let (a, b) = (e.warp.as_slice()[i], base.warp.as_slice()[(i + s) % 128]);
+            assert!((a - b).abs() < 1e-3, "shift {s}, row {i}: {a} vs {b}");
+        }
+    }
+}
+
+fn small_spec() -> DataSpec {
+    DataSpec { alines: 128, depth: 96, frames: 3, warp_crop: 64 }
+}
+
+#[test]
+fn a_training_step_lowers_the_loss_on_a_fixed_batch() {
+    let device = Device::flex().autodiff();
+    let spec = small_spec();
+    let wcfg = WarpNetConfig { width1: 4, width2: 2, ..Default::default() };
+    let samples = Samples::A(train::warp_set(&spec, &wcfg, 77, 0, 2, 2).unwrap());
+    let stage = Schedule::table_2_1(Branch::A).stages[0];
+    let mut t = Trainee::A(wcfg, wcfg.init(&device).unwrap());
+    let mut opt = train::optimizer();
+    let first = t.step(&mut opt, &samples, &stage, &device).unwrap();
+    let mut last = first;
+    for _ in 0..25 {
+        last = t.step(&mut opt, &samples, &stage, &device).unwrap();
+    }
+    assert!(last.total < 0.7 * first.total, "A: {first:?} -> {last:?}");
+
+    let rcfg = RotationNetConfig { features: 4, width: 8, ..Default::default() };
+    let samples = Samples::B(train::rotation_set(&spec, &rcfg, 78, 0, 3, 0.0).unwrap());
+    let stage = Schedule::table_2_1(Branch::B).stages[0];
+    let mut t = Trainee::B(rcfg, rcfg.init(&device).unwrap());
+    let mut opt = train::optimizer();
+    let first = t.step(&mut opt, &samples, &stage, &device).unwrap();
+    let mut last = first;
+    for _ in 0..25 {
+        last = t.step(&mut opt, &samples, &stage, &device).unwrap();
+    }
+    assert!(last.total < 0.7 * first.total, "B: {first:?} -> {last:?}");
+}
+
+#[test]
+fn save_then_load_gives_identical_outputs() {
+    let dev = Device::flex();
+    let cfg = WarpNetConfig::default();
+    let net = cfg.init(&dev).unwrap();
+    let dir = tmp("save-load");
+    save_model(&ModelConfig::Warp(cfg), &net, &dir.join("warp"), false).unwrap();
+    // Not overwritten without asking.
+    assert!(matches!(save_model(&ModelConfig::Warp(cfg), &net, &dir.join("warp"), false), Err(Error::Model { .. })));
+    let m = random_matrix(300, 64, 4);
+    let a = CnnWarpEstimator::new(cfg, net).unwrap().estimate(&m).unwrap();
+    let b = CnnWarpEstimator::load(dir.join("warp"), &dev).unwrap().estimate(&m).unwrap();
+    assert_eq!(a, b);
+
+    let rcfg = RotationNetConfig::default();
+    let rnet = rcfg.init(&dev).unwrap();
+    save_model(&ModelConfig::Rotation(rcfg), &rnet, &dir.join("rotation"), false).unwrap();
+    let scene = OctScene::builder(200, 128).seed(2).build().unwrap();
+    let image = scene.render().unwrap().image;
+    let moved = oct_core::warp::rotate(image.view(), 3.0).unwrap();
+    let input = RotationInput { newest: moved.view(), previous_corrected: None, reference: image.view() };
+    let ra = CnnRotationEstimator::new(rcfg, rnet).unwrap().estimate(&input).unwrap();
+    let rb = CnnRotationEstimator::load(dir.join("rotation"), &dev).unwrap().estimate(&input).unwrap();
+    assert_eq!(ra, rb);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_weights_give_typed_errors_naming_the_problem() {
+    let dev = Device::flex();
+    let cfg = WarpNetConfig::default();
+    let dir = tmp("bad");
+    let good = dir.join("warp");
+    save_model(&ModelConfig::Warp(cfg), &cfg.init(&dev).unwrap(), &good, false).unwrap();
+    let msg = |r: Result<CnnWarpEstimator, Error>| match r {
+        Err(Error::Model { path, reason }) => format!("{path}: {reason}"),
+        Err(e) => panic!("expected Error::Model, got {e}"),
+        Ok(_) => panic!("expected an error"),
+    };
+    // Missing folder.
+    assert!(msg(CnnWarpEstimator::load(dir.join("nothing"), &dev)).contains("config.json"));
+    // Truncated weights.
+    let trunc = dir.join("trunc");
+    std::fs::create_dir_all(&trunc).unwrap();
+    std::fs::copy(good.join("config.json"), trunc.join("config.json")).unwrap();
+    let bytes = std::fs::read(good.join("model.bpk")).unwrap();
+    std::fs::write(trunc.join("model.bpk"), &bytes[..bytes.len() / 2]).unwrap();
+    assert!(msg(CnnWarpEstimator::load(&trunc, &dev)).contains("model.bpk"));
+    // Weights of another size.
+    let other = dir.join("other");
+    let big = WarpNetConfig { width1: 12, ..cfg };
+    save_model(&ModelConfig::Warp(big), &big.init(&dev).unwrap(), &other, false).unwrap();
+    std::fs::copy(good.join("config.json"), other.join("config.json")).unwrap();
+    let m = msg(CnnWarpEstimator::load(&other, &dev));
+    assert!(m.contains("model.bpk"), "{m}");
+    // A rotation model where a warp model is expected.
+    let rot = dir.join("rot");
+    let rcfg = RotationNetConfig::default();
+    save_model(&ModelConfig::Rotation(rcfg), &rcfg.init(&dev).unwrap(), &rot, false).unwrap();
+    assert!(msg(CnnWarpEstimator::load(&rot, &dev)).contains("rotation"));
+    // Malformed configuration.
+    std::fs::write(trunc.join("config.json"), "{\"branch\": \"warp\", \"window\": \"wide\"}").unwrap();
+    assert!(msg(CnnWarpEstimator::load(&trunc, &dev)).contains("config.json"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_input_is_refused() {
+    let est = untrained_warp();
+    assert!(matches!(est.estimate(&random_matrix(100, 32, 1)), Err(Error::ShapeMismatch { .. })));
+    let mut m = random_matrix(100, 64, 1);
+    m.values[[3, 3]] = f32::NAN;
+    assert!(matches!(est.estimate(&m), Err(Error::NonFinite { .. })));
+    let cfg = RotationNetConfig::default();
+    let mut rot = CnnRotationEstimator::new(cfg, cfg.init(&Device::flex()).unwrap()).unwrap();
+    let a = Array2::<f32>::zeros((64, 32));
+    let b = Array2::<f32>::zeros((64, 40));
+    let input = RotationInput { newest: a.view(), previous_corrected: None, reference: b.view() };
+    assert!(matches!(rot.estimate(&input), Err(Error::ShapeMismatch { .. })));
+    let mut c = a.clone();
+    c[[1, 1]] = f32::INFINITY;
+    let input = RotationInput { newest: c.view(), previous_corrected: None, reference: a.view() };
+    assert!(matches!(rot.estimate(&input), Err(Error::NonFinite { .. })));
+    assert!(WarpNetConfig { seam_pad: 6, ..Default::default() }.validate().is_err());
+    assert!(RotationNetConfig { radius: 0, ..Default::default() }.validate().is_err());
+}
+
+#[test]
+fn the_shipped_branch_a_recovers_a_generated_warp_far_better_than_chance() {
+    let est = CnnWarpEstimator::shipped().unwrap();
+    let mut total = (0.0, 0.0);
+    for (k, preset) in ["colon", "vascular", "tube"].into_iter().enumerate() {
+        let scene = OctScene::builder(832, 512)
+            .seed(900 + k as u64)
+            .params(OctParams::preset(preset).unwrap())
+            .build()
+            .unwrap();
+        let pair =
+            warp_pair(&scene.render().unwrap().image, &NurdParams::default(), &mut Rng::new(31 + k as u64)).unwrap();
+        let m = correlator().correlate(pair.distorted.view(), pair.reference.view()).unwrap();
+        let e = est.estimate(&m).unwrap();
+        total.0 += warp_mse(&e.warp, &pair.warp).unwrap();
+        total.1 += warp_mse(&WarpVector::zeros(832).unwrap(), &pair.warp).unwrap();
+    }
+    // Chance (the zero warp) scores the truth's mean square; the network must be 20x better.
+    assert!(total.0 < total.1 / 20.0, "CNN {:.3} px^2 vs zero {:.3} px^2", total.0 / 3.0, total.1 / 3.0);
+}
+
+#[test]
+fn the_shipped_branches_stabilise_a_short_video() {
+    let scene = OctScene::builder(832, 512).seed(4242).params(OctParams::preset("airway").unwrap()).build().unwrap();
+    let video = NurdGenerator::new(&scene, VideoMode::Noise, 25, NurdParams::default(), 99).unwrap();
+    let mut stab = Stabilizer::builder()
+        .warp_estimator(Box::new(CnnWarpEstimator::shipped().unwrap()))
+        .rotation_estimator(Box::new(CnnRotationEstimator::shipped().unwrap()))
+        .build()
+        .unwrap();
+    let (mut fixed, mut none) = (0.0, 0.0);
+    for (k, f) in video.enumerate() {
+        let f = f.unwrap();
+        let out = stab.push(f.raw.view()).unwrap();
+        if k > 0 {
+            fixed += warp_mse(&out.warp, &f.warp).unwrap();
+            none += warp_mse(&WarpVector::zeros(832).unwrap(), &f.warp).unwrap();
+        }
+    }
+    assert!(
+        fixed / 24.0 < 3.0 && fixed < none / 20.0,
+        "fixed {:.2} px^2, uncorrected {:.2}",
+        fixed / 24.0,
+        none / 24.0
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+    /// The residual network's estimate follows a pure rotation of the newest frame: the
+    /// shipped branch B, seeded by the coarse search, lands within 1 px of a rotation drawn
+    /// anywhere on the circle.
+    #[test]
+    fn shipped_branch_b_finds_pure_rotations(r in -400.0f32..400.0) {
+        let scene = OctScene::builder(832, 512).seed(77).build().unwrap();
+        let image = scene.render().unwrap().image;
+        let moved = oct_core::warp::rotate(image.view(), r).unwrap();
+        let mut est = CnnRotationEstimator::shipped().unwrap();
+        let e = est.estimate(&RotationInput { newest: moved.view(), previous_corrected: None, reference: image.view() }).unwrap();
+        let err = oct_core::warp::circular_diff(e.rotation, r, 832).abs();
+        prop_assert!(err < 1.0, "rotation {r}: estimated {}", e.rotation);
+    }
+}
