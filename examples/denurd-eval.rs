@@ -14,12 +14,19 @@
 //! i.e. what any rotation-only method could at best reach), fusion (default: eq. 2.10 as
 //! printed, kp 0.85, ki 1e-4, adaptive gain), mean-pull fusion (the filter on the mean
 //! only), warp only (kp = 1, ki = 0), rotation only (kp = 0). Deterministic for a seed.
+//!
+//! `--set learned` (or `all`, the default) adds the learned branches (shipped weights, or
+//! `--weights DIR` with `warp/` and `rotation/`): CNN fusion with the P1 / P2 / P3 gains of
+//! Table 2.2 (kp 0.55 / 0.85 / 0.95, ki 1e-3 / 1e-4 / 1e-5), branch A only (CNN warp + sheath
+//! FFT rotation, P2) and branch B only (graph search + CNN rotation, P2), and prints a
+//! second table: CNN fusion against graph-search fusion per video.
 
 mod common;
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use burn::prelude::Device;
 use clap::Parser;
 use ndarray::{Array2, Axis};
 use oct_core::WarpVector;
@@ -27,9 +34,9 @@ use oct_core::display::DisplayMap;
 use oct_core::io::{WriteMode, png};
 use oct_core::metrics::{StackStdStream, warp_mse};
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
-use oct_core::synth::oct::Layer;
 use oct_core::synth::{NurdParams, OctParams, OctScene};
-use oct_denurd::{FusionMode, FusionParams, Stabilizer};
+use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
+use oct_denurd::{FusionMode, FusionParams, RotationEstimator, Stabilizer, WarpEstimator};
 
 #[derive(Parser, Debug)]
 #[command(about = "Evaluate the classical NURD stabiliser on semi-synthetic videos")]
@@ -55,65 +62,30 @@ struct Args {
     /// Folder for en-face pictures (default: a fresh `denurd-eval-out`).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Variants: classical, learned or all.
+    #[arg(long, default_value = "all")]
+    set: String,
+    /// Folder with `warp/` and `rotation/` model folders (default: the shipped weights).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+}
+
+fn cnn_warp(w: &Option<PathBuf>) -> Result<Box<dyn WarpEstimator>, Box<dyn std::error::Error>> {
+    Ok(Box::new(match w {
+        Some(d) => CnnWarpEstimator::load(d.join("warp"), &Device::flex())?,
+        None => CnnWarpEstimator::shipped()?,
+    }))
+}
+
+fn cnn_rotation(w: &Option<PathBuf>) -> Result<Box<dyn RotationEstimator>, Box<dyn std::error::Error>> {
+    Ok(Box::new(match w {
+        Some(d) => CnnRotationEstimator::load(d.join("rotation"), &Device::flex())?,
+        None => CnnRotationEstimator::shipped()?,
+    }))
 }
 
 fn scene_params(name: &str) -> Result<OctParams, String> {
-    let d = OctParams::default();
-    Ok(match name {
-        // Intravascular OCT: smaller lumen, thin wall layers, guide wire, no polyps.
-        "vascular" => OctParams {
-            lumen_radius_m: 1.1e-3,
-            fold_amplitude_m: 0.05e-3,
-            polyps: 0,
-            contact: false,
-            layers: [
-                Layer { thickness_m: 0.15e-3, backscatter: 0.05, mu_t: 6e3 },
-                Layer { thickness_m: 0.20e-3, backscatter: 0.01, mu_t: 4e3 },
-                Layer { thickness_m: 0.60e-3, backscatter: 0.03, mu_t: 5e3 },
-            ],
-            vessels: 0,
-            ..d
-        },
-        // Airway: wide lumen, strong folds, no wire.
-        "airway" => OctParams {
-            range_m: 3.0e-3,
-            lumen_radius_m: 1.5e-3,
-            fold_amplitude_m: 0.25e-3,
-            polyps: 0,
-            guide_wire: false,
-            ..d
-        },
-        // Capsule / digestive: large lumen, few features, coarse speckle.
-        "digestive" => {
-            let mut p = OctParams {
-                range_m: 3.5e-3,
-                lumen_radius_m: 2.0e-3,
-                fold_amplitude_m: 0.1e-3,
-                polyps: 0,
-                vessels: 1,
-                guide_wire: false,
-                contact: false,
-                ..d
-            };
-            p.acquisition.speckle_sigma_aline = 1.5;
-            p.acquisition.speckle_sigma_depth = 1.5;
-            p
-        }
-        // Rectangular phantom tube: one homogeneous material, square-ish lumen.
-        "tube" => OctParams {
-            lumen_rectangle_m: Some((0.9e-3, 0.7e-3)),
-            fold_amplitude_m: 0.0,
-            polyps: 0,
-            contact: false,
-            vessels: 0,
-            guide_wire: false,
-            thickness_variation: 0.0,
-            layers: [Layer { thickness_m: 2e-3, backscatter: 0.03, mu_t: 3e3 }; 3],
-            ..d
-        },
-        "colon" => d,
-        other => return Err(format!("unknown scene '{other}' (vascular, airway, digestive, tube, colon)")),
-    })
+    OctParams::preset(name).map_err(|e| e.to_string())
 }
 
 struct Variant {
@@ -153,6 +125,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         None => common::fresh_dir("denurd-eval-out")?,
     };
     let (h, w, nf) = (args.alines, args.depth, args.frames);
+    let (classical, learned) = match args.set.as_str() {
+        "classical" => (true, false),
+        "learned" => (false, true),
+        "all" => (true, true),
+        other => return Err(format!("--set {other}: classical, learned or all").into()),
+    };
+    let mut names: Vec<&'static str> = Vec::new();
+    let mut versus = Vec::new();
     let mut mse_rows = Vec::new();
     let mut sigma_rows = Vec::new();
     let t_all = Instant::now();
@@ -171,44 +151,69 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             let video = NurdGenerator::new(&scene, mode, nf, nurd, video_seed)?;
             let mk = |f: FusionParams| Stabilizer::builder().fusion(f).build();
             let fusion = FusionParams::default();
-            let mut variants = vec![
-                Variant {
-                    name: "none",
-                    stab: None,
-                    mse: vec![],
-                    sigma: Some(sigmas(band, w)),
-                    enface: Some(Array2::zeros((h, nf))),
-                },
-                Variant { name: "oracle rotation", stab: None, mse: vec![], sigma: None, enface: None },
-                Variant {
+            let learned_mk = |a: bool, b: bool, f: FusionParams| -> Result<Stabilizer, Box<dyn std::error::Error>> {
+                let mut bld = Stabilizer::builder().fusion(f);
+                if a {
+                    bld = bld.warp_estimator(cnn_warp(&args.weights)?);
+                }
+                if b {
+                    bld = bld.rotation_estimator(cnn_rotation(&args.weights)?);
+                }
+                Ok(bld.build()?)
+            };
+            let plain = |name, stab| Variant { name, stab, mse: vec![], sigma: None, enface: None };
+            let mut variants = vec![Variant {
+                name: "none",
+                stab: None,
+                mse: vec![],
+                sigma: Some(sigmas(band, w)),
+                enface: Some(Array2::zeros((h, nf))),
+            }];
+            if classical || learned {
+                variants.push(Variant {
                     name: "fusion",
                     stab: Some(mk(fusion)?),
                     mse: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: Some(Array2::zeros((h, nf))),
-                },
-                Variant {
-                    name: "mean-pull fusion",
-                    stab: Some(mk(FusionParams { mode: FusionMode::GroupOnly, ..fusion })?),
-                    mse: vec![],
-                    sigma: None,
-                    enface: None,
-                },
-                Variant {
+                });
+            }
+            if classical {
+                variants.push(plain("oracle rotation", None));
+                variants
+                    .push(plain("mean-pull fusion", Some(mk(FusionParams { mode: FusionMode::GroupOnly, ..fusion })?)));
+                variants.push(Variant {
                     name: "warp only",
                     stab: Some(mk(FusionParams { kp: 1.0, ki: 0.0, adapt: None, ..fusion })?),
                     mse: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: None,
-                },
-                Variant {
+                });
+                variants.push(Variant {
                     name: "rotation only",
                     stab: Some(mk(FusionParams { kp: 0.0, ki: 0.0, adapt: None, mode: FusionMode::Thesis })?),
                     mse: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: None,
-                },
-            ];
+                });
+            }
+            if learned {
+                let p = |kp, ki| FusionParams { kp, ki, ..fusion };
+                variants.push(Variant {
+                    name: "CNN fusion P2",
+                    stab: Some(learned_mk(true, true, p(0.85, 1e-4))?),
+                    mse: vec![],
+                    sigma: Some(sigmas(band, w)),
+                    enface: Some(Array2::zeros((h, nf))),
+                });
+                variants.push(plain("CNN fusion P1", Some(learned_mk(true, true, p(0.55, 1e-3))?)));
+                variants.push(plain("CNN fusion P3", Some(learned_mk(true, true, p(0.95, 1e-5))?)));
+                variants.push(plain("CNN A only", Some(learned_mk(true, false, p(0.85, 1e-4))?)));
+                variants.push(plain("CNN B only", Some(learned_mk(false, true, p(0.85, 1e-4))?)));
+            }
+            if names.is_empty() {
+                names = variants.iter().map(|v| v.name).collect();
+            }
             let t0 = Instant::now();
             for (k, frame) in video.enumerate() {
                 let f = frame?;
@@ -244,6 +249,21 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 row += &format!(" | {m:>7.2} ± {s:<6.2} ({first:.1}→{last:.1})");
             }
             mse_rows.push(row);
+            let mean_of = |name: &str| variants.iter().find(|v| v.name == name).map(|v| stats(&v.mse).0);
+            if let (Some(g), Some(c)) = (mean_of("fusion"), mean_of("CNN fusion P2")) {
+                let a = mean_of("CNN A only").unwrap_or(f64::NAN);
+                let b = mean_of("CNN B only").unwrap_or(f64::NAN);
+                let best = ["CNN fusion P1", "CNN fusion P2", "CNN fusion P3"]
+                    .iter()
+                    .filter_map(|n| mean_of(n).map(|m| (m, *n)))
+                    .fold((f64::INFINITY, ""), |acc, x| if x.0 < acc.0 { x } else { acc });
+                versus.push(format!(
+                    "{scene_name:<10} {cond:<9} | {g:>8.2} | {c:>8.2} | {:>+8.2} | {a:>8.2} | {b:>8.2} | {:>8.2} {}",
+                    c - g,
+                    best.0,
+                    best.1
+                ));
+            }
             let mut srow = format!("{scene_name:<10} {cond:<9}");
             for v in variants.iter().filter(|v| v.sigma.is_some()) {
                 let s = v.sigma.as_ref().expect("filtered");
@@ -269,12 +289,25 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!("\nWarp MSE vs truth, px^2, mean ± std over frames 1..{} (mean of first 100 → last 100 frames)", nf - 1);
-    println!(
-        "{:<20} | {:<28} | {:<28} | {:<28} | {:<28} | {:<28} | {:<28}",
-        "scene condition", "none", "oracle rotation", "fusion", "mean-pull fusion", "warp only", "rotation only"
-    );
+    let mut header = format!("{:<20}", "scene condition");
+    for n in &names {
+        header += &format!(" | {n:<28}");
+    }
+    println!("{header}");
     for r in &mse_rows {
         println!("{r}");
+    }
+    if !versus.is_empty() {
+        println!(
+            "\nLearned vs classical, warp MSE px^2 (mean over frames); fusion = graph search + sheath FFT, P2 gains"
+        );
+        println!(
+            "{:<20} | {:>8} | {:>8} | {:>8} | {:>8} | {:>8} | best CNN gains",
+            "scene condition", "GS fus.", "CNN fus.", "diff", "A only", "B only"
+        );
+        for r in &versus {
+            println!("{r}");
+        }
     }
     println!(
         "\nsigma_3 sigma_10 sigma_17 (eq. 2.12, mean over windows, depth band after the sheath, every 2nd sample)"

@@ -3,9 +3,14 @@
 //! ```text
 //! cargo run --release --example denurd                  # the bundled sample -> ./denurd-out/
 //! cargo run --release --example denurd -- --input video.npy --output corrected.npy \
-//!     --warp-out warp.npy [--estimator gs] [--kp 0.85 --ki 1e-4] [--window 64 --patch 3] \
-//!     [--band A:B] [--reference N] [--report DIR] [--timings] [--truth true_warp.npy]
+//!     --warp-out warp.npy [--estimator gs|cnn|cnn-a|cnn-b] [--weights DIR] [--kp 0.85 --ki 1e-4] \
+//!     [--window 64 --patch 3] [--band A:B] [--reference N] [--report DIR] [--timings] \
+//!     [--truth true_warp.npy]
 //! ```
+//! Estimators: `gs` graph search + sheath FFT rotation (classical); `cnn` both learned
+//! branches (the shipped weights, or `--weights DIR` holding `warp/` and `rotation/` model
+//! folders as written by `train-denurd`); `cnn-a` learned warp + sheath rotation; `cnn-b`
+//! graph search + learned rotation.
 //! Input: NPY (u8, u16 or f32) `[n_frames, n_alines, depth]` or a TIFF stack. Outputs:
 //! the corrected stream (f32 NPY, same shape, same value scale as the input) and the final
 //! warp `P̂_k` of every frame (f32 NPY `[n_frames, n_alines]`, DESIGN.md convention: raw
@@ -19,6 +24,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use burn::prelude::Device;
 use clap::Parser;
 use ndarray::{Array2, Array3, Axis, s};
 use oct_core::display::DisplayMap;
@@ -26,7 +32,11 @@ use oct_core::enface::{Projection, project};
 use oct_core::io::{self, WriteMode, npy, png};
 use oct_core::metrics::warp_mse;
 use oct_core::{NonFinitePolicy, ScanConverter, ScanGeometry, WarpVector};
-use oct_denurd::{CorrelationParams, FusionParams, GraphSearch, Reference, SheathRotation, Stabilizer};
+use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
+use oct_denurd::{
+    CorrelationMatrix, CorrelationParams, FusionParams, GraphSearch, Reference, RotationEstimator, SheathRotation,
+    Stabilizer, WarpEstimator,
+};
 
 #[derive(Parser, Debug)]
 #[command(about = "Online NURD correction of a polar OCT stream")]
@@ -40,9 +50,13 @@ struct Args {
     /// Final warps (f32 NPY [frames, A-lines]).
     #[arg(long)]
     warp_out: Option<PathBuf>,
-    /// Warp estimator: gs (graph search).
+    /// Estimators: gs (graph search + sheath FFT), cnn (both learned branches), cnn-a
+    /// (learned warp + sheath FFT), cnn-b (graph search + learned rotation).
     #[arg(long, default_value = "gs")]
     estimator: String,
+    /// Folder with `warp/` and / or `rotation/` model folders (default: the shipped weights).
+    #[arg(long)]
+    weights: Option<PathBuf>,
     /// Proportional fusion gain.
     #[arg(long, default_value_t = 0.85)]
     kp: f32,
@@ -110,8 +124,15 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         args.report = args.report.or(Some(dir.join("report")));
     }
     let input = args.input.clone().expect("set above");
-    if args.estimator != "gs" {
-        return Err(format!("--estimator {}: only gs (graph search) is available", args.estimator).into());
+    let (learned_warp, learned_rotation) = match args.estimator.as_str() {
+        "gs" => (false, false),
+        "cnn" => (true, true),
+        "cnn-a" => (true, false),
+        "cnn-b" => (false, true),
+        other => return Err(format!("--estimator {other}: one of gs, cnn, cnn-a, cnn-b").into()),
+    };
+    if args.weights.is_some() && !(learned_warp || learned_rotation) {
+        return Err("--weights needs --estimator cnn, cnn-a or cnn-b".into());
     }
     let stream = io::read_stream(&input, NonFinitePolicy::Reject)?;
     let raw = stream.into_inner();
@@ -128,24 +149,59 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(k) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
         Some(k) => return Err(format!("--reference {k}: the input has {n} frames").into()),
     };
-    let rotation = match &args.band {
-        Some(b) => {
-            let (a, c) = parse_band(b)?;
-            SheathRotation::with_band(a, c)
+    let rotation: Box<dyn RotationEstimator> = if learned_rotation {
+        if args.band.is_some() {
+            return Err("--band applies to the sheath FFT rotation, not to the learned branch B".into());
         }
-        None => SheathRotation::default(),
+        Box::new(match &args.weights {
+            Some(d) => CnnRotationEstimator::load(d.join("rotation"), &Device::flex())?,
+            None => CnnRotationEstimator::shipped()?,
+        })
+    } else {
+        match &args.band {
+            Some(b) => {
+                let (a, c) = parse_band(b)?;
+                Box::new(SheathRotation::with_band(a, c))
+            }
+            None => Box::new(SheathRotation::default()),
+        }
     };
+    let warp_estimator: Box<dyn WarpEstimator> = if learned_warp {
+        let e = match &args.weights {
+            Some(d) => CnnWarpEstimator::load(d.join("warp"), &Device::flex())?,
+            None => CnnWarpEstimator::shipped()?,
+        };
+        if e.config().window != args.window {
+            return Err(format!(
+                "--window {}: the warp network was trained on a window of {}",
+                args.window,
+                e.config().window
+            )
+            .into());
+        }
+        Box::new(e)
+    } else {
+        Box::new(GraphSearch::default())
+    };
+    println!(
+        "estimator {} (warp: {}, rotation: {})",
+        args.estimator,
+        if learned_warp { "CNN branch A" } else { "graph search" },
+        if learned_rotation { "CNN branch B" } else { "sheath FFT" }
+    );
     let mut stab = Stabilizer::builder()
         .correlation(CorrelationParams { window: args.window, patch: args.patch, normalize_rows: true })
-        .warp_estimator(Box::new(GraphSearch::default()))
-        .rotation_estimator(Box::new(rotation))
+        .warp_estimator(warp_estimator)
+        .rotation_estimator(rotation)
         .fusion(FusionParams { kp: args.kp, ki: args.ki, ..FusionParams::default() })
         .reference(reference)
+        .diagnostics(args.report.is_some())
         .build()?;
     let report_frame = args.report_frame.unwrap_or(n / 2).min(n - 1).max(1.min(n - 1));
     let mut corrected = Array3::<f32>::zeros((n, h, w));
     let mut warps = Array2::<f32>::zeros((n, h));
     let mut stage: [Vec<f64>; 5] = Default::default();
+    let mut report_matrix = None;
     let t_all = Instant::now();
     for k in 0..n {
         let t = Instant::now();
@@ -158,6 +214,11 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
             {
                 v.push(x);
             }
+        }
+        if k == report_frame
+            && let (Some(m), Some(p)) = (out.correlation.clone(), out.relative.clone())
+        {
+            report_matrix = Some((m, p));
         }
         corrected.index_axis_mut(Axis(0), k).assign(&out.frame);
         warps.row_mut(k).assign(&ndarray::ArrayView1::from(out.warp.as_slice()));
@@ -195,7 +256,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(dir) = &args.report {
         common::ensure_dir(dir)?;
-        write_report(dir, &raw, &corrected, report_frame, args.window, args.patch)?;
+        write_report(dir, &raw, &corrected, report_frame, report_matrix.as_ref())?;
         println!(
             "report   {}/ (enface_before/after, correlation_frame{report_frame}, rgb_before/after)",
             dir.display()
@@ -205,7 +266,8 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         let [mut c, mut e, mut r, mut f, mut t] = stage;
         let tot = median(&mut t);
         println!(
-            "{{\"frames\": {n}, \"correlation_ms\": {:.3}, \"warp_estimate_ms\": {:.3}, \"rotation_ms\": {:.3}, \"fusion_warp_ms\": {:.3}, \"total_ms\": {:.3}, \"fps\": {:.1}}}",
+            "{{\"frames\": {n}, \"estimator\": \"{}\", \"correlation_ms\": {:.3}, \"warp_estimate_ms\": {:.3}, \"rotation_ms\": {:.3}, \"fusion_warp_ms\": {:.3}, \"total_ms\": {:.3}, \"fps\": {:.1}}}",
+            args.estimator,
             median(&mut c),
             median(&mut e),
             median(&mut r),
@@ -218,14 +280,13 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// Report pictures: en-face before / after, the correlation matrix of `frame` with the
-/// graph-search path, and three consecutive Cartesian frames as RGB before / after.
+/// estimated path, and three consecutive Cartesian frames as RGB before / after.
 fn write_report(
     dir: &Path,
     raw: &Array3<f32>,
     fixed: &Array3<f32>,
     frame: usize,
-    window: usize,
-    patch: usize,
+    matrix: Option<&(CorrelationMatrix, WarpVector)>,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (n, h, w) = raw.dim();
     let band = (w / 4, w);
@@ -243,11 +304,8 @@ fn write_report(
         &map,
         m,
     )?;
-    if frame >= 1 && frame < n {
-        use oct_denurd::{Correlator, FastCorrelator, WarpEstimator};
-        let c = FastCorrelator { params: CorrelationParams { window, patch, normalize_rows: true } };
-        let mat = c.correlate(raw.index_axis(Axis(0), frame), raw.index_axis(Axis(0), frame - 1))?;
-        let est = GraphSearch::default().estimate(&mat)?;
+    if let Some((mat, path)) = matrix {
+        let window = mat.values.ncols();
         // 255 (1 - M) as in the thesis' figures, path in red; scaled 4x horizontally.
         let sx = 4;
         let mut rgb = ndarray::Array3::<u8>::zeros((h, window * sx, 3));
@@ -257,7 +315,7 @@ fn write_report(
                 let g = (255.0 * (1.0 - v).clamp(0.0, 2.0) / 2.0) as u8;
                 rgb.slice_mut(s![i, j, ..]).fill(g);
             }
-            let col = (est.warp.as_slice()[i] + (window / 2) as f32) * sx as f32;
+            let col = (path.as_slice()[i] + (window / 2) as f32) * sx as f32;
             let c0 = (col.round() as isize).clamp(0, (window * sx - 1) as isize) as usize;
             rgb[[i, c0, 0]] = 255;
             rgb[[i, c0, 1]] = 0;
