@@ -136,16 +136,6 @@ struct Validation {
     mbd_px: Vec<f64>,
 }
 
-fn git_revision() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "--short", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn validate(
     model: &AceNet,
     cfg: &AceNetConfig,
@@ -358,7 +348,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         task: task.name(),
         seed: args.seed,
-        git_revision: git_revision(),
+        git_revision: common::git_revision(),
         machine: format!("{} CPU threads (rayon), flex backend", rayon::current_num_threads()),
         minutes_budget: args.minutes,
         minutes_trained: progress.minutes,

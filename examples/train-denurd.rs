@@ -84,16 +84,6 @@ struct State {
     history: Vec<Record>,
 }
 
-fn git_revision() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "--short", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn plot(history: &[Record], branch: Branch, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let mut c = Canvas::new(620, 420, WHITE);
     let xmax = history.last().map_or(1.0, |r| r.minutes).max(1e-3);
@@ -358,7 +348,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         "branch": args.branch,
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "seed": args.seed,
-        "git_revision": git_revision(),
+        "git_revision": common::git_revision(),
         "rayon_threads": std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
         "minutes": state.seconds / 60.0,
         "steps": state.step,
