@@ -12,6 +12,7 @@
 //! [`SceneImage`] returns the final image, the linear speckled intensity (for physics
 //! checks) and the [`SurfaceSet`](crate::SurfaceSet) that was drawn.
 
+pub mod catheter;
 pub mod ivus;
 pub mod nurd;
 pub mod oct;
