@@ -1,7 +1,8 @@
 //! Speed of the oct-core kernels at real sizes (832 A-lines x 512 depth samples).
 //!
 //! `cargo bench --bench core` — targets: scan conversion to 1024 x 1024 <= 2 ms, warp of a
-//! frame <= 0.3 ms, synthetic scene <= 50 ms.
+//! frame <= 0.3 ms, synthetic scene <= 50 ms, catheter simulator frame <= 33 ms (30 frames/s
+//! with the NPY write, which the `synth --kind catheter` example times).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use ndarray::Array2;
@@ -50,5 +51,17 @@ fn scenes(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, scan_conversion, warping, scenes);
+fn catheter(c: &mut Criterion) {
+    use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
+    let mut g = c.benchmark_group("catheter");
+    g.sample_size(20);
+    for style in [Style::Clinical, Style::Random] {
+        let p = CatheterParams::from_style(style, NurdLevel::Mild, 1).unwrap();
+        let mut sim = CatheterSim::new(p, 832, 512, 1).unwrap();
+        g.bench_function(format!("next_frame_832x512/{}", style.name()), |b| b.iter(|| sim.next_frame().unwrap()));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, scan_conversion, warping, scenes, catheter);
 criterion_main!(benches);

@@ -3,7 +3,11 @@
 //!
 //! ```text
 //! cargo run --release --example gallery -- docs/img/scenes.png
+//! cargo run --release --example gallery -- --catheter docs/img/catheter-gallery.png
 //! ```
+//! `--catheter` draws 12 frames of the catheter simulator's `random` style (seeds 0 - 11,
+//! mild NURD), each as a Cartesian B-scan above its polar frame (depth downwards, A-lines
+//! across), with the true tissue surface dotted in the polar frame where it is present.
 
 use ndarray::{Array2, s};
 use oct_core::io::{WriteMode, png};
@@ -30,8 +34,49 @@ fn view(scene: &SceneImage, size: usize) -> Result<Array2<u8>, oct_core::Error> 
     Ok(img)
 }
 
+/// 12 random-style catheter frames: Cartesian above polar, 4 columns x 3 rows.
+fn catheter_gallery(out: &str) -> Result<(), Box<dyn std::error::Error>> {
+    use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
+    let (tile, polar_h, gap) = (300usize, 190usize, 8usize);
+    let (cols, rows) = (4usize, 3usize);
+    let cell_h = tile + polar_h + gap;
+    let mut canvas = Array2::<u8>::from_elem((rows * cell_h + gap, cols * (tile + gap) + gap), 255);
+    for seed in 0..(cols * rows) as u64 {
+        let depth = [512usize, 640, 800][seed as usize % 3];
+        let params = CatheterParams::from_style(Style::Random, NurdLevel::Mild, seed)?;
+        let mut sim = CatheterSim::new(params, 832, depth, seed)?;
+        let f = sim.next_frame()?;
+        let g = ScanGeometry::builder(832, depth)
+            .output_size(tile)
+            .probe_offset(sim.start_radius_m() / sim.pixel_size_m())
+            .build()?;
+        let cart = ScanConverter::new(g).convert(f.image.view())?;
+        let (r, c) = ((seed as usize / cols) * cell_h + gap, (seed as usize % cols) * (tile + gap) + gap);
+        canvas.slice_mut(s![r..r + tile, c..c + tile]).assign(&cart.mapv(|v| (v.clamp(0.0, 1.0) * 255.0) as u8));
+        let tissue = f.surfaces.get("tissue").expect("catheter frames have a tissue surface");
+        for y in 0..polar_h {
+            for x in 0..tile {
+                let (i, j) = (x * 832 / tile, y * depth / polar_h);
+                let mut v = (f.image[[i, j]].clamp(0.0, 1.0) * 255.0) as u8;
+                let t = tissue.upper()[i] as usize * polar_h / depth;
+                if tissue.is_present(i) && x % 3 == 0 && t == y {
+                    v = if v > 127 { 0 } else { 255 };
+                }
+                canvas[[r + tile + 2 + y, c + x]] = v;
+            }
+        }
+    }
+    png::write_gray(out, canvas.view(), WriteMode::Overwrite)?;
+    println!("wrote {out}");
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = std::env::args().nth(1).unwrap_or_else(|| "gallery.png".into());
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().is_some_and(|a| a == "--catheter") {
+        return catheter_gallery(args.get(1).map_or("catheter-gallery.png", |s| s.as_str()));
+    }
+    let out = args.first().cloned().unwrap_or_else(|| "gallery.png".into());
     let size = 400;
     let oct = OctScene::builder(832, 512).seed(1).build()?.render()?;
     let ivus = IvusScene::new(512, 512, 2, IvusParams::default())?.render()?;

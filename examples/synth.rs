@@ -5,7 +5,15 @@
 //! cargo run --release --example synth -- --frames 100 --alines 832 --depth 512 --seed 1 \
 //!     --mode pullback --out video.npy --truth warp.npy --png pics
 //! cargo run --release --example synth            # a small sample in a fresh folder
+//! cargo run --release --example synth -- --kind catheter --frames 100 --alines 832 --depth 512 \
+//!     --seed 1 --pullback-speed 2 --nurd mild --style random --out V.npy --truth T.npy \
+//!     --truth-absolute TA.npy --surfaces S.npy --png pics
 //! ```
+//! `--kind catheter` runs the physically grounded catheter simulator
+//! (`oct_core::synth::catheter`): frames are streamed to disk as they are made, surfaces are
+//! per frame `[N, objects, 3, H]` with the object names in a sidecar `S.json`, `--truth`
+//! holds the warps relative to frame 0 and `--truth-absolute` those against the true beam
+//! angles; `--contact C.npy` writes the contact arcs as u8 `[N, H]`.
 //! Outputs: the raw stream as NPY `[N, H, W]` (f32 in [0, 1], or u8 with `--dtype u8`;
 //! `.tif` writes a multi-page TIFF instead), the true warps as f32 NPY `[N, H]` (frame 0 all
 //! zeros, `raw[i] = true[(i + P[i]) mod H]`), optionally the frame-0 surfaces as f32 NPY
@@ -22,6 +30,7 @@ use ndarray::{Array2, Array3, Axis};
 use oct_core::display::DisplayMap;
 use oct_core::enface::{Projection, project};
 use oct_core::io::{WriteMode, npy, png, tiff};
+use oct_core::synth::catheter::{self, CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{IvusParams, IvusScene, NurdParams, OctScene};
 use oct_core::{ScanConverter, ScanGeometry, SurfaceSet};
@@ -30,6 +39,22 @@ use oct_core::{ScanConverter, ScanGeometry, SurfaceSet};
 enum Kind {
     Oct,
     Ivus,
+    Catheter,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+enum StyleArg {
+    Random,
+    Phantom,
+    Clean,
+    Clinical,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+enum NurdArg {
+    None,
+    Mild,
+    Strong,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -63,9 +88,25 @@ struct Args {
     /// What the video shows.
     #[arg(long, value_enum, default_value_t = Mode::Pullback)]
     mode: Mode,
-    /// OCT or IVUS scene (IVUS: noise mode only).
+    /// OCT or IVUS scene warped by the 2-D NURD generator (IVUS: noise mode only), or the
+    /// catheter simulator.
     #[arg(long, value_enum, default_value_t = Kind::Oct)]
     kind: Kind,
+    /// Catheter: pullback speed (mm/s).
+    #[arg(long, default_value_t = 0.0)]
+    pullback_speed: f64,
+    /// Catheter: NURD of the motor.
+    #[arg(long, value_enum, default_value_t = NurdArg::Mild)]
+    nurd: NurdArg,
+    /// Catheter: appearance style.
+    #[arg(long, value_enum, default_value_t = StyleArg::Random)]
+    style: StyleArg,
+    /// Catheter: output warps against the true beam angles (.npy, [N, H]).
+    #[arg(long)]
+    truth_absolute: Option<PathBuf>,
+    /// Catheter: output contact arcs (.npy u8, [N, H]).
+    #[arg(long)]
+    contact: Option<PathBuf>,
     /// Maximum non-uniform shift m_s (A-line pixels).
     #[arg(long, default_value_t = 20.0)]
     max_shift: f32,
@@ -108,6 +149,12 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         args.png = Some(dir.join("png"));
         println!("no outputs given: writing a sample into {}/", dir.display());
     }
+    if args.kind == Kind::Catheter {
+        return run_catheter(&args);
+    }
+    if args.truth_absolute.is_some() || args.contact.is_some() {
+        return Err("--truth-absolute and --contact need --kind catheter".into());
+    }
     let mode = match args.mode {
         Mode::Noise => VideoMode::Noise,
         Mode::Speckle => VideoMode::Speckle,
@@ -128,6 +175,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
             let s = scene.render()?;
             (NurdGenerator::from_image(s.image, s.surfaces, mode, args.frames, params, args.seed)?, sheath_end)
         }
+        Kind::Catheter => unreachable!("handled by run_catheter"),
     };
     let (n, h, w) = (args.frames, args.alines, args.depth);
     let mut raw = Array3::<f32>::zeros((n, h, w));
@@ -194,5 +242,179 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         println!("pictures {}/ (Cartesian clean/raw, polar raw, en-face before/after distortion)", dir.display());
     }
     println!("generated {n} frames of {h} x {w} in {gen_s:.2} s ({:.1} ms/frame)", 1e3 * gen_s / n as f64);
+    Ok(())
+}
+
+/// The catheter simulator, streamed frame by frame to the outputs.
+fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    let style = match args.style {
+        StyleArg::Random => Style::Random,
+        StyleArg::Phantom => Style::Phantom,
+        StyleArg::Clean => Style::Clean,
+        StyleArg::Clinical => Style::Clinical,
+    };
+    let nurd = match args.nurd {
+        NurdArg::None => NurdLevel::None,
+        NurdArg::Mild => NurdLevel::Mild,
+        NurdArg::Strong => NurdLevel::Strong,
+    };
+    if args.frames == 0 || args.frames > 100_000 {
+        return Err(format!("--frames {}: must be in 1..=100000", args.frames).into());
+    }
+    let mut params = CatheterParams::from_style(style, nurd, args.seed)?;
+    params.pullback_speed_m_s = args.pullback_speed * 1e-3;
+    let mut sim = CatheterSim::new(params, args.alines, args.depth, args.seed)?;
+    let (n, h, w) = (args.frames, args.alines, args.depth);
+    let mode_w = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    if let Some(out) = &args.out
+        && out.extension().is_some_and(|e| e == "tif" || e == "tiff")
+    {
+        return Err("--kind catheter streams its frames: write the stream as .npy".into());
+    }
+    let mut video_f32 = match (&args.out, args.dtype) {
+        (Some(o), OutType::F32) => Some(npy::StreamWriter::<f32>::create(o, &[n, h, w], mode_w)?),
+        _ => None,
+    };
+    let mut video_u8 = match (&args.out, args.dtype) {
+        (Some(o), OutType::U8) => Some(npy::StreamWriter::<u8>::create(o, &[n, h, w], mode_w)?),
+        _ => None,
+    };
+    let mut truth = args.truth.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode_w)).transpose()?;
+    let mut truth_abs =
+        args.truth_absolute.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode_w)).transpose()?;
+    let n_obj = catheter::OBJECTS.len();
+    let mut surf =
+        args.surfaces.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, n_obj, 3, h], mode_w)).transpose()?;
+    let mut contact = args.contact.as_ref().map(|p| npy::StreamWriter::<u8>::create(p, &[n, h], mode_w)).transpose()?;
+    let sheath_end = ((sim.params().sheath.inner_radius_m + sim.params().sheath.thickness_m - sim.start_radius_m())
+        / sim.pixel_size_m())
+    .ceil()
+    .max(0.0) as usize
+        + 4;
+    let band = (sheath_end.min(w - 1), w);
+    let mut enface = Array2::<f32>::zeros((h, n));
+    let (mut first, mut last) = (None, None);
+    let mut pullback = Vec::with_capacity(n);
+    let t0 = Instant::now();
+    let mut gen_s = 0.0;
+    for k in 0..n {
+        let tg = Instant::now();
+        let f = sim.next_frame()?;
+        gen_s += tg.elapsed().as_secs_f64();
+        if let Some(v) = video_f32.as_mut() {
+            v.write(f.image.view().into_dyn())?;
+        }
+        if let Some(v) = video_u8.as_mut() {
+            v.write(f.image.mapv(common::to_u8).view().into_dyn())?;
+        }
+        if let Some(t) = truth.as_mut() {
+            t.write(ndarray::ArrayView1::from(f.warp_relative.as_slice()).into_dyn())?;
+        }
+        if let Some(t) = truth_abs.as_mut() {
+            t.write(ndarray::ArrayView1::from(f.warp_absolute.as_slice()).into_dyn())?;
+        }
+        if let Some(s) = surf.as_mut() {
+            let mut arr = Array3::<f32>::zeros((n_obj, 3, h));
+            for (o, sf) in f.surfaces.surfaces().iter().enumerate() {
+                arr.slice_mut(ndarray::s![o, 0, ..]).assign(&ndarray::ArrayView1::from(sf.upper()));
+                arr.slice_mut(ndarray::s![o, 1, ..]).assign(&ndarray::ArrayView1::from(sf.lower()));
+                arr.slice_mut(ndarray::s![o, 2, ..]).assign(&ndarray::ArrayView1::from(sf.presence()));
+            }
+            s.write(arr.view().into_dyn())?;
+        }
+        if let Some(c) = contact.as_mut() {
+            let v: Vec<u8> = f.contact.iter().map(|&b| b as u8).collect();
+            c.write(ndarray::ArrayView1::from(&v[..]).into_dyn())?;
+        }
+        if args.png.is_some() {
+            let e = project(f.image.view().insert_axis(Axis(0)), band.0, band.1, Projection::Mean)?;
+            enface.column_mut(k).assign(&e.column(0));
+        }
+        pullback.push(f.pullback_m);
+        if k == 0 {
+            first = Some(f.image.clone());
+        }
+        if k + 1 == n {
+            last = Some(f.image);
+        }
+    }
+    for wr in [
+        video_f32.map(|v| v.finish()),
+        truth.map(|t| t.finish()),
+        truth_abs.map(|t| t.finish()),
+        surf.map(|s| s.finish()),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        wr?;
+    }
+    if let Some(v) = video_u8 {
+        v.finish()?;
+    }
+    if let Some(c) = contact {
+        c.finish()?;
+    }
+    let total_s = t0.elapsed().as_secs_f64();
+    if let Some(out) = &args.out {
+        println!("stream   {} ({n} x {h} x {w}, {:?})", out.display(), args.dtype);
+    }
+    if let Some(t) = &args.truth {
+        println!("truth    {} ({n} x {h} f32 warps relative to frame 0)", t.display());
+    }
+    if let Some(t) = &args.truth_absolute {
+        println!("truth    {} ({n} x {h} f32 warps against the true beam angles)", t.display());
+    }
+    if let Some(p) = &args.surfaces {
+        let side = p.with_extension("json");
+        let json = serde_json::json!({
+            "objects": catheter::OBJECTS,
+            "axes": ["frame", "object", "upper|lower|presence", "aline"],
+            "units": "depth pixels",
+            "pixel_size_m": sim.pixel_size_m(),
+            "start_radius_m": sim.start_radius_m(),
+            "frame_period_s": sim.frame_period_s(),
+            "pullback_m": pullback,
+            "style": style.name(),
+            "seed": args.seed,
+        });
+        let text = serde_json::to_string_pretty(&json)?;
+        let mut f = if args.overwrite {
+            std::fs::File::create(&side)?
+        } else {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&side)
+                .map_err(|e| format!("{}: {e}", side.display()))?
+        };
+        std::io::Write::write_all(&mut f, text.as_bytes())?;
+        println!("surfaces {} ([{n}, {n_obj}, 3, {h}]; names in {})", p.display(), side.display());
+    }
+    if let Some(c) = &args.contact {
+        println!("contact  {} ({n} x {h} u8)", c.display());
+    }
+    if let Some(dir) = &args.png {
+        common::ensure_dir(dir)?;
+        let offset = sim.start_radius_m() / sim.pixel_size_m();
+        let conv =
+            ScanConverter::new(ScanGeometry::builder(h, w).output_size(1024.min(2 * w)).probe_offset(offset).build()?);
+        let fixed = DisplayMap { log: false, window: oct_core::display::Window::Fixed(0.0, 1.0) };
+        let first = first.expect("at least one frame");
+        let last = last.expect("at least one frame");
+        png::write_mapped(dir.join("cartesian_first.png"), conv.convert(first.view())?.view(), &fixed, mode_w)?;
+        png::write_mapped(dir.join("cartesian_last.png"), conv.convert(last.view())?.view(), &fixed, mode_w)?;
+        png::write_mapped(dir.join("polar_first.png"), first.t(), &fixed, mode_w)?;
+        png::write_mapped(dir.join("enface.png"), enface.view(), &DisplayMap::default(), mode_w)?;
+        println!("pictures {}/ (Cartesian first/last, polar first, en-face)", dir.display());
+    }
+    println!(
+        "generated {n} frames of {h} x {w} ({} style, NURD {:?}, {} mm/s): {:.1} ms/frame to simulate, {:.1} frames/s including the writes",
+        style.name(),
+        args.nurd,
+        args.pullback_speed,
+        1e3 * gen_s / n as f64,
+        n as f64 / total_s
+    );
     Ok(())
 }

@@ -41,6 +41,11 @@ struct Args {
     /// `oct` or `ivus`.
     #[arg(long, default_value = "oct")]
     task: String,
+    /// Draw the generated samples (training and validation, disjoint seeds) from the
+    /// catheter simulator in this style (`random`, `phantom`, `clean`, `clinical`) instead
+    /// of the 2-D scene generator (OCT only).
+    #[arg(long)]
+    catheter_style: Option<String>,
     /// Output folder (model, manifest, curves, checkpoints).
     #[arg(long)]
     out: PathBuf,
@@ -241,6 +246,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None => format!("generated, seeds {VALIDATION_SEED}.."),
     };
     // Training source: generated scenes (never repeated), or the user's annotated folder.
+    let style: Option<oct_core::synth::catheter::Style> = args.catheter_style.as_deref().map(str::parse).transpose()?;
+    let generate = |first: u64, n: usize| -> Result<Vec<oct_acenet::data::Sample>, oct_acenet::Error> {
+        use rayon::prelude::*;
+        match style {
+            Some(st) => (0..n as u64)
+                .into_par_iter()
+                .map(|i| task.generate_catheter(cfg.alines, cfg.depth, first + i, st))
+                .collect(),
+            None => task.generate_many(cfg.alines, cfg.depth, first, n),
+        }
+    };
     let (val, user_train) = match &args.data {
         Some(dir) => {
             let all = oct_acenet::data::load_annotated(dir, task.objects(), cfg.alines, cfg.depth)?;
@@ -254,7 +270,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("{}: {} training and {} validation frames", dir.display(), train.len(), val.len());
             (val, Some(train))
         }
-        None => (task.generate_many(cfg.alines, cfg.depth, VALIDATION_SEED, args.val_frames)?, None),
+        None => (generate(VALIDATION_SEED, args.val_frames)?, None),
     };
     let started = Instant::now();
     let base_minutes = progress.minutes;
@@ -272,7 +288,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut rng = Rng::derive(first, 0xA06);
         let drawn = match &user_train {
             Some(train) => (0..args.batch).map(|_| train[rng.below(train.len())].clone()).collect(),
-            None => task.generate_many(cfg.alines, cfg.depth, first, args.batch)?,
+            None => generate(first, args.batch)?,
         };
         let samples = drawn.into_iter().map(|s| s.augment(&mut rng)).collect::<Result<Vec<_>, _>>()?;
         progress.samples += args.batch as u64;

@@ -2,6 +2,7 @@
 //! augmentation, and resampling between a frame's native size and the network's.
 
 use ndarray::{Array2, ArrayView2};
+use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::{IvusParams, IvusScene, OctParams, OctScene, Rng};
 use oct_core::{Surface, SurfaceSet};
 use rayon::prelude::*;
@@ -92,6 +93,43 @@ impl Task {
     /// Generates `n` samples from seeds `first_seed..first_seed + n`, in parallel.
     pub fn generate_many(self, alines: usize, depth: usize, first_seed: u64, n: usize) -> Result<Vec<Sample>> {
         (0..n as u64).into_par_iter().map(|i| self.generate(alines, depth, first_seed + i)).collect()
+    }
+
+    /// Draws one OCT sample from the catheter simulator (`oct_core::synth::catheter`) in
+    /// `style`, with mild NURD, labelled with [`Task::objects`] (sheath, mucosa,
+    /// submucosa, muscularis; the mucosa's upper boundary is the tissue surface). Only
+    /// [`Task::Oct`] has a catheter source; IVUS gives [`Error::InvalidParameter`].
+    ///
+    /// ```
+    /// use oct_acenet::data::Task;
+    /// use oct_core::synth::catheter::Style;
+    /// let s = Task::Oct.generate_catheter(128, 96, 1, Style::Random)?;
+    /// assert_eq!(s.surfaces.len(), 4);
+    /// assert!(Task::Ivus.generate_catheter(128, 96, 1, Style::Random).is_err());
+    /// # Ok::<(), oct_acenet::Error>(())
+    /// ```
+    pub fn generate_catheter(self, alines: usize, depth: usize, seed: u64, style: Style) -> Result<Sample> {
+        if self != Self::Oct {
+            return Err(Error::InvalidParameter {
+                name: "task",
+                value: self.name().into(),
+                reason: "the catheter simulator makes OCT frames only",
+            });
+        }
+        let params = CatheterParams::from_style(style, NurdLevel::Mild, seed)?;
+        let frame = CatheterSim::new(params, alines, depth, seed)?.next_frame()?;
+        let kept = self
+            .objects()
+            .iter()
+            .map(|&name| {
+                frame.surfaces.get(name).cloned().ok_or(Error::InvalidParameter {
+                    name: "catheter object",
+                    value: name.into(),
+                    reason: "missing from the simulated frame",
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Sample { image: frame.image, surfaces: SurfaceSet::new(kept)? })
     }
 }
 

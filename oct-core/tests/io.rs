@@ -275,3 +275,36 @@ fn files_from_numpy_and_imagej_writers_are_read() {
         ArrayData::U8(ArrayD::from_shape_fn(IxDyn(&[5, 16, 9]), |i| ((i[0] * 144 + i[1] * 9 + i[2]) % 251) as u8))
     );
 }
+
+#[test]
+fn npy_stream_writer_round_trips_and_refuses_short_or_long_streams() {
+    let p = tmp("stream.npy");
+    let frames: Vec<Array2<f32>> =
+        (0..3).map(|k| Array2::from_shape_fn((4, 5), |(i, j)| (k * 100 + i * 10 + j) as f32)).collect();
+    let mut w = npy::StreamWriter::<f32>::create(&p, &[3, 4, 5], WriteMode::CreateNew).unwrap();
+    for f in &frames {
+        w.write(f.view().into_dyn()).unwrap();
+    }
+    // One more frame than promised is refused, the stream stays usable.
+    assert!(matches!(w.write(frames[0].view().into_dyn()), Err(Error::ShapeMismatch { .. })));
+    w.finish().unwrap();
+    let back = npy::read(&p).unwrap().to_f32();
+    assert_eq!(back.shape(), &[3, 4, 5]);
+    assert_eq!(back[[2, 3, 4]], 234.0);
+    // An existing file is not replaced without Overwrite.
+    assert!(matches!(
+        npy::StreamWriter::<u8>::create(&p, &[1], WriteMode::CreateNew),
+        Err(Error::WouldOverwrite { .. })
+    ));
+    // A short stream fails at finish and leaves no file; an overwrite that fails keeps the
+    // old file.
+    let q = tmp("stream-short.npy");
+    let mut w = npy::StreamWriter::<u8>::create(&q, &[2, 3], WriteMode::CreateNew).unwrap();
+    w.write(Array2::<u8>::zeros((1, 3)).view().into_dyn()).unwrap();
+    assert!(w.finish().is_err());
+    assert!(!q.exists());
+    let mut w = npy::StreamWriter::<f32>::create(&p, &[7], WriteMode::Overwrite).unwrap();
+    w.write(ndarray::Array1::<f32>::zeros(2).view().into_dyn()).unwrap();
+    drop(w);
+    assert_eq!(npy::read(&p).unwrap().shape(), &[3, 4, 5]);
+}

@@ -211,42 +211,177 @@ fn parse_str(s: &str) -> Option<(String, &str)> {
     Some((body[..end].to_string(), &body[end + 1..]))
 }
 
-/// Writes `array` as a version 1.0 (or 2.0 for huge headers) little-endian, C-order `.npy`.
-///
-/// Refuses to replace an existing file unless `mode` is [`WriteMode::Overwrite`].
-pub fn write<T: Element>(path: impl AsRef<Path>, array: ArrayViewD<'_, T>, mode: WriteMode) -> Result<()> {
-    let path = path.as_ref();
-    let descr = match T::DTYPE {
+/// The header bytes of a little-endian, C-order `.npy` file of `shape` (version 1.0, or
+/// 2.0 for huge headers), padded to a multiple of 64 bytes.
+fn header_bytes(dtype: DType, shape: &[usize]) -> Vec<u8> {
+    let descr = match dtype {
         DType::U8 => "|u1",
         DType::U16 => "<u2",
         DType::F32 => "<f4",
     };
-    let dims: Vec<String> = array.shape().iter().map(|d| d.to_string()).collect();
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape = match dims.len() {
         1 => format!("({},)", dims[0]),
         _ => format!("({})", dims.join(", ")),
     };
     let dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let (ver, pre) = if dict.len() + 11 < 65536 { (1u8, 10usize) } else { (2u8, 12usize) };
+    let total = (pre + dict.len() + 1).div_ceil(64) * 64;
+    let mut header = dict.into_bytes();
+    header.resize(total - pre - 1, b' ');
+    header.push(b'\n');
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&[ver, 0]);
+    if ver == 1 {
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    } else {
+        out.extend_from_slice(&(header.len() as u32).to_le_bytes());
+    }
+    out.extend_from_slice(&header);
+    out
+}
+
+/// Writes `array` as a version 1.0 (or 2.0 for huge headers) little-endian, C-order `.npy`.
+///
+/// Refuses to replace an existing file unless `mode` is [`WriteMode::Overwrite`].
+pub fn write<T: Element>(path: impl AsRef<Path>, array: ArrayViewD<'_, T>, mode: WriteMode) -> Result<()> {
+    let path = path.as_ref();
+    let header = header_bytes(T::DTYPE, array.shape());
     let std = array.as_standard_layout();
     let data = encode_elements(std.iter(), std.len(), Endian::Little);
     write_file(path, mode, |w| {
-        let (ver, pre) = if dict.len() + 11 < 65536 { (1u8, 10usize) } else { (2u8, 12usize) };
-        let total = (pre + dict.len() + 1).div_ceil(64) * 64;
-        let mut header = dict.clone().into_bytes();
-        header.resize(total - pre - 1, b' ');
-        header.push(b'\n');
-        let mut out = Vec::with_capacity(total);
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&[ver, 0]);
-        if ver == 1 {
-            out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        } else {
-            out.extend_from_slice(&(header.len() as u32).to_le_bytes());
-        }
-        out.extend_from_slice(&header);
-        w.write_all(&out).map_err(|e| Error::io(path, e))?;
+        w.write_all(&header).map_err(|e| Error::io(path, e))?;
         w.write_all(&data).map_err(|e| Error::io(path, e))
     })
+}
+
+/// Writes an `.npy` file of a known shape piece by piece (frame by frame), so a long
+/// stream never has to be held in memory.
+///
+/// The file is created (under `mode`'s rules) when the writer is made; it is complete only
+/// after [`StreamWriter::finish`], which checks that exactly the promised number of
+/// elements was written. A writer dropped before that removes its file again, so an
+/// interrupted run leaves no truncated array behind.
+///
+/// ```
+/// use ndarray::Array2;
+/// use oct_core::io::{npy, WriteMode};
+/// let dir = std::env::temp_dir().join(format!("npy-stream-doc-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir)?;
+/// let path = dir.join("video.npy");
+/// let mut w = npy::StreamWriter::<f32>::create(&path, &[3, 4, 5], WriteMode::CreateNew)?;
+/// for k in 0..3 {
+///     w.write(Array2::from_elem((4, 5), k as f32).view().into_dyn())?;
+/// }
+/// w.finish()?;
+/// assert_eq!(npy::read(&path)?.shape(), &[3, 4, 5]);
+/// std::fs::remove_dir_all(&dir)?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug)]
+pub struct StreamWriter<T: Element> {
+    target: std::path::PathBuf,
+    write_path: std::path::PathBuf,
+    file: Option<std::io::BufWriter<File>>,
+    expected: usize,
+    written: usize,
+    buf: Vec<u8>,
+    _t: std::marker::PhantomData<T>,
+}
+
+impl<T: Element> StreamWriter<T> {
+    /// Creates the file and writes the header for an array of `shape`.
+    pub fn create(path: impl AsRef<Path>, shape: &[usize], mode: WriteMode) -> Result<Self> {
+        let target = path.as_ref().to_path_buf();
+        let expected = shape
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .filter(|n| n.checked_mul(T::DTYPE.size()).is_some())
+            .ok_or_else(|| Error::param("NPY shape", format!("{shape:?}"), "element count overflows"))?;
+        let (write_path, is_temp) = match mode {
+            WriteMode::CreateNew => (target.clone(), false),
+            WriteMode::Overwrite => {
+                let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                (target.with_file_name(format!(".{name}.tmp-{}", std::process::id())), true)
+            }
+        };
+        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&write_path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists && !is_temp {
+                Error::WouldOverwrite { path: target.clone() }
+            } else {
+                Error::io(&write_path, e)
+            }
+        })?;
+        let mut w = Self {
+            target,
+            write_path,
+            file: Some(std::io::BufWriter::with_capacity(1 << 20, file)),
+            expected,
+            written: 0,
+            buf: Vec::new(),
+            _t: std::marker::PhantomData,
+        };
+        let header = header_bytes(T::DTYPE, shape);
+        w.put(&header)?;
+        Ok(w)
+    }
+
+    fn put(&mut self, bytes: &[u8]) -> Result<()> {
+        let f = self.file.as_mut().expect("open until finish");
+        f.write_all(bytes).map_err(|e| Error::io(&self.write_path, e))
+    }
+
+    /// Appends the elements of `part` in logical (row-major) order.
+    pub fn write(&mut self, part: ArrayViewD<'_, T>) -> Result<()> {
+        if self.written + part.len() > self.expected {
+            return Err(Error::ShapeMismatch {
+                what: "NPY stream elements",
+                expected: vec![self.expected],
+                got: vec![self.written + part.len()],
+            });
+        }
+        let std = part.as_standard_layout();
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        for &v in std.iter() {
+            v.put_le(&mut buf);
+        }
+        let r = self.put(&buf);
+        self.buf = buf;
+        r?;
+        self.written += part.len();
+        Ok(())
+    }
+
+    /// Checks the element count, flushes and puts the file in place.
+    pub fn finish(mut self) -> Result<()> {
+        if self.written != self.expected {
+            return Err(Error::ShapeMismatch {
+                what: "NPY stream elements",
+                expected: vec![self.expected],
+                got: vec![self.written],
+            });
+        }
+        let mut f = self.file.take().expect("open until finish");
+        f.flush().map_err(|e| Error::io(&self.write_path, e))?;
+        drop(f);
+        if self.write_path != self.target {
+            std::fs::rename(&self.write_path, &self.target).map_err(|e| {
+                let _ = std::fs::remove_file(&self.write_path);
+                Error::io(&self.target, e)
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl<T: Element> Drop for StreamWriter<T> {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.write_path);
+        }
+    }
 }
 
 /// Convenience: reads an `.npy` file expected to hold f32 (or integer) data of `ndim`

@@ -26,47 +26,48 @@ fn table() -> &'static [(f32, f32)] {
     static T: OnceLock<Vec<(f32, f32)>> = OnceLock::new();
     T.get_or_init(|| {
         let mut rng = Rng::new(0x5EED_CA7E_7E12_0001);
-        // Unit power per component pair after the sum of two entries: variance 1/4 each.
-        (0..TABLE)
-            .map(|_| {
-                let (a, b) = rng.normal_pair();
-                ((a * 0.5) as f32, (b * 0.5) as f32)
-            })
-            .collect()
+        let raw: Vec<(f64, f64)> = (0..TABLE).map(|_| rng.normal_pair()).collect();
+        // Centre the table and scale it to variance 1/4 per component exactly, so that the
+        // sum of two entries is a zero-mean, unit-power circular Gaussian.
+        let n = TABLE as f64;
+        let (mr, mi) = raw.iter().fold((0.0, 0.0), |(a, b), &(x, y)| (a + x / n, b + y / n));
+        let var = raw.iter().map(|&(x, y)| (x - mr).powi(2) + (y - mi).powi(2)).sum::<f64>() / (2.0 * n);
+        let s = 0.5 / var.sqrt();
+        raw.into_iter().map(|(x, y)| (((x - mr) * s) as f32, ((y - mi) * s) as f32)).collect()
     })
 }
 
-/// 64-bit mix of three lattice indices and a seed (a SplitMix / Murmur style finaliser).
+/// First half of the lattice hash: the lateral and pullback indices with the seed.
 #[inline]
-pub(crate) fn hash3(seed: u64, a: i64, b: i64, c: i64) -> u64 {
+pub(crate) fn partial(seed: u64, a: i64, c: i64) -> u64 {
     let mut h = seed ^ (a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    h = (h ^ (h >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9) ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    h = (h ^ (h >> 29)).wrapping_mul(0x94D0_49BB_1331_11EB) ^ (c as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+    h = (h ^ (h >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9) ^ (c as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+    (h ^ (h >> 29)).wrapping_mul(0x94D0_49BB_1331_11EB)
+}
+
+/// Second half: the depth index.
+#[inline]
+pub(crate) fn finish(partial: u64, b: i64) -> u64 {
+    let mut h = partial ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
     h ^= h >> 32;
     h = h.wrapping_mul(0xD6E8_FEB8_6659_FD93);
     h ^ (h >> 29)
 }
 
+/// 64-bit mix of three lattice indices and a seed.
+#[inline]
+pub(crate) fn hash3(seed: u64, a: i64, b: i64, c: i64) -> u64 {
+    finish(partial(seed, a, c), b)
+}
+
 /// A circular complex Gaussian of unit power (`E|g|^2 = 1`) from 64 hash bits: the sum of
-/// two table entries, each turned by a random multiple of 90 degrees.
+/// two independent entries of a fixed table.
 #[inline]
 pub(crate) fn gaussian(h: u64) -> (f32, f32) {
     let t = table();
     let (a, b) = t[(h & (TABLE as u64 - 1)) as usize];
-    let (c, d) = t[((h >> TABLE_BITS) & (TABLE as u64 - 1)) as usize];
-    let (a, b) = quarter_turn(a, b, (h >> 40) as u32);
-    let (c, d) = quarter_turn(c, d, (h >> 42) as u32);
+    let (c, d) = t[((h >> 32) & (TABLE as u64 - 1)) as usize];
     (a + c, b + d)
-}
-
-#[inline]
-fn quarter_turn(re: f32, im: f32, bits: u32) -> (f32, f32) {
-    match bits & 3 {
-        0 => (re, im),
-        1 => (-im, re),
-        2 => (-re, -im),
-        _ => (im, -re),
-    }
 }
 
 /// A tissue-fixed lattice: spacing along the three tissue coordinates and the period of the
@@ -81,32 +82,85 @@ pub(crate) struct Lattice {
     pub period_u: i64,
 }
 
+/// The four scatterers of one depth node: lateral `a` and pullback `c` neighbours.
+type Node = [[(f32, f32); 2]; 2];
+
 impl Lattice {
     /// Unit-power complex amplitude at tissue coordinates `(u, d, z)` (metres).
-    #[inline]
+    #[cfg(test)]
     pub fn sample(&self, u: f64, d: f64, z: f64) -> (f32, f32) {
-        let (fu, iu) = split(u * self.inv[0]);
-        let (fd, id) = split(d * self.inv[1]);
+        self.line(z).sample(u, d)
+    }
+
+    /// A sampler for points at one pullback position `z`: successive samples along a beam
+    /// reuse the hashes they share.
+    pub fn line(&self, z: f64) -> LineSampler<'_> {
         let (fz, iz) = split(z * self.inv[2]);
+        LineSampler { lat: self, iz, wz: [1.0 - fz, fz], keys_for: None, keys: [[0; 2]; 2], last: None }
+    }
+
+    fn wrap(&self, a: i64) -> i64 {
+        if self.period_u > 0 { a.rem_euclid(self.period_u) } else { a }
+    }
+}
+
+/// Samples of a [`Lattice`] at one pullback position.
+#[derive(Debug, Clone)]
+pub(crate) struct LineSampler<'a> {
+    lat: &'a Lattice,
+    iz: i64,
+    wz: [f32; 2],
+    keys_for: Option<i64>,
+    keys: [[u64; 2]; 2],
+    last: Option<(i64, i64, Node, Node)>,
+}
+
+impl LineSampler<'_> {
+    fn node(&self, b: i64) -> Node {
+        let mut n = [[(0.0, 0.0); 2]; 2];
+        for (a, row) in n.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = gaussian(finish(self.keys[a][c], b));
+            }
+        }
+        n
+    }
+
+    /// Unit-power complex amplitude at `(u, d)`.
+    #[inline]
+    pub fn sample(&mut self, u: f64, d: f64) -> (f32, f32) {
+        let (fu, iu) = split(u * self.lat.inv[0]);
+        let (fd, id) = split(d * self.lat.inv[1]);
+        if self.keys_for != Some(iu) {
+            for a in 0..2 {
+                let ua = self.lat.wrap(iu + a as i64);
+                for c in 0..2 {
+                    self.keys[a][c] = partial(self.lat.seed, ua, self.iz + c as i64);
+                }
+            }
+            self.keys_for = Some(iu);
+            self.last = None;
+        }
+        let (n0, n1) = match self.last {
+            Some((lu, ld, a, b)) if lu == iu && ld == id => (a, b),
+            Some((lu, ld, _, b)) if lu == iu && ld + 1 == id => (b, self.node(id + 1)),
+            _ => (self.node(id), self.node(id + 1)),
+        };
+        self.last = Some((iu, id, n0, n1));
         let wu = [1.0 - fu, fu];
         let wd = [1.0 - fd, fd];
-        let wz = [1.0 - fz, fz];
+        let wz = self.wz;
         let norm =
             ((wu[0] * wu[0] + wu[1] * wu[1]) * (wd[0] * wd[0] + wd[1] * wd[1]) * (wz[0] * wz[0] + wz[1] * wz[1]))
                 .sqrt()
                 .recip();
         let (mut re, mut im) = (0.0f32, 0.0f32);
-        for (a, &w_a) in wu.iter().enumerate() {
-            let mut ua = iu + a as i64;
-            if self.period_u > 0 {
-                ua = ua.rem_euclid(self.period_u);
-            }
-            for (b, &w_b) in wd.iter().enumerate() {
-                for (c, &w_c) in wz.iter().enumerate() {
-                    let w = w_a * w_b * w_c;
-                    let (gr, gi) = gaussian(hash3(self.seed, ua, id + b as i64, iz + c as i64));
-                    re += w * gr;
-                    im += w * gi;
+        for (node, &w_b) in [n0, n1].iter().zip(&wd) {
+            for a in 0..2 {
+                for c in 0..2 {
+                    let w = wu[a] * w_b * wz[c];
+                    re += w * node[a][c].0;
+                    im += w * node[a][c].1;
                 }
             }
         }

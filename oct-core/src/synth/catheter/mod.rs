@@ -40,6 +40,7 @@ pub mod field;
 pub mod motor;
 mod params;
 mod scene;
+pub mod training;
 
 use std::f64::consts::TAU;
 
@@ -364,6 +365,10 @@ impl CatheterSim {
             add_spec(spec, r, e, 1.0);
         }
         let (mut spec_in, mut spec_out, mut spec_surf, mut spec_wire) = (false, false, false, false);
+        let mut sheath_field = self.sheath.line(z_sheath);
+        let mut fluid_field = self.fluid.line(z);
+        let mut tissue_field = self.tissue.line(z);
+        let (mut mu_last, mut step) = (0.0f64, 1.0f64);
         for j in 0..w {
             let r = r0 + j as f64 * dr;
             let (mut beta, mut mu) = (0.0f64, 0.0f64);
@@ -383,7 +388,7 @@ impl CatheterSim {
                 }
                 beta = sh.backscatter * tex.max(0.0) as f64;
                 mu = sh.mu_t;
-                g = self.sheath.sample(u_sheath, r - s_in, z_sheath);
+                g = sheath_field.sample(u_sheath, r - s_in);
             } else if r < surface {
                 if !spec_out {
                     spec_out = true;
@@ -391,7 +396,7 @@ impl CatheterSim {
                 }
                 beta = wall.lumen_backscatter;
                 if beta > 0.0 {
-                    g = self.fluid.sample(u_sheath, r, z);
+                    g = fluid_field.sample(u_sheath, r);
                 }
             } else if let Some(h) = hit {
                 if !spec_out {
@@ -444,13 +449,17 @@ impl CatheterSim {
                     beta *= 4.0;
                 }
                 if beta > 0.0 {
-                    g = self.tissue.sample(u, d, z);
+                    g = tissue_field.sample(u, d);
                 }
             }
-            let a = (beta * att * self.gain[j] as f64).sqrt() as f32;
+            let a = if beta > 0.0 { (beta * att * self.gain[j] as f64).sqrt() as f32 } else { 0.0 };
             re[j] = a * g.0;
             im[j] = a * g.1;
-            att *= (-2.0 * mu * dr).exp();
+            if mu != mu_last {
+                mu_last = mu;
+                step = (-2.0 * mu * dr).exp();
+            }
+            att *= step;
         }
         for (r, s) in re.iter_mut().zip(spec.iter()) {
             *r += *s;
@@ -458,7 +467,7 @@ impl CatheterSim {
         // Axial PSF, noise, intensity.
         let rad = self.psf.len() / 2;
         let sn = p.optics.noise_floor.sqrt() as f32;
-        for j in 0..w {
+        for (j, o) in out.iter_mut().enumerate() {
             let (mut a, mut b) = (0.0f32, 0.0f32);
             let lo = j.saturating_sub(rad);
             let hi = (j + rad).min(w - 1);
@@ -470,7 +479,7 @@ impl CatheterSim {
             let (nr, ni) = gaussian(hash3(self.noise_seed, aline as i64, j as i64, 7));
             a += sn * nr;
             b += sn * ni;
-            out[j] = a * a + b * b;
+            *o = a * a + b * b;
         }
         if p.artefacts.dc_line > 0.0 {
             out[0] += p.artefacts.dc_line as f32;

@@ -421,14 +421,14 @@ impl CatheterParams {
     /// # Ok::<(), oct_core::Error>(())
     /// ```
     pub fn from_style(style: Style, nurd: NurdLevel, seed: u64) -> Result<Self> {
-        let mut rng = Rng::derive(seed, 0xC0FFEE_01);
+        let mut rng = Rng::derive(seed, 0xC0FF_EE01);
         let mut p = match style {
             Style::Clean => Self::default(),
             Style::Clinical => Self::clinical(),
             Style::Phantom => Self::phantom(),
             Style::Random => Self::random(&mut rng),
         };
-        p.nurd = nurd.motor(&mut Rng::derive(seed, 0xC0FFEE_02));
+        p.nurd = nurd.motor(&mut Rng::derive(seed, 0xC0FF_EE02));
         p.validate()?;
         Ok(p)
     }
@@ -478,8 +478,7 @@ impl CatheterParams {
 
     /// The `phantom` style: a tube phantom.
     pub fn phantom() -> Self {
-        let mut p = Self::default();
-        p.scene = SceneKind::TubePhantom;
+        let mut p = Self { scene: SceneKind::TubePhantom, ..Self::default() };
         p.wall.lumen_radius_m = 1.4 * MM;
         p.wall.eccentricity_m = 0.45 * MM;
         p.wall.cross_section = 0.02;

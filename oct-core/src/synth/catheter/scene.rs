@@ -336,7 +336,7 @@ impl Scene {
                         } else {
                             lo = mid;
                         }
-                        if hi - lo < 2e-8 {
+                        if hi - lo < 1e-7 {
                             break;
                         }
                     }
