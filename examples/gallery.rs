@@ -37,7 +37,7 @@ fn view(scene: &SceneImage, size: usize) -> Result<Array2<u8>, oct_core::Error> 
 /// 12 random-style catheter frames: Cartesian above polar, 4 columns x 3 rows.
 fn catheter_gallery(out: &str) -> Result<(), Box<dyn std::error::Error>> {
     use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
-    let (tile, polar_h, gap) = (300usize, 190usize, 8usize);
+    let (tile, polar_h, gap) = (240usize, 150usize, 6usize);
     let (cols, rows) = (4usize, 3usize);
     let cell_h = tile + polar_h + gap;
     let mut canvas = Array2::<u8>::from_elem((rows * cell_h + gap, cols * (tile + gap) + gap), 255);
