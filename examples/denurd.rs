@@ -13,7 +13,7 @@
 //! graph search + learned rotation.
 //! Input: NPY (u8, u16 or f32) `[n_frames, n_alines, depth]` or a TIFF stack. Outputs:
 //! the corrected stream (f32 NPY, same shape, same value scale as the input) and the final
-//! warp `P̂_k` of every frame (f32 NPY `[n_frames, n_alines]`, DESIGN.md convention: raw
+//! warp `P̂_k` of every frame (f32 NPY `[n_frames, n_alines]`, `docs/architecture.md` convention: raw
 //! A-line `i` shows true position `i + P[i]`; frame 0 zeros with the default reference).
 //! `--report DIR`: en-face before / after, the correlation matrix of one frame with the
 //! estimated path, three consecutive frames as RGB before / after (fig. 2.14 style).

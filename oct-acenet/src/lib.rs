@@ -59,7 +59,7 @@ use oct_core::SurfaceSet;
 /// Polar frame `(n_alines, depth)` -> per-A-line surfaces of the objects it knows.
 ///
 /// Frames are display-scaled intensities (log-compressed, roughly in `[0, 1]`), in the
-/// DESIGN.md axis order. Implementations refuse non-finite pixels and frames they cannot
+/// axis order of `docs/architecture.md`. Implementations refuse non-finite pixels and frames they cannot
 /// handle with an [`Error`]; they take `&mut self` so they can keep buffers between frames.
 pub trait SurfaceEncoder {
     /// Names of the objects returned, in order (e.g. `["sheath", "tissue"]`).

@@ -1,6 +1,6 @@
 //! The ACE-Net architecture (sec. 3.3) in Burn.
 //!
-//! Tensors follow the DESIGN.md axis order: `[batch, channel, a_line, depth]`, so the
+//! Tensors follow the axis order of `docs/architecture.md`: `[batch, channel, a_line, depth]`, so the
 //! "horizontal" axis of the thesis (A-lines, `W`) is axis 2 and depth (`H`) is axis 3.
 //!
 //! ```text

@@ -1,7 +1,7 @@
 //! A-line warping: applying a warp vector, inverting it (correction), group rotation and
 //! the dead-reckoning composition `Φ` of eq. 2.1 - 2.2.
 //!
-//! Convention (DESIGN.md): a warp vector `P` (A-line pixels) says that raw A-line `i` shows
+//! Convention (`docs/architecture.md`): a warp vector `P` (A-line pixels) says that raw A-line `i` shows
 //! the angular position `(i + P[i]) mod n` of the true geometry:
 //! `raw[i] = true[(i + P[i]) mod n]`, linearly interpolated between the two nearest A-lines.
 //! Correction inverts that mapping.

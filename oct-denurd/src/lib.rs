@@ -12,7 +12,7 @@
 //! - [`cnn`]: the learned branches A (warp vector) and B (group rotation) in Burn, with
 //!   shipped weights and online training.
 //!
-//! Sign convention (DESIGN.md): a warp `P` means `raw[i] = true[(i + P[i]) mod n]`.
+//! Sign convention (`docs/architecture.md`): a warp `P` means `raw[i] = true[(i + P[i]) mod n]`.
 #![deny(missing_docs)]
 
 pub mod cnn;

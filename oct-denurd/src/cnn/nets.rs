@@ -1,5 +1,5 @@
 //! The two networks (sec. 2.4.1, 2.4.2) in Burn. Tensors are `[batch, channel, a_line, x]`
-//! (DESIGN.md axis order), where `x` is the correlation window (branch A) or depth (B).
+//! (the axis order of `docs/architecture.md`), where `x` is the correlation window (branch A) or depth (B).
 //!
 //! ```text
 //! branch A   M (1 x L x w), L = A-lines with circular seam padding
