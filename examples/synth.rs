@@ -286,6 +286,20 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut surf =
         args.surfaces.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, n_obj, 3, h], mode_w)).transpose()?;
     let mut contact = args.contact.as_ref().map(|p| npy::StreamWriter::<u8>::create(p, &[n, h], mode_w)).transpose()?;
+    // The surfaces' JSON sidecar is opened now, so an existing one stops the run before it
+    // starts rather than after every frame has been made.
+    let sidecar = match &args.surfaces {
+        Some(p) => {
+            let side = p.with_extension("json");
+            let f = if args.overwrite {
+                std::fs::File::create(&side)
+            } else {
+                std::fs::OpenOptions::new().write(true).create_new(true).open(&side)
+            };
+            Some(f.map_err(|e| format!("{}: {e}", side.display()))?)
+        }
+        None => None,
+    };
     let sheath_end = ((sim.params().sheath.inner_radius_m + sim.params().sheath.thickness_m - sim.start_radius_m())
         / sim.pixel_size_m())
     .ceil()
@@ -365,7 +379,7 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(t) = &args.truth_absolute {
         println!("truth    {} ({n} x {h} f32 warps against the true beam angles)", t.display());
     }
-    if let Some(p) = &args.surfaces {
+    if let (Some(p), Some(mut f)) = (&args.surfaces, sidecar) {
         let side = p.with_extension("json");
         let json = serde_json::json!({
             "objects": catheter::OBJECTS,
@@ -379,15 +393,6 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             "seed": args.seed,
         });
         let text = serde_json::to_string_pretty(&json)?;
-        let mut f = if args.overwrite {
-            std::fs::File::create(&side)?
-        } else {
-            std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&side)
-                .map_err(|e| format!("{}: {e}", side.display()))?
-        };
         std::io::Write::write_all(&mut f, text.as_bytes())?;
         println!("surfaces {} ([{n}, {n_obj}, 3, {h}]; names in {})", p.display(), side.display());
     }

@@ -141,6 +141,15 @@ pub(crate) fn positive(name: &'static str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::param(name, v, "must be finite and > 0")) }
 }
 
+/// Checks that a parameter is finite and in `[lo, hi]`.
+pub(crate) fn in_range(name: &'static str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(Error::param(name, v, format!("must be finite and in [{lo}, {hi}]")))
+    }
+}
+
 /// Checks that a parameter is finite and non-negative.
 pub(crate) fn non_negative(name: &'static str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(Error::param(name, v, "must be finite and >= 0")) }

@@ -251,13 +251,13 @@ impl CatheterSim {
             .enumerate()
             .map_init(
                 || (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]),
-                |(re, im, spec), (i, mut row)| {
+                |(re, im, att_before), (i, mut row)| {
                     let t = times[i];
                     let th = theta[i].rem_euclid(TAU);
                     let ray = this.scene.ray(th, z(t), t, reach);
                     let aline = (k * n + i) as u64;
                     let row = row.as_slice_mut().expect("standard layout");
-                    this.render_aline(&ray, th, z(t), aline, (re, im, spec), row);
+                    this.render_aline(&ray, th, z(t), aline, (re, im, att_before), row);
                     if bright[i] != 1.0 || streak[i] > 0.0 {
                         // A bright A-line scales the whole A-line; a streak adds a speckled
                         // grey level over the whole depth.
@@ -323,7 +323,7 @@ impl CatheterSim {
         theta: f64,
         z: f64,
         aline: u64,
-        (re, im, spec): (&mut [f32], &mut [f32], &mut [f32]),
+        (re, im, att_before): (&mut [f32], &mut [f32], &mut [f32]),
         out: &mut [f32],
     ) {
         let p = &self.params;
@@ -345,26 +345,7 @@ impl CatheterSim {
         let layer_b = [lb(wall.layers[0].backscatter), lb(wall.layers[1].backscatter), lb(wall.layers[2].backscatter)];
         let merged_b = 0.5 * (layer_b[0] + layer_b[1]);
         let merged_mu = 0.5 * (wall.layers[0].mu_t + wall.layers[1].mu_t);
-        spec.iter_mut().for_each(|v| *v = 0.0);
         let mut att = 1.0f64;
-        let add_spec = |spec: &mut [f32], r: f64, energy: f64, att: f64| {
-            let x = (r - r0) / dr;
-            if energy <= 0.0 || x < 0.0 || x > (w - 1) as f64 {
-                return;
-            }
-            let j = x.floor() as usize;
-            let f = (x - j as f64) as f32;
-            let a = (energy * att).sqrt() as f32;
-            spec[j] += a * (1.0 - f) * self.gain[j].sqrt();
-            if j + 1 < w {
-                spec[j + 1] += a * f * self.gain[j + 1].sqrt();
-            }
-        };
-        // Reflections of the rotating optics and ghost lines: constant depth.
-        for &(r, e) in sh.reflections.iter().chain(p.artefacts.ghost_lines.iter()) {
-            add_spec(spec, r, e, 1.0);
-        }
-        let (mut spec_in, mut spec_out, mut spec_surf, mut spec_wire) = (false, false, false, false);
         let mut sheath_field = self.sheath.line(z_sheath);
         let mut fluid_field = self.fluid.line(z);
         let mut tissue_field = self.tissue.line(z);
@@ -373,40 +354,18 @@ impl CatheterSim {
             let r = r0 + j as f64 * dr;
             let (mut beta, mut mu) = (0.0f64, 0.0f64);
             let mut g = (0.0f32, 0.0f32);
-            if r >= shadow {
-                if !spec_wire {
-                    spec_wire = true;
-                    let refl = p.guide_wire.map_or(0.0, |g| g.reflection);
-                    add_spec(spec, shadow, refl, att);
-                }
-            } else if r < s_in {
-                // Inside the catheter: no scatterers.
+            if r >= shadow || r < s_in {
+                // In the guide wire's shadow, or inside the catheter: no scatterers.
             } else if r < s_out {
-                if !spec_in {
-                    spec_in = true;
-                    add_spec(spec, s_in, sh.reflection, att);
-                }
                 beta = sh.backscatter * tex.max(0.0) as f64;
                 mu = sh.mu_t;
                 g = sheath_field.sample(u_sheath, r - s_in);
             } else if r < surface {
-                if !spec_out {
-                    spec_out = true;
-                    add_spec(spec, s_out, sh.reflection, att);
-                }
                 beta = wall.lumen_backscatter;
                 if beta > 0.0 {
                     g = fluid_field.sample(u_sheath, r);
                 }
             } else if let Some(h) = hit {
-                if !spec_out {
-                    spec_out = true;
-                    add_spec(spec, s_out, sh.reflection, att);
-                }
-                if !spec_surf {
-                    spec_surf = true;
-                    add_spec(spec, h.surface, wall.surface_reflection * h.cos_in.powi(8), att);
-                }
                 let delta = r - h.surface;
                 let u = h.u0 + delta * h.lat;
                 let d = delta * h.cos_in / h.squeeze;
@@ -452,6 +411,7 @@ impl CatheterSim {
                     g = tissue_field.sample(u, d);
                 }
             }
+            att_before[j] = att as f32;
             let a = if beta > 0.0 { (beta * att * self.gain[j] as f64).sqrt() as f32 } else { 0.0 };
             re[j] = a * g.0;
             im[j] = a * g.1;
@@ -461,8 +421,32 @@ impl CatheterSim {
             }
             att *= step;
         }
-        for (r, s) in re.iter_mut().zip(spec.iter()) {
-            *r += *s;
+        // Specular reflections (coherent, real), attenuated by what lies before them and
+        // split between the two nearest samples.
+        let mut add_spec = |r: f64, energy: f64, attenuated: bool| {
+            let x = (r - r0) / dr;
+            if energy <= 0.0 || x < 0.0 || x > (w - 1) as f64 {
+                return;
+            }
+            let j = x.floor() as usize;
+            let f = (x - j as f64) as f32;
+            let a = (energy * if attenuated { att_before[j] as f64 } else { 1.0 }).sqrt() as f32;
+            re[j] += a * (1.0 - f) * self.gain[j].sqrt();
+            if j + 1 < w {
+                re[j + 1] += a * f * self.gain[j + 1].sqrt();
+            }
+        };
+        // The rotating optics and ghost lines, at constant depth.
+        for &(r, e) in sh.reflections.iter().chain(p.artefacts.ghost_lines.iter()) {
+            add_spec(r, e, false);
+        }
+        add_spec(s_in, sh.reflection, true);
+        add_spec(s_out, sh.reflection, true);
+        if let Some(g) = p.guide_wire.filter(|_| ray.wire.is_some()) {
+            add_spec(shadow, g.reflection, true);
+        }
+        if let Some(h) = hit.filter(|h| h.surface < shadow) {
+            add_spec(h.surface, wall.surface_reflection * h.cos_in.powi(8), true);
         }
         // Axial PSF, noise, intensity.
         let rad = self.psf.len() / 2;

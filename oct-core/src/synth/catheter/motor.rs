@@ -24,7 +24,7 @@
 
 use std::f64::consts::TAU;
 
-use super::super::Rng;
+use super::super::{Rng, in_range};
 use crate::{Error, Result};
 
 /// The parameters of the NURD part of the motor model (angles in radians).
@@ -95,13 +95,7 @@ impl MotorNurd {
 
     /// Checks the parameters.
     pub fn validate(&self) -> Result<()> {
-        let rng = |name: &'static str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(Error::param(name, v, format!("must be finite and in [{lo}, {hi}]")))
-            }
-        };
+        let rng = in_range;
         let slope: f64 = self.periodic.iter().map(|&(k, a, _)| k as f64 * a.abs()).sum();
         for &(k, a, p) in &self.periodic {
             if !(1..=64).contains(&k) {

@@ -5,7 +5,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::super::oct::Layer;
-use super::super::{Rng, non_negative, positive};
+use super::super::{Rng, in_range, positive};
 use super::motor::MotorNurd;
 use crate::{Error, Result};
 
@@ -625,13 +625,7 @@ impl CatheterParams {
     /// bounded).
     pub fn validate(&self) -> Result<()> {
         let w = &self.wall;
-        let range = |name: &'static str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(Error::param(name, v, format!("must be finite and in [{lo}, {hi}]")))
-            }
-        };
+        let range = in_range;
         range("wall.lumen_radius_m", w.lumen_radius_m, 0.05 * MM, 50.0 * MM)?;
         range("wall.radius_variation", w.radius_variation, 0.0, 0.5)?;
         range("wall.radius_period_m", w.radius_period_m, 0.1 * MM, 10.0)?;
@@ -734,7 +728,6 @@ impl CatheterParams {
         range("artefacts.dc_line", a.dc_line, 0.0, 100.0)?;
         self.nurd.validate()?;
         range("pullback_speed_m_s", self.pullback_speed_m_s, -1.0, 1.0)?;
-        non_negative("pullback_start_m", self.pullback_start_m.abs())?;
         range("pullback_start_m", self.pullback_start_m, -10.0, 10.0)?;
         Ok(())
     }

@@ -11,7 +11,7 @@
 
 use std::f64::consts::TAU;
 
-use super::super::{Rng, ang_dist};
+use super::super::{Harmonics, Rng, ang_dist};
 use super::params::{CatheterParams, SceneKind};
 
 /// A feature inside the wall, as a depth interval along one beam.
@@ -98,30 +98,17 @@ struct Gland {
 #[derive(Debug, Clone)]
 pub(crate) struct Scene {
     p: CatheterParams,
-    shape: Vec<(f64, f64, f64, f64)>,
+    shape: Harmonics,
     radius_phase: f64,
     bend_phase: (f64, f64),
     fold: (f64, f64),
     polyps: Vec<Polyp>,
     lesions: Vec<Lesion>,
-    thickness: [Vec<(f64, f64, f64, f64)>; 2],
+    thickness: [Harmonics; 2],
     vessels: Vec<Tube>,
     glands: Vec<Gland>,
     sheath_thickness: Vec<(f64, f64, f64)>,
     motion_phase: (f64, f64, f64),
-}
-
-fn harmonics(rng: &mut Rng, amp: f64, kmin: u32, kmax: u32, zrate: f64) -> Vec<(f64, f64, f64, f64)> {
-    (kmin..=kmax)
-        .map(|k| {
-            let a = amp * rng.range(0.3, 1.0) / (k - kmin + 1) as f64;
-            (k as f64, a, rng.range(0.0, TAU), rng.range(-zrate, zrate))
-        })
-        .collect()
-}
-
-fn eval(h: &[(f64, f64, f64, f64)], phi: f64, z: f64) -> f64 {
-    h.iter().map(|&(k, a, p, w)| a * (k * phi + p + w * z).sin()).sum()
 }
 
 impl Scene {
@@ -130,7 +117,7 @@ impl Scene {
         let w = &p.wall;
         let r0 = w.lumen_radius_m;
         let len = w.scene_length_m;
-        let shape = harmonics(&mut rng, w.cross_section * r0, 2, 4, 200.0);
+        let shape = Harmonics::draw(&mut rng, w.cross_section * r0, 2, 4, 200.0);
         let radius_phase = rng.range(0.0, TAU);
         let bend_phase = (rng.range(0.0, TAU), rng.range(0.0, TAU));
         let fold = (rng.range(0.0, TAU), rng.range(-300.0, 300.0));
@@ -153,7 +140,7 @@ impl Scene {
             })
             .collect();
         let tv = w.thickness_variation;
-        let thickness = [harmonics(&mut rng, tv, 1, 6, 300.0), harmonics(&mut rng, tv, 1, 6, 300.0)];
+        let thickness = [Harmonics::draw(&mut rng, tv, 1, 6, 300.0), Harmonics::draw(&mut rng, tv, 1, 6, 300.0)];
         let (t1, t2) = (w.layers[0].thickness_m, w.layers[1].thickness_m);
         let vessels = (0..count(w.vessels))
             .map(|_| {
@@ -230,7 +217,7 @@ impl Scene {
         let m = &self.p.motion;
         let r0 = w.lumen_radius_m;
         let mut r = r0 * (1.0 + w.radius_variation * (TAU * z / w.radius_period_m + self.radius_phase).sin());
-        r += eval(&self.shape, phi, z);
+        r += self.shape.eval(phi, z);
         if self.p.scene != SceneKind::Lumen {
             return r.max(0.1 * r0);
         }
@@ -289,8 +276,8 @@ impl Scene {
     /// Layer thickness modulation at wall angle `phi`.
     fn thicknesses(&self, phi: f64, z: f64) -> [f64; 3] {
         let w = &self.p.wall;
-        let mut t1 = w.layers[0].thickness_m * (1.0 + eval(&self.thickness[0], phi, z)).max(0.2);
-        let t2 = w.layers[1].thickness_m * (1.0 + eval(&self.thickness[1], phi, z)).max(0.2);
+        let mut t1 = w.layers[0].thickness_m * (1.0 + self.thickness[0].eval(phi, z)).max(0.2);
+        let t2 = w.layers[1].thickness_m * (1.0 + self.thickness[1].eval(phi, z)).max(0.2);
         // Polyps are mucosal growths: the mucosa thickens under them.
         let r0 = w.lumen_radius_m;
         for pp in &self.polyps {
