@@ -51,6 +51,147 @@ struct Args {
     /// Replace `--out`.
     #[arg(long)]
     overwrite: bool,
+    /// Instead of the tables above: the sheath / tissue-surface / presence agreement of the
+    /// classical encoder and every OCT model (`--oct-model` or shipped, plus `--models`),
+    /// per source (the 2-D generator and each catheter-simulator style), on frames of
+    /// realistic native size (`--native-alines`, `--native-depth`).
+    #[arg(long)]
+    styles: bool,
+    /// Extra OCT models for `--styles`: `NAME=DIR` pairs, comma-separated.
+    #[arg(long)]
+    models: Option<String>,
+    /// Sources for `--styles` (default: all).
+    #[arg(long, default_value = "generator,random,phantom,clean,clinical")]
+    sources: String,
+    /// Native A-line range `MIN:MAX` of the `--styles` frames.
+    #[arg(long, default_value = "512:1024")]
+    native_alines: String,
+    /// Native depth range `MIN:MAX` of the `--styles` frames.
+    #[arg(long, default_value = "384:800")]
+    native_depth: String,
+    /// First seed of the `--styles` frames (default: the test seeds; any other value is for
+    /// choosing parameters away from them).
+    #[arg(long, default_value_t = TEST_SEED)]
+    first_seed: u64,
+    /// Only the classical encoder in `--styles`.
+    #[arg(long)]
+    classical_only: bool,
+    /// Print every frame's agreement in `--styles` (stderr).
+    #[arg(long)]
+    verbose: bool,
+}
+
+fn range(s: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
+    let (a, b) = s.split_once(':').unwrap_or((s, s));
+    let r = (a.trim().parse()?, b.trim().parse()?);
+    if r.0 < 32 || r.0 > r.1 {
+        return Err(format!("range {s}: needs 32 <= MIN <= MAX").into());
+    }
+    Ok(r)
+}
+
+/// The `--styles` report: per encoder and source, mean sheath px / tissue px / presence
+/// agreement (and the mean quality when the encoder reports one).
+fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error>> {
+    use oct_acenet::data::{Mixture, Source};
+    use oct_acenet::metrics::{SheathTissue, agreement};
+    let sources = Source::parse_list(&args.sources)?;
+    let (alines, depth) = (range(&args.native_alines)?, range(&args.native_depth)?);
+    let mut encoders: Vec<(String, Box<dyn SurfaceEncoder>)> = Vec::new();
+    encoders.push(("classical".into(), Box::new(PathSearchEncoder::new(PathSearchParams::default())?)));
+    if !args.classical_only {
+        let shipped = match &args.oct_model {
+            Some(d) => AceNetEncoder::load(d, dev)?,
+            None => AceNetEncoder::shipped(Task::Oct)?,
+        };
+        encoders.push((
+            args.oct_model.as_ref().map_or("ACE-Net shipped".into(), |d| d.display().to_string()),
+            Box::new(shipped),
+        ));
+        if let Some(list) = &args.models {
+            for pair in list.split(',').filter(|p| !p.is_empty()) {
+                let (name, dir) = pair.split_once('=').ok_or("--models takes NAME=DIR pairs")?;
+                encoders.push((name.into(), Box::new(AceNetEncoder::load(dir, dev)?)));
+            }
+        }
+    }
+    let mut report = format!(
+        "# acenet-eval --styles: {} frames per source, native {}..{} A-lines x {}..{} depth, seeds from {}\n\
+         sheath = outer boundary, tissue = surface where both see it (px, native); presence = agreement over A-lines\n\n",
+        args.frames, alines.0, alines.1, depth.0, depth.1, args.first_seed
+    );
+    let _ = write!(report, "| encoder |");
+    for s in &sources {
+        let _ = write!(report, " {s} |");
+    }
+    let _ = write!(report, "\n|---|");
+    for _ in &sources {
+        let _ = write!(report, "---|");
+    }
+    report.push('\n');
+    let test: Vec<Vec<Sample>> = sources
+        .iter()
+        .map(|&s| Mixture { sources: vec![s], alines, depth }.draw_many(Task::Oct, args.first_seed, args.frames))
+        .collect::<Result<_, _>>()?;
+    let mut calib: Vec<(f64, oct_acenet::metrics::Agreement)> = Vec::new();
+    for (name, enc) in &mut encoders {
+        let _ = write!(report, "| {name} |");
+        for frames in &test {
+            let (mut sh, mut ti, mut pr, mut qs) = (0.0, 0.0, 0.0, 0.0);
+            for f in frames {
+                let scored = enc.encode_scored(f.image.view())?;
+                let q = scored.quality.map_or(f64::NAN, |q| q.score as f64);
+                let pred = scored.surfaces;
+                let truth = SheathTissue::from_set(&f.surfaces).ok_or("truth lacks sheath / tissue")?;
+                let p = SheathTissue::from_set(&pred).ok_or("encoder gives no sheath / tissue")?;
+                let a = agreement(&p, &truth, PRESENCE_THRESHOLD)?;
+                if args.verbose {
+                    let bias =
+                        p.sheath.iter().zip(&truth.sheath).map(|(a, b)| a - b).sum::<f32>() / truth.sheath.len() as f32;
+                    let cnt = |v: &[f32]| v.iter().filter(|&&x| x >= 0.5).count();
+                    eprintln!(
+                        "{name} {:?}: present {} vs truth {} bias {bias:.2} {a:?} truth sheath {:.1}..{:.1}",
+                        f.image.dim(),
+                        cnt(&p.presence),
+                        cnt(&truth.presence),
+                        truth.sheath.iter().copied().fold(f32::INFINITY, f32::min),
+                        truth.sheath.iter().copied().fold(0.0, f32::max)
+                    );
+                }
+                sh += a.sheath_px;
+                ti += a.tissue_px;
+                pr += a.presence;
+                qs += q;
+                calib.push((q, a));
+            }
+            let k = frames.len() as f64;
+            let _ = write!(report, " {:.1} / {:.1} / {:.3} (q {:.2}) |", sh / k, ti / k, pr / k, qs / k);
+        }
+        report.push('\n');
+    }
+    // Calibration of the quality score over every frame and encoder above.
+    let _ = write!(
+        report,
+        "\nquality calibration (all encoders and sources): | quality | frames | sheath px | tissue px | presence |\n|---|---|---|---|---|\n"
+    );
+    for (lo, hi) in [(0.0, 0.5), (0.5, 0.7), (0.7, 0.85), (0.85, 0.95), (0.95, 1.01)] {
+        let sel: Vec<_> = calib.iter().filter(|(q, _)| *q >= lo && *q < hi).collect();
+        if sel.is_empty() {
+            continue;
+        }
+        let k = sel.len() as f64;
+        let m = |f: &dyn Fn(&oct_acenet::metrics::Agreement) -> f64| sel.iter().map(|(_, a)| f(a)).sum::<f64>() / k;
+        let _ = writeln!(
+            report,
+            "| {lo:.2} - {:.2} | {} | {:.1} | {:.1} | {:.3} |",
+            hi.min(1.0),
+            sel.len(),
+            m(&|a| a.sheath_px),
+            m(&|a| a.tissue_px),
+            m(&|a| a.presence)
+        );
+    }
+    Ok(report)
 }
 
 /// Mean JI / DSC / MBD per column and ms per frame.
@@ -174,6 +315,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err(format!("{} exists; pass --overwrite to replace it", o.display()).into());
     }
     let dev = Device::flex();
+    if args.styles {
+        let report = styles(&args, &dev)?;
+        print!("{report}");
+        if let Some(o) = &args.out {
+            std::fs::write(o, &report)?;
+        }
+        return Ok(());
+    }
     let load = |dir: &Option<PathBuf>, task: Task| -> Result<AceNetEncoder, oct_acenet::Error> {
         match dir {
             Some(d) => AceNetEncoder::load(d, &dev),

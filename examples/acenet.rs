@@ -1,15 +1,22 @@
-//! Segments polar OCT / IVUS frames with ACE-Net and writes per-A-line surfaces.
+//! Segments polar OCT / IVUS frames with ACE-Net or the classical encoder and writes
+//! per-A-line surfaces with a quality score per frame.
 //!
 //! ```text
 //! cargo run --release --example acenet                     # the bundled OCT sample
 //! cargo run --release --example acenet -- --input frames.npy --model ivus --out surfaces.npy --overlay pics
 //! cargo run --release --example acenet -- --input stack.tif --model path/to/model-folder --out s.npy
+//! cargo run --release --example acenet -- --input my-pngs/ --model classical --out s.npy --overlay pics
 //! ```
 //!
-//! `FRAMES` is NPY `[n, n_alines, depth]` or `[n_alines, depth]`, or a TIFF stack: u8 and
-//! u16 data are scaled to [0, 1], f32 data are taken as display values in [0, 1].
+//! `FRAMES` is NPY `[n, n_alines, depth]` or `[n_alines, depth]`, a TIFF stack, a PNG, or a
+//! folder of PNGs (sorted by name; polar = rows are depth and columns A-lines, Cartesian =
+//! square scan-converted views, see `--layout`): u8 and u16 data are scaled to [0, 1], f32
+//! data are taken as display values in [0, 1]. `--model` is `oct`, `ivus` (the shipped
+//! networks), `classical` (the path search, sheath + tissue) or a model folder.
 //! `SURFACES.npy` is f32 `[n, n_objects, 3, n_alines]` (upper, lower, presence) at the
-//! input's native A-line and depth resolution. Overlays show each frame in polar and
+//! input's native A-line and depth resolution; `SURFACES.json` beside it names the objects
+//! and gives each frame's source and quality (`oct_acenet::quality`, `null` where the
+//! model has no sheath and tissue surface). Overlays show each frame in polar and
 //! Cartesian views with every object's upper (solid) and lower (dotted) boundary where it
 //! is present. For OCT models the output also reports tissue identification per sector
 //! (sec. 4.7): `H` healthy (submucosa under the surface), `S` suspicious, `-` no tissue.
@@ -23,9 +30,11 @@ use clap::Parser;
 use common::plot::{CYCLE, Canvas, WHITE};
 use ndarray::{Array2, Array4, Axis};
 use oct_acenet::data::Task;
+use oct_acenet::metrics::SheathTissue;
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
+use oct_acenet::quality::{self, FrameQuality};
 use oct_acenet::tissue::{TissueParams, identify};
-use oct_acenet::{AceNetEncoder, Error as AceError};
+use oct_acenet::{AceNetEncoder, Error as AceError, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
 use oct_core::io::{ArrayData, WriteMode, npy, tiff};
 use oct_core::{ScanGeometry, Surface, SurfaceSet};
 
@@ -38,7 +47,8 @@ struct Args {
     /// Frames: .npy or .tif / .tiff (default: the bundled OCT sample).
     #[arg(long)]
     input: Option<PathBuf>,
-    /// `oct`, `ivus` (the shipped models) or a model folder (config.json + model.bpk).
+    /// `oct`, `ivus` (the shipped models), `classical` or a model folder (config.json +
+    /// model.bpk).
     #[arg(long, default_value = "oct")]
     model: String,
     /// Output NPY (default: surfaces.npy in a fresh `acenet-out` folder).
@@ -53,6 +63,14 @@ struct Args {
     /// Replace existing output files.
     #[arg(long)]
     overwrite: bool,
+    /// How PNG inputs are drawn: `auto` (square = Cartesian, else polar), `polar` or
+    /// `cartesian`.
+    #[arg(long, default_value = "auto")]
+    layout: String,
+    /// A-lines of the polar frame sampled from a Cartesian PNG (its depth is half the
+    /// image side).
+    #[arg(long, default_value_t = 832)]
+    cartesian_alines: usize,
     /// Frames per forward pass.
     #[arg(long, default_value_t = 4)]
     batch: usize,
@@ -66,12 +84,34 @@ struct Args {
     truth: Option<PathBuf>,
 }
 
-fn load_frames(path: &PathBuf) -> Result<Vec<Array2<f32>>, Box<dyn std::error::Error>> {
+/// Frames and a name for each (the file they came from).
+fn load_frames(path: &PathBuf, args: &Args) -> Result<Vec<(String, Array2<f32>)>, Box<dyn std::error::Error>> {
+    if path.is_dir() {
+        let mut pngs: Vec<PathBuf> = std::fs::read_dir(path)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+            .collect();
+        pngs.sort();
+        if pngs.is_empty() {
+            return Err(format!("{}: no .png files in the folder", path.display()).into());
+        }
+        let frames = pngs.iter().map(|p| load_png(p, args)).collect::<Result<Vec<_>, _>>()?;
+        let size = frames[0].1.dim();
+        if let Some((name, f)) = frames.iter().find(|f| f.1.dim() != size) {
+            return Err(format!(
+                "{name}: {:?} A-lines x depth, the folder's first frame {size:?}; SURFACES.npy needs one size",
+                f.dim()
+            )
+            .into());
+        }
+        return Ok(frames);
+    }
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
     let data = match ext.as_str() {
         "npy" => npy::read(path)?,
         "tif" | "tiff" => tiff::read(path)?,
-        _ => return Err(format!("{}: expected .npy, .tif or .tiff", path.display()).into()),
+        "png" => return Ok(vec![load_png(path, args)?]),
+        _ => return Err(format!("{}: expected .npy, .tif, .tiff, .png or a folder of PNGs", path.display()).into()),
     };
     let scale = match &data {
         ArrayData::U8(_) => 1.0 / 255.0,
@@ -92,7 +132,33 @@ fn load_frames(path: &PathBuf) -> Result<Vec<Array2<f32>>, Box<dyn std::error::E
     if a.is_empty() {
         return Err(format!("{}: no frames", path.display()).into());
     }
-    Ok(a.outer_iter().map(|f| f.mapv(|v| v * scale)).collect())
+    let name = path.display().to_string();
+    Ok(a.outer_iter().enumerate().map(|(k, f)| (format!("{name}[{k}]"), f.mapv(|v| v * scale))).collect())
+}
+
+/// One PNG as a polar frame `(n_alines, depth)`.
+fn load_png(path: &std::path::Path, args: &Args) -> Result<(String, Array2<f32>), Box<dyn std::error::Error>> {
+    let img = oct_core::io::png::read_gray(path)?;
+    let (h, w) = img.dim();
+    let cartesian = match args.layout.as_str() {
+        "auto" => h == w,
+        "polar" => false,
+        "cartesian" => true,
+        other => return Err(format!("--layout {other}: expected auto, polar or cartesian").into()),
+    };
+    let name = path.display().to_string();
+    if cartesian {
+        if h != w {
+            return Err(format!("{name}: a Cartesian view must be square, this is {w} x {h}").into());
+        }
+        let geo = ScanGeometry::builder(args.cartesian_alines, (w / 2).max(8)).output_size(w).build()?;
+        let cart = img.mapv(|v| v as f32 / 255.0);
+        return Ok((name, oct_core::PolarSampler::new(geo).convert(cart.view())?));
+    }
+    if h < 8 || w < 8 {
+        return Err(format!("{name}: {w} x {h} is too small for a polar frame").into());
+    }
+    Ok((name, Array2::from_shape_fn((w, h), |(i, d)| img[[d, i]] as f32 / 255.0)))
 }
 
 fn load_truth(path: &PathBuf, objects: &[String]) -> Result<SurfaceSet, Box<dyn std::error::Error>> {
@@ -207,6 +273,27 @@ fn encoding_figure(path: &std::path::Path, overwrite: bool) -> Result<(), Box<dy
     Ok(())
 }
 
+/// The encoders `--model` selects (ACE-Net segments batches).
+enum Enc {
+    Net(AceNetEncoder),
+    Classical(PathSearchEncoder),
+}
+
+impl Enc {
+    fn objects(&self) -> Vec<String> {
+        match self {
+            Enc::Net(n) => n.objects(),
+            Enc::Classical(c) => c.objects(),
+        }
+    }
+    fn encode(&mut self, f: ndarray::ArrayView2<'_, f32>) -> Result<SurfaceSet, AceError> {
+        match self {
+            Enc::Net(n) => n.encode(f),
+            Enc::Classical(c) => c.encode(f),
+        }
+    }
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if let Some(p) = &args.encoding_figure {
@@ -214,13 +301,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let bundled = args.input.is_none();
     let input = args.input.clone().unwrap_or_else(|| PathBuf::from(SAMPLE));
-    let mut net = match args.model.as_str() {
-        "oct" => AceNetEncoder::shipped(Task::Oct)?,
-        "ivus" => AceNetEncoder::shipped(Task::Ivus)?,
-        dir => AceNetEncoder::load(dir, &burn::prelude::Device::flex())?,
+    let mut enc = match args.model.as_str() {
+        "classical" => Enc::Classical(PathSearchEncoder::new(PathSearchParams::default())?),
+        "oct" | "ivus" => Enc::Net(AceNetEncoder::shipped(Task::parse(&args.model)?)?),
+        dir => Enc::Net(AceNetEncoder::load(dir, &burn::prelude::Device::flex())?),
     };
-    let objects = net.config().objects.clone();
-    let frames = load_frames(&input)?;
+    let objects = enc.objects();
+    let named = load_frames(&input, &args)?;
+    let (names, frames): (Vec<String>, Vec<Array2<f32>>) = named.into_iter().unzip();
     let (na, nd) = frames[0].dim();
     println!(
         "{}: {} frames of {na} A-lines x {nd} depth; model {} ({})",
@@ -237,19 +325,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (dir.join("surfaces.npy"), Some(args.overlay.clone().unwrap_or(dir)))
         }
     };
-    if out.exists() && !args.overwrite {
-        return Err(format!("{} exists; pass --overwrite to replace it", out.display()).into());
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    let side = out.with_extension("json");
+    for p in [&out, &side] {
+        if p.exists() && !args.overwrite {
+            return Err(format!("{} exists; pass --overwrite to replace it", p.display()).into());
+        }
     }
 
-    // Warm-up, then timed inference.
-    net.encode_batch(&[frames[0].view()])?;
+    // Warm-up, then timed segmentation; the quality check is timed apart.
+    enc.encode(frames[0].view())?;
     let started = Instant::now();
     let mut results = Vec::with_capacity(frames.len());
-    for chunk in frames.chunks(args.batch.max(1)) {
+    for (chunk, nm) in frames.chunks(args.batch.max(1)).zip(names.chunks(args.batch.max(1))) {
         let views: Vec<_> = chunk.iter().map(|f| f.view()).collect();
-        results.extend(net.encode_batch(&views).map_err(|e: AceError| format!("{}: {e}", input.display()))?);
+        let got = match &mut enc {
+            Enc::Net(net) => net.encode_batch(&views),
+            Enc::Classical(c) => views.iter().map(|v| c.encode(*v)).collect(),
+        };
+        results.extend(got.map_err(|e: AceError| format!("{}: {e}", nm[0]))?);
     }
     let ms = started.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
+    let tq = Instant::now();
+    let quality: Vec<Option<FrameQuality>> = frames
+        .iter()
+        .zip(&results)
+        .map(|(f, set)| SheathTissue::from_set(set).map(|st| quality::assess(f.view(), &st)).transpose())
+        .collect::<Result<_, _>>()?;
+    let ms_q = tq.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
 
     let n_obj = objects.len();
     let mut arr = Array4::<f32>::zeros((frames.len(), n_obj, 3, na));
@@ -264,12 +369,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     npy::write(&out, arr.view().into_dyn(), mode)?;
+    let per_frame: Vec<serde_json::Value> = names
+        .iter()
+        .zip(&quality)
+        .enumerate()
+        .map(|(k, (n, q))| serde_json::json!({"index": k, "source": n, "quality": q}))
+        .collect();
+    let sidecar = serde_json::json!({
+        "surfaces": out.file_name().map(|f| f.to_string_lossy().to_string()),
+        "shape": [frames.len(), n_obj, 3, na],
+        "objects": objects,
+        "rows": ["upper", "lower", "presence"],
+        "model": args.model,
+        "frames": per_frame,
+    });
+    std::fs::write(&side, serde_json::to_string_pretty(&sidecar)?)?;
     println!(
-        "wrote {} [{}, {n_obj}, 3, {na}]; {ms:.1} ms per frame (batch {})",
+        "wrote {} [{}, {n_obj}, 3, {na}] and {}; {ms:.1} ms per frame to segment (batch {}), {ms_q:.1} ms to score",
         out.display(),
         frames.len(),
+        side.display(),
         args.batch
     );
+    let scored: Vec<f32> = quality.iter().flatten().map(|q| q.score).collect();
+    if !scored.is_empty() {
+        let low = scored.iter().filter(|&&q| q < 0.7).count();
+        println!(
+            "quality: mean {:.2}, lowest {:.2}; {low} of {} frames below 0.7 (do not act on those)",
+            scored.iter().sum::<f32>() / scored.len() as f32,
+            scored.iter().copied().fold(f32::INFINITY, f32::min),
+            scored.len()
+        );
+    }
 
     if objects.iter().any(|o| o == "submucosa") && objects.iter().any(|o| o == "mucosa") {
         println!("tissue identification, 16 sectors (H healthy, S suspicious, - no tissue):");

@@ -125,6 +125,13 @@ struct Args {
     /// Folder for pictures.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Catheter: write every frame as a polar LabelMe annotation into this folder, the way
+    /// labs draw them: `s{seed}_f{k}.png` (rows = depth, columns = A-lines) and
+    /// `s{seed}_f{k}.json`, label `1` = the sheath's outer boundary, `2` = the tissue
+    /// surface (along the bottom where the tissue is out of view); for
+    /// `train-acenet --data DIR --labels 1=sheath,2=tissue`.
+    #[arg(long)]
+    labelme: Option<PathBuf>,
     /// Element type of the stream file.
     #[arg(long, value_enum, default_value_t = OutType::F32)]
     dtype: OutType,
@@ -141,7 +148,12 @@ fn main() {
 }
 
 fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    if args.out.is_none() && args.truth.is_none() && args.png.is_none() && args.surfaces.is_none() {
+    if args.out.is_none()
+        && args.truth.is_none()
+        && args.png.is_none()
+        && args.surfaces.is_none()
+        && args.labelme.is_none()
+    {
         let dir = common::fresh_dir("synth-sample")?;
         args.out = Some(dir.join("video.npy"));
         args.truth = Some(dir.join("warp.npy"));
@@ -335,6 +347,28 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 arr.slice_mut(ndarray::s![o, 2, ..]).assign(&ndarray::ArrayView1::from(sf.presence()));
             }
             s.write(arr.view().into_dyn())?;
+        }
+        if let Some(dir) = &args.labelme {
+            std::fs::create_dir_all(dir)?;
+            let stem = format!("s{}_f{k:04}", args.seed);
+            let img = f.image.mapv(common::to_u8);
+            png::write_gray(dir.join(format!("{stem}.png")), img.t(), mode_w)?;
+            let (sh, ti) = (f.surfaces.get("sheath").ok_or("no sheath")?, f.surfaces.get("tissue").ok_or("no tissue")?);
+            let all = vec![true; h];
+            let seen: Vec<bool> = (0..h).map(|i| ti.is_present(i)).collect();
+            let json = oct_acenet::labelme::polar_json(
+                h,
+                w,
+                &[("1", sh.lower(), &all), ("2", ti.upper(), &seen)],
+                4,
+                Some(&format!("{stem}.png")),
+                None,
+            );
+            let path = dir.join(format!("{stem}.json"));
+            if path.exists() && !args.overwrite {
+                return Err(format!("{} exists; pass --overwrite to replace it", path.display()).into());
+            }
+            std::fs::write(path, json)?;
         }
         if let Some(c) = contact.as_mut() {
             let v: Vec<u8> = f.contact.iter().map(|&b| b as u8).collect();

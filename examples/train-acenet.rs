@@ -4,6 +4,11 @@
 //! cargo run --release --example train-acenet -- --task oct --out acenet-oct --minutes 40
 //! cargo run --release --example train-acenet -- --task ivus --out acenet-ivus --minutes 40 --seed 2
 //! cargo run --release --example train-acenet -- --task oct --out acenet-oct --resume --minutes 10
+//! # the shipped OCT model: every source but the held-out clinical style, appearance augmentation
+//! cargo run --release --example train-acenet -- --task oct --out acenet-oct --minutes 50 \
+//!     --sources generator,random,clean,phantom --native-alines 256:900 --native-depth 256:800 --appearance
+//! # fine-tuning a shipped model on a lab's annotated frames
+//! cargo run --release --example train-acenet -- --task oct --init oct --data my-frames --out my-model --minutes 5
 //! ```
 //!
 //! Every batch is drawn fresh from the scene generators (the seed fixes the stream, no
@@ -25,10 +30,10 @@ use std::time::Instant;
 use burn::prelude::*;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
-use oct_acenet::data::{Sample, Task};
+use oct_acenet::data::{Mixture, Sample, Source, Supervision, Task};
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
 use oct_acenet::train::{Batch, Stage, TrainParams, Trainer};
-use oct_acenet::{AceNet, AceNetConfig, AceNetEncoder};
+use oct_acenet::{AceNet, AceNetConfig, AceNetEncoder, SurfaceEncoder};
 use oct_core::synth::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -41,11 +46,26 @@ struct Args {
     /// `oct` or `ivus`.
     #[arg(long, default_value = "oct")]
     task: String,
-    /// Draw the generated samples (training and validation, disjoint seeds) from the
-    /// catheter simulator in this style (`random`, `phantom`, `clean`, `clinical`) instead
-    /// of the 2-D scene generator (OCT only).
+    /// Generated sources, comma-separated, drawn with equal probability: `generator` (the
+    /// 2-D scene generator) and, for OCT, the catheter-simulator styles `random`,
+    /// `phantom`, `clean`, `clinical`. Leave a style out to evaluate on it unseen.
+    #[arg(long, default_value = "generator")]
+    sources: String,
+    /// Native A-line count range `MIN:MAX` of generated frames (resampled to the network).
+    #[arg(long, default_value = "256:256")]
+    native_alines: String,
+    /// Native depth range `MIN:MAX` of generated frames.
+    #[arg(long, default_value = "256:256")]
+    native_depth: String,
+    /// Add the appearance augmentation (blur, grey floor, noise, streaks, gamma,
+    /// quantisation; `Sample::augment_appearance`) to the geometric one.
     #[arg(long)]
-    catheter_style: Option<String>,
+    appearance: bool,
+    /// Start from a model instead of a fresh network: `oct`, `ivus` (the shipped ones) or
+    /// a model folder. Training then runs the fine-tuning stage only (lr 1e-4), unless
+    /// `--stage1` is given explicitly.
+    #[arg(long)]
+    init: Option<String>,
     /// Output folder (model, manifest, curves, checkpoints).
     #[arg(long)]
     out: PathBuf,
@@ -58,9 +78,15 @@ struct Args {
     /// Batch size.
     #[arg(long, default_value_t = 8)]
     batch: usize,
-    /// Fraction of the budget spent in the early stage.
-    #[arg(long, default_value_t = 0.6)]
-    stage1: f64,
+    /// Fraction of the budget spent in the early stage (default 0.6, or 0 with `--init`).
+    #[arg(long)]
+    stage1: Option<f64>,
+    /// Adam learning rate of the early stage (default 1e-3).
+    #[arg(long)]
+    lr_stage1: Option<f64>,
+    /// Adam learning rate of the fine-tuning stage (default 1e-4).
+    #[arg(long)]
+    lr_stage2: Option<f64>,
     /// Steps between validations and checkpoints.
     #[arg(long, default_value_t = 100)]
     val_every: usize,
@@ -73,11 +99,19 @@ struct Args {
     /// Replace what is in `--out`.
     #[arg(long)]
     overwrite: bool,
-    /// Train on a folder of Cartesian `NAME.png` + LabelMe `NAME.json` files instead of
-    /// generated scenes (labels = the task's objects; every 10th file is held out for
-    /// validation).
+    /// Train on a folder of annotated frames instead of generated scenes: LabelMe
+    /// `NAME.json` over Cartesian or polar images (see `--layout`, `--labels`); every 10th
+    /// file is held out for validation.
     #[arg(long)]
     data: Option<PathBuf>,
+    /// How the `--data` files are drawn: `auto` (per file), `polar` (rows = depth, columns
+    /// = A-lines, one linestrip per boundary) or `cartesian`.
+    #[arg(long, default_value = "auto")]
+    layout: String,
+    /// Label map of polar `--data` annotations, e.g. `1=sheath,2=tissue` (default: labels
+    /// are object names).
+    #[arg(long)]
+    labels: Option<String>,
     /// Ablation: no presence encoder.
     #[arg(long)]
     no_presence: bool,
@@ -125,6 +159,9 @@ struct Manifest<'a> {
     samples: u64,
     batch: usize,
     stage1_fraction: f64,
+    sources: String,
+    appearance: bool,
+    init: Option<String>,
     params: &'a TrainParams,
     parameters: usize,
     config: &'a AceNetConfig,
@@ -147,7 +184,38 @@ fn validate(
     val: &[Sample],
     source: &str,
 ) -> Result<Validation, Box<dyn std::error::Error>> {
-    let scores = AceNetEncoder::new(cfg.clone(), model.clone(), &Device::flex())?.mean_scores(val)?;
+    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), &Device::flex())?;
+    if val.iter().any(|s| s.supervision != Supervision::Full) {
+        // Partial annotations: mean |error| of each annotated boundary where the truth
+        // sees the object (native px); no masks to score.
+        let mut err = vec![(0.0f64, 0usize); cfg.n_objects()];
+        for s in val {
+            let pred = enc.encode(s.image.view())?;
+            for (j, (p, t)) in pred.surfaces().iter().zip(s.surfaces.surfaces()).enumerate() {
+                let k = s.supervision.known(j);
+                for i in 0..t.n_alines() {
+                    if !t.is_present(i) {
+                        continue;
+                    }
+                    for (on, a, b) in [(k.upper, p.upper()[i], t.upper()[i]), (k.lower, p.lower()[i], t.lower()[i])] {
+                        if on {
+                            err[j].0 += (a - b).abs() as f64;
+                            err[j].1 += 1;
+                        }
+                    }
+                }
+            }
+        }
+        return Ok(Validation {
+            frames: val.len(),
+            source: format!("{source} (partial annotations: mbd_px = mean boundary error of the annotated boundaries)"),
+            objects: cfg.objects.clone(),
+            jaccard: Vec::new(),
+            dice: Vec::new(),
+            mbd_px: err.iter().map(|(s, c)| if *c > 0 { s / *c as f64 } else { 0.0 }).collect(),
+        });
+    }
+    let scores = enc.mean_scores(val)?;
     let ji = scores.iter().map(|o| o.jaccard).collect();
     let dsc = scores.iter().map(|o| o.dice).collect();
     let mbd = scores.iter().map(|o| o.mbd).collect();
@@ -185,13 +253,24 @@ fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<d
     Ok(())
 }
 
+/// Parses `MIN:MAX` (or a single number) into an inclusive range.
+fn parse_range(s: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
+    let (a, b) = s.split_once(':').unwrap_or((s, s));
+    let (a, b): (usize, usize) = (a.trim().parse()?, b.trim().parse()?);
+    if a < 32 || a > b || b > 4096 {
+        return Err(format!("size range {s}: needs 32 <= MIN <= MAX <= 4096").into());
+    }
+    Ok((a, b))
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let task = Task::parse(&args.task)?;
     if args.batch == 0 || args.batch > 64 {
         return Err("--batch must be 1 to 64".into());
     }
-    if !(args.minutes > 0.0 && args.minutes.is_finite() && (0.0..=1.0).contains(&args.stage1)) {
+    let stage1 = args.stage1.unwrap_or(if args.init.is_some() { 0.0 } else { 0.6 });
+    if !(args.minutes > 0.0 && args.minutes.is_finite() && (0.0..=1.0).contains(&stage1)) {
         return Err("--minutes must be positive and --stage1 in [0, 1]".into());
     }
     let ckpt = args.out.join("checkpoint");
@@ -205,6 +284,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     std::fs::create_dir_all(&ckpt)?;
 
+    if args.init.is_some() && (args.resume || args.no_presence || args.one_branch || args.no_backbone || args.no_aux) {
+        return Err("--init takes the model's own configuration: no --resume or ablation flags with it".into());
+    }
     let mut cfg = AceNetConfig::small(task.objects());
     cfg.presence = !args.no_presence;
     cfg.backbone = !args.no_backbone;
@@ -212,7 +294,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.one_branch {
         cfg.branches = 1;
     }
-    let params = TrainParams::default();
+    let mut params = TrainParams::default();
+    if let Some(lr) = args.lr_stage1 {
+        params.lr_stage1 = lr;
+    }
+    if let Some(lr) = args.lr_stage2 {
+        params.lr_stage2 = lr;
+    }
+    if !(params.lr_stage1 > 0.0 && params.lr_stage1 < 1.0 && params.lr_stage2 > 0.0 && params.lr_stage2 < 1.0) {
+        return Err("--lr-stage1 / --lr-stage2 must be in (0, 1)".into());
+    }
     let device = Device::flex();
     let (mut trainer, mut progress) = if args.resume {
         let enc = AceNetEncoder::load(&ckpt, &device)?;
@@ -227,6 +318,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let p: Progress = serde_json::from_str(&std::fs::read_to_string(ckpt.join("progress.json"))?)?;
         println!("resuming at step {} ({:.1} min)", p.step, p.minutes);
         (t, p)
+    } else if let Some(init) = &args.init {
+        let enc = match init.as_str() {
+            "oct" | "ivus" => AceNetEncoder::shipped(Task::parse(init)?)?,
+            dir => AceNetEncoder::load(dir, &device)?,
+        };
+        if enc.config().objects != cfg.objects {
+            return Err(format!(
+                "--init {init}: its objects {:?} are not the task's {:?}",
+                enc.config().objects,
+                cfg.objects
+            )
+            .into());
+        }
+        cfg = enc.config().clone();
+        println!("starting from {init}");
+        (
+            Trainer::from_model(cfg.clone(), enc.model().clone(), params.clone(), &device),
+            Progress { step: 0, samples: 0, minutes: 0.0, history: Vec::new() },
+        )
     } else {
         (
             Trainer::new(cfg.clone(), params.clone(), &device, args.seed)?,
@@ -243,23 +353,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let val_source = match &args.data {
         Some(d) => format!("every 10th file of {}", d.display()),
-        None => format!("generated, seeds {VALIDATION_SEED}.."),
+        None => format!("generated ({}), seeds {VALIDATION_SEED}..", args.sources),
     };
     // Training source: generated scenes (never repeated), or the user's annotated folder.
-    let style: Option<oct_core::synth::catheter::Style> = args.catheter_style.as_deref().map(str::parse).transpose()?;
-    let generate = |first: u64, n: usize| -> Result<Vec<oct_acenet::data::Sample>, oct_acenet::Error> {
-        use rayon::prelude::*;
-        match style {
-            Some(st) => (0..n as u64)
-                .into_par_iter()
-                .map(|i| task.generate_catheter(cfg.alines, cfg.depth, first + i, st))
-                .collect(),
-            None => task.generate_many(cfg.alines, cfg.depth, first, n),
-        }
-    };
+    let sources = Source::parse_list(&args.sources)?;
+    if task == Task::Ivus && sources.iter().any(|s| *s != Source::Generator) {
+        return Err("--sources: IVUS has only the `generator` source".into());
+    }
+    let mixture =
+        Mixture { sources, alines: parse_range(&args.native_alines)?, depth: parse_range(&args.native_depth)? };
+    let generate = |first: u64, n: usize| mixture.draw_many(task, first, n);
     let (val, user_train) = match &args.data {
         Some(dir) => {
-            let all = oct_acenet::data::load_annotated(dir, task.objects(), cfg.alines, cfg.depth)?;
+            let labels = match &args.labels {
+                Some(m) => oct_acenet::labelme::PolarLabels::parse(m)?,
+                None => oct_acenet::labelme::PolarLabels::identity(),
+            };
+            let all = oct_acenet::data::load_folder(
+                dir,
+                task.objects(),
+                args.layout.parse()?,
+                &labels,
+                cfg.alines,
+                cfg.depth,
+            )?;
             let (mut val, mut train) = (Vec::new(), Vec::new());
             for (k, s) in all.into_iter().enumerate() {
                 if k % 10 == 0 { val.push(s) } else { train.push(s) }
@@ -282,7 +399,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if minutes >= args.minutes {
             break;
         }
-        let stage = if minutes < args.stage1 * args.minutes { Stage::Early } else { Stage::FineTune };
+        let stage = if minutes < stage1 * args.minutes { Stage::Early } else { Stage::FineTune };
         // Fresh, never repeated samples: seeds (seed << 32) + sample counter.
         let first = (args.seed << 32) + progress.samples;
         let mut rng = Rng::derive(first, 0xA06);
@@ -290,7 +407,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Some(train) => (0..args.batch).map(|_| train[rng.below(train.len())].clone()).collect(),
             None => generate(first, args.batch)?,
         };
-        let samples = drawn.into_iter().map(|s| s.augment(&mut rng)).collect::<Result<Vec<_>, _>>()?;
+        let samples = drawn
+            .into_iter()
+            .map(|s| s.augment(&mut rng).map(|s| if args.appearance { s.augment_appearance(&mut rng) } else { s }))
+            .collect::<Result<Vec<_>, _>>()?;
         progress.samples += args.batch as u64;
         let batch = Batch::new(&samples, &cfg, trainer.device())?;
         let parts = trainer.step(&batch, stage);
@@ -371,7 +491,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         steps: progress.step,
         samples: progress.samples,
         batch: args.batch,
-        stage1_fraction: args.stage1,
+        stage1_fraction: stage1,
+        sources: args.sources.clone(),
+        appearance: args.appearance,
+        init: args.init.clone(),
         params: &params,
         parameters: model.num_params(),
         config: &cfg,
@@ -380,7 +503,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(args.out.join("manifest.json"), serde_json::to_string_pretty(&manifest)?)?;
     println!("final validation ({} frames):", v.frames);
     for (j, o) in cfg.objects.iter().enumerate() {
-        println!("  {o:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", v.jaccard[j], v.dice[j], v.mbd_px[j]);
+        match (v.jaccard.get(j), v.dice.get(j)) {
+            (Some(ji), Some(dsc)) => println!("  {o:<12} JI {ji:.3}  DSC {dsc:.3}  MBD {:.2} px", v.mbd_px[j]),
+            _ => println!("  {o:<12} annotated-boundary error {:.2} px", v.mbd_px[j]),
+        }
     }
     println!(
         "wrote {}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, manifest.json, history.csv, curves.png}} after {} steps, {:.1} min",

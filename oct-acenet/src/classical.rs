@@ -1,47 +1,62 @@
-//! The classical baseline: per-A-line edge costs and a circular optimal-path search.
+//! The classical baseline: noise-normalised edge scores and circular optimal-path searches,
+//! with no parameter tied to one generator's look.
 //!
-//! 1. The frame is smoothed across `aline_smoothing` neighbouring A-lines (speckle).
-//! 2. **Sheath**: the outer sheath reflection is the brightest ridge inside the sheath band
-//!    (given, or found from the median A-line); a dynamic-programming path follows it with
-//!    at most `sheath_step` px of change between A-lines.
-//! 3. **Tissue surface**: on each A-line, depths from the sheath boundary down; the cost of
-//!    depth `d` is minus the contrast between the mean intensity just below `d` and just
-//!    above it, where samples inside the sheath (up to `sheath_guard` px past its boundary,
-//!    the tail of its reflection) count as the dark background level. Tissue pressed onto the sheath therefore scores
-//!    at the sheath boundary itself (zero distance, a contact), a gap of dark lumen does
-//!    not. The path may change by `tissue_step` px per A-line, each px costing
-//!    `smoothness`; it never rises above the sheath (the ordering constraint).
-//! 4. Both searches run on the circularly extended sequence of A-lines and keep the middle,
-//!    so the path is continuous across the 0 / 360 degree seam (sec. 3.6).
-//! 5. **Presence**: the tissue counts as present where the contrast at the path exceeds
-//!    `presence_contrast` (majority over 5 A-lines), absent elsewhere (out of view, shadow).
+//! 1. **Smoothing and noise floor.** The frame is box-smoothed over `aline_smoothing`
+//!    A-lines and 3 depth samples. The background level `floor` and its spread `sigma`
+//!    come from the low quantiles of the smoothed samples inside the catheter and past the
+//!    sheath: `sigma = (q20 - q5) / 0.803`, `floor = q20 + 0.842 sigma` (the quantiles of a
+//!    normal background). Every score below is in units of `sigma`, so a grey floor, a
+//!    gamma or a gain change the numbers, not the decisions.
+//! 2. **Sheath**: the band that is bright *all around the circle*: the 30th percentile
+//!    over A-lines of each depth (a tissue arc or the guide wire does not reach it). Of the
+//!    bands above half height, the one with the largest area wins (a thick speckled sheath
+//!    beats a thin catheter reflection). Per A-line, the outer boundary is the strongest
+//!    bright-to-dark step within `band / 2 + 6` px of the band's outer edge, linked by a
+//!    circular path (`sheath_step` px per A-line, sub-pixel by a parabola); the inner
+//!    boundary likewise from the rising step.
+//! 3. **Tissue surface**, a path over per-A-line states:
+//!    - *surface at depth d* (`d > sheath + sheath_guard`): score `(below - max(above,
+//!      floor)) / sigma`, minus half the excess of `above` over `floor + 2 sigma` (the
+//!      first edge out of the dark lumen, not a layer boundary inside the tissue);
+//!    - *contact* (tissue pressed onto the sheath): `(mean just past the guard - floor) /
+//!      sigma`; reported at the sheath's outer boundary;
+//!    - *absent* (out of view, shadow): the constant `presence_z`.
+//!
+//!    The path may move `tissue_step` px per A-line at `smoothness` per px, and switching
+//!    between absent and present costs `switch_cost`. It runs on the circularly extended
+//!    A-line sequence, so it is continuous across the 0 / 360 degree seam (sec. 3.6).
+//! 4. The defaults were chosen on the catheter simulator's `random` style (seeds apart
+//!    from every evaluation) and checked on the other styles and the 2-D generator
+//!    (`acenet-eval --styles`, `docs/acenet.md`).
 
 use ndarray::{Array2, ArrayView2};
 use oct_core::{Surface, SurfaceSet};
 
 use crate::{Error, Result, SurfaceEncoder};
 
-/// Settings of [`PathSearchEncoder`].
+/// Settings of [`PathSearchEncoder`]. Scores are in units of the frame's own noise
+/// spread (see the module docs); lengths in native pixels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PathSearchParams {
-    /// Depth band `[start, end)` (px) holding the sheath's outer reflection; `None` finds it
-    /// from the frame's median A-line (the deeper of the two brightest sheath peaks).
+    /// Depth band `[start, end)` (px) that holds the sheath's outer boundary; `None` finds
+    /// the sheath from the frame (the band bright all around the circle).
     pub sheath_band: Option<(usize, usize)>,
-    /// Thickness of the sheath (px), reported as its upper boundary above the outer one.
-    pub sheath_thickness: f32,
     /// Largest change of the sheath boundary between neighbouring A-lines (px).
     pub sheath_step: usize,
     /// Largest change of the tissue surface between neighbouring A-lines (px).
     pub tissue_step: usize,
-    /// Cost of one px of change between neighbouring A-lines (display units).
+    /// Cost of one px of change between neighbouring A-lines (noise units).
     pub smoothness: f32,
-    /// Length (px) of the windows the edge contrast compares.
+    /// Length (px) of the windows the edge scores compare.
     pub edge_window: usize,
-    /// Samples past the sheath boundary still counted as sheath (its reflection's tail).
+    /// Samples past the sheath's outer boundary that belong to its reflection's tail: a
+    /// surface starts deeper, or is a contact.
     pub sheath_guard: usize,
-    /// Contrast (display units) above which the tissue counts as present.
-    pub presence_contrast: f32,
-    /// A-lines averaged together before the edge costs (odd, >= 1).
+    /// Score (noise units) an A-line's best edge must beat to call the tissue present.
+    pub presence_z: f32,
+    /// Cost of switching between present and absent (noise units).
+    pub switch_cost: f32,
+    /// A-lines averaged together before the edge scores (odd, >= 1).
     pub aline_smoothing: usize,
 }
 
@@ -49,13 +64,13 @@ impl Default for PathSearchParams {
     fn default() -> Self {
         Self {
             sheath_band: None,
-            sheath_thickness: 8.0,
-            sheath_step: 1,
-            tissue_step: 4,
-            smoothness: 0.01,
-            edge_window: 4,
-            sheath_guard: 5,
-            presence_contrast: 0.12,
+            sheath_step: 2,
+            tissue_step: 6,
+            smoothness: 0.05,
+            edge_window: 5,
+            sheath_guard: 3,
+            presence_z: 3.0,
+            switch_cost: 20.0,
             aline_smoothing: 3,
         }
     }
@@ -69,11 +84,8 @@ impl PathSearchParams {
         {
             return bad("sheath_band", format!("{a}..{b}"), "start must be below end");
         }
-        if !(self.sheath_thickness.is_finite() && self.sheath_thickness >= 0.0) {
-            return bad("sheath_thickness", self.sheath_thickness.to_string(), "must be finite and >= 0");
-        }
-        if self.tissue_step == 0 {
-            return bad("tissue_step", "0".into(), "must be >= 1");
+        if self.tissue_step == 0 || self.sheath_step == 0 {
+            return bad("tissue_step / sheath_step", "0".into(), "must be >= 1");
         }
         if !(self.smoothness.is_finite() && self.smoothness >= 0.0) {
             return bad("smoothness", self.smoothness.to_string(), "must be finite and >= 0");
@@ -81,8 +93,11 @@ impl PathSearchParams {
         if self.edge_window == 0 {
             return bad("edge_window", "0".into(), "must be >= 1");
         }
-        if !(self.presence_contrast.is_finite() && self.presence_contrast > 0.0) {
-            return bad("presence_contrast", self.presence_contrast.to_string(), "must be finite and > 0");
+        if !(self.presence_z.is_finite() && self.presence_z > 0.0) {
+            return bad("presence_z", self.presence_z.to_string(), "must be finite and > 0");
+        }
+        if !(self.switch_cost.is_finite() && self.switch_cost >= 0.0) {
+            return bad("switch_cost", self.switch_cost.to_string(), "must be finite and >= 0");
         }
         if self.aline_smoothing == 0 || self.aline_smoothing.is_multiple_of(2) {
             return bad("aline_smoothing", self.aline_smoothing.to_string(), "must be odd and >= 1");
@@ -92,7 +107,8 @@ impl PathSearchParams {
 }
 
 /// The classical sheath + tissue surface encoder. Objects: `"sheath"` (upper: inner
-/// boundary estimate, lower: outer boundary) and `"tissue"` (the surface, upper = lower).
+/// boundary, lower: outer boundary) and `"tissue"` (the surface, upper = lower; at the
+/// sheath's outer boundary on contact arcs, presence 0 where no surface is seen).
 ///
 /// ```
 /// use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
@@ -107,13 +123,23 @@ impl PathSearchParams {
 pub struct PathSearchEncoder {
     params: PathSearchParams,
     smooth: Array2<f32>,
+    noise: Option<(f32, f32)>,
+}
+
+/// The smoothed frame's background level and noise spread of the last frame encoded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseFloor {
+    /// Background level (display units).
+    pub floor: f32,
+    /// Spread of the smoothed background (display units, > 0).
+    pub sigma: f32,
 }
 
 impl PathSearchEncoder {
     /// An encoder with checked parameters.
     pub fn new(params: PathSearchParams) -> Result<Self> {
         params.check()?;
-        Ok(Self { params, smooth: Array2::zeros((0, 0)) })
+        Ok(Self { params, smooth: Array2::zeros((0, 0)), noise: None })
     }
 
     /// The parameters.
@@ -121,52 +147,114 @@ impl PathSearchEncoder {
         &self.params
     }
 
-    fn sheath_band(&self, depth: usize) -> Result<(usize, usize)> {
-        if let Some((a, b)) = self.params.sheath_band {
-            if b > depth {
-                return Err(Error::FrameShape {
-                    got: (self.smooth.nrows(), depth),
-                    reason: format!("sheath band {a}..{b} reaches past the depth {depth}"),
-                });
-            }
-            return Ok((a, b));
-        }
-        // Median A-line (mean of the per-depth medians over a subsample of A-lines).
-        let n = self.smooth.nrows();
-        let stride = (n / 64).max(1);
-        let mut profile = vec![0.0f32; depth];
-        let mut col = Vec::with_capacity(n / stride + 1);
-        for (d, p) in profile.iter_mut().enumerate() {
-            col.clear();
-            col.extend((0..n).step_by(stride).map(|i| self.smooth[[i, d]]));
-            let mid = col.len() / 2;
-            col.select_nth_unstable_by(mid, f32::total_cmp);
-            *p = col[mid];
-        }
-        let search = depth / 3;
-        let (p1, &v1) = profile[..search].iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).expect("depth >= 16");
-        // The other sheath peak: brightest local maximum within depth/8 on either side.
-        let reach = (depth / 8).max(4);
-        let lo = p1.saturating_sub(reach);
-        let hi = (p1 + reach).min(depth - 2);
-        let mut best: Option<(usize, f32)> = None;
-        for d in lo.max(1)..hi {
-            if d.abs_diff(p1) < 3 {
-                continue;
-            }
-            let v = profile[d];
-            if v >= profile[d - 1] && v >= profile[d + 1] && v > 0.5 * v1 && best.is_none_or(|(_, bv)| v > bv) {
-                best = Some((d, v));
-            }
-        }
-        let outer = best.map_or(p1, |(d, _)| d.max(p1));
-        Ok((outer.saturating_sub(3), (outer + 4).min(depth)))
+    /// The noise floor estimated on the last frame encoded (`None` before the first).
+    pub fn noise_floor(&self) -> Option<NoiseFloor> {
+        self.noise.map(|(floor, sigma)| NoiseFloor { floor, sigma })
     }
 }
 
-/// Minimum-cost path through `cost` (n x depth, `f32::INFINITY` = forbidden), with at most
-/// `step` px of change between neighbouring rows, each px costing `lambda`, on the
-/// circularly extended sequence.
+/// Box smoothing: `na` A-lines (circular) by 3 depth samples (clamped).
+fn smooth_into(frame: &ArrayView2<'_, f32>, na: usize, out: &mut Array2<f32>) {
+    let (n, depth) = frame.dim();
+    let half = na / 2;
+    let mut acc = vec![0.0f32; depth];
+    let w = 1.0 / (na * 3) as f32;
+    for i in 0..n {
+        acc.iter_mut().for_each(|a| *a = 0.0);
+        for k in 0..na {
+            let row = frame.row((i + n + k - half) % n);
+            for (a, &v) in acc.iter_mut().zip(row.iter()) {
+                *a += v;
+            }
+        }
+        for d in 0..depth {
+            let a = acc[d.saturating_sub(1)] + acc[d] + acc[(d + 1).min(depth - 1)];
+            out[[i, d]] = a * w;
+        }
+    }
+}
+
+/// `q`-quantile (0..1) of `v` (reorders it).
+fn quantile(v: &mut [f32], q: f64) -> f32 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    *v.select_nth_unstable_by(k, f32::total_cmp).1
+}
+
+/// Bands of `profile` above `level` as `(start, end_exclusive, area above level)`.
+fn bands(profile: &[f32], lo: usize, hi: usize, level: f32) -> Vec<(usize, usize, f32)> {
+    let mut out = Vec::new();
+    let mut d = lo;
+    while d < hi {
+        if profile[d] > level {
+            let a = d;
+            let mut area = 0.0;
+            while d < hi && profile[d] > level {
+                area += profile[d] - level;
+                d += 1;
+            }
+            out.push((a, d, area));
+        } else {
+            d += 1;
+        }
+    }
+    out
+}
+
+/// The outer sheath boundary on each A-line near the step found at `step[i]` (first
+/// dark sample), on the average of `na` A-lines without depth smoothing. A line (a
+/// specular surface standing out of the sheath's volume, or the outer ring of a double
+/// ring, with a dip inside it) *is* the boundary: its sub-pixel peak. Otherwise the
+/// boundary is where the profile crosses half-way between the levels inside and outside.
+fn outer_boundary(frame: &ArrayView2<'_, f32>, step: &[usize], w: usize, na: usize) -> Vec<f32> {
+    let (n, depth) = frame.dim();
+    let half = na / 2;
+    let wide = (3 * na).min(n | 1);
+    let mut m = vec![0.0f32; depth];
+    let mut m3 = vec![0.0f32; depth];
+    step.iter()
+        .enumerate()
+        .map(|(i, &d)| {
+            let lo = d.saturating_sub(2 * w + 3);
+            let hi = (d + w).min(depth);
+            for k in lo..hi {
+                m[k] = (0..na).map(|t| frame[[(i + n + t - half) % n, k]]).sum::<f32>() / na as f32;
+                m3[k] = (0..wide).map(|t| frame[[(i + n + t - wide / 2) % n, k]]).sum::<f32>() / wide as f32;
+            }
+            let mean = |a: usize, b: usize| {
+                if b > a { m[a..b].iter().sum::<f32>() / (b - a) as f32 } else { m[a.min(depth - 1)] }
+            };
+            let outside = mean(d, hi);
+            let (a, b) = (d.saturating_sub(w).max(lo), (d + 1).min(hi));
+            let (k, top) = (a..b).map(|k| (k, m[k])).fold((d, f32::NEG_INFINITY), |x, y| if y.1 > x.1 { y } else { x });
+            let inside = mean(lo, k.saturating_sub(2).max(lo));
+            // A line: a peak with a dip on its inner side (a ring of a double-ring sheath),
+            // or one standing out of the sheath's volume by more than half its height.
+            // The dip is looked for on a 3x wider A-line average (speckle has dips too).
+            let dip = m3[lo..k.saturating_sub(1).max(lo + 1)].iter().copied().fold(f32::INFINITY, f32::min);
+            let line = top - inside > 0.5 * (top - outside) || m3[k] - dip > 0.4 * (m3[k] - outside);
+            if line && k > lo && k + 1 < hi {
+                return k as f32 + parabola(m[k - 1], m[k], m[k + 1]);
+            }
+            let level = 0.5 * (inside.max(top.min(inside + (top - inside) * 0.5)) + outside);
+            for j in k..hi.saturating_sub(1) {
+                if m[j] >= level && m[j + 1] < level {
+                    return j as f32 + (m[j] - level) / (m[j] - m[j + 1]).max(1e-9);
+                }
+            }
+            d as f32 - 0.5
+        })
+        .collect()
+}
+
+/// Parabolic sub-pixel offset of a maximum at `k` of `v` (in [-0.5, 0.5]).
+fn parabola(vm: f32, v0: f32, vp: f32) -> f32 {
+    let den = vm - 2.0 * v0 + vp;
+    if den < 0.0 { (0.5 * (vm - vp) / den).clamp(-0.5, 0.5) } else { 0.0 }
+}
+
 pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec<usize> {
     let (n, depth) = cost.dim();
     let wrap = n.min(48);
@@ -213,6 +301,59 @@ pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec
     (0..n).map(|i| path[i + wrap]).collect()
 }
 
+/// Circular path search over `depth` position states plus one *absent* state (the last
+/// column of `cost`): moves of up to `step` px cost `lambda` per px, entering or leaving
+/// the absent state costs `switch`. Returns `None` for an absent A-line.
+pub(crate) fn circular_path_absent(cost: &Array2<f32>, step: usize, lambda: f32, switch: f32) -> Vec<Option<usize>> {
+    let (n, states) = cost.dim();
+    let depth = states - 1;
+    let wrap = n.min(64);
+    let m = n + 2 * wrap;
+    let row = |k: usize| (k + n - wrap % n) % n;
+    let mut acc: Vec<f32> = (0..states).map(|d| cost[[row(0), d]]).collect();
+    let mut next = vec![f32::INFINITY; states];
+    let mut from = vec![0u32; m * states];
+    for k in 1..m {
+        let r = row(k);
+        // Best present state of the previous A-line (for entering the absent state).
+        let (best_p, best_arg) =
+            acc[..depth].iter().enumerate().fold((f32::INFINITY, 0), |b, (d, &v)| if v < b.0 { (v, d) } else { b });
+        for d in 0..depth {
+            let c = cost[[r, d]];
+            if !c.is_finite() {
+                next[d] = f32::INFINITY;
+                continue;
+            }
+            let lo = d.saturating_sub(step);
+            let hi = (d + step).min(depth - 1);
+            let mut best = acc[depth] + switch;
+            let mut arg = depth;
+            for (p, &a) in acc.iter().enumerate().take(hi + 1).skip(lo) {
+                let v = a + lambda * p.abs_diff(d) as f32;
+                if v < best {
+                    best = v;
+                    arg = p;
+                }
+            }
+            next[d] = c + best;
+            from[k * states + d] = arg as u32;
+        }
+        let (stay, enter) = (acc[depth], best_p + switch);
+        next[depth] = cost[[r, depth]] + stay.min(enter);
+        from[k * states + depth] = if stay <= enter { depth as u32 } else { best_arg as u32 };
+        std::mem::swap(&mut acc, &mut next);
+    }
+    let mut d = acc.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or(depth, |(d, _)| d);
+    let mut path = vec![0usize; m];
+    for k in (0..m).rev() {
+        path[k] = d;
+        if k > 0 {
+            d = from[k * states + d] as usize;
+        }
+    }
+    (0..n).map(|i| path[i + wrap]).map(|d| if d == depth { None } else { Some(d) }).collect()
+}
+
 impl SurfaceEncoder for PathSearchEncoder {
     fn objects(&self) -> Vec<String> {
         vec!["sheath".into(), "tissue".into()]
@@ -221,127 +362,163 @@ impl SurfaceEncoder for PathSearchEncoder {
     fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
         let (n, depth) = frame.dim();
         let p = self.params.clone();
-        if n < 8 || depth < 16 + 2 * p.edge_window {
+        let w = p.edge_window;
+        if n < 8 || depth < 16 + 4 * w {
             return Err(Error::FrameShape {
                 got: (n, depth),
-                reason: format!("needs at least 8 A-lines and {} depth samples", 16 + 2 * p.edge_window),
+                reason: format!("needs at least 8 A-lines and {} depth samples", 16 + 4 * w),
+            });
+        }
+        if let Some((_, b)) = p.sheath_band
+            && b > depth
+        {
+            return Err(Error::FrameShape {
+                got: (n, depth),
+                reason: format!("sheath band ends at {b}, past the depth {depth}"),
             });
         }
         crate::check_finite(&frame)?;
-        // 1. Smooth across A-lines (circular box).
         if self.smooth.dim() != (n, depth) {
             self.smooth = Array2::zeros((n, depth));
         }
-        let half = p.aline_smoothing / 2;
-        let w = 1.0 / p.aline_smoothing as f32;
-        for i in 0..n {
-            for d in 0..depth {
-                let mut s = 0.0;
-                for k in 0..p.aline_smoothing {
-                    s += frame[[(i + n + k - half) % n, d]];
-                }
-                self.smooth[[i, d]] = s * w;
-            }
-        }
+        smooth_into(&frame, p.aline_smoothing.min(n | 1), &mut self.smooth);
         let img = &self.smooth;
+        let stride = (n / 128).max(1);
 
-        // 2. Sheath ridge inside the band.
-        let (b0, b1) = self.sheath_band(depth)?;
-        let mut cost = Array2::from_elem((n, depth), f32::INFINITY);
-        for i in 0..n {
-            for d in b0..b1 {
-                cost[[i, d]] = -img[[i, d]];
+        // 2. The band bright all around: 30th percentile over A-lines per depth.
+        let mut col = Vec::with_capacity(n / stride + 1);
+        let profile: Vec<f32> = (0..depth)
+            .map(|d| {
+                col.clear();
+                col.extend((0..n).step_by(stride).map(|i| img[[i, d]]));
+                quantile(&mut col, 0.3)
+            })
+            .collect();
+        let (lo, hi) = p.sheath_band.map_or((0, depth * 3 / 5), |(a, b)| (a.saturating_sub(depth / 8), b));
+        let mut sorted = profile.clone();
+        let base = quantile(&mut sorted, 0.2);
+        let lo = lo.max(3);
+        let peak = profile[lo..hi].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let level = base + 0.5 * (peak - base);
+        // Bands closer than depth / 20 form one sheath (a thin double ring is two bands);
+        // a band touching the first sample is the probe's own reflection.
+        let mut cands: Vec<(usize, usize, f32)> = Vec::new();
+        for b in bands(&profile, lo, hi, level) {
+            match cands.last_mut() {
+                Some(c) if b.0 - c.1 <= (depth / 20).max(4) => {
+                    c.1 = b.1;
+                    c.2 += b.2;
+                }
+                _ => cands.push(b),
             }
         }
-        let sheath = circular_path(&cost, p.sheath_step, p.smoothness);
+        if let Some((a, b)) = p.sheath_band {
+            cands.retain(|&(s, e, _)| e > a && s < b + 1);
+        }
+        // The sheath's outer edge is sharp (lumen or tissue past it, not a slow decay):
+        // the deepest band of real size whose height is mostly lost within 2 windows.
+        // Catheter reflections lie above it, a concentric tissue band decays slowly.
+        let max_area = cands.iter().map(|c| c.2).fold(0.0, f32::max);
+        let sharp = |c: &(usize, usize, f32)| {
+            let top = profile[c.0..c.1].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let after = profile[(c.1 + 2 * w).min(depth - 1)];
+            (top - after) >= 0.6 * (top - base)
+        };
+        let chosen = cands
+            .iter()
+            .filter(|c| c.2 >= 0.2 * max_area && sharp(c))
+            .max_by_key(|c| c.0)
+            .or_else(|| cands.iter().max_by(|x, y| x.2.total_cmp(&y.2)));
+        let (band_in, band_out) = chosen.map_or((lo, (lo + 1).min(depth - 1)), |&(a, b, _)| (a, b));
+        let reach = (band_out - band_in) / 2 + 6;
 
-        // Dark background level: 20th percentile of the samples past the sheath band.
-        let start = (b1 + p.sheath_guard).min(depth - 1);
-        let mut sample: Vec<f32> = (0..n)
-            .step_by((n / 64).max(1))
-            .flat_map(|i| (start..depth).map(move |d| (i, d)))
-            .map(|(i, d)| img[[i, d]])
-            .collect();
-        let k20 = sample.len() / 5;
-        let dark = if sample.is_empty() { 0.0 } else { *sample.select_nth_unstable_by(k20, f32::total_cmp).1 };
-
-        // 3. Tissue edge costs; prefix sums per A-line for window means.
-        let win = p.edge_window;
+        // Per-A-line outer boundary: strongest bright-to-dark step near `band_out`.
         let mut prefix = vec![0.0f32; depth + 1];
-        let mut contrast = Array2::<f32>::zeros((n, depth));
+        let mut fall = Array2::from_elem((n, depth), f32::INFINITY);
+        let mut rise = Array2::from_elem((n, depth), f32::INFINITY);
+        let (o_lo, o_hi) = match p.sheath_band {
+            Some((a, b)) => (a.max(w), b.min(depth - w)),
+            None => (band_out.saturating_sub(reach).max(w), (band_out + reach).min(depth - w)),
+        };
+        let (i_lo, i_hi) = (band_in.saturating_sub(reach).max(w), (band_in + reach).min(depth - w));
         for i in 0..n {
-            let s = sheath[i];
-            let guard_end = s + p.sheath_guard; // samples <= guard_end count as dark
             for d in 0..depth {
-                let v = if d <= guard_end { dark } else { img[[i, d]] };
-                prefix[d + 1] = prefix[d] + v;
+                prefix[d + 1] = prefix[d] + img[[i, d]];
             }
-            let mean = |a: usize, b: usize| if b > a { (prefix[b] - prefix[a]) / (b - a) as f32 } else { dark };
-            for d in 0..depth {
-                cost[[i, d]] = f32::INFINITY;
-                if d < s || d + win >= depth {
-                    continue;
-                }
-                let below_start = d.max(guard_end + 1);
-                let below = mean(below_start, (below_start + win).min(depth));
-                let above = mean(d.saturating_sub(win), d);
-                let c = below - above;
-                contrast[[i, d]] = c;
-                cost[[i, d]] = -c;
+            let mean = |a: usize, b: usize| (prefix[b] - prefix[a]) / (b - a) as f32;
+            for d in o_lo..o_hi.max(o_lo + 1).min(depth - w) {
+                fall[[i, d]] = -(mean(d - w, d) - mean(d, d + w));
+            }
+            for d in i_lo..i_hi.max(i_lo + 1).min(depth - w) {
+                rise[[i, d]] = -(mean(d, d + w) - mean(d - w, d));
             }
         }
-        let tissue = circular_path(&cost, p.tissue_step, p.smoothness);
+        let outer_path = circular_path(&fall, p.sheath_step, 0.0);
+        let outer = outer_boundary(&frame, &outer_path, w, p.aline_smoothing.min(n | 1));
+        // The inner boundary: the same rule seen from the probe (depth reversed).
+        let inner_path = circular_path(&rise, p.sheath_step, 0.0);
+        let flipped: Vec<usize> = inner_path.iter().map(|&d| depth - d).collect();
+        let inner: Vec<f32> =
+            outer_boundary(&frame.slice(ndarray::s![.., ..;-1]), &flipped, w, p.aline_smoothing.min(n | 1))
+                .into_iter()
+                .map(|r| (depth - 1) as f32 - r)
+                .collect();
 
-        // 5. Presence by contrast, majority over 5 A-lines.
-        let raw: Vec<bool> = (0..n).map(|i| contrast[[i, tissue[i]]] >= p.presence_contrast).collect();
-        let presence: Vec<f32> = (0..n)
-            .map(|i| {
-                let votes = (0..5).filter(|k| raw[(i + n + k - 2) % n]).count();
-                if votes >= 3 { 1.0 } else { 0.0 }
-            })
-            .collect();
+        // 1. Noise floor from inside the catheter and past the sheath.
+        let mut sample: Vec<f32> = Vec::with_capacity(n / stride * depth / 2);
+        for i in (0..n).step_by(stride) {
+            let (a, b) = (inner[i].max(0.0) as usize, outer_path[i] + p.sheath_guard);
+            sample.extend((0..a.saturating_sub(3)).map(|d| img[[i, d]]));
+            sample.extend((b.min(depth)..depth).map(|d| img[[i, d]]));
+        }
+        let q05 = quantile(&mut sample, 0.05);
+        let q20 = quantile(&mut sample, 0.20);
+        let sigma = ((q20 - q05) / 0.803).max(1e-4 * (peak - base).abs()).max(1e-6);
+        let floor = q20 + 0.842 * sigma;
+        self.noise = Some((floor, sigma));
+        let inv = 1.0 / sigma;
+
+        // 3. Tissue states: depth d = surface, column `depth` = absent.
+        let mut cost = Array2::from_elem((n, depth + 1), f32::INFINITY);
+        let w2 = 2 * w;
+        for i in 0..n {
+            for d in 0..depth {
+                prefix[d + 1] = prefix[d] + img[[i, d]];
+            }
+            let mean = |a: usize, b: usize| (prefix[b] - prefix[a]) / (b - a) as f32;
+            let s = outer_path[i];
+            let start = s + p.sheath_guard + 1;
+            // Contact: tissue right past the guard, reported at the sheath.
+            // Tissue continues past its surface (a reflection line or ghost does not):
+            // the window below and the one after it must both be bright.
+            let deep = |d: usize| (mean((d + w).min(depth - 1), (d + 3 * w).min(depth)) - floor) * inv;
+            if start + w <= depth {
+                let z = ((mean(start, start + w) - floor) * inv).min(deep(start));
+                cost[[i, s.min(depth - 1)]] = -z;
+            }
+            for d in start.max(w2)..depth.saturating_sub(w) {
+                let above = mean(d.saturating_sub(w2).max(start), d.max(start + 1));
+                let below = mean(d, d + w);
+                let excess = ((above - floor) * inv - 2.0).max(0.0);
+                cost[[i, d]] = -(((below - above.max(floor)) * inv).min(deep(d)) - 0.5 * excess);
+            }
+            cost[[i, depth]] = -p.presence_z;
+        }
+        let path = circular_path_absent(&cost, p.tissue_step.max(p.sheath_guard + 2), p.smoothness, p.switch_cost);
         let last = (depth - 1) as f32;
-        let sheath_lower: Vec<f32> = sheath.iter().map(|&d| d as f32).collect();
-        let sheath_upper: Vec<f32> = sheath_lower.iter().map(|&d| (d - p.sheath_thickness).max(0.0)).collect();
-        // Anywhere inside the guard scores the same: that is contact, at the sheath itself,
-        // unless the profile dips to the background between the sheath's reflection and
-        // the tissue (a thin gap the guard hid): then the tissue starts at the rising edge
-        // after the dip.
-        let tissue_px: Vec<f32> = (0..n)
-            .map(|i| {
-                let (d, s) = (tissue[i], sheath[i]);
-                if d > s + p.sheath_guard + 1 {
-                    return (d as f32).min(last);
-                }
-                let g_end = (s + p.sheath_guard + 2).min(depth - 1);
-                let level = {
-                    let a = (g_end + 1).min(depth - 1);
-                    let b = (a + p.edge_window).min(depth);
-                    (a..b).map(|k| img[[i, k]]).sum::<f32>() / (b - a).max(1) as f32
-                };
-                let (k_min, v_min) = (s + 2..=g_end)
-                    .map(|k| (k, img[[i, k]]))
-                    .fold((s, f32::INFINITY), |m, x| if x.1 < m.1 { x } else { m });
-                if v_min.is_finite() && level - v_min > 0.5 * (level - dark).max(p.presence_contrast) {
-                    // Rising edge after the dip.
-                    let mut edge = k_min;
-                    let mut best = f32::NEG_INFINITY;
-                    for k in k_min..g_end.min(depth - 2) + 1 {
-                        let grad = img[[i, k + 1]] - img[[i, k]];
-                        if grad > best {
-                            best = grad;
-                            edge = k + 1;
-                        }
-                    }
-                    (edge as f32).min(last)
-                } else {
-                    s as f32
-                }
-            })
-            .collect();
+        let mut tissue = vec![last; n];
+        let mut presence = vec![0.0f32; n];
+        for (i, st) in path.iter().enumerate() {
+            if let Some(d) = *st {
+                presence[i] = 1.0;
+                tissue[i] = if d <= outer_path[i] { outer[i].max(0.0) } else { (d as f32 - 0.5).clamp(0.0, last) };
+            }
+        }
+        let sheath_lower: Vec<f32> = outer.iter().map(|&v| v.clamp(0.0, last)).collect();
+        let sheath_upper: Vec<f32> = inner.iter().zip(&sheath_lower).map(|(&u, &l)| u.clamp(0.0, l)).collect();
         Ok(SurfaceSet::new(vec![
             Surface::new("sheath", sheath_upper, sheath_lower, vec![1.0; n])?,
-            Surface::new("tissue", tissue_px.clone(), tissue_px, presence)?,
+            Surface::new("tissue", tissue.clone(), tissue, presence)?,
         ])?)
     }
 }

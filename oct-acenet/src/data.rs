@@ -87,7 +87,7 @@ impl Task {
                 IvusScene::new(alines, depth, seed, p)?.render()?
             }
         };
-        Ok(Sample { image: scene.image, surfaces: scene.surfaces })
+        Ok(Sample::new(scene.image, scene.surfaces))
     }
 
     /// Generates `n` samples from seeds `first_seed..first_seed + n`, in parallel.
@@ -129,7 +129,113 @@ impl Task {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Sample { image: frame.image, surfaces: SurfaceSet::new(kept)? })
+        Ok(Sample::new(frame.image, SurfaceSet::new(kept)?))
+    }
+}
+
+/// Where a generated training or evaluation sample comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    /// The 2-D scene generator ([`Task::generate`]): `oct_core::synth::OctScene` or
+    /// `IvusScene`.
+    Generator,
+    /// The catheter simulator in one style ([`Task::generate_catheter`], OCT only).
+    Catheter(Style),
+}
+
+impl Source {
+    /// Every source of `task`: the generator, and for OCT the four catheter styles.
+    pub fn all(task: Task) -> Vec<Source> {
+        let mut v = vec![Source::Generator];
+        if task == Task::Oct {
+            v.extend(Style::ALL.into_iter().map(Source::Catheter));
+        }
+        v
+    }
+
+    /// The CLI name: `generator`, or the style's name (`random`, `phantom`, `clean`,
+    /// `clinical`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Generator => "generator",
+            Source::Catheter(s) => s.name(),
+        }
+    }
+
+    /// Parses a comma-separated list of source names (see [`Source::name`]).
+    pub fn parse_list(s: &str) -> Result<Vec<Source>> {
+        let v = s.split(',').map(str::trim).filter(|t| !t.is_empty()).map(str::parse).collect::<Result<Vec<_>>>()?;
+        if v.is_empty() {
+            return Err(Error::InvalidParameter { name: "sources", value: s.into(), reason: "lists no source" });
+        }
+        Ok(v)
+    }
+}
+
+impl std::str::FromStr for Source {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        if s == "generator" {
+            return Ok(Source::Generator);
+        }
+        s.parse::<Style>().map(Source::Catheter).map_err(|_| Error::InvalidParameter {
+            name: "source",
+            value: s.into(),
+            reason: "must be one of generator, random, phantom, clean, clinical",
+        })
+    }
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A training distribution: samples drawn from several [`Source`]s, each at a random
+/// native frame size, so the network sees the speckle grain and the box-averaging of
+/// frames much larger than its input (real frames are 500 - 1000 A-lines by 500 - 800
+/// depth samples).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mixture {
+    /// The sources, drawn with equal probability.
+    pub sources: Vec<Source>,
+    /// Inclusive range of the native number of A-lines.
+    pub alines: (usize, usize),
+    /// Inclusive range of the native depth.
+    pub depth: (usize, usize),
+}
+
+impl Mixture {
+    /// Draws sample `seed`: a source, a native size, then the scene (same seed, same sample).
+    pub fn draw(&self, task: Task, seed: u64) -> Result<(Source, Sample)> {
+        if self.sources.is_empty() || self.alines.0 > self.alines.1 || self.depth.0 > self.depth.1 {
+            return Err(Error::InvalidParameter {
+                name: "mixture",
+                value: format!("{self:?}"),
+                reason: "needs at least one source and ordered size ranges",
+            });
+        }
+        let mut rng = Rng::derive(seed, 0x5EC);
+        let source = self.sources[rng.below(self.sources.len())];
+        let a = self.alines.0 + rng.below(self.alines.1 - self.alines.0 + 1);
+        let d = self.depth.0 + rng.below(self.depth.1 - self.depth.0 + 1);
+        Ok((source, task.draw(source, a, d, seed)?))
+    }
+
+    /// Draws samples `first..first + n` in parallel.
+    pub fn draw_many(&self, task: Task, first: u64, n: usize) -> Result<Vec<Sample>> {
+        (0..n as u64).into_par_iter().map(|i| self.draw(task, first + i).map(|s| s.1)).collect()
+    }
+}
+
+impl Task {
+    /// One sample of `alines x depth` from `source`.
+    pub fn draw(self, source: Source, alines: usize, depth: usize, seed: u64) -> Result<Sample> {
+        match source {
+            Source::Generator => self.generate(alines, depth, seed),
+            Source::Catheter(style) => self.generate_catheter(alines, depth, seed, style),
+        }
     }
 }
 
@@ -152,9 +258,59 @@ pub struct Sample {
     pub image: Array2<f32>,
     /// True surfaces, one per object.
     pub surfaces: SurfaceSet,
+    /// Which of the surfaces' numbers are known (all of them for generated samples).
+    pub supervision: Supervision,
+}
+
+/// What an annotation says about one object: each flag marks a target the training
+/// losses may use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Known {
+    /// The upper boundary (where present).
+    pub upper: bool,
+    /// The lower boundary (where present).
+    pub lower: bool,
+    /// The presence on every A-line.
+    pub presence: bool,
+    /// The region between the boundaries (the pixel loss).
+    pub region: bool,
+}
+
+impl Known {
+    /// Everything known.
+    pub const ALL: Known = Known { upper: true, lower: true, presence: true, region: true };
+    /// Nothing known (an object the annotation does not mention).
+    pub const NONE: Known = Known { upper: false, lower: false, presence: false, region: false };
+}
+
+/// The targets of a sample that training may use.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum Supervision {
+    /// Every boundary, presence and region of every object (generated samples, full
+    /// annotations).
+    #[default]
+    Full,
+    /// Per object, in the order of the sample's surfaces (a lab's polar annotation marks,
+    /// say, the sheath's outer boundary and the tissue surface only).
+    Partial(Vec<Known>),
+}
+
+impl Supervision {
+    /// What is known of object `j`.
+    pub fn known(&self, j: usize) -> Known {
+        match self {
+            Supervision::Full => Known::ALL,
+            Supervision::Partial(v) => v.get(j).copied().unwrap_or(Known::NONE),
+        }
+    }
 }
 
 impl Sample {
+    /// A fully supervised sample.
+    pub fn new(image: Array2<f32>, surfaces: SurfaceSet) -> Self {
+        Self { image, surfaces, supervision: Supervision::Full }
+    }
+
     /// Relabels a sample of `task` with [`SHARED_OBJECTS`]:
     ///
     /// - `catheter`: the OCT sheath or the IVUS catheter;
@@ -162,8 +318,16 @@ impl Sample {
     ///   IVUS: the lumen object), absent where the tissue is not seen or touches the probe;
     /// - `tissue`: OCT mucosa to muscularis (the whole imaged wall), IVUS the vessel wall.
     ///
-    /// A sample without the objects of `task` gives [`Error::InvalidParameter`].
+    /// A sample without the objects of `task`, or with partial supervision, gives
+    /// [`Error::InvalidParameter`].
     pub fn into_shared(self, task: Task) -> Result<Self> {
+        if self.supervision != Supervision::Full {
+            return Err(Error::InvalidParameter {
+                name: "sample",
+                value: "partial supervision".into(),
+                reason: "relabelling needs every boundary of the task's objects",
+            });
+        }
         let get = |name: &'static str| {
             self.surfaces.get(name).ok_or(Error::InvalidParameter {
                 name: "sample",
@@ -202,7 +366,7 @@ impl Sample {
                 (rename(cath, "catheter")?, rename(lum, "lumen")?, rename(wall, "tissue")?)
             }
         };
-        Ok(Self { image: self.image, surfaces: SurfaceSet::new(vec![probe, lumen, tissue])? })
+        Ok(Self::new(self.image, SurfaceSet::new(vec![probe, lumen, tissue])?))
     }
 
     /// Augmentation of sec. 3.6: a circular rotation of the A-lines, a mirror, and a random
@@ -236,6 +400,84 @@ impl Sample {
         self.surfaces = SurfaceSet::new(surfaces)?;
         Ok(self)
     }
+}
+
+impl Sample {
+    /// Appearance augmentation for frames from systems the generators did not model:
+    /// each with its own probability, a depth blur (axial PSF 0.5 - 2 px), a lateral blur
+    /// (1 - 2 A-lines), a grey noise floor (0 - 0.35 of full scale), additive Gaussian
+    /// noise (sigma 0.01 - 0.08), bright and dark streak A-lines (1 - 6 of them), a strong
+    /// gamma (0.55 - 1.8), 8-bit quantisation and saturation. Geometry is untouched, so the
+    /// surfaces stay valid. Applied after [`Sample::augment`] in `train-acenet`.
+    pub fn augment_appearance(mut self, rng: &mut Rng) -> Self {
+        let (n, depth) = self.image.dim();
+        if rng.uniform() < 0.4 {
+            let sigma = rng.range(0.5, 2.0) as f32;
+            let k = gaussian_kernel(sigma);
+            for mut row in self.image.rows_mut() {
+                let src = row.to_vec();
+                for (d, v) in row.iter_mut().enumerate() {
+                    *v = convolve_at(&src, &k, d);
+                }
+            }
+        }
+        if rng.uniform() < 0.25 {
+            let sigma = rng.range(0.5, 1.2) as f32;
+            let k = gaussian_kernel(sigma);
+            let half = k.len() / 2;
+            let src = self.image.clone();
+            for i in 0..n {
+                for d in 0..depth {
+                    let mut s = 0.0;
+                    for (t, w) in k.iter().enumerate() {
+                        s += w * src[[(i + n + t - half) % n, d]];
+                    }
+                    self.image[[i, d]] = s;
+                }
+            }
+        }
+        if rng.uniform() < 0.5 {
+            let floor = rng.range(0.0, 0.35) as f32;
+            self.image.mapv_inplace(|v| floor + (1.0 - floor) * v);
+        }
+        if rng.uniform() < 0.5 {
+            let sigma = rng.range(0.01, 0.08) as f32;
+            for v in self.image.iter_mut() {
+                *v += sigma * rng.normal() as f32;
+            }
+        }
+        if rng.uniform() < 0.35 {
+            for _ in 0..1 + rng.below(6) {
+                let i = rng.below(n);
+                let bright = rng.uniform() < 0.6;
+                let a = rng.range(0.2, 0.6) as f32;
+                for v in self.image.row_mut(i) {
+                    *v = if bright { *v + a } else { *v * (1.0 - a) };
+                }
+            }
+        }
+        let gamma = if rng.uniform() < 0.5 { rng.range(0.55, 1.8) as f32 } else { 1.0 };
+        let quantise = rng.uniform() < 0.3;
+        self.image.mapv_inplace(|v| {
+            let v = v.clamp(0.0, 1.0).powf(gamma);
+            if quantise { (v * 255.0).round() / 255.0 } else { v }
+        });
+        self
+    }
+}
+
+fn gaussian_kernel(sigma: f32) -> Vec<f32> {
+    let half = (3.0 * sigma).ceil() as i32;
+    let k: Vec<f32> = (-half..=half).map(|x| (-(x * x) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let s: f32 = k.iter().sum();
+    k.into_iter().map(|v| v / s).collect()
+}
+
+/// `k` (odd length, centred) applied to `src` at `d`, edges clamped.
+fn convolve_at(src: &[f32], k: &[f32], d: usize) -> f32 {
+    let half = (k.len() / 2) as isize;
+    let last = src.len() as isize - 1;
+    k.iter().enumerate().map(|(t, w)| w * src[(d as isize + t as isize - half).clamp(0, last) as usize]).sum()
 }
 
 /// Bilinear resampling of a polar frame to `(alines, depth)`, circular along the A-lines.
@@ -325,6 +567,138 @@ pub fn resample_surfaces(set: &SurfaceSet, depth_in: usize, alines: usize, depth
     Ok(SurfaceSet::new(out)?)
 }
 
+/// How the frames of an annotated folder are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// Per file: polar when [`crate::labelme::Annotation::looks_polar`], else Cartesian.
+    Auto,
+    /// Rectangular images, rows = depth, columns = A-lines.
+    Polar,
+    /// Square scan-converted images, the probe at the centre.
+    Cartesian,
+}
+
+impl std::str::FromStr for Layout {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "polar" => Ok(Self::Polar),
+            "cartesian" => Ok(Self::Cartesian),
+            _ => Err(Error::InvalidParameter { name: "layout", value: s.into(), reason: "auto, polar or cartesian" }),
+        }
+    }
+}
+
+/// Loads a folder of annotated frames, polar or Cartesian ([`Layout`]): every `NAME.json`
+/// (LabelMe), sorted by name, with its image (embedded, `imagePath`, or `NAME.png`).
+///
+/// - Cartesian files are read as by [`load_annotated`], resampled to `alines x depth`.
+/// - Polar files keep their native size (columns = A-lines, rows = depth; the network
+///   resamples). Their contours ([`crate::labelme::Annotation::polar_boundaries`], names
+///   through `labels`) supervise one boundary each: `sheath` its outer boundary, `tissue`
+///   the upper boundary of `mucosa` when the objects have no `tissue`, any other name
+///   that object's upper boundary (or `NAME:lower`). What a file does not mark is left out
+///   of the losses ([`Supervision::Partial`]), not taken as absent.
+///
+/// Errors name the file: contour and image errors, and a name that is not one of
+/// `objects`.
+pub fn load_folder(
+    dir: &std::path::Path,
+    objects: &[&str],
+    layout: Layout,
+    labels: &crate::labelme::PolarLabels,
+    alines: usize,
+    depth: usize,
+) -> Result<Vec<Sample>> {
+    let io = |source| Error::Io { path: dir.display().to_string(), source };
+    let mut jsons: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")))
+        .collect();
+    jsons.sort();
+    if jsons.is_empty() {
+        return Err(Error::Annotation {
+            file: dir.display().to_string(),
+            reason: "no .json annotations in the folder".into(),
+        });
+    }
+    jsons
+        .iter()
+        .map(|json| {
+            let ann = crate::labelme::Annotation::read(json)?;
+            let polar = match layout {
+                Layout::Polar => true,
+                Layout::Cartesian => false,
+                Layout::Auto => ann.looks_polar(),
+            };
+            if polar {
+                polar_sample(&ann, json, objects, labels)
+            } else {
+                cartesian_sample(&ann, json, objects, alines, depth)
+            }
+        })
+        .collect()
+}
+
+fn polar_sample(
+    ann: &crate::labelme::Annotation,
+    json: &std::path::Path,
+    objects: &[&str],
+    labels: &crate::labelme::PolarLabels,
+) -> Result<Sample> {
+    use crate::labelme::Side;
+    let file = json.display().to_string();
+    let img = ann.image(json)?;
+    let (depth, n) = img.dim();
+    if n < 8 || depth < 8 {
+        return Err(Error::Annotation { file, reason: format!("a {n} x {depth} image is too small (8 x 8 at least)") });
+    }
+    let image = Array2::from_shape_fn((n, depth), |(i, d)| img[[d, i]] as f32 / 255.0);
+    let bounds = ann.polar_boundaries(labels, 1.5, &file)?;
+    let resolve = |name: &str| -> Option<usize> {
+        objects
+            .iter()
+            .position(|o| *o == name)
+            .or_else(|| if name == "tissue" { objects.iter().position(|o| *o == "mucosa") } else { None })
+    };
+    let mut upper: Vec<Option<&crate::labelme::PolarBoundary>> = vec![None; objects.len()];
+    let mut lower = upper.clone();
+    for b in &bounds {
+        let j = resolve(&b.name).ok_or_else(|| Error::Annotation {
+            file: file.clone(),
+            reason: format!("contour `{}` is none of the objects {objects:?}", b.name),
+        })?;
+        match b.side {
+            Side::Upper => upper[j] = Some(b),
+            Side::Lower => lower[j] = Some(b),
+        }
+    }
+    let mut surfaces = Vec::with_capacity(objects.len());
+    let mut known = Vec::with_capacity(objects.len());
+    for (j, name) in objects.iter().enumerate() {
+        let (u, l) = (upper[j], lower[j]);
+        let pick = |b: Option<&crate::labelme::PolarBoundary>, other: Option<&crate::labelme::PolarBoundary>| {
+            b.or(other).map_or(vec![0.0; n], |b| b.depth.clone())
+        };
+        let presence: Vec<f32> = match u.or(l) {
+            Some(b) => b.present.iter().map(|&p| if p { 1.0 } else { 0.0 }).collect(),
+            None => vec![0.0; n],
+        };
+        let (up, lo) = (pick(u, l), pick(l, u));
+        let (up, lo): (Vec<f32>, Vec<f32>) = up.iter().zip(&lo).map(|(&a, &b)| (a.min(b), a.max(b))).unzip();
+        surfaces.push(Surface::new(*name, up, lo, presence)?);
+        known.push(Known {
+            upper: u.is_some(),
+            lower: l.is_some(),
+            presence: u.is_some() || l.is_some(),
+            region: u.is_some() && l.is_some(),
+        });
+    }
+    Ok(Sample { image, surfaces: SurfaceSet::new(surfaces)?, supervision: Supervision::Partial(known) })
+}
+
 /// Loads a folder of annotated Cartesian frames for training: every `NAME.json` (LabelMe)
 /// with its image `NAME.png` (grey or colour, 8 or 16 bit), sorted by name.
 ///
@@ -352,29 +726,31 @@ pub fn load_annotated(dir: &std::path::Path, objects: &[&str], alines: usize, de
     }
     jsons
         .iter()
-        .map(|json| {
-            let ann = crate::labelme::Annotation::read(json)?;
-            let png = json.with_extension("png");
-            let file = png.display().to_string();
-            let img = oct_core::io::png::read_gray(&png).map_err(|e| Error::Annotation {
-                file: file.clone(),
-                reason: format!("image for {}: {e}", json.display()),
-            })?;
-            let (h, w) = img.dim();
-            if h != w || (w, h) != (ann.width, ann.height) {
-                return Err(Error::Annotation {
-                    file,
-                    reason: format!(
-                        "image is {w}x{h}; needs a square image of the annotation's {}x{}",
-                        ann.width, ann.height
-                    ),
-                });
-            }
-            let geometry = oct_core::ScanGeometry::builder(alines, depth).output_size(w).build()?;
-            let cart = img.mapv(|v| v as f32 / 255.0);
-            let image = oct_core::PolarSampler::new(geometry).convert(cart.view())?;
-            let surfaces = ann.to_surfaces(&geometry, objects)?;
-            Ok(Sample { image, surfaces })
-        })
+        .map(|json| cartesian_sample(&crate::labelme::Annotation::read(json)?, json, objects, alines, depth))
         .collect()
+}
+
+fn cartesian_sample(
+    ann: &crate::labelme::Annotation,
+    json: &std::path::Path,
+    objects: &[&str],
+    alines: usize,
+    depth: usize,
+) -> Result<Sample> {
+    let png = json.with_extension("png");
+    let file = png.display().to_string();
+    let img = oct_core::io::png::read_gray(&png)
+        .map_err(|e| Error::Annotation { file: file.clone(), reason: format!("image for {}: {e}", json.display()) })?;
+    let (h, w) = img.dim();
+    if h != w || (w, h) != (ann.width, ann.height) {
+        return Err(Error::Annotation {
+            file,
+            reason: format!("image is {w}x{h}; needs a square image of the annotation's {}x{}", ann.width, ann.height),
+        });
+    }
+    let geometry = oct_core::ScanGeometry::builder(alines, depth).output_size(w).build()?;
+    let cart = img.mapv(|v| v as f32 / 255.0);
+    let image = oct_core::PolarSampler::new(geometry).convert(cart.view())?;
+    let surfaces = ann.to_surfaces(&geometry, objects)?;
+    Ok(Sample::new(image, surfaces))
 }

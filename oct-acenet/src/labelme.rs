@@ -1,5 +1,13 @@
-//! LabelMe annotations (the thesis' labelling tool): polygons and line strips drawn on the
-//! Cartesian image, read from JSON and encoded per A-line ([`crate::encoding`]).
+//! LabelMe annotations (the thesis' labelling tool), read from JSON and encoded per A-line:
+//!
+//! - on the **Cartesian** image: polygons and line strips ([`Annotation::to_surfaces`],
+//!   through [`crate::encoding`]);
+//! - on the **polar** (rectangular) image, rows = depth and columns = A-lines, the way the
+//!   thesis' own set is drawn: one `linestrip` per boundary across all A-lines, labels
+//!   often numeric strings mapped to names ([`PolarLabels`], e.g. `1=sheath,2=tissue`). A
+//!   contour that runs along the image bottom means the object is absent on those
+//!   A-lines ([`Annotation::polar_boundaries`]). The image is embedded as base64
+//!   `imageData` (PNG) or named by `imagePath` beside the file ([`Annotation::image`]).
 //!
 //! Only what the encoding needs is read: `imageWidth`, `imageHeight` and `shapes` with
 //! `label`, `points` and `shape_type` (`polygon`, `linestrip` or `line`). Anything else in the
@@ -25,6 +33,10 @@ struct RawFile {
     #[serde(rename = "imageHeight")]
     image_height: usize,
     shapes: Vec<RawShape>,
+    #[serde(rename = "imagePath", default)]
+    image_path: Option<String>,
+    #[serde(rename = "imageData", default)]
+    image_data: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -68,6 +80,10 @@ pub struct Annotation {
     pub height: usize,
     /// The shapes, in file order.
     pub shapes: Vec<Shape>,
+    /// `imagePath`: the image file, relative to the JSON's folder.
+    pub image_path: Option<String>,
+    /// `imageData`: the image itself, base64.
+    pub image_data: Option<String>,
 }
 
 impl Annotation {
@@ -111,7 +127,13 @@ impl Annotation {
             }
             shapes.push(Shape { label: s.label, kind, points: s.points });
         }
-        Ok(Self { width: raw.image_width, height: raw.image_height, shapes })
+        Ok(Self {
+            width: raw.image_width,
+            height: raw.image_height,
+            shapes,
+            image_path: raw.image_path.filter(|p| !p.is_empty()),
+            image_data: raw.image_data.filter(|d| !d.is_empty()),
+        })
     }
 
     /// Reads a LabelMe JSON file (at most [`MAX_FILE_BYTES`]).
@@ -197,4 +219,301 @@ fn nearest(a: &Surface, b: &Surface) -> Result<Surface> {
         pr.push(if pa || pb { 1.0 } else { 0.0 });
     }
     Ok(Surface::new(a.name(), up.clone(), up, pr)?)
+}
+
+/// Maps the labels of a polar annotation to object names and says which boundary each
+/// contour is: `"1=sheath,2=tissue"`, or `"sheath=sheath:lower"`. A contour's side is
+/// `lower` for `sheath` / `catheter` (the outer boundary) and `upper` otherwise (a
+/// surface), unless `:upper` or `:lower` is given. A label not in the map keeps its own
+/// name when the map is empty ([`PolarLabels::identity`]).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct PolarLabels {
+    map: Vec<(String, String, Side)>,
+}
+
+/// Which boundary of an object a contour marks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The boundary nearer the probe.
+    Upper,
+    /// The boundary farther from the probe.
+    Lower,
+}
+
+fn default_side(name: &str) -> Side {
+    if matches!(name, "sheath" | "catheter") { Side::Lower } else { Side::Upper }
+}
+
+impl PolarLabels {
+    /// No map: labels are object names.
+    pub fn identity() -> Self {
+        Self::default()
+    }
+
+    /// Parses `LABEL=NAME[:upper|:lower]` pairs, comma-separated.
+    ///
+    /// ```
+    /// use oct_acenet::labelme::{PolarLabels, Side};
+    /// let m = PolarLabels::parse("1=sheath,2=tissue")?;
+    /// assert_eq!(m.resolve("1"), Some(("sheath".to_string(), Side::Lower)));
+    /// assert_eq!(m.resolve("2"), Some(("tissue".to_string(), Side::Upper)));
+    /// assert_eq!(m.resolve("3"), None);
+    /// assert!(PolarLabels::parse("1=sheath:middle").is_err());
+    /// # Ok::<(), oct_acenet::Error>(())
+    /// ```
+    pub fn parse(s: &str) -> Result<Self> {
+        let bad = |value: &str, reason: &'static str| Error::InvalidParameter {
+            name: "labels",
+            value: value.to_string(),
+            reason,
+        };
+        let mut map = Vec::new();
+        for pair in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (label, target) =
+                pair.split_once('=').ok_or_else(|| bad(pair, "each entry is LABEL=NAME[:upper|:lower]"))?;
+            let (name, side) = match target.split_once(':') {
+                None => (target.trim(), default_side(target.trim())),
+                Some((n, "upper")) => (n.trim(), Side::Upper),
+                Some((n, "lower")) => (n.trim(), Side::Lower),
+                Some(_) => return Err(bad(pair, "the side must be upper or lower")),
+            };
+            if label.trim().is_empty() || name.is_empty() {
+                return Err(bad(pair, "empty label or name"));
+            }
+            if map.iter().any(|(l, _, _): &(String, String, Side)| l == label.trim()) {
+                return Err(bad(pair, "this label is mapped twice"));
+            }
+            map.push((label.trim().to_string(), name.to_string(), side));
+        }
+        Ok(Self { map })
+    }
+
+    /// The object name and side of `label`: from the map, or the label itself (with its
+    /// default side) when the map is empty; `None` for a label the map does not list.
+    pub fn resolve(&self, label: &str) -> Option<(String, Side)> {
+        if self.map.is_empty() {
+            return Some((label.to_string(), default_side(label)));
+        }
+        self.map.iter().find(|(l, _, _)| l == label).map(|(_, n, s)| (n.clone(), *s))
+    }
+}
+
+/// One boundary read off a polar annotation: a depth on every A-line (column).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolarBoundary {
+    /// Object name (after [`PolarLabels`]).
+    pub name: String,
+    /// Which boundary of the object.
+    pub side: Side,
+    /// Depth (px, rows) per A-line.
+    pub depth: Vec<f32>,
+    /// Whether the object is seen on each A-line (false where the contour runs along the
+    /// image bottom).
+    pub present: Vec<bool>,
+}
+
+impl Annotation {
+    /// Reads the boundaries of a polar annotation: every shape must be a `linestrip` (or
+    /// `line`); its points are interpolated linearly over the columns, and a contour
+    /// within `bottom_tolerance` px of the last row marks the object absent there. A label
+    /// drawn as several strips is one boundary (the shallower where they overlap). A
+    /// column no strip covers is interpolated across the 0 / 360 degree seam when the gap
+    /// is at most 2 % of the width; a wider gap is an error, as are polygons, labels the
+    /// map does not list, and two labels resolving to the same boundary. `origin` names the
+    /// file in errors.
+    pub fn polar_boundaries(
+        &self,
+        labels: &PolarLabels,
+        bottom_tolerance: f32,
+        origin: &str,
+    ) -> Result<Vec<PolarBoundary>> {
+        let bad = |reason: String| Error::Annotation { file: origin.to_string(), reason };
+        let (w, h) = (self.width, self.height);
+        let mut out: Vec<(PolarBoundary, Vec<bool>)> = Vec::new();
+        for (k, s) in self.shapes.iter().enumerate() {
+            if s.kind != ShapeKind::Polyline {
+                return Err(bad(format!(
+                    "shape {k} (`{}`) is a polygon; a polar annotation has one linestrip per boundary",
+                    s.label
+                )));
+            }
+            let (name, side) = labels
+                .resolve(&s.label)
+                .ok_or_else(|| bad(format!("shape {k}: label `{}` is not in the label map", s.label)))?;
+            let mut pts = s.points.clone();
+            pts.sort_by(|a, b| a[0].total_cmp(&b[0]));
+            let entry = match out.iter_mut().position(|(b, _)| b.name == name && b.side == side) {
+                Some(i) => &mut out[i],
+                None => {
+                    out.push((
+                        PolarBoundary {
+                            name: name.clone(),
+                            side,
+                            depth: vec![f32::INFINITY; w],
+                            present: vec![false; w],
+                        },
+                        vec![false; w],
+                    ));
+                    out.last_mut().expect("pushed")
+                }
+            };
+            for c in 0..w {
+                let x = c as f64;
+                let Some(j) = pts.windows(2).position(|p| p[0][0] <= x + 0.5 && x - 0.5 <= p[1][0]) else { continue };
+                let (a, b) = (pts[j], pts[j + 1]);
+                let t = if b[0] > a[0] { ((x - a[0]) / (b[0] - a[0])).clamp(0.0, 1.0) } else { 0.0 };
+                let y = (a[1] + t * (b[1] - a[1])) as f32;
+                let (depth, covered) = (&mut entry.0.depth, &mut entry.1);
+                if !covered[c] || y < depth[c] {
+                    depth[c] = y;
+                }
+                covered[c] = true;
+            }
+        }
+        if let Some(names) = labels_twice(labels, &self.shapes) {
+            return Err(bad(format!("labels {names} map to the same boundary")));
+        }
+        let max_gap = (w / 50).max(1);
+        let bottom = (h as f32 - 1.0) - bottom_tolerance;
+        out.into_iter()
+            .map(|(mut b, covered)| {
+                let Some(first) = covered.iter().position(|&c| c) else {
+                    return Err(bad(format!("`{}`: no point inside the image", b.name)));
+                };
+                // Longest run of uncovered columns, circularly.
+                let mut gap = 0;
+                let mut run = 0;
+                for k in 0..w {
+                    if covered[(first + 1 + k) % w] {
+                        run = 0;
+                    } else {
+                        run += 1;
+                        gap = gap.max(run);
+                    }
+                }
+                if gap > max_gap {
+                    return Err(bad(format!(
+                        "`{}` leaves {gap} of {w} A-lines uncovered; a polar contour must run across all of them (at most {max_gap} missing at the seam)",
+                        b.name
+                    )));
+                }
+                for c in 0..w {
+                    if !covered[c] {
+                        let prev = (1..w).map(|k| (c + w - k) % w).find(|&i| covered[i]).expect("one covered");
+                        let next = (1..w).map(|k| (c + k) % w).find(|&i| covered[i]).expect("one covered");
+                        let (dp, dn) = ((c + w - prev) % w, (next + w - c) % w);
+                        let t = dp as f32 / (dp + dn) as f32;
+                        b.depth[c] = b.depth[prev] * (1.0 - t) + b.depth[next] * t;
+                    }
+                }
+                for c in 0..w {
+                    b.present[c] = b.depth[c] < bottom;
+                    b.depth[c] = b.depth[c].clamp(0.0, h as f32 - 1.0);
+                }
+                Ok(b)
+            })
+            .collect()
+    }
+
+    /// The annotated image as 8-bit grey `(rows, cols)`: the embedded `imageData` (base64
+    /// PNG) if there is one, else `imagePath` resolved beside `json_path`, else a PNG of
+    /// the JSON's own name. Errors name the file; a size other than the annotation's is
+    /// one.
+    pub fn image(&self, json_path: &Path) -> Result<Array2<u8>> {
+        use base64::Engine as _;
+        let name = json_path.display().to_string();
+        let bad = |reason: String| Error::Annotation { file: name.clone(), reason };
+        let img = if let Some(data) = &self.image_data {
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(data.trim())
+                .map_err(|e| bad(format!("imageData is not base64: {e}")))?;
+            if !bytes.starts_with(b"\x89PNG") {
+                return Err(bad("imageData is not a PNG (only PNG images are read)".into()));
+            }
+            oct_core::io::png::decode_gray(&bytes, json_path).map_err(|e| bad(format!("imageData: {e}")))?
+        } else {
+            let dir = json_path.parent().unwrap_or(Path::new("."));
+            let path = match &self.image_path {
+                Some(p) => dir.join(p),
+                None => json_path.with_extension("png"),
+            };
+            oct_core::io::png::read_gray(&path).map_err(|e| bad(format!("image {}: {e}", path.display())))?
+        };
+        if img.dim() != (self.height, self.width) {
+            return Err(bad(format!(
+                "image is {} x {}, the annotation says {} x {}",
+                img.ncols(),
+                img.nrows(),
+                self.width,
+                self.height
+            )));
+        }
+        Ok(img)
+    }
+
+    /// Whether this looks like a polar annotation: every shape a line strip spanning at
+    /// least 95 % of the image width, or an image that is not square (a Cartesian view
+    /// is).
+    pub fn looks_polar(&self) -> bool {
+        self.width != self.height
+            || (!self.shapes.is_empty()
+                && self.shapes.iter().all(|s| {
+                    let (lo, hi) =
+                        s.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |m, p| (m.0.min(p[0]), m.1.max(p[0])));
+                    s.kind == ShapeKind::Polyline && hi - lo >= 0.95 * (self.width as f64 - 1.0)
+                }))
+    }
+}
+
+fn labels_twice(labels: &PolarLabels, shapes: &[Shape]) -> Option<String> {
+    let mut seen: Vec<(&str, String, Side)> = Vec::new();
+    for s in shapes {
+        let (n, side) = labels.resolve(&s.label)?;
+        if let Some((l, _, _)) = seen.iter().find(|(l, nn, ss)| *l != s.label && *nn == n && *ss == side) {
+            return Some(format!("`{l}` and `{}`", s.label));
+        }
+        seen.push((&s.label, n, side));
+    }
+    None
+}
+
+/// Writes a polar LabelMe annotation: one `linestrip` per boundary (`(label, depth per
+/// A-line, present per A-line)`, absent A-lines drawn along the last row), points every
+/// `step` A-lines plus the last, the image embedded as base64 PNG when `embed_png` holds
+/// its bytes, else named by `image_path`. The inverse of [`Annotation::polar_boundaries`]
+/// up to the point spacing.
+pub fn polar_json(
+    width: usize,
+    height: usize,
+    boundaries: &[(&str, &[f32], &[bool])],
+    step: usize,
+    image_path: Option<&str>,
+    embed_png: Option<&[u8]>,
+) -> String {
+    use base64::Engine as _;
+    let step = step.max(1);
+    let bottom = height as f32 - 1.0;
+    let shapes: Vec<serde_json::Value> = boundaries
+        .iter()
+        .map(|(label, depth, present)| {
+            let mut cols: Vec<usize> = (0..width).step_by(step).collect();
+            if cols.last() != Some(&(width - 1)) {
+                cols.push(width - 1);
+            }
+            let points: Vec<[f64; 2]> =
+                cols.iter().map(|&c| [c as f64, if present[c] { depth[c] as f64 } else { bottom as f64 }]).collect();
+            serde_json::json!({"label": label, "points": points, "shape_type": "linestrip", "group_id": null, "flags": {}})
+        })
+        .collect();
+    let data = embed_png.map(|b| base64::engine::general_purpose::STANDARD.encode(b));
+    serde_json::to_string_pretty(&serde_json::json!({
+        "version": "5.4.1",
+        "flags": {},
+        "shapes": shapes,
+        "imagePath": image_path.unwrap_or(""),
+        "imageData": data,
+        "imageHeight": height,
+        "imageWidth": width,
+    }))
+    .expect("JSON values serialise")
 }

@@ -189,16 +189,24 @@ impl AceNetEncoder {
     /// `train-acenet` and the site evaluation of [`crate::federated`].
     pub fn mean_scores(&mut self, samples: &[crate::data::Sample]) -> Result<Vec<crate::metrics::ObjectScore>> {
         use crate::metrics::{ObjectScore, PRESENCE_THRESHOLD, score};
-        let Some(first) = samples.first() else {
+        if samples.is_empty() {
             return Err(Error::InvalidParameter { name: "samples", value: "0".into(), reason: "at least one sample" });
-        };
-        let depth = first.image.ncols();
+        }
         let mut sums: Vec<ObjectScore> = Vec::new();
-        for chunk in samples.chunks(8) {
+        // Batches of up to 8 consecutive samples of one size (each scored at its own depth).
+        let mut chunks: Vec<&[crate::data::Sample]> = Vec::new();
+        let mut start = 0;
+        for k in 1..=samples.len() {
+            if k == samples.len() || k - start == 8 || samples[k].image.dim() != samples[start].image.dim() {
+                chunks.push(&samples[start..k]);
+                start = k;
+            }
+        }
+        for chunk in chunks {
             let frames: Vec<_> = chunk.iter().map(|s| s.image.view()).collect();
             let preds = self.encode_batch(&frames)?;
             for (p, s) in preds.iter().zip(chunk) {
-                let sc = score(p, &s.surfaces, depth, PRESENCE_THRESHOLD)?;
+                let sc = score(p, &s.surfaces, s.image.ncols(), PRESENCE_THRESHOLD)?;
                 if sums.is_empty() {
                     sums = sc
                         .iter()

@@ -19,6 +19,8 @@
 //!   presence; [`labelme`]: LabelMe JSON annotations.
 //! - [`federated`]: FedAvg and PartialFed over named tensors, validated updates, the
 //!   pre-train / fine-tune schedule and simulated sites (sec. 3.5).
+//! - [`quality`]: a per-frame quality score of any sheath + tissue result from the image
+//!   evidence along it ([`SurfaceEncoder::encode_scored`]).
 //! - [`metrics`]: Jaccard, Dice and the mean boundary distance with the depth-`H` penalty
 //!   (sec. 3.4.2); [`tissue`]: healthy / suspicious sectors from the layer structure
 //!   (sec. 4.7).
@@ -44,6 +46,7 @@ pub mod labelme;
 pub mod learned;
 pub mod metrics;
 pub mod net;
+pub mod quality;
 pub mod tissue;
 pub mod train;
 
@@ -67,6 +70,28 @@ pub trait SurfaceEncoder {
 
     /// Segments one frame.
     fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet>;
+
+    /// Segments one frame and scores the result against the image
+    /// ([`quality::assess`]); the quality is `None` when the result has no sheath and
+    /// tissue surface to check (an IVUS model, say). A low score says: do not act on this
+    /// frame.
+    fn encode_scored(&mut self, frame: ArrayView2<'_, f32>) -> Result<Scored> {
+        let surfaces = self.encode(frame)?;
+        let quality = match metrics::SheathTissue::from_set(&surfaces) {
+            Some(st) => Some(quality::assess(frame, &st)?),
+            None => None,
+        };
+        Ok(Scored { surfaces, quality })
+    }
+}
+
+/// A segmentation and its quality ([`SurfaceEncoder::encode_scored`]).
+#[derive(Debug, Clone)]
+pub struct Scored {
+    /// The surfaces.
+    pub surfaces: SurfaceSet,
+    /// The image evidence for them, if the set has a sheath and a tissue surface.
+    pub quality: Option<quality::FrameQuality>,
 }
 
 impl<E: SurfaceEncoder + ?Sized> SurfaceEncoder for Box<E> {
@@ -75,6 +100,9 @@ impl<E: SurfaceEncoder + ?Sized> SurfaceEncoder for Box<E> {
     }
     fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
         (**self).encode(frame)
+    }
+    fn encode_scored(&mut self, frame: ArrayView2<'_, f32>) -> Result<Scored> {
+        (**self).encode_scored(frame)
     }
 }
 

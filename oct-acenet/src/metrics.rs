@@ -88,3 +88,89 @@ pub fn score(predicted: &SurfaceSet, truth: &SurfaceSet, depth: usize, threshold
     }
     Ok(out)
 }
+
+/// The two boundaries a contact controller needs, per A-line, in native pixels: the
+/// sheath's outer boundary and the tissue surface with its presence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SheathTissue {
+    /// Outer sheath boundary (px).
+    pub sheath: Vec<f32>,
+    /// Tissue surface (px).
+    pub tissue: Vec<f32>,
+    /// Tissue presence in `[0, 1]`.
+    pub presence: Vec<f32>,
+}
+
+impl SheathTissue {
+    /// Picks the boundaries out of a surface set by name: the `sheath`'s (or `catheter`'s)
+    /// lower boundary, and the upper boundary of `tissue` or else `mucosa` (the layer whose
+    /// top is the surface). `None` when the set has neither pair.
+    pub fn from_set(set: &SurfaceSet) -> Option<Self> {
+        let sheath = set.get("sheath").or_else(|| set.get("catheter"))?;
+        let tissue = set.get("tissue").or_else(|| set.get("mucosa"))?;
+        Some(Self {
+            sheath: sheath.lower().to_vec(),
+            tissue: tissue.upper().to_vec(),
+            presence: tissue.presence().to_vec(),
+        })
+    }
+}
+
+/// How far a sheath + tissue result is from the truth, in native pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Agreement {
+    /// Mean absolute error of the outer sheath boundary over all A-lines (px).
+    pub sheath_px: f64,
+    /// Mean absolute error of the tissue surface over the A-lines where both the result
+    /// and the truth see tissue (px); 0 when there is none.
+    pub tissue_px: f64,
+    /// Fraction of A-lines where the binarised presence agrees with the truth.
+    pub presence: f64,
+    /// A-lines the tissue error is taken over.
+    pub tissue_alines: usize,
+}
+
+/// Compares `predicted` with `truth` (same A-line count), presence binarised at
+/// `threshold` (the truth at 0.5).
+///
+/// ```
+/// use oct_acenet::metrics::{agreement, SheathTissue};
+/// let t = SheathTissue { sheath: vec![10.0; 4], tissue: vec![30.0; 4], presence: vec![1.0, 1.0, 1.0, 0.0] };
+/// let p = SheathTissue { sheath: vec![11.0; 4], tissue: vec![33.0, 30.0, 30.0, 90.0], presence: vec![1.0; 4] };
+/// let a = agreement(&p, &t, 0.6)?;
+/// assert_eq!((a.sheath_px, a.tissue_px, a.presence, a.tissue_alines), (1.0, 1.0, 0.75, 3));
+/// # Ok::<(), oct_acenet::Error>(())
+/// ```
+pub fn agreement(predicted: &SheathTissue, truth: &SheathTissue, threshold: f32) -> Result<Agreement> {
+    let n = truth.sheath.len();
+    let lens = [
+        truth.tissue.len(),
+        truth.presence.len(),
+        predicted.sheath.len(),
+        predicted.tissue.len(),
+        predicted.presence.len(),
+    ];
+    if n == 0 || lens.iter().any(|&l| l != n) {
+        return Err(Error::InvalidParameter {
+            name: "agreement",
+            value: format!("{n} vs {lens:?}"),
+            reason: "every vector must have the truth's (non-zero) A-line count",
+        });
+    }
+    let sheath_px = (0..n).map(|i| (predicted.sheath[i] - truth.sheath[i]).abs() as f64).sum::<f64>() / n as f64;
+    let (mut sum, mut count, mut agree) = (0.0, 0usize, 0usize);
+    for i in 0..n {
+        let (p, t) = (predicted.presence[i] >= threshold, truth.presence[i] >= 0.5);
+        agree += usize::from(p == t);
+        if p && t {
+            sum += (predicted.tissue[i] - truth.tissue[i]).abs() as f64;
+            count += 1;
+        }
+    }
+    Ok(Agreement {
+        sheath_px,
+        tissue_px: if count > 0 { sum / count as f64 } else { 0.0 },
+        presence: agree as f64 / n as f64,
+        tissue_alines: count,
+    })
+}

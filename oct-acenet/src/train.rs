@@ -59,6 +59,9 @@ pub struct Batch {
     pub coord_w: Tensor<3>,
     /// True presence `[B, N, A]`.
     pub presence: Tensor<3>,
+    /// Presence weights `[B, N, A]`: 1 where the presence is known (every A-line of a
+    /// fully supervised sample), 0 elsewhere.
+    pub presence_w: Tensor<3>,
     /// True masks `[B, N, A, D / 2]` (the pixel output's resolution).
     pub masks: Tensor<4>,
     /// Balanced pixel weights of eq. 3.1 `[B, N, A, D / 2]`, normalised to sum 1 per object.
@@ -79,6 +82,7 @@ impl Batch {
         let mut coords = vec![0f32; b * 2 * n * a];
         let mut coord_w = vec![0f32; b * 2 * n * a];
         let mut presence = vec![0f32; b * n * a];
+        let mut presence_w = vec![0f32; b * n * a];
         // The pixel side output is at half depth (see `net`): masks sampled at even depths.
         let dh = d / 2;
         let mut masks = vec![0f32; b * n * a * dh];
@@ -96,14 +100,20 @@ impl Batch {
             let set = if (na, nd) == (a, d) { s.surfaces.clone() } else { resample_surfaces(&s.surfaces, nd, a, d)? };
             x.extend(img.iter().copied());
             for (j, surf) in set.surfaces().iter().enumerate() {
+                let known = s.supervision.known(j);
+                let on = |k: bool| if k { 1.0 } else { 0.0 };
                 for i in 0..a {
                     let p = surf.presence()[i];
                     let base = ((bi * 2 * n) + 2 * j) * a + i;
                     coords[base] = surf.upper()[i] / d as f32;
                     coords[base + a] = surf.lower()[i] / d as f32;
-                    coord_w[base] = p;
-                    coord_w[base + a] = p;
+                    coord_w[base] = p * on(known.upper);
+                    coord_w[base + a] = p * on(known.lower);
                     presence[(bi * n + j) * a + i] = p;
+                    presence_w[(bi * n + j) * a + i] = on(known.presence);
+                }
+                if !known.region {
+                    continue;
                 }
                 let full = surf.mask(d);
                 let m = full.slice(ndarray::s![.., ..;2]);
@@ -151,6 +161,7 @@ impl Batch {
             coords: Tensor::from_data(TensorData::new(coords, [b, 2 * n, a]), device),
             coord_w: Tensor::from_data(TensorData::new(coord_w, [b, 2 * n, a]), device),
             presence: Tensor::from_data(TensorData::new(presence, [b, n, a]), device),
+            presence_w: Tensor::from_data(TensorData::new(presence_w, [b, n, a]), device),
             masks: Tensor::from_data(TensorData::new(masks, [b, n, a, dh]), device),
             mask_w: Tensor::from_data(TensorData::new(mask_w, [b, n, a, dh]), device),
             aux,
@@ -203,7 +214,9 @@ pub fn losses(out: &AceNetOutput, batch: &Batch, cfg: &AceNetConfig, p: &TrainPa
     if let Some(pr) = &out.presence {
         let q = pr.clone().clamp(1e-6, 1.0 - 1e-6);
         let t = batch.presence.clone();
-        let bce = (t.clone() * q.clone().log() + (t.neg() + 1.0) * (q.neg() + 1.0).log()).mean().neg();
+        let w = batch.presence_w.clone();
+        let ll = t.clone() * q.clone().log() + (t.neg() + 1.0) * (q.neg() + 1.0).log();
+        let bce = ((ll * w.clone()).sum() / (w.sum() + 1e-6)).neg();
         parts.presence = bce.clone().into_scalar::<f32>();
         total = total + bce * lp;
     }
@@ -301,6 +314,7 @@ fn to_inner(b: &Batch, dev: &Device) -> Batch {
         coords: b.coords.clone().to_device(dev),
         coord_w: b.coord_w.clone().to_device(dev),
         presence: b.presence.clone().to_device(dev),
+        presence_w: b.presence_w.clone().to_device(dev),
         masks: b.masks.clone().to_device(dev),
         mask_w: b.mask_w.clone().to_device(dev),
         aux: b.aux.iter().map(|(c, w, s)| (c.clone().to_device(dev), w.clone().to_device(dev), *s)).collect(),

@@ -24,7 +24,7 @@ proptest! {
             image[[i, upper[i] as usize]] = 1.0;
         }
         let surf = Surface::new("x", upper.clone(), upper.iter().map(|u| u + 1.0).collect(), presence).unwrap();
-        let s = Sample { image, surfaces: SurfaceSet::new(vec![surf]).unwrap() };
+        let s = Sample::new(image, SurfaceSet::new(vec![surf]).unwrap());
         let before: f32 = s.surfaces.get("x").unwrap().presence().iter().sum();
         let a = s.augment(&mut Rng::new(seed + 1)).unwrap();
         let x = a.surfaces.get("x").unwrap();

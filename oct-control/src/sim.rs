@@ -170,6 +170,10 @@ pub struct SimConfig {
     pub substeps: usize,
     /// Frames whose B-scans and surfaces are kept in the result (for pictures).
     pub keep_frames: Vec<usize>,
+    /// Segmentations whose quality ([`oct_acenet::quality`]) falls below this are not
+    /// acted on: the frame counts as a failed perception (the tactile filter coasts, as
+    /// for an encoder error). 0 acts on every frame.
+    pub min_quality: f32,
 }
 
 impl SimConfig {
@@ -190,6 +194,7 @@ impl SimConfig {
             filter_gates: (0.3, 0.15),
             substeps: 10,
             keep_frames: Vec::new(),
+            min_quality: 0.5,
         }
     }
 
@@ -204,6 +209,7 @@ impl SimConfig {
             "must be in (0, 1000] Hz",
         )?;
         param("latency", self.latency, self.latency >= 0.0 && self.latency <= 10.0, "must be in [0, 10] s")?;
+        param("min_quality", self.min_quality as f64, (0.0..=1.0).contains(&self.min_quality), "must be in [0, 1]")?;
         param("tissue.modulus", self.tissue.modulus, self.tissue.modulus > 0.0, "must be positive (Pa)")?;
         param("tissue.tilt", self.tissue.tilt, self.tissue.tilt.abs() < 10.0, "must be finite, |tilt| < 10")?;
         self.tissue.motion.check()?;
@@ -251,6 +257,9 @@ pub struct FrameLog {
     pub control_seconds: f64,
     /// B-scan rendering + segmentation time (s).
     pub perception_seconds: f64,
+    /// Quality of this frame's segmentation (`None` with ground-truth perception, an
+    /// encoder error or a result without sheath and tissue).
+    pub quality: Option<f32>,
 }
 
 /// A kept B-scan with what the encoder found.
@@ -530,6 +539,7 @@ impl Simulator {
         let t0 = Instant::now();
         let mut kept = None;
         let mut enface_row = vec![0.0f32; self.config.image.0];
+        let mut quality = None;
         let perceived = match encoder {
             Some(enc) => {
                 let k = self.frame % self.tissue_speckle.len();
@@ -543,12 +553,15 @@ impl Simulator {
                 for (i, row) in img.image.rows().into_iter().enumerate() {
                     enface_row[i] = row.iter().skip(start).fold(0.0f32, |m, &v| m.max(v));
                 }
-                match enc.encode(img.image.view()) {
-                    Ok(s) => {
+                match enc.encode_scored(img.image.view()) {
+                    Ok(scored) => {
+                        let s = scored.surfaces;
+                        quality = scored.quality.map(|q| q.score);
                         if self.config.keep_frames.contains(&self.frame) {
                             kept = Some(KeptFrame { index: self.frame, image: img.image.clone(), surfaces: s.clone() });
                         }
-                        Some(s)
+                        // Below the quality floor the segmentation is not trusted.
+                        if quality.is_some_and(|q| q < self.config.min_quality) { None } else { Some(s) }
                     }
                     Err(_) => None,
                 }
@@ -578,6 +591,7 @@ impl Simulator {
             mode,
             control_seconds,
             perception_seconds,
+            quality,
         };
         self.frame += 1;
         Ok((log, kept, enface_row))

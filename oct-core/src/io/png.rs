@@ -31,7 +31,17 @@ fn png_err(path: &Path, e: impl std::fmt::Display) -> Error {
 pub fn read_gray(path: impl AsRef<Path>) -> Result<Array2<u8>> {
     let path = path.as_ref();
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut dec = ::png::Decoder::new_with_limits(std::io::BufReader::new(file), ::png::Limits { bytes: 256 << 20 });
+    decode_gray_from(std::io::BufReader::new(file), path)
+}
+
+/// Decodes PNG bytes held in memory (an image embedded in an annotation, say) like
+/// [`read_gray`]; `origin` names them in errors.
+pub fn decode_gray(bytes: &[u8], origin: impl AsRef<Path>) -> Result<Array2<u8>> {
+    decode_gray_from(std::io::Cursor::new(bytes), origin.as_ref())
+}
+
+fn decode_gray_from<R: std::io::BufRead + std::io::Seek>(input: R, path: &Path) -> Result<Array2<u8>> {
+    let mut dec = ::png::Decoder::new_with_limits(input, ::png::Limits { bytes: 256 << 20 });
     dec.set_transformations(::png::Transformations::normalize_to_color8());
     let mut reader = dec.read_info().map_err(|e| png_err(path, e))?;
     let size = reader.output_buffer_size().ok_or_else(|| png_err(path, "image too large"))?;

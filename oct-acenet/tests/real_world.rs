@@ -1,0 +1,285 @@
+//! What a lab with real frames relies on: the classical encoder on every catheter-simulator
+//! style, the polar LabelMe reader, partial supervision, the appearance augmentation and
+//! the quality score.
+//!
+//! Frames here use seeds `3 << 40 ..`, apart from the seeds the encoder's defaults were
+//! chosen on (`acenet-eval --styles --first-seed 12345`) and from the evaluation's.
+
+use std::path::PathBuf;
+
+use ndarray::Array2;
+use oct_acenet::data::{Known, Layout, Mixture, Sample, Source, Supervision, Task, load_folder};
+use oct_acenet::labelme::{Annotation, PolarLabels, Side, polar_json};
+use oct_acenet::metrics::{SheathTissue, agreement};
+use oct_acenet::{Error, PathSearchEncoder, PathSearchParams, SurfaceEncoder, quality};
+use oct_core::synth::Rng;
+use oct_core::synth::catheter::Style;
+
+const SEED: u64 = 3 << 40;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("oct-acenet-rw-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn frames(source: Source, n: usize) -> Vec<Sample> {
+    Mixture { sources: vec![source], alines: (512, 832), depth: (384, 640) }.draw_many(Task::Oct, SEED, n).unwrap()
+}
+
+#[test]
+fn classical_encoder_holds_on_every_style() {
+    let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    // Limits sit above what these frames measured (2026-12-14, in the comments as
+    // sheath / tissue px / presence) so that a regression fails, noise does not.
+    for (source, sheath_max, tissue_max, presence_min) in [
+        (Source::Catheter(Style::Clinical), 3.0, 3.0, 0.97),
+        (Source::Catheter(Style::Random), 4.0, 5.0, 0.93),
+        (Source::Catheter(Style::Phantom), 3.0, 3.0, 0.97),
+        (Source::Catheter(Style::Clean), 2.0, 3.0, 0.97),
+        (Source::Generator, 2.0, 2.0, 0.95),
+    ] {
+        let fs = frames(source, 4);
+        let (mut sh, mut ti, mut pr) = (0.0, 0.0, 0.0);
+        for f in &fs {
+            let found = enc.encode(f.image.view()).unwrap();
+            let a =
+                agreement(&SheathTissue::from_set(&found).unwrap(), &SheathTissue::from_set(&f.surfaces).unwrap(), 0.5)
+                    .unwrap();
+            sh += a.sheath_px / fs.len() as f64;
+            ti += a.tissue_px / fs.len() as f64;
+            pr += a.presence / fs.len() as f64;
+        }
+        eprintln!("{source}: sheath {sh:.2} px, tissue {ti:.2} px, presence {pr:.3}");
+        assert!(sh <= sheath_max, "{source}: sheath {sh:.2} px");
+        assert!(ti <= tissue_max, "{source}: tissue {ti:.2} px");
+        assert!(pr >= presence_min, "{source}: presence {pr:.3}");
+    }
+}
+
+#[test]
+fn quality_falls_on_injected_failures() {
+    let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    for f in frames(Source::Catheter(Style::Clinical), 2).iter().chain(&frames(Source::Catheter(Style::Random), 2)) {
+        let found = enc.encode(f.image.view()).unwrap();
+        let good = SheathTissue::from_set(&found).unwrap();
+        let q0 = quality::assess(f.image.view(), &good).unwrap();
+        let depth = f.image.ncols() as f32;
+        let mut shifted = good.clone();
+        shifted.tissue.iter_mut().for_each(|t| *t = (*t + 30.0).min(depth - 1.0));
+        let mut flipped = good.clone();
+        flipped.presence.iter_mut().for_each(|p| *p = 1.0 - *p);
+        let mut sheath = good.clone();
+        sheath.sheath.iter_mut().for_each(|s| *s = (*s - 12.0).max(0.0));
+        for (what, bad) in [("tissue +30 px", shifted), ("presence flipped", flipped), ("sheath -12 px", sheath)] {
+            let q = quality::assess(f.image.view(), &bad).unwrap();
+            eprintln!("{what}: {:.2} -> {:.2}", q0.score, q.score);
+            assert!(q.score < q0.score - 0.15, "{what}: quality {:.2} vs {:.2} of the good result", q.score, q0.score);
+        }
+        assert!(q0.score > 0.85, "a good result scores {:.2}", q0.score);
+    }
+    // Shape errors are typed.
+    let f = Array2::<f32>::zeros((64, 64));
+    let st = SheathTissue { sheath: vec![5.0; 32], tissue: vec![9.0; 32], presence: vec![1.0; 32] };
+    assert!(matches!(quality::assess(f.view(), &st), Err(Error::FrameShape { .. })));
+}
+
+/// A polar annotation folder of `n` clinical-style frames, labels `1` / `2`.
+fn write_polar_folder(dir: &std::path::Path, fs: &[Sample], embed: bool) {
+    for (k, f) in fs.iter().enumerate() {
+        let (n, depth) = f.image.dim();
+        let img = Array2::from_shape_fn((depth, n), |(d, i)| (f.image[[i, d]].clamp(0.0, 1.0) * 255.0).round() as u8);
+        let png = dir.join(format!("f{k}.png"));
+        oct_core::io::png::write_gray(&png, img.view(), oct_core::io::WriteMode::CreateNew).unwrap();
+        let st = SheathTissue::from_set(&f.surfaces).unwrap();
+        let all = vec![true; n];
+        let seen: Vec<bool> = st.presence.iter().map(|&p| p >= 0.5).collect();
+        let bytes = std::fs::read(&png).unwrap();
+        let name = format!("f{k}.png");
+        let json = polar_json(
+            n,
+            depth,
+            &[("1", &st.sheath, &all), ("2", &st.tissue, &seen)],
+            1,
+            if embed { None } else { Some(&name) },
+            if embed { Some(&bytes) } else { None },
+        );
+        if embed {
+            std::fs::remove_file(&png).unwrap();
+        }
+        std::fs::write(dir.join(format!("f{k}.json")), json).unwrap();
+    }
+}
+
+#[test]
+fn polar_labelme_round_trips_with_a_numeric_label_map() {
+    let fs = frames(Source::Catheter(Style::Clinical), 2);
+    for embed in [false, true] {
+        let dir = temp_dir(if embed { "embedded" } else { "external" });
+        write_polar_folder(&dir, &fs, embed);
+        let labels = PolarLabels::parse("1=sheath,2=tissue").unwrap();
+        let loaded = load_folder(&dir, Task::Oct.objects(), Layout::Auto, &labels, 256, 256).unwrap();
+        assert_eq!(loaded.len(), 2);
+        for (l, f) in loaded.iter().zip(&fs) {
+            assert_eq!(l.image.dim(), f.image.dim(), "polar images keep their native size");
+            let px = (l.image[[10, 20]] - f.image[[10, 20]].clamp(0.0, 1.0)).abs();
+            assert!(px <= 0.5 / 255.0 + 1e-6, "pixel off by {px}");
+            let truth = SheathTissue::from_set(&f.surfaces).unwrap();
+            let sheath = l.surfaces.get("sheath").unwrap();
+            let mucosa = l.surfaces.get("mucosa").unwrap();
+            for i in 0..truth.sheath.len() {
+                assert!((sheath.lower()[i] - truth.sheath[i]).abs() < 1e-3);
+                let seen = truth.presence[i] >= 0.5;
+                // The absent-at-bottom rule: presence is read back from the contour (a
+                // surface within the 1.5 px tolerance of the bottom reads as absent).
+                if truth.tissue[i] < (f.image.ncols() - 3) as f32 {
+                    assert_eq!(mucosa.is_present(i), seen, "A-line {i}");
+                }
+                if seen && mucosa.is_present(i) {
+                    assert!((mucosa.upper()[i] - truth.tissue[i]).abs() < 1e-3);
+                }
+            }
+            let Supervision::Partial(known) = &l.supervision else { panic!("polar annotations are partial") };
+            assert_eq!(known[0], Known { upper: false, lower: true, presence: true, region: false });
+            assert_eq!(known[1], Known { upper: true, lower: false, presence: true, region: false });
+            assert_eq!(known[2], Known::NONE);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
+fn polar_labelme_refuses_malformed_files() {
+    let ok = |pts: &str| format!(r#"{{"imageWidth": 40, "imageHeight": 30, "shapes": [{pts}]}}"#);
+    let strip = r#"{"label": "1", "points": [[0,5],[39,6]], "shape_type": "linestrip"}"#;
+    let labels = PolarLabels::parse("1=sheath,2=tissue").unwrap();
+    let a = Annotation::parse(&ok(strip), "a.json").unwrap();
+    let b = a.polar_boundaries(&labels, 1.5, "a.json").unwrap();
+    assert_eq!((b[0].name.as_str(), b[0].side), ("sheath", Side::Lower));
+    assert!((b[0].depth[20] - (5.0 + 20.0 / 39.0)).abs() < 1e-4);
+    // A strip that covers half the A-lines, a polygon, an unmapped label.
+    let half = r#"{"label": "1", "points": [[0,5],[19,6]], "shape_type": "linestrip"}"#;
+    let poly = r#"{"label": "1", "points": [[0,5],[39,6],[20,20]], "shape_type": "polygon"}"#;
+    let stray = r#"{"label": "7", "points": [[0,5],[39,6]], "shape_type": "linestrip"}"#;
+    for (what, shapes) in [("half", half), ("polygon", poly), ("unmapped", stray)] {
+        let a = Annotation::parse(&ok(shapes), "bad.json").unwrap();
+        let e = a.polar_boundaries(&labels, 1.5, "bad.json");
+        assert!(matches!(&e, Err(Error::Annotation { file, .. }) if file == "bad.json"), "{what}: {e:?}");
+    }
+    // Two labels that resolve to one boundary.
+    let twice = PolarLabels::parse("1=sheath,2=sheath").unwrap();
+    let two = format!("{strip}, {}", strip.replace("\"1\"", "\"2\""));
+    assert!(Annotation::parse(&ok(&two), "t.json").unwrap().polar_boundaries(&twice, 1.5, "t.json").is_err());
+    // Label maps.
+    for bad in ["1", "1=sheath:middle", "=sheath", "1=sheath,1=tissue"] {
+        assert!(matches!(PolarLabels::parse(bad), Err(Error::InvalidParameter { .. })), "{bad}");
+    }
+    // Images: bad base64, not a PNG, missing file, wrong size.
+    let dir = temp_dir("badimg");
+    let json = dir.join("x.json");
+    for data in [r#""imageData": "@@@""#, r#""imageData": "aGVsbG8=""#, r#""imagePath": "missing.png""#] {
+        let text = format!(r#"{{"imageWidth": 40, "imageHeight": 30, {data}, "shapes": [{strip}]}}"#);
+        let a = Annotation::parse(&text, "x.json").unwrap();
+        assert!(matches!(a.image(&json), Err(Error::Annotation { .. })), "{data}");
+    }
+    let img = Array2::<u8>::zeros((10, 10));
+    oct_core::io::png::write_gray(dir.join("small.png"), img.view(), oct_core::io::WriteMode::CreateNew).unwrap();
+    let text = format!(r#"{{"imageWidth": 40, "imageHeight": 30, "imagePath": "small.png", "shapes": [{strip}]}}"#);
+    let e = Annotation::parse(&text, "x.json").unwrap().image(&json);
+    assert!(matches!(&e, Err(Error::Annotation { reason, .. }) if reason.contains("10 x 10")), "{e:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn partial_supervision_weights_only_what_is_known() {
+    use burn::prelude::*;
+    use oct_acenet::AceNetConfig;
+    use oct_acenet::train::Batch;
+    let mut s = frames(Source::Catheter(Style::Clinical), 1).pop().unwrap();
+    s.supervision = Supervision::Partial(vec![
+        Known { upper: false, lower: true, presence: true, region: false },
+        Known { upper: true, lower: false, presence: true, region: false },
+        Known::NONE,
+        Known::NONE,
+    ]);
+    let cfg = AceNetConfig::small(Task::Oct.objects());
+    let b = Batch::new(&[s], &cfg, &Device::flex()).unwrap();
+    let a = cfg.alines;
+    let cw: Vec<f32> = b.coord_w.into_data().try_to_vec::<f32>().unwrap();
+    let pw: Vec<f32> = b.presence_w.into_data().try_to_vec::<f32>().unwrap();
+    let mw: Vec<f32> = b.mask_w.into_data().try_to_vec::<f32>().unwrap();
+    let sum = |v: &[f32]| v.iter().sum::<f32>();
+    // Rows: sheath upper, sheath lower, mucosa upper, mucosa lower, ...
+    assert_eq!(sum(&cw[0..a]), 0.0);
+    assert!(sum(&cw[a..2 * a]) > 0.9 * a as f32);
+    assert!(sum(&cw[2 * a..3 * a]) > 0.0);
+    assert_eq!(sum(&cw[3 * a..]), 0.0);
+    assert_eq!(sum(&pw[..2 * a]), 2.0 * a as f32);
+    assert_eq!(sum(&pw[2 * a..]), 0.0);
+    assert_eq!(sum(&mw), 0.0, "no region is known, so no pixel loss");
+}
+
+#[test]
+fn appearance_augmentation_keeps_geometry_and_range() {
+    let s = frames(Source::Catheter(Style::Random), 1).pop().unwrap();
+    let mut changed = 0;
+    for k in 0..8 {
+        let a = s.clone().augment_appearance(&mut Rng::new(k));
+        assert_eq!(a.image.dim(), s.image.dim());
+        assert!(a.image.iter().all(|v| (0.0..=1.0).contains(v)));
+        assert_eq!(a.surfaces, s.surfaces);
+        changed += usize::from(a.image != s.image);
+    }
+    assert!(changed >= 6, "only {changed} of 8 draws changed the image");
+    assert_eq!(
+        Source::parse_list("generator, clinical").unwrap(),
+        vec![Source::Generator, Source::Catheter(Style::Clinical)]
+    );
+    assert!(Source::parse_list("generator,real").is_err());
+    assert!(Source::parse_list("").is_err());
+}
+
+#[test]
+fn fine_tuning_on_a_few_annotated_frames_lowers_the_error_on_unannotated_ones() {
+    use burn::prelude::*;
+    use oct_acenet::AceNetEncoder;
+    use oct_acenet::train::{Batch, Stage, TrainParams, Trainer};
+    // The lab's 4 annotated frames (sheath + tissue contours on polar images) and 4 it
+    // never annotated, all clinical style.
+    let all = Mixture { sources: vec![Source::Catheter(Style::Clinical)], alines: (512, 640), depth: (384, 448) }
+        .draw_many(Task::Oct, SEED + 100, 8)
+        .unwrap();
+    let (annotated, unseen) = all.split_at(4);
+    let dir = temp_dir("finetune");
+    write_polar_folder(&dir, annotated, false);
+    let labels = PolarLabels::parse("1=sheath,2=tissue").unwrap();
+    let train = load_folder(&dir, Task::Oct.objects(), Layout::Polar, &labels, 256, 256).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    let error = |enc: &mut AceNetEncoder| {
+        unseen
+            .iter()
+            .map(|f| {
+                let p = SheathTissue::from_set(&enc.encode(f.image.view()).unwrap()).unwrap();
+                let a = agreement(&p, &SheathTissue::from_set(&f.surfaces).unwrap(), 0.6).unwrap();
+                a.sheath_px + a.tissue_px
+            })
+            .sum::<f64>()
+            / unseen.len() as f64
+    };
+    let mut shipped = AceNetEncoder::shipped(Task::Oct).unwrap();
+    let before = error(&mut shipped);
+    let params = TrainParams { lr_stage2: 1e-3, ..TrainParams::default() };
+    let cfg = shipped.config().clone();
+    let mut t = Trainer::from_model(cfg.clone(), shipped.model().clone(), params, &Device::flex());
+    let mut rng = Rng::new(5);
+    for _ in 0..40 {
+        let batch: Vec<Sample> =
+            (0..4).map(|_| train[rng.below(train.len())].clone().augment(&mut rng).unwrap()).collect();
+        t.step(&Batch::new(&batch, &cfg, t.device()).unwrap(), Stage::FineTune);
+    }
+    let mut tuned = AceNetEncoder::new(cfg, t.inference_model(), &Device::flex()).unwrap();
+    let after = error(&mut tuned);
+    eprintln!("sheath + tissue error on 4 unannotated frames: {before:.1} px -> {after:.1} px");
+    assert!(after < 0.6 * before, "fine-tuning: {before:.1} px -> {after:.1} px");
+}
