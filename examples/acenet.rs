@@ -84,8 +84,11 @@ struct Args {
     truth: Option<PathBuf>,
 }
 
+/// A frame and the name of where it came from.
+type Named = (String, Array2<f32>);
+
 /// Frames and a name for each (the file they came from).
-fn load_frames(path: &PathBuf, args: &Args) -> Result<Vec<(String, Array2<f32>)>, Box<dyn std::error::Error>> {
+fn load_frames(path: &PathBuf, args: &Args) -> Result<Vec<Named>, Box<dyn std::error::Error>> {
     if path.is_dir() {
         let mut pngs: Vec<PathBuf> = std::fs::read_dir(path)?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -275,7 +278,7 @@ fn encoding_figure(path: &std::path::Path, overwrite: bool) -> Result<(), Box<dy
 
 /// The encoders `--model` selects (ACE-Net segments batches).
 enum Enc {
-    Net(AceNetEncoder),
+    Net(Box<AceNetEncoder>),
     Classical(PathSearchEncoder),
 }
 
@@ -303,8 +306,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let input = args.input.clone().unwrap_or_else(|| PathBuf::from(SAMPLE));
     let mut enc = match args.model.as_str() {
         "classical" => Enc::Classical(PathSearchEncoder::new(PathSearchParams::default())?),
-        "oct" | "ivus" => Enc::Net(AceNetEncoder::shipped(Task::parse(&args.model)?)?),
-        dir => Enc::Net(AceNetEncoder::load(dir, &burn::prelude::Device::flex())?),
+        "oct" | "ivus" => Enc::Net(Box::new(AceNetEncoder::shipped(Task::parse(&args.model)?)?)),
+        dir => Enc::Net(Box::new(AceNetEncoder::load(dir, &burn::prelude::Device::flex())?)),
     };
     let objects = enc.objects();
     let named = load_frames(&input, &args)?;

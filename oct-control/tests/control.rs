@@ -398,3 +398,37 @@ fn contact_edges_are_refined_past_the_resolution_limit() {
         raw.contact_ratio
     );
 }
+
+/// An encoder that reports the tissue touching the sheath all round, whatever the image.
+struct ContactEverywhere;
+
+impl oct_acenet::SurfaceEncoder for ContactEverywhere {
+    fn objects(&self) -> Vec<String> {
+        vec!["sheath".into(), "tissue".into()]
+    }
+    fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<SurfaceSet> {
+        let n = frame.nrows();
+        Ok(SurfaceSet::new(vec![
+            Surface::new("sheath", vec![20.0; n], vec![30.0; n], vec![1.0; n])?,
+            Surface::new("tissue", vec![30.0; n], vec![30.0; n], vec![1.0; n])?,
+        ])?)
+    }
+}
+
+#[test]
+fn the_simulator_does_not_act_on_segmentations_the_image_does_not_support() {
+    let cfg = static_config(SOFT_PHANTOM_MODULUS, 6);
+    let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    let r = Simulator::new(cfg.clone()).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere)).unwrap();
+    for f in &r.frames {
+        let q = f.quality.expect("a sheath + tissue result is scored");
+        assert!(q < cfg.min_quality, "a made-up contact scored {q}");
+        assert!(f.measured_distance.is_infinite() && f.measured_ratio == 0.0, "acted on a rejected frame");
+    }
+    // With the floor off, the same frames are acted on.
+    let cfg = SimConfig { min_quality: 0.0, ..cfg };
+    let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    let r = Simulator::new(cfg).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere)).unwrap();
+    assert!(r.frames.iter().all(|f| f.measured_ratio > 0.5));
+    assert!(Simulator::new(SimConfig { min_quality: 1.5, ..static_config(SOFT_PHANTOM_MODULUS, 2) }).is_err());
+}
