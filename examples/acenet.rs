@@ -11,8 +11,8 @@
 //! `FRAMES` is NPY `[n, n_alines, depth]` or `[n_alines, depth]`, a TIFF stack, a PNG, or a
 //! folder of PNGs (sorted by name; polar = rows are depth and columns A-lines, Cartesian =
 //! square scan-converted views, see `--layout`): u8 and u16 data are scaled to [0, 1], f32
-//! data are taken as display values in [0, 1]. `--model` is `oct`, `ivus` (the shipped
-//! networks), `classical` (the path search, sheath + tissue) or a model folder.
+//! data are taken as display values in [0, 1]. `--model` is `oct`, `ivus`, `oct-catheter`
+//! (the shipped networks), `classical` (the path search, sheath + tissue) or a model folder.
 //! `SURFACES.npy` is f32 `[n, n_objects, 3, n_alines]` (upper, lower, presence) at the
 //! input's native A-line and depth resolution; `SURFACES.json` beside it names the objects
 //! and gives each frame's source and quality (`oct_acenet::quality`, `null` where the
@@ -47,8 +47,8 @@ struct Args {
     /// Frames: .npy or .tif / .tiff (default: the bundled OCT sample).
     #[arg(long)]
     input: Option<PathBuf>,
-    /// `oct`, `ivus` (the shipped models), `classical` or a model folder (config.json +
-    /// model.bpk).
+    /// `oct`, `ivus`, `oct-catheter` (the shipped models), `classical` or a model folder
+    /// (config.json + model.bpk).
     #[arg(long, default_value = "oct")]
     model: String,
     /// Output NPY (default: surfaces.npy in a fresh `acenet-out` folder).
@@ -307,6 +307,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut enc = match args.model.as_str() {
         "classical" => Enc::Classical(PathSearchEncoder::new(PathSearchParams::default())?),
         "oct" | "ivus" => Enc::Net(Box::new(AceNetEncoder::shipped(Task::parse(&args.model)?)?)),
+        "oct-catheter" => Enc::Net(Box::new(AceNetEncoder::shipped_catheter()?)),
         dir => Enc::Net(Box::new(AceNetEncoder::load(dir, &burn::prelude::Device::flex())?)),
     };
     let objects = enc.objects();

@@ -62,6 +62,7 @@ struct Args {
     #[arg(long)]
     appearance: bool,
     /// Start from a model instead of a fresh network: `oct`, `ivus` (the shipped ones) or
+    /// `oct-catheter` or
     /// a model folder. Training then runs the fine-tuning stage only (lr 1e-4), unless
     /// `--stage1` is given explicitly.
     #[arg(long)]
@@ -321,6 +322,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     } else if let Some(init) = &args.init {
         let enc = match init.as_str() {
             "oct" | "ivus" => AceNetEncoder::shipped(Task::parse(init)?)?,
+            "oct-catheter" => AceNetEncoder::shipped_catheter()?,
             dir => AceNetEncoder::load(dir, &device)?,
         };
         if enc.config().objects != cfg.objects {

@@ -402,34 +402,41 @@ impl SurfaceEncoder for PathSearchEncoder {
         let level = base + 0.5 * (peak - base);
         // Bands closer than depth / 20 form one sheath (a thin double ring is two bands);
         // a band touching the first sample is the probe's own reflection.
-        let mut cands: Vec<(usize, usize, f32)> = Vec::new();
+        let mut cands: Vec<(usize, usize, f32, usize)> = Vec::new();
         for b in bands(&profile, lo, hi, level) {
             match cands.last_mut() {
                 Some(c) if b.0 - c.1 <= (depth / 20).max(4) => {
                     c.1 = b.1;
                     c.2 += b.2;
+                    c.3 += 1;
                 }
-                _ => cands.push(b),
+                _ => cands.push((b.0, b.1, b.2, 1)),
             }
         }
         if let Some((a, b)) = p.sheath_band {
-            cands.retain(|&(s, e, _)| e > a && s < b + 1);
+            cands.retain(|&(s, e, _, _)| e > a && s < b + 1);
         }
-        // The sheath's outer edge is sharp (lumen or tissue past it, not a slow decay):
-        // the deepest band of real size whose height is mostly lost within 2 windows.
-        // Catheter reflections lie above it, a concentric tissue band decays slowly.
+        // The sheath's outer edge is sharp (lumen or tissue past it, not the slow decay of
+        // a concentric tissue band), and it is not a single thin line (a ghost or an
+        // optics reflection) when anything else qualifies; of those, the largest band.
         let max_area = cands.iter().map(|c| c.2).fold(0.0, f32::max);
-        let sharp = |c: &(usize, usize, f32)| {
+        let sharp = |c: &(usize, usize, f32, usize)| {
             let top = profile[c.0..c.1].iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let after = profile[(c.1 + 2 * w).min(depth - 1)];
             (top - after) >= 0.6 * (top - base)
         };
-        let chosen = cands
+        let thin = (depth / 100).max(4);
+        let line = |c: &(usize, usize, f32, usize)| c.3 == 1 && c.1 - c.0 <= thin;
+        let ok: Vec<_> = cands.iter().filter(|c| c.2 >= 0.2 * max_area && sharp(c)).collect();
+        let any_band = ok.iter().any(|c| !line(c));
+        let chosen = ok
             .iter()
-            .filter(|c| c.2 >= 0.2 * max_area && sharp(c))
-            .max_by_key(|c| c.0)
+            .filter(|c| !(any_band && line(c)))
+            .max_by(|x, y| x.2.total_cmp(&y.2))
+            .copied()
             .or_else(|| cands.iter().max_by(|x, y| x.2.total_cmp(&y.2)));
-        let (band_in, band_out) = chosen.map_or((lo, (lo + 1).min(depth - 1)), |&(a, b, _)| (a, b));
+        let chosen = chosen.map(|c| (c.0, c.1, c.2));
+        let (band_in, band_out) = chosen.map_or((lo, (lo + 1).min(depth - 1)), |(a, b, _)| (a, b));
         let reach = (band_out - band_in) / 2 + 6;
 
         // Per-A-line outer boundary: strongest bright-to-dark step near `band_out`.

@@ -20,6 +20,8 @@ pub const WEIGHTS_FILE: &str = "model.bpk";
 
 const OCT_CONFIG: &str = include_str!("../models/oct/config.json");
 const OCT_WEIGHTS: &[u8] = include_bytes!("../models/oct/model.bpk");
+const OCT_CATHETER_CONFIG: &str = include_str!("../models/oct-catheter/config.json");
+const OCT_CATHETER_WEIGHTS: &[u8] = include_bytes!("../models/oct-catheter/model.bpk");
 const IVUS_CONFIG: &str = include_str!("../models/ivus/config.json");
 const IVUS_WEIGHTS: &[u8] = include_bytes!("../models/ivus/model.bpk");
 
@@ -78,6 +80,20 @@ impl AceNetEncoder {
         let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(weights.to_vec()))
             .map_err(|e| Error::model(&name, e.to_string()))?;
         Self::from_record(cfg, record, &Device::flex(), &name)
+    }
+
+    /// The OCT model trained for frames from other systems: the catheter simulator's
+    /// `random`, `clean` and `phantom` styles and the 2-D generator at random native sizes
+    /// with appearance augmentation, the `clinical` style held out (same objects as
+    /// [`Task::Oct`]). Better than [`AceNetEncoder::shipped`] on frames that do not look
+    /// like the 2-D generator, worse on those that do (`docs/acenet.md` has both tables);
+    /// the usual start for fine-tuning on a lab's own frames.
+    pub fn shipped_catheter() -> Result<Self> {
+        let name = "<shipped oct-catheter>";
+        let cfg = parse_config(OCT_CATHETER_CONFIG, name)?;
+        let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(OCT_CATHETER_WEIGHTS.to_vec()))
+            .map_err(|e| Error::model(name, e.to_string()))?;
+        Self::from_record(cfg, record, &Device::flex(), name)
     }
 
     /// Loads a model folder written by [`AceNetEncoder::save`] (or by `train-acenet`).

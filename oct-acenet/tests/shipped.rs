@@ -74,3 +74,36 @@ fn the_ivus_model_finds_the_lumen() {
     assert!(s[1].0 > LUMEN_DICE && s[1].1 < LUMEN_MBD, "lumen {:?}", s[1]);
     assert!(s[0].1 < CATHETER_MBD, "catheter {:?}", s[0]);
 }
+
+/// `oct-catheter` against `oct` on catheter-simulator frames of the styles each never saw
+/// as such (clinical is held out of `oct-catheter`'s training; `oct` saw no catheter frame).
+/// Measured on 24 test frames per style (docs/acenet.md): clinical sheath + tissue error
+/// 27 px against 91 px, random 35 px against 133 px.
+#[test]
+fn the_catheter_model_beats_the_generator_model_on_catheter_frames() {
+    use oct_acenet::data::{Mixture, Source};
+    use oct_acenet::metrics::{SheathTissue, agreement};
+    use oct_core::synth::catheter::Style;
+    let mut cath = AceNetEncoder::shipped_catheter().unwrap();
+    assert_eq!(cath.objects(), AceNetEncoder::shipped(Task::Oct).unwrap().objects());
+    let mut oct = AceNetEncoder::shipped(Task::Oct).unwrap();
+    for style in [Style::Clinical, Style::Random] {
+        let frames = Mixture { sources: vec![Source::Catheter(style)], alines: (512, 832), depth: (384, 640) }
+            .draw_many(Task::Oct, SEED, 4)
+            .unwrap();
+        let mut err = |enc: &mut AceNetEncoder| {
+            frames
+                .iter()
+                .map(|f| {
+                    let p = SheathTissue::from_set(&enc.encode(f.image.view()).unwrap()).unwrap();
+                    let a = agreement(&p, &SheathTissue::from_set(&f.surfaces).unwrap(), PRESENCE_THRESHOLD).unwrap();
+                    a.sheath_px + a.tissue_px
+                })
+                .sum::<f64>()
+                / frames.len() as f64
+        };
+        let (c, o) = (err(&mut cath), err(&mut oct));
+        eprintln!("{}: oct-catheter {c:.1} px, oct {o:.1} px (sheath + tissue)", style.name());
+        assert!(c < 0.6 * o, "{}: oct-catheter {c:.1} px against oct {o:.1} px", style.name());
+    }
+}
