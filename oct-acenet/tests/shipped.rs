@@ -91,7 +91,7 @@ fn the_catheter_model_beats_the_generator_model_on_catheter_frames() {
         let frames = Mixture { sources: vec![Source::Catheter(style)], alines: (512, 832), depth: (384, 640) }
             .draw_many(Task::Oct, SEED, 4)
             .unwrap();
-        let mut err = |enc: &mut AceNetEncoder| {
+        let err = |enc: &mut AceNetEncoder| {
             frames
                 .iter()
                 .map(|f| {
