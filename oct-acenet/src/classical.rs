@@ -402,36 +402,39 @@ impl SurfaceEncoder for PathSearchEncoder {
         let level = base + 0.5 * (peak - base);
         // Bands closer than depth / 20 form one sheath (a thin double ring is two bands);
         // a band touching the first sample is the probe's own reflection.
-        let mut cands: Vec<(usize, usize, f32, usize)> = Vec::new();
+        // Clusters: (start, end, area, parts, widest part).
+        let mut cands: Vec<(usize, usize, f32, usize, usize)> = Vec::new();
         for b in bands(&profile, lo, hi, level) {
             match cands.last_mut() {
                 Some(c) if b.0 - c.1 <= (depth / 20).max(4) => {
                     c.1 = b.1;
                     c.2 += b.2;
                     c.3 += 1;
+                    c.4 = c.4.max(b.1 - b.0);
                 }
-                _ => cands.push((b.0, b.1, b.2, 1)),
+                _ => cands.push((b.0, b.1, b.2, 1, b.1 - b.0)),
             }
         }
         if let Some((a, b)) = p.sheath_band {
-            cands.retain(|&(s, e, _, _)| e > a && s < b + 1);
+            cands.retain(|c| c.1 > a && c.0 < b + 1);
         }
         // The sheath's outer edge is sharp (lumen or tissue past it, not the slow decay of
-        // a concentric tissue band), and it is not a single thin line (a ghost or an
-        // optics reflection) when anything else qualifies; of those, the largest band.
+        // a concentric tissue band). Thin lines (ghosts, optics reflections, alone or in
+        // groups) give way to a band with volume when there is one: a thin double ring is
+        // the sheath only when nothing thicker qualifies. Of those left, the largest.
         let max_area = cands.iter().map(|c| c.2).fold(0.0, f32::max);
-        let sharp = |c: &(usize, usize, f32, usize)| {
+        let sharp = |c: &(usize, usize, f32, usize, usize)| {
             let top = profile[c.0..c.1].iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let after = profile[(c.1 + 2 * w).min(depth - 1)];
             (top - after) >= 0.6 * (top - base)
         };
         let thin = (depth / 100).max(4);
-        let line = |c: &(usize, usize, f32, usize)| c.3 == 1 && c.1 - c.0 <= thin;
+        let lines = |c: &(usize, usize, f32, usize, usize)| c.4 <= thin;
         let ok: Vec<_> = cands.iter().filter(|c| c.2 >= 0.2 * max_area && sharp(c)).collect();
-        let any_band = ok.iter().any(|c| !line(c));
+        let any_volume = ok.iter().any(|c| !lines(c));
         let chosen = ok
             .iter()
-            .filter(|c| !(any_band && line(c)))
+            .filter(|c| !(any_volume && lines(c)))
             .max_by(|x, y| x.2.total_cmp(&y.2))
             .copied()
             .or_else(|| cands.iter().max_by(|x, y| x.2.total_cmp(&y.2)));
