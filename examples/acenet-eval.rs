@@ -57,7 +57,8 @@ struct Args {
     /// realistic native size (`--native-alines`, `--native-depth`).
     #[arg(long)]
     styles: bool,
-    /// Extra OCT models for `--styles`: `NAME=DIR` pairs, comma-separated.
+    /// Extra OCT models for `--styles`: `NAME=DIR` pairs, comma-separated; `DIR` may be
+    /// `oct-catheter`, and `guided:DIR` wraps the model in `GuidedEncoder` (16 px corridor).
     #[arg(long)]
     models: Option<String>,
     /// Sources for `--styles` (default: all).
@@ -76,6 +77,9 @@ struct Args {
     /// Only the classical encoder in `--styles`.
     #[arg(long)]
     classical_only: bool,
+    /// Corridor (px) of the `guided:` models.
+    #[arg(long, default_value_t = 16)]
+    corridor: usize,
     /// Print every frame's agreement in `--styles` (stderr).
     #[arg(long)]
     verbose: bool,
@@ -111,7 +115,25 @@ fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
         if let Some(list) = &args.models {
             for pair in list.split(',').filter(|p| !p.is_empty()) {
                 let (name, dir) = pair.split_once('=').ok_or("--models takes NAME=DIR pairs")?;
-                encoders.push((name.into(), Box::new(AceNetEncoder::load(dir, dev)?)));
+                // `guided:DIR` (or `guided:oct-catheter`): the model refined by the path search.
+                let (guided, dir) = match dir.strip_prefix("guided:") {
+                    Some(d) => (true, d),
+                    None => (false, dir),
+                };
+                let net = if dir == "oct-catheter" {
+                    AceNetEncoder::shipped_catheter()?
+                } else {
+                    AceNetEncoder::load(dir, dev)?
+                };
+                let corridor = args.corridor;
+                if guided {
+                    encoders.push((
+                        name.into(),
+                        Box::new(oct_acenet::GuidedEncoder::new(net, PathSearchParams::default(), corridor)?),
+                    ));
+                } else {
+                    encoders.push((name.into(), Box::new(net)));
+                }
             }
         }
     }

@@ -34,7 +34,9 @@ use oct_acenet::metrics::SheathTissue;
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
 use oct_acenet::quality::{self, FrameQuality};
 use oct_acenet::tissue::{TissueParams, identify};
-use oct_acenet::{AceNetEncoder, Error as AceError, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_acenet::{
+    AceNetEncoder, Error as AceError, GuidedEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder,
+};
 use oct_core::io::{ArrayData, WriteMode, npy, tiff};
 use oct_core::{ScanGeometry, Surface, SurfaceSet};
 
@@ -47,8 +49,9 @@ struct Args {
     /// Frames: .npy or .tif / .tiff (default: the bundled OCT sample).
     #[arg(long)]
     input: Option<PathBuf>,
-    /// `oct`, `ivus`, `oct-catheter` (the shipped models), `classical` or a model folder
-    /// (config.json + model.bpk).
+    /// `oct`, `ivus`, `oct-catheter` (the shipped models), `classical`, a model folder
+    /// (config.json + model.bpk), or `guided:M` (OCT model `M` refined by the path search
+    /// within `--corridor` px, `oct_acenet::GuidedEncoder`).
     #[arg(long, default_value = "oct")]
     model: String,
     /// Output NPY (default: surfaces.npy in a fresh `acenet-out` folder).
@@ -71,6 +74,9 @@ struct Args {
     /// image side).
     #[arg(long, default_value_t = 832)]
     cartesian_alines: usize,
+    /// Corridor (px) of `--model guided:M`.
+    #[arg(long, default_value_t = 16)]
+    corridor: usize,
     /// Frames per forward pass.
     #[arg(long, default_value_t = 4)]
     batch: usize,
@@ -280,6 +286,7 @@ fn encoding_figure(path: &std::path::Path, overwrite: bool) -> Result<(), Box<dy
 enum Enc {
     Net(Box<AceNetEncoder>),
     Classical(PathSearchEncoder),
+    Guided(Box<GuidedEncoder<AceNetEncoder>>),
 }
 
 impl Enc {
@@ -287,12 +294,14 @@ impl Enc {
         match self {
             Enc::Net(n) => n.objects(),
             Enc::Classical(c) => c.objects(),
+            Enc::Guided(g) => g.objects(),
         }
     }
     fn encode(&mut self, f: ndarray::ArrayView2<'_, f32>) -> Result<SurfaceSet, AceError> {
         match self {
             Enc::Net(n) => n.encode(f),
             Enc::Classical(c) => c.encode(f),
+            Enc::Guided(g) => g.encode(f),
         }
     }
 }
@@ -308,6 +317,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "classical" => Enc::Classical(PathSearchEncoder::new(PathSearchParams::default())?),
         "oct" | "ivus" => Enc::Net(Box::new(AceNetEncoder::shipped(Task::parse(&args.model)?)?)),
         "oct-catheter" => Enc::Net(Box::new(AceNetEncoder::shipped_catheter()?)),
+        m if m.starts_with("guided:") => {
+            let inner = &m["guided:".len()..];
+            let net = match inner {
+                "oct" => AceNetEncoder::shipped(Task::Oct)?,
+                "oct-catheter" => AceNetEncoder::shipped_catheter()?,
+                dir => AceNetEncoder::load(dir, &burn::prelude::Device::flex())?,
+            };
+            Enc::Guided(Box::new(GuidedEncoder::new(net, PathSearchParams::default(), args.corridor)?))
+        }
         dir => Enc::Net(Box::new(AceNetEncoder::load(dir, &burn::prelude::Device::flex())?)),
     };
     let objects = enc.objects();
@@ -348,6 +366,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let got = match &mut enc {
             Enc::Net(net) => net.encode_batch(&views),
             Enc::Classical(c) => views.iter().map(|v| c.encode(*v)).collect(),
+            Enc::Guided(g) => views.iter().map(|v| g.encode(*v)).collect(),
         };
         results.extend(got.map_err(|e: AceError| format!("{}: {e}", nm[0]))?);
     }

@@ -32,6 +32,7 @@
 use ndarray::{Array2, ArrayView2};
 use oct_core::{Surface, SurfaceSet};
 
+use crate::metrics::SheathTissue;
 use crate::{Error, Result, SurfaceEncoder};
 
 /// Settings of [`PathSearchEncoder`]. Scores are in units of the frame's own noise
@@ -172,6 +173,19 @@ fn smooth_into(frame: &ArrayView2<'_, f32>, na: usize, out: &mut Array2<f32>) {
             out[[i, d]] = a * w;
         }
     }
+}
+
+/// Circular running median of `v` over `2 k + 1` samples.
+fn running_median(v: &[f32], k: usize) -> Vec<f32> {
+    let n = v.len();
+    let mut win = Vec::with_capacity(2 * k + 1);
+    (0..n)
+        .map(|i| {
+            win.clear();
+            win.extend((0..=2 * k).map(|t| v[(i + n * (k / n + 1) + t - k) % n]));
+            quantile(&mut win, 0.5)
+        })
+        .collect()
 }
 
 /// `q`-quantile (0..1) of `v` (reorders it).
@@ -360,6 +374,47 @@ impl SurfaceEncoder for PathSearchEncoder {
     }
 
     fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+        self.search(frame, None)
+    }
+}
+
+impl PathSearchEncoder {
+    /// The path searches confined to a corridor of `corridor` px around a prior result
+    /// (a learned encoder's sheath and tissue surface): the sheath's outer boundary within
+    /// the corridor of the prior's on every A-line, the tissue surface within its corridor
+    /// where the prior sees tissue (contact only where the prior's surface is near the
+    /// sheath; absent stays possible), free where the prior sees none. The learned model
+    /// says roughly where, the image says exactly where ([`GuidedEncoder`]).
+    pub fn encode_guided(
+        &mut self,
+        frame: ArrayView2<'_, f32>,
+        prior: &SheathTissue,
+        corridor: usize,
+    ) -> Result<SurfaceSet> {
+        if prior.sheath.len() != frame.nrows()
+            || prior.tissue.len() != frame.nrows()
+            || prior.presence.len() != frame.nrows()
+        {
+            return Err(Error::FrameShape {
+                got: frame.dim(),
+                reason: format!("the prior has {} A-lines, the frame {}", prior.sheath.len(), frame.nrows()),
+            });
+        }
+        if corridor == 0 {
+            return Err(Error::InvalidParameter { name: "corridor", value: "0".into(), reason: "must be >= 1 px" });
+        }
+        // A learned result can jitter between neighbouring A-lines; the corridors follow
+        // its circular running median (1/32 of a turn), so they always overlap.
+        let k = (frame.nrows() / 64).max(1);
+        let smooth = SheathTissue {
+            sheath: running_median(&prior.sheath, k),
+            tissue: running_median(&prior.tissue, k),
+            presence: prior.presence.clone(),
+        };
+        self.search(frame, Some((&smooth, corridor)))
+    }
+
+    fn search(&mut self, frame: ArrayView2<'_, f32>, prior: Option<(&SheathTissue, usize)>) -> Result<SurfaceSet> {
         let (n, depth) = frame.dim();
         let p = self.params.clone();
         let w = p.edge_window;
@@ -439,8 +494,16 @@ impl SurfaceEncoder for PathSearchEncoder {
             .copied()
             .or_else(|| cands.iter().max_by(|x, y| x.2.total_cmp(&y.2)));
         let chosen = chosen.map(|c| (c.0, c.1, c.2));
-        let (band_in, band_out) = chosen.map_or((lo, (lo + 1).min(depth - 1)), |(a, b, _)| (a, b));
-        let reach = (band_out - band_in) / 2 + 6;
+        let (mut band_in, mut band_out) = chosen.map_or((lo, (lo + 1).min(depth - 1)), |(a, b, _)| (a, b));
+        if let Some((pr, c)) = prior {
+            let mut v: Vec<f32> = pr.sheath.clone();
+            let med = (quantile(&mut v, 0.5).max(0.0) as usize).min(depth - 1);
+            if band_out.abs_diff(med) > 2 * c {
+                band_in = med.saturating_sub(2 * c);
+            }
+            band_out = med;
+        }
+        let reach = (band_out.saturating_sub(band_in)) / 2 + 6;
 
         // Per-A-line outer boundary: strongest bright-to-dark step near `band_out`.
         let mut prefix = vec![0.0f32; depth + 1];
@@ -456,7 +519,14 @@ impl SurfaceEncoder for PathSearchEncoder {
                 prefix[d + 1] = prefix[d] + img[[i, d]];
             }
             let mean = |a: usize, b: usize| (prefix[b] - prefix[a]) / (b - a) as f32;
-            for d in o_lo..o_hi.max(o_lo + 1).min(depth - w) {
+            let (a, b) = match prior {
+                Some((pr, c)) => {
+                    let at = pr.sheath[i].round().clamp(0.0, (depth - 1) as f32) as usize;
+                    (at.saturating_sub(c).max(w), (at + c + 1).min(depth - w))
+                }
+                None => (o_lo, o_hi),
+            };
+            for d in a..b.max(a + 1).min(depth - w) {
                 fall[[i, d]] = -(mean(d - w, d) - mean(d, d + w));
             }
             for d in i_lo..i_hi.max(i_lo + 1).min(depth - w) {
@@ -502,11 +572,20 @@ impl SurfaceEncoder for PathSearchEncoder {
             // Tissue continues past its surface (a reflection line or ghost does not):
             // the window below and the one after it must both be bright.
             let deep = |d: usize| (mean((d + w).min(depth - 1), (d + 3 * w).min(depth)) - floor) * inv;
-            if start + w <= depth {
+            // With a prior that sees tissue here: only its corridor (and contact when its
+            // surface is near the sheath).
+            let (lo_t, hi_t, contact_ok) = match prior {
+                Some((pr, c)) if pr.presence[i] >= 0.5 => {
+                    let t = pr.tissue[i].max(0.0) as usize;
+                    (t.saturating_sub(c), t + c + 1, t <= s + c)
+                }
+                _ => (0, depth, true),
+            };
+            if start + w <= depth && contact_ok {
                 let z = ((mean(start, start + w) - floor) * inv).min(deep(start));
                 cost[[i, s.min(depth - 1)]] = -z;
             }
-            for d in start.max(w2)..depth.saturating_sub(w) {
+            for d in start.max(w2).max(lo_t)..depth.saturating_sub(w).min(hi_t) {
                 let above = mean(d.saturating_sub(w2).max(start), d.max(start + 1));
                 let below = mean(d, d + w);
                 let excess = ((above - floor) * inv - 2.0).max(0.0);
@@ -530,5 +609,54 @@ impl SurfaceEncoder for PathSearchEncoder {
             Surface::new("sheath", sheath_upper, sheath_lower, vec![1.0; n])?,
             Surface::new("tissue", tissue.clone(), tissue, presence)?,
         ])?)
+    }
+}
+
+/// A learned encoder refined by the classical path search: the learned result is the
+/// prior, [`PathSearchEncoder::encode_guided`] finds the edges within `corridor` px of it.
+/// Objects: `sheath` and `tissue`, as [`PathSearchEncoder`].
+///
+/// ```no_run
+/// use oct_acenet::{AceNetEncoder, GuidedEncoder, PathSearchParams, SurfaceEncoder};
+/// let mut enc = GuidedEncoder::new(AceNetEncoder::shipped_catheter()?, PathSearchParams::default(), 16)?;
+/// # let frame = ndarray::Array2::<f32>::zeros((512, 512));
+/// let s = enc.encode(frame.view())?;
+/// # Ok::<(), oct_acenet::Error>(())
+/// ```
+pub struct GuidedEncoder<E> {
+    prior: E,
+    search: PathSearchEncoder,
+    corridor: usize,
+}
+
+impl<E: SurfaceEncoder> GuidedEncoder<E> {
+    /// Wraps `prior` (an encoder whose result has a sheath and a tissue surface, see
+    /// [`SheathTissue::from_set`]) with a path search of `params` confined to `corridor` px.
+    pub fn new(prior: E, params: PathSearchParams, corridor: usize) -> Result<Self> {
+        if corridor == 0 {
+            return Err(Error::InvalidParameter { name: "corridor", value: "0".into(), reason: "must be >= 1 px" });
+        }
+        Ok(Self { prior, search: PathSearchEncoder::new(params)?, corridor })
+    }
+
+    /// The wrapped encoder.
+    pub fn prior(&mut self) -> &mut E {
+        &mut self.prior
+    }
+}
+
+impl<E: SurfaceEncoder> SurfaceEncoder for GuidedEncoder<E> {
+    fn objects(&self) -> Vec<String> {
+        vec!["sheath".into(), "tissue".into()]
+    }
+
+    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+        let prior = self.prior.encode(frame)?;
+        let st = SheathTissue::from_set(&prior).ok_or(Error::InvalidParameter {
+            name: "prior",
+            value: format!("{:?}", self.prior.objects()),
+            reason: "the prior encoder gives no sheath and tissue (or mucosa) surface",
+        })?;
+        self.search.encode_guided(frame, &st, self.corridor)
     }
 }

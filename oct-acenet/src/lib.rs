@@ -14,7 +14,8 @@
 //!   augmentation, resampling and annotated folders.
 //! - [`PathSearchEncoder`] (OCT sheath + tissue surface) and [`IvusPathSearchEncoder`] (all
 //!   five IVUS objects): classical baselines from edge costs and circular
-//!   dynamic-programming path searches.
+//!   dynamic-programming path searches; [`GuidedEncoder`] confines the OCT search to a
+//!   corridor around a learned result.
 //! - [`encoding`]: masks, Cartesian polygons and polylines -> per-A-line boundaries and
 //!   presence; [`labelme`]: LabelMe JSON annotations.
 //! - [`federated`]: FedAvg and PartialFed over named tensors, validated updates, the
@@ -50,7 +51,7 @@ pub mod quality;
 pub mod tissue;
 pub mod train;
 
-pub use classical::{PathSearchEncoder, PathSearchParams};
+pub use classical::{GuidedEncoder, PathSearchEncoder, PathSearchParams};
 pub use classical_ivus::{IvusPathSearchEncoder, IvusPathSearchParams};
 pub use error::{Error, Result};
 pub use learned::AceNetEncoder;

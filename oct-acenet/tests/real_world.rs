@@ -283,3 +283,38 @@ fn fine_tuning_on_a_few_annotated_frames_lowers_the_error_on_unannotated_ones() 
     eprintln!("sheath + tissue error on 4 unannotated frames: {before:.1} px -> {after:.1} px");
     assert!(after < 0.6 * before, "fine-tuning: {before:.1} px -> {after:.1} px");
 }
+
+#[test]
+fn the_guided_search_follows_a_good_prior_and_refuses_bad_ones() {
+    use oct_acenet::GuidedEncoder;
+    // Guided by the classical result itself, the search lands where the free one did.
+    let mut free = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    let mut guided = GuidedEncoder::new(
+        PathSearchEncoder::new(PathSearchParams::default()).unwrap(),
+        PathSearchParams::default(),
+        12,
+    )
+    .unwrap();
+    for f in frames(Source::Catheter(Style::Clinical), 2) {
+        let a = SheathTissue::from_set(&free.encode(f.image.view()).unwrap()).unwrap();
+        let b = SheathTissue::from_set(&guided.encode(f.image.view()).unwrap()).unwrap();
+        let d = agreement(&b, &a, 0.5).unwrap();
+        assert!(d.sheath_px < 0.5 && d.tissue_px < 1.0 && d.presence > 0.98, "{d:?}");
+    }
+    // A prior shifted 40 px off the sheath: the corridor keeps the search away from the
+    // true boundary, which the quality score then reports.
+    let f = frames(Source::Catheter(Style::Clinical), 1).pop().unwrap();
+    let mut prior = SheathTissue::from_set(&free.encode(f.image.view()).unwrap()).unwrap();
+    let q_good = quality::assess(f.image.view(), &prior).unwrap().score;
+    prior.sheath.iter_mut().for_each(|s| *s += 40.0);
+    let off = free.encode_guided(f.image.view(), &prior, 8).unwrap();
+    let q_off = quality::assess(f.image.view(), &SheathTissue::from_set(&off).unwrap()).unwrap().score;
+    assert!(q_off < q_good - 0.15, "quality {q_off:.2} against {q_good:.2}");
+    // Typed errors.
+    assert!(matches!(
+        GuidedEncoder::new(free.clone(), PathSearchParams::default(), 0),
+        Err(Error::InvalidParameter { .. })
+    ));
+    let short = SheathTissue { sheath: vec![10.0; 3], tissue: vec![20.0; 3], presence: vec![1.0; 3] };
+    assert!(matches!(free.encode_guided(f.image.view(), &short, 8), Err(Error::FrameShape { .. })));
+}
