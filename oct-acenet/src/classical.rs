@@ -288,17 +288,7 @@ pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec
                 next[d] = f32::INFINITY;
                 continue;
             }
-            let lo = d.saturating_sub(step);
-            let hi = (d + step).min(depth - 1);
-            let mut best = f32::INFINITY;
-            let mut arg = d;
-            for (p, &a) in acc.iter().enumerate().take(hi + 1).skip(lo) {
-                let v = a + lambda * p.abs_diff(d) as f32;
-                if v < best {
-                    best = v;
-                    arg = p;
-                }
-            }
+            let (best, arg) = best_predecessor(&acc[..depth], d, step, lambda, (f32::INFINITY, d));
             next[d] = c + best;
             from[k * depth + d] = arg as u32;
         }
@@ -313,6 +303,22 @@ pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec
         }
     }
     (0..n).map(|i| path[i + wrap]).collect()
+}
+
+/// The cheapest predecessor of depth `d` among `acc[d - step ..= d + step]` (each px of
+/// change costing `lambda`), starting from `init` (cost, state): ties keep the earlier.
+fn best_predecessor(acc: &[f32], d: usize, step: usize, lambda: f32, init: (f32, usize)) -> (f32, usize) {
+    let lo = d.saturating_sub(step);
+    let hi = (d + step).min(acc.len() - 1);
+    let (mut best, mut arg) = init;
+    for (p, &a) in acc.iter().enumerate().take(hi + 1).skip(lo) {
+        let v = a + lambda * p.abs_diff(d) as f32;
+        if v < best {
+            best = v;
+            arg = p;
+        }
+    }
+    (best, arg)
 }
 
 /// Circular path search over `depth` position states plus one *absent* state (the last
@@ -338,17 +344,7 @@ pub(crate) fn circular_path_absent(cost: &Array2<f32>, step: usize, lambda: f32,
                 next[d] = f32::INFINITY;
                 continue;
             }
-            let lo = d.saturating_sub(step);
-            let hi = (d + step).min(depth - 1);
-            let mut best = acc[depth] + switch;
-            let mut arg = depth;
-            for (p, &a) in acc.iter().enumerate().take(hi + 1).skip(lo) {
-                let v = a + lambda * p.abs_diff(d) as f32;
-                if v < best {
-                    best = v;
-                    arg = p;
-                }
-            }
+            let (best, arg) = best_predecessor(&acc[..depth], d, step, lambda, (acc[depth] + switch, depth));
             next[d] = c + best;
             from[k * states + d] = arg as u32;
         }

@@ -711,23 +711,7 @@ fn polar_sample(
 /// Errors name the file: a JSON without its PNG, an image that is not square or does not
 /// match the annotation's size, and every annotation error of [`crate::labelme`].
 pub fn load_annotated(dir: &std::path::Path, objects: &[&str], alines: usize, depth: usize) -> Result<Vec<Sample>> {
-    let io = |source| Error::Io { path: dir.display().to_string(), source };
-    let mut jsons: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(io)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")))
-        .collect();
-    jsons.sort();
-    if jsons.is_empty() {
-        return Err(Error::Annotation {
-            file: dir.display().to_string(),
-            reason: "no .json annotations in the folder".into(),
-        });
-    }
-    jsons
-        .iter()
-        .map(|json| cartesian_sample(&crate::labelme::Annotation::read(json)?, json, objects, alines, depth))
-        .collect()
+    load_folder(dir, objects, Layout::Cartesian, &crate::labelme::PolarLabels::identity(), alines, depth)
 }
 
 fn cartesian_sample(

@@ -75,11 +75,15 @@ impl AceNetEncoder {
             Task::Oct => (OCT_CONFIG, OCT_WEIGHTS),
             Task::Ivus => (IVUS_CONFIG, IVUS_WEIGHTS),
         };
-        let name = format!("<shipped {}>", task.name());
-        let cfg = parse_config(cfg, &name)?;
+        Self::embedded(cfg, weights, &format!("<shipped {}>", task.name()))
+    }
+
+    /// A model from a config and burnpack bytes compiled into the crate.
+    fn embedded(cfg: &str, weights: &[u8], name: &str) -> Result<Self> {
+        let cfg = parse_config(cfg, name)?;
         let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(weights.to_vec()))
-            .map_err(|e| Error::model(&name, e.to_string()))?;
-        Self::from_record(cfg, record, &Device::flex(), &name)
+            .map_err(|e| Error::model(name, e.to_string()))?;
+        Self::from_record(cfg, record, &Device::flex(), name)
     }
 
     /// The OCT model trained for frames from other systems: the catheter simulator's
@@ -89,11 +93,7 @@ impl AceNetEncoder {
     /// like the 2-D generator, worse on those that do (`docs/acenet.md` has both tables);
     /// the usual start for fine-tuning on a lab's own frames.
     pub fn shipped_catheter() -> Result<Self> {
-        let name = "<shipped oct-catheter>";
-        let cfg = parse_config(OCT_CATHETER_CONFIG, name)?;
-        let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(OCT_CATHETER_WEIGHTS.to_vec()))
-            .map_err(|e| Error::model(name, e.to_string()))?;
-        Self::from_record(cfg, record, &Device::flex(), name)
+        Self::embedded(OCT_CATHETER_CONFIG, OCT_CATHETER_WEIGHTS, "<shipped oct-catheter>")
     }
 
     /// Loads a model folder written by [`AceNetEncoder::save`] (or by `train-acenet`).
