@@ -55,6 +55,8 @@ enum NurdArg {
     None,
     Mild,
     Strong,
+    Periodic,
+    StickSlip,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -269,6 +271,8 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         NurdArg::None => NurdLevel::None,
         NurdArg::Mild => NurdLevel::Mild,
         NurdArg::Strong => NurdLevel::Strong,
+        NurdArg::Periodic => NurdLevel::Periodic,
+        NurdArg::StickSlip => NurdLevel::StickSlip,
     };
     if args.frames == 0 || args.frames > 100_000 {
         return Err(format!("--frames {}: must be in 1..=100000", args.frames).into());

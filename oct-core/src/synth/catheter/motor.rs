@@ -93,6 +93,18 @@ impl MotorNurd {
         }
     }
 
+    /// Periodic NURD only: the wind-up harmonics of [`MotorNurd::strong`], with its drift
+    /// and jitter but no sticks.
+    pub fn periodic_only(rng: &mut Rng) -> Self {
+        Self { stick_rate: 0.0, stick_depth: 0.0, stick_windup_rad: 0.0, slip_gain: 1.0, ..Self::strong(rng) }
+    }
+
+    /// Stick-slip NURD only: the sticks and snaps of [`MotorNurd::strong`], with its drift and
+    /// jitter but no periodic wind-up.
+    pub fn stick_slip(rng: &mut Rng) -> Self {
+        Self { periodic: Vec::new(), ..Self::strong(rng) }
+    }
+
     /// Checks the parameters.
     pub fn validate(&self) -> Result<()> {
         let rng = in_range;

@@ -286,6 +286,10 @@ pub enum NurdLevel {
     Mild,
     /// [`MotorNurd::strong`].
     Strong,
+    /// [`MotorNurd::periodic_only`]: the strong wind-up harmonics without sticks.
+    Periodic,
+    /// [`MotorNurd::stick_slip`]: strong sticks and snaps without periodic wind-up.
+    StickSlip,
 }
 
 impl std::str::FromStr for NurdLevel {
@@ -295,7 +299,9 @@ impl std::str::FromStr for NurdLevel {
             "none" => Ok(Self::None),
             "mild" => Ok(Self::Mild),
             "strong" => Ok(Self::Strong),
-            _ => Err(Error::param("nurd", s, "must be one of none, mild, strong")),
+            "periodic" => Ok(Self::Periodic),
+            "stick-slip" => Ok(Self::StickSlip),
+            _ => Err(Error::param("nurd", s, "must be one of none, mild, strong, periodic, stick-slip")),
         }
     }
 }
@@ -307,6 +313,19 @@ impl NurdLevel {
             Self::None => MotorNurd::none(),
             Self::Mild => MotorNurd::mild(rng),
             Self::Strong => MotorNurd::strong(rng),
+            Self::Periodic => MotorNurd::periodic_only(rng),
+            Self::StickSlip => MotorNurd::stick_slip(rng),
+        }
+    }
+
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Mild => "mild",
+            Self::Strong => "strong",
+            Self::Periodic => "periodic",
+            Self::StickSlip => "stick-slip",
         }
     }
 }
