@@ -4,6 +4,7 @@
 //! cargo run --release --example train-denurd -- --branch a --out runs/warp --minutes 55
 //! cargo run --release --example train-denurd -- --branch b --out runs/rotation --minutes 55
 //! cargo run --release --example train-denurd -- --branch a --out runs/warp --minutes 80 --resume
+//! cargo run --release --example train-denurd -- --branch b --out runs/rot-cath --source mixed --hold-out clinical
 //! ```
 //! Every clip (5 frames of 832 x 512 with known warps) is generated once and never reused
 //! after the small-data-set stage. The staged schedule (Table 2.1) runs on fractions of
@@ -26,10 +27,11 @@ use burn::store::ModuleRecord;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_core::synth::Rng;
+use oct_core::synth::catheter::Style;
 use oct_denurd::cnn::nets::{RotationNetConfig, WarpNetConfig};
 use oct_denurd::cnn::train::{
-    Branch, DataSpec, Samples, Schedule, TRAIN_SEED_OFFSET, Trainee, VALIDATION_SEED_OFFSET, generate_clip, optimizer,
-    rotation_samples, rotation_set, warp_samples, warp_set,
+    Branch, ClipSource, DataSpec, Samples, Schedule, TRAIN_SEED_OFFSET, Trainee, VALIDATION_SEED_OFFSET, generate_clip,
+    optimizer, rotation_samples, rotation_set, warp_samples, warp_set,
 };
 use oct_denurd::cnn::{ModelConfig, save_model};
 use serde::{Deserialize, Serialize};
@@ -61,6 +63,21 @@ struct Args {
     /// Clips of the small fixed data set (SDS stage).
     #[arg(long, default_value_t = 8)]
     sds_clips: u64,
+    /// Where clips come from: generator (the 2-D warp generator), catheter (the catheter
+    /// simulator) or mixed (every other clip from each). Validation uses the same source.
+    #[arg(long, default_value = "generator")]
+    source: String,
+    /// Catheter styles held out of training and validation, comma-separated (random,
+    /// phantom, clean, clinical): evaluate on them afterwards.
+    #[arg(long, default_value = "")]
+    hold_out: String,
+    /// Start from this model folder (`config.json` + `model.bpk` of the same branch, e.g.
+    /// `oct-denurd/models/warp`) instead of a random initialisation: fine-tuning.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Multiplies every stage's learning rate (e.g. 0.3 when fine-tuning with --init).
+    #[arg(long, default_value_t = 1.0)]
+    lr_scale: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -132,10 +149,22 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         .into());
     }
     std::fs::create_dir_all(&ckpt)?;
-    let spec = DataSpec::default();
+    let mut spec = DataSpec { source: args.source.parse::<ClipSource>()?, ..DataSpec::default() };
+    for name in args.hold_out.split(',').filter(|s| !s.is_empty()) {
+        let style: Style = name.parse()?;
+        let k = Style::ALL.iter().position(|&s| s == style).expect("listed in ALL");
+        spec.catheter_styles[k] = false;
+    }
+    spec.validate()?;
     let device = Device::flex().autodiff();
     device.seed(args.seed);
-    let schedule = Schedule::table_2_1(branch);
+    if !(args.lr_scale.is_finite() && args.lr_scale > 0.0 && args.lr_scale <= 10.0) {
+        return Err("--lr-scale must be in (0, 10]".into());
+    }
+    let mut schedule = Schedule::table_2_1(branch);
+    for st in schedule.stages.iter_mut() {
+        st.lr *= args.lr_scale;
+    }
     let (mut trainee, model_cfg) = match branch {
         Branch::A => {
             let c = WarpNetConfig::default();
@@ -146,6 +175,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             (Trainee::B(c, c.init(&device)?), ModelConfig::Rotation(c))
         }
     };
+    if let (Some(dir), false) = (&args.init, args.resume) {
+        let saved: ModelConfig = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("config.json")).map_err(|e| format!("--init {}: {e}", dir.display()))?,
+        )?;
+        if saved != model_cfg {
+            return Err(format!("--init {} holds {saved:?}, this run trains {model_cfg:?}", dir.display()).into());
+        }
+        let rec = ModuleRecord::load(dir.join("model.bpk"))?;
+        trainee = match trainee {
+            Trainee::A(c, n) => Trainee::A(c, n.try_load_record(rec)?),
+            Trainee::B(c, n) => Trainee::B(c, n.try_load_record(rec)?),
+        };
+        eprintln!("initialised from {}", dir.display());
+    }
     let mut optim = optimizer();
     let mut state = State {
         step: 0,
@@ -355,6 +398,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         "samples_seen": state.samples,
         "clips_generated": state.next_clip,
         "data": spec,
+        "held_out_styles": args.hold_out,
+        "init": args.init.as_ref().map(|d| d.display().to_string()),
+        "lr_scale": args.lr_scale,
         "schedule": schedule,
         "model": model_cfg,
         "validation": {

@@ -81,7 +81,7 @@ fn the_warp_network_is_equivariant_to_circular_shifts_by_four() {
 }
 
 fn small_spec() -> DataSpec {
-    DataSpec { alines: 128, depth: 96, frames: 3, warp_crop: 64 }
+    DataSpec { alines: 128, depth: 96, frames: 3, warp_crop: 64, ..DataSpec::default() }
 }
 
 #[test]

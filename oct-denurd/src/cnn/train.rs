@@ -25,8 +25,9 @@ use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use ndarray::{Array2, ArrayView2};
+use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::NoiseParams;
-use oct_core::synth::nurd::{NurdGenerator, VideoFrame, VideoMode};
+use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{NurdParams, OctParams, OctScene, Rng};
 use oct_core::{WarpVector, warp};
 use serde::{Deserialize, Serialize};
@@ -40,6 +41,30 @@ pub const TRAIN_SEED_OFFSET: u64 = 1_000_000;
 /// Scene seeds of the fixed validation set start here.
 pub const VALIDATION_SEED_OFFSET: u64 = 2_000_000;
 
+/// Where training clips come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ClipSource {
+    /// The 2-D warp generator ([`oct_core::synth::nurd`]) over the five scene presets.
+    #[default]
+    Generator,
+    /// The catheter simulator ([`oct_core::synth::catheter`]) over the allowed styles.
+    Catheter,
+    /// Even clips from the generator, odd clips from the catheter simulator.
+    Mixed,
+}
+
+impl std::str::FromStr for ClipSource {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "generator" | "synth" => Ok(Self::Generator),
+            "catheter" => Ok(Self::Catheter),
+            "mixed" => Ok(Self::Mixed),
+            _ => Err(Error::param("source", s, "must be generator, catheter or mixed")),
+        }
+    }
+}
+
 /// Frame size and clip length of the generated data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct DataSpec {
@@ -51,11 +76,29 @@ pub struct DataSpec {
     pub frames: usize,
     /// A-lines of each branch-A training crop (the network sees `crop + 2 seam_pad` rows).
     pub warp_crop: usize,
+    /// Where the clips come from.
+    #[serde(default)]
+    pub source: ClipSource,
+    /// Catheter styles the catheter clips draw from, in the order of [`Style::ALL`]
+    /// (random, phantom, clean, clinical); hold a style out by clearing its entry.
+    #[serde(default = "all_styles")]
+    pub catheter_styles: [bool; 4],
+}
+
+fn all_styles() -> [bool; 4] {
+    [true; 4]
 }
 
 impl Default for DataSpec {
     fn default() -> Self {
-        Self { alines: 832, depth: 512, frames: 5, warp_crop: 256 }
+        Self {
+            alines: 832,
+            depth: 512,
+            frames: 5,
+            warp_crop: 256,
+            source: ClipSource::Generator,
+            catheter_styles: all_styles(),
+        }
     }
 }
 
@@ -71,24 +114,90 @@ impl DataSpec {
         if self.warp_crop < 8 || !self.warp_crop.is_multiple_of(4) || self.warp_crop > self.alines {
             return Err(Error::param("warp_crop", self.warp_crop, "a multiple of 4 in 8..=alines"));
         }
+        if self.source != ClipSource::Generator && !self.catheter_styles.iter().any(|&b| b) {
+            return Err(Error::param("catheter_styles", "none", "catheter clips need at least one style"));
+        }
         Ok(())
     }
 }
 
-/// A generated clip: frames with their true warps.
-pub struct Clip {
-    /// The frames, frame 0 first (its warp is zero: it is the reference).
-    pub frames: Vec<VideoFrame>,
-    /// Scene preset name.
-    pub preset: &'static str,
-    /// Condition.
-    pub mode: VideoMode,
+/// One frame of a clip with its true warp.
+#[derive(Debug, Clone)]
+pub struct ClipFrame {
+    /// The frame as acquired.
+    pub raw: Array2<f32>,
+    /// True warp relative to the clip's frame 0 (`raw[i] = frame_0[(i + warp[i]) mod n]`).
+    pub warp: WarpVector,
 }
 
-/// Renders clip number `index` of the stream `seed_offset` (deterministic).
+/// A generated clip: frames with their true warps.
+#[derive(Debug, Clone)]
+pub struct Clip {
+    /// The frames, frame 0 first (its warp is zero: it is the reference).
+    pub frames: Vec<ClipFrame>,
+    /// What made it: `generator/<preset>/<condition>` or `catheter/<style>/<nurd>/<mm/s>`.
+    pub origin: String,
+    /// Frames skipped between frame 0 and frame 1 (catheter clips): the pair (0, 1) is then
+    /// not consecutive and gives no branch-A sample.
+    pub gap: usize,
+}
+
+/// Renders clip number `index` of the stream `seed_offset` (deterministic) from the
+/// spec's [`ClipSource`].
 pub fn generate_clip(spec: &DataSpec, seed_offset: u64, index: u64) -> Result<Clip> {
     spec.validate()?;
-    let seed = seed_offset + index;
+    let catheter = match spec.source {
+        ClipSource::Generator => false,
+        ClipSource::Catheter => true,
+        ClipSource::Mixed => index % 2 == 1,
+    };
+    if catheter { catheter_clip(spec, seed_offset + index) } else { generator_clip(spec, seed_offset + index) }
+}
+
+/// A catheter-simulator clip: a style drawn from the allowed ones (random twice as often,
+/// it is the widest), a NURD kind (strong, mild, periodic only, stick-slip only), a
+/// pullback speed (static, 1, 5, 20 mm/s or anywhere in 0 - 20) and a gap of 0 - 11
+/// frames between the reference (frame 0) and the rest, so branch B sees references that
+/// the scene has moved away from.
+fn catheter_clip(spec: &DataSpec, seed: u64) -> Result<Clip> {
+    let mut rng = Rng::derive(seed, 0xCA7E);
+    let mut styles: Vec<Style> =
+        Style::ALL.iter().zip(spec.catheter_styles).filter(|(_, on)| *on).map(|(s, _)| *s).collect();
+    if styles.contains(&Style::Random) {
+        styles.push(Style::Random);
+    }
+    let style = styles[rng.below(styles.len())];
+    let nurd = [NurdLevel::Strong, NurdLevel::Strong, NurdLevel::Mild, NurdLevel::Periodic, NurdLevel::StickSlip]
+        [rng.below(5)];
+    let mut params = CatheterParams::from_style(style, nurd, seed)?;
+    params.pullback_speed_m_s = match rng.below(5) {
+        0 => 0.0,
+        1 => 1e-3,
+        2 => 5e-3,
+        3 => 20e-3,
+        _ => rng.range(0.0, 20e-3),
+    };
+    let mut sim = CatheterSim::new(params.clone(), spec.alines, spec.depth, seed ^ 0x51AB)?;
+    let first = sim.next_frame()?;
+    let gap = rng.below(12);
+    for _ in 0..gap {
+        sim.next_frame()?;
+    }
+    let inv0 = first.warp_absolute.inverse();
+    let mut frames = vec![ClipFrame { raw: first.image, warp: WarpVector::zeros(spec.alines)? }];
+    for _ in 1..spec.frames {
+        let f = sim.next_frame()?;
+        frames.push(ClipFrame { warp: inv0.compose(&f.warp_absolute)?, raw: f.image });
+    }
+    Ok(Clip {
+        frames,
+        origin: format!("catheter/{}/{}/{:.1}mm_s", style.name(), nurd.name(), params.pullback_speed_m_s * 1e3),
+        gap,
+    })
+}
+
+/// A 2-D generator clip (the five scene presets, three conditions).
+fn generator_clip(spec: &DataSpec, seed: u64) -> Result<Clip> {
     let mut rng = Rng::derive(seed, 0xC11F);
     let preset = OctParams::PRESETS[rng.below(OctParams::PRESETS.len())];
     let params = OctParams::preset(preset)?;
@@ -106,8 +215,9 @@ pub fn generate_clip(spec: &DataSpec, seed_offset: u64, index: u64) -> Result<Cl
         ..NurdParams::default()
     };
     let frames = NurdGenerator::new(&scene, mode, spec.frames, nurd, seed ^ 0x5EED)?
+        .map(|f| f.map(|f| ClipFrame { raw: f.raw, warp: f.warp }))
         .collect::<std::result::Result<Vec<_>, oct_core::Error>>()?;
-    Ok(Clip { frames, preset, mode })
+    Ok(Clip { frames, origin: format!("generator/{preset}/{mode:?}"), gap: 0 })
 }
 
 /// Geometric augmentation drawn once per sample and applied alike to all its images.
@@ -183,7 +293,8 @@ pub fn warp_samples(
 ) -> Result<Vec<WarpSample>> {
     let corr = FastCorrelator { params: CorrelationParams { window: cfg.window, patch: 3, normalize_rows: true } };
     let mut out = Vec::new();
-    for k in 1..clip.frames.len() {
+    let first_pair = if clip.gap > 0 { 2 } else { 1 };
+    for k in first_pair..clip.frames.len() {
         let (prev, next) = (&clip.frames[k - 1], &clip.frames[k]);
         let g = Geometry::draw(rng);
         let mut a = g.apply(prev.raw.view());
