@@ -33,10 +33,11 @@ use oct_core::WarpVector;
 use oct_core::display::DisplayMap;
 use oct_core::io::{WriteMode, png};
 use oct_core::metrics::{StackStdStream, warp_mse};
+use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{NurdParams, OctParams, OctScene};
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
-use oct_denurd::{FusionMode, FusionParams, RotationEstimator, Stabilizer, WarpEstimator};
+use oct_denurd::{FusionMode, FusionParams, RotationEstimator, SheathRotation, Stabilizer, WarpEstimator};
 
 #[derive(Parser, Debug)]
 #[command(about = "Evaluate the classical NURD stabiliser on semi-synthetic videos")]
@@ -68,6 +69,125 @@ struct Args {
     /// Folder with `warp/` and `rotation/` model folders (default: the shipped weights).
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Video source: synth (the 2-D generator: --scenes x --conditions) or catheter (the
+    /// catheter simulator: --styles x --runs).
+    #[arg(long, default_value = "synth")]
+    source: String,
+    /// Catheter styles, comma-separated: random, phantom, clean, clinical.
+    #[arg(long, default_value = "random,phantom,clean,clinical")]
+    styles: String,
+    /// Catheter runs, comma-separated `SPEED:NURD` (mm/s; none, mild, strong, periodic,
+    /// stick-slip).
+    #[arg(long, default_value = "0:strong,1:strong,5:strong,20:strong,5:periodic,5:stick-slip")]
+    runs: String,
+    /// Shift every frame in depth by a drift growing linearly to this many samples at the
+    /// last frame (an optical path length drift), applied to any source.
+    #[arg(long, default_value_t = 0.0)]
+    depth_drift: f64,
+}
+
+/// A raw frame and its true warp relative to frame 0.
+type Frame = (Array2<f32>, WarpVector);
+
+/// One evaluation video: frames with their true warps relative to frame 0.
+struct Video {
+    scene: String,
+    condition: String,
+    /// First depth sample past the sheath (for sigma_n and the en-face projection).
+    band: usize,
+    frames: Box<dyn Iterator<Item = Result<Frame, Box<dyn std::error::Error>>>>,
+}
+
+/// `out[i, z] = img[i, z - shift]` (linear interpolation, edge values repeated).
+fn depth_shift(img: &Array2<f32>, shift: f64) -> Array2<f32> {
+    let (n, d) = img.dim();
+    let mut out = Array2::<f32>::zeros((n, d));
+    for z in 0..d {
+        let src = (z as f64 - shift).clamp(0.0, (d - 1) as f64);
+        let j = src.floor() as usize;
+        let f = (src - j as f64) as f32;
+        let j1 = (j + 1).min(d - 1);
+        for i in 0..n {
+            out[[i, z]] = img[[i, j]] * (1.0 - f) + img[[i, j1]] * f;
+        }
+    }
+    out
+}
+
+fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
+    let (h, w, nf) = (args.alines, args.depth, args.frames);
+    let mut out = Vec::new();
+    match args.source.as_str() {
+        "synth" => {
+            for scene_name in args.scenes.split(',') {
+                let params = scene_params(scene_name)?;
+                let scene = OctScene::builder(h, w).seed(args.seed).params(params).build()?;
+                let band = ((scene.params().sheath_outer_m / scene.pixel_size_m()).ceil() as usize + 4).min(w - 2);
+                for cond in args.conditions.split(',') {
+                    let (mode, nurd) = match cond {
+                        "noise" => (VideoMode::Noise, NurdParams::default()),
+                        "bright" => (VideoMode::Speckle, NurdParams { bright_alines: 6, ..NurdParams::default() }),
+                        "pullback" => (VideoMode::Pullback, NurdParams::default()),
+                        other => return Err(format!("unknown condition '{other}' (noise, bright, pullback)").into()),
+                    };
+                    let video_seed =
+                        args.seed ^ 0xE7A1 ^ (scene_name.len() as u64 * 7919 + cond.len() as u64 * 104_729);
+                    let frames = NurdGenerator::new(&scene, mode, nf, nurd, video_seed)?;
+                    out.push(Video {
+                        scene: scene_name.to_string(),
+                        condition: cond.to_string(),
+                        band,
+                        frames: Box::new(frames.map(|f| f.map(|f| (f.raw, f.warp)).map_err(Into::into))),
+                    });
+                }
+            }
+        }
+        "catheter" => {
+            for style_name in args.styles.split(',') {
+                let style: Style = style_name.parse()?;
+                for run in args.runs.split(',') {
+                    let (speed, nurd) = run
+                        .split_once(':')
+                        .ok_or_else(|| format!("--runs entry '{run}': expected SPEED:NURD, e.g. 5:strong"))?;
+                    let speed: f64 = speed.parse().map_err(|_| format!("--runs entry '{run}': bad speed"))?;
+                    let level: NurdLevel = nurd.parse()?;
+                    let seed = args.seed ^ 0xCA7 ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
+                    let mut params = CatheterParams::from_style(style, level, seed)?;
+                    params.pullback_speed_m_s = speed * 1e-3;
+                    let mut sim = CatheterSim::new(params, h, w, seed)?;
+                    let first = sim.next_frame()?;
+                    let sheath = first.surfaces.get("sheath").ok_or("catheter frame without a sheath surface")?;
+                    let band = (sheath.lower().iter().fold(0.0f32, |a, &b| a.max(b)).ceil() as usize + 4).min(w - 2);
+                    let inv0 = first.warp_absolute.inverse();
+                    let head = std::iter::once(Ok((first.image, WarpVector::zeros(h)?)));
+                    let rest = (1..nf).map(move |_| {
+                        let f = sim.next_frame()?;
+                        Ok((f.image, inv0.compose(&f.warp_absolute)?))
+                    });
+                    out.push(Video {
+                        scene: style_name.to_string(),
+                        condition: format!("{speed}mm_s-{nurd}"),
+                        band,
+                        frames: Box::new(head.chain(rest)),
+                    });
+                }
+            }
+        }
+        other => return Err(format!("--source {other}: synth or catheter").into()),
+    }
+    if args.depth_drift != 0.0 {
+        let drift = args.depth_drift;
+        for v in out.iter_mut() {
+            let frames = std::mem::replace(&mut v.frames, Box::new(std::iter::empty()));
+            v.frames =
+                Box::new(frames.enumerate().map(move |(k, f)| {
+                    f.map(|(img, warp)| (depth_shift(&img, drift * k as f64 / (nf - 1) as f64), warp))
+                }));
+            v.condition += &format!("-drift{drift}");
+            v.band = (v.band as f64 + drift.max(0.0)).ceil().min((w - 2) as f64) as usize;
+        }
+    }
+    Ok(out)
 }
 
 fn cnn_warp(w: &Option<PathBuf>) -> Result<Box<dyn WarpEstimator>, Box<dyn std::error::Error>> {
@@ -92,6 +212,9 @@ struct Variant {
     name: &'static str,
     stab: Option<Stabilizer>,
     mse: Vec<f64>,
+    /// Group-rotation error per frame (estimated minus true mean warp, px): its drift is the
+    /// en-face drift.
+    rot_err: Vec<f64>,
     sigma: Option<[StackStdStream; 3]>,
     enface: Option<Array2<f32>>,
 }
@@ -135,20 +258,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut versus = Vec::new();
     let mut mse_rows = Vec::new();
     let mut sigma_rows = Vec::new();
+    let mut drift_rows = Vec::new();
     let t_all = Instant::now();
-    for scene_name in args.scenes.split(',') {
-        let params = scene_params(scene_name)?;
-        let scene = OctScene::builder(h, w).seed(args.seed).params(params).build()?;
-        let band = ((scene.params().sheath_outer_m / scene.pixel_size_m()).ceil() as usize + 4).min(w - 2);
-        for cond in args.conditions.split(',') {
-            let (mode, nurd) = match cond {
-                "noise" => (VideoMode::Noise, NurdParams::default()),
-                "bright" => (VideoMode::Speckle, NurdParams { bright_alines: 6, ..NurdParams::default() }),
-                "pullback" => (VideoMode::Pullback, NurdParams::default()),
-                other => return Err(format!("unknown condition '{other}' (noise, bright, pullback)").into()),
-            };
-            let video_seed = args.seed ^ 0xE7A1 ^ (scene_name.len() as u64 * 7919 + cond.len() as u64 * 104_729);
-            let video = NurdGenerator::new(&scene, mode, nf, nurd, video_seed)?;
+    for video in videos(&args)? {
+        let Video { scene, condition, band, frames: video } = video;
+        let (scene_name, cond) = (scene.as_str(), condition.as_str());
+        {
             let mk = |f: FusionParams| Stabilizer::builder().fusion(f).build();
             let fusion = FusionParams::default();
             let learned_mk = |a: bool, b: bool, f: FusionParams| -> Result<Stabilizer, Box<dyn std::error::Error>> {
@@ -161,11 +276,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 }
                 Ok(bld.build()?)
             };
-            let plain = |name, stab| Variant { name, stab, mse: vec![], sigma: None, enface: None };
+            let plain = |name, stab| Variant { name, stab, mse: vec![], rot_err: vec![], sigma: None, enface: None };
             let mut variants = vec![Variant {
                 name: "none",
                 stab: None,
                 mse: vec![],
+                rot_err: vec![],
                 sigma: Some(sigmas(band, w)),
                 enface: Some(Array2::zeros((h, nf))),
             }];
@@ -174,28 +290,53 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                     name: "fusion",
                     stab: Some(mk(fusion)?),
                     mse: vec![],
+                    rot_err: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: Some(Array2::zeros((h, nf))),
                 });
             }
             if classical {
+                // Each ablation changes one thing of the default ("fusion"): the old default
+                // (sheath FFT rotation, no absolute warp, no gate) is "thesis fusion".
+                let sheath = || -> Box<dyn RotationEstimator> { Box::new(SheathRotation::default()) };
+                let with = |f: FusionParams, abs: bool, rot: Option<Box<dyn RotationEstimator>>| {
+                    let mut b = Stabilizer::builder().fusion(f).absolute_warp(abs);
+                    if let Some(r) = rot {
+                        b = b.rotation_estimator(r);
+                    }
+                    b.build()
+                };
+                let printed = FusionParams { gate: None, warp_error: None, ..fusion };
+                let rot_only = FusionParams { kp: 0.0, ki: 0.0, adapt: None, gate: None, warp_error: None, ..fusion };
+                let warp_only = FusionParams { kp: 1.0, ki: 0.0, adapt: None, gate: None, warp_error: None, ..fusion };
                 variants.push(plain("oracle rotation", None));
+                variants.push(plain("thesis fusion", Some(with(printed, false, Some(sheath()))?)));
+                variants.push(plain("no gate", Some(with(FusionParams { gate: None, ..fusion }, true, None)?)));
                 variants
-                    .push(plain("mean-pull fusion", Some(mk(FusionParams { mode: FusionMode::GroupOnly, ..fusion })?)));
+                    .push(plain("no loop check", Some(with(FusionParams { warp_error: None, ..fusion }, true, None)?)));
+                variants.push(plain("no absolute", Some(with(fusion, false, None)?)));
+                variants.push(plain("sheath FFT rot.", Some(with(fusion, true, Some(sheath()))?)));
+                variants.push(plain(
+                    "mean-pull fusion",
+                    Some(with(FusionParams { mode: FusionMode::GroupOnly, ..fusion }, true, None)?),
+                ));
                 variants.push(Variant {
                     name: "warp only",
-                    stab: Some(mk(FusionParams { kp: 1.0, ki: 0.0, adapt: None, ..fusion })?),
+                    stab: Some(with(warp_only, false, None)?),
                     mse: vec![],
+                    rot_err: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: None,
                 });
                 variants.push(Variant {
                     name: "rotation only",
-                    stab: Some(mk(FusionParams { kp: 0.0, ki: 0.0, adapt: None, mode: FusionMode::Thesis })?),
+                    stab: Some(with(rot_only, false, None)?),
                     mse: vec![],
+                    rot_err: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: None,
                 });
+                variants.push(plain("absolute only", Some(with(rot_only, true, None)?)));
             }
             if learned {
                 let p = |kp, ki| FusionParams { kp, ki, ..fusion };
@@ -203,6 +344,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                     name: "CNN fusion P2",
                     stab: Some(learned_mk(true, true, p(0.85, 1e-4))?),
                     mse: vec![],
+                    rot_err: vec![],
                     sigma: Some(sigmas(band, w)),
                     enface: Some(Array2::zeros((h, nf))),
                 });
@@ -216,18 +358,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             let t0 = Instant::now();
             for (k, frame) in video.enumerate() {
-                let f = frame?;
+                let (raw, truth) = frame?;
                 for v in variants.iter_mut() {
                     let (est, corrected) = match (&mut v.stab, v.name) {
                         (Some(s), _) => {
-                            let c = s.push(f.raw.view())?;
+                            let c = s.push(raw.view())?;
                             (c.warp, c.frame)
                         }
-                        (None, "none") => (WarpVector::zeros(h)?, f.raw.clone()),
-                        (None, _) => (WarpVector::constant(h, f.warp.mean())?, f.raw.clone()),
+                        (None, "none") => (WarpVector::zeros(h)?, raw.clone()),
+                        (None, _) => (WarpVector::constant(h, truth.mean())?, raw.clone()),
                     };
                     if k > 0 {
-                        v.mse.push(warp_mse(&est, &f.warp)?);
+                        v.mse.push(warp_mse(&est, &truth)?);
+                        v.rot_err.push((est.mean() - truth.mean()) as f64);
                     }
                     if let Some(s) = &mut v.sigma {
                         for x in s.iter_mut() {
@@ -249,6 +392,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 row += &format!(" | {m:>7.2} ± {s:<6.2} ({first:.1}→{last:.1})");
             }
             mse_rows.push(row);
+            let mut drow = format!("{scene_name:<10} {cond:<9}");
+            for v in variants.iter().filter(|v| !v.rot_err.is_empty()) {
+                let e = &v.rot_err;
+                let abs = e.iter().map(|x| x.abs()).sum::<f64>() / e.len() as f64;
+                let k = e.len().min(50);
+                let (first, last) = (stats(&e[..k]).0, stats(&e[e.len() - k..]).0);
+                drow += &format!(" | {:<13} {abs:>5.2} ({first:>+6.2}→{last:>+6.2})", v.name);
+            }
+            drift_rows.push(drow);
             let mean_of = |name: &str| variants.iter().find(|v| v.name == name).map(|v| stats(&v.mse).0);
             if let (Some(g), Some(c)) = (mean_of("fusion"), mean_of("CNN fusion P2")) {
                 let a = mean_of("CNN A only").unwrap_or(f64::NAN);
@@ -308,6 +460,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         for r in &versus {
             println!("{r}");
         }
+    }
+    println!(
+        "\nEn-face drift: group-rotation error (estimated - true mean warp, px): mean |error| (mean error of the first 50 → last 50 frames)"
+    );
+    for r in &drift_rows {
+        println!("{r}");
     }
     println!(
         "\nsigma_3 sigma_10 sigma_17 (eq. 2.12, mean over windows, depth band after the sheath, every 2nd sample)"

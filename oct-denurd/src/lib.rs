@@ -7,6 +7,8 @@
 //!   implementation and a fast kernel;
 //! - [`graph_search`]: relative warp `P̄_k` from a correlation matrix by dynamic programming;
 //! - [`rotation`]: group rotation `r̄_k` from the sheath by FFT cross-correlation;
+//! - [`consensus`]: group rotation from a consensus of depth bands, with a confidence that
+//!   drops when the bands disagree;
 //! - [`fusion`]: dead reckoning `Φ` and the PI complementary filter (eq. 2.10 - 2.11);
 //! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`];
 //! - [`cnn`]: the learned branches A (warp vector) and B (group rotation) in Burn, with
@@ -16,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod cnn;
+pub mod consensus;
 pub mod correlation;
 mod error;
 pub mod fusion;
@@ -24,11 +27,12 @@ pub mod rotation;
 mod simd;
 pub mod stabilizer;
 
+pub use consensus::{BandReport, ConsensusParams, ConsensusRotation};
 pub use correlation::{
     CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame, ReferenceCorrelator,
 };
 pub use error::{Error, Result};
-pub use fusion::{FusionMode, FusionParams, PiFusion};
+pub use fusion::{FusionMode, FusionParams, GateMode, GateParams, Observation, PiFusion};
 pub use graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
 pub use rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
 pub use stabilizer::{Corrected, Reference, Stabilizer, StabilizerBuilder, StepTimings};

@@ -35,8 +35,11 @@ pub struct RotationEstimate {
     pub rotation: f32,
     /// Normalised peak correlation in `[-1, 1]` of the band that was used.
     pub confidence: f32,
-    /// The depth band `start..end` that was used.
+    /// The depth band `start..end` (of the reference) that was used.
     pub band: (usize, usize),
+    /// Depth samples by which that band lies deeper in the newest frame than in the reference
+    /// (0 unless the estimator tracks depth, as [`crate::ConsensusRotation`] does).
+    pub depth_offset: i64,
 }
 
 /// The images a rotation estimator sees (sec. 2.4: `F̃_k`, `F̂_{k-1}`, `F_0`).
@@ -119,14 +122,14 @@ type CachedReference = (RefKey, Spectra, Option<(usize, usize)>);
 type Plans = (usize, Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct RefKey {
-    ptr: usize,
-    dim: (usize, usize),
-    checksum: f64,
-    region: (usize, usize),
+pub(crate) struct RefKey {
+    pub(crate) ptr: usize,
+    pub(crate) dim: (usize, usize),
+    pub(crate) checksum: f64,
+    pub(crate) region: (usize, usize),
 }
 
-fn checksum(img: ArrayView2<'_, f32>) -> f64 {
+pub(crate) fn checksum(img: ArrayView2<'_, f32>) -> f64 {
     let step = (img.len() / 512).max(1);
     img.iter().step_by(step).enumerate().map(|(k, &v)| v as f64 * (1.0 + (k % 7) as f64)).sum()
 }
@@ -139,7 +142,7 @@ const SHEATH_MIN_CONFIDENCE: f32 = 0.3;
 /// sheath; it ends at the last such depth within a quarter of the region after it (the
 /// outer wall of a double ring). Two samples of margin on each side. `None` when the
 /// profile is flat or the run fills more than a quarter of the region (no thin ring).
-fn find_sheath(reference: ArrayView2<'_, f32>, start: usize, end: usize) -> Option<(usize, usize)> {
+pub(crate) fn find_sheath(reference: ArrayView2<'_, f32>, start: usize, end: usize) -> Option<(usize, usize)> {
     let region = clean_outlier_alines(reference.slice(ndarray::s![.., start..end]));
     let w = region.ncols();
     if w < 8 {
@@ -204,15 +207,15 @@ fn clean_outlier_alines(region: ArrayView2<'_, f32>) -> ndarray::Array2<f32> {
 /// Per-column spectra of a frame's search region, columns paired two by two
 /// (depth samples 2c and 2c + 1 averaged) to halve the FFT count.
 #[derive(Debug, Clone)]
-struct Spectra {
+pub(crate) struct Spectra {
     /// `cols x n` spectra of the mean-removed, pair-averaged columns.
-    spec: Vec<Vec<Complex32>>,
+    pub(crate) spec: Vec<Vec<Complex32>>,
     /// Energy of each mean-removed column.
-    energy: Vec<f32>,
+    pub(crate) energy: Vec<f32>,
     /// First depth sample covered.
-    start: usize,
+    pub(crate) start: usize,
     /// One past the last depth sample covered.
-    end: usize,
+    pub(crate) end: usize,
 }
 
 impl SheathRotation {
@@ -254,7 +257,7 @@ impl SheathRotation {
         }
     }
 
-    fn spectra(
+    pub(crate) fn spectra(
         fft: &Arc<dyn Fft<f32>>,
         img: ArrayView2<'_, f32>,
         start: usize,
@@ -375,7 +378,7 @@ impl SheathRotation {
             if c1 > c0 {
                 let (shift, conf) = Self::peak(inv, a, b, c0, c1, window);
                 if conf >= SHEATH_MIN_CONFIDENCE {
-                    return RotationEstimate { rotation: shift, confidence: conf, band: (d0, d1) };
+                    return RotationEstimate { rotation: shift, confidence: conf, band: (d0, d1), depth_offset: 0 };
                 }
             }
         }
@@ -401,6 +404,7 @@ impl SheathRotation {
                     rotation: shift,
                     confidence: conf,
                     band: (a.start + 2 * c0, (a.start + 2 * c1).min(a.end)),
+                    depth_offset: 0,
                 }
             })
             .collect();
@@ -409,7 +413,7 @@ impl SheathRotation {
         scored
             .into_iter()
             .find(|e| (e.confidence > 0.0 && e.confidence >= top * tol) || e.confidence == top)
-            .unwrap_or(RotationEstimate { rotation: 0.0, confidence: 0.0, band: (0, 0) })
+            .unwrap_or(RotationEstimate { rotation: 0.0, confidence: 0.0, band: (0, 0), depth_offset: 0 })
     }
 }
 

@@ -9,13 +9,14 @@
 
 use std::time::Instant;
 
-use ndarray::{Array2, ArrayView2};
+use ndarray::{Array2, ArrayView2, s};
 use oct_core::{WarpVector, warp};
 
+use crate::consensus::ConsensusRotation;
 use crate::correlation::{CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame};
-use crate::fusion::{FusionParams, PiFusion};
-use crate::graph_search::{GraphSearch, WarpEstimator};
-use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
+use crate::fusion::{FusionParams, GateMode, Observation, PiFusion};
+use crate::graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
+use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput};
 use crate::{Error, Result};
 
 /// What the group rotation is measured against.
@@ -69,10 +70,58 @@ pub struct Corrected {
     pub quality: Option<f32>,
     /// The group rotation estimate.
     pub rotation: RotationEstimate,
+    /// The per-A-line warp against the reference and its path quality, when measured
+    /// ([`StabilizerBuilder::absolute_warp`]).
+    pub absolute: Option<WarpEstimate>,
+    /// What the fusion's innovation gate decided for this frame.
+    pub gate: GateMode,
     /// The correlation matrix, when diagnostics are on.
     pub correlation: Option<CorrelationMatrix>,
     /// Stage timings.
     pub timings: StepTimings,
+}
+
+/// Default period of the dead-reckoning loop check (frames).
+pub const LOOP_PERIOD: usize = 4;
+/// Squared loop discrepancies are capped at this (px²), so one wrong peak does not dominate.
+const LOOP_CAP_PX2: f32 = 100.0;
+/// Memory of the running relative-warp error across loop checks.
+const LOOP_MEMORY: f32 = 0.8;
+
+/// Smallest band (depth samples) the absolute warp is measured in.
+const ABSOLUTE_MIN_ROWS: usize = 8;
+
+/// The per-A-line warp of `newest` against `reference` in the depth band where the rotation's
+/// bands agreed: the reference band is rotated by the rounded rotation, correlated with the
+/// newest frame's band (shifted by the rotation's depth offset) and graph-searched, so the
+/// window only has to hold the non-uniform part. `None` when the band is too thin or leaves
+/// the frame.
+fn absolute_warp(
+    newest: ArrayView2<'_, f32>,
+    reference: ArrayView2<'_, f32>,
+    rotation: &RotationEstimate,
+    correlator: &FastCorrelator,
+) -> Result<Option<WarpEstimate>> {
+    let (n, depth) = newest.dim();
+    let (lo, hi) = rotation.band;
+    if hi <= lo || hi - lo < ABSOLUTE_MIN_ROWS || hi > depth || rotation.confidence <= 0.0 {
+        return Ok(None);
+    }
+    let start = lo as i64 + rotation.depth_offset;
+    if start < 0 || start as usize + (hi - lo) > depth {
+        return Ok(None);
+    }
+    let start = start as usize;
+    let shift = rotation.rotation.round() as i64;
+    let mut rotated = Array2::<f32>::zeros((n, hi - lo));
+    for (j, mut row) in rotated.rows_mut().into_iter().enumerate() {
+        let src = (j as i64 + shift).rem_euclid(n as i64) as usize;
+        row.assign(&reference.slice(s![src, lo..hi]));
+    }
+    let m = correlator.correlate(newest.slice(s![.., start..start + (hi - lo)]), rotated.view())?;
+    let est = GraphSearch::default().estimate(&m)?;
+    let warp = WarpVector::new(est.warp.as_slice().iter().map(|&v| v + shift as f32).collect())?;
+    Ok(Some(WarpEstimate { warp, quality: est.quality }))
 }
 
 enum CorrelatorChoice {
@@ -90,9 +139,26 @@ pub struct StabilizerBuilder {
     reference: Reference,
     diagnostics: bool,
     parallel: bool,
+    absolute: bool,
+    loop_check: Option<usize>,
 }
 
 impl StabilizerBuilder {
+    /// Every `period` frames, check dead reckoning: the warp from frame `k - 2` to `k`
+    /// measured directly against the composition of the last two relative warps (default
+    /// `Some(4)`; `None` = off; needs the built-in correlator). See [`Stabilizer`].
+    pub fn loop_check(mut self, period: Option<usize>) -> Self {
+        self.loop_check = period;
+        self
+    }
+    /// Also measure the per-A-line warp against the reference, in the depth band where the
+    /// rotation's bands agree, and pull the fused warp's non-uniform part towards it
+    /// ([`crate::fusion`]; default on). Useful with [`crate::ConsensusRotation`], whose band
+    /// is where the reference still matches; a fixed-band estimator's band works too.
+    pub fn absolute_warp(mut self, on: bool) -> Self {
+        self.absolute = on;
+        self
+    }
     /// Run the rotation estimate beside the correlation and warp estimate (default true;
     /// the results are the same either way).
     pub fn parallel(mut self, on: bool) -> Self {
@@ -137,6 +203,9 @@ impl StabilizerBuilder {
     /// Validates and builds.
     pub fn build(self) -> Result<Stabilizer> {
         self.fusion.check()?;
+        if self.loop_check == Some(0) {
+            return Err(Error::param("loop_check", 0, "the period must be >= 1 (or None)"));
+        }
         if self.correlation.window == 0 || self.correlation.patch == 0 {
             return Err(Error::param(
                 "correlation",
@@ -185,9 +254,15 @@ impl StabilizerBuilder {
             first: None,
             diagnostics: self.diagnostics,
             parallel: self.parallel,
+            absolute: self.absolute.then_some(FastCorrelator {
+                params: CorrelationParams { window: self.correlation.window, patch: 3, normalize_rows: true },
+            }),
             prev_raw: None,
-            prev_prepared: None,
-            next_prepared: None,
+            ring: [None, None, None],
+            loop_period: self.loop_check,
+            loop_matrix: None,
+            prev_relative: None,
+            warp_error: None,
             prev_corrected: None,
             matrix: None,
             normalize_rows: self.correlation.normalize_rows,
@@ -220,9 +295,15 @@ pub struct Stabilizer {
     first: Option<Array2<f32>>,
     diagnostics: bool,
     parallel: bool,
+    absolute: Option<FastCorrelator>,
     prev_raw: Option<Array2<f32>>,
-    prev_prepared: Option<PreparedFrame>,
-    next_prepared: Option<PreparedFrame>,
+    /// Prepared frames `k % 3` (the newest, the previous and the one before).
+    ring: [Option<PreparedFrame>; 3],
+    loop_period: Option<usize>,
+    loop_matrix: Option<CorrelationMatrix>,
+    prev_relative: Option<WarpVector>,
+    /// Running estimate of the relative warp's error (px², from the loop checks).
+    warp_error: Option<f32>,
     prev_corrected: Option<Array2<f32>>,
     matrix: Option<CorrelationMatrix>,
     normalize_rows: bool,
@@ -238,11 +319,13 @@ impl Stabilizer {
             correlation: CorrelationParams { normalize_rows: true, ..CorrelationParams::default() },
             custom_correlator: None,
             warp: Box::new(GraphSearch::default()),
-            rotation: Box::new(SheathRotation::default()),
+            rotation: Box::new(ConsensusRotation::default()),
             fusion: FusionParams::default(),
             reference: Reference::FirstFrame,
             diagnostics: false,
             parallel: true,
+            absolute: true,
+            loop_check: Some(LOOP_PERIOD),
         }
     }
 
@@ -306,50 +389,58 @@ impl Stabilizer {
             correlator,
             warp: warp_est,
             rotation: rot_est,
-            fusion,
             prev_raw,
-            prev_prepared,
-            next_prepared,
+            ring,
+            loop_period,
+            loop_matrix,
+            prev_relative,
             prev_corrected,
             matrix,
             normalize_rows,
             k,
             diagnostics,
             parallel,
+            absolute,
             ..
         } = self;
         let (k, normalize_rows, diagnostics, parallel) = (*k, *normalize_rows, *diagnostics, *parallel);
-        let mut rotation_job = || -> Result<(RotationEstimate, f64)> {
+        let absolute = &*absolute;
+        let mut rotation_job = || -> Result<(RotationEstimate, Option<WarpEstimate>, f64)> {
             let t0 = Instant::now();
             let r = rot_est.estimate(&RotationInput {
                 newest: raw.view(),
                 previous_corrected: prev_corrected.as_ref().map(|a| a.view()),
                 reference: reference.view(),
             })?;
-            Ok((r, t0.elapsed().as_secs_f64() * 1e3))
+            let abs = match absolute {
+                Some(c) if k > 0 => absolute_warp(raw.view(), reference.view(), &r, c)?,
+                _ => None,
+            };
+            Ok((r, abs, t0.elapsed().as_secs_f64() * 1e3))
         };
-        let mut warp_job = || -> Result<(Option<crate::graph_search::WarpEstimate>, f64, f64)> {
+        let loop_period = *loop_period;
+        let mut warp_job = || -> Result<(Option<WarpEstimate>, Option<f32>, f64, f64)> {
             let t1 = Instant::now();
+            let slot = k % 3;
             if k == 0 {
                 if let CorrelatorChoice::Fast(_) = correlator {
-                    *prev_prepared = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?);
+                    ring[0] = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?);
                 }
-                return Ok((None, t1.elapsed().as_secs_f64() * 1e3, 0.0));
+                return Ok((None, None, t1.elapsed().as_secs_f64() * 1e3, 0.0));
             }
             let prev_raw = prev_raw.as_ref().expect("set after frame 0");
             match correlator {
                 CorrelatorChoice::Fast(c) => {
-                    match next_prepared {
+                    match &mut ring[slot] {
                         Some(p) => p.refill(raw.view())?,
-                        None => *next_prepared = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?),
+                        None => ring[slot] = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?),
                     }
-                    let (Some(next), Some(prev)) = (&*next_prepared, &*prev_prepared) else {
+                    let (Some(next), Some(prev)) = (&ring[slot], &ring[(k - 1) % 3]) else {
                         return Err(Error::param("stabilizer", "state", "prepared frames missing"));
                     };
                     let m = matrix
                         .get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params: c.params });
                     c.correlate_prepared_into(next, prev, m)?;
-                    std::mem::swap(prev_prepared, next_prepared);
                 }
                 CorrelatorChoice::Custom(c) => *matrix = Some(c.correlate(raw.view(), prev_raw.view())?),
             }
@@ -357,7 +448,33 @@ impl Stabilizer {
             let corr_ms = t1.elapsed().as_secs_f64() * 1e3;
             let t2 = Instant::now();
             let est = warp_est.estimate(m)?;
-            Ok((Some(est), corr_ms, t2.elapsed().as_secs_f64() * 1e3))
+            // Loop check of dead reckoning (see `Stabilizer`).
+            let mut loop_error = None;
+            if let (CorrelatorChoice::Fast(c), Some(period), Some(prev_rel)) =
+                (&*correlator, loop_period, &*prev_relative)
+                && k >= 2
+                && k.is_multiple_of(period)
+                && let (Some(next), Some(older)) = (&ring[slot], &ring[(k - 2) % 3])
+                && est.warp.len() == prev_rel.len()
+            {
+                let m2 = loop_matrix
+                    .get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params: c.params });
+                c.correlate_prepared_into(next, older, m2)?;
+                let direct = GraphSearch::default().estimate(m2)?;
+                let composed = prev_rel.compose(&est.warp)?;
+                let reach = (c.params.window / 2) as f32 - 4.0;
+                let (mut sum, mut count) = (0.0f32, 0usize);
+                for (&a, &b) in composed.as_slice().iter().zip(direct.warp.as_slice()) {
+                    if a.abs() <= reach {
+                        sum += (a - b).powi(2).min(LOOP_CAP_PX2);
+                        count += 1;
+                    }
+                }
+                if count * 4 >= composed.len() {
+                    loop_error = Some(sum / count as f32 / 3.0);
+                }
+            }
+            Ok((Some(est), loop_error, corr_ms, t2.elapsed().as_secs_f64() * 1e3))
         };
         let (rot, wst) = if parallel {
             rayon::join(rotation_job, warp_job)
@@ -365,8 +482,16 @@ impl Stabilizer {
             let r = rotation_job();
             (r, warp_job())
         };
-        let (rotation, rot_ms) = rot?;
-        let (est, corr_ms, warp_ms) = wst?;
+        let (rotation, absolute, rot_ms) = rot?;
+        let (est, loop_error, corr_ms, warp_ms) = wst?;
+        if let Some(e) = loop_error {
+            self.warp_error = Some(match self.warp_error {
+                Some(prev) => LOOP_MEMORY * prev + (1.0 - LOOP_MEMORY) * e,
+                None => e,
+            });
+        }
+        let warp_error = self.warp_error;
+        let fusion = &mut self.fusion;
         t.rotation_ms = rot_ms;
         t.correlation_ms = corr_ms;
         t.warp_estimate_ms = warp_ms;
@@ -381,7 +506,13 @@ impl Stabilizer {
                     });
                 }
                 let t3 = Instant::now();
-                let fused = fusion.step(&est.warp, est.quality, rotation.rotation)?;
+                let obs = Observation {
+                    rotation: rotation.rotation,
+                    confidence: rotation.confidence,
+                    absolute: absolute.as_ref().map(|a| (&a.warp, a.quality)),
+                    warp_error,
+                };
+                let fused = fusion.step_observed(&est.warp, est.quality, &obs)?;
                 t.fusion_warp_ms = t3.elapsed().as_secs_f64() * 1e3;
                 let m = diagnostics.then(|| matrix.clone()).flatten();
                 (fused, Some(est.warp), Some(est.quality), m)
@@ -392,9 +523,22 @@ impl Stabilizer {
         t.fusion_warp_ms += t4.elapsed().as_secs_f64() * 1e3;
         t.wall_ms = t_step.elapsed().as_secs_f64() * 1e3;
         self.prev_corrected = Some(corrected.clone());
+        self.prev_relative = relative.clone();
         self.prev_raw = Some(raw);
         let index = self.k;
         self.k += 1;
-        Ok(Corrected { index, frame: corrected, warp, relative, quality, rotation, correlation: matrix, timings: t })
+        let gate = self.fusion.gate();
+        Ok(Corrected {
+            index,
+            frame: corrected,
+            warp,
+            relative,
+            quality,
+            rotation,
+            absolute,
+            gate,
+            correlation: matrix,
+            timings: t,
+        })
     }
 }

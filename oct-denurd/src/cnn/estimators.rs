@@ -369,6 +369,6 @@ impl RotationEstimator for CnnRotationEstimator {
         self.prior = Some(r);
         let confidence = match_score(newest.view(), reference.view(), r);
         let end = ((frac as f64 * dim.1 as f64).ceil() as usize).clamp(1, dim.1);
-        Ok(RotationEstimate { rotation: r, confidence, band: (0, end) })
+        Ok(RotationEstimate { rotation: r, confidence, band: (0, end), depth_offset: 0 })
     }
 }
