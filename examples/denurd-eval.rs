@@ -37,7 +37,9 @@ use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{NurdParams, OctParams, OctScene};
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
-use oct_denurd::{FusionMode, FusionParams, RotationEstimator, SheathRotation, Stabilizer, WarpEstimator};
+use oct_denurd::{
+    ConsensusRotation, FusionMode, FusionParams, RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
+};
 
 #[derive(Parser, Debug)]
 #[command(about = "Evaluate the classical NURD stabiliser on semi-synthetic videos")]
@@ -297,7 +299,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             if classical {
                 // Each ablation changes one thing of the default ("fusion"): the old default
-                // (sheath FFT rotation, no absolute warp, no gate) is "thesis fusion".
+                // (no absolute warp, no loop check, no gate) is "thesis fusion".
                 let sheath = || -> Box<dyn RotationEstimator> { Box::new(SheathRotation::default()) };
                 let with = |f: FusionParams, abs: bool, rot: Option<Box<dyn RotationEstimator>>| {
                     let mut b = Stabilizer::builder().fusion(f).absolute_warp(abs);
@@ -315,7 +317,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 variants
                     .push(plain("no loop check", Some(with(FusionParams { warp_error: None, ..fusion }, true, None)?)));
                 variants.push(plain("no absolute", Some(with(fusion, false, None)?)));
-                variants.push(plain("sheath FFT rot.", Some(with(fusion, true, Some(sheath()))?)));
+                variants.push(plain(
+                    "consensus rot.",
+                    Some(with(fusion, true, Some(Box::new(ConsensusRotation::default())))?),
+                ));
                 variants.push(plain(
                     "mean-pull fusion",
                     Some(with(FusionParams { mode: FusionMode::GroupOnly, ..fusion }, true, None)?),
@@ -352,6 +357,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 variants.push(plain("CNN fusion P3", Some(learned_mk(true, true, p(0.95, 1e-5))?)));
                 variants.push(plain("CNN A only", Some(learned_mk(true, false, p(0.85, 1e-4))?)));
                 variants.push(plain("CNN B only", Some(learned_mk(false, true, p(0.85, 1e-4))?)));
+                let dp = match &args.weights {
+                    Some(d) => CnnWarpEstimator::load(d.join("warp"), &Device::flex())?,
+                    None => CnnWarpEstimator::shipped()?,
+                }
+                .with_continuity(true);
+                variants.push(plain(
+                    "CNN A+DP fusion",
+                    Some(
+                        Stabilizer::builder()
+                            .warp_estimator(Box::new(dp))
+                            .rotation_estimator(cnn_rotation(&args.weights)?)
+                            .build()?,
+                    ),
+                ));
             }
             if names.is_empty() {
                 names = variants.iter().map(|v| v.name).collect();

@@ -9,8 +9,11 @@
 //! ```
 //! Estimators: `gs` graph search + sheath FFT rotation (classical); `cnn` both learned
 //! branches (the shipped weights, or `--weights DIR` holding `warp/` and `rotation/` model
-//! folders as written by `train-denurd`); `cnn-a` learned warp + sheath rotation; `cnn-b`
-//! graph search + learned rotation.
+//! folders as written by `train-denurd`); `cnn-a` learned warp + sheath FFT rotation; `cnn-b`
+//! graph search + learned rotation. `--rotation consensus` lets many depth bands vote
+//! (`oct_denurd::ConsensusRotation`); `--band A:B` fixes the sheath FFT's band; `--thesis` runs eq. 2.10 - 2.11
+//! as printed (sheath FFT, no absolute warp, no loop check, no innovation gate). The
+//! summary line counts the frames of each innovation-gate mode.
 //! Input: NPY (u8, u16 or f32) `[n_frames, n_alines, depth]` or a TIFF stack. Outputs:
 //! the corrected stream (f32 NPY, same shape, same value scale as the input) and the final
 //! warp `P̂_k` of every frame (f32 NPY `[n_frames, n_alines]`, `docs/architecture.md` convention: raw
@@ -34,8 +37,8 @@ use oct_core::metrics::warp_mse;
 use oct_core::{NonFinitePolicy, ScanConverter, ScanGeometry, WarpVector};
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
 use oct_denurd::{
-    CorrelationMatrix, CorrelationParams, FusionParams, GraphSearch, Reference, RotationEstimator, SheathRotation,
-    Stabilizer, WarpEstimator,
+    ConsensusRotation, CorrelationMatrix, CorrelationParams, FusionParams, GateMode, GraphSearch, Reference,
+    RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
 };
 
 #[derive(Parser, Debug)]
@@ -69,9 +72,17 @@ struct Args {
     /// Correlation patch h (A-lines).
     #[arg(long, default_value_t = 3)]
     patch: usize,
-    /// Sheath band for the rotation, START:END (default: searched per frame).
+    /// Sheath band for the rotation, START:END (the sheath FFT only; default: searched).
     #[arg(long)]
     band: Option<String>,
+    /// Classical rotation: sheath (the sheath band, else the best band; default) or
+    /// consensus (many bands vote).
+    #[arg(long, default_value = "sheath")]
+    rotation: String,
+    /// The fusion as printed in the thesis: sheath FFT rotation, no absolute warp, no loop
+    /// check, no innovation gate (for comparison).
+    #[arg(long)]
+    thesis: bool,
     /// Use frame N of the input as the reference (default: the first frame).
     #[arg(long)]
     reference: Option<usize>,
@@ -158,12 +169,15 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
             None => CnnRotationEstimator::shipped()?,
         })
     } else {
-        match &args.band {
-            Some(b) => {
+        match (&args.band, args.rotation.as_str(), args.thesis) {
+            (Some(b), "sheath", _) | (Some(b), _, true) => {
                 let (a, c) = parse_band(b)?;
                 Box::new(SheathRotation::with_band(a, c))
             }
-            None => Box::new(SheathRotation::default()),
+            (Some(_), _, false) => return Err("--band applies to --rotation sheath".into()),
+            (None, "sheath", _) | (None, _, true) => Box::new(SheathRotation::default()),
+            (None, "consensus", false) => Box::new(ConsensusRotation::default()),
+            (_, other, _) => return Err(format!("--rotation {other}: sheath or consensus").into()),
         }
     };
     let warp_estimator: Box<dyn WarpEstimator> = if learned_warp {
@@ -187,13 +201,23 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         "estimator {} (warp: {}, rotation: {})",
         args.estimator,
         if learned_warp { "CNN branch A" } else { "graph search" },
-        if learned_rotation { "CNN branch B" } else { "sheath FFT" }
+        if learned_rotation {
+            "CNN branch B"
+        } else if args.thesis || args.rotation == "sheath" {
+            "sheath FFT"
+        } else {
+            "band consensus"
+        }
     );
+    let fusion = FusionParams { kp: args.kp, ki: args.ki, ..FusionParams::default() };
+    let fusion = if args.thesis { FusionParams { gate: None, warp_error: None, ..fusion } } else { fusion };
     let mut stab = Stabilizer::builder()
         .correlation(CorrelationParams { window: args.window, patch: args.patch, normalize_rows: true })
         .warp_estimator(warp_estimator)
         .rotation_estimator(rotation)
-        .fusion(FusionParams { kp: args.kp, ki: args.ki, ..FusionParams::default() })
+        .fusion(fusion)
+        .absolute_warp(!args.thesis)
+        .loop_check(if args.thesis { None } else { Some(oct_denurd::stabilizer::LOOP_PERIOD) })
         .reference(reference)
         .diagnostics(args.report.is_some())
         .build()?;
@@ -202,6 +226,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut warps = Array2::<f32>::zeros((n, h));
     let mut stage: [Vec<f64>; 5] = Default::default();
     let mut report_matrix = None;
+    let mut modes = [0usize; 3];
     let t_all = Instant::now();
     for k in 0..n {
         let t = Instant::now();
@@ -220,11 +245,22 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         {
             report_matrix = Some((m, p));
         }
+        modes[match out.gate {
+            GateMode::Fused => 0,
+            GateMode::WarpOnly => 1,
+            GateMode::RotationOnly => 2,
+        }] += 1;
         corrected.index_axis_mut(Axis(0), k).assign(&out.frame);
         warps.row_mut(k).assign(&ndarray::ArrayView1::from(out.warp.as_slice()));
     }
     let secs = t_all.elapsed().as_secs_f64();
-    println!("corrected {n} frames in {secs:.2} s ({:.1} frames/s)", n as f64 / secs);
+    println!(
+        "corrected {n} frames in {secs:.2} s ({:.1} frames/s); gate: {} fused, {} warp only, {} rotation only",
+        n as f64 / secs,
+        modes[0],
+        modes[1],
+        modes[2]
+    );
     if let Some(o) = &args.output {
         npy::write(o, corrected.view().into_dyn(), mode)?;
         println!("output   {} (f32, {n} x {h} x {w})", o.display());

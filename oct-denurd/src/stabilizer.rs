@@ -12,11 +12,10 @@ use std::time::Instant;
 use ndarray::{Array2, ArrayView2, s};
 use oct_core::{WarpVector, warp};
 
-use crate::consensus::ConsensusRotation;
 use crate::correlation::{CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame};
 use crate::fusion::{FusionParams, GateMode, Observation, PiFusion};
 use crate::graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
-use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput};
+use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
 use crate::{Error, Result};
 
 /// What the group rotation is measured against.
@@ -151,10 +150,10 @@ impl StabilizerBuilder {
         self.loop_check = period;
         self
     }
-    /// Also measure the per-A-line warp against the reference, in the depth band where the
-    /// rotation's bands agree, and pull the fused warp's non-uniform part towards it
-    /// ([`crate::fusion`]; default on). Useful with [`crate::ConsensusRotation`], whose band
-    /// is where the reference still matches; a fixed-band estimator's band works too.
+    /// Also measure the per-A-line warp against the reference, in the depth band the rotation
+    /// estimate reports (the sheath band [`SheathRotation`] used, or the anchor band of
+    /// [`crate::ConsensusRotation`]), and pull the fused warp's non-uniform part towards it
+    /// ([`crate::fusion`]; default on).
     pub fn absolute_warp(mut self, on: bool) -> Self {
         self.absolute = on;
         self
@@ -319,7 +318,7 @@ impl Stabilizer {
             correlation: CorrelationParams { normalize_rows: true, ..CorrelationParams::default() },
             custom_correlator: None,
             warp: Box::new(GraphSearch::default()),
-            rotation: Box::new(ConsensusRotation::default()),
+            rotation: Box::new(SheathRotation::default()),
             fusion: FusionParams::default(),
             reference: Reference::FirstFrame,
             diagnostics: false,

@@ -103,6 +103,7 @@ pub struct CnnWarpEstimator {
     net: WarpNet,
     device: Device,
     buffer: Mutex<Vec<f32>>,
+    continuity: bool,
 }
 
 impl std::fmt::Debug for CnnWarpEstimator {
@@ -122,7 +123,7 @@ impl CnnWarpEstimator {
             ));
         }
         let device = net.devices().first().cloned().unwrap_or_else(Device::flex);
-        Ok(Self { cfg, net: net.folded(), device, buffer: Mutex::new(Vec::new()) })
+        Ok(Self { cfg, net: net.folded(), device, buffer: Mutex::new(Vec::new()), continuity: false })
     }
 
     /// The shipped weights (trained by `train-denurd --branch a`, see `models/warp/manifest.json`).
@@ -152,6 +153,15 @@ impl CnnWarpEstimator {
     /// The configuration.
     pub fn config(&self) -> &WarpNetConfig {
         &self.cfg
+    }
+
+    /// Continuity-aware head: instead of the per-A-line soft-argmax, run the graph search
+    /// ([`crate::GraphSearch`]: the best path with a step of at most one window column per
+    /// A-line, closed across the seam) on the network's per-row probabilities, i.e. graph
+    /// search on learned costs. Off by default.
+    pub fn with_continuity(mut self, on: bool) -> Self {
+        self.continuity = on;
+        self
     }
 
     /// Estimates for several matrices of one shape at once (one network pass).
@@ -187,7 +197,22 @@ impl CnnWarpEstimator {
         }
         let b = ms.len();
         let x = Tensor::<4>::from_data(TensorData::new(std::mem::take(&mut *buf), [b, 1, l, w]), &self.device);
-        let out = tensor_to_vec(self.net.forward(x).warp)?;
+        let fw = self.net.forward(x);
+        if self.continuity {
+            let scores = tensor_to_vec(fw.scores.exp())?;
+            let mut res = Vec::with_capacity(b);
+            for (k, m) in ms.iter().enumerate() {
+                let start = (k * l + lo) * w;
+                let probs = ndarray::Array2::from_shape_vec((n, w), scores[start..start + n * w].to_vec())
+                    .map_err(|e| Error::model("<network>", e.to_string()))?;
+                let est =
+                    crate::GraphSearch::default().estimate(&CorrelationMatrix { values: probs, params: m.params })?;
+                let quality = path_quality(m.values.view(), est.warp.as_slice());
+                res.push(WarpEstimate { warp: est.warp, quality });
+            }
+            return Ok(res);
+        }
+        let out = tensor_to_vec(fw.warp)?;
         let mut res = Vec::with_capacity(b);
         for (k, m) in ms.iter().enumerate() {
             let p: Vec<f32> = out[k * l + lo..k * l + lo + n].to_vec();
@@ -218,6 +243,9 @@ impl WarpEstimator for CnnWarpEstimator {
     }
 }
 
+/// Below this match score branch B checks its prior against a whole-circle search.
+pub const RESEED_BELOW: f32 = 0.5;
+
 /// Branch B: the group rotation `r̄_k` of the newest raw frame against the reference by
 /// [`RotationNet`].
 ///
@@ -226,7 +254,9 @@ impl WarpEstimator for CnnWarpEstimator {
 /// `±radius` A-lines, so the newest crop is first rolled by the previous estimate (the
 /// thesis' `r̄_k = r̄_{k-1} + Δr̄_k`, sec. 2.4.2); the residual is measured against the
 /// reference itself, so errors do not accumulate. The first call seeds the prior with a
-/// coarse whole-circle search of the crops. Any number of A-lines (circular padding).
+/// coarse whole-circle search of the crops, and so does any frame whose match score falls
+/// below [`RESEED_BELOW`] when the whole-circle search matches better (a jump beyond the
+/// network's radius). Any number of A-lines (circular padding).
 pub struct CnnRotationEstimator {
     cfg: RotationNetConfig,
     net: RotationNet,
@@ -356,18 +386,35 @@ impl RotationEstimator for CnnRotationEstimator {
             Some(p) => p.round() as i64,
             None => coarse_shift(newest.view(), reference.view()),
         };
+        let half = n as f32 / 2.0;
+        let wrap = |r: f32| {
+            if r > half {
+                r - n as f32
+            } else if r <= -half {
+                r + n as f32
+            } else {
+                r
+            }
+        };
         let rolled = roll_rows(newest.view(), prior);
         let delta = self.residual([&rolled, &previous, &reference])?;
-        let mut r = prior as f32 + delta;
-        // Keep the estimate in (-n/2, n/2].
-        let half = n as f32 / 2.0;
-        if r > half {
-            r -= n as f32;
-        } else if r <= -half {
-            r += n as f32;
+        let mut r = wrap(prior as f32 + delta);
+        let mut confidence = match_score(newest.view(), reference.view(), r);
+        // A jump larger than the network's radius leaves the prior behind for good: when the
+        // match is poor, re-seed from a whole-circle search if that matches better.
+        if confidence < RESEED_BELOW {
+            let coarse = coarse_shift(newest.view(), reference.view());
+            if match_score(newest.view(), reference.view(), coarse as f32) > confidence + 0.05 {
+                let rolled = roll_rows(newest.view(), coarse);
+                let delta = self.residual([&rolled, &previous, &reference])?;
+                let r2 = wrap(coarse as f32 + delta);
+                let c2 = match_score(newest.view(), reference.view(), r2);
+                if c2 > confidence {
+                    (r, confidence) = (r2, c2);
+                }
+            }
         }
         self.prior = Some(r);
-        let confidence = match_score(newest.view(), reference.view(), r);
         let end = ((frac as f64 * dim.1 as f64).ceil() as usize).clamp(1, dim.1);
         Ok(RotationEstimate { rotation: r, confidence, band: (0, end), depth_offset: 0 })
     }

@@ -126,6 +126,9 @@ pub struct WarpNetOutput {
     /// Global soft-argmax of both sub-branches (training only: it carries the gradient that
     /// moves a misplaced peak, which the local one cannot see).
     pub global: [Tensor<2>; 2],
+    /// Per-row scores over the window `[B, L, w]`: the mean of both sub-branches' log-softmax
+    /// (the learned costs a continuity-aware path search runs on).
+    pub scores: Tensor<3>,
 }
 
 impl WarpNet {
@@ -138,6 +141,7 @@ impl WarpNet {
             x = c.forward(x);
         }
         let logits1 = self.head1.forward(x); // [B,1,L,w]
+        let ls1 = burn::tensor::activation::log_softmax(logits1.clone(), 3);
         let g1 = soft_argmax(logits1.clone(), 3, centre);
         let p1 = local_soft_argmax(logits1, 3, centre, LOCAL_RADIUS); // [B,1,L,1]
         let mut y = m;
@@ -146,6 +150,7 @@ impl WarpNet {
         }
         let seg = self.head2.forward(y); // [B,4,L/4,w]: row 4s + k of segment s in channel k
         let seg = seg.swap_dims(1, 2).reshape([b, 1, l, w]);
+        let ls2 = burn::tensor::activation::log_softmax(seg.clone(), 3);
         let g2 = soft_argmax(seg.clone(), 3, centre);
         let p2 = local_soft_argmax(seg, 3, centre, LOCAL_RADIUS);
         let both = Tensor::cat(vec![p1.clone(), p2.clone()], 1); // [B,2,L,1]
@@ -155,6 +160,7 @@ impl WarpNet {
             sub1: p1.reshape([b, l]),
             sub2: p2.reshape([b, l]),
             global: [g1.reshape([b, l]), g2.reshape([b, l])],
+            scores: ((ls1 + ls2) * 0.5).reshape([b, l, w]),
         }
     }
 
