@@ -389,7 +389,12 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                     };
                     if k > 0 {
                         v.mse.push(warp_mse(&est, &truth)?);
-                        v.rot_err.push((est.mean() - truth.mean()) as f64);
+                        // Circular per A-line, so a rotation past the seam is no error.
+                        let n = est.len() as f32;
+                        let e = est.as_slice().iter().zip(truth.as_slice()).map(|(&a, &b)| {
+                            ((a - b + n / 2.0).rem_euclid(n) - n / 2.0) as f64
+                        });
+                        v.rot_err.push(e.sum::<f64>() / n as f64);
                     }
                     if let Some(s) = &mut v.sigma {
                         for x in s.iter_mut() {
