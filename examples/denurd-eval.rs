@@ -391,9 +391,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                         v.mse.push(warp_mse(&est, &truth)?);
                         // Circular per A-line, so a rotation past the seam is no error.
                         let n = est.len() as f32;
-                        let e = est.as_slice().iter().zip(truth.as_slice()).map(|(&a, &b)| {
-                            ((a - b + n / 2.0).rem_euclid(n) - n / 2.0) as f64
-                        });
+                        let e = est
+                            .as_slice()
+                            .iter()
+                            .zip(truth.as_slice())
+                            .map(|(&a, &b)| ((a - b + n / 2.0).rem_euclid(n) - n / 2.0) as f64);
                         v.rot_err.push(e.sum::<f64>() / n as f64);
                     }
                     if let Some(s) = &mut v.sigma {

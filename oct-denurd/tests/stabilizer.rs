@@ -102,7 +102,15 @@ fn fusion_suppresses_the_drift_that_dead_reckoning_accumulates() {
     // No motion, but every relative estimate is biased by +0.05 px.
     let n = 64;
     let rel = WarpVector::constant(n, 0.05).unwrap();
-    let mut dr = PiFusion::new(FusionParams { kp: 1.0, ki: 0.0, adapt: None, ..FusionParams::default() }).unwrap();
+    let mut dr = PiFusion::new(FusionParams {
+        kp: 1.0,
+        ki: 0.0,
+        adapt: None,
+        gate: None,
+        warp_error: None,
+        ..FusionParams::default()
+    })
+    .unwrap();
     let mut fu = PiFusion::new(FusionParams::default()).unwrap();
     dr.start(n, 0.0).unwrap();
     fu.start(n, 0.0).unwrap();
