@@ -37,6 +37,21 @@ pub enum Error {
         /// The value itself.
         value: f32,
     },
+    /// A finite value too large in magnitude for the computations downstream.
+    #[error(
+        "{what} holds {value:e} at index {index:?}: finite, but beyond the supported magnitude {limit:e} \
+         (rescale the data, e.g. to dB or to the detector's counts)"
+    )]
+    OutOfRange {
+        /// What held the value.
+        what: &'static str,
+        /// Multi-dimensional index of the first offending element.
+        index: Vec<usize>,
+        /// The value itself.
+        value: f32,
+        /// The largest magnitude accepted.
+        limit: f32,
+    },
     /// A parameter outside its valid range.
     #[error("invalid parameter `{name}` = {value}: {reason}")]
     InvalidParameter {
@@ -75,14 +90,39 @@ pub enum Error {
         reason: String,
     },
     /// A file's header claims more data than the reader is allowed to allocate.
-    #[error("{path}: header claims {claimed} bytes, above the limit of {limit} bytes")]
+    #[error(
+        "{path}: {what} would need {claimed} bytes, above the limit of {limit} bytes \
+         (raise `ReadLimits::{field}` to read it)"
+    )]
     TooLarge {
         /// The file.
         path: PathBuf,
+        /// What the bytes are for (the array, a page, the file).
+        what: String,
         /// Bytes the header asks for.
         claimed: u128,
         /// The reader's limit.
         limit: u64,
+        /// The [`crate::io::ReadLimits`] field that sets the limit.
+        field: &'static str,
+    },
+    /// A file named inside a folder resolves to a place outside it.
+    #[error("{path} resolves to {resolved}, outside its folder {folder}: refused")]
+    OutsideFolder {
+        /// The path as named.
+        path: PathBuf,
+        /// Where it resolves to.
+        resolved: PathBuf,
+        /// The folder it must stay in.
+        folder: PathBuf,
+    },
+    /// A path given to a reader is not a regular file.
+    #[error("{path} is a {kind}, not a regular file: readers only read regular files, so a read stays bounded")]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What it is instead.
+        kind: &'static str,
     },
     /// A file is shorter than its header says.
     #[error("{path} is truncated: header needs {needed} bytes of data from byte {offset}, file has {available}")]
@@ -107,7 +147,7 @@ pub enum Error {
         expected: String,
     },
     /// An error from the PNG encoder.
-    #[error("PNG encoding of {path} failed: {reason}")]
+    #[error("PNG file {path}: {reason}")]
     Png {
         /// The file.
         path: PathBuf,

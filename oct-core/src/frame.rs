@@ -19,8 +19,31 @@ pub enum NonFinitePolicy {
     Replace(f32),
 }
 
-/// Checks that every element is finite, or applies `policy`.
+/// Largest pixel magnitude a frame may hold. Sums of squares over a real-sized frame
+/// (426 k pixels) of values up to this stay far inside `f32`'s range, so a correlation of
+/// finite input never turns into infinity; real data (u16 counts, dB, linear intensity)
+/// stay many orders of magnitude below it.
+pub const MAX_PIXEL_MAGNITUDE: f32 = 1e15;
+
+fn check_magnitude<'a>(values: impl Iterator<Item = &'a f32>, shape: &[usize], what: &'static str) -> Result<()> {
+    if let Some((flat, v)) = values.enumerate().find(|(_, v)| v.abs() > MAX_PIXEL_MAGNITUDE) {
+        return Err(Error::OutOfRange { what, index: unravel(flat, shape), value: *v, limit: MAX_PIXEL_MAGNITUDE });
+    }
+    Ok(())
+}
+
+/// Checks that every element is finite, or applies `policy`; then that every element is
+/// within [`MAX_PIXEL_MAGNITUDE`].
 pub(crate) fn apply_policy<D: Dimension>(
+    data: &mut ndarray::Array<f32, D>,
+    policy: NonFinitePolicy,
+    what: &'static str,
+) -> Result<()> {
+    apply_finite_policy(data, policy, what)?;
+    check_magnitude(data.iter(), data.shape(), what)
+}
+
+fn apply_finite_policy<D: Dimension>(
     data: &mut ndarray::Array<f32, D>,
     policy: NonFinitePolicy,
     what: &'static str,
@@ -48,7 +71,7 @@ pub(crate) fn check_frame_view(view: ArrayView2<'_, f32>, what: &'static str) ->
     if let Some((flat, v)) = view.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(Error::NonFinite { what, index: unravel(flat, view.shape()), value: *v });
     }
-    Ok(())
+    check_magnitude(view.iter(), view.shape(), what)
 }
 
 /// Multi-dimensional index of the `flat`-th element in logical (row-major) order.

@@ -95,7 +95,10 @@ fn npy_hostile_headers_are_refused_before_allocating() {
     // A small explicit limit.
     std::fs::write(&p, npy_bytes("{'descr': '|u1', 'fortran_order': False, 'shape': (4, 4), }", &[0; 16])).unwrap();
     assert!(npy::read(&p).is_ok());
-    assert!(matches!(npy::read_with_limits(&p, ReadLimits { max_bytes: 15 }), Err(Error::TooLarge { .. })));
+    assert!(matches!(
+        npy::read_with_limits(&p, ReadLimits { max_bytes: 15, ..ReadLimits::default() }),
+        Err(Error::TooLarge { .. })
+    ));
 }
 
 #[test]

@@ -30,17 +30,139 @@ pub enum WriteMode {
     Overwrite,
 }
 
-/// Upper bounds a reader enforces before allocating.
+/// Upper bounds every reader enforces **before** allocating, in one place the user can
+/// raise (start from [`ReadLimits::default`] and change a field).
+///
+/// Arrays are budgeted by what their consumers hold, not by the file: the element count
+/// times 4 bytes, because every stream consumer converts to `f32`, whatever the file's
+/// element type. A file that claims more is refused with [`Error::TooLarge`] naming the
+/// field to raise.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReadLimits {
-    /// Largest decoded array, in bytes (default 4 GiB).
+    /// Largest decoded array, counted as `f32` (4 bytes per element); default 2 GiB, which
+    /// holds 1200 frames of 832 x 512.
     pub max_bytes: u64,
+    /// Largest decoded picture (PNG), the decoder's output buffer plus the grey result;
+    /// default 256 MiB.
+    pub max_image_bytes: u64,
+    /// Largest text file read whole (JSON annotations, model configs, weight indexes);
+    /// default 16 MiB.
+    pub max_text_bytes: u64,
+    /// Most pages in one TIFF stack; default 65 536.
+    pub max_pages: usize,
+    /// Most shapes in one annotation file; default 10 000.
+    pub max_shapes: usize,
+    /// Most vertices over all shapes of one annotation file; default 1 000 000.
+    pub max_vertices: usize,
 }
 
 impl Default for ReadLimits {
     fn default() -> Self {
-        Self { max_bytes: 4 << 30 }
+        Self {
+            max_bytes: 2 << 30,
+            max_image_bytes: 256 << 20,
+            max_text_bytes: 16 << 20,
+            max_pages: 1 << 16,
+            max_shapes: 10_000,
+            max_vertices: 1_000_000,
+        }
     }
+}
+
+impl ReadLimits {
+    /// Refuses an array of `elements` elements from `path` when, held as `f32`, it exceeds
+    /// [`ReadLimits::max_bytes`]; `what` says what the count is of.
+    pub fn check_array(&self, path: &Path, what: &str, elements: u128) -> Result<()> {
+        let claimed = elements.saturating_mul(4);
+        if claimed > self.max_bytes as u128 {
+            return Err(Error::TooLarge {
+                path: path.to_path_buf(),
+                what: format!("{what} ({elements} elements as f32)"),
+                claimed,
+                limit: self.max_bytes,
+                field: "max_bytes",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Opens `path` for reading and returns the file and its length, refusing anything that is
+/// not a regular file (a device such as `/dev/zero`, a FIFO, a socket, a folder), followed
+/// through symbolic links, so that every read stays bounded by the length checked here.
+pub fn open_regular(path: &Path) -> Result<(File, u64)> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        let kind = if meta.is_dir() { "folder" } else { "device, FIFO or socket" };
+        return Err(Error::NotAFile { path: path.to_path_buf(), kind });
+    }
+    Ok((file, meta.len()))
+}
+
+/// Reads a whole regular file of at most `max` bytes (see [`open_regular`]); a longer one
+/// is refused with [`Error::TooLarge`] before it is read, naming `field` as the limit to
+/// raise. The read itself is bounded too, in case the file grows meanwhile.
+pub fn read_bounded(path: &Path, max: u64, field: &'static str) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let (file, len) = open_regular(path)?;
+    let too_large = |claimed: u64| Error::TooLarge {
+        path: path.to_path_buf(),
+        what: "the file".into(),
+        claimed: claimed as u128,
+        limit: max,
+        field,
+    };
+    if len > max {
+        return Err(too_large(len));
+    }
+    let mut buf = Vec::with_capacity(len as usize);
+    file.take(max + 1).read_to_end(&mut buf).map_err(|e| Error::io(path, e))?;
+    if buf.len() as u64 > max {
+        return Err(too_large(buf.len() as u64));
+    }
+    Ok(buf)
+}
+
+/// Checks, without reading it, that `path` is a regular file of at most `max` bytes (for
+/// files handed to another crate's loader, such as network weights), and returns its
+/// length. Errors as [`read_bounded`].
+pub fn check_regular(path: &Path, max: u64, field: &'static str) -> Result<u64> {
+    let (_, len) = open_regular(path)?;
+    if len > max {
+        return Err(Error::TooLarge {
+            path: path.to_path_buf(),
+            what: "the file".into(),
+            claimed: len as u128,
+            limit: max,
+            field,
+        });
+    }
+    Ok(len)
+}
+
+/// Resolves `name` inside the folder `dir` and refuses a result that lies outside it (a
+/// symbolic link, or a name with `..`, pointing elsewhere): the canonical path of the file
+/// must start with the canonical path of the folder.
+pub fn resolve_in(dir: &Path, name: &str) -> Result<PathBuf> {
+    let base = std::fs::canonicalize(dir).map_err(|e| Error::io(dir, e))?;
+    let joined = dir.join(name);
+    let real = std::fs::canonicalize(&joined).map_err(|e| Error::io(&joined, e))?;
+    if !real.starts_with(&base) {
+        return Err(Error::OutsideFolder { path: joined, resolved: real, folder: base });
+    }
+    Ok(real)
+}
+
+/// Reads a whole UTF-8 text file of at most `max` bytes (see [`read_bounded`]).
+pub fn read_text_bounded(path: &Path, max: u64, field: &'static str) -> Result<String> {
+    let bytes = read_bounded(path, max, field)?;
+    String::from_utf8(bytes).map_err(|e| Error::Format {
+        format: "text",
+        path: path.to_path_buf(),
+        offset: e.utf8_error().valid_up_to() as u64,
+        reason: "not valid UTF-8 text".into(),
+    })
 }
 
 /// Element types the readers and writers handle.
@@ -133,10 +255,18 @@ impl ArrayData {
         }
     }
 
+    /// Converts to f32, moving f32 data instead of copying it.
+    pub fn into_f32(self) -> ArrayD<f32> {
+        match self {
+            ArrayData::F32(a) => a,
+            other => other.to_f32(),
+        }
+    }
+
     /// Interprets the data as a frame stream: 3-D `(n_frames, n_alines, depth)` as it is, a
     /// 2-D array as a single frame. Non-finite pixels are handled by `policy`.
     pub fn into_stream(self, policy: NonFinitePolicy) -> Result<FrameStream> {
-        let a = self.to_f32();
+        let a = self.into_f32();
         let a = match a.ndim() {
             2 => {
                 let s = a.shape().to_vec();
@@ -145,22 +275,36 @@ impl ArrayData {
             3 => a,
             _ => return Err(shape_err(a.shape())),
         };
-        let a = a.into_dimensionality::<ndarray::Ix3>().map_err(|_| shape_err(&[]))?;
+        let shape = a.shape().to_vec();
+        let a = a.into_dimensionality::<ndarray::Ix3>().map_err(|_| shape_err(&shape))?;
         FrameStream::with_policy(a, policy)
     }
 }
 
 fn shape_err(got: &[usize]) -> Error {
-    Error::ShapeMismatch { what: "stream file (2-D frame or 3-D stream)", expected: vec![], got: got.to_vec() }
+    Error::param(
+        "stream file",
+        format!("{} dimensions {got:?}", got.len()),
+        "a stream file holds a 2-D frame (A-lines x depth) or a 3-D stream (frames x A-lines x depth)",
+    )
 }
 
 /// Reads a stream from `.npy`, `.tif` / `.tiff` (by extension) with default limits.
 pub fn read_stream(path: impl AsRef<Path>, policy: NonFinitePolicy) -> Result<FrameStream> {
+    read_stream_with_limits(path, policy, ReadLimits::default())
+}
+
+/// Reads a stream from `.npy`, `.tif` / `.tiff` (by extension) under `limits`.
+pub fn read_stream_with_limits(
+    path: impl AsRef<Path>,
+    policy: NonFinitePolicy,
+    limits: ReadLimits,
+) -> Result<FrameStream> {
     let path = path.as_ref();
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let data = match ext.as_deref() {
-        Some("npy") => npy::read(path)?,
-        Some("tif") | Some("tiff") => tiff::read(path)?,
+        Some("npy") => npy::read_with_limits(path, limits)?,
+        Some("tif") | Some("tiff") => tiff::read_with_limits(path, limits)?,
         _ => {
             return Err(Error::param(
                 "path",

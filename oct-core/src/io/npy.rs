@@ -11,7 +11,10 @@ use std::path::Path;
 
 use ndarray::{ArrayD, ArrayViewD};
 
-use super::{ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, write_file};
+use super::{
+    ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, open_regular,
+    write_file,
+};
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 6] = b"\x93NUMPY";
@@ -51,26 +54,22 @@ pub fn read(path: impl AsRef<Path>) -> Result<ArrayData> {
 /// Reads only the header of an `.npy` file.
 pub fn read_header(path: impl AsRef<Path>) -> Result<NpyHeader> {
     let path = path.as_ref();
-    let mut f = File::open(path).map_err(|e| Error::io(path, e))?;
+    let (mut f, _) = open_regular(path)?;
     parse_header(&mut f, path)
 }
 
 /// Reads an `.npy` file, refusing arrays larger than `limits.max_bytes`.
 pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<ArrayData> {
     let path = path.as_ref();
-    let mut f = File::open(path).map_err(|e| Error::io(path, e))?;
-    let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    let (mut f, file_len) = open_regular(path)?;
     let h = parse_header(&mut f, path)?;
     let count = h
         .shape
         .iter()
         .try_fold(1u128, |acc, &d| acc.checked_mul(d as u128))
-        .ok_or_else(|| fmt_err(path, 8, "shape product overflows"))?;
-    let bytes = count * h.dtype.size() as u128;
-    if bytes > limits.max_bytes as u128 {
-        return Err(Error::TooLarge { path: path.to_path_buf(), claimed: bytes, limit: limits.max_bytes });
-    }
-    let bytes = bytes as u64;
+        .ok_or_else(|| fmt_err(path, 8, format!("shape {:?}: the element count overflows", h.shape)))?;
+    limits.check_array(path, &format!("the {:?} {} array", h.shape, h.dtype), count)?;
+    let bytes = (count * h.dtype.size() as u128) as u64;
     let available = file_len.saturating_sub(h.data_offset);
     if available < bytes {
         return Err(Error::Truncated { path: path.to_path_buf(), offset: h.data_offset, needed: bytes, available });

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use ndarray::{Array2, ArrayView2, ArrayView3};
 
-use super::{WriteMode, write_file};
+use super::{ReadLimits, WriteMode, open_regular, write_file};
 use crate::display::DisplayMap;
 use crate::{Error, Result};
 
@@ -14,8 +14,9 @@ fn png_err(path: &Path, e: impl std::fmt::Display) -> Error {
 
 /// Reads a PNG as an 8-bit grey image (`rows x cols`): palettes are expanded, 16-bit
 /// samples reduced to 8, colour converted to luminance (Rec. 601 weights) and alpha dropped.
-/// The decoder may allocate at most 256 MiB; larger, truncated or malformed files give
-/// [`Error::Png`].
+/// The decoded picture may take at most [`ReadLimits::max_image_bytes`] (256 MiB by
+/// default, checked from the header before any pixel is decoded); a larger picture gives
+/// [`Error::TooLarge`], a truncated or malformed file [`Error::Png`].
 ///
 /// ```
 /// # let dir = std::env::temp_dir().join(format!("oct-core-doc-png-{}", std::process::id()));
@@ -29,21 +30,47 @@ fn png_err(path: &Path, e: impl std::fmt::Display) -> Error {
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub fn read_gray(path: impl AsRef<Path>) -> Result<Array2<u8>> {
+    read_gray_with_limits(path, ReadLimits::default())
+}
+
+/// [`read_gray`] under `limits`.
+pub fn read_gray_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Array2<u8>> {
     let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    decode_gray_from(std::io::BufReader::new(file), path)
+    let (file, _) = open_regular(path)?;
+    decode_gray_from(std::io::BufReader::new(file), path, limits)
 }
 
 /// Decodes PNG bytes held in memory (an image embedded in an annotation, say) like
 /// [`read_gray`]; `origin` names them in errors.
 pub fn decode_gray(bytes: &[u8], origin: impl AsRef<Path>) -> Result<Array2<u8>> {
-    decode_gray_from(std::io::Cursor::new(bytes), origin.as_ref())
+    decode_gray_from(std::io::Cursor::new(bytes), origin.as_ref(), ReadLimits::default())
 }
 
-fn decode_gray_from<R: std::io::BufRead + std::io::Seek>(input: R, path: &Path) -> Result<Array2<u8>> {
-    let mut dec = ::png::Decoder::new_with_limits(input, ::png::Limits { bytes: 256 << 20 });
+fn decode_gray_from<R: std::io::BufRead + std::io::Seek>(
+    input: R,
+    path: &Path,
+    limits: ReadLimits,
+) -> Result<Array2<u8>> {
+    let cap = limits.max_image_bytes.min(usize::MAX as u64) as usize;
+    let mut dec = ::png::Decoder::new_with_limits(input, ::png::Limits { bytes: cap });
     dec.set_transformations(::png::Transformations::normalize_to_color8());
     let mut reader = dec.read_info().map_err(|e| png_err(path, e))?;
+    let (w, h) = {
+        let info = reader.info();
+        (info.width as u128, info.height as u128)
+    };
+    // The decoder's buffer (up to 4 bytes per pixel after the transformations) plus the
+    // grey result, from the header alone, before anything is allocated.
+    let need = w * h * 5;
+    if need > limits.max_image_bytes as u128 {
+        return Err(Error::TooLarge {
+            path: path.to_path_buf(),
+            what: format!("a {w}x{h} picture"),
+            claimed: need,
+            limit: limits.max_image_bytes,
+            field: "max_image_bytes",
+        });
+    }
     let size = reader.output_buffer_size().ok_or_else(|| png_err(path, "image too large"))?;
     let mut buf = vec![0u8; size];
     let info = reader.next_frame(&mut buf).map_err(|e| png_err(path, e))?;

@@ -2,12 +2,15 @@
 //! offset the caller states. The file length must match exactly, so a wrong shape or
 //! type is caught instead of silently misread.
 
-use std::io::Write;
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use ndarray::ArrayViewD;
 
-use super::{ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, write_file};
+use super::{
+    ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, open_regular,
+    write_file,
+};
 use crate::{Error, Result};
 
 /// What a raw file holds.
@@ -39,11 +42,9 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
         .iter()
         .try_fold(1u128, |a, &d| a.checked_mul(d as u128))
         .ok_or_else(|| Error::param("raw shape", format!("{:?}", spec.shape), "element count overflows"))?;
+    limits.check_array(path, &format!("the raw {:?} {} array", spec.shape, spec.dtype), count)?;
     let bytes = count * spec.dtype.size() as u128;
-    if bytes > limits.max_bytes as u128 {
-        return Err(Error::TooLarge { path: path.to_path_buf(), claimed: bytes, limit: limits.max_bytes });
-    }
-    let len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    let (mut file, len) = open_regular(path)?;
     let available = len.saturating_sub(spec.offset);
     let bytes = bytes as u64;
     if available < bytes {
@@ -62,9 +63,10 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
             ),
         });
     }
-    let all = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let data = &all[spec.offset as usize..];
-    Ok(decode_elements(data, spec.dtype, spec.endian, &spec.shape))
+    file.seek(SeekFrom::Start(spec.offset)).map_err(|e| Error::io(path, e))?;
+    let mut data = vec![0u8; bytes as usize];
+    file.read_exact(&mut data).map_err(|e| Error::io(path, e))?;
+    Ok(decode_elements(&data, spec.dtype, spec.endian, &spec.shape))
 }
 
 /// Writes `array` as raw elements in C order with the given byte order (no header).
