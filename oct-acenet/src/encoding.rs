@@ -48,13 +48,89 @@ pub fn encode_mask(mask: ArrayView2<'_, bool>, name: &str) -> Result<Surface> {
 
 /// Polar mask of a closed polygon drawn on the Cartesian image of `geometry` (points as
 /// `[col, row]` pixels): a polar pixel belongs to the object when its centre, mapped to the
-/// Cartesian image, lies inside the polygon (even-odd rule).
+/// Cartesian image, lies inside the polygon (even-odd rule), to within a quarter pixel.
 pub fn polygon_mask(polygon: &[[f64; 2]], geometry: &ScanGeometry) -> Result<Array2<bool>> {
-    check_points(polygon, 3, geometry.size())?;
+    polygons_mask(&[polygon], geometry)
+}
+
+/// Cells per Cartesian pixel along each axis of the coverage raster.
+const SUPERSAMPLE: usize = 4;
+
+/// Most polygon-edge / scanline crossings one mask may cost (a hostile zig-zag polygon
+/// whose edges each span the whole image would otherwise cost vertices x rows).
+pub const MAX_CROSSINGS: usize = 1 << 26;
+
+/// Polar mask of the union of closed polygons (each by the even-odd rule), like
+/// [`polygon_mask`]. The cost is linear in the raster's cells plus the edges' scanline
+/// crossings (a scanline fill on a raster of 4 x 4 cells per Cartesian pixel, then one
+/// lookup per polar pixel), never pixels x vertices; more than [`MAX_CROSSINGS`]
+/// crossings is refused.
+pub fn polygons_mask(polygons: &[&[[f64; 2]]], geometry: &ScanGeometry) -> Result<Array2<bool>> {
+    let size = geometry.size();
+    for p in polygons {
+        check_points(p, 3, size)?;
+    }
+    let s = SUPERSAMPLE as f64;
+    let cells = size * SUPERSAMPLE;
+    // Row (cell centre y_r = (r + 0.5) / s - 0.5) -> first row whose centre is >= y.
+    let first_row = |y: f64| (((y + 0.5) * s - 0.5).ceil().max(0.0) as usize).min(cells);
+    let mut crossings: Vec<(u32, f64)> = Vec::new();
+    let mut diff = vec![0i32; cells * (cells + 1)];
+    for poly in polygons {
+        crossings.clear();
+        let mut j = poly.len() - 1;
+        for i in 0..poly.len() {
+            let ([xi, yi], [xj, yj]) = (poly[i], poly[j]);
+            j = i;
+            if yi == yj {
+                continue;
+            }
+            // Rows with min <= y_r < max, as the even-odd test `(yi > y) != (yj > y)`.
+            let (r0, r1) = (first_row(yi.min(yj)), first_row(yi.max(yj)));
+            if crossings.len() + (r1 - r0) > MAX_CROSSINGS {
+                return Err(Error::InvalidParameter {
+                    name: "polygon",
+                    value: format!("{} vertices", poly.len()),
+                    reason: "its edges cross more than 2^26 scanlines: too complex to fill",
+                });
+            }
+            for r in r0..r1 {
+                let y = (r as f64 + 0.5) / s - 0.5;
+                crossings.push((r as u32, xi + (y - yi) * (xj - xi) / (yj - yi)));
+            }
+        }
+        crossings.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        for row in crossings.chunk_by(|a, b| a.0 == b.0) {
+            let r = row[0].0 as usize;
+            for pair in row.chunks_exact(2) {
+                // Cells whose centre x_c satisfies x_a <= x_c < x_b.
+                let (c0, c1) = (first_row(pair[0].1), first_row(pair[1].1));
+                if c0 < c1 {
+                    diff[r * (cells + 1) + c0] += 1;
+                    diff[r * (cells + 1) + c1] -= 1;
+                }
+            }
+        }
+    }
+    let mut covered = vec![false; cells * cells];
+    for r in 0..cells {
+        let mut acc = 0i32;
+        for c in 0..cells {
+            acc += diff[r * (cells + 1) + c];
+            covered[r * cells + c] = acc > 0;
+        }
+    }
     let (n, depth) = (geometry.n_alines(), geometry.depth());
+    let cell = |v: f64| {
+        let k = ((v + 0.5) * s - 0.5).round();
+        (k >= 0.0 && k < cells as f64).then_some(k as usize)
+    };
     Ok(Array2::from_shape_fn((n, depth), |(i, d)| {
         let (x, y) = geometry.polar_to_cartesian(i as f64, d as f64);
-        inside(polygon, x, y)
+        match (cell(x), cell(y)) {
+            (Some(c), Some(r)) => covered[r * cells + c],
+            _ => false,
+        }
     }))
 }
 
@@ -133,18 +209,4 @@ fn check_points(points: &[[f64; 2]], min: usize, size: usize) -> Result<()> {
         });
     }
     Ok(())
-}
-
-/// Even-odd point-in-polygon test.
-fn inside(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
-    let mut c = false;
-    let mut j = poly.len() - 1;
-    for i in 0..poly.len() {
-        let ([xi, yi], [xj, yj]) = (poly[i], poly[j]);
-        if (yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi {
-            c = !c;
-        }
-        j = i;
-    }
-    c
 }

@@ -264,39 +264,109 @@ impl Weights {
 
     /// Reads a folder written by [`Weights::save_dir`] (or by the Flower client).
     ///
-    /// Refused with [`Error::Model`] naming the file: a missing or malformed index, a name
-    /// that is not a module path, a missing, truncated or non-`f32` NPY file, a shape that
-    /// differs from the index.
+    /// Refused with [`Error::Model`] naming the file: a missing, oversized or malformed
+    /// index, a name that is not a module path, a tensor file that is not a regular file
+    /// inside the folder (a symbolic link out of it, a device), a missing, truncated or
+    /// non-`f32` NPY file, a shape that differs from the index, a non-finite value, more
+    /// values in all than [`oct_core::io::ReadLimits::max_bytes`] allows.
     pub fn load_dir(dir: impl AsRef<Path>) -> Result<Self> {
+        Self::load_dir_checked(dir, None)
+    }
+
+    /// [`Weights::load_dir`] that first checks the folder's index against `expected` (the
+    /// server's own schema: names and shapes, in any order) and reads no tensor data when
+    /// they differ, so a malformed update costs nothing and cannot define what the others
+    /// must match.
+    pub fn load_dir_expecting(dir: impl AsRef<Path>, expected: &[TensorSpec]) -> Result<Self> {
+        Self::load_dir_checked(dir, Some(expected))
+    }
+
+    fn load_dir_checked(dir: impl AsRef<Path>, expected: Option<&[TensorSpec]>) -> Result<Self> {
         let dir = dir.as_ref();
+        let limits = oct_core::io::ReadLimits::default();
         let index_path = dir.join(INDEX_FILE);
-        let text = std::fs::read_to_string(&index_path).map_err(|e| Error::model(&index_path, e.to_string()))?;
+        let text = oct_core::io::read_text_bounded(&index_path, limits.max_text_bytes, "max_text_bytes")
+            .map_err(|e| Error::model(&index_path, e.to_string()))?;
         let index: IndexFile =
             serde_json::from_str(&text).map_err(|e| Error::model(&index_path, format!("malformed index: {e}")))?;
         if index.format != INDEX_FORMAT {
             return Err(Error::model(&index_path, format!("format {:?}, expected {INDEX_FORMAT:?}", index.format)));
         }
+        let mut total: u128 = 0;
+        for spec in &index.tensors {
+            check_name(&spec.name).map_err(|e| Error::model(&index_path, e.to_string()))?;
+            let n = spec.shape.iter().try_fold(1u128, |a, &d| a.checked_mul(d as u128)).unwrap_or(u128::MAX);
+            total = total.saturating_add(n);
+        }
+        if total.saturating_mul(4) > limits.max_bytes as u128 {
+            return Err(Error::model(
+                &index_path,
+                format!("the index claims {total} values, above `ReadLimits::max_bytes` {} as f32", limits.max_bytes),
+            ));
+        }
+        if let Some(expected) = expected {
+            let want: BTreeMap<&str, &[usize]> =
+                expected.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+            let got: BTreeMap<&str, &[usize]> =
+                index.tensors.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+            if let Some((name, shape)) = want.iter().find(|(n, s)| got.get(*n) != Some(*s)) {
+                let why = match got.get(name) {
+                    None => "is missing".to_string(),
+                    Some(g) => format!("has shape {g:?}, the server's model {shape:?}"),
+                };
+                return Err(Error::model(&index_path, format!("tensor `{name}` {why}")));
+            }
+            if let Some(extra) = got.keys().find(|n| !want.contains_key(*n)) {
+                return Err(Error::model(&index_path, format!("tensor `{extra}` is not in the server's model")));
+            }
+        }
         let tensors = index
             .tensors
             .into_iter()
             .map(|spec| {
-                check_name(&spec.name).map_err(|e| Error::model(&index_path, e.to_string()))?;
-                let path = dir.join(format!("{}.npy", spec.name));
-                let data = oct_core::io::npy::read(&path).map_err(|e| Error::model(&path, e.to_string()))?;
+                let named = dir.join(format!("{}.npy", spec.name));
+                let path = oct_core::io::resolve_in(dir, &format!("{}.npy", spec.name))
+                    .map_err(|e| Error::model(&named, e.to_string()))?;
+                let data = oct_core::io::npy::read(&path).map_err(|e| Error::model(&named, e.to_string()))?;
                 if data.dtype() != NpyDType::F32 {
-                    return Err(Error::model(&path, format!("dtype {}, expected f32", data.dtype())));
+                    return Err(Error::model(&named, format!("dtype {}, expected f32", data.dtype())));
                 }
                 if data.shape() != spec.shape.as_slice() {
                     return Err(Error::model(
-                        &path,
+                        &named,
                         format!("shape {:?}, the index says {:?}", data.shape(), spec.shape),
                     ));
                 }
-                let values = data.to_f32().iter().copied().collect();
+                let values: Vec<f32> = data.into_f32().iter().copied().collect();
+                if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                    return Err(Error::model(&named, format!("tensor `{}` value {i} is {v}", spec.name)));
+                }
                 NamedTensor::new(spec.name, spec.shape, values)
             })
             .collect::<Result<Vec<_>>>()?;
         Self::new(tensors)
+    }
+
+    /// Largest absolute difference between two weight sets that must hold the same tensors:
+    /// an error ([`Error::InvalidParameter`]) names the first tensor missing from either,
+    /// of another shape, or holding a non-finite value, so a comparison can fail.
+    pub fn compare(&self, other: &Weights) -> Result<f32> {
+        let bad = |value: String, reason: &'static str| Error::InvalidParameter { name: "weights", value, reason };
+        for t in &self.tensors {
+            let Some(o) = other.get(&t.name) else {
+                return Err(bad(t.name.clone(), "only in the first set"));
+            };
+            if o.shape != t.shape {
+                return Err(bad(format!("{}: {:?} vs {:?}", t.name, t.shape, o.shape), "shapes differ"));
+            }
+            if t.values.iter().chain(&o.values).any(|v| !v.is_finite()) {
+                return Err(bad(t.name.clone(), "holds a non-finite value"));
+            }
+        }
+        if let Some(t) = other.tensors.iter().find(|t| self.get(&t.name).is_none()) {
+            return Err(bad(t.name.clone(), "only in the second set"));
+        }
+        Ok(self.max_abs_diff(other).unwrap_or(0.0))
     }
 }
 
@@ -502,8 +572,12 @@ pub struct Aggregation {
     pub total_examples: u64,
 }
 
+/// Most training samples one update may claim (2^40): a claim above it is refused, so the
+/// weighted mean cannot overflow or be captured by one site.
+pub const MAX_UPDATE_EXAMPLES: u64 = 1 << 40;
+
 /// Checks an update against the expected tensors: exactly these names, these shapes, only
-/// finite values, a positive sample count. The error ([`Error::BadUpdate`]) names the site
+/// finite values, a sample count from 1 to [`MAX_UPDATE_EXAMPLES`]. The error ([`Error::BadUpdate`]) names the site
 /// and the first tensor at fault.
 pub fn validate_update(expected: &[TensorSpec], update: &Update) -> Result<()> {
     let bad = |tensor: &str, reason: String| Error::BadUpdate {
@@ -513,6 +587,12 @@ pub fn validate_update(expected: &[TensorSpec], update: &Update) -> Result<()> {
     };
     if update.num_examples == 0 {
         return Err(bad("-", "reports 0 training samples".into()));
+    }
+    if update.num_examples > MAX_UPDATE_EXAMPLES {
+        return Err(bad(
+            "-",
+            format!("reports {} training samples, above the cap of {MAX_UPDATE_EXAMPLES}", update.num_examples),
+        ));
     }
     for spec in expected {
         let Some(t) = update.weights.get(&spec.name) else {
@@ -564,7 +644,9 @@ pub fn aggregate(expected: &[TensorSpec], updates: &[Update]) -> Result<Aggregat
         let reasons = refused.iter().map(|r| r.error.to_string()).collect::<Vec<_>>().join("; ");
         return Err(Error::NoValidUpdates { reasons });
     }
-    let total: u64 = accepted.iter().map(|u| u.num_examples).sum();
+    // At most 2^40 per update: the sum fits u64 for any realistic number of sites, and
+    // saturates rather than wraps beyond.
+    let total: u64 = accepted.iter().fold(0u64, |a, u| a.saturating_add(u.num_examples));
     let tensors = expected
         .iter()
         .map(|spec| {

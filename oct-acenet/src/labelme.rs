@@ -20,11 +20,10 @@ use ndarray::Array2;
 use oct_core::{ScanGeometry, Surface, SurfaceSet};
 use serde::Deserialize;
 
-use crate::encoding::{encode_mask, encode_polyline, polygon_mask};
+use crate::encoding::{encode_mask, encode_polyline, polygons_mask};
 use crate::{Error, Result};
 
-/// Largest annotation file read (bytes).
-pub const MAX_FILE_BYTES: u64 = 16 << 20;
+use oct_core::io::ReadLimits;
 
 #[derive(Deserialize)]
 struct RawFile {
@@ -84,6 +83,9 @@ pub struct Annotation {
     pub image_path: Option<String>,
     /// `imageData`: the image itself, base64.
     pub image_data: Option<String>,
+    /// Where the annotation came from (the file, or the `origin` given to
+    /// [`Annotation::parse`]), named in errors.
+    pub origin: String,
 }
 
 impl Annotation {
@@ -99,8 +101,28 @@ impl Annotation {
     /// # Ok::<(), oct_acenet::Error>(())
     /// ```
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        Self::parse_with_limits(text, origin, ReadLimits::default())
+    }
+
+    /// [`Annotation::parse`] refusing more than [`ReadLimits::max_shapes`] shapes or
+    /// [`ReadLimits::max_vertices`] vertices in all.
+    pub fn parse_with_limits(text: &str, origin: &str, limits: ReadLimits) -> Result<Self> {
         let bad = |reason: String| Error::Annotation { file: origin.to_string(), reason };
         let raw: RawFile = serde_json::from_str(text).map_err(|e| bad(format!("not LabelMe JSON: {e}")))?;
+        if raw.shapes.len() > limits.max_shapes {
+            return Err(bad(format!(
+                "{} shapes, more than the {} allowed (raise `ReadLimits::max_shapes`)",
+                raw.shapes.len(),
+                limits.max_shapes
+            )));
+        }
+        let vertices: usize = raw.shapes.iter().map(|s| s.points.len()).sum();
+        if vertices > limits.max_vertices {
+            return Err(bad(format!(
+                "{vertices} vertices, more than the {} allowed (raise `ReadLimits::max_vertices`)",
+                limits.max_vertices
+            )));
+        }
         if raw.image_width == 0 || raw.image_height == 0 || raw.image_width > 1 << 16 || raw.image_height > 1 << 16 {
             return Err(bad(format!("image size {} x {} is out of range", raw.image_width, raw.image_height)));
         }
@@ -133,20 +155,27 @@ impl Annotation {
             shapes,
             image_path: raw.image_path.filter(|p| !p.is_empty()),
             image_data: raw.image_data.filter(|d| !d.is_empty()),
+            origin: origin.to_string(),
         })
     }
 
-    /// Reads a LabelMe JSON file (at most [`MAX_FILE_BYTES`]).
+    /// Reads a LabelMe JSON file with default [`ReadLimits`] (at most 16 MiB, a regular
+    /// file: a link to a device is refused, not read).
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
+        Self::read_with_limits(path, ReadLimits::default())
+    }
+
+    /// Reads a LabelMe JSON file under `limits` ([`ReadLimits::max_text_bytes`],
+    /// [`ReadLimits::max_shapes`], [`ReadLimits::max_vertices`]).
+    pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Self> {
         let path = path.as_ref();
         let name = path.display().to_string();
         let bad = |reason: String| Error::Annotation { file: name.clone(), reason };
-        let len = std::fs::metadata(path).map_err(|e| bad(e.to_string()))?.len();
-        if len > MAX_FILE_BYTES {
-            return Err(bad(format!("{len} bytes is more than the {MAX_FILE_BYTES}-byte limit")));
-        }
-        let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
-        Self::parse(&text, &name)
+        let text = oct_core::io::read_text_bounded(path, limits.max_text_bytes, "max_text_bytes")
+            .map_err(|e| bad(e.to_string()))?;
+        let mut a = Self::parse_with_limits(&text, &name, limits)?;
+        a.origin = name;
+        Ok(a)
     }
 
     /// Encodes the objects `labels` (in that order) for the polar frame of `geometry`.
@@ -157,7 +186,7 @@ impl Annotation {
         let size = geometry.size();
         if self.width != size || self.height != size {
             return Err(Error::Annotation {
-                file: "<annotation>".into(),
+                file: self.origin.clone(),
                 reason: format!(
                     "image is {} x {}, the geometry's Cartesian image {size} x {size}",
                     self.width, self.height
@@ -166,7 +195,7 @@ impl Annotation {
         }
         if let Some(s) = self.shapes.iter().find(|s| !labels.contains(&s.label.as_str())) {
             return Err(Error::Annotation {
-                file: "<annotation>".into(),
+                file: self.origin.clone(),
                 reason: format!("unknown label `{}` (expected one of {labels:?})", s.label),
             });
         }
@@ -175,11 +204,12 @@ impl Annotation {
         for &label in labels {
             let shapes: Vec<&Shape> = self.shapes.iter().filter(|s| s.label == label).collect();
             let surface = if shapes.iter().all(|s| s.kind == ShapeKind::Polygon) {
-                let mut mask = Array2::from_elem((n, depth), false);
-                for s in &shapes {
-                    let m = polygon_mask(&s.points, geometry)?;
-                    mask.zip_mut_with(&m, |a, &b| *a |= b);
-                }
+                let polys: Vec<&[[f64; 2]]> = shapes.iter().map(|s| s.points.as_slice()).collect();
+                let mask = if polys.is_empty() {
+                    Array2::from_elem((n, depth), false)
+                } else {
+                    polygons_mask(&polys, geometry)?
+                };
                 encode_mask(mask.view(), label)?
             } else if shapes.iter().all(|s| s.kind == ShapeKind::Polyline) {
                 let mut best: Option<Surface> = None;
@@ -193,7 +223,7 @@ impl Annotation {
                 best.expect("at least one polyline")
             } else {
                 return Err(Error::Annotation {
-                    file: "<annotation>".into(),
+                    file: self.origin.clone(),
                     reason: format!("label `{label}` mixes polygons and polylines"),
                 });
             };

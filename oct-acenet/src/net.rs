@@ -63,6 +63,13 @@ pub struct AceNetConfig {
     pub auxiliary: bool,
 }
 
+/// Most A-lines a network's input may have.
+pub const MAX_ALINES: usize = 4096;
+/// Most depth samples a network's input may have.
+pub const MAX_DEPTH: usize = 4096;
+/// Most input pixels (A-lines x depth) of a network: 2048 x 2048.
+pub const MAX_INPUT_PIXELS: usize = 1 << 22;
+
 impl AceNetConfig {
     /// The small default configuration for `objects` at 256 x 256.
     pub fn small(objects: &[&str]) -> Self {
@@ -109,7 +116,9 @@ impl AceNetConfig {
         n
     }
 
-    /// Checks that the sizes fit together.
+    /// Checks that the sizes fit together and stay within [`MAX_ALINES`], [`MAX_DEPTH`] and
+    /// [`MAX_INPUT_PIXELS`] (so a hostile `config.json` cannot make a loader allocate or
+    /// compute without bound).
     pub fn validate(&self) -> Result<()> {
         let bad = |name: &'static str, value: usize, why: String| Err(Error::config(name, value, why));
         if self.objects.is_empty() || self.objects.len() > 16 {
@@ -117,6 +126,19 @@ impl AceNetConfig {
         }
         if self.branches == 0 || self.branches > 4 {
             return bad("branches", self.branches, "1 to 4 branches".into());
+        }
+        if self.alines > MAX_ALINES {
+            return bad("alines", self.alines, format!("at most {MAX_ALINES} (`MAX_ALINES`)"));
+        }
+        if self.depth > MAX_DEPTH {
+            return bad("depth", self.depth, format!("at most {MAX_DEPTH} (`MAX_DEPTH`)"));
+        }
+        if self.alines * self.depth > MAX_INPUT_PIXELS {
+            return bad(
+                "alines",
+                self.alines,
+                format!("with depth {}: at most {MAX_INPUT_PIXELS} input pixels (`MAX_INPUT_PIXELS`)", self.depth),
+            );
         }
         let coarsest = self.factors().last().copied().unwrap_or(1);
         if self.alines < 32 || !self.alines.is_multiple_of(coarsest.max(8)) {

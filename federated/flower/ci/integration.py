@@ -183,7 +183,9 @@ def main() -> int:
             """Flower's global model of round `rnd` vs the Rust weighted mean of the updates."""
             ref = tmp / f"ref-r{rnd}"
             ups = [x for w in site for x in ("--update", f"{site[w] / f'train-r{rnd}' / 'returned'}:{sizes[w]}")]
-            run([fed_client, "aggregate", *ups, "--out", str(ref)], env, 60)
+            part = "all" if rnd == 1 else "shared"
+            run([fed_client, "aggregate", "--global", str(out / "global" / f"r{rnd - 1}"), "--part", part,
+                 *ups, "--out", str(ref)], env, 60)
             c = run([fed_client, "compare", str(out / "global" / f"r{rnd}"), str(ref), "--tolerance", "1e-5"], env,
                     60, check=False)
             return c.returncode == 0, c.stdout.strip()
