@@ -141,6 +141,10 @@ pub enum Drive {
     Endoscope,
 }
 
+/// Most frames one [`Simulator`] run may have (the result keeps a log and an en-face row
+/// per frame).
+pub const MAX_FRAMES: usize = 100_000;
+
 /// Everything a run needs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
@@ -199,8 +203,12 @@ impl SimConfig {
     }
 
     fn check(&self) -> Result<()> {
-        if self.frames == 0 {
-            return Err(Error::InvalidParameter { name: "frames", value: "0".into(), reason: "must be >= 1" });
+        if self.frames == 0 || self.frames > MAX_FRAMES {
+            return Err(Error::InvalidParameter {
+                name: "frames",
+                value: self.frames.to_string(),
+                reason: "1 to MAX_FRAMES (100 000: 3.5 h at 8 Hz; the result holds every frame's log and en-face row)",
+            });
         }
         param(
             "frame_rate",

@@ -18,7 +18,10 @@ pub enum Error {
         reason: String,
     },
     /// A frame whose shape differs from the stream's.
-    #[error("frame {frame} has shape {got:?}, the stream has {expected:?}")]
+    #[error(
+        "frame {frame} is {got:?} (A-lines x depth), unlike the stream's first frame, {expected:?}: \
+         every frame of a stream must have the same size"
+    )]
     FrameShape {
         /// Index of the offending frame in the stream.
         frame: usize,
@@ -26,6 +29,19 @@ pub enum Error {
         expected: [usize; 2],
         /// The frame's shape.
         got: [usize; 2],
+    },
+    /// A frame too small to be stabilised.
+    #[error(
+        "frame {frame} is {got:?} (A-lines x depth): the stabiliser needs at least {min:?} \
+         (A-lines for the correlation patch, depth samples to correlate along); check the axis order"
+    )]
+    FrameTooSmall {
+        /// Index of the frame.
+        frame: usize,
+        /// Its `(A-lines, depth)`.
+        got: [usize; 2],
+        /// The least `(A-lines, depth)` accepted.
+        min: [usize; 2],
     },
     /// Two inputs that must agree in shape did not.
     #[error("shape mismatch for {what}: expected {expected:?}, got {got:?}")]

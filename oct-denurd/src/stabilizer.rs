@@ -87,6 +87,14 @@ const LOOP_CAP_PX2: f32 = 100.0;
 /// Memory of the running relative-warp error across loop checks.
 const LOOP_MEMORY: f32 = 0.8;
 
+/// Fewest A-lines a pushed frame may have (the correlation patch and the A-line warp need
+/// neighbours on both sides).
+pub const MIN_FRAME_ALINES: usize = 8;
+/// Fewest depth samples a pushed frame may have: a correlation along depth (Pearson over the
+/// A-line's samples) and the sheath band need that many; a depth-1 frame has no structure
+/// to correlate.
+pub const MIN_FRAME_DEPTH: usize = 8;
+
 /// Smallest band (depth samples) the absolute warp is measured in.
 const ABSOLUTE_MIN_ROWS: usize = 8;
 
@@ -353,11 +361,23 @@ impl Stabilizer {
         if dim != shape {
             return Err(Error::FrameShape { frame: self.k, expected: [shape.0, shape.1], got: [dim.0, dim.1] });
         }
-        if dim.0 < 3 || dim.1 == 0 {
-            return Err(Error::FrameShape { frame: self.k, expected: [3, 1], got: [dim.0, dim.1] });
+        if dim.0 < MIN_FRAME_ALINES || dim.1 < MIN_FRAME_DEPTH {
+            return Err(Error::FrameTooSmall {
+                frame: self.k,
+                got: [dim.0, dim.1],
+                min: [MIN_FRAME_ALINES, MIN_FRAME_DEPTH],
+            });
         }
         if frame.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "pushed frame" });
+        }
+        if let Some((flat, v)) = frame.iter().enumerate().find(|(_, v)| v.abs() > oct_core::MAX_PIXEL_MAGNITUDE) {
+            return Err(Error::Core(oct_core::Error::OutOfRange {
+                what: "pushed frame",
+                index: vec![flat / dim.1, flat % dim.1],
+                value: *v,
+                limit: oct_core::MAX_PIXEL_MAGNITUDE,
+            }));
         }
         let raw = frame.to_owned();
         let mut t = StepTimings::default();

@@ -42,9 +42,13 @@ fn parse_config(text: &str, name: &str) -> Result<ModelConfig> {
 
 fn read_folder(dir: &Path) -> Result<(ModelConfig, ModuleRecord, String)> {
     let cfg_path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| Error::model(cfg_path.display(), e.to_string()))?;
+    let limits = oct_core::io::ReadLimits::default();
+    let text = oct_core::io::read_text_bounded(&cfg_path, limits.max_text_bytes, "max_text_bytes")
+        .map_err(|e| Error::model(cfg_path.display(), e.to_string()))?;
     let cfg = parse_config(&text, &cfg_path.display().to_string())?;
     let w = dir.join(WEIGHTS_FILE);
+    oct_core::io::check_regular(&w, limits.max_bytes, "max_bytes")
+        .map_err(|e| Error::model(w.display(), e.to_string()))?;
     let record = ModuleRecord::load(&w).map_err(|e| Error::model(w.display(), e.to_string()))?;
     Ok((cfg, record, w.display().to_string()))
 }
