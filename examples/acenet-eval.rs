@@ -325,7 +325,14 @@ fn table(title: &str, cols: &[String], rows: &[Row], report: &mut String) {
     }
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if args.frames == 0 {
         return Err("--frames must be positive".into());

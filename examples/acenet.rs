@@ -306,7 +306,14 @@ impl Enc {
     }
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if let Some(p) = &args.encoding_figure {
         return encoding_figure(p, args.overwrite);

@@ -21,6 +21,9 @@
 //! `--report DIR`: en-face before / after, the correlation matrix of one frame with the
 //! estimated path, three consecutive frames as RGB before / after (fig. 2.14 style).
 //! `--timings`: one JSON line of per-frame medians at the end.
+//! The summary compares the frame-to-frame change of the input and of the corrected stream;
+//! when the correction made it larger (worse than doing nothing), a warning is printed and
+//! the exit status is 3.
 
 mod common;
 
@@ -111,9 +114,36 @@ fn main() {
 }
 
 fn parse_band(b: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
-    let (a, c) = b.split_once(':').ok_or("--band must be START:END")?;
-    Ok((a.trim().parse()?, c.trim().parse()?))
+    let (a, c) = b.split_once(':').ok_or_else(|| format!("--band {b:?}: expected START:END depth samples"))?;
+    let num = |v: &str, what: &str| -> Result<usize, Box<dyn std::error::Error>> {
+        v.trim()
+            .parse()
+            .map_err(|_| format!("--band {b:?}: {what} {v:?} is not a depth sample index (a whole number >= 0)").into())
+    };
+    let (a, c) = (num(a, "START")?, num(c, "END")?);
+    if a >= c {
+        return Err(format!("--band {b:?}: START must be below END").into());
+    }
+    Ok((a, c))
 }
+
+/// Mean squared change between consecutive frames: a stabilised stream should change less
+/// from frame to frame than its input, never more.
+fn frame_to_frame_drift(s: &Array3<f32>) -> f64 {
+    let n = s.dim().0;
+    if n < 2 {
+        return 0.0;
+    }
+    let mut sum = 0.0f64;
+    for k in 1..n {
+        let (a, b) = (s.index_axis(Axis(0), k - 1), s.index_axis(Axis(0), k));
+        sum += a.iter().zip(b.iter()).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>() / a.len() as f64;
+    }
+    sum / (n - 1) as f64
+}
+
+/// Exit status when the corrected stream drifts more from frame to frame than the input.
+const EXIT_WORSE: i32 = 3;
 
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
@@ -145,15 +175,33 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.weights.is_some() && !(learned_warp || learned_rotation) {
         return Err("--weights needs --estimator cnn, cnn-a or cnn-b".into());
     }
+    if let Some(b) = &args.band {
+        parse_band(b)?;
+    }
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    for (flag, p) in [("--output", &args.output), ("--warp-out", &args.warp_out)] {
+        if let Some(p) = p
+            && p.exists()
+            && !args.overwrite
+        {
+            return Err(format!("{flag} {}: exists; pass --overwrite to replace it", p.display()).into());
+        }
+    }
     let stream = io::read_stream(&input, NonFinitePolicy::Reject)?;
     let raw = stream.into_inner();
     let (n, h, w) = raw.dim();
     println!("input    {} ({n} frames x {h} A-lines x {w} depth)", input.display());
-    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    for p in [&args.output, &args.warp_out].into_iter().flatten() {
-        if p.exists() && !args.overwrite {
-            return Err(format!("{} exists; pass --overwrite to replace it", p.display()).into());
+    // The truth is checked before the work, not after it.
+    if let Some(tp) = &args.truth {
+        let hdr = npy::read_header(tp).map_err(|e| format!("--truth: {e}"))?;
+        if hdr.shape != [n, h] {
+            return Err(format!("--truth {}: shape {:?}, the input needs [{n}, {h}]", tp.display(), hdr.shape).into());
         }
+    }
+    if let Some(r) = args.report_frame
+        && (r == 0 || r >= n)
+    {
+        return Err(format!("--report-frame {r}: 1 to {} (frame 0 has no correlation)", n.saturating_sub(1)).into());
     }
     let reference = match args.reference {
         None => Reference::FirstFrame,
@@ -269,7 +317,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         npy::write(o, warps.view().into_dyn(), mode)?;
         println!("warps    {} (f32, {n} x {h})", o.display());
     }
-    if let Some(tp) = args.truth.as_ref().filter(|p| p.exists()) {
+    if let Some(tp) = &args.truth {
         let truth = npy::read_f32(tp, 2)?;
         if truth.shape() != [n, h] {
             return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), truth.shape()).into());
@@ -298,6 +346,16 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
             dir.display()
         );
     }
+    let (drift_in, drift_out) = (frame_to_frame_drift(&raw), frame_to_frame_drift(&corrected));
+    println!("frame-to-frame change (mean squared): input {drift_in:.4e}, corrected {drift_out:.4e}");
+    let worse = n >= 2 && drift_out > 1.05 * drift_in;
+    if worse {
+        eprintln!(
+            "WARNING: the corrected stream changes more from frame to frame than the input \
+             ({drift_out:.4e} vs {drift_in:.4e}): the correction made it worse and should not be trusted \
+             (exit status {EXIT_WORSE})"
+        );
+    }
     if args.timings {
         let [mut c, mut e, mut r, mut f, mut t] = stage;
         let tot = median(&mut t);
@@ -311,6 +369,9 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
             tot,
             if tot > 0.0 { 1e3 / tot } else { 0.0 }
         );
+    }
+    if worse {
+        std::process::exit(EXIT_WORSE);
     }
     Ok(())
 }

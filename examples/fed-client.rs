@@ -7,9 +7,9 @@
 //! fed-client train     --site-dir SITE --task oct|ivus --received DIR --part all|shared --out DIR
 //!                      [--local-epochs E] [--stage early|fine-tune] [--train-size N] [--test-size M]
 //!                      [--batch B] [--seed S] [--tiny] [--log DIR]
-//! fed-client evaluate  --site-dir SITE --received DIR --part all|shared [--out FILE]
-//! fed-client aggregate --update DIR:N [--update DIR:N ...] --out DIR
-//! fed-client compare   A B [--tolerance T]
+//! fed-client evaluate  --site-dir SITE --received DIR --part all|shared [--out FILE [--overwrite]]
+//! fed-client aggregate --global DIR [--part all|shared] --update DIR:N [--update DIR:N ...] --out DIR
+//! fed-client compare   A B [--tolerance T] [--part all|shared|local]
 //! ```
 //!
 //! A site folder holds what never leaves the site: its network (`config.json`, `model.bpk`),
@@ -103,16 +103,28 @@ enum Cmd {
         /// Writes the metrics as JSON here (else stdout).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replace an existing `--out` file.
+        #[arg(long)]
+        overwrite: bool,
     },
     /// FedAvg of weight folders (`DIR:num_examples`), the reference the Flower test checks.
+    /// Every update is checked against the server's current global model (`--global`, the
+    /// `--part` of it this round averages), never against another update; a folder named
+    /// twice (however spelled) counts once.
     Aggregate {
+        /// The server's current global model: it defines the tensor names and shapes.
+        #[arg(long)]
+        global: PathBuf,
+        /// The part of the global model this round averages (`all` or `shared`).
+        #[arg(long, default_value = "all")]
+        part: String,
         #[arg(long = "update", required = true)]
         updates: Vec<String>,
         #[arg(long)]
         out: PathBuf,
     },
-    /// Largest absolute difference between two weights folders over their common tensors;
-    /// exits with 1 when above `--tolerance` or when the names differ.
+    /// Largest absolute difference between two weights folders; exits with 1 when above
+    /// `--tolerance`, when the tensor names or shapes differ or when a value is not finite.
     Compare {
         a: PathBuf,
         b: PathBuf,
@@ -147,6 +159,11 @@ struct UpdateFile {
 }
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// Most local epochs in one round.
+const MAX_LOCAL_EPOCHS: usize = 1000;
+/// Most generated samples a site holds (train or test).
+const MAX_GENERATED_SAMPLES: usize = 20_000;
 
 fn parse_part(s: &str) -> Res<Part> {
     match s {
@@ -234,11 +251,19 @@ fn save_site(site: &Site, batch: usize, data: Option<PathBuf>, dir: &Path) -> Re
     save_model(site.config(), &site.model(), dir, true)?;
     site.save_optimizer(&dir.join("optimizer.bpk"))?;
     let sf = SiteFile { spec: site.spec.clone(), batch, progress: site.progress(), data };
-    std::fs::write(dir.join("site.json"), serde_json::to_string_pretty(&sf)?)?;
+    let p = dir.join("site.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&sf)?).map_err(|e| format!("{}: {e}", p.display()))?;
     Ok(())
 }
 
-fn main() -> Res<()> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Res<()> {
     let cli = Cli::parse();
     let partition = Partition::default();
     match cli.cmd {
@@ -270,6 +295,24 @@ fn main() -> Res<()> {
             if part == Part::Local {
                 return Err("--part local: a site never sends its local part".into());
             }
+            if local_epochs == 0 {
+                return Err("--local-epochs 0: the update would be the received weights, sent as trained".into());
+            }
+            if local_epochs > MAX_LOCAL_EPOCHS {
+                return Err(format!("--local-epochs {local_epochs}: at most {MAX_LOCAL_EPOCHS} per round").into());
+            }
+            for (flag, v) in [("--train-size", train_size), ("--test-size", test_size)] {
+                if v == 0 || v > MAX_GENERATED_SAMPLES {
+                    return Err(format!(
+                        "{flag} {v}: 1 to {MAX_GENERATED_SAMPLES} generated samples (each is held in memory; \
+                         train on a larger set with --data DIR)"
+                    )
+                    .into());
+                }
+            }
+            if batch == 0 || batch > 256 {
+                return Err(format!("--batch {batch}: 1 to 256").into());
+            }
             if out.exists() {
                 return Err(format!("{}: exists; the returned weights go to a new folder", out.display()).into());
             }
@@ -281,7 +324,7 @@ fn main() -> Res<()> {
                 Some(s) => return Err(format!("--stage {s:?}: early or fine-tune").into()),
             };
             let global = Weights::load_dir(&received)?;
-            std::fs::create_dir_all(&site_dir)?;
+            std::fs::create_dir_all(&site_dir).map_err(|e| format!("--site-dir {}: {e}", site_dir.display()))?;
             let new =
                 NewSite { task: task.as_deref(), data: data.as_deref(), tiny, train_size, test_size, batch, seed };
             let (mut site, batch) = open_site(&site_dir, &global, part, &new)?;
@@ -291,7 +334,7 @@ fn main() -> Res<()> {
             }
             let loss = site.train_epochs(local_epochs, stage)?;
             let data = match data {
-                Some(d) => Some(std::fs::canonicalize(&d)?),
+                Some(d) => Some(std::fs::canonicalize(&d).map_err(|e| format!("--data {}: {e}", d.display()))?),
                 None => read_json::<SiteFile>(&site_dir.join("site.json")).ok().and_then(|f| f.data),
             };
             save_site(&site, batch, data, &site_dir)?;
@@ -307,7 +350,8 @@ fn main() -> Res<()> {
                 epochs: p.epochs,
                 steps: p.steps,
             };
-            std::fs::write(out.join("update.json"), serde_json::to_string_pretty(&meta)?)?;
+            let p = out.join("update.json");
+            std::fs::write(&p, serde_json::to_string_pretty(&meta)?).map_err(|e| format!("{}: {e}", p.display()))?;
             println!(
                 "site {}: {} epochs ({:?}), loss {:.3} (L_c {:.2} px), sent {} tensors",
                 site.spec.name,
@@ -318,8 +362,14 @@ fn main() -> Res<()> {
                 sent.len()
             );
         }
-        Cmd::Evaluate { site_dir, received, part, out } => {
+        Cmd::Evaluate { site_dir, received, part, out, overwrite } => {
             let part = parse_part(&part)?;
+            if let Some(p) = &out
+                && p.exists()
+                && !overwrite
+            {
+                return Err(format!("--out {}: exists; pass --overwrite to replace it", p.display()).into());
+            }
             let global = Weights::load_dir(&received)?;
             let new = NewSite { task: None, data: None, tiny: false, train_size: 1, test_size: 1, batch: 1, seed: 1 };
             let (mut site, _) = open_site(&site_dir, &global, Part::Shared, &new)?;
@@ -336,41 +386,72 @@ fn main() -> Res<()> {
             }
             let text = serde_json::to_string_pretty(&m)?;
             match out {
-                Some(p) => std::fs::write(p, text)?,
+                Some(p) => std::fs::write(&p, text).map_err(|e| format!("--out {}: {e}", p.display()))?,
                 None => println!("{text}"),
             }
         }
-        Cmd::Aggregate { updates, out } => {
-            let ups = updates
-                .iter()
-                .map(|u| {
-                    let (dir, n) = u.rsplit_once(':').ok_or_else(|| format!("--update {u:?}: DIR:num_examples"))?;
-                    let n: u64 = n.parse().map_err(|_| format!("--update {u:?}: num_examples is not a count"))?;
-                    Ok(Update { site: dir.to_string(), num_examples: n, weights: Weights::load_dir(dir)? })
-                })
-                .collect::<Res<Vec<_>>>()?;
-            let spec = ups[0].weights.spec();
-            let agg = aggregate(&spec, &ups)?;
+        Cmd::Aggregate { global, part, updates, out } => {
+            let part = parse_part(&part)?;
+            if part == Part::Local {
+                return Err("--part local: the server never averages the sites' local parts".into());
+            }
+            if out.exists() {
+                return Err(format!("--out {}: exists; the global model goes to a new folder", out.display()).into());
+            }
+            let expected = Weights::load_dir(&global)
+                .map_err(|e| format!("--global {}: {e}", global.display()))?
+                .select(part, &partition)
+                .spec();
+            let mut ups = Vec::new();
+            let mut unreadable = Vec::new();
+            for u in &updates {
+                let (dir, n) = u.rsplit_once(':').ok_or_else(|| format!("--update {u:?}: DIR:num_examples"))?;
+                let n: u64 = n.parse().map_err(|_| format!("--update {u:?}: num_examples is not a count"))?;
+                // The canonical path names the site, so one folder spelled two ways is one site.
+                let site =
+                    std::fs::canonicalize(dir).map_err(|e| format!("--update {u:?}: {e}"))?.display().to_string();
+                match Weights::load_dir_expecting(dir, &expected) {
+                    Ok(weights) => ups.push(Update { site, num_examples: n, weights }),
+                    Err(e) => unreadable.push(format!("update {site} refused: {e}")),
+                }
+            }
+            for r in &unreadable {
+                eprintln!("{r}");
+            }
+            if ups.is_empty() {
+                return Err(format!("no valid update: {}", unreadable.join("; ")).into());
+            }
+            let agg = aggregate(&expected, &ups)?;
             for r in &agg.refused {
                 eprintln!("{}", r.error);
             }
             agg.weights.save_dir(&out, false)?;
-            println!("{}: FedAvg of {} updates ({} samples)", out.display(), agg.accepted.len(), agg.total_examples);
+            println!(
+                "{}: FedAvg of {} updates ({} samples), {} refused",
+                out.display(),
+                agg.accepted.len(),
+                agg.total_examples,
+                agg.refused.len() + unreadable.len()
+            );
         }
         Cmd::Compare { a, b, tolerance, part } => {
+            if !(tolerance.is_finite() && tolerance >= 0.0) {
+                return Err(format!("--tolerance {tolerance}: a finite number >= 0").into());
+            }
             let part = parse_part(&part)?;
             let wa = Weights::load_dir(&a)?.select(part, &partition);
             let wb = Weights::load_dir(&b)?.select(part, &partition);
-            let (na, nb): (Vec<_>, Vec<_>) =
-                (wa.spec().into_iter().map(|s| s.name).collect(), wb.spec().into_iter().map(|s| s.name).collect());
-            if na != nb {
-                println!("names differ: {} vs {} tensors", na.len(), nb.len());
-                std::process::exit(1);
-            }
-            let d = wa.max_abs_diff(&wb).unwrap_or(0.0);
-            println!("max |a - b| = {d:e} over {} tensors ({part:?})", wa.len());
-            if d > tolerance {
-                std::process::exit(1);
+            match wa.compare(&wb) {
+                Err(e) => {
+                    println!("not comparable: {e}");
+                    std::process::exit(1);
+                }
+                Ok(d) => {
+                    println!("max |a - b| = {d:e} over {} tensors ({part:?})", wa.len());
+                    if d > tolerance {
+                        std::process::exit(1);
+                    }
+                }
             }
         }
     }

@@ -294,7 +294,14 @@ fn plot(results: &[RunResult], specs: &[SiteSpec], path: &std::path::Path) -> Re
     Ok(())
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     if args.rounds == 0 || args.local_epochs == 0 {
         return Err("--rounds and --local-epochs must be at least 1".into());

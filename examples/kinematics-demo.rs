@@ -66,7 +66,14 @@ fn print_pose(p: &Pose) {
     println!("  rotation angle {:.3} deg, SO(3) error {:.1e}", angle.to_degrees(), p.rotation_error());
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let mount = match args.mount.as_str() {
         "channel" => ArmMount::Channel { channel_offset: [0.0; 3] },

@@ -113,7 +113,14 @@ fn run_all(jobs: Vec<Job>) -> Vec<(Job, SimResult)> {
     v.into_iter().map(|(_, j, r)| (j, r)).collect()
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let a = Args::parse();
     let (frames, sweep_frames) = if a.quick { (120, 160) } else { (a.frames, a.sweep_frames) };
     let out = match &a.out {

@@ -104,8 +104,39 @@ struct Args {
     out: Option<String>,
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let a = Args::parse();
+fn main() {
+    if let Err(e) = run(Args::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
+    // Outputs are checked before minutes of simulation, not after.
+    if let Some(path) = &a.csv {
+        let p = Path::new(path);
+        if p.exists() {
+            return Err(format!("--csv {path}: exists; choose another file").into());
+        }
+        if let Some(parent) = p.parent().filter(|q| !q.as_os_str().is_empty())
+            && !parent.is_dir()
+        {
+            return Err(format!("--csv {path}: the folder {} does not exist", parent.display()).into());
+        }
+    }
+    if let Some(dir) = &a.out
+        && Path::new(dir).exists()
+    {
+        return Err(format!("--out {dir}: exists; choose a new folder").into());
+    }
+    if a.frames == 0 || a.frames > oct_control::sim::MAX_FRAMES {
+        return Err(format!(
+            "--frames {}: 1 to {} (3.5 h of scanning at 8 Hz per run)",
+            a.frames,
+            oct_control::sim::MAX_FRAMES
+        )
+        .into());
+    }
     let motion = match a.motion.as_str() {
         "trapezoid" => Motion::Trapezoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3, dwell: 0.0 },
         "sinusoid" => Motion::Sinusoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3 },

@@ -140,6 +140,9 @@ struct Args {
     /// Replace existing output files.
     #[arg(long)]
     overwrite: bool,
+    /// Largest stream file this run may write (GiB).
+    #[arg(long, default_value_t = 64)]
+    max_output_gib: u64,
 }
 
 fn main() {
@@ -149,7 +152,67 @@ fn main() {
     }
 }
 
+/// Largest stream written as TIFF (from memory).
+const MAX_TIFF_BYTES: u64 = 2 << 30;
+/// Most frames per run.
+const MAX_FRAMES: usize = 100_000;
+/// Most A-lines or depth samples per frame.
+const MAX_SIDE: usize = 16_384;
+/// The pictures `--png` writes (generator kinds).
+const PNG_NAMES: [&str; 5] = [
+    "cartesian_clean_first.png",
+    "cartesian_raw_last.png",
+    "polar_raw_last.png",
+    "enface_before_distortion.png",
+    "enface_after_distortion.png",
+];
+
+/// Refuses an existing output before any work is done.
+fn check_new(path: &std::path::Path, overwrite: bool) -> Result<(), Box<dyn std::error::Error>> {
+    if path.exists() && !overwrite {
+        return Err(format!("{} exists; pass --overwrite to replace it", path.display()).into());
+    }
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty())
+        && parent.exists()
+        && !parent.is_dir()
+    {
+        return Err(format!("{}: {} is not a folder", path.display(), parent.display()).into());
+    }
+    Ok(())
+}
+
+/// Bounds on the counts, before anything is allocated or simulated.
+fn check_counts(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    if args.frames == 0 || args.frames > MAX_FRAMES {
+        return Err(format!(
+            "--frames {}: 1 to {MAX_FRAMES} per run (run again with another --seed for more)",
+            args.frames
+        )
+        .into());
+    }
+    for (flag, v) in [("--alines", args.alines), ("--depth", args.depth)] {
+        if !(8..=MAX_SIDE).contains(&v) {
+            return Err(format!("{flag} {v}: 8 to {MAX_SIDE}").into());
+        }
+    }
+    let bytes = (args.frames * args.alines * args.depth) as u64 * if args.dtype == OutType::U8 { 1 } else { 4 };
+    let max = args.max_output_gib.saturating_mul(1 << 30);
+    if args.out.is_some() && bytes > max {
+        return Err(format!(
+            "--frames {} x --alines {} x --depth {} would write {:.1} GiB, above --max-output-gib {}; raise it to allow this",
+            args.frames,
+            args.alines,
+            args.depth,
+            bytes as f64 / (1u64 << 30) as f64,
+            args.max_output_gib
+        )
+        .into());
+    }
+    Ok(())
+}
+
 fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    check_counts(&args)?;
     if args.out.is_none()
         && args.truth.is_none()
         && args.png.is_none()
@@ -192,33 +255,88 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Kind::Catheter => unreachable!("handled by run_catheter"),
     };
     let (n, h, w) = (args.frames, args.alines, args.depth);
-    let mut raw = Array3::<f32>::zeros((n, h, w));
+    let mode_w = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    // Every output is opened (and refused if it exists) before the first frame is made; the
+    // stream goes to disk frame by frame, so memory does not grow with --frames.
+    let is_tif = args.out.as_ref().is_some_and(|o| o.extension().is_some_and(|e| e == "tif" || e == "tiff"));
+    if is_tif && (n * h * w) as u64 * 4 > MAX_TIFF_BYTES {
+        return Err(format!(
+            "--out {}: a TIFF stack is written from memory, at most {} MiB; write .npy, which streams",
+            args.out.as_ref().expect("is_tif").display(),
+            MAX_TIFF_BYTES >> 20
+        )
+        .into());
+    }
+    if let Some(t) = &args.truth {
+        check_new(t, args.overwrite)?;
+    }
+    if let Some(p) = &args.surfaces {
+        check_new(p, args.overwrite)?;
+    }
+    if let Some(dir) = &args.png {
+        for name in PNG_NAMES {
+            check_new(&dir.join(name), args.overwrite)?;
+        }
+    }
+    let mut stream_f32 = match (&args.out, args.dtype, is_tif) {
+        (Some(o), OutType::F32, false) => Some(npy::StreamWriter::<f32>::create(o, &[n, h, w], mode_w)?),
+        _ => None,
+    };
+    let mut stream_u8 = match (&args.out, args.dtype, is_tif) {
+        (Some(o), OutType::U8, false) => Some(npy::StreamWriter::<u8>::create(o, &[n, h, w], mode_w)?),
+        _ => None,
+    };
+    if let (Some(o), true) = (&args.out, is_tif) {
+        check_new(o, args.overwrite)?;
+    }
+    let mut tif_frames: Vec<Array2<f32>> = Vec::new();
     let mut clean_enface = Array2::<f32>::zeros((h, n));
+    let mut raw_enface = Array2::<f32>::zeros((h, n));
     let mut warps = Array2::<f32>::zeros((n, h));
     let mut first_clean = None;
+    let mut last_raw = None;
     let mut surfaces0: Option<SurfaceSet> = None;
     let band = (sheath_end.min(w - 1), w);
     for (k, frame) in generator.enumerate() {
         let f = frame?;
-        raw.index_axis_mut(Axis(0), k).assign(&f.raw);
         warps.row_mut(k).assign(&ndarray::ArrayView1::from(f.warp.as_slice()));
         let e = project(f.clean.view().insert_axis(Axis(0)), band.0, band.1, Projection::Mean)?;
         clean_enface.column_mut(k).assign(&e.column(0));
+        let e = project(f.raw.view().insert_axis(Axis(0)), band.0, band.1, Projection::Mean)?;
+        raw_enface.column_mut(k).assign(&e.column(0));
+        if let Some(sw) = stream_f32.as_mut() {
+            sw.write(f.raw.view().into_dyn())?;
+        }
+        if let Some(sw) = stream_u8.as_mut() {
+            sw.write(f.raw.mapv(common::to_u8).view().into_dyn())?;
+        }
+        if is_tif {
+            tif_frames.push(f.raw.clone());
+        }
         if k == 0 {
             first_clean = Some(f.clean);
             surfaces0 = Some(f.surfaces);
         }
+        last_raw = Some(f.raw);
     }
     let gen_s = t0.elapsed().as_secs_f64();
-    let mode_w = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    if let Some(out) = &args.out {
-        let is_tif = out.extension().is_some_and(|e| e == "tif" || e == "tiff");
-        match (args.dtype, is_tif) {
-            (OutType::F32, false) => npy::write(out, raw.view().into_dyn(), mode_w)?,
-            (OutType::F32, true) => tiff::write(out, raw.view(), mode_w)?,
-            (OutType::U8, false) => npy::write(out, raw.mapv(common::to_u8).view().into_dyn(), mode_w)?,
-            (OutType::U8, true) => tiff::write(out, raw.mapv(common::to_u8).view(), mode_w)?,
+    if let Some(sw) = stream_f32 {
+        sw.finish()?;
+    }
+    if let Some(sw) = stream_u8 {
+        sw.finish()?;
+    }
+    if let (Some(out), true) = (&args.out, is_tif) {
+        let mut raw = Array3::<f32>::zeros((n, h, w));
+        for (k, f) in tif_frames.iter().enumerate() {
+            raw.index_axis_mut(Axis(0), k).assign(f);
         }
+        match args.dtype {
+            OutType::F32 => tiff::write(out, raw.view(), mode_w)?,
+            OutType::U8 => tiff::write(out, raw.mapv(common::to_u8).view(), mode_w)?,
+        }
+    }
+    if let Some(out) = &args.out {
         println!("stream   {} ({n} x {h} x {w}, {:?})", out.display(), args.dtype);
     }
     if let Some(t) = &args.truth {
@@ -241,18 +359,13 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         let conv = ScanConverter::new(ScanGeometry::builder(h, w).output_size(1024.min(2 * w)).build()?);
         let fixed = DisplayMap { log: false, window: oct_core::display::Window::Fixed(0.0, 1.0) };
         let clean0 = first_clean.expect("at least one frame");
-        png::write_mapped(dir.join("cartesian_clean_first.png"), conv.convert(clean0.view())?.view(), &fixed, mode_w)?;
-        png::write_mapped(
-            dir.join("cartesian_raw_last.png"),
-            conv.convert(raw.index_axis(Axis(0), n - 1))?.view(),
-            &fixed,
-            mode_w,
-        )?;
-        png::write_mapped(dir.join("polar_raw_last.png"), raw.index_axis(Axis(0), n - 1), &fixed, mode_w)?;
-        let raw_enface = project(raw.view(), band.0, band.1, Projection::Mean)?;
+        let last = last_raw.expect("at least one frame");
+        png::write_mapped(dir.join(PNG_NAMES[0]), conv.convert(clean0.view())?.view(), &fixed, mode_w)?;
+        png::write_mapped(dir.join(PNG_NAMES[1]), conv.convert(last.view())?.view(), &fixed, mode_w)?;
+        png::write_mapped(dir.join(PNG_NAMES[2]), last.view(), &fixed, mode_w)?;
         let map = DisplayMap::default();
-        png::write_mapped(dir.join("enface_before_distortion.png"), clean_enface.view(), &map, mode_w)?;
-        png::write_mapped(dir.join("enface_after_distortion.png"), raw_enface.view(), &map, mode_w)?;
+        png::write_mapped(dir.join(PNG_NAMES[3]), clean_enface.view(), &map, mode_w)?;
+        png::write_mapped(dir.join(PNG_NAMES[4]), raw_enface.view(), &map, mode_w)?;
         println!("pictures {}/ (Cartesian clean/raw, polar raw, en-face before/after distortion)", dir.display());
     }
     println!("generated {n} frames of {h} x {w} in {gen_s:.2} s ({:.1} ms/frame)", 1e3 * gen_s / n as f64);
@@ -274,9 +387,6 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         NurdArg::Periodic => NurdLevel::Periodic,
         NurdArg::StickSlip => NurdLevel::StickSlip,
     };
-    if args.frames == 0 || args.frames > 100_000 {
-        return Err(format!("--frames {}: must be in 1..=100000", args.frames).into());
-    }
     let mut params = CatheterParams::from_style(style, nurd, args.seed)?;
     params.pullback_speed_m_s = args.pullback_speed * 1e-3;
     let mut sim = CatheterSim::new(params, args.alines, args.depth, args.seed)?;

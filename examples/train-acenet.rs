@@ -264,18 +264,32 @@ fn parse_range(s: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
     Ok((a, b))
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let task = Task::parse(&args.task)?;
     if args.batch == 0 || args.batch > 64 {
         return Err("--batch must be 1 to 64".into());
+    }
+    if args.val_every == 0 {
+        return Err("--val-every 0: validation and checkpoints happen every N steps; N must be >= 1".into());
     }
     let stage1 = args.stage1.unwrap_or(if args.init.is_some() { 0.0 } else { 0.6 });
     if !(args.minutes > 0.0 && args.minutes.is_finite() && (0.0..=1.0).contains(&stage1)) {
         return Err("--minutes must be positive and --stage1 in [0, 1]".into());
     }
     let ckpt = args.out.join("checkpoint");
-    let has_content = args.out.exists() && std::fs::read_dir(&args.out)?.next().is_some();
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(format!("--out {}: exists and is not a folder", args.out.display()).into());
+    }
+    let has_content = args.out.exists()
+        && std::fs::read_dir(&args.out).map_err(|e| format!("--out {}: {e}", args.out.display()))?.next().is_some();
     if has_content && !args.resume && !args.overwrite {
         return Err(format!(
             "{} is not empty: pass --resume to continue or --overwrite to start over",
@@ -283,7 +297,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    std::fs::create_dir_all(&ckpt)?;
+    std::fs::create_dir_all(&ckpt).map_err(|e| format!("--out: cannot create {}: {e}", ckpt.display()))?;
 
     if args.init.is_some() && (args.resume || args.no_presence || args.one_branch || args.no_backbone || args.no_aux) {
         return Err("--init takes the model's own configuration: no --resume or ablation flags with it".into());
