@@ -365,7 +365,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     }
 
     // Warm-up, then timed segmentation; the quality check is timed apart.
-    enc.encode(frames[0].view())?;
+    enc.encode(frames[0].view()).map_err(|e| format!("{}: {e}", names[0]))?;
     let started = Instant::now();
     let mut results = Vec::with_capacity(frames.len());
     for (chunk, nm) in frames.chunks(args.batch.max(1)).zip(names.chunks(args.batch.max(1))) {

@@ -180,11 +180,13 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     for (flag, p) in [("--output", &args.output), ("--warp-out", &args.warp_out)] {
-        if let Some(p) = p
-            && p.exists()
-            && !args.overwrite
-        {
+        let Some(p) = p else { continue };
+        if p.exists() && !args.overwrite {
             return Err(format!("{flag} {}: exists; pass --overwrite to replace it", p.display()).into());
+        }
+        if let Some(parent) = p.parent().filter(|q| !q.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| format!("{flag} {}: cannot create its folder: {e}", p.display()))?;
         }
     }
     let stream = io::read_stream(&input, NonFinitePolicy::Reject)?;

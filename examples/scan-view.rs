@@ -67,7 +67,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     let dtype = data.dtype();
     let scale = if dtype == io::DType::U8 { 1.0 / 255.0 } else { 1.0 };
-    let stream = data.into_stream(NonFinitePolicy::Reject)?;
+    let stream = data.into_stream(NonFinitePolicy::Reject).map_err(|e| format!("{}: {e}", input.display()))?;
     let raw: Array3<f32> = stream.view().mapv(|v| v * scale);
     let (n, h, w) = raw.dim();
     println!("input    {} ({n} frames x {h} A-lines x {w} depth, {dtype})", input.display());

@@ -106,6 +106,16 @@ pub enum Error {
         /// The [`crate::io::ReadLimits`] field that sets the limit.
         field: &'static str,
     },
+    /// What a file holds is unusable (a non-finite or absurd pixel, a wrong rank): the
+    /// error, with the file it came from.
+    #[error("{path}: {source}")]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with its content.
+        #[source]
+        source: Box<Error>,
+    },
     /// A file named inside a folder resolves to a place outside it.
     #[error("{path} resolves to {resolved}, outside its folder {folder}: refused")]
     OutsideFolder {

@@ -313,7 +313,7 @@ pub fn read_stream_with_limits(
             ));
         }
     };
-    data.into_stream(policy)
+    data.into_stream(policy).map_err(|e| Error::InFile { path: path.to_path_buf(), source: Box::new(e) })
 }
 
 /// Opens `path` for writing under `mode`, runs `body`, and finishes the file: a new file is

@@ -1,0 +1,64 @@
+//! Replays the committed fuzz corpus (`fuzz/corpus/<target>/`, written by
+//! `fuzz/make_corpus.py`: the inputs that once panicked, aborted, hung or were trusted)
+//! through the same entry points as the cargo-fuzz targets, on the stable toolchain.
+
+#[path = "../fuzz/harness.rs"]
+#[allow(dead_code)]
+mod harness;
+
+use std::path::PathBuf;
+
+fn replay(target: &str, f: fn(&[u8]), at_least: usize) {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus").join(target);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e} (run python3 fuzz/make_corpus.py)", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert!(files.len() >= at_least, "{}: {} files, expected at least {at_least}", dir.display(), files.len());
+    for p in files {
+        let data = std::fs::read(&p).unwrap();
+        let r = std::panic::catch_unwind(|| f(&data));
+        assert!(r.is_ok(), "{} broke an invariant", p.display());
+    }
+}
+
+#[test]
+fn npy_corpus() {
+    replay("npy", harness::npy, 4);
+}
+
+#[test]
+fn tiff_corpus() {
+    replay("tiff", harness::tiff, 3);
+}
+
+#[test]
+fn png_corpus() {
+    replay("png", harness::png, 2);
+}
+
+#[test]
+fn raw_corpus() {
+    replay("raw", harness::raw, 1);
+}
+
+#[test]
+fn labelme_corpus() {
+    replay("labelme", harness::labelme, 4);
+}
+
+#[test]
+fn model_config_corpus() {
+    replay("model_config", harness::model_config, 3);
+}
+
+#[test]
+fn weights_dir_corpus() {
+    replay("weights_dir", harness::weights_dir, 3);
+}
+
+#[test]
+fn fed_update_corpus() {
+    replay("fed_update", harness::fed_update, 4);
+}
