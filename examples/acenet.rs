@@ -315,6 +315,9 @@ fn main() {
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
+    if args.batch == 0 || args.batch > 256 {
+        return Err(format!("--batch {}: 1 to 256 frames per forward pass", args.batch).into());
+    }
     if let Some(p) = &args.encoding_figure {
         return encoding_figure(p, args.overwrite);
     }
@@ -368,7 +371,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     enc.encode(frames[0].view()).map_err(|e| format!("{}: {e}", names[0]))?;
     let started = Instant::now();
     let mut results = Vec::with_capacity(frames.len());
-    for (chunk, nm) in frames.chunks(args.batch.max(1)).zip(names.chunks(args.batch.max(1))) {
+    for (chunk, nm) in frames.chunks(args.batch).zip(names.chunks(args.batch)) {
         let views: Vec<_> = chunk.iter().map(|f| f.view()).collect();
         let got = match &mut enc {
             Enc::Net(net) => net.encode_batch(&views),

@@ -73,8 +73,17 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     println!("input    {} ({n} frames x {h} A-lines x {w} depth, {dtype})", input.display());
     let band = match &args.band {
         Some(b) => {
-            let (a, c) = b.split_once(':').ok_or("--band must be START:END")?;
-            (a.parse()?, c.parse()?)
+            let (a, c) = b.split_once(':').ok_or_else(|| format!("--band {b:?}: expected START:END depth samples"))?;
+            let num = |v: &str| -> Result<usize, String> {
+                v.trim()
+                    .parse()
+                    .map_err(|_| format!("--band {b:?}: {v:?} is not a depth sample index (a whole number >= 0)"))
+            };
+            let (a, c) = (num(a)?, num(c)?);
+            if a >= c || c > w {
+                return Err(format!("--band {b:?}: needs START < END <= {w} (the depth)").into());
+            }
+            (a, c)
         }
         None => (w / 4, w),
     };

@@ -60,6 +60,9 @@ def main() -> None:
     put("npy", "overflow_shape.npy", npy("{'descr': '<f4', 'fortran_order': False, 'shape': "
                                           "(18446744073709551615, 18446744073709551615), }"))
     put("npy", "truncated.npy", npy("{'descr': '<u2', 'fortran_order': False, 'shape': (64, 64), }", b"\1" * 30))
+    # Found by the npy fuzz target: no element, but an axis product beyond isize.
+    put("npy", "empty_axis_overflow.npy", npy("{'descr': '<f4', 'fortran_order': False, 'shape': "
+                                               "(0, 18446744073709551615), }"))
     put("npy", "header_too_long.npy", b"\x93NUMPY\x02\x00" + struct.pack("<I", 1 << 30) + b"{")
     # TIFF: pages sharing one strip (a small file claiming a huge stack); a page claiming
     # 60000^2 pixels.

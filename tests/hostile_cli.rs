@@ -40,27 +40,9 @@ fn assert_refused(out: &Output, needles: &[&str]) -> String {
     err
 }
 
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(tag: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("endoscopic-oct-cli-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Self(d)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-    fn s(&self, name: &str) -> String {
-        self.path(name).display().to_string()
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+/// `name` inside the folder `d`, as a string for a command line.
+fn s(d: &tempfile::TempDir, name: &str) -> String {
+    d.path().join(name).display().to_string()
 }
 
 fn weights(names: &[(&str, Vec<f32>)]) -> Weights {
@@ -83,18 +65,18 @@ fn synth_and_scan_sim_refuse_absurd_frame_counts_at_once() {
 
 #[test]
 fn outputs_are_checked_before_the_work() {
-    let d = Dir::new("outputs");
+    let d = tempfile::tempdir().unwrap();
     // scan-sim: a CSV in a folder that does not exist is refused before simulating.
-    let csv = d.path("missing/run.csv").display().to_string();
+    let csv = d.path().join("missing/run.csv").display().to_string();
     assert_refused(&run("scan-sim", &["--frames", "100000", "--csv", &csv]), &["--csv", "does not exist"]);
     // synth: an existing truth file is refused before generating.
-    std::fs::write(d.path("truth.npy"), b"precious").unwrap();
+    std::fs::write(d.path().join("truth.npy"), b"precious").unwrap();
     assert_refused(
-        &run("synth", &["--frames", "20000", "--out", &d.s("v.npy"), "--truth", &d.s("truth.npy")]),
+        &run("synth", &["--frames", "20000", "--out", &s(&d, "v.npy"), "--truth", &s(&d, "truth.npy")]),
         &["exists"],
     );
-    assert_eq!(std::fs::read(d.path("truth.npy")).unwrap(), b"precious");
-    assert!(!d.path("v.npy").exists(), "no stream was started");
+    assert_eq!(std::fs::read(d.path().join("truth.npy")).unwrap(), b"precious");
+    assert!(!d.path().join("v.npy").exists(), "no stream was started");
 }
 
 fn write_stream(path: &Path, shape: &[usize]) {
@@ -106,93 +88,95 @@ fn write_stream(path: &Path, shape: &[usize]) {
 
 #[test]
 fn denurd_refuses_frames_it_cannot_correct_and_bad_options() {
-    let d = Dir::new("denurd");
-    let thin = d.path("depth1.npy");
+    let d = tempfile::tempdir().unwrap();
+    let thin = d.path().join("depth1.npy");
     write_stream(&thin, &[6, 256, 1]);
-    let e = assert_refused(&run("denurd", &["--input", &d.s("depth1.npy")]), &["depth"]);
+    let e = assert_refused(&run("denurd", &["--input", &s(&d, "depth1.npy")]), &["depth"]);
     assert!(!e.contains("[3, 1]"), "{e}");
-    let ok = d.path("ok.npy");
+    let ok = d.path().join("ok.npy");
     write_stream(&ok, &[4, 128, 64]);
-    assert_refused(&run("denurd", &["--input", &d.s("ok.npy"), "--band=-5:10"]), &["--band", "START", "\"-5\""]);
-    assert_refused(&run("denurd", &["--input", &d.s("ok.npy"), "--report-frame", "99999"]), &["--report-frame"]);
-    assert_refused(&run("denurd", &["--input", &d.s("ok.npy"), "--truth", &d.s("missing.npy")]), &["--truth"]);
-    let big = d.path("huge.npy");
+    assert_refused(&run("denurd", &["--input", &s(&d, "ok.npy"), "--band=-5:10"]), &["--band", "START", "\"-5\""]);
+    assert_refused(&run("denurd", &["--input", &s(&d, "ok.npy"), "--report-frame", "99999"]), &["--report-frame"]);
+    assert_refused(&run("denurd", &["--input", &s(&d, "ok.npy"), "--truth", &s(&d, "missing.npy")]), &["--truth"]);
+    let big = d.path().join("huge.npy");
     let mut a = ndarray::Array3::<f32>::zeros((2, 64, 32));
     a[[1, 3, 4]] = 3.4e38;
     oct_core::io::npy::write(&big, a.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
-    let e = assert_refused(&run("denurd", &["--input", &d.s("huge.npy")]), &["3.4e38", "finite"]);
+    let e = assert_refused(&run("denurd", &["--input", &s(&d, "huge.npy")]), &["3.4e38", "finite"]);
     assert!(!e.contains("non-finite"), "{e}");
 }
 
 #[test]
 fn fed_client_aggregate_trusts_the_server_schema_not_the_first_update() {
-    let d = Dir::new("aggregate");
+    let d = tempfile::tempdir().unwrap();
     let global = weights(&[("fuse.weight", vec![0.0, 0.0]), ("head.bias", vec![0.0])]);
-    global.save_dir(d.path("global"), false).unwrap();
+    global.save_dir(d.path().join("global"), false).unwrap();
     // The attacker's update comes first and holds one tensor of its own.
-    weights(&[("fuse.weight", vec![100.0, 100.0]), ("evil", vec![1.0])]).save_dir(d.path("evil"), false).unwrap();
-    weights(&[("fuse.weight", vec![1.0, 2.0]), ("head.bias", vec![3.0])]).save_dir(d.path("a"), false).unwrap();
-    weights(&[("fuse.weight", vec![3.0, 4.0]), ("head.bias", vec![5.0])]).save_dir(d.path("b"), false).unwrap();
+    weights(&[("fuse.weight", vec![100.0, 100.0]), ("evil", vec![1.0])])
+        .save_dir(d.path().join("evil"), false)
+        .unwrap();
+    weights(&[("fuse.weight", vec![1.0, 2.0]), ("head.bias", vec![3.0])]).save_dir(d.path().join("a"), false).unwrap();
+    weights(&[("fuse.weight", vec![3.0, 4.0]), ("head.bias", vec![5.0])]).save_dir(d.path().join("b"), false).unwrap();
     let out = run(
         "fed-client",
         &[
             "aggregate",
             "--global",
-            &d.s("global"),
+            &s(&d, "global"),
             "--update",
-            &format!("{}:1000", d.s("evil")),
+            &format!("{}:1000", s(&d, "evil")),
             "--update",
-            &format!("{}:10", d.s("a")),
+            &format!("{}:10", s(&d, "a")),
             "--update",
-            &format!("{}:30", d.s("b")),
+            &format!("{}:30", s(&d, "b")),
             "--out",
-            &d.s("agg"),
+            &s(&d, "agg"),
         ],
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let agg = Weights::load_dir(d.path("agg")).unwrap();
+    let agg = Weights::load_dir(d.path().join("agg")).unwrap();
     assert_eq!(agg.get("fuse.weight").unwrap().values, vec![2.5, 3.5]);
     assert_eq!(agg.get("head.bias").unwrap().values, vec![4.5]);
     assert!(agg.get("evil").is_none());
     assert!(String::from_utf8_lossy(&out.stderr).contains("evil"));
 
     // One folder spelled two ways counts once; u64::MAX samples are refused.
-    let a2 = format!("{}/../a/.", d.s("a"));
+    let a2 = format!("{}/../a/.", s(&d, "a"));
     let out = run(
         "fed-client",
         &[
             "aggregate",
             "--global",
-            &d.s("global"),
+            &s(&d, "global"),
             "--update",
-            &format!("{}:10", d.s("a")),
+            &format!("{}:10", s(&d, "a")),
             "--update",
             &format!("{a2}:10"),
             "--update",
-            &format!("{}:18446744073709551615", d.s("b")),
+            &format!("{}:18446744073709551615", s(&d, "b")),
             "--out",
-            &d.s("agg2"),
+            &s(&d, "agg2"),
         ],
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("FedAvg of 1 updates (10 samples)"), "{text}");
-    assert_eq!(Weights::load_dir(d.path("agg2")).unwrap().get("fuse.weight").unwrap().values, vec![1.0, 2.0]);
+    assert_eq!(Weights::load_dir(d.path().join("agg2")).unwrap().get("fuse.weight").unwrap().values, vec![1.0, 2.0]);
 }
 
 #[test]
 fn fed_client_compare_can_fail() {
-    let d = Dir::new("compare");
-    weights(&[("fuse.weight", vec![1.0, 2.0])]).save_dir(d.path("a"), false).unwrap();
-    weights(&[("fuse.weight", vec![1.0, 2.0, 3.0])]).save_dir(d.path("shape"), false).unwrap();
-    weights(&[("other", vec![1.0, 2.0])]).save_dir(d.path("names"), false).unwrap();
-    let compare = |b: &str, tol: &str| run("fed-client", &["compare", &d.s("a"), &d.s(b), "--tolerance", tol]);
+    let d = tempfile::tempdir().unwrap();
+    weights(&[("fuse.weight", vec![1.0, 2.0])]).save_dir(d.path().join("a"), false).unwrap();
+    weights(&[("fuse.weight", vec![1.0, 2.0, 3.0])]).save_dir(d.path().join("shape"), false).unwrap();
+    weights(&[("other", vec![1.0, 2.0])]).save_dir(d.path().join("names"), false).unwrap();
+    let compare = |b: &str, tol: &str| run("fed-client", &["compare", &s(&d, "a"), &s(&d, b), "--tolerance", tol]);
     assert!(compare("a", "0").status.success());
     assert_eq!(compare("shape", "1").status.code(), Some(1));
     assert_eq!(compare("names", "1").status.code(), Some(1));
     assert_refused(&compare("a", "nan"), &["--tolerance"]);
     // NaN in a folder is refused when it is read.
-    let dir = d.path("nan");
+    let dir = d.path().join("nan");
     weights(&[("fuse.weight", vec![1.0, 2.0])]).save_dir(&dir, false).unwrap();
     let v = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(&[2]), vec![1.0f32, f32::NAN]).unwrap();
     oct_core::io::npy::write(dir.join("fuse.weight.npy"), v.view(), oct_core::io::WriteMode::Overwrite).unwrap();
@@ -201,15 +185,15 @@ fn fed_client_compare_can_fail() {
 
 #[test]
 fn fed_client_refuses_untrained_updates_and_clobbering() {
-    let d = Dir::new("fedmisc");
-    weights(&[("fuse.weight", vec![1.0, 2.0])]).save_dir(d.path("g"), false).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    weights(&[("fuse.weight", vec![1.0, 2.0])]).save_dir(d.path().join("g"), false).unwrap();
     let base = ["train", "--site-dir", "SITE", "--task", "oct", "--received", "G", "--part", "all", "--out", "OUT"];
     let args = |extra: &[&str]| -> Vec<String> {
         base.iter()
             .map(|a| match *a {
-                "SITE" => d.s("site"),
-                "G" => d.s("g"),
-                "OUT" => d.s("out"),
+                "SITE" => s(&d, "site"),
+                "G" => s(&d, "g"),
+                "OUT" => s(&d, "out"),
                 other => other.to_string(),
             })
             .chain(extra.iter().map(|s| s.to_string()))
@@ -219,23 +203,46 @@ fn fed_client_refuses_untrained_updates_and_clobbering() {
     assert_refused(&run("fed-client", &a.iter().map(String::as_str).collect::<Vec<_>>()), &["--local-epochs 0"]);
     let a = args(&["--train-size", "1000000000"]);
     assert_refused(&run("fed-client", &a.iter().map(String::as_str).collect::<Vec<_>>()), &["--train-size"]);
-    std::fs::write(d.path("metrics.json"), b"precious").unwrap();
+    std::fs::write(d.path().join("metrics.json"), b"precious").unwrap();
     assert_refused(
         &run(
             "fed-client",
             &[
                 "evaluate",
                 "--site-dir",
-                &d.s("site"),
+                &s(&d, "site"),
                 "--received",
-                &d.s("g"),
+                &s(&d, "g"),
                 "--part",
                 "all",
                 "--out",
-                &d.s("metrics.json"),
+                &s(&d, "metrics.json"),
             ],
         ),
         &["--overwrite"],
     );
-    assert_eq!(std::fs::read(d.path("metrics.json")).unwrap(), b"precious");
+    assert_eq!(std::fs::read(d.path().join("metrics.json")).unwrap(), b"precious");
+}
+
+#[test]
+fn os_errors_name_their_path_and_zero_intervals_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    weights(&[("fuse.weight", vec![1.0, 2.0])]).save_dir(d.path().join("g"), false).unwrap();
+    std::fs::write(d.path().join("file"), b"x").unwrap();
+    // A site folder below a regular file: ENOTDIR (os error 20) must come with the path.
+    let site = d.path().join("file").join("site").display().to_string();
+    let out = s(&d, "out");
+    let e = assert_refused(
+        &run(
+            "fed-client",
+            &["train", "--site-dir", &site, "--task", "oct", "--received", &s(&d, "g"), "--part", "all", "--out", &out],
+        ),
+        &["--site-dir"],
+    );
+    assert!(e.contains(&site) && !e.contains("Os {"), "{e}");
+    assert_refused(
+        &run("train-acenet", &["--task", "oct", "--val-every", "0", "--minutes", "1", "--out", &s(&d, "train")]),
+        &["--val-every 0"],
+    );
+    assert!(!d.path().join("train").exists(), "refused before creating its output");
 }

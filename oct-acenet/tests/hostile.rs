@@ -1,8 +1,6 @@
 //! Hostile input to oct-acenet: annotation files, model configs and federated updates that
 //! once hung, aborted or were trusted. Each test is a regression test for a found defect.
 
-use std::path::PathBuf;
-
 use oct_acenet::data::SHARED_OBJECTS;
 use oct_acenet::encoding::{polygon_mask, polygons_mask};
 use oct_acenet::federated::{MAX_UPDATE_EXAMPLES, NamedTensor, TensorSpec, Update, Weights, aggregate};
@@ -11,26 +9,6 @@ use oct_acenet::{AceNetConfig, AceNetEncoder, Error};
 use oct_core::ScanGeometry;
 use oct_core::io::ReadLimits;
 use proptest::prelude::*;
-
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(tag: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("oct-acenet-hostile-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Self(d)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn geometry(alines: usize, depth: usize) -> ScanGeometry {
     ScanGeometry::builder(alines, depth).build().unwrap()
@@ -63,9 +41,9 @@ fn inside(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
 
 #[test]
 fn annotation_shape_and_vertex_counts_are_bounded() {
-    let d = Dir::new("counts");
+    let d = tempfile::tempdir().unwrap();
     let tri = vec![[10.0, 10.0], [20.0, 10.0], [15.0, 20.0]];
-    let p = d.path("many.json");
+    let p = d.path().join("many.json");
     std::fs::write(&p, labelme(64, &vec![tri.clone(); 50])).unwrap();
     assert_eq!(Annotation::read(&p).unwrap().shapes.len(), 50);
     let few = ReadLimits { max_shapes: 49, ..ReadLimits::default() };
@@ -79,8 +57,8 @@ fn annotation_shape_and_vertex_counts_are_bounded() {
 #[cfg(unix)]
 #[test]
 fn an_annotation_linked_to_a_device_is_refused_not_read() {
-    let d = Dir::new("dev");
-    let p = d.path("zero.json");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("zero.json");
     std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
     let e = Annotation::read(&p).unwrap_err().to_string();
     assert!(e.contains("zero.json") && e.contains("not a regular file"), "{e}");
@@ -88,8 +66,8 @@ fn an_annotation_linked_to_a_device_is_refused_not_read() {
 
 #[test]
 fn errors_of_a_read_annotation_name_its_file() {
-    let d = Dir::new("origin");
-    let p = d.path("typo.json");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("typo.json");
     let json = r#"{"imageWidth": 64, "imageHeight": 64, "shapes": [
         {"label": "lumne", "points": [[20,20],[44,20],[44,44]], "shape_type": "polygon"}]}"#;
     std::fs::write(&p, json).unwrap();
@@ -172,7 +150,7 @@ fn dist_to_segment(a: [f64; 2], b: [f64; 2], x: f64, y: f64) -> f64 {
 
 #[test]
 fn model_configs_with_absurd_sizes_are_refused_before_allocating() {
-    let d = Dir::new("config");
+    let d = tempfile::tempdir().unwrap();
     let mut cfg = serde_json::to_value(AceNetConfig::tiny(&SHARED_OBJECTS)).unwrap();
     for (field, value) in [("alines", 1_000_000_000u64), ("depth", 1 << 21), ("alines", 4096)] {
         let mut c = cfg.clone();
@@ -181,7 +159,7 @@ fn model_configs_with_absurd_sizes_are_refused_before_allocating() {
             // Within the A-line bound but, with depth 4096, above the pixel bound.
             c["depth"] = 4096.into();
         }
-        let dir = d.path(&format!("{field}-{value}"));
+        let dir = d.path().join(format!("{field}-{value}"));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("config.json"), c.to_string()).unwrap();
         std::fs::write(dir.join("model.bpk"), b"not read").unwrap();
@@ -223,16 +201,16 @@ fn sample_counts_are_capped_and_cannot_overflow_the_mean() {
 
 #[test]
 fn an_update_folder_is_checked_against_the_servers_schema_before_its_data() {
-    let d = Dir::new("schema");
+    let d = tempfile::tempdir().unwrap();
     let expected = vec![TensorSpec { name: "fuse.weight".into(), shape: vec![2] }];
-    let wrong = d.path("wrong");
+    let wrong = d.path().join("wrong");
     Weights::new(vec![NamedTensor::new("fuse.weight", vec![3], vec![1.0; 3]).unwrap()])
         .unwrap()
         .save_dir(&wrong, false)
         .unwrap();
     let e = Weights::load_dir_expecting(&wrong, &expected).unwrap_err().to_string();
     assert!(e.contains("shape [3]") && e.contains("server"), "{e}");
-    let extra = d.path("extra");
+    let extra = d.path().join("extra");
     Weights::new(vec![
         NamedTensor::new("fuse.weight", vec![2], vec![1.0; 2]).unwrap(),
         NamedTensor::new("evil.weight", vec![1], vec![1.0]).unwrap(),
@@ -242,15 +220,15 @@ fn an_update_folder_is_checked_against_the_servers_schema_before_its_data() {
     .unwrap();
     let e = Weights::load_dir_expecting(&extra, &expected).unwrap_err().to_string();
     assert!(e.contains("evil.weight"), "{e}");
-    let ok = d.path("ok");
+    let ok = d.path().join("ok");
     w(&[1.0, 2.0]).save_dir(&ok, false).unwrap();
     assert_eq!(Weights::load_dir_expecting(&ok, &expected).unwrap(), w(&[1.0, 2.0]));
 }
 
 #[test]
 fn received_weights_holding_nan_are_refused_by_tensor() {
-    let d = Dir::new("nan");
-    let dir = d.path("w");
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().join("w");
     w(&[1.0, 2.0]).save_dir(&dir, false).unwrap();
     let a = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(&[2]), vec![1.0f32, f32::NAN]).unwrap();
     oct_core::io::npy::write(dir.join("fuse.weight.npy"), a.view(), oct_core::io::WriteMode::Overwrite).unwrap();
@@ -261,11 +239,11 @@ fn received_weights_holding_nan_are_refused_by_tensor() {
 #[cfg(unix)]
 #[test]
 fn a_tensor_file_linked_out_of_its_folder_is_refused() {
-    let d = Dir::new("link");
-    let outside = d.path("secret.npy");
+    let d = tempfile::tempdir().unwrap();
+    let outside = d.path().join("secret.npy");
     let a = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(&[2]), vec![5.0f32, 6.0]).unwrap();
     oct_core::io::npy::write(&outside, a.view(), oct_core::io::WriteMode::CreateNew).unwrap();
-    let dir = d.path("w");
+    let dir = d.path().join("w");
     w(&[1.0, 2.0]).save_dir(&dir, false).unwrap();
     std::fs::remove_file(dir.join("fuse.weight.npy")).unwrap();
     std::os::unix::fs::symlink(&outside, dir.join("fuse.weight.npy")).unwrap();
@@ -283,4 +261,57 @@ fn compare_fails_on_nan_shape_and_name_differences() {
     assert!(a.compare(&nan).unwrap_err().to_string().contains("non-finite"));
     let other = Weights::new(vec![NamedTensor::new("other.weight", vec![2], vec![1.0, 2.0]).unwrap()]).unwrap();
     assert!(a.compare(&other).is_err());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    /// Arbitrary text never panics the annotation parser or the encodings after it.
+    #[test]
+    fn arbitrary_annotation_text_never_panics(
+        text in prop_oneof![
+            ".{0,300}",
+            r#"\{"imageWidth": [0-9]{1,3}, "imageHeight": [0-9]{1,3}, "shapes": \[\{"label": "lumen", "points": \[\[[0-9]{1,3}, [0-9]{1,3}\], \[[0-9]{1,3}, [0-9]{1,3}\], \[[0-9]{1,3}, -?[0-9]{1,3}\]\]\}\]\}"#,
+        ],
+    ) {
+        if let Ok(a) = Annotation::parse(&text, "arb.json") {
+            prop_assert!(a.shapes.iter().all(|s| s.points.len() >= 3));
+            if a.width == a.height && a.width >= 16 {
+                let g = ScanGeometry::builder(32, a.width / 2).output_size(a.width).build().unwrap();
+                let _ = a.to_surfaces(&g, &["lumen"]);
+            }
+        }
+    }
+
+    /// Arbitrary index text and tensor bytes never panic the weights loader, and whatever it
+    /// accepts is finite.
+    #[test]
+    fn arbitrary_weights_folders_never_panic(
+        index in prop_oneof![
+            ".{0,200}",
+            r#"\{"format": "oct-acenet weights 1", "tensors": \[\{"name": "fuse\.weight", "shape": \[[0-9]{1,2}\]\}\]\}"#,
+        ],
+        tensor in prop::collection::vec(any::<u8>(), 0..300),
+    ) {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("index.json"), &index).unwrap();
+        std::fs::write(d.path().join("fuse.weight.npy"), &tensor).unwrap();
+        if let Ok(w) = Weights::load_dir(d.path()) {
+            prop_assert!(w.tensors().iter().all(|t| t.values.iter().all(|v| v.is_finite())));
+        }
+    }
+
+    /// Arbitrary JSON never yields a config that validates beyond the bounds.
+    #[test]
+    fn arbitrary_configs_stay_within_bounds(alines in any::<u32>(), depth in any::<u32>(), pad in any::<u16>()) {
+        let mut c = serde_json::to_value(AceNetConfig::tiny(&SHARED_OBJECTS)).unwrap();
+        c["alines"] = alines.into();
+        c["depth"] = depth.into();
+        c["seam_pad"] = pad.into();
+        if let Ok(cfg) = serde_json::from_value::<AceNetConfig>(c)
+            && cfg.validate().is_ok()
+        {
+            prop_assert!(cfg.alines * cfg.depth <= oct_acenet::net::MAX_INPUT_PIXELS);
+        }
+    }
 }

@@ -3,33 +3,11 @@
 //! the example programs crafted files; none of these may panic, abort or allocate what the
 //! file claims.
 
-use std::path::PathBuf;
-
 use ndarray::Array2;
 use oct_core::io::raw::RawSpec;
 use oct_core::io::{self, DType, Endian, ReadLimits, WriteMode, npy, png, raw, tiff};
 use oct_core::{Error, FrameStream, NonFinitePolicy, PolarFrame};
 use proptest::prelude::*;
-
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(tag: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("oct-core-hostile-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Self(d)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// A little-endian TIFF of `pages` u8 pages of `w x h` whose directories all point at the
 /// same `w * h`-byte strip: a small file that claims `pages * w * h` pixels.
@@ -72,8 +50,8 @@ fn shared_strip_tiff(w: u32, h: u32, pages: u32) -> Vec<u8> {
 
 #[test]
 fn tiff_pages_sharing_one_strip_are_budgeted_as_a_whole_before_decoding() {
-    let d = Dir::new("tiff");
-    let p = d.path("shared.tif");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("shared.tif");
     // 4 pages read fine, with the shared strip's pixels on each.
     std::fs::write(&p, shared_strip_tiff(64, 64, 4)).unwrap();
     let a = tiff::read(&p).unwrap();
@@ -98,8 +76,8 @@ fn tiff_pages_sharing_one_strip_are_budgeted_as_a_whole_before_decoding() {
 
 #[test]
 fn tiff_errors_give_the_page_directory_offset() {
-    let d = Dir::new("tiff-offset");
-    let p = d.path("mixed.tif");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("mixed.tif");
     // Page 1 is 8 x 4 where page 0 is 8 x 8: the error names page 1's directory offset.
     let mut b = shared_strip_tiff(8, 8, 2);
     let first_ifd = 8 + 64;
@@ -152,8 +130,8 @@ fn crc32(data: &[u8]) -> u32 {
 
 #[test]
 fn png_headers_claiming_huge_pictures_are_refused_before_decoding() {
-    let d = Dir::new("png");
-    let p = d.path("huge.png");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("huge.png");
     // 65535^2 RGBA16 in 60 bytes: 34 GB of decoder buffer.
     std::fs::write(&p, png_header(65535, 65535, 16, 6)).unwrap();
     assert!(std::fs::metadata(&p).unwrap().len() < 100);
@@ -165,7 +143,7 @@ fn png_headers_claiming_huge_pictures_are_refused_before_decoding() {
     std::fs::write(&p, png_header(30000, 30000, 8, 0)).unwrap();
     assert!(matches!(png::read_gray(&p), Err(Error::TooLarge { .. })));
     // A real picture within limits reads, and a tight user limit refuses it.
-    let q = d.path("ok.png");
+    let q = d.path().join("ok.png");
     png::write_gray(&q, Array2::<u8>::from_elem((40, 50), 9).view(), WriteMode::CreateNew).unwrap();
     assert_eq!(png::read_gray(&q).unwrap().dim(), (40, 50));
     let tight = ReadLimits { max_image_bytes: 1000, ..ReadLimits::default() };
@@ -175,8 +153,8 @@ fn png_headers_claiming_huge_pictures_are_refused_before_decoding() {
 #[cfg(unix)]
 #[test]
 fn readers_refuse_devices_and_links_to_them() {
-    let d = Dir::new("dev");
-    let link = d.path("zeros.npy");
+    let d = tempfile::tempdir().unwrap();
+    let link = d.path().join("zeros.npy");
     std::os::unix::fs::symlink("/dev/zero", &link).unwrap();
     for r in [
         npy::read(&link).map(|_| ()),
@@ -191,13 +169,13 @@ fn readers_refuse_devices_and_links_to_them() {
         }
     }
     // A folder is refused the same way.
-    assert!(matches!(npy::read(&d.0), Err(Error::NotAFile { kind: "folder", .. })));
+    assert!(matches!(npy::read(d.path()), Err(Error::NotAFile { kind: "folder", .. })));
 }
 
 #[test]
 fn bounded_reads_refuse_files_above_the_limit() {
-    let d = Dir::new("bounded");
-    let p = d.path("big.json");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("big.json");
     std::fs::write(&p, vec![b' '; 5000]).unwrap();
     assert_eq!(io::read_bounded(&p, 5000, "max_text_bytes").unwrap().len(), 5000);
     let e = io::read_text_bounded(&p, 4999, "max_text_bytes").unwrap_err();
@@ -209,8 +187,8 @@ fn bounded_reads_refuse_files_above_the_limit() {
 
 #[test]
 fn npy_budget_counts_the_f32_result_not_the_file() {
-    let d = Dir::new("npy-budget");
-    let p = d.path("u8.npy");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("u8.npy");
     let a = ndarray::ArrayD::<u8>::zeros(ndarray::IxDyn(&[10, 10]));
     npy::write(&p, a.view(), WriteMode::CreateNew).unwrap();
     // 100 u8 elements are 100 bytes in the file but 400 as f32.
@@ -235,8 +213,8 @@ fn finite_but_absurd_pixels_are_named_as_such() {
 
 #[test]
 fn a_stream_file_of_the_wrong_rank_says_so_in_words() {
-    let d = Dir::new("rank");
-    let p = d.path("four.npy");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("four.npy");
     let a = ndarray::ArrayD::<f32>::zeros(ndarray::IxDyn(&[1, 2, 3, 4]));
     npy::write(&p, a.view(), WriteMode::CreateNew).unwrap();
     let e = io::read_stream(&p, NonFinitePolicy::Reject).unwrap_err().to_string();
@@ -252,7 +230,7 @@ proptest! {
         bytes in prop::collection::vec(any::<u8>(), 0..600),
         prefix in 0usize..4,
     ) {
-        let d = Dir::new("arb");
+        let d = tempfile::tempdir().unwrap();
         let mut data = match prefix {
             0 => b"\x93NUMPY\x01\x00".to_vec(),
             1 => b"II\x2a\x00".to_vec(),
@@ -262,7 +240,7 @@ proptest! {
         data.extend_from_slice(&bytes);
         let small = ReadLimits { max_bytes: 1 << 20, max_image_bytes: 1 << 20, ..ReadLimits::default() };
         for name in ["x.npy", "x.tif", "x.png", "x.raw"] {
-            let p = d.path(name);
+            let p = d.path().join(name);
             std::fs::write(&p, &data).unwrap();
             let n = match name {
                 "x.npy" => npy::read_with_limits(&p, small).map(|a| a.shape().iter().product::<usize>()),
@@ -280,4 +258,32 @@ proptest! {
             }
         }
     }
+}
+
+#[test]
+fn an_empty_array_whose_axes_multiply_beyond_isize_is_refused_not_a_panic() {
+    // Found by the `npy` fuzz target: shape (0, 2^64 - 1) holds no element, so it passed
+    // the size budget, and ndarray then refused the shape with a panic.
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("empty.npy");
+    let header = "{'descr': '<f4', 'fortran_order': False, 'shape': (0, 18446744073709551615), }";
+    let mut h = header.as_bytes().to_vec();
+    while !(10 + h.len() + 1).is_multiple_of(64) {
+        h.push(b' ');
+    }
+    h.push(b'\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(&h);
+    std::fs::write(&p, bytes).unwrap();
+    let e = npy::read(&p).unwrap_err().to_string();
+    assert!(e.contains("axis lengths"), "{e}");
+    // An ordinary empty array still reads.
+    npy::write(
+        d.path().join("ok.npy"),
+        ndarray::ArrayD::<f32>::zeros(ndarray::IxDyn(&[0, 5])).view(),
+        WriteMode::CreateNew,
+    )
+    .unwrap();
+    assert_eq!(npy::read(d.path().join("ok.npy")).unwrap().shape(), &[0, 5]);
 }

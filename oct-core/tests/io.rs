@@ -251,8 +251,12 @@ fn streams_from_files_apply_the_non_finite_policy() {
     let mut a = Array2::<f32>::zeros((3, 4));
     a[[1, 2]] = f32::NAN;
     npy::write(&p, a.view().into_dyn(), WriteMode::CreateNew).unwrap();
+    // The content error comes wrapped with the file it is in.
     match io::read_stream(&p, NonFinitePolicy::Reject) {
-        Err(Error::NonFinite { index, .. }) => assert_eq!(index, vec![0, 1, 2]),
+        Err(Error::InFile { path, source }) => {
+            assert_eq!(path, p);
+            assert!(matches!(*source, Error::NonFinite { ref index, .. } if index == &vec![0, 1, 2]), "{source:?}");
+        }
         other => panic!("{other:?}"),
     }
     let s = io::read_stream(&p, NonFinitePolicy::Replace(0.5)).unwrap();

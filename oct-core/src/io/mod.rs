@@ -87,6 +87,26 @@ impl ReadLimits {
     }
 }
 
+/// Refuses a shape that no array can have: the product of its non-zero axis lengths must
+/// fit `isize` (an empty array of shape `(0, 2^64 - 1)` holds no element, but cannot be
+/// made either).
+pub(crate) fn check_axes(path: &Path, shape: &[usize]) -> Result<()> {
+    let fits = shape
+        .iter()
+        .filter(|&&d| d != 0)
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .is_some_and(|n| n <= isize::MAX as usize);
+    if !fits {
+        return Err(Error::Format {
+            format: "array",
+            path: path.to_path_buf(),
+            offset: 0,
+            reason: format!("shape {shape:?}: its axis lengths multiply beyond what any array can hold"),
+        });
+    }
+    Ok(())
+}
+
 /// Opens `path` for reading and returns the file and its length, refusing anything that is
 /// not a regular file (a device such as `/dev/zero`, a FIFO, a socket, a folder), followed
 /// through symbolic links, so that every read stays bounded by the length checked here.

@@ -68,6 +68,7 @@ pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Ar
         .iter()
         .try_fold(1u128, |acc, &d| acc.checked_mul(d as u128))
         .ok_or_else(|| fmt_err(path, 8, format!("shape {:?}: the element count overflows", h.shape)))?;
+    super::check_axes(path, &h.shape)?;
     limits.check_array(path, &format!("the {:?} {} array", h.shape, h.dtype), count)?;
     let bytes = (count * h.dtype.size() as u128) as u64;
     let available = file_len.saturating_sub(h.data_offset);

@@ -42,6 +42,7 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
         .iter()
         .try_fold(1u128, |a, &d| a.checked_mul(d as u128))
         .ok_or_else(|| Error::param("raw shape", format!("{:?}", spec.shape), "element count overflows"))?;
+    super::check_axes(path, &spec.shape)?;
     limits.check_array(path, &format!("the raw {:?} {} array", spec.shape, spec.dtype), count)?;
     let bytes = count * spec.dtype.size() as u128;
     let (mut file, len) = open_regular(path)?;
