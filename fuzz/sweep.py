@@ -4,8 +4,8 @@ limit and a 30 s timeout, and counts the outcomes: accepted, refused with a clea
 flagged (denurd's exit 3), panic, abort, hang, damaged file, unclear message.
 
     python3 fuzz/make_corpus.py
-    cargo build --release --examples
-    python3 fuzz/sweep.py --bin-dir target/release/examples
+    cargo build --profile test --examples      # or --release, with --bin-dir target/release/examples
+    python3 fuzz/sweep.py --bin-dir target/debug/examples
 
 A refusal is "clear" when it exits 1 or 2 and its message names what is wrong in words: no
 Rust Debug output (`Name { field: .. }`), no panic text, and a path or `--option` named.

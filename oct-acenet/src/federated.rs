@@ -847,8 +847,16 @@ impl Site {
     }
 
     /// `epochs` passes over the private training set in a fresh augmented order each, in
-    /// batches; returns the mean loss parts.
+    /// batches; returns the mean loss parts. Zero epochs is refused: the update would be
+    /// the received weights, sent back as trained.
     pub fn train_epochs(&mut self, epochs: usize, stage: Stage) -> Result<LossParts> {
+        if epochs == 0 {
+            return Err(Error::InvalidParameter {
+                name: "epochs",
+                value: "0".into(),
+                reason: "at least one local epoch: an untrained update would be sent as trained",
+            });
+        }
         let mut sum = LossParts::default();
         let mut n = 0usize;
         for _ in 0..epochs {

@@ -212,6 +212,7 @@ fn sites_train_and_partialfed_keeps_each_backbone() {
     b.load_global(&a.weights().unwrap(), Part::All, &p).unwrap();
     assert!(a.weights().unwrap() == b.weights().unwrap());
     let before = a.weights().unwrap();
+    assert!(a.train_epochs(0, Stage::Early).unwrap_err().to_string().contains("untrained"));
     let l0 = a.train_epochs(1, Stage::Early).unwrap();
     let l1 = a.train_epochs(3, Stage::Early).unwrap();
     assert!(l1.total < l0.total, "local training lowers the loss: {} -> {}", l0.total, l1.total);
