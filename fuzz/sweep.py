@@ -83,6 +83,42 @@ def main() -> int:
         shutil.copy(p, d / "config.json")
         (d / "model.bpk").write_bytes(b"x")
         case(f"acenet --model {p.name}", [b / "acenet", "--model", d, "--out", tmp / f"m-{p.stem}.npy"])
+    # Annotated training folders: hostile LabelMe files beside a valid picture, and a
+    # hostile picture beside a valid annotation.
+    def grey_png(size: int) -> bytes:
+        import zlib as z
+        raw = b"".join(b"\0" + bytes([40]) * size for _ in range(size))
+        def chunk(kind, body):
+            return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", z.crc32(kind + body))
+        return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", size, size, 8, 0, 0, 0, 0))
+                + chunk(b"IDAT", z.compress(raw)) + chunk(b"IEND", b""))
+    for p in sorted((CORPUS / "labelme").iterdir()):
+        d = tmp / f"ann-{p.stem}"
+        d.mkdir()
+        # The OCT task's labels, so the polygons are filled, not refused by name.
+        (d / "a.json").write_bytes(p.read_bytes().replace(b'"lumen"', b'"mucosa"'))
+        try:
+            size = json.loads(p.read_text()).get("imageWidth", 64)
+        except ValueError:
+            size = 64
+        (d / "a.png").write_bytes(grey_png(min(int(size), 512)))
+        shutil.copy(d / "a.json", d / "b.json")
+        shutil.copy(d / "a.png", d / "b.png")
+        case(f"train-acenet --data {p.name}", [b / "train-acenet", "--task", "oct", "--data", d, "--minutes", "0.02",
+                                               "--out", tmp / f"train-{p.stem}"])
+    d = tmp / "ann-devzero"
+    d.mkdir()
+    (d / "a.json").symlink_to("/dev/zero")
+    (d / "a.png").write_bytes(grey_png(64))
+    case("train-acenet --data json->/dev/zero", [b / "train-acenet", "--task", "oct", "--data", d, "--minutes", "0.02",
+                                                  "--out", tmp / "train-devzero"])
+    for p in sorted((CORPUS / "png").iterdir()):
+        d = tmp / f"annpng-{p.stem}"
+        d.mkdir()
+        (d / "a.json").write_text(json.dumps({"imageWidth": 64, "imageHeight": 64, "shapes": []}))
+        shutil.copy(p, d / "a.png")
+        case(f"train-acenet --data {p.name}", [b / "train-acenet", "--task", "oct", "--data", d, "--minutes", "0.02",
+                                               "--out", tmp / f"trainpng-{p.stem}"])
     # Counts and options.
     for n in ("1000000000", "18446744073709551615"):
         case(f"synth --frames {n}", [b / "synth", "--frames", n, "--out", tmp / f"synth-{n}.npy"])
