@@ -368,10 +368,14 @@ impl Stabilizer {
                 min: [MIN_FRAME_ALINES, MIN_FRAME_DEPTH],
             });
         }
-        if frame.iter().any(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "pushed frame" });
-        }
-        if let Some((flat, v)) = frame.iter().enumerate().find(|(_, v)| v.abs() > oct_core::MAX_PIXEL_MAGNITUDE) {
+        // One pass over the frame on the hot path for both checks. A non-finite pixel
+        // anywhere takes precedence over an out-of-range one.
+        if let Some((flat, v)) =
+            frame.iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > oct_core::MAX_PIXEL_MAGNITUDE)
+        {
+            if !v.is_finite() || frame.iter().skip(flat + 1).any(|x| !x.is_finite()) {
+                return Err(Error::NonFinite { what: "pushed frame" });
+            }
             return Err(Error::Core(oct_core::Error::OutOfRange {
                 what: "pushed frame",
                 index: vec![flat / dim.1, flat % dim.1],

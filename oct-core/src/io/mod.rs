@@ -126,21 +126,10 @@ pub fn open_regular(path: &Path) -> Result<(File, u64)> {
 pub fn read_bounded(path: &Path, max: u64, field: &'static str) -> Result<Vec<u8>> {
     use std::io::Read;
     let (file, len) = open_regular(path)?;
-    let too_large = |claimed: u64| Error::TooLarge {
-        path: path.to_path_buf(),
-        what: "the file".into(),
-        claimed: claimed as u128,
-        limit: max,
-        field,
-    };
-    if len > max {
-        return Err(too_large(len));
-    }
+    within_file_limit(path, len, max, field)?;
     let mut buf = Vec::with_capacity(len as usize);
     file.take(max + 1).read_to_end(&mut buf).map_err(|e| Error::io(path, e))?;
-    if buf.len() as u64 > max {
-        return Err(too_large(buf.len() as u64));
-    }
+    within_file_limit(path, buf.len() as u64, max, field)?;
     Ok(buf)
 }
 
@@ -149,6 +138,12 @@ pub fn read_bounded(path: &Path, max: u64, field: &'static str) -> Result<Vec<u8
 /// length. Errors as [`read_bounded`].
 pub fn check_regular(path: &Path, max: u64, field: &'static str) -> Result<u64> {
     let (_, len) = open_regular(path)?;
+    within_file_limit(path, len, max, field)?;
+    Ok(len)
+}
+
+/// [`Error::TooLarge`] for a whole file of `len` bytes above `max`.
+fn within_file_limit(path: &Path, len: u64, max: u64, field: &'static str) -> Result<()> {
     if len > max {
         return Err(Error::TooLarge {
             path: path.to_path_buf(),
@@ -158,7 +153,7 @@ pub fn check_regular(path: &Path, max: u64, field: &'static str) -> Result<u64> 
             field,
         });
     }
-    Ok(len)
+    Ok(())
 }
 
 /// Resolves `name` inside the folder `dir` and refuses a result that lies outside it (a
