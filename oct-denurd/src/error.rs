@@ -69,6 +69,43 @@ pub enum Error {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// A reference stack whose ruler was not found, or did not fit, in enough entries.
+    #[error(
+        "ruler found and fitted in {calibrated} of {entries} reference entries (quality {quality:.2}, \
+         at least {min_quality:.2} needed): check that the ruler is in view below the sheath in \
+         every frame, or lower RulerModel::min_quality"
+    )]
+    RulerNotFound {
+        /// Entries calibrated by their own ruler.
+        calibrated: usize,
+        /// Entries in the stack.
+        entries: usize,
+        /// `calibrated / entries`.
+        quality: f64,
+        /// The least quality accepted.
+        min_quality: f64,
+    },
+    /// A lens position outside the reference stack's recorded travel.
+    #[error(
+        "lens position {position_m} m is outside the reference stack, recorded from {first_m} m to \
+         {last_m} m (one entry spacing of slack at each end)"
+    )]
+    OutsideStack {
+        /// The position asked for.
+        position_m: f64,
+        /// Position of the first entry.
+        first_m: f64,
+        /// Position of the last entry.
+        last_m: f64,
+    },
+    /// A saved reference stack that cannot be used.
+    #[error("reference stack {path}: {reason}")]
+    StackFile {
+        /// The file.
+        path: String,
+        /// What is wrong, naming the field.
+        reason: String,
+    },
     /// Non-finite input where finite values are required.
     #[error("{what} holds a non-finite value")]
     NonFinite {

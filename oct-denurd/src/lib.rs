@@ -10,6 +10,8 @@
 //! - [`consensus`]: group rotation from a consensus of depth bands, with a confidence that
 //!   drops when the bands disagree;
 //! - [`fusion`]: dead reckoning `Φ` and the PI complementary filter (eq. 2.10 - 2.11);
+//! - [`reference`]: reference sheath stacks for internal pullbacks, calibrated against a
+//!   ruler (sec. 2.5), looked up by lens position;
 //! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`];
 //! - [`cnn`]: the learned branches A (warp vector) and B (group rotation) in Burn, with
 //!   shipped weights and online training.
@@ -23,6 +25,7 @@ pub mod correlation;
 mod error;
 pub mod fusion;
 pub mod graph_search;
+pub mod reference;
 pub mod rotation;
 mod simd;
 pub mod stabilizer;
@@ -34,5 +37,6 @@ pub use correlation::{
 pub use error::{Error, Result};
 pub use fusion::{FusionMode, FusionParams, GateMode, GateParams, Observation, PiFusion};
 pub use graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
+pub use reference::{Lookup, ReferenceStack, RulerModel};
 pub use rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
-pub use stabilizer::{Corrected, Reference, Stabilizer, StabilizerBuilder, StepTimings};
+pub use stabilizer::{Corrected, Pullback, Reference, Stabilizer, StabilizerBuilder, StackReference, StepTimings};

@@ -15,6 +15,7 @@ use oct_core::{WarpVector, warp};
 use crate::correlation::{CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame};
 use crate::fusion::{FusionParams, GateMode, Observation, PiFusion};
 use crate::graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
+use crate::reference::{Lookup, ReferenceStack};
 use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
 use crate::{Error, Result};
 
@@ -28,6 +29,41 @@ pub enum Reference {
     /// A reference stack indexed by pullback position (sec. 2.5): frame `k` is compared with
     /// `stack[position]`, the position given with [`Stabilizer::push_at`].
     Stack(Vec<Array2<f32>>),
+    /// A reference stack looked up by lens position (sec. 2.5), usually calibrated against a
+    /// ruler ([`crate::reference::ReferenceStack::calibrate`]): frame `k` is compared with the
+    /// entry at the position given to [`Stabilizer::push_at_position`], or, with a
+    /// [`Pullback`], at the position of frame `k` of a constant-speed pullback
+    /// ([`Stabilizer::push`]).
+    Calibrated(Box<StackReference>),
+}
+
+/// A position-indexed reference stack and how to look it up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StackReference {
+    /// The stack.
+    pub stack: ReferenceStack,
+    /// Nearest entry or linear blend between two.
+    pub lookup: Lookup,
+    /// Constant-speed pullback, for [`Stabilizer::push`] (position from the frame index).
+    pub pullback: Option<Pullback>,
+}
+
+/// A constant-speed pullback: frame `k` is at `start_m + k * speed_m_s * frame_period_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pullback {
+    /// Lens position of frame 0 (m).
+    pub start_m: f64,
+    /// Pullback speed (m/s; negative for a push-forward).
+    pub speed_m_s: f64,
+    /// Frame period (s).
+    pub frame_period_s: f64,
+}
+
+impl Pullback {
+    /// Lens position of frame `k` (m).
+    pub fn position(&self, k: usize) -> f64 {
+        self.start_m + k as f64 * self.speed_m_s * self.frame_period_s
+    }
 }
 
 /// Wall time of each stage of one step, in milliseconds.
@@ -247,6 +283,20 @@ impl StabilizerBuilder {
                     }
                 }
             }
+            Reference::Calibrated(r) => {
+                if let Some(p) = &r.pullback
+                    && !(p.start_m.is_finite()
+                        && p.speed_m_s.is_finite()
+                        && p.frame_period_s.is_finite()
+                        && p.frame_period_s > 0.0)
+                {
+                    return Err(Error::param(
+                        "pullback",
+                        format!("{p:?}"),
+                        "start and speed must be finite and the frame period > 0",
+                    ));
+                }
+            }
         }
         let correlator = match self.custom_correlator {
             Some(c) => CorrelatorChoice::Custom(c),
@@ -341,21 +391,56 @@ impl Stabilizer {
         self.k
     }
 
-    /// Corrects the next frame (reference: first frame or a fixed frame).
+    /// Corrects the next frame (reference: the first frame, a fixed frame, or a calibrated
+    /// stack with a [`Pullback`], looked up at frame `k`'s position).
     pub fn push(&mut self, frame: ArrayView2<'_, f32>) -> Result<Corrected> {
-        if matches!(self.reference, Reference::Stack(_)) {
-            return Err(Error::param("reference", "stack", "a reference stack needs push_at(frame, position)"));
+        match &self.reference {
+            Reference::Stack(_) => {
+                return Err(Error::param("reference", "stack", "a reference stack needs push_at(frame, position)"));
+            }
+            Reference::Calibrated(r) => match r.pullback {
+                Some(p) => return self.step(frame, None, Some(p.position(self.k))),
+                None => {
+                    return Err(Error::param(
+                        "reference",
+                        "calibrated stack without a pullback",
+                        "give the lens position with push_at_position, or a Pullback to derive it from the frame index",
+                    ));
+                }
+            },
+            _ => {}
         }
-        self.step(frame, None)
+        self.step(frame, None, None)
+    }
+
+    /// Corrects the next frame against the entry of a [`Reference::Calibrated`] stack at lens
+    /// position `position_m` (or as [`Stabilizer::push`] for other references, ignoring it).
+    ///
+    /// # Errors
+    /// As [`Stabilizer::push`], and [`Error::OutsideStack`] for a position beyond the stack.
+    pub fn push_at_position(&mut self, frame: ArrayView2<'_, f32>, position_m: f64) -> Result<Corrected> {
+        self.step(frame, None, Some(position_m))
     }
 
     /// Corrects the next frame against `stack[position]` of a [`Reference::Stack`]
     /// (or as [`Stabilizer::push`] for other references, ignoring `position`).
     pub fn push_at(&mut self, frame: ArrayView2<'_, f32>, position: usize) -> Result<Corrected> {
-        self.step(frame, Some(position))
+        if matches!(self.reference, Reference::Calibrated(_)) {
+            return Err(Error::param(
+                "position",
+                position,
+                "a calibrated stack is looked up by lens position: use push_at_position",
+            ));
+        }
+        self.step(frame, Some(position), None)
     }
 
-    fn step(&mut self, frame: ArrayView2<'_, f32>, position: Option<usize>) -> Result<Corrected> {
+    fn step(
+        &mut self,
+        frame: ArrayView2<'_, f32>,
+        position: Option<usize>,
+        position_m: Option<f64>,
+    ) -> Result<Corrected> {
         let dim = frame.dim();
         let shape = *self.shape.get_or_insert(dim);
         if dim != shape {
@@ -389,15 +474,26 @@ impl Stabilizer {
         if self.k == 0 && matches!(self.reference, Reference::FirstFrame) {
             self.first = Some(raw.clone());
         }
-        let reference: &Array2<f32> = match &self.reference {
-            Reference::FirstFrame => self.first.as_ref().expect("set at frame 0"),
-            Reference::Frame(f) => f,
-            Reference::Stack(s) => {
-                let p = position.ok_or(Error::param("position", "none", "a reference stack needs push_at"))?;
-                s.get(p)
-                    .ok_or_else(|| Error::param("position", p, format!("reference stack has {} frames", s.len())))?
-            }
-        };
+        let reference: std::borrow::Cow<'_, Array2<f32>> =
+            match &self.reference {
+                Reference::FirstFrame => std::borrow::Cow::Borrowed(self.first.as_ref().expect("set at frame 0")),
+                Reference::Frame(f) => std::borrow::Cow::Borrowed(f),
+                Reference::Stack(s) => {
+                    let p = position.ok_or(Error::param("position", "none", "a reference stack needs push_at"))?;
+                    std::borrow::Cow::Borrowed(s.get(p).ok_or_else(|| {
+                        Error::param("position", p, format!("reference stack has {} frames", s.len()))
+                    })?)
+                }
+                Reference::Calibrated(r) => {
+                    let p = position_m.ok_or(Error::param(
+                        "position",
+                        "none",
+                        "a calibrated stack needs push_at_position (or a Pullback)",
+                    ))?;
+                    r.stack.frame_at(p, r.lookup)?
+                }
+            };
+        let reference: &Array2<f32> = &reference;
         if reference.dim() != dim {
             return Err(Error::ShapeMismatch {
                 what: "reference vs frame",

@@ -331,6 +331,12 @@ pub fn read_stream_with_limits(
     data.into_stream(policy).map_err(|e| Error::InFile { path: path.to_path_buf(), source: Box::new(e) })
 }
 
+/// Writes `text` to `path` under `mode` (a new file, or an atomic replacement).
+pub fn write_text(path: impl AsRef<Path>, text: &str, mode: WriteMode) -> Result<()> {
+    let path = path.as_ref();
+    write_file(path, mode, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(path, e)))
+}
+
 /// Opens `path` for writing under `mode`, runs `body`, and finishes the file: a new file is
 /// removed again if `body` fails; an overwrite goes through a temporary file and a rename.
 pub(crate) fn write_file(

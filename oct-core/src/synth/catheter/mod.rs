@@ -91,6 +91,28 @@ pub struct CatheterFrame {
     pub beam_angles_rad: Vec<f64>,
 }
 
+impl CatheterFrame {
+    /// The frame's group rotation against the true beam angles (A-lines): the mean of
+    /// [`CatheterFrame::warp_absolute`], what one rotation of the whole frame would undo.
+    pub fn rotation_px(&self) -> f32 {
+        self.warp_absolute.mean()
+    }
+}
+
+/// A fixed sheath texture around the circumference: 24 random harmonics, unit variance,
+/// tabulated at 4096 angles.
+fn texture_table(mut rng: Rng) -> Vec<f32> {
+    let terms: Vec<(f64, f64, f64)> =
+        (0..24).map(|_| (3.0 + rng.below(60) as f64, rng.range(0.2, 1.0), rng.range(0.0, TAU))).collect();
+    let norm = (terms.iter().map(|t| t.1 * t.1).sum::<f64>() / 2.0).sqrt();
+    (0..4096)
+        .map(|i| {
+            let th = TAU * i as f64 / 4096.0;
+            (terms.iter().map(|&(k, a, p)| a * (k * th + p).sin()).sum::<f64>() / norm) as f32
+        })
+        .collect()
+}
+
 /// Per-A-line truth collected while rendering.
 #[derive(Debug, Clone, Copy)]
 struct ALineTruth {
@@ -121,6 +143,7 @@ pub struct CatheterSim {
     sheath: Lattice,
     fluid: Lattice,
     texture: Vec<f32>,
+    texture_seed: u64,
     noise_seed: u64,
     artefact_seed: u64,
 }
@@ -168,16 +191,7 @@ impl CatheterSim {
         let sheath =
             Lattice { seed: Rng::derive(seed, 12).next_u64(), inv: [inv_us, inv_d, inv_z], period_u: period_s };
         let fluid = Lattice { seed: Rng::derive(seed, 13).next_u64(), inv: [inv_us, inv_d, inv_z], period_u: period_s };
-        let mut trng = Rng::derive(seed, 14);
-        let terms: Vec<(f64, f64, f64)> =
-            (0..24).map(|_| (3.0 + trng.below(60) as f64, trng.range(0.2, 1.0), trng.range(0.0, TAU))).collect();
-        let norm = (terms.iter().map(|t| t.1 * t.1).sum::<f64>() / 2.0).sqrt();
-        let texture = (0..4096)
-            .map(|i| {
-                let th = TAU * i as f64 / 4096.0;
-                (terms.iter().map(|&(k, a, p)| a * (k * th + p).sin()).sum::<f64>() / norm) as f32
-            })
-            .collect();
+        let texture = texture_table(Rng::derive(seed, 14));
         let motor = Motor::new(params.nurd.clone(), n_alines, o.aline_rate_hz, Rng::derive(seed, 15).next_u64());
         Ok(Self {
             n: n_alines,
@@ -194,10 +208,47 @@ impl CatheterSim {
             sheath,
             fluid,
             texture,
+            texture_seed: Rng::derive(seed, 18).next_u64(),
             noise_seed: Rng::derive(seed, 16).next_u64(),
             artefact_seed: Rng::derive(seed, 17).next_u64(),
             params,
         })
+    }
+
+    /// The same simulator with the sheath drawn from `seed` instead of the scene's seed:
+    /// its speckle, texture and thickness. Two simulators with one sheath seed share one
+    /// physical sheath, e.g. a reference recording against a ruler and a later scan of
+    /// tissue with the same catheter (internal pullback, [`CatheterParams::internal_pullback`]).
+    pub fn with_sheath_seed(mut self, seed: u64) -> Self {
+        let sheath_seed = Rng::derive(seed, 0x5EA7).next_u64();
+        self.sheath.seed = Rng::derive(sheath_seed, 12).next_u64();
+        self.texture = texture_table(Rng::derive(sheath_seed, 14));
+        self.texture_seed = Rng::derive(sheath_seed, 18).next_u64();
+        self.scene.redraw_sheath(&self.params, sheath_seed);
+        self
+    }
+
+    /// The sheath texture (relative modulation, unit variance) at beam angle `theta` and
+    /// lens position `z`.
+    fn texture_at(&self, theta: f64, z: f64) -> f32 {
+        let length = self.params.sheath.texture_length_m;
+        if length <= 0.0 {
+            return self.texture[((theta / TAU * 4096.0) as usize) % 4096];
+        }
+        // Independent textures at nodes `m * length`, blended with weights whose squares
+        // sum to 1 so the variance stays 1 between nodes.
+        let x = z / length;
+        let m = x.floor();
+        let f = x - m;
+        let node = |m: i64| -> f64 {
+            let mut rng = Rng::derive(self.texture_seed, m as u64);
+            let terms: Vec<(f64, f64, f64)> =
+                (0..24).map(|_| (3.0 + rng.below(60) as f64, rng.range(0.2, 1.0), rng.range(0.0, TAU))).collect();
+            let norm = (terms.iter().map(|t| t.1 * t.1).sum::<f64>() / 2.0).sqrt();
+            terms.iter().map(|&(k, a, p)| a * (k * theta + p).sin()).sum::<f64>() / norm
+        };
+        let h = f * std::f64::consts::FRAC_PI_2;
+        (h.cos() * node(m as i64) + h.sin() * node(m as i64 + 1)) as f32
     }
 
     /// The parameters.
@@ -333,7 +384,7 @@ impl CatheterSim {
         let sh = &p.sheath;
         let (s_in, s_out) = ray.sheath;
         let z_sheath = if p.internal_pullback { z } else { 0.0 };
-        let tex = 1.0 + sh.texture as f32 * self.texture[((theta / TAU * 4096.0) as usize) % 4096];
+        let tex = 1.0 + sh.texture as f32 * self.texture_at(theta, z_sheath);
         let u_sheath = theta * sh.inner_radius_m;
         let shadow = ray.wire.unwrap_or(f64::INFINITY);
         let hit = ray.hit.as_ref();

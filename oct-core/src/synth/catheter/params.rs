@@ -106,6 +106,11 @@ pub struct SheathParams {
     pub texture: f64,
     /// Relative variation of its thickness around the circumference.
     pub irregularity: f64,
+    /// Length along the sheath over which its texture changes (m): the texture at lens
+    /// position `z` blends independent textures drawn every `texture_length_m`. 0: one
+    /// texture along the whole sheath. Matters in an internal pullback, where the beam
+    /// scans a different part of the fixed sheath as the lens moves.
+    pub texture_length_m: f64,
     /// Reflections of the rotating optics inside the sheath `(radius m, intensity)`: they
     /// turn with the beam, so they stay at constant depth and are not distorted by NURD.
     pub reflections: Vec<(f64, f64)>,
@@ -377,6 +382,7 @@ impl Default for CatheterParams {
                 reflection: 1.0,
                 mu_t: 0.5e3,
                 texture: 0.1,
+                texture_length_m: 0.0,
                 irregularity: 0.02,
                 reflections: Vec::new(),
             },
@@ -452,6 +458,51 @@ impl CatheterParams {
         Ok(p)
     }
 
+    /// The same catheter in an internal pullback: the sheath stays fixed while the lens
+    /// moves inside it at `speed_m_s`, and the sheath's texture changes over
+    /// `texture_length_m` along its length, so the sheath the beam sees changes with the lens
+    /// position (thesis sec. 2.5).
+    ///
+    /// ```
+    /// use oct_core::synth::catheter::{CatheterParams, NurdLevel, Style};
+    /// let p = CatheterParams::from_style(Style::Clinical, NurdLevel::Strong, 3)?.internal_pullback(2e-3, 1.5e-3);
+    /// assert!(p.internal_pullback && p.sheath.texture_length_m == 1.5e-3);
+    /// p.validate()?;
+    /// # Ok::<(), oct_core::Error>(())
+    /// ```
+    pub fn internal_pullback(mut self, speed_m_s: f64, texture_length_m: f64) -> Self {
+        self.internal_pullback = true;
+        self.pullback_speed_m_s = speed_m_s;
+        self.sheath.texture_length_m = texture_length_m;
+        self
+    }
+
+    /// A reference recording with this catheter (sheath, optics, display, motor and its
+    /// NURD, pullback) against a ruler: a flat plate at `distance_m` from the rotation axis,
+    /// its normal at `normal_rad`, with periodic marks of pitch `pitch_m` on its surface. No
+    /// tissue motion, guide wire or artefact lines. Pair it with
+    /// [`CatheterSim::with_sheath_seed`](super::CatheterSim::with_sheath_seed) to record the
+    /// sheath a later scan sees.
+    pub fn ruler_recording(&self, distance_m: f64, normal_rad: f64, pitch_m: f64) -> Self {
+        let mut p = self.clone();
+        p.scene = SceneKind::FlatPhantom { distance_m, normal_rad, ruler_pitch_m: Some(pitch_m) };
+        p.wall.layers[0] = layer(1.0, 0.03, 2.0);
+        p.wall.surface_reflection = 0.05;
+        p.wall.lumen_backscatter = 0.0;
+        p.guide_wire = None;
+        p.motion = MotionParams {
+            radial_m: 0.0,
+            lateral_m: 0.0,
+            frequency_hz: 0.5,
+            peristalsis_m: 0.0,
+            peristalsis_speed_m_s: 0.0,
+        };
+        p.artefacts.bright_alines = 0.0;
+        p.artefacts.streaks = 0.0;
+        p.artefacts.ghost_lines.clear();
+        p
+    }
+
     /// The `clinical` style.
     pub fn clinical() -> Self {
         let mut p = Self::default();
@@ -470,6 +521,7 @@ impl CatheterParams {
             reflection: 0.1,
             mu_t: 1.5e3,
             texture: 0.4,
+            texture_length_m: 0.0,
             irregularity: 0.03,
             reflections: vec![(0.18 * MM, 0.01), (0.30 * MM, 0.004)],
         };
@@ -532,6 +584,7 @@ impl CatheterParams {
             reflection: log_uniform(rng, 0.01, 2.0),
             mu_t: rng.range(0.2, 3.0) * 1e3,
             texture: rng.range(0.0, 0.8),
+            texture_length_m: 0.0,
             irregularity: rng.range(0.0, 0.12),
             reflections: (0..n_refl).map(|_| (rng.range(0.05, 0.9) * inner, log_uniform(rng, 1e-3, 0.3))).collect(),
         };
@@ -691,6 +744,9 @@ impl CatheterParams {
         range("sheath.reflection", s.reflection, 0.0, 100.0)?;
         range("sheath.mu_t", s.mu_t, 0.0, 1e6)?;
         range("sheath.texture", s.texture, 0.0, 1.0)?;
+        if s.texture_length_m != 0.0 {
+            range("sheath.texture_length_m", s.texture_length_m, 10.0 * UM, 10.0)?;
+        }
         range("sheath.irregularity", s.irregularity, 0.0, 0.5)?;
         if s.reflections.len() > 16 {
             return Err(Error::param("sheath.reflections", s.reflections.len(), "at most 16 lines"));

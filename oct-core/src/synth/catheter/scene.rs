@@ -187,6 +187,14 @@ impl Scene {
         }
     }
 
+    /// Draws the sheath's thickness variation from `seed` instead of the scene's seed.
+    pub fn redraw_sheath(&mut self, p: &CatheterParams, seed: u64) {
+        let mut rng = Rng::derive(seed, 0x5CE7E);
+        let irr = p.sheath.irregularity;
+        self.sheath_thickness =
+            (1..=6u32).map(|k| (k as f64, irr * rng.range(0.3, 1.0) / k as f64, rng.range(0.0, TAU))).collect();
+    }
+
     /// Circular distance along the scene length.
     fn zdist(&self, a: f64, b: f64) -> f64 {
         let len = self.p.wall.scene_length_m;
