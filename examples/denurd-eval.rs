@@ -71,8 +71,9 @@ struct Args {
     /// Folder with `warp/` and `rotation/` model folders (default: the shipped weights).
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Video source: synth (the 2-D generator: --scenes x --conditions) or catheter (the
-    /// catheter simulator: --styles x --runs).
+    /// Video source: synth (the 2-D generator: --scenes x --conditions), catheter (the
+    /// catheter simulator: --styles x --runs) or internal (internal pullbacks with reference
+    /// stacks: --styles x --internal-runs).
     #[arg(long, default_value = "synth")]
     source: String,
     /// Catheter styles, comma-separated: random, phantom, clean, clinical.
@@ -82,6 +83,14 @@ struct Args {
     /// stick-slip).
     #[arg(long, default_value = "0:strong,1:strong,5:strong,20:strong,5:periodic,5:stick-slip")]
     runs: String,
+    /// Internal pullbacks (`--source internal`), comma-separated `SPEED:NURD`: per --styles
+    /// entry and run, a ruler recording is calibrated and a scan with the same sheath is
+    /// stabilised three ways (first frame, uncalibrated stack, calibrated stack).
+    #[arg(long, default_value = "2:strong,5:strong,2:periodic")]
+    internal_runs: String,
+    /// Internal pullbacks: length along the sheath over which its texture changes (mm).
+    #[arg(long, default_value_t = 1.5)]
+    sheath_texture_mm: f64,
     /// Shift every frame in depth by a drift growing linearly to this many samples at the
     /// last frame (an optical path length drift), applied to any source.
     #[arg(long, default_value_t = 0.0)]
@@ -241,6 +250,9 @@ fn main() {
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.frames < 20 {
         return Err("--frames must be at least 20 (sigma_17 needs 17)".into());
+    }
+    if args.source == "internal" {
+        return run_internal(&args);
     }
     let out = match &args.out {
         Some(d) => {
@@ -500,5 +512,181 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         println!("{r}");
     }
     println!("\npictures in {}/; total {:.0} s", out.display(), t_all.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Per-method accumulators of the internal-pullback evaluation.
+#[derive(Default)]
+struct Acc {
+    sum: f64,
+    sum2: f64,
+    count: f64,
+    /// Mean error of every frame (px).
+    rot: Vec<f64>,
+}
+
+impl Acc {
+    fn push(&mut self, est: &WarpVector, truth: &WarpVector) {
+        let n = est.len() as f64;
+        let (mut s, mut s2) = (0.0, 0.0);
+        for (&a, &b) in est.as_slice().iter().zip(truth.as_slice()) {
+            let d = ((a - b) as f64 + n / 2.0).rem_euclid(n) - n / 2.0;
+            s += d;
+            s2 += d * d;
+        }
+        self.sum += s;
+        self.sum2 += s2;
+        self.count += n;
+        self.rot.push(s / n);
+    }
+    /// The one rotation of the whole video that fits best (the stack's or frame 0's
+    /// orientation against the true beam angles).
+    fn offset(&self) -> f64 {
+        self.sum / self.count
+    }
+    /// Warp MSE after that rotation (px^2).
+    fn mse(&self) -> f64 {
+        self.sum2 / self.count - self.offset().powi(2)
+    }
+    /// Mean |rotation error| of the first and last 50 frames, after the offset.
+    fn drift(&self) -> (f64, f64) {
+        let k = self.rot.len().min(50);
+        let o = self.offset();
+        let m = |v: &[f64]| v.iter().map(|x| (x - o).abs()).sum::<f64>() / v.len().max(1) as f64;
+        (m(&self.rot[..k]), m(&self.rot[self.rot.len() - k..]))
+    }
+}
+
+/// Internal pullbacks: a ruler recording per style and run, calibrated; a scan with the same
+/// sheath, stabilised against the first frame, the uncalibrated stack and the calibrated
+/// stack. Truth: the warps against the true beam angles; every method is scored after the
+/// one rotation of the whole video that fits it best (a stabiliser aligned to frame 0, or to
+/// a stack centred on zero, is right up to that rotation).
+fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    use oct_denurd::reference::{Lookup, ReferenceStack, RulerModel};
+    use oct_denurd::{Reference, StackReference};
+    let (h, w, nf) = (args.alines, args.depth, args.frames);
+    let mut rows = Vec::new();
+    let mut cal_rows = Vec::new();
+    let t_all = Instant::now();
+    for style_name in args.styles.split(',') {
+        let style: Style = style_name.parse()?;
+        for run in args.internal_runs.split(',') {
+            let (speed, nurd) = run
+                .split_once(':')
+                .ok_or_else(|| format!("--internal-runs entry '{run}': expected SPEED:NURD, e.g. 2:strong"))?;
+            let speed: f64 = speed.parse().map_err(|_| format!("--internal-runs entry '{run}': bad speed"))?;
+            let level: NurdLevel = nurd.parse()?;
+            let seed = args.seed ^ 0x1A7E ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
+            let sheath_seed = seed ^ 0x5EA7;
+            let base = CatheterParams::from_style(style, level, seed)?
+                .internal_pullback(speed * 1e-3, args.sheath_texture_mm * 1e-3);
+            let outer = base.sheath.inner_radius_m + base.sheath.thickness_m;
+            let normal = 60f64.to_radians();
+            let ruler = base.ruler_recording(outer + 0.3 * base.optics.range_m, normal, 0.3e-3);
+            // The reference recording, over the same lens travel as the scan.
+            let t0 = Instant::now();
+            let mut rec = CatheterSim::new(ruler, h, w, seed ^ 0x2121)?.with_sheath_seed(sheath_seed);
+            let (mut frames, mut positions, mut truth_rot) = (Vec::new(), Vec::new(), Vec::new());
+            for _ in 0..nf {
+                let f = rec.next_frame()?;
+                positions.push(f.pullback_m);
+                truth_rot.push(f.rotation_px() as f64);
+                frames.push(f.image);
+            }
+            let mut model = RulerModel::new(0.3e-3);
+            model.normal_rad = Some(normal);
+            let cal = match ReferenceStack::calibrate(&frames, &positions, &model) {
+                Ok(cal) => {
+                    let est: Vec<f64> = cal.stack.entries().iter().map(|e| e.rotation_px).collect();
+                    let d: Vec<f64> = est
+                        .iter()
+                        .zip(&truth_rot)
+                        .map(|(e, t)| (e - t + h as f64 / 2.0).rem_euclid(h as f64) - h as f64 / 2.0)
+                        .collect();
+                    let off = d.iter().sum::<f64>() / d.len() as f64;
+                    let rms = (d.iter().map(|x| (x - off).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
+                    let abs_rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+                    let spread = {
+                        let m = truth_rot.iter().sum::<f64>() / nf as f64;
+                        (truth_rot.iter().map(|t| (t - m).powi(2)).sum::<f64>() / nf as f64).sqrt()
+                    };
+                    cal_rows.push(format!(
+                        "{style_name:<9} {run:<11} | {spread:>8.2} | {rms:>8.3} | {off:>+7.2} | {abs_rms:>8.3} | {:>5.2}",
+                        cal.stack.quality()
+                    ));
+                    Some(cal.stack)
+                }
+                Err(e @ oct_denurd::Error::RulerNotFound { .. }) => {
+                    cal_rows.push(format!("{style_name:<9} {run:<11} | calibration refused: {e}"));
+                    None
+                }
+                Err(e) => return Err(e.into()),
+            };
+            let uncal = ReferenceStack::uncalibrated(frames, positions)?;
+            let stack_ref = |stack: ReferenceStack| {
+                Reference::Calibrated(Box::new(StackReference { stack, lookup: Lookup::Nearest, pullback: None }))
+            };
+            let mut methods = vec![
+                ("first frame", Stabilizer::builder().build()?, Acc::default()),
+                ("uncalibrated stack", Stabilizer::builder().reference(stack_ref(uncal)).build()?, Acc::default()),
+            ];
+            if let Some(stack) = cal {
+                methods.push((
+                    "calibrated stack",
+                    Stabilizer::builder().reference(stack_ref(stack)).build()?,
+                    Acc::default(),
+                ));
+            }
+            let mut none = Acc::default();
+            let mut scan = CatheterSim::new(base, h, w, seed)?.with_sheath_seed(sheath_seed);
+            for k in 0..nf {
+                let f = scan.next_frame()?;
+                for (_, stab, acc) in methods.iter_mut() {
+                    let c = stab.push_at_position(f.image.view(), f.pullback_m)?;
+                    if k > 0 {
+                        acc.push(&c.warp, &f.warp_absolute);
+                    }
+                }
+                if k > 0 {
+                    none.push(&WarpVector::zeros(h)?, &f.warp_absolute);
+                }
+            }
+            let mut row = format!("{style_name:<9} {run:<11} | {:>9.1}", none.mse());
+            for (_, _, acc) in &methods {
+                let (a, b) = acc.drift();
+                row += &format!(" | {:>8.2} ({a:>5.2}→{b:>5.2})", acc.mse());
+            }
+            rows.push(row);
+            eprintln!(
+                "{style_name}/{run}: {nf} frames recorded, calibrated and scanned in {:.1} s",
+                t0.elapsed().as_secs_f64()
+            );
+        }
+    }
+    println!(
+        "\nReference calibration (ruler recordings, NURD of their own): true group-rotation spread of the entries, \
+         calibrated rotation error RMS after the best constant and its constant, RMS with the ruler's normal given (px), quality"
+    );
+    println!(
+        "{:<21} | {:>8} | {:>8} | {:>7} | {:>8} | {:>5}",
+        "style run", "spread", "RMS", "const", "abs RMS", "qual."
+    );
+    for r in &cal_rows {
+        println!("{r}");
+    }
+    println!(
+        "\nInternal pullbacks, warp MSE vs the true beam angles after the best single rotation of the video (px^2), \
+         frames 1..{}; in brackets mean |group-rotation error| of the first 50 → last 50 frames (px)",
+        nf - 1
+    );
+    println!(
+        "{:<21} | {:>9} | {:<23} | {:<23} | {:<23}",
+        "style run", "none", "first frame", "uncalibrated stack", "calibrated stack"
+    );
+    for r in &rows {
+        println!("{r}");
+    }
+    println!("\ntotal {:.0} s", t_all.elapsed().as_secs_f64());
     Ok(())
 }

@@ -89,6 +89,23 @@ struct Args {
     /// Use frame N of the input as the reference (default: the first frame).
     #[arg(long)]
     reference: Option<usize>,
+    /// Internal pullback: a reference stack calibrated by `denurd-calibrate`; frame `k` is
+    /// compared with the entry at lens position `--start + k * --pullback-speed / --frame-rate`.
+    #[arg(long, conflicts_with = "reference")]
+    reference_stack: Option<PathBuf>,
+    /// With --reference-stack: pullback speed (mm/s).
+    #[arg(long, requires = "reference_stack")]
+    pullback_speed: Option<f64>,
+    /// With --reference-stack: frame rate (Hz).
+    #[arg(long, requires = "reference_stack")]
+    frame_rate: Option<f64>,
+    /// With --reference-stack: lens position of frame 0 (mm).
+    #[arg(long, default_value_t = 0.0)]
+    start: f64,
+    /// With --reference-stack: blend the two entries around the lens position instead of
+    /// taking the nearest.
+    #[arg(long)]
+    interpolate: bool,
     /// Folder for report pictures.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -205,10 +222,50 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     {
         return Err(format!("--report-frame {r}: 1 to {} (frame 0 has no correlation)", n.saturating_sub(1)).into());
     }
-    let reference = match args.reference {
-        None => Reference::FirstFrame,
-        Some(k) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
-        Some(k) => return Err(format!("--reference {k}: the input has {n} frames").into()),
+    let reference = match (args.reference, &args.reference_stack) {
+        (None, Some(dir)) => {
+            let (Some(speed), Some(rate)) = (args.pullback_speed, args.frame_rate) else {
+                return Err("--reference-stack needs --pullback-speed MM_PER_S and --frame-rate HZ".into());
+            };
+            for (name, v) in [("--pullback-speed", speed), ("--frame-rate", rate)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(format!("{name} {v}: must be a positive number").into());
+                }
+            }
+            if !args.start.is_finite() {
+                return Err(format!("--start {}: must be finite", args.start).into());
+            }
+            let stack = oct_denurd::ReferenceStack::load(dir, io::ReadLimits::default())?;
+            if stack.frame_shape() != (h, w) {
+                return Err(format!(
+                    "--reference-stack {}: entries are {:?} (A-lines x depth), the input's frames ({h}, {w})",
+                    dir.display(),
+                    stack.frame_shape()
+                )
+                .into());
+            }
+            let pullback = oct_denurd::Pullback {
+                start_m: args.start * 1e-3,
+                speed_m_s: speed * 1e-3,
+                frame_period_s: 1.0 / rate,
+            };
+            let last = pullback.position(n.saturating_sub(1));
+            stack.locate(pullback.position(0)).and_then(|_| stack.locate(last)).map_err(|e| {
+                format!("--reference-stack {}: the scan's lens travel does not fit the stack: {e}", dir.display())
+            })?;
+            println!(
+                "reference stack {} ({} entries, {}, quality {:.2})",
+                dir.display(),
+                stack.len(),
+                if stack.is_calibrated() { "calibrated" } else { "uncalibrated" },
+                stack.quality()
+            );
+            let lookup = if args.interpolate { oct_denurd::Lookup::Linear } else { oct_denurd::Lookup::Nearest };
+            Reference::Calibrated(Box::new(oct_denurd::StackReference { stack, lookup, pullback: Some(pullback) }))
+        }
+        (None, None) => Reference::FirstFrame,
+        (Some(k), _) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
+        (Some(k), _) => return Err(format!("--reference {k}: the input has {n} frames").into()),
     };
     let rotation: Box<dyn RotationEstimator> = if learned_rotation {
         if args.band.is_some() {

@@ -103,6 +103,31 @@ struct Args {
     /// Catheter: appearance style.
     #[arg(long, value_enum, default_value_t = StyleArg::Random)]
     style: StyleArg,
+    /// Catheter: internal pullback: the sheath stays fixed while the lens moves inside it
+    /// (at --pullback-speed), and its texture changes along its length.
+    #[arg(long)]
+    internal_pullback: bool,
+    /// Catheter, internal pullback: length along the sheath over which its texture changes (mm).
+    #[arg(long, default_value_t = 1.5)]
+    sheath_texture_mm: f64,
+    /// Catheter: draw the sheath from this seed instead of --seed, so a ruler recording and a
+    /// later scan share one catheter.
+    #[arg(long)]
+    sheath_seed: Option<u64>,
+    /// Catheter: record against a ruler (a flat plate with marks) instead of the style's
+    /// scene, to calibrate a reference stack with `denurd-calibrate`.
+    #[arg(long)]
+    ruler: bool,
+    /// Catheter, --ruler: pitch of the marks (mm).
+    #[arg(long, default_value_t = 0.3)]
+    ruler_pitch_mm: f64,
+    /// Catheter, --ruler: distance of the plate from the probe axis (mm; default: the sheath's
+    /// outer radius plus 30 % of the depth range).
+    #[arg(long)]
+    ruler_distance_mm: Option<f64>,
+    /// Catheter, --ruler: direction of the plate's normal (degrees).
+    #[arg(long, default_value_t = 60.0)]
+    ruler_normal_deg: f64,
     /// Catheter: output warps against the true beam angles (.npy, [N, H]).
     #[arg(long)]
     truth_absolute: Option<PathBuf>,
@@ -389,7 +414,23 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut params = CatheterParams::from_style(style, nurd, args.seed)?;
     params.pullback_speed_m_s = args.pullback_speed * 1e-3;
+    if args.internal_pullback {
+        params = params.internal_pullback(args.pullback_speed * 1e-3, args.sheath_texture_mm * 1e-3);
+    }
+    if args.ruler {
+        let outer = params.sheath.inner_radius_m + params.sheath.thickness_m;
+        let distance = args.ruler_distance_mm.map_or(outer + 0.3 * params.optics.range_m, |d| d * 1e-3);
+        params = params.ruler_recording(distance, args.ruler_normal_deg.to_radians(), args.ruler_pitch_mm * 1e-3);
+    }
     let mut sim = CatheterSim::new(params, args.alines, args.depth, args.seed)?;
+    if let Some(s) = args.sheath_seed {
+        sim = sim.with_sheath_seed(s);
+    }
+    eprintln!(
+        "catheter: frame rate {:.3} Hz, lens travel {:.4} mm per frame",
+        1.0 / sim.frame_period_s(),
+        sim.params().pullback_speed_m_s * sim.frame_period_s() * 1e3
+    );
     let (n, h, w) = (args.frames, args.alines, args.depth);
     let mode_w = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     if let Some(out) = &args.out

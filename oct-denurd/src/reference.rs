@@ -354,7 +354,7 @@ fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, u
         }
     }
     for (k, w) in positions_m.windows(2).enumerate() {
-        if !(w[1] > w[0]) {
+        if w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater) {
             return Err(Error::param(
                 "reference stack positions",
                 format!("{} m at entry {} after {} m", w[1], k + 1, w[0]),
@@ -367,6 +367,10 @@ fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, u
     }
     Ok(dim)
 }
+
+/// One entry's share of the normal equations: the global 2 x 2 block (upper triangle), the
+/// cross terms with its rotation, its rotation's own term, and the right-hand sides.
+type EntryBlock = ([f64; 3], [f64; 2], f64, [f64; 2], f64);
 
 /// Per-entry state of the fit.
 struct Fitted {
@@ -534,7 +538,7 @@ impl ReferenceStack {
         let mut info_scale = 0.0;
         for it in 0..30 {
             // Per entry: the 2 x 2 global block, the cross terms and the entry's own term.
-            let blocks: Vec<([f64; 3], [f64; 2], f64, [f64; 2], f64)> = (0..count)
+            let blocks: Vec<EntryBlock> = (0..count)
                 .into_par_iter()
                 .map(|k| {
                     let cont = &contours[k];
