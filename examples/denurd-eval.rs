@@ -157,11 +157,7 @@ fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
             for style_name in args.styles.split(',') {
                 let style: Style = style_name.parse()?;
                 for run in args.runs.split(',') {
-                    let (speed, nurd) = run
-                        .split_once(':')
-                        .ok_or_else(|| format!("--runs entry '{run}': expected SPEED:NURD, e.g. 5:strong"))?;
-                    let speed: f64 = speed.parse().map_err(|_| format!("--runs entry '{run}': bad speed"))?;
-                    let level: NurdLevel = nurd.parse()?;
+                    let (speed, level, nurd) = parse_run(run, "--runs")?;
                     let seed = args.seed ^ 0xCA7 ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
                     let mut params = CatheterParams::from_style(style, level, seed)?;
                     params.pullback_speed_m_s = speed * 1e-3;
@@ -199,6 +195,17 @@ fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
         }
     }
     Ok(out)
+}
+
+/// A `SPEED:NURD` entry of `flag`: speed (mm/s), the NURD level and its name.
+fn parse_run<'a>(run: &'a str, flag: &str) -> Result<(f64, NurdLevel, &'a str), Box<dyn std::error::Error>> {
+    let (speed, nurd) =
+        run.split_once(':').ok_or_else(|| format!("{flag} entry '{run}': expected SPEED:NURD, e.g. 5:strong"))?;
+    let speed: f64 = speed.parse().map_err(|_| format!("{flag} entry '{run}': bad speed"))?;
+    if !speed.is_finite() {
+        return Err(format!("{flag} entry '{run}': the speed must be finite").into());
+    }
+    Ok((speed, nurd.parse()?, nurd))
 }
 
 fn cnn_warp(w: &Option<PathBuf>) -> Result<Box<dyn WarpEstimator>, Box<dyn std::error::Error>> {
@@ -572,11 +579,7 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     for style_name in args.styles.split(',') {
         let style: Style = style_name.parse()?;
         for run in args.internal_runs.split(',') {
-            let (speed, nurd) = run
-                .split_once(':')
-                .ok_or_else(|| format!("--internal-runs entry '{run}': expected SPEED:NURD, e.g. 2:strong"))?;
-            let speed: f64 = speed.parse().map_err(|_| format!("--internal-runs entry '{run}': bad speed"))?;
-            let level: NurdLevel = nurd.parse()?;
+            let (speed, level, _) = parse_run(run, "--internal-runs")?;
             let seed = args.seed ^ 0x1A7E ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
             let sheath_seed = seed ^ 0x5EA7;
             let base = CatheterParams::from_style(style, level, seed)?

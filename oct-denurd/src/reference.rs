@@ -67,6 +67,8 @@ const MAX_JSON_BYTES: u64 = 64 << 20;
 const MAX_OBLIQUITY_RAD: f64 = 75.0 * std::f64::consts::PI / 180.0;
 /// Huber scale of the contour residuals (px).
 const HUBER_PX: f64 = 1.5;
+/// Huber scale of the smoothness prior's differences between neighbouring entries (A-lines).
+const PRIOR_HUBER_PX: f64 = 3.0;
 /// Residuals beyond this (px) are outliers once the fit has settled.
 const OUTLIER_PX: f64 = 8.0;
 
@@ -153,35 +155,37 @@ impl RulerContour {
     }
 }
 
-/// The first depth sample below the sheath: the end of the band of rows that are bright in
-/// at least 80 % of the A-lines (the sheath turns all the way round; a ruler or tissue
-/// covers only an arc at any depth), plus a margin of 3 samples.
+/// The first depth sample below the sheath: past the bright band at the top, the first row
+/// that is dark in 95 % of the A-lines (an eccentric sheath reaches deeper on one side, so
+/// the band ends where its deepest part ends), plus a margin of 3 samples. The ruler or
+/// tissue covers only an arc at any depth, so it does not end the band early; rows dark in
+/// every A-line (the lumen between sheath and ruler) set the floor.
 pub fn sheath_end(frame: ArrayView2<'_, f32>) -> usize {
     let (n, depth) = frame.dim();
     if n == 0 || depth == 0 {
         return 0;
     }
-    // 20th percentile over A-lines of every row.
+    // 95th percentile over A-lines of every row.
     let mut col = vec![0.0f32; n];
     let q: Vec<f32> = (0..depth)
         .map(|j| {
             for (c, v) in col.iter_mut().zip(frame.column(j)) {
                 *c = *v;
             }
-            let k = n / 5;
+            let k = (n * 19 / 20).min(n - 1);
             *col.select_nth_unstable_by(k, f32::total_cmp).1
         })
         .collect();
-    let mut sorted = q.clone();
-    sorted.sort_by(f32::total_cmp);
-    let floor = sorted[sorted.len() / 2];
-    let top = sorted[sorted.len() - 1];
-    let thr = floor + 0.3 * (top - floor);
-    // The sheath lies in the upper half; its band ends at the last bright row there.
     let half = (depth / 2).max(1);
-    let last = (0..half).rev().find(|&j| q[j] > thr && top > floor);
-    match last {
-        Some(j) => (j + 4).min(depth - 1),
+    let floor = q.iter().copied().fold(f32::INFINITY, f32::min);
+    let (peak, top) =
+        q[..half].iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (j, &v)| if v > a.1 { (j, v) } else { a });
+    if top.partial_cmp(&floor) != Some(std::cmp::Ordering::Greater) {
+        return 0;
+    }
+    let thr = floor + 0.25 * (top - floor);
+    match (peak..depth).find(|&j| q[j] < thr) {
+        Some(j) => (j + 3).min(depth - 1),
         None => 0,
     }
 }
@@ -366,6 +370,11 @@ fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, u
         return Err(Error::NonFinite { what: "reference stack positions" });
     }
     Ok(dim)
+}
+
+/// IRLS weight of a difference `d` (A-lines) in the smoothness prior.
+fn prior_weight(d: f64) -> f64 {
+    if d.abs() <= PRIOR_HUBER_PX { 1.0 } else { PRIOR_HUBER_PX / d.abs() }
 }
 
 /// One entry's share of the normal equations: the global 2 x 2 block (upper triangle), the
@@ -594,15 +603,19 @@ impl ReferenceStack {
                 rhs[(1, 0)] += gg[1];
                 let mut diag = *hd;
                 let mut g = *gd;
-                // Smoothness prior with the next entry.
+                // Smoothness prior with the neighbours, Huber-weighted too: a snap of the
+                // motor (a jump of tens of A-lines between entries) must not be smoothed
+                // over when both entries see their ruler.
                 if k + 1 < count {
-                    diag += lambda;
-                    g -= lambda * (delta[k] - delta[k + 1]);
-                    trip.push(Triplet::new(2 + k + 1, 2 + k, -lambda));
+                    let l = lambda * prior_weight(delta[k] - delta[k + 1]);
+                    diag += l;
+                    g -= l * (delta[k] - delta[k + 1]);
+                    trip.push(Triplet::new(2 + k + 1, 2 + k, -l));
                 }
                 if k > 0 {
-                    diag += lambda;
-                    g -= lambda * (delta[k] - delta[k - 1]);
+                    let l = lambda * prior_weight(delta[k] - delta[k - 1]);
+                    diag += l;
+                    g -= l * (delta[k] - delta[k - 1]);
                 }
                 // A little damping keeps entries without data (and no neighbours) regular.
                 diag += 1e-9 * (1.0 + info_scale);

@@ -78,6 +78,44 @@ fn calibration_recovers_known_rotations() {
     assert!(spread(cal.stack.frames()) < 0.3 * spread(&frames));
 }
 
+/// A snap of the motor (tens of A-lines between two entries) is kept, not smoothed over by
+/// the prior.
+#[test]
+fn a_snap_between_entries_is_kept() {
+    let mut rng = Rng::new(8);
+    let truth: Vec<f64> = (0..16).map(|k| if k < 8 { 0.5 * k as f64 } else { 60.0 + 0.5 * k as f64 }).collect();
+    let frames: Vec<Array2<f32>> = truth.iter().map(|&r| ruler_frame(r, &mut rng, true)).collect();
+    let positions: Vec<f64> = (0..16).map(|k| k as f64 * 25e-6).collect();
+    let mut model = RulerModel::new(0.3e-3);
+    model.normal_rad = Some(PHI);
+    model.smoothness = 1.0; // a strong prior, to show that the snap survives it
+    let cal = ReferenceStack::calibrate(&frames, &positions, &model).expect("calibrates");
+    for (e, t) in cal.stack.entries().iter().zip(&truth) {
+        assert!((e.rotation_px - t).abs() < 0.5, "entry at {t}: {}", e.rotation_px);
+    }
+}
+
+/// The sheath's band ends below its deepest part, also when it is eccentric.
+#[test]
+fn sheath_end_below_an_eccentric_sheath() {
+    let mut f = Array2::<f32>::zeros((N, DEPTH));
+    for i in 0..N {
+        let top = 10.0 + 6.0 * (TAU * i as f64 / N as f64).cos();
+        for j in 0..DEPTH {
+            let d = j as f64 - top;
+            f[[i, j]] = if (0.0..5.0).contains(&d) { 0.9 } else { 0.02 };
+        }
+        // A ruler-like arc deeper down, in a third of the A-lines.
+        if i < N / 3 {
+            for j in 90..DEPTH {
+                f[[i, j]] = 0.6;
+            }
+        }
+    }
+    let end = oct_denurd::reference::sheath_end(f.view());
+    assert!((21..=26).contains(&end), "sheath ends at 21 in its deepest A-line; got {end}");
+}
+
 #[test]
 fn a_stack_without_ruler_is_refused() {
     let mut rng = Rng::new(2);
