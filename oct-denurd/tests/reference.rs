@@ -88,7 +88,8 @@ fn a_snap_between_entries_is_kept() {
     let positions: Vec<f64> = (0..16).map(|k| k as f64 * 25e-6).collect();
     let mut model = RulerModel::new(0.3e-3);
     model.normal_rad = Some(PHI);
-    model.smoothness = 1.0; // a strong prior, to show that the snap survives it
+    // With the default prior: a quadratic prior would pull the two entries at the snap
+    // together by about 0.05 x 60 = 3 A-lines; the Huber-weighted one by a tenth of that.
     let cal = ReferenceStack::calibrate(&frames, &positions, &model).expect("calibrates");
     for (e, t) in cal.stack.entries().iter().zip(&truth) {
         assert!((e.rotation_px - t).abs() < 0.5, "entry at {t}: {}", e.rotation_px);

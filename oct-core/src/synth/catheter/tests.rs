@@ -260,3 +260,74 @@ fn absurd_parameters_get_named_errors() {
     assert!(CatheterSim::new(CatheterParams::default(), 4, 256, 0).is_err());
     assert!("weird".parse::<Style>().is_err() && "mild".parse::<NurdLevel>().is_ok());
 }
+
+/// The sheath band's texture per A-line: the mean over its depth samples, smoothed over 9
+/// A-lines (speckle averages out, the texture stays).
+fn sheath_profile(sim: &CatheterSim, f: &CatheterFrame) -> ndarray::Array2<f32> {
+    let s = &sim.params().sheath;
+    let lo = ((s.inner_radius_m - sim.start_radius_m()) / sim.pixel_size_m()).ceil().max(0.0) as usize;
+    let hi = ((s.inner_radius_m + s.thickness_m - sim.start_radius_m()) / sim.pixel_size_m()).floor() as usize;
+    let n = f.intensity.nrows();
+    let raw: Vec<f32> = (0..n).map(|i| f.intensity.row(i).slice(ndarray::s![lo..hi]).mean().unwrap_or(0.0)).collect();
+    ndarray::Array2::from_shape_fn((n, 1), |(i, _)| (0..9).map(|d| raw[(i + n + d - 4) % n]).sum::<f32>() / 9.0)
+}
+
+#[test]
+fn internal_pullback_sheath_texture_changes_along_the_sheath() {
+    // Two frames 4 mm apart along the sheath: the same texture without a texture length,
+    // an unrelated one with a 1 mm texture length.
+    let run = |length: f64| {
+        let mut p = CatheterParams::from_style(Style::Clinical, NurdLevel::None, 3).unwrap();
+        p.sheath.texture = 0.8;
+        let period = 256.0 / p.optics.aline_rate_hz;
+        let p = p.internal_pullback(4e-3 / period, length);
+        let mut sim = CatheterSim::new(p, 256, 128, 3).unwrap();
+        let a = sim.next_frame().unwrap();
+        let b = sim.next_frame().unwrap();
+        corr(sheath_profile(&sim, &a).view(), sheath_profile(&sim, &b).view())
+    };
+    let (fixed, varying) = (run(0.0), run(1e-3));
+    assert!(fixed > 0.7, "fixed texture: {fixed:.2}");
+    assert!(varying < 0.4 && varying < fixed - 0.4, "texture over 1 mm: {varying:.2} vs {fixed:.2}");
+}
+
+#[test]
+fn a_sheath_seed_shares_the_sheath_between_scenes() {
+    let profile = |scene_seed: u64, sheath_seed: u64| {
+        let p = CatheterParams::from_style(Style::Clinical, NurdLevel::None, scene_seed).unwrap();
+        let mut sim = CatheterSim::new(p, 256, 128, scene_seed).unwrap().with_sheath_seed(sheath_seed);
+        let f = sim.next_frame().unwrap();
+        sheath_profile(&sim, &f)
+    };
+    // Clinical style: the same sheath geometry for every scene seed; the seed draws texture,
+    // speckle and thickness.
+    let same = corr(profile(1, 7).view(), profile(2, 7).view());
+    let other = corr(profile(1, 7).view(), profile(2, 8).view());
+    assert!(same > 0.9, "one sheath seed, two scenes: {same:.2}");
+    assert!(other < 0.5 && other < same - 0.4, "two sheath seeds: {other:.2}");
+}
+
+#[test]
+fn a_ruler_recording_is_a_flat_plate_seen_from_the_probe() {
+    let base = CatheterParams::from_style(Style::Clinical, NurdLevel::None, 4).unwrap();
+    let d = 1.2e-3;
+    let p = base.ruler_recording(d, 1.0, 0.3e-3);
+    p.validate().unwrap();
+    assert!(p.guide_wire.is_none() && p.motion.radial_m == 0.0);
+    let mut sim = CatheterSim::new(p, 256, 256, 4).unwrap();
+    let f = sim.next_frame().unwrap();
+    let tissue = f.surfaces.get("tissue").unwrap();
+    // Where present, the surface is at radius d / cos(theta - normal).
+    let mut checked = 0;
+    for i in 0..256 {
+        if !tissue.is_present(i) {
+            continue;
+        }
+        let th = std::f64::consts::TAU * i as f64 / 256.0;
+        let r = sim.start_radius_m() + tissue.upper()[i] as f64 * sim.pixel_size_m();
+        let want = d / (th - 1.0).cos();
+        assert!((r - want).abs() < 2.0 * sim.pixel_size_m(), "A-line {i}: {r} vs {want}");
+        checked += 1;
+    }
+    assert!(checked > 40, "{checked} A-lines see the plate");
+}
