@@ -541,6 +541,12 @@ impl ReferenceStack {
             .map(|d| d.unwrap_or(f64::NAN))
             .collect();
         fill_gaps(&mut delta);
+        // Unwrap along the stack, so the prior sees the real change between neighbours when
+        // the drift passes half a turn.
+        for k in 1..count {
+            let step = delta[k] - delta[k - 1];
+            delta[k] = delta[k - 1] + (step + nf / 2.0).rem_euclid(nf) - nf / 2.0;
+        }
 
         // Joint robust Gauss-Newton: unknowns [a, b, delta_0 .. delta_{N-1}].
         let dim = 2 + count;
@@ -692,12 +698,17 @@ impl ReferenceStack {
         let shift = match model.normal_rad {
             Some(normal) => wrap_angle(normal - phi) * nf / TAU,
             None => {
-                let good: Vec<f64> = entries.iter().filter(|e| e.calibrated).map(|e| e.rotation_px).collect();
-                -good.iter().sum::<f64>() / good.len() as f64
+                // Centred on zero: the circular mean of the calibrated entries' rotations.
+                let (s, c) = entries.iter().filter(|e| e.calibrated).fold((0.0, 0.0), |a, e| {
+                    let t = TAU * e.rotation_px / nf;
+                    (a.0 + t.sin(), a.1 + t.cos())
+                });
+                -s.atan2(c) * nf / TAU
             }
         };
         for e in entries.iter_mut() {
-            e.rotation_px += shift;
+            // Back into one turn, (-n/2, n/2].
+            e.rotation_px = nf / 2.0 - (nf / 2.0 - (e.rotation_px + shift)).rem_euclid(nf);
         }
         let ruler = RulerFit { distance_px: a, start_px: b, normal_rad: wrap_angle(phi + TAU * shift / nf) };
         let stack_frames: Vec<Array2<f32>> = frames

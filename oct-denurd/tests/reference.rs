@@ -66,7 +66,7 @@ fn calibration_recovers_known_rotations() {
     model.normal_rad = None;
     let free = ReferenceStack::calibrate(&frames, &positions, &model).expect("calibrates");
     let est: Vec<f64> = free.stack.entries().iter().map(|e| e.rotation_px).collect();
-    assert!(est.iter().sum::<f64>().abs() / 24.0 < 1e-6);
+    assert!(est.iter().sum::<f64>().abs() / 24.0 < 0.05, "centred: {est:?}");
     let off = truth.iter().zip(&est).map(|(t, e)| t - e).sum::<f64>() / 24.0;
     let rms = (truth.iter().zip(&est).map(|(t, e)| (t - e - off).powi(2)).sum::<f64>() / 24.0).sqrt();
     assert!(rms < 0.3, "relative rotation error {rms:.3} px RMS");
