@@ -635,11 +635,16 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 ("uncalibrated stack", Stabilizer::builder().reference(stack_ref(uncal)).build()?, Acc::default()),
             ];
             if let Some(stack) = cal {
+                // The entries keep the NURD within them (only their rotation is undone), so
+                // the variant without the absolute warp shows what pulling the non-uniform
+                // part towards them costs.
+                let no_abs = Stabilizer::builder().reference(stack_ref(stack.clone())).absolute_warp(false).build()?;
                 methods.push((
                     "calibrated stack",
                     Stabilizer::builder().reference(stack_ref(stack)).build()?,
                     Acc::default(),
                 ));
+                methods.push(("calibrated, no absolute", no_abs, Acc::default()));
             }
             let mut none = Acc::default();
             let mut scan = CatheterSim::new(base, h, w, seed)?.with_sheath_seed(sheath_seed);
@@ -684,8 +689,8 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         nf - 1
     );
     println!(
-        "{:<21} | {:>9} | {:<23} | {:<23} | {:<23}",
-        "style run", "none", "first frame", "uncalibrated stack", "calibrated stack"
+        "{:<21} | {:>9} | {:<23} | {:<23} | {:<23} | {:<23}",
+        "style run", "none", "first frame", "uncalibrated stack", "calibrated stack", "calibrated, no absolute"
     );
     for r in &rows {
         println!("{r}");

@@ -192,8 +192,8 @@ pub fn sheath_end(frame: ArrayView2<'_, f32>) -> usize {
 
 /// Traces the ruler's surface in `frame`: per A-line (averaged with its two neighbours), the
 /// first rising edge at or below `min_depth` whose strength (mean of the 3 samples below
-/// minus the 3 above) reaches half the frame's typical strongest edge, refined to the
-/// edge's sub-pixel peak.
+/// minus the 3 above) reaches half the frame's typical strongest edge and 6 times the edge
+/// signal's noise level (median absolute value), refined to the edge's sub-pixel peak.
 pub fn ruler_contour(frame: ArrayView2<'_, f32>, min_depth: usize) -> RulerContour {
     let (n, depth) = frame.dim();
     let mut out = RulerContour { depth: vec![0.0; n], strength: vec![0.0; n] };
@@ -219,7 +219,12 @@ pub fn ruler_contour(frame: ArrayView2<'_, f32>, min_depth: usize) -> RulerConto
     if typical.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
         return out;
     }
-    let thr = 0.5 * typical;
+    // Noise level of the edge signal (robust: most of a frame is lumen or deep noise), so
+    // a frame without a ruler does not trace its own strongest noise edges.
+    let mut sample: Vec<f32> = edges.iter().step_by(4).flat_map(|e| e.iter().step_by(2).map(|v| v.abs())).collect();
+    let mid = sample.len() / 2;
+    let sigma = 1.4826 * *sample.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let thr = (0.5 * typical).max(6.0 * sigma);
     for (i, e) in edges.iter().enumerate() {
         let Some(first) = e.iter().position(|&v| v >= thr) else { continue };
         let last = (first + 5).min(e.len() - 1);

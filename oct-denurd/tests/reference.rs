@@ -197,9 +197,14 @@ fn saved_stacks_load_back_and_mismatched_files_are_refused() {
     assert_eq!(back.frames(), cal.stack.frames());
     assert_eq!(back.len(), cal.stack.len());
     for (a, b) in back.entries().iter().zip(cal.stack.entries()) {
-        assert_eq!((a.position_m, a.rotation_px, a.calibrated), (b.position_m, b.rotation_px, b.calibrated));
+        assert_eq!(a.calibrated, b.calibrated);
+        assert!((a.position_m - b.position_m).abs() < 1e-15 && (a.rotation_px - b.rotation_px).abs() < 1e-9);
     }
-    assert_eq!(back.ruler(), cal.stack.ruler());
+    let (r0, r1) = (back.ruler().expect("ruler"), cal.stack.ruler().expect("ruler"));
+    // JSON keeps the numbers to the last bit or two.
+    for (a, b) in [(r0.distance_px, r1.distance_px), (r0.start_px, r1.start_px), (r0.normal_rad, r1.normal_rad)] {
+        assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+    }
     assert_eq!(back.quality(), cal.stack.quality());
     // Nothing is overwritten without asking.
     assert!(matches!(
