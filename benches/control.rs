@@ -6,7 +6,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
-use oct_control::controller::{AdaptiveContact, AdaptiveParams, SafetyLimits};
+use oct_control::controller::{AdaptiveContact, AdaptiveParams, SafetyLimits, TrackingParams};
 use oct_control::sim::{Motion, SimConfig, Simulator, TissueParams};
 use oct_control::tactile::{TactileFilter, TactileParams, TactileState};
 use oct_core::synth::{OctParams, OctScene};
@@ -20,9 +20,22 @@ fn config(frames: usize) -> SimConfig {
 
 fn step(c: &mut Criterion) {
     // Without segmentation: the simulator reads the true surfaces (no rendering).
-    let mut sim = Simulator::new(config(usize::MAX / 2)).unwrap();
+    let mut sim = Simulator::new(config(oct_control::sim::MAX_FRAMES)).unwrap();
     let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
     c.bench_function("closed_loop_step/no_segmentation", |b| b.iter(|| sim.step(&mut ctrl, None).unwrap()));
+    // The same with the default (tracking) law: Kalman filter, stiffness, feed-forward.
+    let mut sim = Simulator::new(config(oct_control::sim::MAX_FRAMES)).unwrap();
+    let mut tracking = AdaptiveContact::default();
+    c.bench_function("closed_loop_step/no_segmentation/tracking", |b| {
+        b.iter(|| sim.step(&mut tracking, None).unwrap())
+    });
+    // The model-predictive variant (a 6-period horizon).
+    let mut sim = Simulator::new(config(oct_control::sim::MAX_FRAMES)).unwrap();
+    let p = TrackingParams { horizon: 6, ..TrackingParams::default() };
+    let mut mpc = AdaptiveContact::tracking(p, SafetyLimits::arm()).unwrap();
+    c.bench_function("closed_loop_step/no_segmentation/tracking_mpc6", |b| {
+        b.iter(|| sim.step(&mut mpc, None).unwrap())
+    });
 
     // Perception and control alone, on a fixed surface set.
     let scene = OctScene::builder(256, 256)
@@ -41,7 +54,7 @@ fn step(c: &mut Criterion) {
     });
 
     // With rendering and the classical segmentation (what the simulator does per frame).
-    let mut sim = Simulator::new(config(usize::MAX / 2)).unwrap();
+    let mut sim = Simulator::new(config(oct_control::sim::MAX_FRAMES)).unwrap();
     let band = sim.sheath_band();
     let mut enc =
         PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })

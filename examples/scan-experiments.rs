@@ -5,6 +5,7 @@
 //! ```text
 //! cargo run --release --example scan-experiments              # all, plots in scan-experiments-out/
 //! cargo run --release --example scan-experiments -- --quick   # fewer frames, for a smoke test
+//! cargo run --release --example scan-experiments -- --grid    # the default controller over the grid
 //! ```
 
 mod common;
@@ -14,7 +15,10 @@ use std::sync::Mutex;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
-use oct_control::controller::{AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits};
+use oct_control::controller::{
+    AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits, TrackingParams,
+};
+use oct_control::grid::{Grid, GridCell, MotionShape, run_cell};
 use oct_control::regression::regress;
 use oct_control::scan::ScanParams;
 use oct_control::sim::{Drive, Motion, SimConfig, SimMetrics, SimResult, Simulator, TissueParams};
@@ -38,6 +42,48 @@ struct Args {
     /// Output folder for the plots (a fresh one by default).
     #[arg(long)]
     out: Option<String>,
+    /// Run the grid of docs/control.md (`oct_control::grid::Grid::report`) instead of the
+    /// thesis' tables: per-cell CSV, a heat map and the worst cell.
+    #[arg(long)]
+    grid: bool,
+    /// Grid: the tuning cells (seed 101) instead of the reported grid.
+    #[arg(long)]
+    tuning: bool,
+    /// Grid: control rate (Hz), one frame of latency.
+    #[arg(long, default_value_t = 32.0)]
+    rate: f64,
+    /// Grid: controller.
+    #[arg(long, value_enum, default_value_t = GridController::Default)]
+    controller: GridController,
+    /// Grid: perception in the loop.
+    #[arg(long, value_enum, default_value_t = GridEncoder::Classical)]
+    encoder: GridEncoder,
+    /// Grid: shortest simulated time per cell (s); every cell covers two motion cycles.
+    #[arg(long, default_value_t = 20.0)]
+    min_seconds: f64,
+    /// Grid: only cells up to this speed (mm/s).
+    #[arg(long)]
+    max_speed: Option<f64>,
+}
+
+/// Controllers the grid can judge.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum GridController {
+    /// `AdaptiveContact::default()` law (tracking) on the drive's limits.
+    Default,
+    /// The thesis' eq. 4.6 - 4.9 with its 8 Hz gains.
+    Thesis,
+    /// The thesis' law with the 32 Hz gains and pressing gain.
+    Fast32,
+}
+
+/// Perception in the grid's loop.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum GridEncoder {
+    /// The classical path-search segmentation.
+    Classical,
+    /// The true surfaces.
+    Truth,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -122,6 +168,9 @@ fn main() {
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let a = Args::parse();
+    if a.grid {
+        return grid(&a);
+    }
     let (frames, sweep_frames) = if a.quick { (120, 160) } else { (a.frames, a.sweep_frames) };
     let out = match &a.out {
         Some(d) => {
@@ -317,5 +366,290 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let plot = out.join("speed_sweep.png");
     c.save(&plot)?;
     println!("wrote {}; total {:.0} s", plot.display(), started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+struct CellRun {
+    cell: GridCell,
+    reachable: bool,
+    metrics: SimMetrics,
+    /// Fixed 13 / 39 / 65 degrees of arm bending (arm cells only).
+    fixed: Vec<(f64, SimMetrics)>,
+}
+
+fn grid_cell(a: &Args, cell: &GridCell, seed: u64) -> Result<CellRun, oct_control::Error> {
+    let limits = cell.limits();
+    let mut ctrl: Box<dyn ContactController> = match a.controller {
+        GridController::Default => Box::new(AdaptiveContact::tracking(TrackingParams::stras(1.0 / a.rate), limits)?),
+        GridController::Thesis | GridController::Fast32 => {
+            let p = match (a.controller, cell.drive) {
+                (GridController::Thesis, Drive::Arm) => AdaptiveParams::arm(),
+                (GridController::Thesis, Drive::Endoscope) => AdaptiveParams::endoscope(),
+                (_, Drive::Arm) => AdaptiveParams::arm_32hz(),
+                (_, Drive::Endoscope) => AdaptiveParams::endoscope_32hz(),
+            };
+            Box::new(AdaptiveContact::new(p, limits)?)
+        }
+    };
+    let sim_band = Simulator::new(cell.config(a.rate, 1.0, seed))?.sheath_band();
+    let mut enc = PathSearchEncoder::new(PathSearchParams {
+        sheath_band: Some(sim_band),
+        tissue_step: 16,
+        ..Default::default()
+    })?;
+    let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder {
+        GridEncoder::Classical => Some(&mut enc),
+        GridEncoder::Truth => None,
+    };
+    let metrics = run_cell(cell, a.rate, a.min_seconds, seed, ctrl.as_mut(), encoder)?;
+    let mut fixed = Vec::new();
+    if cell.drive == Drive::Arm {
+        // A fixed bending ignores the images, so the true surfaces give the same metrics.
+        for deg in [13.0f64, 39.0, 65.0] {
+            let mut cfg = cell.config(a.rate, a.min_seconds, seed);
+            cfg.initial_arm_bending = deg.to_radians();
+            let mut f = FixedBending::new(deg.to_radians(), limits)?;
+            fixed.push((deg, Simulator::new(cfg)?.run(&mut f, None)?.metrics));
+        }
+    }
+    Ok(CellRun { cell: *cell, reachable: cell.reachable()?, metrics, fixed })
+}
+
+const VISIBLE_TARGET: f64 = 0.95;
+const FORCE_TARGET_MN: f64 = 50.0;
+
+fn grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    let (cells, seed) = if a.tuning { (Grid::tuning(), 101) } else { (Grid::report().cells(), a.seed) };
+    let cells: Vec<GridCell> =
+        cells.into_iter().filter(|c| a.max_speed.is_none_or(|v| c.speed <= v * 1e-3 + 1e-12)).collect();
+    let out = match &a.out {
+        Some(d) if std::path::Path::new(d).exists() => {
+            return Err(format!("{d} exists; choose a new --out folder").into());
+        }
+        Some(d) => {
+            std::fs::create_dir_all(d)?;
+            std::path::PathBuf::from(d)
+        }
+        None => common::fresh_dir("scan-grid-out")?,
+    };
+    let started = std::time::Instant::now();
+    let queue = Mutex::new(cells.iter().copied().enumerate().collect::<Vec<_>>());
+    let done = Mutex::new(Vec::new());
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let failed = Mutex::new(None);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                loop {
+                    let Some((i, cell)) = queue.lock().unwrap().pop() else { break };
+                    match grid_cell(a, &cell, seed) {
+                        Ok(r) => done.lock().unwrap().push((i, r)),
+                        Err(e) => *failed.lock().unwrap() = Some(format!("{}: {e}", cell.label())),
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = failed.into_inner().unwrap() {
+        return Err(e.into());
+    }
+    let mut runs = done.into_inner().unwrap();
+    runs.sort_by_key(|(i, _)| *i);
+    let runs: Vec<CellRun> = runs.into_iter().map(|(_, r)| r).collect();
+
+    let mut csv = String::from(
+        "speed_mm_s,range_mm,modulus_kpa,translation,drive,motion,reachable,visible,force_mean_mn,force_std_mn,good_quality,ratio_rmse,meets_target,fix13_visible,fix13_force_mn,fix39_visible,fix39_force_mn,fix65_visible,fix65_force_mn,below_fixed\n",
+    );
+    for r in &runs {
+        let m = r.metrics;
+        let c = r.cell;
+        let label = c.label();
+        let parts: Vec<&str> = label.split(' ').collect();
+        csv.push_str(&format!(
+            "{:.1},{:.1},{:.1},{},{},{},{},{:.4},{:.2},{:.2},{:.4},{:.4},{}",
+            c.speed * 1e3,
+            c.range * 1e3,
+            c.modulus * 1e-3,
+            c.translation,
+            parts[4],
+            parts[5],
+            r.reachable,
+            m.visible_rate,
+            m.force_mean_mn,
+            m.force_std_mn,
+            m.good_quality_rate,
+            m.ratio_rmse,
+            meets(&m)
+        ));
+        for k in 0..3 {
+            match r.fixed.get(k) {
+                Some((_, f)) => csv.push_str(&format!(",{:.4},{:.2}", f.visible_rate, f.force_mean_mn)),
+                None => csv.push_str(",,"),
+            }
+        }
+        csv.push_str(&format!(",{}\n", below_fixed(r).map_or("".into(), |b| b.to_string())));
+    }
+    let csv_path = out.join("grid.csv");
+    oct_core::io::write_text(&csv_path, &csv, oct_core::io::WriteMode::CreateNew)?;
+
+    println!(
+        "## Grid: {} cells, controller {}, encoder {}, {} Hz with one frame of latency, seed {seed}{}\n",
+        runs.len(),
+        match a.controller {
+            GridController::Default => "default (tracking)",
+            GridController::Thesis => "thesis (eq. 4.6-4.9)",
+            GridController::Fast32 => "thesis law, 32 Hz gains",
+        },
+        match a.encoder {
+            GridEncoder::Classical => "classical",
+            GridEncoder::Truth => "truth",
+        },
+        a.rate,
+        if a.tuning { " (tuning cells)" } else { "" }
+    );
+    for (name, limit) in [("up to 16 mm/s", 16e-3 + 1e-9), ("all speeds", f64::INFINITY)] {
+        let sel: Vec<&CellRun> = runs.iter().filter(|r| r.cell.speed <= limit).collect();
+        let reach: Vec<&CellRun> = sel.iter().copied().filter(|r| r.reachable).collect();
+        for (what, set) in [("reachable", &reach), ("every", &sel)] {
+            if set.is_empty() {
+                continue;
+            }
+            let n = set.len() as f64;
+            let vis = set.iter().map(|r| r.metrics.visible_rate).sum::<f64>() / n;
+            let force = set.iter().map(|r| r.metrics.force_mean_mn).sum::<f64>() / n;
+            let ok = set.iter().filter(|r| meets(&r.metrics)).count();
+            let worst_v = set.iter().min_by(|x, y| x.metrics.visible_rate.total_cmp(&y.metrics.visible_rate)).unwrap();
+            let worst_f =
+                set.iter().max_by(|x, y| x.metrics.force_mean_mn.total_cmp(&y.metrics.force_mean_mn)).unwrap();
+            let below: Vec<bool> = set.iter().filter_map(|r| below_fixed(r)).collect();
+            println!(
+                "- {name}, {what} cell ({}): visible mean {vis:.3}, force mean {force:.1} mN; {ok} / {} meet visible >= {VISIBLE_TARGET} at <= {FORCE_TARGET_MN} mN; worst visible {:.3} ({}), worst force {:.1} mN ({}); below every fixed bending of equal visibility in {} / {} arm cells",
+                set.len(),
+                set.len(),
+                worst_v.metrics.visible_rate,
+                worst_v.cell.label(),
+                worst_f.metrics.force_mean_mn,
+                worst_f.cell.label(),
+                below.iter().filter(|&&b| b).count(),
+                below.len()
+            );
+        }
+    }
+    let failing: Vec<&CellRun> = runs.iter().filter(|r| r.cell.speed <= 16e-3 + 1e-9 && !meets(&r.metrics)).collect();
+    if !failing.is_empty() {
+        println!("\nCells up to 16 mm/s that miss the target (visible / force mN, reachable):");
+        for r in failing {
+            println!(
+                "  {:<40} {:.3} / {:.1}  {}",
+                r.cell.label(),
+                r.metrics.visible_rate,
+                r.metrics.force_mean_mn,
+                if r.reachable { "reachable" } else { "beyond the drive's reach" }
+            );
+        }
+    }
+    let png = out.join("grid.png");
+    heat_map(&runs, &Grid::report(), &png)?;
+    println!("\nwrote {} and {} in {:.0} s", csv_path.display(), png.display(), started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn meets(m: &SimMetrics) -> bool {
+    m.visible_rate >= VISIBLE_TARGET && m.force_mean_mn <= FORCE_TARGET_MN
+}
+
+/// Whether the controller presses less than every fixed bending that sees the tissue at
+/// least as often (`None` for endoscope cells, which have no fixed baseline).
+fn below_fixed(r: &CellRun) -> Option<bool> {
+    if r.fixed.is_empty() {
+        return None;
+    }
+    Some(
+        r.fixed
+            .iter()
+            .filter(|(_, f)| f.visible_rate >= r.metrics.visible_rate)
+            .all(|(_, f)| f.force_mean_mn > r.metrics.force_mean_mn),
+    )
+}
+
+/// One panel per (drive, motion, translation); rows modulus x range, columns speed; the
+/// colour is the visible rate (red below 0.8, green at the target), the text the force.
+fn heat_map(runs: &[CellRun], g: &Grid, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    let (cw, ch) = (64.0, 22.0);
+    let rows = g.moduli.len() * g.ranges.len();
+    let cols = g.speeds.len();
+    let (pw, ph) = (150.0 + cw * cols as f64, 60.0 + ch * rows as f64);
+    let panels: Vec<(Drive, MotionShape, bool)> = g
+        .drives
+        .iter()
+        .flat_map(|&d| g.shapes.iter().flat_map(move |&s| [false, true].map(move |t| (d, s, t))))
+        .collect();
+    let ncol = 4usize;
+    let nrow = panels.len().div_ceil(ncol);
+    let mut c = Canvas::new((pw * ncol as f64 + 20.0) as usize, (ph * nrow as f64 + 70.0) as usize, WHITE);
+    c.text(
+        10.0,
+        8.0,
+        "visible rate (colour) and mean force in mN (text) per cell; grey frame: beyond the drive's reach",
+        [0, 0, 0],
+        2,
+    );
+    for (k, &(drive, shape, trans)) in panels.iter().enumerate() {
+        let x0 = 10.0 + pw * (k % ncol) as f64;
+        let y0 = 40.0 + ph * (k / ncol) as f64;
+        let title = format!(
+            "{} {} {}",
+            if drive == Drive::Arm { "arm" } else { "endoscope" },
+            if shape == MotionShape::Trapezoid { "trapezoid" } else { "sinusoid" },
+            if trans { "+translation" } else { "" }
+        );
+        c.text(x0, y0, &title, [0, 0, 0], 1);
+        for (j, &v) in g.speeds.iter().enumerate() {
+            c.text(x0 + 130.0 + cw * j as f64, y0 + 14.0, &format!("{:.0}mm/s", v * 1e3), [0, 0, 0], 1);
+        }
+        for (mi, &e) in g.moduli.iter().enumerate() {
+            for (ri, &range) in g.ranges.iter().enumerate() {
+                let row = mi * g.ranges.len() + ri;
+                let y = y0 + 28.0 + ch * row as f64;
+                c.text(x0, y + 6.0, &format!("{:.0}kPa {:.0}mm", e * 1e-3, range * 1e3), [0, 0, 0], 1);
+                for (j, &v) in g.speeds.iter().enumerate() {
+                    let Some(r) = runs.iter().find(|r| {
+                        let q = r.cell;
+                        q.drive == drive
+                            && q.shape == shape
+                            && q.translation == trans
+                            && q.modulus == e
+                            && q.range == range
+                            && q.speed == v
+                    }) else {
+                        continue;
+                    };
+                    let x = x0 + 126.0 + cw * j as f64;
+                    let vis = r.metrics.visible_rate;
+                    let t = ((vis - 0.8) / (VISIBLE_TARGET - 0.8)).clamp(0.0, 1.0);
+                    let mut col = [(230.0 - 150.0 * t) as u8, (90.0 + 130.0 * t) as u8, 90u8];
+                    if vis >= VISIBLE_TARGET && r.metrics.force_mean_mn > FORCE_TARGET_MN {
+                        col = [240, 200, 60];
+                    }
+                    for yy in 0..(ch as i64 - 2) {
+                        for xx in 0..(cw as i64 - 2) {
+                            let edge = yy < 2 || xx < 2 || yy >= ch as i64 - 4 || xx >= cw as i64 - 4;
+                            let px = if edge && !r.reachable { [120, 120, 120] } else { col };
+                            c.set(x as i64 + xx, y as i64 + yy, px);
+                        }
+                    }
+                    c.text(x + 6.0, y + 6.0, &format!("{:.2}/{:.0}", vis, r.metrics.force_mean_mn), [0, 0, 0], 1);
+                }
+            }
+        }
+    }
+    c.text(
+        10.0,
+        ph * nrow as f64 + 46.0,
+        "green: visible >= 0.95 at <= 50 mN; yellow: visible but pressing harder; red: visible < 0.8",
+        [0, 0, 0],
+        1,
+    );
+    c.save(path)?;
     Ok(())
 }

@@ -16,7 +16,9 @@ use clap::Parser;
 use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
 use ndarray::Array2;
 use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
-use oct_control::controller::{AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits};
+use oct_control::controller::{
+    AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits, TrackingParams,
+};
 use oct_control::scan::ScanParams;
 use oct_control::sim::{Drive, Motion, SimConfig, SimResult, Simulator, TissueParams};
 use oct_core::io::{WriteMode, png};
@@ -48,12 +50,52 @@ struct Args {
     /// Which bending the controller drives: `arm` or `endoscope`.
     #[arg(long, default_value = "arm")]
     drive: String,
-    /// Adaptive controller variant: `thesis` (eq. 4.6 - 4.9 at 8 Hz), `fast32` (the same
-    /// law at 32 Hz with a contact-side gain), `distance` (distance-form error) or
+    /// Adaptive controller variant: `tracking` (the default: Kalman tissue and stiffness
+    /// estimation with feed-forward), `thesis` (eq. 4.6 - 4.9 at 8 Hz), `fast32` (the
+    /// thesis' law at 32 Hz with a contact-side gain), `distance` (distance-form error) or
     /// `distance-ff` (distance form + tissue-velocity feed-forward).
-    #[arg(long, default_value = "thesis")]
+    #[arg(long, default_value = "tracking")]
     variant: String,
 
+    /// Tracking law: closed-loop time constant in periods plus latency.
+    #[arg(long)]
+    time_constant: Option<f64>,
+    /// Tracking law: contact ratio to keep.
+    #[arg(long)]
+    target_ratio: Option<f64>,
+    /// Tracking law: integral gain.
+    #[arg(long)]
+    ki: Option<f64>,
+    /// Tracking law: the estimator's acceleration noise (m^2/s^3).
+    #[arg(long)]
+    accel_noise: Option<f64>,
+    /// Tracking law: force cap on the target (mN).
+    #[arg(long)]
+    max_force: Option<f64>,
+    /// Tracking law: the estimator's contact-position noise floor (um).
+    #[arg(long)]
+    contact_noise: Option<f64>,
+    /// Tracking law: share of the estimated tissue velocity fed forward.
+    #[arg(long)]
+    feedforward: Option<f64>,
+    /// Tracking law: speed (mm/s) above which a miss against the motion is a reversal at once.
+    #[arg(long)]
+    reversal_speed: Option<f64>,
+    /// Tracking law: model-predictive horizon in periods (0 = the proportional law).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Tracking law: model-predictive smoothing weight.
+    #[arg(long)]
+    smoothing: Option<f64>,
+    /// Tracking law: the estimator's initial contact scale kappa (N).
+    #[arg(long)]
+    initial_scale: Option<f64>,
+    /// Tracking law: relative std of kappa below which the force cap applies.
+    #[arg(long)]
+    confident_scale: Option<f64>,
+    /// Tracking law: the estimator's manoeuvre gate (normalised innovation squared).
+    #[arg(long)]
+    maneuver_gate: Option<f64>,
     /// Override K_p of eq. 4.7 (rad/s per unit error).
     #[arg(long)]
     kp: Option<f64>,
@@ -155,7 +197,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         "off" => None,
         other => return Err(format!("--arm-translation must be on or off, not {other}").into()),
     };
-    let rate = a.rate.unwrap_or(if a.variant == "fast32" { 32.0 } else { 8.0 });
+    let rate = a.rate.unwrap_or(if matches!(a.variant.as_str(), "fast32" | "tracking") { 32.0 } else { 8.0 });
     config.frame_rate = rate;
     config.latency = a.latency.unwrap_or(1.0 / rate);
     config.keep_frames = (0..4).map(|k| k * a.frames / 4 + a.frames / 8).collect();
@@ -164,6 +206,23 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         Drive::Endoscope => (SafetyLimits::endoscope(), AdaptiveParams::endoscope()),
     };
     let mut controller: Box<dyn ContactController> = match a.controller.as_str() {
+        "adaptive" if a.variant == "tracking" => {
+            let mut p = TrackingParams::stras(config.latency);
+            p.time_constant_periods = a.time_constant.unwrap_or(p.time_constant_periods);
+            p.target_ratio = a.target_ratio.unwrap_or(p.target_ratio);
+            p.max_force = a.max_force.map_or(p.max_force, |f| f * 1e-3);
+            p.integral_gain = a.ki.unwrap_or(p.integral_gain);
+            p.estimator.accel_noise = a.accel_noise.unwrap_or(p.estimator.accel_noise);
+            p.estimator.contact_noise = a.contact_noise.map_or(p.estimator.contact_noise, |v| v * 1e-6);
+            p.feedforward = a.feedforward.unwrap_or(p.feedforward);
+            p.estimator.reversal_speed = a.reversal_speed.map_or(p.estimator.reversal_speed, |v| v * 1e-3);
+            p.horizon = a.horizon.unwrap_or(p.horizon);
+            p.smoothing = a.smoothing.unwrap_or(p.smoothing);
+            p.estimator.initial_scale = a.initial_scale.unwrap_or(p.estimator.initial_scale);
+            p.confident_scale = a.confident_scale.unwrap_or(p.confident_scale);
+            p.estimator.maneuver_gate = a.maneuver_gate.unwrap_or(p.estimator.maneuver_gate);
+            Box::new(AdaptiveContact::tracking(p, limits)?)
+        }
         "adaptive" => {
             let base = match a.variant.as_str() {
                 "thesis" => params,

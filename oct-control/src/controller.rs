@@ -7,6 +7,7 @@
 use std::f64::consts::PI;
 
 use crate::error::{Error, Result, finite, param};
+use crate::estimate::{EstimatorParams, TissueEstimate, TissueEstimator, contact_phi, ratio_for_force};
 use crate::tactile::TactileEstimate;
 
 /// What the controller knows about the robot this frame.
@@ -19,6 +20,10 @@ pub struct RobotState {
     pub axial_position: f64,
     /// `dT[0] / d bending` at the current configuration (m/rad), from the model's Jacobian.
     pub axial_sensitivity: f64,
+    /// Axial compliance of the probe at the current configuration (m/N, the `|c_x|` of
+    /// eq. 4.1; about 1/60 for the STRAS-like arm); 0 when unknown. The tracking law uses it
+    /// to turn the identified contact gain into a stiffness and a force.
+    pub compliance: f64,
 }
 
 /// Why the command is what it is.
@@ -165,6 +170,8 @@ fn check_inputs(tactile: &TactileEstimate, robot: &RobotState, dt: f64) -> Resul
     finite("robot.bending", robot.bending)?;
     finite("robot.axial_position", robot.axial_position)?;
     finite("robot.axial_sensitivity", robot.axial_sensitivity)?;
+    param("robot.compliance", robot.compliance, robot.compliance >= 0.0, "must be >= 0 (m/N)")?;
+    param("tactile.confidence", tactile.confidence, (0.0..=1.0).contains(&tactile.confidence), "must be in [0, 1]")?;
     finite("tactile.distance_ratio", tactile.distance_ratio)?;
     finite("tactile.contact_ratio", tactile.contact_ratio)?;
     param("dt", dt, dt > 0.0, "must be a positive control period (s)")?;
@@ -343,77 +350,411 @@ impl AdaptiveParams {
     }
 }
 
-/// The PD + reference-adaptive contact controller (eq. 4.6 - 4.9):
+/// Gains and settings of the tracking law ([`AdaptiveContact::tracking`]; not in the thesis).
+///
+/// The law works in metres along the probe's axial direction (module [`crate::estimate`]):
+/// from the estimated tissue position `x_t`, velocity `v_t` and contact scale `kappa`,
+///
+/// - target contact ratio `delta* = target_ratio`, lowered (not below `min_target_ratio`)
+///   where the identified contact law, once `kappa` is known to within `confident_scale`,
+///   says `kappa phi(delta*)` would exceed `max_force`;
+/// - target free gap `s* = r_s cos(pi delta*) - C kappa phi(delta*)`: the axis-to-surface
+///   distance at that contact minus the probe's deflection under its force;
+/// - tip speed `u = v_t + (s - s*) / tau + k_i integral(s - s*)`, with `s` predicted half a
+///   period ahead and `tau = max(min_time_constant, time_constant_periods (dt + latency))`,
+///   so the loop's bandwidth follows the frame rate and the latency;
+/// - bending speed `u / (dT[0] / d bending)` from the kinematic model, so the gains are the
+///   same for the arm and the endoscope.
+///
+/// In contact the free-gap error includes `C kappa (phi(delta) - phi(delta*))`: the gain
+/// on the contact ratio is scheduled on the identified stiffness. The integral stops while
+/// the command saturates (anti-windup).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingParams {
+    /// The tissue and stiffness estimator.
+    pub estimator: EstimatorParams,
+    /// Contact ratio to keep.
+    pub target_ratio: f64,
+    /// Contact ratio the force cap never lowers the target below.
+    pub min_target_ratio: f64,
+    /// Force cap (N) on the target, applied once the stiffness is identified.
+    pub max_force: f64,
+    /// Relative standard deviation of `kappa` below which it is trusted for the force cap.
+    pub confident_scale: f64,
+    /// Closed-loop time constant in control periods plus latency.
+    pub time_constant_periods: f64,
+    /// Smallest closed-loop time constant (s).
+    pub min_time_constant: f64,
+    /// Integral gain (1/s^2 of the time constant's units: tip m/s per m s of error).
+    pub integral_gain: f64,
+    /// Feed-forward of the estimated tissue velocity (1 = all of it).
+    pub feedforward: f64,
+    /// 0: the proportional law above. `N > 0`: a model-predictive controller instead, over
+    /// `N` control periods of the kinematic model (module docs of [`crate::controller`]).
+    pub horizon: usize,
+    /// Model-predictive controller: weight of the tip's speed changes against the free-gap
+    /// error (both in metres per period).
+    pub smoothing: f64,
+}
+
+impl TrackingParams {
+    /// The defaults for the simulated STRAS-like probe with `latency` (s) from B-scan to
+    /// command, for either drive.
+    pub fn stras(latency: f64) -> Self {
+        Self {
+            estimator: EstimatorParams::stras(latency),
+            target_ratio: 0.09,
+            min_target_ratio: 0.04,
+            max_force: 0.04,
+            confident_scale: 0.3,
+            time_constant_periods: 0.75,
+            min_time_constant: 0.03,
+            integral_gain: 0.0,
+            feedforward: 0.7,
+            horizon: 0,
+            smoothing: 1.0,
+        }
+    }
+
+    /// Checks the settings.
+    pub fn check(&self) -> Result<()> {
+        self.estimator.check()?;
+        param(
+            "target_ratio",
+            self.target_ratio,
+            self.target_ratio > 0.0 && self.target_ratio < 0.5,
+            "must be in (0, 0.5)",
+        )?;
+        param(
+            "min_target_ratio",
+            self.min_target_ratio,
+            self.min_target_ratio > 0.0 && self.min_target_ratio <= self.target_ratio,
+            "must be in (0, target_ratio]",
+        )?;
+        param("max_force", self.max_force, self.max_force > 0.0, "must be positive (N)")?;
+        param("confident_scale", self.confident_scale, self.confident_scale > 0.0, "must be positive")?;
+        param(
+            "time_constant_periods",
+            self.time_constant_periods,
+            self.time_constant_periods >= 0.5,
+            "must be >= 0.5 (a faster loop is unstable with the latency)",
+        )?;
+        param("min_time_constant", self.min_time_constant, self.min_time_constant > 0.0, "must be positive (s)")?;
+        param("integral_gain", self.integral_gain, self.integral_gain >= 0.0, "must be >= 0")?;
+        param("feedforward", self.feedforward, (0.0..=1.5).contains(&self.feedforward), "must be in [0, 1.5]")?;
+        param("horizon", self.horizon as f64, self.horizon <= MAX_HORIZON, "must be at most 16 periods")?;
+        param("smoothing", self.smoothing, self.smoothing >= 0.0, "must be >= 0")?;
+        Ok(())
+    }
+}
+
+impl Default for TrackingParams {
+    /// [`TrackingParams::stras`] with one 32 Hz frame of latency.
+    fn default() -> Self {
+        Self::stras(1.0 / 32.0)
+    }
+}
+
+/// Which control law an [`AdaptiveContact`] runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AdaptiveLaw {
+    /// Eq. 4.6 - 4.9 (the thesis' PD + reference adaptation), with its variants.
+    Thesis(AdaptiveParams),
+    /// Tissue and stiffness estimation with velocity feed-forward (the default).
+    Tracking(TrackingParams),
+}
+
+#[derive(Debug, Clone)]
+enum LawState {
+    Thesis {
+        params: AdaptiveParams,
+        target: f64,
+        previous_error: Option<f64>,
+        tissue_position: Option<f64>,
+        tissue_velocity: f64,
+    },
+    Tracking {
+        params: TrackingParams,
+        estimator: Box<TissueEstimator>,
+        integral: f64,
+        last_tip: f64,
+    },
+}
+
+/// The contact controller, behind one safety layer. Two laws ([`AdaptiveLaw`]):
+///
+/// **Tracking** (the default, [`AdaptiveContact::default`], [`AdaptiveContact::tracking`]):
+/// a Kalman filter estimates the tissue's position and velocity and the contact
+/// stiffness ([`TissueEstimator`]); the command feeds the tissue velocity forward and
+/// closes the loop on the free gap at a bandwidth set by the frame rate and latency, with
+/// the target indentation set by the identified stiffness ([`TrackingParams`]).
+///
+/// **Thesis** ([`AdaptiveContact::new`], eq. 4.6 - 4.9):
 ///
 /// - `S = [delta >= delta_s]` (eq. 4.8); `c_t,k = alpha c_t,k-1 + (1 - alpha)(1 - S)` (eq. 4.9):
 ///   poor quality raises the target contact, good quality lets it leak away;
 /// - `e_k = c_t,k - (delta_k - mu d_m,k / H)` (eq. 4.6, in contact-ratio units);
 /// - `v_k = K_p e_k + K_d (e_k - e_k-1)` (eq. 4.7); `beta* = beta_k + v_k dt`;
 ///
-/// then the safety layer: speed and bending limits, the contact-ratio force proxy, and
-/// hold-then-back-off when the tissue is lost or perception fails.
+/// then, for both, the safety layer: speed and bending limits, the contact-ratio force
+/// proxy, and hold-then-back-off (or seek) when the tissue is lost or perception fails.
 #[derive(Debug, Clone)]
 pub struct AdaptiveContact {
-    params: AdaptiveParams,
     limits: SafetyLimits,
-    target: f64,
-    previous_error: Option<f64>,
     lost: usize,
-    tissue_position: Option<f64>,
-    tissue_velocity: f64,
+    law: LawState,
+}
+
+impl Default for AdaptiveContact {
+    /// The tracking law with [`TrackingParams::default`] on the OCT arm's limits.
+    fn default() -> Self {
+        Self::tracking(TrackingParams::default(), SafetyLimits::arm()).expect("the defaults are valid")
+    }
 }
 
 impl AdaptiveContact {
-    /// A controller with checked parameters and limits.
+    /// The thesis' law (eq. 4.6 - 4.9) with checked parameters and limits.
     pub fn new(params: AdaptiveParams, limits: SafetyLimits) -> Result<Self> {
         params.check()?;
         limits.check()?;
         Ok(Self {
-            params,
             limits,
-            target: params.initial_target,
-            previous_error: None,
             lost: 0,
-            tissue_position: None,
-            tissue_velocity: 0.0,
+            law: LawState::Thesis {
+                params,
+                target: params.initial_target,
+                previous_error: None,
+                tissue_position: None,
+                tissue_velocity: 0.0,
+            },
         })
     }
 
-    /// The current normalised target `c_t` (the contact-ratio target is `target_scale c_t`).
-    pub fn target_contact(&self) -> f64 {
-        self.target
+    /// The tracking law with checked parameters and limits.
+    pub fn tracking(params: TrackingParams, limits: SafetyLimits) -> Result<Self> {
+        params.check()?;
+        limits.check()?;
+        let estimator = Box::new(TissueEstimator::new(params.estimator)?);
+        Ok(Self { limits, lost: 0, law: LawState::Tracking { params, estimator, integral: 0.0, last_tip: 0.0 } })
     }
 
-    /// The parameters.
-    pub fn params(&self) -> &AdaptiveParams {
-        &self.params
-    }
-
-    /// The current estimate of the tissue's axial velocity (m/s; feed-forward only).
-    pub fn tissue_velocity(&self) -> f64 {
-        self.tissue_velocity
-    }
-
-    /// Distance from the probe axis to the tissue surface implied by the estimate (m).
-    fn tissue_offset(&self, t: &TactileEstimate) -> f64 {
-        let r = self.params.sheath_radius;
-        if t.contact_ratio > 0.0 {
-            r * (PI * t.contact_ratio.min(0.5)).cos()
-        } else {
-            r + t.distance_ratio * self.params.field_of_view
+    /// Either law.
+    pub fn with_law(law: AdaptiveLaw, limits: SafetyLimits) -> Result<Self> {
+        match law {
+            AdaptiveLaw::Thesis(p) => Self::new(p, limits),
+            AdaptiveLaw::Tracking(p) => Self::tracking(p, limits),
         }
     }
+
+    /// The law and its parameters.
+    pub fn law(&self) -> AdaptiveLaw {
+        match &self.law {
+            LawState::Thesis { params, .. } => AdaptiveLaw::Thesis(*params),
+            LawState::Tracking { params, .. } => AdaptiveLaw::Tracking(*params),
+        }
+    }
+
+    /// The current normalised target `c_t` of the thesis' law (the contact-ratio target is
+    /// `target_scale c_t`); `None` for the tracking law.
+    pub fn target_contact(&self) -> Option<f64> {
+        match &self.law {
+            LawState::Thesis { target, .. } => Some(*target),
+            LawState::Tracking { .. } => None,
+        }
+    }
+
+    /// The current estimate of the tissue's axial velocity (m/s): the Kalman filter's for
+    /// the tracking law, the feed-forward's for the thesis' law (0 without feed-forward).
+    pub fn tissue_velocity(&self) -> f64 {
+        match &self.law {
+            LawState::Thesis { tissue_velocity, .. } => *tissue_velocity,
+            LawState::Tracking { estimator, .. } => estimator.estimate().map_or(0.0, |e| e.velocity),
+        }
+    }
+
+    /// The tracking law's last tissue and stiffness estimate.
+    pub fn tissue_estimate(&self) -> Option<&TissueEstimate> {
+        match &self.law {
+            LawState::Thesis { .. } => None,
+            LawState::Tracking { estimator, .. } => estimator.estimate(),
+        }
+    }
+}
+
+/// Distance from the probe axis to the tissue surface implied by the estimate (m).
+fn tissue_offset(t: &TactileEstimate, sheath_radius: f64, field_of_view: f64) -> f64 {
+    if t.contact_ratio > 0.0 {
+        sheath_radius * (PI * t.contact_ratio.min(0.5)).cos()
+    } else {
+        sheath_radius + t.distance_ratio * field_of_view
+    }
+}
+
+// The law's state is four plain values of the enum variant; a struct for them would only
+// be unpacked here.
+#[allow(clippy::too_many_arguments)]
+fn thesis_speed(
+    p: &AdaptiveParams,
+    target: &mut f64,
+    previous_error: &mut Option<f64>,
+    tissue_position: &mut Option<f64>,
+    tissue_velocity: &mut f64,
+    tactile: &TactileEstimate,
+    robot: &RobotState,
+    dt: f64,
+) -> Result<f64> {
+    // Eq. 4.8 - 4.9.
+    let s = if tactile.contact_ratio >= p.quality_threshold { 1.0 } else { 0.0 };
+    *target = p.leak * *target + (1.0 - p.leak) * (1.0 - s);
+    // Eq. 4.6 - 4.7.
+    let sens = robot.axial_sensitivity;
+    let offset = tissue_offset(tactile, p.sheath_radius, p.field_of_view);
+    let (e, to_speed) = match p.error {
+        ErrorForm::Thesis => (p.target_scale * *target - (tactile.contact_ratio - p.mu * tactile.distance_ratio), 1.0),
+        ErrorForm::Distance => {
+            need_sensitivity(sens)?;
+            let goal = p.sheath_radius * (PI * (p.target_scale * *target).min(0.5)).cos();
+            (offset - goal, 1.0 / sens)
+        }
+    };
+    let de = previous_error.map_or(0.0, |prev| e - prev);
+    *previous_error = Some(e);
+    // Piecewise-linear in the error: the pressing gain only beyond the margin.
+    let shaped =
+        if e < -p.pressing_margin { -p.pressing_margin + p.pressing_gain * (e + p.pressing_margin) } else { e };
+    let gain = if e < -p.pressing_margin { p.pressing_gain } else { 1.0 };
+    let mut speed = (p.kp * shaped + gain * p.kd * de) * to_speed;
+    if p.feedforward && tactile.distance_ratio < 1.0 {
+        let x = robot.axial_position + offset;
+        if let Some(prev) = *tissue_position {
+            let v = (x - prev) / dt;
+            *tissue_velocity = p.feedforward_smoothing * *tissue_velocity + (1.0 - p.feedforward_smoothing) * v;
+        }
+        *tissue_position = Some(x);
+        if robot.axial_sensitivity.abs() > 1e-6 {
+            speed += *tissue_velocity / robot.axial_sensitivity;
+        }
+    } else {
+        *tissue_position = None;
+    }
+    Ok(speed)
+}
+
+fn need_sensitivity(sens: f64) -> Result<()> {
+    if sens.abs() < 1e-6 {
+        return Err(Error::InvalidParameter {
+            name: "robot.axial_sensitivity",
+            value: sens.to_string(),
+            reason: "the distance and tracking laws need a bending that moves the tip axially",
+        });
+    }
+    Ok(())
+}
+
+/// The tracking law's bending speed (rad/s) and whether the integral may run.
+fn tracking_speed(
+    p: &TrackingParams,
+    est: &TissueEstimate,
+    integral: f64,
+    last_tip: f64,
+    u_max: f64,
+    robot: &RobotState,
+    dt: f64,
+) -> Result<(f64, f64)> {
+    need_sensitivity(robot.axial_sensitivity)?;
+    let r = p.estimator.sheath_radius;
+    // The target contact, lowered where the identified contact law (once its scale is
+    // known to within `confident_scale`) says it would press harder than the force cap.
+    let confident = robot.compliance > 0.0 && est.contact_scale_std < p.confident_scale * est.contact_scale;
+    let ratio = if confident && est.contact_scale * contact_phi(p.target_ratio) > p.max_force {
+        ratio_for_force(p.max_force, est.contact_scale).max(p.min_target_ratio)
+    } else {
+        p.target_ratio
+    };
+    // Free gap at that contact: y* minus the probe's deflection F* C.
+    let goal = r * (PI * ratio).cos() - robot.compliance * est.contact_scale * contact_phi(ratio);
+    let tau = p.min_time_constant.max(p.time_constant_periods * (dt + p.estimator.latency));
+    let gap = est.free_gap + p.feedforward * est.velocity * 0.5 * dt;
+    let error = gap - goal;
+    let tip = if p.horizon > 0 {
+        predictive_tip(p, est.free_gap - goal, p.feedforward * est.velocity, last_tip, u_max, dt)
+    } else {
+        p.feedforward * est.velocity + error / tau + p.integral_gain * integral
+    };
+    Ok((tip / robot.axial_sensitivity, error))
+}
+
+/// Longest horizon of the model-predictive variant.
+pub const MAX_HORIZON: usize = 16;
+
+/// The model-predictive variant: tip speeds `u_0 .. u_N-1` (one per period, `u_0` now)
+/// minimising `sum_k e_k^2 + smoothing sum_k (dt (u_k - u_k-1))^2` with the free-gap error
+/// `e_k = e_0 + k v dt - dt sum_{j<k} u_j` (the tissue at the estimated velocity `v`, the
+/// tip as the kinematic model moves it) and `|u_k| <= u_max`. A convex quadratic
+/// programme in `N` unknowns, solved by projected Gauss-Seidel (exact minimisation along
+/// each coordinate, clipped to the bound, until nothing moves); only `u_0` is applied.
+fn predictive_tip(p: &TrackingParams, e0: f64, v: f64, last_tip: f64, u_max: f64, dt: f64) -> f64 {
+    let n = p.horizon.min(MAX_HORIZON);
+    // Work in metres per period: x_j = dt u_j.
+    let mut h = [[0.0f64; MAX_HORIZON]; MAX_HORIZON];
+    let mut g = [0.0f64; MAX_HORIZON];
+    // Tracking term: e_k = a_k - sum_{j<k} x_j for k = 1..=n.
+    for k in 1..=n {
+        let a = e0 + k as f64 * v * dt;
+        for i in 0..k {
+            g[i] -= a;
+            for v in h[i].iter_mut().take(k) {
+                *v += 1.0;
+            }
+        }
+    }
+    // Smoothing term: (x_j - x_j-1)^2 with x_-1 the last command.
+    let w = p.smoothing;
+    let prev = last_tip * dt;
+    for j in 0..n {
+        h[j][j] += w * if j + 1 < n { 2.0 } else { 1.0 };
+        if j + 1 < n {
+            h[j][j + 1] -= w;
+            h[j + 1][j] -= w;
+        }
+    }
+    g[0] -= w * prev;
+    let bound = u_max * dt;
+    let mut x = [0.0f64; MAX_HORIZON];
+    for xi in x.iter_mut().take(n) {
+        *xi = (v * dt).clamp(-bound, bound);
+    }
+    for _ in 0..200 {
+        let mut change = 0.0f64;
+        for i in 0..n {
+            let grad = (0..n).map(|j| h[i][j] * x[j]).sum::<f64>() + g[i];
+            let next = (x[i] - grad / h[i][i].max(1e-12)).clamp(-bound, bound);
+            change = change.max((next - x[i]).abs());
+            x[i] = next;
+        }
+        if change < 1e-9 * bound.max(1e-12) {
+            break;
+        }
+    }
+    x[0] / dt
 }
 
 impl ContactController for AdaptiveContact {
     fn command(&mut self, tactile: &TactileEstimate, robot: &RobotState, dt: f64) -> Result<Command> {
         check_inputs(tactile, robot, dt)?;
+        // The estimator sees every frame, also those the safety layer acts on.
+        let tracked = match &mut self.law {
+            LawState::Tracking { estimator, .. } => estimator.update(tactile, robot, dt),
+            LawState::Thesis { .. } => None,
+        };
         let mut seek_cap = None;
         if !tactile.perception_ok || !tactile.tissue_found {
             self.lost += 1;
-            self.previous_error = None;
-            self.tissue_position = None;
-            self.tissue_velocity = 0.0;
+            if let LawState::Thesis { previous_error, tissue_position, tissue_velocity, .. } = &mut self.law {
+                *previous_error = None;
+                *tissue_position = None;
+                *tissue_velocity = 0.0;
+            }
             if self.lost <= self.limits.hold_frames {
                 return Ok(self.limits.command(robot.bending, 0.0, dt, ControlMode::Hold));
             }
@@ -431,49 +772,42 @@ impl ContactController for AdaptiveContact {
         } else {
             self.lost = 0;
         }
-        let p = self.params;
-        // Eq. 4.8 - 4.9.
-        let s = if tactile.contact_ratio >= p.quality_threshold { 1.0 } else { 0.0 };
-        self.target = p.leak * self.target + (1.0 - p.leak) * (1.0 - s);
-        // Eq. 4.6 - 4.7.
-        let sens = robot.axial_sensitivity;
-        let (e, to_speed) = match p.error {
-            ErrorForm::Thesis => {
-                (p.target_scale * self.target - (tactile.contact_ratio - p.mu * tactile.distance_ratio), 1.0)
+        let limits = self.limits;
+        let speed = match &mut self.law {
+            LawState::Thesis { params, target, previous_error, tissue_position, tissue_velocity } => {
+                thesis_speed(params, target, previous_error, tissue_position, tissue_velocity, tactile, robot, dt)?
             }
-            ErrorForm::Distance => {
-                if sens.abs() < 1e-6 {
-                    return Err(Error::InvalidParameter {
-                        name: "robot.axial_sensitivity",
-                        value: sens.to_string(),
-                        reason: "the distance form needs a bending that moves the tip axially",
-                    });
+            LawState::Tracking { params, integral, last_tip, .. } => match tracked {
+                Some(est) => {
+                    let u_max = limits.max_speed * robot.axial_sensitivity.abs();
+                    let (speed, error) = tracking_speed(params, &est, *integral, *last_tip, u_max, robot, dt)?;
+                    *last_tip = speed * robot.axial_sensitivity;
+                    if std::env::var_os("OCT_DEBUG").is_some() {
+                        eprintln!(
+                            "DBG {:.4} {:.4} {:.5} {:.3} {:.4} {:.2} {} {:.5}",
+                            est.position * 1e3,
+                            est.velocity * 1e3,
+                            est.contact_scale,
+                            est.contact_scale_std,
+                            est.force * 1e3,
+                            tactile.contact_ratio,
+                            est.maneuver as u8,
+                            error * 1e3
+                        );
+                    }
+                    // Anti-windup: integrate only while the command is not saturated.
+                    let free = (robot.bending + speed * dt) > limits.min_bending
+                        && (robot.bending + speed * dt) < limits.max_bending
+                        && speed.abs() < limits.max_speed;
+                    if free && params.integral_gain > 0.0 && seek_cap.is_none() {
+                        *integral += error * dt;
+                    }
+                    speed
                 }
-                let goal = p.sheath_radius * (PI * (p.target_scale * self.target).min(0.5)).cos();
-                (self.tissue_offset(tactile) - goal, 1.0 / sens)
-            }
+                // Never seen: approach as the thesis' law would with d_m = H.
+                None => seek_cap.unwrap_or(0.0),
+            },
         };
-        let de = self.previous_error.map_or(0.0, |prev| e - prev);
-        self.previous_error = Some(e);
-        // Piecewise-linear in the error: the pressing gain only beyond the margin.
-        let shaped =
-            if e < -p.pressing_margin { -p.pressing_margin + p.pressing_gain * (e + p.pressing_margin) } else { e };
-        let gain = if e < -p.pressing_margin { p.pressing_gain } else { 1.0 };
-        let mut speed = (p.kp * shaped + gain * p.kd * de) * to_speed;
-        if p.feedforward && tactile.distance_ratio < 1.0 {
-            let x = robot.axial_position + self.tissue_offset(tactile);
-            if let Some(prev) = self.tissue_position {
-                let v = (x - prev) / dt;
-                self.tissue_velocity =
-                    p.feedforward_smoothing * self.tissue_velocity + (1.0 - p.feedforward_smoothing) * v;
-            }
-            self.tissue_position = Some(x);
-            if robot.axial_sensitivity.abs() > 1e-6 {
-                speed += self.tissue_velocity / robot.axial_sensitivity;
-            }
-        } else {
-            self.tissue_position = None;
-        }
         if tactile.contact_ratio > self.limits.max_contact_ratio {
             // Away at least at the force-limit speed, faster if the control law asks for it.
             let away = speed.min(-self.limits.force_limit_speed);
@@ -486,11 +820,20 @@ impl ContactController for AdaptiveContact {
     }
 
     fn reset(&mut self) {
-        self.target = self.params.initial_target;
-        self.previous_error = None;
         self.lost = 0;
-        self.tissue_position = None;
-        self.tissue_velocity = 0.0;
+        match &mut self.law {
+            LawState::Thesis { params, target, previous_error, tissue_position, tissue_velocity } => {
+                *target = params.initial_target;
+                *previous_error = None;
+                *tissue_position = None;
+                *tissue_velocity = 0.0;
+            }
+            LawState::Tracking { estimator, integral, last_tip, .. } => {
+                estimator.reset();
+                *integral = 0.0;
+                *last_tip = 0.0;
+            }
+        }
     }
 
     fn limits(&self) -> &SafetyLimits {

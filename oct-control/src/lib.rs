@@ -8,22 +8,28 @@
 //!
 //! - [`tactile`]: distance vector, `d_m`, contact arc and ratio, quality, visibility;
 //!   [`tactile::TactileFilter`].
-//! - [`controller`]: [`ContactController`], [`FixedBending`], [`AdaptiveContact`], safety limits.
+//! - [`controller`]: [`ContactController`], [`FixedBending`], [`AdaptiveContact`] (the tracking
+//!   law by default, the thesis' eq. 4.6 - 4.9 as an option), safety limits.
+//! - [`estimate`]: the Kalman filter on the tissue's motion and the contact stiffness.
 //! - [`scan`]: [`scan::ScanLoop`], the state machine of Algorithm 1.
 //! - [`regression`]: force -> contact ratio fits (log, cubic, 8-neuron network).
 //! - [`sim`]: the simulator and the metrics of sec. 4.6.
+//! - [`grid`]: the grid of conditions a controller is judged on (`scan-experiments --grid`).
 #![deny(missing_docs)]
 
 pub mod controller;
 pub mod error;
+pub mod estimate;
+pub mod grid;
 pub mod regression;
 pub mod scan;
 pub mod sim;
 pub mod tactile;
 
 pub use controller::{
-    AdaptiveContact, AdaptiveParams, Command, ContactController, ControlMode, ErrorForm, FixedBending, OutOfView,
-    RobotState, SafetyLimits,
+    AdaptiveContact, AdaptiveLaw, AdaptiveParams, Command, ContactController, ControlMode, ErrorForm, FixedBending,
+    OutOfView, RobotState, SafetyLimits, TrackingParams,
 };
 pub use error::{Error, Result};
+pub use estimate::{EstimatorParams, TissueEstimate, TissueEstimator};
 pub use tactile::{TactileEstimate, TactileFilter, TactileParams, TactileState};

@@ -110,8 +110,8 @@ impl ScanTranslation {
 /// use oct_control::tactile::TactileEstimate;
 /// let ctrl = FixedBending::new(0.5, SafetyLimits::arm())?;
 /// let mut scan = ScanLoop::new(ScanParams { proximal: 0.0, distal: 0.002, speed: 0.001 }, ctrl)?;
-/// let robot = RobotState { bending: 0.5, axial_position: 0.01, axial_sensitivity: 0.02 };
-/// let t = TactileEstimate { distance_ratio: 0.0, contact_ratio: 0.1, quality: true, tissue_found: true, perception_ok: true };
+/// let robot = RobotState { bending: 0.5, axial_position: 0.01, axial_sensitivity: 0.02, compliance: 0.0 };
+/// let t = TactileEstimate { distance_ratio: 0.0, contact_ratio: 0.1, quality: true, tissue_found: true, perception_ok: true, confidence: 1.0 };
 /// let mut pos = 0.0;
 /// for _ in 0..20 {
 ///     pos = scan.step(pos, &t, &robot, 0.125)?.translation;

@@ -432,6 +432,25 @@ impl Simulator {
         (px.saturating_sub(5), px + 6)
     }
 
+    /// The platform displacements (m, lowest and highest) at which the controlled bending,
+    /// within `[min_bending, max_bending]` (rad) and the other joints as at the start, can
+    /// bring the sheath onto the tissue's surface (the slope along the arm translation
+    /// aside). A motion beyond them cannot be followed by any controller.
+    pub fn reach(&self, min_bending: f64, max_bending: f64) -> Result<(f64, f64)> {
+        param("min_bending", min_bending, min_bending < max_bending, "must be below max_bending")?;
+        param("max_bending", max_bending, true, "must be finite")?;
+        let cj = self.controlled_joint();
+        let mut q = self.q.clone();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..=32 {
+            q[cj] = min_bending + (max_bending - min_bending) * k as f64 / 32.0;
+            let m = self.robot.forward(&q)?.translation[0] + SHEATH_RADIUS - self.x_center;
+            lo = lo.min(m);
+            hi = hi.max(m);
+        }
+        Ok((lo, hi))
+    }
+
     fn controlled_joint(&self) -> usize {
         match self.config.drive {
             Drive::Arm => joint::BETA_A,
@@ -439,11 +458,16 @@ impl Simulator {
         }
     }
 
+    /// Axial compliance of the probe at the current configuration (m/N, `|c_x|`).
+    fn axial_compliance(&self) -> Result<f64> {
+        let base = self.robot.second_base(&self.q)?;
+        Ok(base.rotate_vector(self.robot.second().compliance_direction(&self.q[joint::BETA_A..])?)[0].abs())
+    }
+
     /// Contact equilibrium at the current time: (force, h, contact state).
     fn physics(&self) -> Result<(f64, f64, oct_robot_kinematics::contact::ContactState)> {
         let free = self.robot.forward(&self.q)?.translation;
-        let base = self.robot.second_base(&self.q)?;
-        let cx = base.rotate_vector(self.robot.second().compliance_direction(&self.q[joint::BETA_A..])?)[0];
+        let cx = self.axial_compliance()?;
         let t = &self.config.tissue;
         let x_t = self.x_center + t.motion.displacement(self.time) + t.tilt * (free[2] - self.z_ref);
         let h_free = x_t - free[0];
@@ -524,6 +548,7 @@ impl Simulator {
                     bending: self.q[cj],
                     axial_position: ts.pose.translation[0],
                     axial_sensitivity: ts.jacobian.linear(cj)[0],
+                    compliance: self.axial_compliance()?,
                 };
                 self.active = controller.command(&p.estimate, &robot, dt)?;
                 mode = self.active.mode;
@@ -580,7 +605,11 @@ impl Simulator {
 
         let t1 = Instant::now();
         let (estimate, measured) = match perceived.as_ref().map(|s| TactileState::from_surfaces(s, &self.tactile)) {
-            Some(Ok(m)) => (self.filter.update(&m), Some(m)),
+            Some(Ok(m)) => {
+                let mut e = self.filter.update(&m);
+                e.confidence = quality.map_or(1.0, |q| f64::from(q).clamp(0.0, 1.0));
+                (e, Some(m))
+            }
             _ => (TactileEstimate::failed(), None),
         };
         self.pending.push(Pending { at: self.time + self.config.latency, estimate });

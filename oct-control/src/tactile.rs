@@ -253,12 +253,23 @@ pub struct TactileEstimate {
     pub tissue_found: bool,
     /// Whether perception worked at all this frame (false: segmentation failed).
     pub perception_ok: bool,
+    /// How far the segmentation is trusted, in [0, 1]: the encoder's quality score when it
+    /// has one, 1 otherwise. The tracking law's estimator divides the measurement noise by
+    /// its square.
+    pub confidence: f64,
 }
 
 impl TactileEstimate {
     /// An estimate for a frame whose segmentation failed.
     pub fn failed() -> Self {
-        Self { distance_ratio: 1.0, contact_ratio: 0.0, quality: false, tissue_found: false, perception_ok: false }
+        Self {
+            distance_ratio: 1.0,
+            contact_ratio: 0.0,
+            quality: false,
+            tissue_found: false,
+            perception_ok: false,
+            confidence: 0.0,
+        }
     }
 }
 
@@ -343,6 +354,7 @@ impl TactileFilter {
             quality: contact_ratio >= self.quality_threshold,
             tissue_found: state.tissue_found(),
             perception_ok: true,
+            confidence: 1.0,
         }
     }
 }

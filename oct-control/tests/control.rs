@@ -89,7 +89,7 @@ fn filter_rejects_single_frame_outliers_and_keeps_eq_4_5() {
 }
 
 fn robot(bending: f64) -> RobotState {
-    RobotState { bending, axial_position: 0.011, axial_sensitivity: 0.0143 }
+    RobotState { bending, axial_position: 0.011, axial_sensitivity: 0.0143, compliance: 1.0 / 60.0 }
 }
 
 fn estimate(distance_ratio: f64, contact_ratio: f64) -> TactileEstimate {
@@ -99,17 +99,18 @@ fn estimate(distance_ratio: f64, contact_ratio: f64) -> TactileEstimate {
         quality: contact_ratio >= 0.05,
         tissue_found: true,
         perception_ok: true,
+        confidence: 1.0,
     }
 }
 
 #[test]
 fn reference_adaptation_raises_the_target_when_quality_is_poor_and_leaks_it_when_good() {
     let mut c = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
-    let start = c.target_contact();
+    let start = c.target_contact().unwrap();
     for _ in 0..10 {
         c.command(&estimate(0.05, 0.0), &robot(0.6), 0.125).unwrap();
     }
-    let raised = c.target_contact();
+    let raised = c.target_contact().unwrap();
     // c_t,k = alpha c_t,k-1 + (1 - alpha)(1 - S) with S = 0: 1 - (1 - c_0) alpha^10.
     let alpha: f64 = AdaptiveParams::arm().leak;
     assert!((raised - (1.0 - (1.0 - start) * alpha.powi(10))).abs() < 1e-12);
@@ -117,7 +118,7 @@ fn reference_adaptation_raises_the_target_when_quality_is_poor_and_leaks_it_when
     for _ in 0..10 {
         c.command(&estimate(0.0, 0.12), &robot(0.6), 0.125).unwrap();
     }
-    assert!((c.target_contact() - raised * alpha.powi(10)).abs() < 1e-12, "good quality leaks the target");
+    assert!((c.target_contact().unwrap() - raised * alpha.powi(10)).abs() < 1e-12, "good quality leaks the target");
 }
 
 #[test]
@@ -162,6 +163,7 @@ fn force_proxy_lost_tissue_and_failed_perception() {
         quality: false,
         tissue_found: false,
         perception_ok: true,
+        confidence: 1.0,
     };
     let mut seek = AdaptiveContact::new(AdaptiveParams::arm(), limits).unwrap();
     let mut back =
@@ -207,8 +209,8 @@ proptest! {
         let mut fixed = FixedBending::new(0.6, limits).unwrap();
         let mut b = bend;
         for k in 0..steps {
-            let t = TactileEstimate { distance_ratio: (d + 0.1 * k as f64) % 1.0, contact_ratio: c, quality: c >= 0.05, tissue_found: found, perception_ok: ok };
-            let r = RobotState { bending: b, axial_position: 0.01 + 1e-3 * k as f64, axial_sensitivity: 0.0143 };
+            let t = TactileEstimate { distance_ratio: (d + 0.1 * k as f64) % 1.0, contact_ratio: c, quality: c >= 0.05, tissue_found: found, perception_ok: ok, confidence: 1.0 };
+            let r = RobotState { bending: b, axial_position: 0.01 + 1e-3 * k as f64, axial_sensitivity: 0.0143, compliance: 1.0 / 60.0 };
             for cmd in [ctrl.command(&t, &r, 0.125).unwrap(), fixed.command(&t, &r, 0.125).unwrap()] {
                 prop_assert!(cmd.bending >= limits.min_bending && cmd.bending <= limits.max_bending);
                 prop_assert!(cmd.speed.abs() <= limits.max_speed + 1e-12);
