@@ -1,5 +1,8 @@
-//! Contact controllers: the fixed-bending baseline and the PD + reference-adaptive
-//! controller of sec. 4.4.4 (eq. 4.6 - 4.9), behind one safety layer.
+//! Contact controllers: the fixed-bending baseline and [`AdaptiveContact`], behind one
+//! safety layer. `AdaptiveContact` runs the tracking law by default (a Kalman filter on the
+//! tissue's motion and the contact stiffness, [`crate::estimate`], with velocity
+//! feed-forward; [`TrackingParams`]) or the PD + reference-adaptive controller of
+//! sec. 4.4.4 (eq. 4.6 - 4.9; [`AdaptiveParams`]).
 //!
 //! Bending is signed so that a positive change moves the probe towards the tissue (the
 //! `+x` / `T[0]` direction of the kinematic models).
