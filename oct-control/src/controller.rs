@@ -585,7 +585,7 @@ impl AdaptiveContact {
 }
 
 /// Distance from the probe axis to the tissue surface implied by the estimate (m).
-fn tissue_offset(t: &TactileEstimate, sheath_radius: f64, field_of_view: f64) -> f64 {
+pub(crate) fn tissue_offset(t: &TactileEstimate, sheath_radius: f64, field_of_view: f64) -> f64 {
     if t.contact_ratio > 0.0 {
         sheath_radius * (PI * t.contact_ratio.min(0.5)).cos()
     } else {
@@ -785,19 +785,6 @@ impl ContactController for AdaptiveContact {
                     let u_max = limits.max_speed * robot.axial_sensitivity.abs();
                     let (speed, error) = tracking_speed(params, &est, *integral, *last_tip, u_max, robot, dt)?;
                     *last_tip = speed * robot.axial_sensitivity;
-                    if std::env::var_os("OCT_DEBUG").is_some() {
-                        eprintln!(
-                            "DBG {:.4} {:.4} {:.5} {:.3} {:.4} {:.2} {} {:.5}",
-                            est.position * 1e3,
-                            est.velocity * 1e3,
-                            est.contact_scale,
-                            est.contact_scale_std,
-                            est.force * 1e3,
-                            tactile.contact_ratio,
-                            est.maneuver as u8,
-                            error * 1e3
-                        );
-                    }
                     // Anti-windup: integrate only while the command is not saturated.
                     let free = (robot.bending + speed * dt) > limits.min_bending
                         && (robot.bending + speed * dt) < limits.max_bending

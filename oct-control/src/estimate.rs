@@ -34,7 +34,7 @@
 
 use std::f64::consts::PI;
 
-use crate::controller::RobotState;
+use crate::controller::{RobotState, tissue_offset};
 use crate::error::{Result, param};
 use crate::tactile::TactileEstimate;
 
@@ -216,9 +216,9 @@ impl TissueEstimator {
                 // The ratio's noise moves both y and the force term.
                 let dz = r * PI * a.sin() + c * self.x[2] * contact_phi_slope(tactile.contact_ratio);
                 let sigma = (dz * p.ratio_noise).hypot(p.contact_noise);
-                Some((x_f_img + r * a.cos(), sigma / conf, [1.0, 0.0, c * phi_now]))
+                Some((x_f_img + tissue_offset(tactile, r, p.field_of_view), sigma / conf, [1.0, 0.0, c * phi_now]))
             } else {
-                let y = r + tactile.distance_ratio * p.field_of_view;
+                let y = tissue_offset(tactile, r, p.field_of_view);
                 Some((x_f_img + y, p.distance_noise / conf, [1.0, 0.0, 0.0]))
             }
         } else {
@@ -236,7 +236,7 @@ impl TissueEstimator {
                 [-h[2] * sk * sk, 0.0, sk * sk],
             ];
             self.initialised = true;
-            return Some(self.publish(x_f_img, robot, phi_now, true, false));
+            return Some(self.publish(robot, phi_now, true, false));
         }
         self.predict(dt);
         let mut maneuver = false;
@@ -279,7 +279,7 @@ impl TissueEstimator {
             updated = true;
         }
         self.x[2] = self.x[2].max(p.min_scale);
-        Some(self.publish(x_f_img, robot, phi_now, updated, maneuver))
+        Some(self.publish(robot, phi_now, updated, maneuver))
     }
 
     fn predict(&mut self, dt: f64) {
@@ -331,14 +331,7 @@ impl TissueEstimator {
         }
     }
 
-    fn publish(
-        &mut self,
-        _x_f_img: f64,
-        robot: &RobotState,
-        phi: f64,
-        updated: bool,
-        maneuver: bool,
-    ) -> TissueEstimate {
+    fn publish(&mut self, robot: &RobotState, phi: f64, updated: bool, maneuver: bool) -> TissueEstimate {
         let position = self.x[0] + self.x[1] * self.params.latency;
         let est = TissueEstimate {
             position,
