@@ -28,6 +28,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use common::plot::{CYCLE, Canvas, WHITE};
+use common::report_dicom;
 use ndarray::{Array2, Array4, Axis};
 use oct_acenet::data::Task;
 use oct_acenet::metrics::SheathTissue;
@@ -37,7 +38,8 @@ use oct_acenet::tissue::{TissueParams, identify};
 use oct_acenet::{
     AceNetEncoder, Error as AceError, GuidedEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder,
 };
-use oct_core::io::{ArrayData, WriteMode, npy, tiff};
+use oct_core::NonFinitePolicy;
+use oct_core::io::{self, ArrayData, WriteMode, npy, tiff};
 use oct_core::{ScanGeometry, Surface, SurfaceSet};
 
 const SAMPLE: &str = "examples/data/sample_oct.npy";
@@ -46,7 +48,7 @@ const SAMPLE_TRUTH: &str = "examples/data/sample_oct_surfaces.npy";
 #[derive(Parser, Debug)]
 #[command(about = "Segment polar OCT / IVUS frames with ACE-Net")]
 struct Args {
-    /// Frames: .npy or .tif / .tiff (default: the bundled OCT sample).
+    /// Frames: .npy, .tif / .tiff, .png (or a folder of them) or .dcm (IVOCT / IVUS DICOM); default: the bundled OCT sample.
     #[arg(long)]
     input: Option<PathBuf>,
     /// `oct`, `ivus`, `oct-catheter` (the shipped models), `classical`, a model folder
@@ -120,7 +122,22 @@ fn load_frames(path: &PathBuf, args: &Args) -> Result<Vec<Named>, Box<dyn std::e
         "npy" => npy::read(path)?,
         "tif" | "tiff" => tiff::read(path)?,
         "png" => return Ok(vec![load_png(path, args)?]),
-        _ => return Err(format!("{}: expected .npy, .tif, .tiff, .png or a folder of PNGs", path.display()).into()),
+        "dcm" | "dicom" => {
+            let opts = io::dicom::DicomOptions::default();
+            let (stream, meta, centre) = io::dicom::read_stream(path, NonFinitePolicy::Reject, &opts)?;
+            report_dicom(&meta, centre.as_ref());
+            let name = path.display().to_string();
+            let scale = 1.0 / meta.full_scale();
+            return Ok(stream
+                .view()
+                .outer_iter()
+                .enumerate()
+                .map(|(k, f)| (format!("{name}[{k}]"), f.mapv(|v| v * scale)))
+                .collect());
+        }
+        _ => {
+            return Err(format!("{}: expected .npy, .tif, .tiff, .png, .dcm or a folder of PNGs", path.display()).into());
+        }
     };
     let scale = match &data {
         ArrayData::U8(_) => 1.0 / 255.0,

@@ -47,7 +47,7 @@ use oct_denurd::{
 #[derive(Parser, Debug)]
 #[command(about = "Online NURD correction of a polar OCT stream")]
 struct Args {
-    /// Input stream (.npy or .tif). Default: the bundled sample.
+    /// Input stream (.npy, .tif or .dcm: IVOCT or IVUS DICOM). Default: the bundled sample.
     #[arg(long)]
     input: Option<PathBuf>,
     /// Corrected stream (f32 NPY).
@@ -206,8 +206,16 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 .map_err(|e| format!("{flag} {}: cannot create its folder: {e}", p.display()))?;
         }
     }
-    let stream = io::read_stream(&input, NonFinitePolicy::Reject)?;
-    let raw = stream.into_inner();
+    let is_dicom = input.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm") || e.eq_ignore_ascii_case("dicom"));
+    let raw = if is_dicom {
+        let (stream, meta, centre) =
+            io::dicom::read_stream(&input, NonFinitePolicy::Reject, &io::dicom::DicomOptions::default())?;
+        common::report_dicom(&meta, centre.as_ref());
+        let scale = 1.0 / meta.full_scale();
+        stream.into_inner().mapv_into(|v| v * scale)
+    } else {
+        io::read_stream(&input, NonFinitePolicy::Reject)?.into_inner()
+    };
     let (n, h, w) = raw.dim();
     println!("input    {} ({n} frames x {h} A-lines x {w} depth)", input.display());
     // The truth is checked before the work, not after it.

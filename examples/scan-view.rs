@@ -25,7 +25,7 @@ use oct_core::{NonFinitePolicy, ScanConverter, ScanGeometry, WarpVector, warp};
 #[derive(Parser, Debug)]
 #[command(about = "Cartesian views, en-face images and stability metrics of a polar OCT stream")]
 struct Args {
-    /// Stream file (.npy or .tif). Default: the bundled sample.
+    /// Stream file (.npy, .tif or .dcm: IVOCT or IVUS DICOM). Default: the bundled sample.
     #[arg(long)]
     input: Option<PathBuf>,
     /// True warps (.npy [frames, A-lines]); default: the sample's when the input is the sample.
@@ -61,13 +61,25 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(p) => (p, args.truth),
         None => (root.join(SAMPLE), args.truth.or(Some(root.join(SAMPLE_TRUTH)))),
     };
-    let data = match input.extension().and_then(|e| e.to_str()) {
-        Some("npy") => npy::read(&input)?,
-        _ => io::tiff::read(&input)?,
+    let ext = input.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let (stream, scale, dtype) = match ext.as_deref() {
+        Some("dcm") | Some("dicom") => {
+            let opts = io::dicom::DicomOptions::default();
+            let (stream, meta, centre) = io::dicom::read_stream(&input, NonFinitePolicy::Reject, &opts)?;
+            common::report_dicom(&meta, centre.as_ref());
+            (stream, 1.0 / meta.full_scale(), format!("DICOM, {} bits", meta.bits_stored))
+        }
+        _ => {
+            let data = match ext.as_deref() {
+                Some("npy") => npy::read(&input)?,
+                _ => io::tiff::read(&input)?,
+            };
+            let dtype = data.dtype();
+            let scale = if dtype == io::DType::U8 { 1.0 / 255.0 } else { 1.0 };
+            let stream = data.into_stream(NonFinitePolicy::Reject).map_err(|e| format!("{}: {e}", input.display()))?;
+            (stream, scale, dtype.to_string())
+        }
     };
-    let dtype = data.dtype();
-    let scale = if dtype == io::DType::U8 { 1.0 / 255.0 } else { 1.0 };
-    let stream = data.into_stream(NonFinitePolicy::Reject).map_err(|e| format!("{}: {e}", input.display()))?;
     let raw: Array3<f32> = stream.view().mapv(|v| v * scale);
     let (n, h, w) = raw.dim();
     println!("input    {} ({n} frames x {h} A-lines x {w} depth, {dtype})", input.display());

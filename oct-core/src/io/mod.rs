@@ -1,4 +1,4 @@
-//! File I/O: NPY, multi-page TIFF, raw binary, PNG pictures.
+//! File I/O: NPY, multi-page TIFF, raw binary, PNG pictures, DICOM (IVOCT, IVUS) input.
 //!
 //! Every reader checks the size a header claims against the file's length and a
 //! configurable limit ([`ReadLimits`]) *before* allocating, and reports truncation and type
@@ -7,6 +7,8 @@
 //! (write to a temporary file beside it, then rename), so a failed write never destroys
 //! what was there. Formats and axis orders are described in `docs/formats.md`.
 
+#[cfg(feature = "dicom")]
+pub mod dicom;
 pub mod npy;
 pub mod png;
 pub mod raw;
@@ -304,12 +306,13 @@ fn shape_err(got: &[usize]) -> Error {
     )
 }
 
-/// Reads a stream from `.npy`, `.tif` / `.tiff` (by extension) with default limits.
+/// Reads a stream from `.npy`, `.tif` / `.tiff` or `.dcm` (by extension) with default limits;
+/// see [`dicom::read_stream`] for what a DICOM file becomes and for its metadata.
 pub fn read_stream(path: impl AsRef<Path>, policy: NonFinitePolicy) -> Result<FrameStream> {
     read_stream_with_limits(path, policy, ReadLimits::default())
 }
 
-/// Reads a stream from `.npy`, `.tif` / `.tiff` (by extension) under `limits`.
+/// Reads a stream from `.npy`, `.tif` / `.tiff` or `.dcm` (by extension) under `limits`.
 pub fn read_stream_with_limits(
     path: impl AsRef<Path>,
     policy: NonFinitePolicy,
@@ -320,11 +323,16 @@ pub fn read_stream_with_limits(
     let data = match ext.as_deref() {
         Some("npy") => npy::read_with_limits(path, limits)?,
         Some("tif") | Some("tiff") => tiff::read_with_limits(path, limits)?,
+        #[cfg(feature = "dicom")]
+        Some("dcm") | Some("dicom") => {
+            let opts = dicom::DicomOptions { limits, ..Default::default() };
+            return dicom::read_stream(path, policy, &opts).map(|(stream, _, _)| stream);
+        }
         _ => {
             return Err(Error::param(
                 "path",
                 path.display(),
-                "unknown extension: use .npy or .tif/.tiff (raw files need io::raw::read with an explicit shape)",
+                "unknown extension: use .npy, .tif/.tiff or .dcm (raw files need io::raw::read with an explicit shape)",
             ));
         }
     };
