@@ -45,9 +45,24 @@ use oct_core::{ScanGeometry, Surface, SurfaceSet};
 const SAMPLE: &str = "examples/data/sample_oct.npy";
 const SAMPLE_TRUTH: &str = "examples/data/sample_oct_surfaces.npy";
 
+/// How PNG inputs are drawn (`--layout`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum PngLayout {
+    /// Square pictures are Cartesian, others polar.
+    Auto,
+    /// Rows are A-lines.
+    Polar,
+    /// A Cartesian view around the catheter.
+    Cartesian,
+}
+
 #[derive(Parser, Debug)]
 #[command(about = "Segment polar OCT / IVUS frames with ACE-Net")]
 struct Args {
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, default_value = "cpu")]
+    device: common::device::DeviceChoice,
     /// Frames: .npy, .tif / .tiff, .png (or a folder of them) or .dcm (IVOCT / IVUS DICOM); default: the bundled OCT sample.
     #[arg(long)]
     input: Option<PathBuf>,
@@ -70,8 +85,8 @@ struct Args {
     overwrite: bool,
     /// How PNG inputs are drawn: `auto` (square = Cartesian, else polar), `polar` or
     /// `cartesian`.
-    #[arg(long, default_value = "auto")]
-    layout: String,
+    #[arg(long, value_enum, default_value_t = PngLayout::Auto)]
+    layout: PngLayout,
     /// A-lines of the polar frame sampled from a Cartesian PNG (its depth is half the
     /// image side).
     #[arg(long, default_value_t = 832)]
@@ -136,7 +151,9 @@ fn load_frames(path: &PathBuf, args: &Args) -> Result<Vec<Named>, Box<dyn std::e
                 .collect());
         }
         _ => {
-            return Err(format!("{}: expected .npy, .tif, .tiff, .png, .dcm or a folder of PNGs", path.display()).into());
+            return Err(
+                format!("{}: expected .npy, .tif, .tiff, .png, .dcm or a folder of PNGs", path.display()).into()
+            );
         }
     };
     let scale = match &data {
@@ -166,11 +183,10 @@ fn load_frames(path: &PathBuf, args: &Args) -> Result<Vec<Named>, Box<dyn std::e
 fn load_png(path: &std::path::Path, args: &Args) -> Result<(String, Array2<f32>), Box<dyn std::error::Error>> {
     let img = oct_core::io::png::read_gray(path)?;
     let (h, w) = img.dim();
-    let cartesian = match args.layout.as_str() {
-        "auto" => h == w,
-        "polar" => false,
-        "cartesian" => true,
-        other => return Err(format!("--layout {other}: expected auto, polar or cartesian").into()),
+    let cartesian = match args.layout {
+        PngLayout::Auto => h == w,
+        PngLayout::Polar => false,
+        PngLayout::Cartesian => true,
     };
     let name = path.display().to_string();
     if cartesian {
@@ -340,20 +356,21 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let bundled = args.input.is_none();
     let input = args.input.clone().unwrap_or_else(|| PathBuf::from(SAMPLE));
+    let device = if args.model == "classical" { burn::prelude::Device::flex() } else { args.device.device()? };
     let mut enc = match args.model.as_str() {
         "classical" => Enc::Classical(PathSearchEncoder::new(PathSearchParams::default())?),
-        "oct" | "ivus" => Enc::Net(Box::new(AceNetEncoder::shipped(Task::parse(&args.model)?)?)),
-        "oct-catheter" => Enc::Net(Box::new(AceNetEncoder::shipped_catheter()?)),
+        "oct" | "ivus" => Enc::Net(Box::new(AceNetEncoder::shipped_on(Task::parse(&args.model)?, &device)?)),
+        "oct-catheter" => Enc::Net(Box::new(AceNetEncoder::shipped_catheter_on(&device)?)),
         m if m.starts_with("guided:") => {
             let inner = &m["guided:".len()..];
             let net = match inner {
-                "oct" => AceNetEncoder::shipped(Task::Oct)?,
-                "oct-catheter" => AceNetEncoder::shipped_catheter()?,
-                dir => AceNetEncoder::load(dir, &burn::prelude::Device::flex())?,
+                "oct" => AceNetEncoder::shipped_on(Task::Oct, &device)?,
+                "oct-catheter" => AceNetEncoder::shipped_catheter_on(&device)?,
+                dir => AceNetEncoder::load(dir, &device)?,
             };
             Enc::Guided(Box::new(GuidedEncoder::new(net, PathSearchParams::default(), args.corridor)?))
         }
-        dir => Enc::Net(Box::new(AceNetEncoder::load(dir, &burn::prelude::Device::flex())?)),
+        dir => Enc::Net(Box::new(AceNetEncoder::load(dir, &device)?)),
     };
     let objects = enc.objects();
     let named = load_frames(&input, &args)?;

@@ -41,6 +41,28 @@ use oct_denurd::{
     ConsensusRotation, FusionMode, FusionParams, RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
 };
 
+/// Which variants run (`--set`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Set {
+    /// The classical estimators.
+    Classical,
+    /// The learned branches.
+    Learned,
+    /// Both.
+    All,
+}
+
+/// Where the evaluation videos come from (`--source`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Source {
+    /// The 2-D generator's scenes and conditions.
+    Synth,
+    /// The catheter simulator (--styles x --runs).
+    Catheter,
+    /// Internal pullbacks with reference stacks (--styles x --internal-runs).
+    Internal,
+}
+
 #[derive(Parser, Debug)]
 #[command(about = "Evaluate the classical NURD stabiliser on semi-synthetic videos")]
 struct Args {
@@ -66,16 +88,16 @@ struct Args {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Variants: classical, learned or all.
-    #[arg(long, default_value = "all")]
-    set: String,
+    #[arg(long, value_enum, default_value_t = Set::All)]
+    set: Set,
     /// Folder with `warp/` and `rotation/` model folders (default: the shipped weights).
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Video source: synth (the 2-D generator: --scenes x --conditions), catheter (the
     /// catheter simulator: --styles x --runs) or internal (internal pullbacks with reference
     /// stacks: --styles x --internal-runs).
-    #[arg(long, default_value = "synth")]
-    source: String,
+    #[arg(long, value_enum, default_value_t = Source::Synth)]
+    source: Source,
     /// Catheter styles, comma-separated: random, phantom, clean, clinical.
     #[arg(long, default_value = "random,phantom,clean,clinical")]
     styles: String,
@@ -128,8 +150,8 @@ fn depth_shift(img: &Array2<f32>, shift: f64) -> Array2<f32> {
 fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
     let (h, w, nf) = (args.alines, args.depth, args.frames);
     let mut out = Vec::new();
-    match args.source.as_str() {
-        "synth" => {
+    match args.source {
+        Source::Synth => {
             for scene_name in args.scenes.split(',') {
                 let params = scene_params(scene_name)?;
                 let scene = OctScene::builder(h, w).seed(args.seed).params(params).build()?;
@@ -153,7 +175,7 @@ fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
                 }
             }
         }
-        "catheter" => {
+        Source::Catheter => {
             for style_name in args.styles.split(',') {
                 let style: Style = style_name.parse()?;
                 for run in args.runs.split(',') {
@@ -180,7 +202,7 @@ fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
                 }
             }
         }
-        other => return Err(format!("--source {other}: synth or catheter").into()),
+        Source::Internal => return Err("internal pullbacks are evaluated by their own path".into()),
     }
     if args.depth_drift != 0.0 {
         let drift = args.depth_drift;
@@ -258,7 +280,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.frames < 20 {
         return Err("--frames must be at least 20 (sigma_17 needs 17)".into());
     }
-    if args.source == "internal" {
+    if args.source == Source::Internal {
         return run_internal(&args);
     }
     let out = match &args.out {
@@ -269,11 +291,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         None => common::fresh_dir("denurd-eval-out")?,
     };
     let (h, w, nf) = (args.alines, args.depth, args.frames);
-    let (classical, learned) = match args.set.as_str() {
-        "classical" => (true, false),
-        "learned" => (false, true),
-        "all" => (true, true),
-        other => return Err(format!("--set {other}: classical, learned or all").into()),
+    let (classical, learned) = match args.set {
+        Set::Classical => (true, false),
+        Set::Learned => (false, true),
+        Set::All => (true, true),
     };
     let mut names: Vec<&'static str> = Vec::new();
     let mut versus = Vec::new();

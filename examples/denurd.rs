@@ -44,9 +44,35 @@ use oct_denurd::{
     RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
 };
 
+/// Which estimators correct the stream (`--estimator`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Estimators {
+    /// Graph search + sheath FFT.
+    Gs,
+    /// Both learned branches.
+    Cnn,
+    /// Learned warp + sheath FFT.
+    CnnA,
+    /// Graph search + learned rotation.
+    CnnB,
+}
+
+/// The classical rotation (`--rotation`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Rotation {
+    /// The sheath band, else the best band.
+    Sheath,
+    /// Many bands vote.
+    Consensus,
+}
+
 #[derive(Parser, Debug)]
 #[command(about = "Online NURD correction of a polar OCT stream")]
 struct Args {
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, default_value = "cpu")]
+    device: common::device::DeviceChoice,
     /// Input stream (.npy, .tif or .dcm: IVOCT or IVUS DICOM). Default: the bundled sample.
     #[arg(long)]
     input: Option<PathBuf>,
@@ -58,8 +84,8 @@ struct Args {
     warp_out: Option<PathBuf>,
     /// Estimators: gs (graph search + sheath FFT), cnn (both learned branches), cnn-a
     /// (learned warp + sheath FFT), cnn-b (graph search + learned rotation).
-    #[arg(long, default_value = "gs")]
-    estimator: String,
+    #[arg(long, value_enum, default_value_t = Estimators::Gs)]
+    estimator: Estimators,
     /// Folder with `warp/` and / or `rotation/` model folders (default: the shipped weights).
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -80,8 +106,8 @@ struct Args {
     band: Option<String>,
     /// Classical rotation: sheath (the sheath band, else the best band; default) or
     /// consensus (many bands vote).
-    #[arg(long, default_value = "sheath")]
-    rotation: String,
+    #[arg(long, value_enum, default_value_t = Rotation::Sheath)]
+    rotation: Rotation,
     /// The fusion as printed in the thesis: sheath FFT rotation, no absolute warp, no loop
     /// check, no innovation gate (for comparison).
     #[arg(long)]
@@ -182,12 +208,11 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         args.report = args.report.or(Some(dir.join("report")));
     }
     let input = args.input.clone().expect("set above");
-    let (learned_warp, learned_rotation) = match args.estimator.as_str() {
-        "gs" => (false, false),
-        "cnn" => (true, true),
-        "cnn-a" => (true, false),
-        "cnn-b" => (false, true),
-        other => return Err(format!("--estimator {other}: one of gs, cnn, cnn-a, cnn-b").into()),
+    let (learned_warp, learned_rotation) = match args.estimator {
+        Estimators::Gs => (false, false),
+        Estimators::Cnn => (true, true),
+        Estimators::CnnA => (true, false),
+        Estimators::CnnB => (false, true),
     };
     if args.weights.is_some() && !(learned_warp || learned_rotation) {
         return Err("--weights needs --estimator cnn, cnn-a or cnn-b".into());
@@ -275,30 +300,30 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         (Some(k), _) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
         (Some(k), _) => return Err(format!("--reference {k}: the input has {n} frames").into()),
     };
+    let device = if learned_rotation || learned_warp { args.device.device()? } else { Device::flex() };
     let rotation: Box<dyn RotationEstimator> = if learned_rotation {
         if args.band.is_some() {
             return Err("--band applies to the sheath FFT rotation, not to the learned branch B".into());
         }
         Box::new(match &args.weights {
-            Some(d) => CnnRotationEstimator::load(d.join("rotation"), &Device::flex())?,
-            None => CnnRotationEstimator::shipped()?,
+            Some(d) => CnnRotationEstimator::load(d.join("rotation"), &device)?,
+            None => CnnRotationEstimator::shipped_on(&device)?,
         })
     } else {
-        match (&args.band, args.rotation.as_str(), args.thesis) {
-            (Some(b), "sheath", _) | (Some(b), _, true) => {
+        match (&args.band, args.rotation, args.thesis) {
+            (Some(b), Rotation::Sheath, _) | (Some(b), _, true) => {
                 let (a, c) = parse_band(b)?;
                 Box::new(SheathRotation::with_band(a, c))
             }
             (Some(_), _, false) => return Err("--band applies to --rotation sheath".into()),
-            (None, "sheath", _) | (None, _, true) => Box::new(SheathRotation::default()),
-            (None, "consensus", false) => Box::new(ConsensusRotation::default()),
-            (_, other, _) => return Err(format!("--rotation {other}: sheath or consensus").into()),
+            (None, Rotation::Sheath, _) | (None, _, true) => Box::new(SheathRotation::default()),
+            (None, Rotation::Consensus, false) => Box::new(ConsensusRotation::default()),
         }
     };
     let warp_estimator: Box<dyn WarpEstimator> = if learned_warp {
         let e = match &args.weights {
-            Some(d) => CnnWarpEstimator::load(d.join("warp"), &Device::flex())?,
-            None => CnnWarpEstimator::shipped()?,
+            Some(d) => CnnWarpEstimator::load(d.join("warp"), &device)?,
+            None => CnnWarpEstimator::shipped_on(&device)?,
         };
         if e.config().window != args.window {
             return Err(format!(
@@ -314,11 +339,11 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     println!(
         "estimator {} (warp: {}, rotation: {})",
-        args.estimator,
+        common::cli_name(&args.estimator),
         if learned_warp { "CNN branch A" } else { "graph search" },
         if learned_rotation {
             "CNN branch B"
-        } else if args.thesis || args.rotation == "sheath" {
+        } else if args.thesis || args.rotation == Rotation::Sheath {
             "sheath FFT"
         } else {
             "band consensus"
@@ -428,7 +453,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         let tot = median(&mut t);
         println!(
             "{{\"frames\": {n}, \"estimator\": \"{}\", \"correlation_ms\": {:.3}, \"warp_estimate_ms\": {:.3}, \"rotation_ms\": {:.3}, \"fusion_warp_ms\": {:.3}, \"total_ms\": {:.3}, \"fps\": {:.1}}}",
-            args.estimator,
+            common::cli_name(&args.estimator),
             median(&mut c),
             median(&mut e),
             median(&mut r),

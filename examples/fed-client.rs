@@ -19,6 +19,8 @@
 //! site from it), trains, and writes the part the strategy sends back plus `update.json`
 //! (`num-examples`, losses). `--log DIR` also keeps the network as it started the round.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
@@ -36,6 +38,17 @@ use serde::{Deserialize, Serialize};
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, global = true, default_value = "cpu")]
+    device: common::device::DeviceChoice,
+}
+
+/// The device chosen by `--device`, set once at start.
+static DEVICE: std::sync::OnceLock<Device> = std::sync::OnceLock::new();
+
+fn device() -> Device {
+    DEVICE.get().cloned().unwrap_or_else(Device::flex)
 }
 
 #[derive(Subcommand, Debug)]
@@ -192,7 +205,7 @@ struct NewSite<'a> {
 
 /// The site's network and private data: an annotated folder, or generated scenes.
 fn make_site(spec: SiteSpec, cfg: AceNetConfig, batch: usize, data: Option<&Path>) -> Res<Site> {
-    let dev = Device::flex();
+    let dev = device();
     Ok(match data {
         None => Site::new(spec, cfg, TrainParams::default(), batch, NEW_SITE_INIT_SEED, &dev)?,
         Some(dir) => {
@@ -213,7 +226,7 @@ const NEW_SITE_INIT_SEED: u64 = 0;
 /// Opens the site folder, or creates it from `received` on the first round; returns the
 /// site and its batch size.
 fn open_site(dir: &Path, received: &Weights, part: Part, new: &NewSite) -> Res<(Site, usize)> {
-    let dev = Device::flex();
+    let dev = device();
     let partition = Partition::default();
     let site_file = dir.join("site.json");
     if site_file.exists() {
@@ -265,11 +278,12 @@ fn main() {
 
 fn real_main() -> Res<()> {
     let cli = Cli::parse();
+    let _ = DEVICE.set(cli.device.device()?);
     let partition = Partition::default();
     match cli.cmd {
         Cmd::Init { out, tiny, seed } => {
             let cfg = if tiny { AceNetConfig::tiny(&SHARED_OBJECTS) } else { AceNetConfig::small(&SHARED_OBJECTS) };
-            let dev = Device::flex();
+            let dev = device();
             dev.seed(seed);
             let w = Weights::from_model(&cfg.init(&dev)?)?;
             w.save_dir(&out, false)?;

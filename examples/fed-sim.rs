@@ -37,6 +37,19 @@ use oct_acenet::metrics::ObjectScore;
 use oct_acenet::train::TrainParams;
 use serde::{Deserialize, Serialize};
 
+/// Which strategies run (`--strategy`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum StrategyArg {
+    /// FedAvg: every weight averaged.
+    Fedavg,
+    /// PartialFed: the shared encoder averaged, the heads kept at the sites.
+    Partial,
+    /// Each site trains alone.
+    LocalOnly,
+    /// The three, for both tables.
+    All,
+}
+
 #[derive(Parser, Debug)]
 #[command(about = "Simulated federated training of ACE-Net across OCT and IVUS sites")]
 struct Args {
@@ -50,8 +63,8 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     local_epochs: usize,
     /// `fedavg`, `partial`, `local-only`, or `all` (the three, for both tables).
-    #[arg(long, default_value = "all")]
-    strategy: String,
+    #[arg(long, value_enum, default_value_t = StrategyArg::All)]
+    strategy: StrategyArg,
     /// FedAvg pre-training rounds before PartialFed (strategy `partial`).
     #[arg(long, default_value_t = 8)]
     pretrain_rounds: usize,
@@ -306,9 +319,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     if args.rounds == 0 || args.local_epochs == 0 {
         return Err("--rounds and --local-epochs must be at least 1".into());
     }
-    let strategies: Vec<Strategy> = match args.strategy.as_str() {
-        "all" => vec![Strategy::LocalOnly, Strategy::FedAvg, Strategy::PartialFed],
-        s => vec![Strategy::parse(s)?],
+    let strategies: Vec<Strategy> = match args.strategy {
+        StrategyArg::All => vec![Strategy::LocalOnly, Strategy::FedAvg, Strategy::PartialFed],
+        StrategyArg::Fedavg => vec![Strategy::FedAvg],
+        StrategyArg::Partial => vec![Strategy::PartialFed],
+        StrategyArg::LocalOnly => vec![Strategy::LocalOnly],
     };
     let mut specs: Vec<SiteSpec> = Vec::new();
     for (i, name) in args.sites.split(',').map(str::trim).enumerate() {

@@ -21,6 +21,15 @@ use oct_robot_kinematics::{
     ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams, EndoscopeWithArm, JointKind, Pose,
 };
 
+/// How the arm sits on the endoscope (`--mount`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Mount {
+    /// Physical: in the endoscope's channel.
+    Channel,
+    /// The equation as printed in the thesis.
+    Thesis,
+}
+
 #[derive(Parser)]
 #[command(about = "Continuum kinematics of the endoscope and its compliant OCT arm")]
 struct Args {
@@ -40,8 +49,8 @@ struct Args {
     #[arg(long, default_value_t = 0.0)]
     force_mn: f64,
     /// How the arm sits on the endoscope: `channel` (physical) or `thesis` (eq. as printed).
-    #[arg(long, default_value = "channel")]
-    mount: String,
+    #[arg(long, value_enum, default_value_t = Mount::Channel)]
+    mount: Mount,
     /// Where to write the figure (default: kinematics.png in a new kinematics-out folder).
     #[arg(long)]
     figure: Option<PathBuf>,
@@ -75,10 +84,9 @@ fn main() {
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
-    let mount = match args.mount.as_str() {
-        "channel" => ArmMount::Channel { channel_offset: [0.0; 3] },
-        "thesis" => ArmMount::ThesisLiteral,
-        other => return Err(format!("--mount must be `channel` or `thesis`, not `{other}`").into()),
+    let mount = match args.mount {
+        Mount::Channel => ArmMount::Channel { channel_offset: [0.0; 3] },
+        Mount::Thesis => ArmMount::ThesisLiteral,
     };
     let force = args.force_mn * 1e-3;
     let r = robot(mount, force)?;

@@ -23,12 +23,74 @@ use oct_control::scan::ScanParams;
 use oct_control::sim::{Drive, Motion, SimConfig, SimResult, Simulator, TissueParams};
 use oct_core::io::{WriteMode, png};
 
+/// `--controller`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ControllerArg {
+    /// The adaptive contact controller (its law set by `--variant`).
+    Adaptive,
+    /// Open-loop bending.
+    Fixed,
+}
+
+/// `--variant` of the adaptive controller.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Variant {
+    /// Kalman tissue and stiffness estimation with feed-forward (the default).
+    Tracking,
+    /// Eq. 4.6 - 4.9 at 8 Hz.
+    Thesis,
+    /// The thesis' law at 32 Hz with a contact-side gain.
+    Fast32,
+    /// Distance-form error.
+    Distance,
+    /// Distance form + tissue-velocity feed-forward.
+    DistanceFf,
+}
+
+/// `--motion` of the tissue.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum MotionArg {
+    /// The thesis' stage.
+    Trapezoid,
+    /// Breathing-like.
+    Sinusoid,
+}
+
+/// `--drive`: which bending the controller drives.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum DriveArg {
+    /// The OCT arm.
+    Arm,
+    /// The endoscope.
+    Endoscope,
+}
+
+/// On or off.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum OnOff {
+    /// On.
+    On,
+    /// Off.
+    Off,
+}
+
+/// `--encoder`: what perceives the tissue.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum EncoderArg {
+    /// The classical path search.
+    Classical,
+    /// Perfect perception.
+    Truth,
+    /// The shipped OCT ACE-Net.
+    Acenet,
+}
+
 #[derive(Parser, Debug)]
 #[command(about = "Simulated contact-regulated OCT scanning of moving soft tissue")]
 struct Args {
     /// `adaptive` (eq. 4.6 - 4.9) or `fixed` (open-loop bending).
-    #[arg(long, default_value = "adaptive")]
-    controller: String,
+    #[arg(long, value_enum, default_value_t = ControllerArg::Adaptive)]
+    controller: ControllerArg,
     /// Fixed arm bending for `--controller fixed` (degrees).
     #[arg(long, default_value_t = 39.0)]
     bend_deg: f64,
@@ -42,20 +104,20 @@ struct Args {
     #[arg(long, default_value_t = 26.25)]
     tissue_modulus: f64,
     /// `trapezoid` (the thesis' stage) or `sinusoid`.
-    #[arg(long, default_value = "trapezoid")]
-    motion: String,
+    #[arg(long, value_enum, default_value_t = MotionArg::Trapezoid)]
+    motion: MotionArg,
     /// Arm translation scan (13 mm at 1.13 mm/s): on or off.
-    #[arg(long, default_value = "off")]
-    arm_translation: String,
+    #[arg(long, value_enum, default_value_t = OnOff::Off)]
+    arm_translation: OnOff,
     /// Which bending the controller drives: `arm` or `endoscope`.
-    #[arg(long, default_value = "arm")]
-    drive: String,
+    #[arg(long, value_enum, default_value_t = DriveArg::Arm)]
+    drive: DriveArg,
     /// Adaptive controller variant: `tracking` (the default: Kalman tissue and stiffness
     /// estimation with feed-forward), `thesis` (eq. 4.6 - 4.9 at 8 Hz), `fast32` (the
     /// thesis' law at 32 Hz with a contact-side gain), `distance` (distance-form error) or
     /// `distance-ff` (distance form + tissue-velocity feed-forward).
-    #[arg(long, default_value = "tracking")]
-    variant: String,
+    #[arg(long, value_enum, default_value_t = Variant::Tracking)]
+    variant: Variant,
 
     /// Tracking law: closed-loop time constant in periods plus latency.
     #[arg(long)]
@@ -133,8 +195,8 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// `classical` (path search), `truth` (perfect perception) or `acenet`.
-    #[arg(long, default_value = "classical")]
-    encoder: String,
+    #[arg(long, value_enum, default_value_t = EncoderArg::Classical)]
+    encoder: EncoderArg,
     /// Print the metrics as one JSON line, last.
     #[arg(long)]
     json: bool,
@@ -179,25 +241,24 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    let motion = match a.motion.as_str() {
-        "trapezoid" => Motion::Trapezoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3, dwell: 0.0 },
-        "sinusoid" => Motion::Sinusoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3 },
-        other => return Err(format!("--motion must be trapezoid or sinusoid, not {other}").into()),
+    let motion = match a.motion {
+        MotionArg::Trapezoid => {
+            Motion::Trapezoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3, dwell: 0.0 }
+        }
+        MotionArg::Sinusoid => Motion::Sinusoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3 },
     };
     let motion = if a.tissue_speed == 0.0 || a.tissue_range == 0.0 { Motion::Static } else { motion };
     let tissue = TissueParams::with_modulus(a.tissue_modulus * 1e3, motion);
     let mut config = SimConfig::thesis(tissue, a.frames, a.seed);
-    config.drive = match a.drive.as_str() {
-        "arm" => Drive::Arm,
-        "endoscope" => Drive::Endoscope,
-        other => return Err(format!("--drive must be arm or endoscope, not {other}").into()),
+    config.drive = match a.drive {
+        DriveArg::Arm => Drive::Arm,
+        DriveArg::Endoscope => Drive::Endoscope,
     };
-    config.scan = match a.arm_translation.as_str() {
-        "on" => Some(ScanParams::thesis(0.0)),
-        "off" => None,
-        other => return Err(format!("--arm-translation must be on or off, not {other}").into()),
+    config.scan = match a.arm_translation {
+        OnOff::On => Some(ScanParams::thesis(0.0)),
+        OnOff::Off => None,
     };
-    let rate = a.rate.unwrap_or(if matches!(a.variant.as_str(), "fast32" | "tracking") { 32.0 } else { 8.0 });
+    let rate = a.rate.unwrap_or(if matches!(a.variant, Variant::Fast32 | Variant::Tracking) { 32.0 } else { 8.0 });
     config.frame_rate = rate;
     config.latency = a.latency.unwrap_or(1.0 / rate);
     config.keep_frames = (0..4).map(|k| k * a.frames / 4 + a.frames / 8).collect();
@@ -205,8 +266,8 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         Drive::Arm => (SafetyLimits::arm(), AdaptiveParams::arm()),
         Drive::Endoscope => (SafetyLimits::endoscope(), AdaptiveParams::endoscope()),
     };
-    let mut controller: Box<dyn ContactController> = match a.controller.as_str() {
-        "adaptive" if a.variant == "tracking" => {
+    let mut controller: Box<dyn ContactController> = match a.controller {
+        ControllerArg::Adaptive if a.variant == Variant::Tracking => {
             let mut p = TrackingParams::stras(config.latency);
             p.time_constant_periods = a.time_constant.unwrap_or(p.time_constant_periods);
             p.target_ratio = a.target_ratio.unwrap_or(p.target_ratio);
@@ -223,20 +284,15 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
             p.estimator.maneuver_gate = a.maneuver_gate.unwrap_or(p.estimator.maneuver_gate);
             Box::new(AdaptiveContact::tracking(p, limits)?)
         }
-        "adaptive" => {
-            let base = match a.variant.as_str() {
-                "thesis" => params,
-                "fast32" => match config.drive {
+        ControllerArg::Adaptive => {
+            let base = match a.variant {
+                Variant::Thesis | Variant::Tracking => params,
+                Variant::Fast32 => match config.drive {
                     Drive::Arm => AdaptiveParams::arm_32hz(),
                     Drive::Endoscope => AdaptiveParams::endoscope_32hz(),
                 },
-                "distance" => AdaptiveParams { feedforward: false, ..AdaptiveParams::distance_feedforward() },
-                "distance-ff" => AdaptiveParams::distance_feedforward(),
-                other => {
-                    return Err(
-                        format!("--variant must be thesis, fast32, distance or distance-ff, not {other}").into()
-                    );
-                }
+                Variant::Distance => AdaptiveParams { feedforward: false, ..AdaptiveParams::distance_feedforward() },
+                Variant::DistanceFf => AdaptiveParams::distance_feedforward(),
             };
             let params = base;
             let p = AdaptiveParams {
@@ -252,14 +308,13 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
             };
             Box::new(AdaptiveContact::new(p, limits)?)
         }
-        "fixed" => {
+        ControllerArg::Fixed => {
             if config.drive != Drive::Arm {
                 return Err("--controller fixed bends the arm; use --drive arm".into());
             }
             config.initial_arm_bending = a.bend_deg.to_radians();
             Box::new(FixedBending::new(a.bend_deg.to_radians(), limits)?)
         }
-        other => return Err(format!("--controller must be adaptive or fixed, not {other}").into()),
     };
     let sim = Simulator::new(config.clone())?;
     let band = sim.sheath_band();
@@ -272,33 +327,36 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         from: "mucosa",
         to: "tissue",
     };
-    let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder.as_str() {
-        "classical" => Some(&mut classical),
-        "truth" => None,
-        "acenet" => {
+    let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder {
+        EncoderArg::Classical => Some(&mut classical),
+        EncoderArg::Truth => None,
+        EncoderArg::Acenet => {
             eprintln!(
                 "note: the shipped OCT ACE-Net was trained on the 2.5 mm-range catheter scenes (sheath at 0.4 - 0.5 mm); \
                  the simulated probe (sheath radius 1.75 mm, 5.75 mm range) lies outside what it has seen"
             );
             Some(&mut acenet)
         }
-        other => return Err(format!("--encoder must be classical, truth or acenet, not {other}").into()),
     };
     let started = std::time::Instant::now();
     let result = sim.run(controller.as_mut(), encoder)?;
     let m = result.metrics;
     println!(
         "{} controller ({}), {} drive, tissue {:.2} mm/s over {:.1} mm ({:.1} cycles/min), {:.2} kPa, translation {}, {} frames, encoder {}",
-        a.controller,
-        if a.controller == "fixed" { format!("{:.0} deg", a.bend_deg) } else { a.variant.clone() },
-        a.drive,
+        common::cli_name(&a.controller),
+        if a.controller == ControllerArg::Fixed {
+            format!("{:.0} deg", a.bend_deg)
+        } else {
+            common::cli_name(&a.variant)
+        },
+        common::cli_name(&a.drive),
         a.tissue_speed,
         a.tissue_range,
         motion.cycles_per_minute(),
         a.tissue_modulus,
-        a.arm_translation,
+        common::cli_name(&a.arm_translation),
         a.frames,
-        a.encoder
+        common::cli_name(&a.encoder)
     );
     println!(
         "visible {:.3}  good quality {:.3}  force {:.1} +- {:.1} mN  low force {:.3}  (perceived visible {:.3}, contact-ratio RMSE {:.4})",

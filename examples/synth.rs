@@ -265,17 +265,22 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let params =
         NurdParams { max_shift: args.max_shift, max_rotation_step: args.max_rotation_step, ..NurdParams::default() };
     let t0 = Instant::now();
-    let (generator, sheath_end) = match args.kind {
+    let (generator, sheath_end, sample_m) = match args.kind {
         Kind::Oct => {
             let scene = OctScene::builder(args.alines, args.depth).seed(args.seed).build()?;
             let sheath_end = (scene.params().sheath_outer_m / scene.pixel_size_m()).ceil() as usize + 4;
-            (NurdGenerator::new(&scene, mode, args.frames, params, args.seed)?, sheath_end)
+            (NurdGenerator::new(&scene, mode, args.frames, params, args.seed)?, sheath_end, scene.pixel_size_m())
         }
         Kind::Ivus => {
             let scene = IvusScene::new(args.alines, args.depth, args.seed, IvusParams::default())?;
             let sheath_end = (IvusParams::default().catheter_radius_m / scene.pixel_size_m()).ceil() as usize + 4;
+            let sample_m = scene.pixel_size_m();
             let s = scene.render()?;
-            (NurdGenerator::from_image(s.image, s.surfaces, mode, args.frames, params, args.seed)?, sheath_end)
+            (
+                NurdGenerator::from_image(s.image, s.surfaces, mode, args.frames, params, args.seed)?,
+                sheath_end,
+                sample_m,
+            )
         }
         Kind::Catheter => unreachable!("handled by run_catheter"),
     };
@@ -356,9 +361,11 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         for (k, f) in tif_frames.iter().enumerate() {
             raw.index_axis_mut(Axis(0), k).assign(f);
         }
+        // Fiji shows the stack in millimetres along depth and degrees around.
+        let units = tiff::ImageJMeta::polar(sample_m * 1e3, h, None);
         match args.dtype {
-            OutType::F32 => tiff::write(out, raw.view(), mode_w)?,
-            OutType::U8 => tiff::write(out, raw.mapv(common::to_u8).view(), mode_w)?,
+            OutType::F32 => tiff::write_imagej(out, raw.view(), &units, mode_w)?,
+            OutType::U8 => tiff::write_imagej(out, raw.mapv(common::to_u8).view(), &units, mode_w)?,
         }
     }
     if let Some(out) = &args.out {

@@ -43,6 +43,10 @@ pub const VALIDATION_SEED: u64 = 7 << 56;
 #[derive(Parser, Debug)]
 #[command(about = "Train ACE-Net on generated OCT or IVUS scenes")]
 struct Args {
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, default_value = "cpu")]
+    device: common::device::DeviceChoice,
     /// `oct` or `ivus`.
     #[arg(long, default_value = "oct")]
     task: String,
@@ -184,8 +188,9 @@ fn validate(
     cfg: &AceNetConfig,
     val: &[Sample],
     source: &str,
+    device: &Device,
 ) -> Result<Validation, Box<dyn std::error::Error>> {
-    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), &Device::flex())?;
+    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), device)?;
     if val.iter().any(|s| s.supervision != Supervision::Full) {
         // Partial annotations: mean |error| of each annotated boundary where the truth
         // sees the object (native px); no masks to score.
@@ -319,7 +324,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     if !(params.lr_stage1 > 0.0 && params.lr_stage1 < 1.0 && params.lr_stage2 > 0.0 && params.lr_stage2 < 1.0) {
         return Err("--lr-stage1 / --lr-stage2 must be in (0, 1)".into());
     }
-    let device = Device::flex();
+    let device = args.device.device()?;
     let (mut trainer, mut progress) = if args.resume {
         let enc = AceNetEncoder::load(&ckpt, &device)?;
         if enc.config() != &cfg {
@@ -443,7 +448,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         }
         if progress.step.is_multiple_of(args.val_every) {
             let model = trainer.inference_model();
-            let v = validate(&model, &cfg, &val, &val_source)?;
+            let v = validate(&model, &cfg, &val, &val_source, &device)?;
             let vb = Batch::new(&val[..val.len().min(16)], &cfg, trainer.device())?;
             let vl = trainer.evaluate(&vb);
             let rec = Record {
@@ -474,7 +479,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     progress.minutes = now_minutes();
     println!();
     let model = trainer.inference_model();
-    let v = validate(&model, &cfg, &val, &val_source)?;
+    let v = validate(&model, &cfg, &val, &val_source, &device)?;
     save_model(&cfg, &model, &args.out, true)?;
     trainer.save_optimizer(&ckpt.join("optimizer.bpk"))?;
     save_model(&cfg, &model, &ckpt, true)?;

@@ -36,12 +36,27 @@ use oct_denurd::cnn::train::{
 use oct_denurd::cnn::{ModelConfig, save_model};
 use serde::{Deserialize, Serialize};
 
+/// `--branch`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum BranchArg {
+    /// Warp vector from the correlation matrix.
+    #[value(alias = "A")]
+    A,
+    /// Group rotation.
+    #[value(alias = "B")]
+    B,
+}
+
 #[derive(Parser, Debug)]
 #[command(about = "Train a De-NURD branch (a: warp vector, b: group rotation) on generated data")]
 struct Args {
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, default_value = "cpu")]
+    device: common::device::DeviceChoice,
     /// Branch: a (warp vector from the correlation matrix) or b (group rotation).
-    #[arg(long)]
-    branch: String,
+    #[arg(long, value_enum)]
+    branch: BranchArg,
     /// Output folder (must be new or empty unless --resume).
     #[arg(long)]
     out: PathBuf,
@@ -129,10 +144,9 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let branch = match args.branch.as_str() {
-        "a" | "A" => Branch::A,
-        "b" | "B" => Branch::B,
-        other => return Err(format!("--branch must be a or b, not '{other}'").into()),
+    let branch = match args.branch {
+        BranchArg::A => Branch::A,
+        BranchArg::B => Branch::B,
     };
     if !(args.minutes.is_finite() && args.minutes > 0.0 && args.minutes <= 10_000.0) {
         return Err("--minutes must be in (0, 10000]".into());
@@ -156,7 +170,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         spec.catheter_styles[k] = false;
     }
     spec.validate()?;
-    let device = Device::flex().autodiff();
+    let device = args.device.device()?.autodiff();
     device.seed(args.seed);
     if !(args.lr_scale.is_finite() && args.lr_scale > 0.0 && args.lr_scale <= 10.0) {
         return Err("--lr-scale must be in (0, 10]".into());
@@ -388,7 +402,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     plot(&state.history, branch, &args.out.join("curves.png"))?;
     let best_at = state.history.iter().filter(|r| r.val == state.best_val).map(|r| r.minutes).next();
     let manifest = serde_json::json!({
-        "branch": args.branch,
+        "branch": common::cli_name(&args.branch),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "seed": args.seed,
         "git_revision": common::git_revision(),

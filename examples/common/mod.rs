@@ -1,6 +1,7 @@
 //! Helpers shared by the examples (included with `mod common;`).
 #![allow(dead_code)]
 
+pub mod device;
 pub mod plot;
 
 use std::path::{Path, PathBuf};
@@ -87,4 +88,9 @@ pub fn report_dicom(meta: &oct_core::io::dicom::DicomMeta, centre: Option<&oct_c
             100.0 * c.coverage
         );
     }
+}
+
+/// The command-line spelling of a `clap::ValueEnum` value (for messages and reports).
+pub fn cli_name<T: clap::ValueEnum>(v: &T) -> String {
+    v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_string())
 }

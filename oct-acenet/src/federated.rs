@@ -898,6 +898,7 @@ impl Site {
 
     /// Scores the current network on `samples` (per object, means over the samples).
     pub fn evaluate(&self, samples: &[Sample]) -> Result<Vec<ObjectScore>> {
-        AceNetEncoder::new(self.trainer.cfg.clone(), self.model(), &Device::flex())?.mean_scores(samples)
+        AceNetEncoder::new(self.trainer.cfg.clone(), self.model(), &self.trainer.device().clone().inner())?
+            .mean_scores(samples)
     }
 }

@@ -69,21 +69,27 @@ impl AceNetEncoder {
         Self::new(cfg, model, &device)
     }
 
-    /// The shipped model for `task`, embedded in the crate (flex CPU device).
+    /// The shipped model for `task`, embedded in the crate, on the flex CPU device.
     pub fn shipped(task: Task) -> Result<Self> {
+        Self::shipped_on(task, &Device::flex())
+    }
+
+    /// The shipped model for `task` on `device` (a GPU, when the crate is built with the
+    /// `cuda` or `wgpu` feature).
+    pub fn shipped_on(task: Task, device: &Device) -> Result<Self> {
         let (cfg, weights) = match task {
             Task::Oct => (OCT_CONFIG, OCT_WEIGHTS),
             Task::Ivus => (IVUS_CONFIG, IVUS_WEIGHTS),
         };
-        Self::embedded(cfg, weights, &format!("<shipped {}>", task.name()))
+        Self::embedded(cfg, weights, &format!("<shipped {}>", task.name()), device)
     }
 
     /// A model from a config and burnpack bytes compiled into the crate.
-    fn embedded(cfg: &str, weights: &[u8], name: &str) -> Result<Self> {
+    fn embedded(cfg: &str, weights: &[u8], name: &str, device: &Device) -> Result<Self> {
         let cfg = parse_config(cfg, name)?;
         let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(weights.to_vec()))
             .map_err(|e| Error::model(name, e.to_string()))?;
-        Self::from_record(cfg, record, &Device::flex(), name)
+        Self::from_record(cfg, record, device, name)
     }
 
     /// The OCT model trained for frames from other systems: the catheter simulator's
@@ -93,7 +99,12 @@ impl AceNetEncoder {
     /// like the 2-D generator, worse on those that do (`docs/acenet.md` has both tables);
     /// the usual start for fine-tuning on a lab's own frames.
     pub fn shipped_catheter() -> Result<Self> {
-        Self::embedded(OCT_CATHETER_CONFIG, OCT_CATHETER_WEIGHTS, "<shipped oct-catheter>")
+        Self::shipped_catheter_on(&Device::flex())
+    }
+
+    /// [`AceNetEncoder::shipped_catheter`] on `device`.
+    pub fn shipped_catheter_on(device: &Device) -> Result<Self> {
+        Self::embedded(OCT_CATHETER_CONFIG, OCT_CATHETER_WEIGHTS, "<shipped oct-catheter>", device)
     }
 
     /// Loads a model folder written by [`AceNetEncoder::save`] (or by `train-acenet`).

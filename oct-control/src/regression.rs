@@ -116,54 +116,32 @@ fn rmse(model: &dyn ForceModel, x: &[f64], y: &[f64]) -> f64 {
     (s / x.len().max(1) as f64).sqrt()
 }
 
-/// Least squares with a design of `m <= 4` columns, by the normal equations (Cholesky).
+/// Least squares with a design of `m <= 4` columns, by a column-pivoted Householder QR
+/// (faer): the error grows with the design's condition number, not with its square as it
+/// does through the normal equations.
 fn least_squares(rows: &[[f64; 4]], m: usize, y: &[f64]) -> Result<[f64; 4]> {
-    let mut a = [[0.0f64; 4]; 4];
-    let mut b = [0.0f64; 4];
-    for (r, &t) in rows.iter().zip(y) {
-        for i in 0..m {
-            b[i] += r[i] * t;
-            for j in 0..m {
-                a[i][j] += r[i] * r[j];
-            }
-        }
+    use faer::linalg::solvers::SolveLstsq;
+    let singular =
+        || Error::Fit { what: "least squares", reason: "the design is singular (too few distinct forces)".into() };
+    let n = rows.len().min(y.len());
+    if m == 0 || n < m {
+        return Err(singular());
     }
-    // Cholesky a = L L^T.
-    let mut l = [[0.0f64; 4]; 4];
-    for i in 0..m {
-        for j in 0..=i {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if s <= a[i][i].abs() * 1e-12 || s <= 0.0 {
-                    return Err(Error::Fit {
-                        what: "least squares",
-                        reason: "the design is singular (too few distinct forces)".into(),
-                    });
-                }
-                l[i][i] = s.sqrt();
-            } else {
-                l[i][j] = s / l[j][j];
-            }
-        }
+    let a = faer::Mat::from_fn(n, m, |i, j| rows[i][j]);
+    let b = faer::Mat::from_fn(n, 1, |i, _| y[i]);
+    let qr = a.col_piv_qr();
+    let r = qr.thin_R();
+    let largest = r[(0, 0)].abs();
+    if !(largest.is_finite() && largest > 0.0) || (0..m).any(|i| r[(i, i)].abs() <= largest * 1e-10 || r[(i, i)].is_nan()) {
+        return Err(singular());
     }
-    let mut z = [0.0f64; 4];
-    for i in 0..m {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * z[k];
-        }
-        z[i] = s / l[i][i];
-    }
+    let sol = qr.solve_lstsq(&b);
     let mut x = [0.0f64; 4];
-    for i in (0..m).rev() {
-        let mut s = z[i];
-        for k in i + 1..m {
-            s -= l[k][i] * x[k];
-        }
-        x[i] = s / l[i][i];
+    for (i, v) in x.iter_mut().enumerate().take(m) {
+        *v = sol[(i, 0)];
+    }
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(singular());
     }
     Ok(x)
 }

@@ -315,3 +315,44 @@ fn npy_stream_writer_round_trips_and_refuses_short_or_long_streams() {
     drop(w);
     assert_eq!(npy::read(&p).unwrap().shape(), &[3, 4, 5]);
 }
+
+#[test]
+fn imagej_metadata_round_trips_and_bad_units_are_refused() {
+    use oct_core::io::tiff::{ImageJMeta, read_imagej_meta, write_imagej};
+    let dir = tempfile::tempdir().unwrap();
+    let stack = Array3::from_shape_fn((3, 4, 5), |(k, i, j)| (k * 20 + i * 5 + j) as f32 * 0.25);
+    let meta = ImageJMeta { pixel_height: 1.0, ..ImageJMeta::polar(0.0125, 360, Some(0.03125)) };
+    let p = dir.path().join("stack.tif");
+    write_imagej(&p, stack.view(), &meta, WriteMode::CreateNew).unwrap();
+    // Pixels as the plain writer's, metadata back as written.
+    assert_eq!(tiff::read(&p).unwrap(), ArrayData::F32(stack.clone().into_dyn()));
+    let back = read_imagej_meta(&p).unwrap().expect("an ImageJ description");
+    assert_eq!(back.unit, "mm");
+    assert_eq!(back.y_unit.as_deref(), Some("deg"));
+    assert_eq!(back.frame_interval_s, Some(0.03125));
+    assert!((back.pixel_width - 0.0125).abs() < 1e-9 && (back.pixel_height - 1.0).abs() < 1e-9, "{back:?}");
+    // The description is the ImageJ hyperstack header Fiji looks for.
+    let bytes = std::fs::read(&p).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    assert!(text.contains("ImageJ=1.11a\nimages=3\nframes=3\nunit=mm\nyunit=deg\n"), "no ImageJ header");
+    assert!(text.contains("min=0\nmax=14.75\n"));
+    // A plain TIFF has no ImageJ metadata.
+    let q = dir.path().join("plain.tif");
+    tiff::write(&q, stack.view(), WriteMode::CreateNew).unwrap();
+    assert_eq!(read_imagej_meta(&q).unwrap(), None);
+    // Bad metadata is refused before anything is written.
+    let r = dir.path().join("bad.tif");
+    for bad in [
+        ImageJMeta { pixel_width: 0.0, ..meta.clone() },
+        ImageJMeta { unit: "m m\nimages=9".into(), ..meta.clone() },
+        ImageJMeta { frame_interval_s: Some(f64::NAN), ..meta.clone() },
+    ] {
+        assert!(matches!(
+            write_imagej(&r, stack.view(), &bad, WriteMode::CreateNew),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(!r.exists());
+    }
+    // The same refusal to overwrite as every writer.
+    assert!(matches!(write_imagej(&p, stack.view(), &meta, WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
+}

@@ -146,57 +146,28 @@ pub fn rot_z(a: f64) -> Mat3 {
     [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
 }
 
-/// Rotation of `angle` (rad) about the unit `axis` (Rodrigues).
+/// Rotation of `angle` (rad) about `axis` (any length but zero; the identity for a zero
+/// axis or angle): the SO(3) exponential of `angle * axis / |axis|`, by nalgebra.
 pub fn axis_angle(axis: Vec3, angle: f64) -> Mat3 {
     let n = norm(axis);
-    if n == 0.0 || angle == 0.0 {
+    if n == 0.0 || angle == 0.0 || !n.is_finite() {
         return IDENTITY3;
     }
-    let k = scale(axis, 1.0 / n);
-    let (s, c) = angle.sin_cos();
-    let v = 1.0 - c;
-    [
-        [c + k[0] * k[0] * v, k[0] * k[1] * v - k[2] * s, k[0] * k[2] * v + k[1] * s],
-        [k[1] * k[0] * v + k[2] * s, c + k[1] * k[1] * v, k[1] * k[2] * v - k[0] * s],
-        [k[2] * k[0] * v - k[1] * s, k[2] * k[1] * v + k[0] * s, c + k[2] * k[2] * v],
-    ]
+    let v = scale(axis, angle / n);
+    from_na(nalgebra::Rotation3::new(nalgebra::Vector3::new(v[0], v[1], v[2])).matrix())
 }
 
-/// SO(3) logarithm: the rotation vector of `r`, robust near 0 and pi.
+/// SO(3) logarithm: the rotation vector of `r` (angle in `[0, pi]`), robust near 0 and pi
+/// (through nalgebra's unit quaternion of `r`).
 pub fn rotation_log(r: &Mat3) -> Vec3 {
-    let tr = r[0][0] + r[1][1] + r[2][2];
-    let w = [r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1]];
-    let sin2 = norm(w); // = 2 sin(angle)
-    let angle = sin2.atan2(tr - 1.0);
-    if angle < 1e-6 {
-        // angle / (2 sin angle) -> 1/2 + angle^2 / 12
-        return scale(w, 0.5 + angle * angle / 12.0);
-    }
-    if std::f64::consts::PI - angle > 1e-6 {
-        return scale(w, angle / sin2);
-    }
-    // Near pi: axis from the diagonal of (R + I) / 2 = k k^T (for angle = pi).
-    let d = [(r[0][0] + 1.0) * 0.5, (r[1][1] + 1.0) * 0.5, (r[2][2] + 1.0) * 0.5];
-    let i = if d[0] >= d[1] && d[0] >= d[2] {
-        0
-    } else if d[1] >= d[2] {
-        1
-    } else {
-        2
-    };
-    let ki = d[i].max(0.0).sqrt();
-    let mut k = [0.0; 3];
-    k[i] = ki;
-    for j in 0..3 {
-        if j != i {
-            k[j] = (r[i][j] + r[j][i]) * 0.25 / ki;
-        }
-    }
-    // Sign from the (small) antisymmetric part, so the vector is continuous up to pi.
-    if dot(k, w) < 0.0 {
-        k = scale(k, -1.0);
-    }
-    scale(k, angle / norm(k))
+    let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m));
+    let v = q.scaled_axis();
+    [v[0], v[1], v[2]]
+}
+
+fn from_na(m: &nalgebra::Matrix3<f64>) -> Mat3 {
+    [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
 }
 
 #[inline]

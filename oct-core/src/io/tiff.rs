@@ -9,7 +9,8 @@ use std::path::Path;
 
 use ::tiff::ColorType;
 use ::tiff::decoder::{Decoder, DecodingResult, Limits};
-use ::tiff::encoder::{TiffEncoder, colortype};
+use ::tiff::encoder::{Rational, TiffEncoder, colortype};
+use ::tiff::tags::{ResolutionUnit, Tag};
 use ndarray::{ArrayD, ArrayView3, IxDyn};
 
 use super::{ArrayData, DType, Element, ReadLimits, SliceRef, WriteMode, open_regular, write_file};
@@ -186,4 +187,179 @@ pub fn write<T: Element>(path: impl AsRef<Path>, stack: ArrayView3<'_, T>, mode:
         }
         Ok(())
     })
+}
+
+/// Physical units of a stack for Fiji / ImageJ: written into the first page's ImageJ
+/// description (`unit=`, `finterval=`) and into every page's X / Y resolution, so that Fiji
+/// shows the stack with real units, scale bars and frame times.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageJMeta {
+    /// Size of one pixel along a row (a depth sample of a polar frame), in `unit`.
+    pub pixel_width: f64,
+    /// Size of one pixel down a column (one A-line of a polar frame; for polar frames an
+    /// angle, so often left at 1), in `unit`.
+    pub pixel_height: f64,
+    /// Length unit, as ImageJ spells it: `"mm"`, `"micron"`, `"pixel"`.
+    pub unit: String,
+    /// Unit down the columns when it differs from `unit` (ImageJ's `yunit`; `"deg"` for
+    /// the A-lines of a polar frame).
+    pub y_unit: Option<String>,
+    /// Seconds between frames, when known (ImageJ's frame interval).
+    pub frame_interval_s: Option<f64>,
+}
+
+impl ImageJMeta {
+    /// Square pixels of `size` `unit` each, no frame interval.
+    pub fn square(size: f64, unit: impl Into<String>) -> Self {
+        Self { pixel_width: size, pixel_height: size, unit: unit.into(), y_unit: None, frame_interval_s: None }
+    }
+
+    /// A polar frame's units: `sample_mm` millimetres per depth sample along a row, `360 /
+    /// n_alines` degrees per A-line down the columns, and `frame_interval_s` between frames.
+    pub fn polar(sample_mm: f64, n_alines: usize, frame_interval_s: Option<f64>) -> Self {
+        Self {
+            pixel_width: sample_mm,
+            pixel_height: 360.0 / n_alines.max(1) as f64,
+            unit: "mm".into(),
+            y_unit: Some("deg".into()),
+            frame_interval_s,
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        for (name, v) in [("pixel_width", self.pixel_width), ("pixel_height", self.pixel_height)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::param(name, v, "must be finite and > 0"));
+            }
+        }
+        let word = |u: &str| !u.is_empty() && u.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '\\');
+        if !word(&self.unit) {
+            return Err(Error::param("unit", &self.unit, "a non-empty ASCII word such as mm, micron or pixel"));
+        }
+        if let Some(y) = self.y_unit.as_ref().filter(|y| !word(y)) {
+            return Err(Error::param("y_unit", y, "a non-empty ASCII word such as deg or mm"));
+        }
+        if let Some(t) = self.frame_interval_s.filter(|t| !(t.is_finite() && *t > 0.0)) {
+            return Err(Error::param("frame_interval_s", t, "must be finite and > 0"));
+        }
+        Ok(())
+    }
+
+    /// The ImageJ description for `n` frames (a time series, not a z-stack).
+    fn description(&self, n: usize, range: Option<(f64, f64)>) -> String {
+        let mut d = format!("ImageJ=1.11a\nimages={n}\nframes={n}\nunit={}\n", self.unit);
+        if let Some(y) = &self.y_unit {
+            d.push_str(&format!("yunit={y}\n"));
+        }
+        if let Some(t) = self.frame_interval_s {
+            d.push_str(&format!("finterval={t}\n"));
+        }
+        if let Some((lo, hi)) = range {
+            d.push_str(&format!("min={lo}\nmax={hi}\n"));
+        }
+        d.push_str("loop=false\n");
+        d
+    }
+}
+
+/// Pixels per unit as a TIFF rational (ImageJ reads `1 / resolution` as the pixel size).
+fn per_unit(size: f64) -> Rational {
+    let r = 1.0 / size;
+    let d = (1_000_000.0f64).min(u32::MAX as f64 / r.max(1.0)).max(1.0);
+    Rational { n: (r * d).round().clamp(1.0, u32::MAX as f64) as u32, d: d as u32 }
+}
+
+/// Writes a `(frames, height, width)` stack as [`write`] does, with ImageJ metadata (see
+/// [`ImageJMeta`]): Fiji opens it as a time series with the pixel size, unit and frame
+/// interval set. Other readers see an ordinary multi-page TIFF.
+pub fn write_imagej<T: Element>(
+    path: impl AsRef<Path>,
+    stack: ArrayView3<'_, T>,
+    meta: &ImageJMeta,
+    mode: WriteMode,
+) -> Result<()> {
+    let path = path.as_ref();
+    meta.check()?;
+    let (n, h, w) = stack.dim();
+    if n == 0 || h == 0 || w == 0 {
+        return Err(Error::Empty { what: "TIFF stack", shape: vec![n, h, w] });
+    }
+    if h > u32::MAX as usize || w > u32::MAX as usize {
+        return Err(Error::param("TIFF page size", format!("{w}x{h}"), "exceeds u32"));
+    }
+    // Display range for float stacks (ImageJ otherwise shows 0..1 or its own guess).
+    let range = match T::DTYPE {
+        DType::F32 => {
+            let mut lo = f64::INFINITY;
+            let mut hi = f64::NEG_INFINITY;
+            for page in stack.outer_iter() {
+                let page = page.as_standard_layout();
+                if let SliceRef::F32(d) = T::slice_ref(page.as_slice().expect("standard layout")) {
+                    for &v in d.iter().filter(|v| v.is_finite()) {
+                        lo = lo.min(v as f64);
+                        hi = hi.max(v as f64);
+                    }
+                }
+            }
+            (lo < hi).then_some((lo, hi))
+        }
+        _ => None,
+    };
+    let description = meta.description(n, range);
+    let (xres, yres) = (per_unit(meta.pixel_width), per_unit(meta.pixel_height));
+    write_file(path, mode, |out| {
+        let mut enc = TiffEncoder::new(out).map_err(|e| fmt_err(path, 0, e.to_string()))?;
+        for (k, page) in stack.outer_iter().enumerate() {
+            let page = page.as_standard_layout();
+            let data = page.as_slice().expect("standard layout");
+            let err = |e: ::tiff::TiffError| fmt_err(path, 0, format!("encoding page {k} failed: {e}"));
+            macro_rules! page {
+                ($ct:ty, $d:expr) => {{
+                    let mut img = enc.new_image::<$ct>(w as u32, h as u32).map_err(err)?;
+                    if k == 0 {
+                        img.encoder().write_tag(Tag::ImageDescription, description.as_str()).map_err(err)?;
+                    }
+                    img.resolution_unit(ResolutionUnit::None);
+                    img.x_resolution(xres.clone());
+                    img.y_resolution(yres.clone());
+                    img.write_data($d).map_err(err)?;
+                }};
+            }
+            match T::slice_ref(data) {
+                SliceRef::U8(d) => page!(colortype::Gray8, d),
+                SliceRef::U16(d) => page!(colortype::Gray16, d),
+                SliceRef::F32(d) => page!(colortype::Gray32Float, d),
+            }
+        }
+        Ok(())
+    })
+}
+
+/// The ImageJ metadata of a TIFF written by ImageJ, Fiji or [`write_imagej`]: the first
+/// page's description (`unit`, `finterval`) and X / Y resolution. `None` when the file has
+/// no ImageJ description.
+pub fn read_imagej_meta(path: impl AsRef<Path>) -> Result<Option<ImageJMeta>> {
+    let path = path.as_ref();
+    let (file, _) = open_regular(path)?;
+    let mut dec = Decoder::new(BufReader::new(file)).map_err(|e| fmt_err(path, 0, e.to_string()))?;
+    let Ok(desc) = dec.get_tag_ascii_string(Tag::ImageDescription) else { return Ok(None) };
+    if !desc.starts_with("ImageJ=") {
+        return Ok(None);
+    }
+    let field = |key: &str| {
+        desc.lines().find_map(|l| l.strip_prefix(key).and_then(|r| r.strip_prefix('=')).map(str::to_string))
+    };
+    let mut size = |tag: Tag| -> Option<f64> {
+        let v = dec.find_tag(tag).ok()??;
+        let r = v.into_u32_vec().ok()?;
+        (r.len() == 2 && r[0] > 0 && r[1] > 0).then(|| r[1] as f64 / r[0] as f64)
+    };
+    let (pw, ph) = (size(Tag::XResolution).unwrap_or(1.0), size(Tag::YResolution).unwrap_or(1.0));
+    Ok(Some(ImageJMeta {
+        pixel_width: pw,
+        pixel_height: ph,
+        unit: field("unit").unwrap_or_else(|| "pixel".into()),
+        y_unit: field("yunit"),
+        frame_interval_s: field("finterval").and_then(|t| t.parse().ok()),
+    }))
 }

@@ -130,11 +130,17 @@ impl CnnWarpEstimator {
         Ok(Self { cfg, net: net.folded(), device, buffer: Mutex::new(Vec::new()), continuity: false })
     }
 
-    /// The shipped weights (trained by `train-denurd --branch a`, see `models/warp/manifest.json`).
+    /// The shipped weights (trained by `train-denurd --branch a`, see `models/warp/manifest.json`),
+    /// on the flex CPU device.
     pub fn shipped() -> Result<Self> {
+        Self::shipped_on(&Device::flex())
+    }
+
+    /// The shipped weights on `device` (a GPU, when built with the `cuda` or `wgpu` feature).
+    pub fn shipped_on(device: &Device) -> Result<Self> {
         let name = "<shipped warp>";
         let (cfg, record) = embedded(WARP_CONFIG, WARP_WEIGHTS, name)?;
-        Self::from_record(cfg, record, &Device::flex(), name)
+        Self::from_record(cfg, record, device, name)
     }
 
     /// Loads a model folder (`config.json` + `model.bpk`) written by [`CnnWarpEstimator::save`]
@@ -301,11 +307,17 @@ impl CnnRotationEstimator {
         Ok(Self { cfg, net: net.folded(), device, prior: None, buffer: Vec::new(), reference_cache: None })
     }
 
-    /// The shipped weights (trained by `train-denurd --branch b`, see `models/rotation/manifest.json`).
+    /// The shipped weights (trained by `train-denurd --branch b`, see `models/rotation/manifest.json`),
+    /// on the flex CPU device.
     pub fn shipped() -> Result<Self> {
+        Self::shipped_on(&Device::flex())
+    }
+
+    /// The shipped weights on `device` (a GPU, when built with the `cuda` or `wgpu` feature).
+    pub fn shipped_on(device: &Device) -> Result<Self> {
         let name = "<shipped rotation>";
         let (cfg, record) = embedded(ROTATION_CONFIG, ROTATION_WEIGHTS, name)?;
-        Self::from_record(cfg, record, &Device::flex(), name)
+        Self::from_record(cfg, record, device, name)
     }
 
     /// Loads a model folder written by `train-denurd --branch b` (errors as
