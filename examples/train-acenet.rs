@@ -23,7 +23,6 @@
 
 mod common;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -415,6 +414,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let now_minutes = || base_minutes + started.elapsed().as_secs_f64() / 60.0;
     let mut last_train = (0f32, 0f32);
     let mut acc = (0f32, 0f32, 0usize);
+    let bar = common::budget_bar(args.minutes);
     loop {
         let minutes = now_minutes();
         if minutes >= args.minutes {
@@ -440,11 +440,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         if progress.step.is_multiple_of(10) {
             last_train = (acc.0 / acc.2 as f32, acc.1 / acc.2 as f32);
             acc = (0.0, 0.0, 0);
-            print!(
-                "\r[{:>5} steps | {:5.1}/{:.0} min | {:?}] loss {:7.3} | L_c {:6.2} px   ",
-                progress.step, minutes, args.minutes, stage, last_train.0, last_train.1
-            );
-            std::io::stdout().flush()?;
+            bar.set_position((minutes * 60.0) as u64);
+            bar.set_message(format!(
+                "{:>5} steps | {:?} | loss {:7.3} | L_c {:6.2} px",
+                progress.step, stage, last_train.0, last_train.1
+            ));
         }
         if progress.step.is_multiple_of(args.val_every) {
             let model = trainer.inference_model();
@@ -477,7 +477,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     progress.minutes = now_minutes();
-    println!();
+    bar.finish();
     let model = trainer.inference_model();
     let v = validate(&model, &cfg, &val, &val_source, &device)?;
     save_model(&cfg, &model, &args.out, true)?;

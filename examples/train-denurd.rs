@@ -17,7 +17,6 @@
 
 mod common;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Instant;
@@ -293,6 +292,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut sds_pos = 0usize;
     let mut last_val = clock.elapsed().as_secs_f64() - args.val_every + 20.0;
     let mut last_print = 0.0;
+    let bar = common::budget_bar(args.minutes);
     let (mut acc_total, mut acc_main, mut acc_n) = (0.0f64, 0.0f64, 0u64);
     let mut last_val_value = f32::NAN;
     let mut gen_wait = 0.0f64;
@@ -371,25 +371,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         let el = clock.elapsed().as_secs_f64();
         if el - last_print >= 2.0 {
             last_print = el;
-            let width = 30;
-            let filled = ((fraction * width as f64) as usize).min(width);
-            eprint!(
-                "\r[{}{}] {:5.1}/{:.0} min {} step {} loss {:.4} main {:.4} val {:.4} (data wait {:.0} s)   ",
-                "#".repeat(filled),
-                ".".repeat(width - filled),
-                now / 60.0,
-                args.minutes,
-                stage.name,
-                state.step,
-                loss.total,
-                loss.main,
-                last_val_value,
-                gen_wait
-            );
-            std::io::stderr().flush().ok();
+            bar.set_position(now.min(budget) as u64);
+            bar.set_message(format!(
+                "{} step {} loss {:.4} main {:.4} val {:.4} (data wait {:.0} s)",
+                stage.name, state.step, loss.total, loss.main, last_val_value, gen_wait
+            ));
         }
     }
-    eprintln!();
+    bar.finish();
     // History, curves, manifest.
     let mut csv = String::from("step,minutes,stage,samples,train_loss,train_main,val\n");
     for r in &state.history {

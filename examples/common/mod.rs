@@ -94,3 +94,14 @@ pub fn report_dicom(meta: &oct_core::io::dicom::DicomMeta, centre: Option<&oct_c
 pub fn cli_name<T: clap::ValueEnum>(v: &T) -> String {
     v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_string())
 }
+
+/// A progress bar over a training budget of `minutes` (positions in seconds), drawn on
+/// stderr when it is a terminal and hidden otherwise.
+pub fn budget_bar(minutes: f64) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new((minutes * 60.0).round().max(1.0) as u64);
+    let style = indicatif::ProgressStyle::with_template("[{bar:30}] {elapsed_precise} of the budget  {msg}")
+        .expect("a valid template")
+        .progress_chars("#>.");
+    bar.set_style(style);
+    bar
+}

@@ -1,8 +1,12 @@
-//! A small RGB canvas for the examples' figures: lines, dashes, discs, a 5 x 7 pixel font,
-//! and axes with ticks. Written so the examples need no plotting dependency or font file.
+//! The examples' figures: an RGB canvas drawn by `plotters` (bitmap backend, antialiased
+//! lines and DejaVu Sans text through `ab_glyph`, so no system font is needed), and axes with
+//! ticks, grid, legend and labels laid out on it.
 
 use ndarray::Array3;
 use oct_core::io::{WriteMode, png};
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
 
 /// An RGB colour.
 pub type Rgb = [u8; 3];
@@ -15,92 +19,108 @@ pub const LIGHT: Rgb = [225, 225, 225];
 pub const CYCLE: [Rgb; 6] =
     [[0, 114, 178], [213, 94, 0], [0, 158, 115], [204, 121, 167], [230, 159, 0], [86, 180, 233]];
 
-/// Pixels, row-major, origin top left.
+/// The font family every figure uses (DejaVu Sans, embedded by the `dejavu` crate).
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The embedded DejaVu Sans is a valid TrueType font; a failure would only lose text.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+/// Pixel height of text at `scale` (1: tick labels, 2: titles).
+fn font_px(scale: usize) -> f64 {
+    11.0 * scale.max(1) as f64
+}
+
+fn colour(c: Rgb) -> RGBColor {
+    RGBColor(c[0], c[1], c[2])
+}
+
+/// Pixels, row-major RGB, origin top left.
 pub struct Canvas {
     pub w: usize,
     pub h: usize,
-    px: Array3<u8>,
+    buf: Vec<u8>,
 }
 
 impl Canvas {
     pub fn new(w: usize, h: usize, bg: Rgb) -> Self {
-        let mut px = Array3::zeros((h, w, 3));
-        for mut p in px.rows_mut() {
-            p.assign(&ndarray::arr1(&bg));
-        }
-        Self { w, h, px }
+        register_font();
+        let buf = bg.iter().copied().cycle().take(w * h * 3).collect();
+        Self { w, h, buf }
+    }
+
+    /// Runs `draw` on a plotters drawing area over the canvas.
+    fn area(&mut self, draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>)) {
+        let (w, h) = (self.w as u32, self.h as u32);
+        let root = BitMapBackend::with_buffer(&mut self.buf, (w, h)).into_drawing_area();
+        draw(&root);
+        let _ = root.present();
     }
 
     pub fn set(&mut self, x: i64, y: i64, c: Rgb) {
         if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            for (k, &v) in c.iter().enumerate() {
-                self.px[[y as usize, x as usize, k]] = v;
-            }
+            let i = 3 * (y as usize * self.w + x as usize);
+            self.buf[i..i + 3].copy_from_slice(&c);
         }
     }
 
     /// A filled disc of radius `r` px.
     pub fn disc(&mut self, cx: f64, cy: f64, r: f64, c: Rgb) {
-        let ri = r.ceil() as i64;
-        let (x0, y0) = (cx.round() as i64, cy.round() as i64);
-        for dy in -ri..=ri {
-            for dx in -ri..=ri {
-                let (x, y) = (x0 + dx, y0 + dy);
-                if ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt() <= r + 0.25 {
-                    self.set(x, y, c);
-                }
-            }
-        }
+        self.area(|a| {
+            let _ = a.draw(&Circle::new((cx.round() as i32, cy.round() as i32), r.max(0.5), colour(c).filled()));
+        });
     }
 
     /// A line of `width` px; `dash` = Some((on, off)) in px draws it dashed.
     pub fn line(&mut self, a: (f64, f64), b: (f64, f64), c: Rgb, width: f64, dash: Option<(f64, f64)>) {
-        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
-        let steps = (len * 2.0).ceil().max(1.0) as usize;
-        for s in 0..=steps {
-            let t = s as f64 / steps as f64;
-            if let Some((on, off)) = dash
-                && (t * len) % (on + off) > on
-            {
-                continue;
-            }
-            let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-            if width <= 1.0 {
-                self.set(x.round() as i64, y.round() as i64, c);
-            } else {
-                self.disc(x, y, width / 2.0, c);
-            }
-        }
+        let pts = [(a.0.round() as i32, a.1.round() as i32), (b.0.round() as i32, b.1.round() as i32)];
+        let style = colour(c).stroke_width(width.round().max(1.0) as u32);
+        self.area(|area| {
+            let _ = match dash {
+                None => area.draw(&PathElement::new(pts, style)),
+                Some((on, off)) => area.draw(&DashedPathElement::new(
+                    pts.into_iter(),
+                    on.round().max(1.0) as u32,
+                    off.round().max(1.0) as u32,
+                    style,
+                )),
+            };
+        });
     }
 
-    /// Text in the 5 x 7 font (upper case), `scale` px per font pixel, top-left at (x, y).
+    /// Text at `scale` (1: labels, 2: titles), top-left at (x, y).
     pub fn text(&mut self, x: f64, y: f64, s: &str, c: Rgb, scale: usize) {
-        let mut cx = x.round() as i64;
-        let y = y.round() as i64;
-        for ch in s.chars() {
-            let g = glyph(ch);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..5 {
-                    if bits & (0x10 >> col) != 0 {
-                        for sy in 0..scale {
-                            for sx in 0..scale {
-                                self.set(cx + (col * scale + sx) as i64, y + (row * scale + sy) as i64, c);
-                            }
-                        }
-                    }
-                }
-            }
-            cx += (6 * scale) as i64;
-        }
+        let col = colour(c);
+        let style = TextStyle::from((FONT, font_px(scale)).into_font()).color(&col);
+        self.area(|a| {
+            let _ = a.draw(&Text::new(s.to_string(), (x.round() as i32, y.round() as i32), style));
+        });
     }
 
     /// Width in px of `s` at `scale`.
     pub fn text_width(s: &str, scale: usize) -> f64 {
-        (s.chars().count() * 6 * scale) as f64
+        register_font();
+        (FONT, font_px(scale)).into_font().box_size(s).map_or(0.0, |(w, _)| w as f64)
+    }
+
+    /// Text turned a quarter to the left (an axis label), centred on (x, y).
+    pub fn text_vertical(&mut self, x: f64, y: f64, s: &str, c: Rgb) {
+        let font = (FONT, font_px(1)).into_font().transform(FontTransform::Rotate270);
+        let col = colour(c);
+        let style = TextStyle::from(font).color(&col);
+        let half = Self::text_width(s, 1) / 2.0;
+        self.area(|a| {
+            let _ = a.draw(&Text::new(s.to_string(), (x.round() as i32, (y + half).round() as i32), style));
+        });
     }
 
     pub fn save(&self, path: &std::path::Path) -> Result<(), oct_core::Error> {
-        png::write_rgb(path, self.px.view(), WriteMode::Overwrite)
+        let px = Array3::from_shape_vec((self.h, self.w, 3), self.buf.clone()).expect("w x h x 3 bytes");
+        png::write_rgb(path, px.view(), WriteMode::Overwrite)
     }
 }
 
@@ -167,12 +187,7 @@ impl Axes {
         }
         c.text(l + (self.width - Canvas::text_width(title, 2)) / 2.0, t - 22.0, title, BLACK, 2);
         c.text(l + (self.width - Canvas::text_width(xlabel, 1)) / 2.0, b + 18.0, xlabel, BLACK, 1);
-        // Vertical label, one character per line.
-        let n = ylabel.chars().count() as f64;
-        for (k, ch) in ylabel.chars().enumerate() {
-            let y = t + self.height / 2.0 - n * 5.0 + k as f64 * 10.0;
-            c.text(l - 52.0, y, &ch.to_string(), BLACK, 1);
-        }
+        c.text_vertical(l - 58.0, t + self.height / 2.0, ylabel, BLACK);
     }
 
     /// A polyline in data coordinates, clipped to the axes.
@@ -191,64 +206,5 @@ impl Axes {
         let x = self.left + 10.0;
         c.line((x, y + 3.0), (x + 24.0, y + 3.0), col, 2.0, dash);
         c.text(x + 30.0, y, label, BLACK, 1);
-    }
-}
-
-fn glyph(ch: char) -> [u8; 7] {
-    match ch.to_ascii_uppercase() {
-        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
-        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
-        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
-        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
-        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
-        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
-        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
-        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
-        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
-        'A' => [0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
-        'B' => [0x1E, 0x11, 0x11, 0x1E, 0x11, 0x11, 0x1E],
-        'C' => [0x0E, 0x11, 0x10, 0x10, 0x10, 0x11, 0x0E],
-        'D' => [0x1C, 0x12, 0x11, 0x11, 0x11, 0x12, 0x1C],
-        'E' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x1F],
-        'F' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x10],
-        'G' => [0x0E, 0x11, 0x10, 0x17, 0x11, 0x11, 0x0F],
-        'H' => [0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
-        'I' => [0x0E, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        'J' => [0x07, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0C],
-        'K' => [0x11, 0x12, 0x14, 0x18, 0x14, 0x12, 0x11],
-        'L' => [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F],
-        'M' => [0x11, 0x1B, 0x15, 0x15, 0x11, 0x11, 0x11],
-        'N' => [0x11, 0x11, 0x19, 0x15, 0x13, 0x11, 0x11],
-        'O' => [0x0E, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
-        'P' => [0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10],
-        'Q' => [0x0E, 0x11, 0x11, 0x11, 0x15, 0x12, 0x0D],
-        'R' => [0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11],
-        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
-        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
-        'U' | 'µ' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
-        'V' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04],
-        'W' => [0x11, 0x11, 0x11, 0x15, 0x15, 0x15, 0x0A],
-        'X' => [0x11, 0x11, 0x0A, 0x04, 0x0A, 0x11, 0x11],
-        'Y' => [0x11, 0x11, 0x11, 0x0A, 0x04, 0x04, 0x04],
-        'Z' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x10, 0x1F],
-        '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
-        ',' => [0, 0, 0, 0, 0x0C, 0x04, 0x08],
-        '-' => [0, 0, 0, 0x1F, 0, 0, 0],
-        '+' => [0, 0x04, 0x04, 0x1F, 0x04, 0x04, 0],
-        '=' => [0, 0, 0x1F, 0, 0x1F, 0, 0],
-        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
-        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
-        '/' => [0, 0x01, 0x02, 0x04, 0x08, 0x10, 0],
-        ':' => [0, 0x0C, 0x0C, 0, 0x0C, 0x0C, 0],
-        '%' => [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03],
-        '_' => [0, 0, 0, 0, 0, 0, 0x1F],
-        '°' => [0x0C, 0x12, 0x12, 0x0C, 0, 0, 0],
-        '<' => [0x02, 0x04, 0x08, 0x10, 0x08, 0x04, 0x02],
-        '>' => [0x08, 0x04, 0x02, 0x01, 0x02, 0x04, 0x08],
-        '^' => [0x04, 0x0A, 0x11, 0, 0, 0, 0],
-        '*' => [0, 0x04, 0x15, 0x0E, 0x15, 0x04, 0],
-        '\'' => [0x04, 0x04, 0x08, 0, 0, 0, 0],
-        _ => [0; 7],
     }
 }

@@ -14,10 +14,11 @@ fn tiny(task: Task) -> AceNetConfig {
     AceNetConfig { alines: 64, depth: 128, seam_pad: 8, nx: 16, ..AceNetConfig::small(task.objects()) }
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("oct-acenet-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A fresh path `name` inside a temporary folder that is removed when the guard drops.
+fn temp_dir(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let d = t.path().join(name);
+    (t, d)
 }
 
 fn samples(task: Task, cfg: &AceNetConfig, seed: u64, n: usize) -> Vec<Sample> {
@@ -112,7 +113,7 @@ fn save_then_load_gives_identical_outputs() {
     let batch = Batch::new(&samples(Task::Ivus, &cfg, 31, 2), &cfg, tr.device()).unwrap();
     tr.step(&batch, Stage::FineTune);
     let mut a = AceNetEncoder::new(cfg.clone(), tr.inference_model(), &Device::flex()).unwrap();
-    let dir = temp_dir("save");
+    let (_tmp, dir) = temp_dir("save");
     a.save(&dir, false).unwrap();
     // A second save without overwrite is refused and leaves the files alone.
     let before = std::fs::read(dir.join(WEIGHTS_FILE)).unwrap();
@@ -133,7 +134,7 @@ fn save_then_load_gives_identical_outputs() {
 fn bad_model_folders_give_typed_errors() {
     let cfg = tiny(Task::Oct);
     let net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
-    let dir = temp_dir("bad");
+    let (_tmp, dir) = temp_dir("bad");
     net.save(&dir, false).unwrap();
     let dev = Device::flex();
     let expect_model = |what: &str| match AceNetEncoder::load(&dir, &dev) {

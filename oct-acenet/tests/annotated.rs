@@ -8,11 +8,12 @@ use oct_acenet::data::{Task, load_annotated};
 use oct_core::io::{WriteMode, png};
 use oct_core::{ScanConverter, ScanGeometry, Surface};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("oct-acenet-annot-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+/// A fresh folder `name` inside a temporary folder that is removed when the guard drops.
+fn temp_dir(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let d = t.path().join(name);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    (t, d)
 }
 
 /// A polygon around the present run of `s` that does not touch A-line 0 (upper boundary
@@ -50,7 +51,7 @@ fn write_json(path: &Path, size: usize, shapes: &[(&str, Vec<[f64; 2]>)]) {
 
 #[test]
 fn an_annotated_folder_round_trips_to_polar_samples() {
-    let dir = temp_dir("ok");
+    let (_tmp, dir) = temp_dir("ok");
     let (na, nd, size) = (128, 128, 384);
     let geo = ScanGeometry::builder(na, nd).output_size(size).build().unwrap();
     let conv = ScanConverter::new(geo);
@@ -90,7 +91,7 @@ fn an_annotated_folder_round_trips_to_polar_samples() {
 
 #[test]
 fn a_bad_folder_gives_errors_naming_the_file() {
-    let dir = temp_dir("bad");
+    let (_tmp, dir) = temp_dir("bad");
     assert!(matches!(load_annotated(&dir, &["lumen"], 64, 64), Err(Error::Annotation { .. })));
     write_json(&dir.join("a.json"), 64, &[("lumen", vec![[10.0, 10.0], [50.0, 10.0], [30.0, 40.0]])]);
     match load_annotated(&dir, &["lumen"], 64, 64) {

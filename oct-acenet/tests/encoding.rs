@@ -130,9 +130,8 @@ fn labelme_files_are_read_checked_and_encoded() {
         ring.join(","),
         line.join(",")
     );
-    let dir = std::env::temp_dir().join(format!("oct-acenet-labelme-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("frame.json");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("frame.json");
     std::fs::write(&path, &json).unwrap();
     let a = Annotation::read(&path).unwrap();
     let set = a.to_surfaces(&g, &["sheath", "tissue", "calcium"]).unwrap();

@@ -81,8 +81,8 @@ fn apply_refuses_a_shape_that_differs() {
 
 #[test]
 fn weight_folders_round_trip_and_refuse_bad_files() {
-    let dir = std::env::temp_dir().join(format!("fed-weights-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("weights");
     let a = Weights::from_model(&model(3)).unwrap();
     a.save_dir(&dir, false).unwrap();
     assert!(Weights::load_dir(&dir).unwrap() == a);

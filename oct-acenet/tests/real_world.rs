@@ -17,11 +17,12 @@ use oct_core::synth::catheter::Style;
 
 const SEED: u64 = 3 << 40;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("oct-acenet-rw-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+/// A fresh folder `name` inside a temporary folder that is removed when the guard drops.
+fn temp_dir(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let d = t.path().join(name);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    (t, d)
 }
 
 fn frames(source: Source, n: usize) -> Vec<Sample> {
@@ -116,7 +117,7 @@ fn write_polar_folder(dir: &std::path::Path, fs: &[Sample], embed: bool) {
 fn polar_labelme_round_trips_with_a_numeric_label_map() {
     let fs = frames(Source::Catheter(Style::Clinical), 2);
     for embed in [false, true] {
-        let dir = temp_dir(if embed { "embedded" } else { "external" });
+        let (_tmp, dir) = temp_dir(if embed { "embedded" } else { "external" });
         write_polar_folder(&dir, &fs, embed);
         let labels = PolarLabels::parse("1=sheath,2=tissue").unwrap();
         let loaded = load_folder(&dir, Task::Oct.objects(), Layout::Auto, &labels, 256, 256).unwrap();
@@ -176,7 +177,7 @@ fn polar_labelme_refuses_malformed_files() {
         assert!(matches!(PolarLabels::parse(bad), Err(Error::InvalidParameter { .. })), "{bad}");
     }
     // Images: bad base64, not a PNG, missing file, wrong size.
-    let dir = temp_dir("badimg");
+    let (_tmp, dir) = temp_dir("badimg");
     let json = dir.join("x.json");
     for data in [r#""imageData": "@@@""#, r#""imageData": "aGVsbG8=""#, r#""imagePath": "missing.png""#] {
         let text = format!(r#"{{"imageWidth": 40, "imageHeight": 30, {data}, "shapes": [{strip}]}}"#);
@@ -251,7 +252,7 @@ fn fine_tuning_on_a_few_annotated_frames_lowers_the_error_on_unannotated_ones() 
         .draw_many(Task::Oct, SEED + 100, 8)
         .unwrap();
     let (annotated, unseen) = all.split_at(4);
-    let dir = temp_dir("finetune");
+    let (_tmp, dir) = temp_dir("finetune");
     write_polar_folder(&dir, annotated, false);
     let labels = PolarLabels::parse("1=sheath,2=tissue").unwrap();
     let train = load_folder(&dir, Task::Oct.objects(), Layout::Polar, &labels, 256, 256).unwrap();

@@ -132,7 +132,9 @@ fn least_squares(rows: &[[f64; 4]], m: usize, y: &[f64]) -> Result<[f64; 4]> {
     let qr = a.col_piv_qr();
     let r = qr.thin_R();
     let largest = r[(0, 0)].abs();
-    if !(largest.is_finite() && largest > 0.0) || (0..m).any(|i| r[(i, i)].abs() <= largest * 1e-10 || r[(i, i)].is_nan()) {
+    if !(largest.is_finite() && largest > 0.0)
+        || (0..m).any(|i| r[(i, i)].abs() <= largest * 1e-10 || r[(i, i)].is_nan())
+    {
         return Err(singular());
     }
     let sol = qr.solve_lstsq(&b);

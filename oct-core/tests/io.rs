@@ -8,12 +8,11 @@ use oct_core::io::{self, ArrayData, DType, Endian, ReadLimits, WriteMode, npy, p
 use oct_core::{Error, NonFinitePolicy};
 use proptest::prelude::*;
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("oct-core-io-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    let _ = std::fs::remove_file(&p);
-    p
+/// A fresh path `name` inside a temporary folder that is removed when the guard drops.
+fn tmp(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().join(name);
+    (t, p)
 }
 
 fn npy_bytes(header: &str, data: &[u8]) -> Vec<u8> {
@@ -34,7 +33,7 @@ proptest! {
     #[test]
     fn npy_round_trip_all_types(a in 1usize..6, b in 1usize..9, c in 1usize..7, seed in any::<u32>()) {
         let f = ArrayD::from_shape_fn(IxDyn(&[a, b, c]), |i| (i[0] * 100 + i[1] * 10 + i[2]) as f32 * 0.5 + seed as f32);
-        let p = tmp(&format!("rt-{a}-{b}-{c}-{seed}.npy"));
+        let (_tmp_p, p) = tmp(&format!("rt-{a}-{b}-{c}-{seed}.npy"));
         npy::write(&p, f.view(), WriteMode::CreateNew).unwrap();
         prop_assert_eq!(npy::read(&p).unwrap(), ArrayData::F32(f.clone()));
         let u = f.mapv(|v| (v as u32 % 65536) as u16);
@@ -49,7 +48,7 @@ proptest! {
 
 #[test]
 fn writers_never_overwrite_unless_asked() {
-    let p = tmp("keep.npy");
+    let (_tmp_p, p) = tmp("keep.npy");
     std::fs::write(&p, b"precious").unwrap();
     let a = Array2::<f32>::zeros((2, 2)).into_dyn();
     assert!(matches!(npy::write(&p, a.view(), WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
@@ -77,7 +76,7 @@ fn writers_never_overwrite_unless_asked() {
 #[test]
 fn npy_hostile_headers_are_refused_before_allocating() {
     // Claims 10^12 f32 elements in a 200-byte file.
-    let p = tmp("huge.npy");
+    let (_tmp_p, p) = tmp("huge.npy");
     std::fs::write(&p, npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (1000000, 1000000), }", &[0; 16]))
         .unwrap();
     assert!(matches!(npy::read(&p), Err(Error::TooLarge { claimed, .. }) if claimed == 4_000_000_000_000));
@@ -103,7 +102,7 @@ fn npy_hostile_headers_are_refused_before_allocating() {
 
 #[test]
 fn npy_malformed_files_say_what_and_where() {
-    let p = tmp("bad.npy");
+    let (_tmp_p, p) = tmp("bad.npy");
     for (bytes, needle) in [
         (b"\x93NUMPX\x01\x00\x00\x00".to_vec(), "magic"),
         (b"\x93NUM".to_vec(), "preamble"),
@@ -124,7 +123,7 @@ fn npy_malformed_files_say_what_and_where() {
 
 #[test]
 fn npy_big_endian_and_fortran_order_are_read_correctly() {
-    let p = tmp("be.npy");
+    let (_tmp_p, p) = tmp("be.npy");
     let vals = [1.5f32, -2.0, 3.25, 4.0, 5.0, 6.0];
     let data: Vec<u8> = vals.iter().flat_map(|v| v.to_be_bytes()).collect();
     std::fs::write(&p, npy_bytes("{'descr': '>f4', 'fortran_order': True, 'shape': (2, 3), }", &data)).unwrap();
@@ -142,7 +141,7 @@ fn npy_big_endian_and_fortran_order_are_read_correctly() {
 #[test]
 fn tiff_stacks_round_trip_in_all_types() {
     let s = Array3::from_shape_fn((3, 5, 7), |(k, i, j)| (k * 35 + i * 7 + j) as f32 + 0.25);
-    let p = tmp("stack.tif");
+    let (_tmp_p, p) = tmp("stack.tif");
     tiff::write(&p, s.view(), WriteMode::CreateNew).unwrap();
     assert_eq!(tiff::read(&p).unwrap(), ArrayData::F32(s.clone().into_dyn()));
     let s16 = s.mapv(|v| (v * 100.0) as u16);
@@ -190,7 +189,7 @@ fn tiny_tiff(w: u32, h: u32, data_len: usize) -> Vec<u8> {
 
 #[test]
 fn tiff_hostile_and_truncated_files_are_refused() {
-    let p = tmp("hostile.tif");
+    let (_tmp_p, p) = tmp("hostile.tif");
     std::fs::write(&p, tiny_tiff(2, 2, 16)).unwrap();
     assert_eq!(tiff::read(&p).unwrap().shape(), &[1, 2, 2]);
     // Claims 60000 x 60000 f32 (14.4 GB) in a tiny file.
@@ -205,7 +204,7 @@ fn tiff_hostile_and_truncated_files_are_refused() {
     assert!(matches!(tiff::read(&p), Err(Error::Format { .. })));
     let full = {
         let s = Array3::<u16>::ones((2, 8, 8));
-        let q = tmp("full.tif");
+        let (_tmp_q, q) = tmp("full.tif");
         tiff::write(&q, s.view(), WriteMode::CreateNew).unwrap();
         std::fs::read(&q).unwrap()
     };
@@ -215,7 +214,7 @@ fn tiff_hostile_and_truncated_files_are_refused() {
 
 #[test]
 fn raw_files_need_the_exact_stated_size() {
-    let p = tmp("frames.raw");
+    let (_tmp_p, p) = tmp("frames.raw");
     let a = Array3::from_shape_fn((2, 3, 4), |(k, i, j)| (k * 12 + i * 4 + j) as u16 * 300).into_dyn();
     for endian in [Endian::Little, Endian::Big] {
         raw::write(&p, a.view(), endian, WriteMode::Overwrite).unwrap();
@@ -235,7 +234,7 @@ fn raw_files_need_the_exact_stated_size() {
 
 #[test]
 fn png_pictures_decode_with_their_size() {
-    let p = tmp("pic.png");
+    let (_tmp_p, p) = tmp("pic.png");
     let img = Array2::from_shape_fn((30, 50), |(i, j)| (i * j) as f32);
     png::write_mapped(&p, img.view(), &oct_core::display::DisplayMap::default(), WriteMode::CreateNew).unwrap();
     let bytes = std::fs::read(&p).unwrap();
@@ -247,7 +246,7 @@ fn png_pictures_decode_with_their_size() {
 
 #[test]
 fn streams_from_files_apply_the_non_finite_policy() {
-    let p = tmp("nan.npy");
+    let (_tmp_p, p) = tmp("nan.npy");
     let mut a = Array2::<f32>::zeros((3, 4));
     a[[1, 2]] = f32::NAN;
     npy::write(&p, a.view().into_dyn(), WriteMode::CreateNew).unwrap();
@@ -261,7 +260,7 @@ fn streams_from_files_apply_the_non_finite_policy() {
     }
     let s = io::read_stream(&p, NonFinitePolicy::Replace(0.5)).unwrap();
     assert_eq!(s.frame(0).unwrap()[[1, 2]], 0.5);
-    assert!(io::read_stream(tmp("x.bmp"), NonFinitePolicy::Reject).is_err());
+    assert!(io::read_stream(tmp("x.bmp").1, NonFinitePolicy::Reject).is_err());
 }
 
 /// Files written by NumPy 2.4 and tifffile 2026.3 (`imagej=True` writes the ImageJ / Fiji
@@ -285,7 +284,7 @@ fn files_from_numpy_and_imagej_writers_are_read() {
 
 #[test]
 fn npy_stream_writer_round_trips_and_refuses_short_or_long_streams() {
-    let p = tmp("stream.npy");
+    let (_tmp_p, p) = tmp("stream.npy");
     let frames: Vec<Array2<f32>> =
         (0..3).map(|k| Array2::from_shape_fn((4, 5), |(i, j)| (k * 100 + i * 10 + j) as f32)).collect();
     let mut w = npy::StreamWriter::<f32>::create(&p, &[3, 4, 5], WriteMode::CreateNew).unwrap();
@@ -305,7 +304,7 @@ fn npy_stream_writer_round_trips_and_refuses_short_or_long_streams() {
     ));
     // A short stream fails at finish and leaves no file; an overwrite that fails keeps the
     // old file.
-    let q = tmp("stream-short.npy");
+    let (_tmp_q, q) = tmp("stream-short.npy");
     let mut w = npy::StreamWriter::<u8>::create(&q, &[2, 3], WriteMode::CreateNew).unwrap();
     w.write(Array2::<u8>::zeros((1, 3)).view().into_dyn()).unwrap();
     assert!(w.finish().is_err());

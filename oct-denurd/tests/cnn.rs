@@ -14,10 +14,11 @@ use oct_denurd::{
 };
 use proptest::prelude::*;
 
-fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("oct-denurd-cnn-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A fresh path `name` inside a temporary folder that is removed when the guard drops.
+fn tmp(name: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let d = t.path().join(name);
+    (t, d)
 }
 
 fn random_matrix(n: usize, w: usize, seed: u64) -> CorrelationMatrix {
@@ -118,7 +119,7 @@ fn save_then_load_gives_identical_outputs() {
     let dev = Device::flex();
     let cfg = WarpNetConfig::default();
     let net = cfg.init(&dev).unwrap();
-    let dir = tmp("save-load");
+    let (_tmp, dir) = tmp("save-load");
     save_model(&ModelConfig::Warp(cfg), &net, &dir.join("warp"), false).unwrap();
     // Not overwritten without asking.
     assert!(matches!(save_model(&ModelConfig::Warp(cfg), &net, &dir.join("warp"), false), Err(Error::Model { .. })));
@@ -144,7 +145,7 @@ fn save_then_load_gives_identical_outputs() {
 fn bad_weights_give_typed_errors_naming_the_problem() {
     let dev = Device::flex();
     let cfg = WarpNetConfig::default();
-    let dir = tmp("bad");
+    let (_tmp, dir) = tmp("bad");
     let good = dir.join("warp");
     save_model(&ModelConfig::Warp(cfg), &cfg.init(&dev).unwrap(), &good, false).unwrap();
     let msg = |r: Result<CnnWarpEstimator, Error>| match r {
