@@ -76,7 +76,8 @@ struct Args {
     /// Input stream (.npy, .tif or .dcm: IVOCT or IVUS DICOM). Default: the bundled sample.
     #[arg(long)]
     input: Option<PathBuf>,
-    /// Corrected stream (f32 NPY).
+    /// Corrected stream: f32 NPY, or an IVOCT For Processing DICOM file when it ends in
+    /// `.dcm` (16-bit, the input's full scale at 65535).
     #[arg(long)]
     output: Option<PathBuf>,
     /// Final warps (f32 NPY [frames, A-lines]).
@@ -402,8 +403,18 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         modes[2]
     );
     if let Some(o) = &args.output {
-        npy::write(o, corrected.view().into_dyn(), mode)?;
-        println!("output   {} (f32, {n} x {h} x {w})", o.display());
+        if o.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm")) {
+            // DICOM inputs were brought to 0..1; other inputs keep their scale, and the
+            // largest value goes to 65535.
+            let full_scale =
+                if is_dicom { 1.0 } else { corrected.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12) };
+            let meta = io::dicom::IvoctWriteMeta { full_scale, ..Default::default() };
+            io::dicom::write_ivoct(o, corrected.view(), &meta, mode)?;
+            println!("output   {} (IVOCT For Processing DICOM, u16, {n} x {h} x {w})", o.display());
+        } else {
+            npy::write(o, corrected.view().into_dyn(), mode)?;
+            println!("output   {} (f32, {n} x {h} x {w})", o.display());
+        }
     }
     if let Some(o) = &args.warp_out {
         npy::write(o, warps.view().into_dyn(), mode)?;

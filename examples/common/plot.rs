@@ -83,7 +83,7 @@ impl Canvas {
             let _ = match dash {
                 None => area.draw(&PathElement::new(pts, style)),
                 Some((on, off)) => area.draw(&DashedPathElement::new(
-                    pts.into_iter(),
+                    pts,
                     on.round().max(1.0) as u32,
                     off.round().max(1.0) as u32,
                     style,

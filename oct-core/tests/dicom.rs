@@ -186,3 +186,36 @@ fn pydicom_example_when_available() {
     eprintln!("{file}: {:?}, max {diff}, mean {mean}", img.frames.dim());
     assert!(diff <= 3.0 && mean <= 0.5, "max {diff}, mean {mean}");
 }
+
+#[test]
+fn written_ivoct_reads_back_with_its_metadata() {
+    use oct_core::io::WriteMode;
+    use oct_core::io::dicom::{IvoctWriteMeta, write_ivoct};
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("corrected.dcm");
+    let stream = Array3::from_shape_fn((3, 40, 24), |(k, i, j)| ((k * 7 + i * 3 + j) % 50) as f32 / 50.0);
+    let meta = IvoctWriteMeta {
+        aline_rate_hz: Some(40_000.0),
+        aline_spacing_mm: Some(0.01),
+        first_aline_deg: 45.0,
+        ..Default::default()
+    };
+    write_ivoct(&p, stream.view(), &meta, WriteMode::CreateNew).unwrap();
+    let img = dicom::read(&p).unwrap();
+    assert_eq!(img.layout, Layout::Polar);
+    assert_eq!(img.meta.kind, DicomKind::IvoctForProcessing);
+    let want = stream.mapv(|v| (v * 65535.0).round());
+    assert_eq!(max_abs_diff(&img.frames, &want), 0.0);
+    assert_eq!(img.meta.aline_rate_hz, Some(40_000.0));
+    assert_eq!(img.meta.aline_spacing_mm, Some(0.01));
+    assert_eq!(img.meta.first_aline_deg, Some(45.0));
+    assert_eq!(img.meta.seam_line_index, vec![0, 0, 0]);
+    assert!(!img.meta.z_offset_applied, "the file says the Z offset is applied already");
+    // Nothing is replaced without asking; bad input is refused before writing.
+    assert!(matches!(write_ivoct(&p, stream.view(), &meta, WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
+    let mut bad = stream.clone();
+    bad[[1, 2, 3]] = f32::NAN;
+    let q = dir.path().join("nan.dcm");
+    assert!(matches!(write_ivoct(&q, bad.view(), &meta, WriteMode::CreateNew), Err(Error::NonFinite { .. })));
+    assert!(!q.exists());
+}

@@ -26,6 +26,9 @@
 //! data give their Y channel; `PALETTE COLOR` indices go through the palette and are scaled
 //! to 0..255). `MONOCHROME1` is inverted to `MONOCHROME2`.
 //!
+//! [`write_ivoct`] writes a stream (a corrected one, say) back as an IVOCT For Processing
+//! file that [`read`] and other DICOM readers open.
+//!
 //! Hostile files: the whole file must fit [`ReadLimits::max_bytes`], and the decoded
 //! frames, counted as `f32`, must fit it too; both are checked before decoding.
 
@@ -791,4 +794,139 @@ fn frame_times(obj: &InMemDicomObject, n: usize) -> Option<Vec<f64>> {
         );
     }
     float(obj, tags::FRAME_TIME).filter(|&ft| ft > 0.0).map(|ft| (0..n).map(|k| k as f64 * ft).collect())
+}
+
+/// What [`write_ivoct`] records beside the pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IvoctWriteMeta {
+    /// The grey value written as 65535 (the largest u16); values are scaled by
+    /// `65535 / full_scale`, rounded and clamped to 0..=65535. For frames on 0..1, 1.
+    pub full_scale: f32,
+    /// A-line Rate (0052,0011), A-lines per second.
+    pub aline_rate_hz: Option<f64>,
+    /// A-line Pixel Spacing (0052,0014), millimetres.
+    pub aline_spacing_mm: Option<f64>,
+    /// First A-line Location (0052,0034), degrees (0 = vertical).
+    pub first_aline_deg: f64,
+    /// Pixel Intensity Relationship (0028,1040) of the values.
+    pub intensity: Intensity,
+    /// Patient ID (0010,0020) to record; empty by default (an anonymous file).
+    pub patient_id: String,
+}
+
+impl Default for IvoctWriteMeta {
+    fn default() -> Self {
+        Self {
+            full_scale: 1.0,
+            aline_rate_hz: None,
+            aline_spacing_mm: None,
+            first_aline_deg: 0.0,
+            intensity: Intensity::Log,
+            patient_id: String::new(),
+        }
+    }
+}
+
+/// Writes a polar stream `(frames, A-lines, depth)` as an IVOCT For Processing file
+/// (explicit VR little endian, 16-bit MONOCHROME2, one A-line a row, no padding, seam at
+/// row 0, Z offset applied). Refuses to replace an existing file unless `mode` says so, and
+/// then replaces it atomically, as every writer here.
+pub fn write_ivoct(
+    path: impl AsRef<Path>,
+    stream: ndarray::ArrayView3<'_, f32>,
+    meta: &IvoctWriteMeta,
+    mode: super::WriteMode,
+) -> Result<()> {
+    use dicom_core::value::DataSetSequence;
+    use dicom_core::{DataElement, PrimitiveValue, VR};
+    use dicom_object::FileMetaTableBuilder;
+
+    let path = path.as_ref();
+    let (n, rows, cols) = stream.dim();
+    if n == 0 || rows == 0 || cols == 0 {
+        return Err(Error::Empty { what: "IVOCT stream", shape: vec![n, rows, cols] });
+    }
+    if rows > u16::MAX as usize || cols > u16::MAX as usize || n > i32::MAX as usize {
+        return Err(Error::param(
+            "stream shape",
+            format!("{n} x {rows} x {cols}"),
+            "DICOM rows and columns fit 16 bits",
+        ));
+    }
+    if !(meta.full_scale.is_finite() && meta.full_scale > 0.0) {
+        return Err(Error::param("full_scale", meta.full_scale, "must be finite and > 0"));
+    }
+    for (name, v) in [("aline_rate_hz", meta.aline_rate_hz), ("aline_spacing_mm", meta.aline_spacing_mm)] {
+        if let Some(v) = v.filter(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(Error::param(name, v, "must be finite and > 0"));
+        }
+    }
+    if !(meta.first_aline_deg.is_finite() && (0.0..=360.0).contains(&meta.first_aline_deg)) {
+        return Err(Error::param("first_aline_deg", meta.first_aline_deg, "must be in 0..=360 degrees"));
+    }
+    if let Some(((k, i, j), &value)) = stream.indexed_iter().find(|(_, v)| !v.is_finite()) {
+        return Err(Error::NonFinite { what: "IVOCT stream", index: vec![k, i, j], value });
+    }
+    let scale = 65535.0 / meta.full_scale;
+    let pixels: Vec<u16> = stream.iter().map(|&v| (v * scale).round().clamp(0.0, 65535.0) as u16).collect();
+
+    // Deterministic UIDs under the ISO "2.25" (UUID-derived) root, from the content, so that
+    // writing the same stream twice gives the same file.
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for &p in pixels.iter().step_by(97) {
+        hash = (hash ^ p as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    let uid = |k: u64| format!("2.25.{}", (hash as u128) << 8 | k as u128);
+    let el = |tag, vr, v: PrimitiveValue| DataElement::new(tag, vr, v);
+    let text = |s: &str| PrimitiveValue::from(s);
+    let mut obj = InMemDicomObject::new_empty();
+    obj.put(el(tags::SOP_CLASS_UID, VR::UI, text(IVOCT_PROCESSING)));
+    obj.put(el(tags::SOP_INSTANCE_UID, VR::UI, text(&uid(1))));
+    obj.put(el(tags::STUDY_INSTANCE_UID, VR::UI, text(&uid(2))));
+    obj.put(el(tags::SERIES_INSTANCE_UID, VR::UI, text(&uid(3))));
+    obj.put(el(tags::MODALITY, VR::CS, text("IVOCT")));
+    obj.put(el(tags::PATIENT_ID, VR::LO, text(&meta.patient_id)));
+    obj.put(el(tags::PRESENTATION_INTENT_TYPE, VR::CS, text("FOR PROCESSING")));
+    obj.put(el(tags::SAMPLES_PER_PIXEL, VR::US, PrimitiveValue::from(1u16)));
+    obj.put(el(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, text("MONOCHROME2")));
+    obj.put(el(tags::NUMBER_OF_FRAMES, VR::IS, text(&n.to_string())));
+    obj.put(el(tags::ROWS, VR::US, PrimitiveValue::from(rows as u16)));
+    obj.put(el(tags::COLUMNS, VR::US, PrimitiveValue::from(cols as u16)));
+    obj.put(el(tags::BITS_ALLOCATED, VR::US, PrimitiveValue::from(16u16)));
+    obj.put(el(tags::BITS_STORED, VR::US, PrimitiveValue::from(16u16)));
+    obj.put(el(tags::HIGH_BIT, VR::US, PrimitiveValue::from(15u16)));
+    obj.put(el(tags::PIXEL_REPRESENTATION, VR::US, PrimitiveValue::from(0u16)));
+    let relation = match meta.intensity {
+        Intensity::Linear => "LIN",
+        Intensity::Log => "LOG",
+    };
+    obj.put(el(tags::PIXEL_INTENSITY_RELATIONSHIP, VR::CS, text(relation)));
+    obj.put(el(tags::A_LINES_PER_FRAME, VR::UL, PrimitiveValue::from(rows as u32)));
+    if let Some(r) = meta.aline_rate_hz {
+        obj.put(el(tags::A_LINE_RATE, VR::FD, PrimitiveValue::from(r)));
+    }
+    if let Some(d) = meta.aline_spacing_mm {
+        obj.put(el(tags::A_LINE_PIXEL_SPACING, VR::FD, PrimitiveValue::from(d)));
+    }
+    obj.put(el(tags::FIRST_A_LINE_LOCATION, VR::FD, PrimitiveValue::from(meta.first_aline_deg)));
+    obj.put(el(tags::OCTZ_OFFSET_APPLIED, VR::CS, text("YES")));
+    // Every frame: seam at row 0, no Z offset left to apply, no padding.
+    let mut content = InMemDicomObject::new_empty();
+    content.put(el(tags::OCTZ_OFFSET_CORRECTION, VR::SS, PrimitiveValue::from(0i16)));
+    content.put(el(tags::SEAM_LINE_INDEX, VR::UL, PrimitiveValue::from(0u32)));
+    content.put(el(tags::NUMBER_OF_PADDED_A_LINES, VR::UL, PrimitiveValue::from(0u32)));
+    let mut shared = InMemDicomObject::new_empty();
+    shared.put(DataElement::new(
+        tags::INTRAVASCULAR_OCT_FRAME_CONTENT_SEQUENCE,
+        VR::SQ,
+        DataSetSequence::from(vec![content]),
+    ));
+    obj.put(DataElement::new(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE, VR::SQ, DataSetSequence::from(vec![shared])));
+    obj.put(el(tags::PIXEL_DATA, VR::OW, PrimitiveValue::U16(pixels.into())));
+
+    let dicom_err = |reason: String| Error::Format { format: "DICOM", path: path.to_path_buf(), offset: 0, reason };
+    let file = obj
+        .with_meta(FileMetaTableBuilder::new().transfer_syntax("1.2.840.10008.1.2.1"))
+        .map_err(|e| dicom_err(format!("cannot build the file meta group: {e}")))?;
+    super::write_file(path, mode, |w| file.write_all(w).map_err(|e| dicom_err(format!("cannot write: {e}"))))
 }
