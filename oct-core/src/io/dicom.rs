@@ -242,7 +242,7 @@ pub fn read_with(path: impl AsRef<Path>, opts: &DicomOptions) -> Result<DicomIma
     let path = path.as_ref();
     let bytes = super::read_bounded(path, opts.limits.max_bytes, "max_bytes")?;
     let obj = parse(path, &bytes)?;
-    let fmt = |reason: String| Error::Format { format: "DICOM", path: path.to_path_buf(), offset: 0, reason };
+    let fmt = |reason: String| format_err(path, reason);
 
     let sop = text(&obj, tags::SOP_CLASS_UID).unwrap_or_default();
     let kind = match sop.as_str() {
@@ -409,10 +409,9 @@ pub fn read_stream(
     opts: &DicomOptions,
 ) -> Result<(FrameStream, DicomMeta, Option<CatheterCentre>)> {
     let path = path.as_ref();
-    let image = read_with(path, opts)?;
-    let (stream, centre) =
-        image.to_polar(policy, opts).map_err(|e| Error::InFile { path: path.to_path_buf(), source: Box::new(e) })?;
-    Ok((stream, image.meta, centre))
+    read_with(path, opts)?
+        .into_polar(policy, opts)
+        .map_err(|e| Error::InFile { path: path.to_path_buf(), source: Box::new(e) })
 }
 
 impl DicomImage {
@@ -425,9 +424,33 @@ impl DicomImage {
         policy: NonFinitePolicy,
         opts: &DicomOptions,
     ) -> Result<(FrameStream, Option<CatheterCentre>)> {
-        if self.layout == Layout::Polar {
-            return Ok((FrameStream::with_policy(self.frames.clone(), policy)?, None));
+        match self.layout {
+            Layout::Polar => Ok((FrameStream::with_policy(self.frames.clone(), policy)?, None)),
+            Layout::Cartesian => {
+                let (frames, centre) = self.resample(opts)?;
+                Ok((FrameStream::with_policy(frames, policy)?, Some(centre)))
+            }
         }
+    }
+
+    /// [`DicomImage::to_polar`], consuming the image: polar frames are moved into the
+    /// stream, not copied. Returns the metadata too.
+    pub fn into_polar(
+        self,
+        policy: NonFinitePolicy,
+        opts: &DicomOptions,
+    ) -> Result<(FrameStream, DicomMeta, Option<CatheterCentre>)> {
+        match self.layout {
+            Layout::Polar => Ok((FrameStream::with_policy(self.frames, policy)?, self.meta, None)),
+            Layout::Cartesian => {
+                let (frames, centre) = self.resample(opts)?;
+                Ok((FrameStream::with_policy(frames, policy)?, self.meta, Some(centre)))
+            }
+        }
+    }
+
+    /// Cartesian frames resampled to polar around the catheter centre.
+    fn resample(&self, opts: &DicomOptions) -> Result<(Array3<f32>, CatheterCentre)> {
         let (n, rows, cols) = self.frames.dim();
         let centre = match opts.centre {
             Some(c) => {
@@ -467,19 +490,20 @@ impl DicomImage {
         let sampler = PolarSampler::new(geometry);
         let mut out = Array3::zeros((n, opts.n_alines, geometry.depth()));
         let mut square = Array2::zeros((size, size));
+        // The part of the frame inside the square, and where it lands there (square index =
+        // frame index - centre + half).
+        let span = |centre: isize, len: usize| {
+            let lo = (centre - half as isize).max(0);
+            let hi = (centre + half as isize + 1).min(len as isize);
+            (lo as usize, hi.max(lo) as usize, (lo - centre + half as isize) as usize)
+        };
+        let (r0, r1, sr) = span(cy, rows);
+        let (c0, c1, sc) = span(cx, cols);
         for (k, frame) in self.frames.outer_iter().enumerate() {
-            square.fill(0.0);
-            for r in 0..rows {
-                for c in 0..cols {
-                    let (sr, sc) = (r as isize - cy + half as isize, c as isize - cx + half as isize);
-                    if (0..size as isize).contains(&sr) && (0..size as isize).contains(&sc) {
-                        square[[sr as usize, sc as usize]] = frame[[r, c]];
-                    }
-                }
-            }
+            square.slice_mut(s![sr..sr + (r1 - r0), sc..sc + (c1 - c0)]).assign(&frame.slice(s![r0..r1, c0..c1]));
             out.slice_mut(s![k, .., ..]).assign(&sampler.convert(square.view())?);
         }
-        Ok((FrameStream::with_policy(out, policy)?, Some(centre)))
+        Ok((out, centre))
     }
 }
 
@@ -580,6 +604,11 @@ pub fn find_catheter_centre(picture: ArrayView2<'_, f32>) -> CatheterCentre {
     CatheterCentre { centre, sheath_radius: med, spread: (s - 4.0 * (1.0 - cov)).max(0.0), coverage: cov, given: false }
 }
 
+/// [`Error::Format`] for a DICOM file.
+fn format_err(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Format { format: "DICOM", path: path.to_path_buf(), offset: 0, reason: reason.into() }
+}
+
 fn bilinear(a: ArrayView2<'_, f32>, x: f64, y: f64) -> Option<f32> {
     let (rows, cols) = a.dim();
     if !(x >= 0.0 && y >= 0.0 && x <= (cols - 1) as f64 && y <= (rows - 1) as f64) {
@@ -612,7 +641,7 @@ fn ivoct_processing(
     opts: &DicomOptions,
 ) -> Result<Array3<f32>> {
     let (n, rows, depth) = frames.dim();
-    let fmt = |reason: String| Error::Format { format: "DICOM", path: path.to_path_buf(), offset: 0, reason };
+    let fmt = |reason: String| format_err(path, reason);
     let per_frame = obj.get(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE).and_then(|e| e.items());
     let shared =
         obj.get(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE).and_then(|e| e.items()).and_then(|items| items.first());
@@ -700,12 +729,10 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<DefaultDicomObject> {
             reason: "no \"DICM\" marker at byte 128 (or 0): not a DICOM Part 10 file".into(),
         });
     };
-    OpenFileOptions::new().read_preamble(ReadPreamble::Never).from_reader(body).map_err(|e| Error::Format {
-        format: "DICOM",
-        path: path.to_path_buf(),
-        offset: 0,
-        reason: format!("cannot parse: {e}"),
-    })
+    OpenFileOptions::new()
+        .read_preamble(ReadPreamble::Never)
+        .from_reader(body)
+        .map_err(|e| format_err(path, format!("cannot parse: {e}")))
 }
 
 /// A palette (the red, green and blue lookup tables of `PALETTE COLOR`).
@@ -717,7 +744,7 @@ struct Palette {
 
 impl Palette {
     fn from_obj(path: &Path, obj: &DefaultDicomObject) -> Result<Self> {
-        let fmt = |reason: String| Error::Format { format: "DICOM", path: path.to_path_buf(), offset: 0, reason };
+        let fmt = |reason: String| format_err(path, reason);
         let pairs = [
             (tags::RED_PALETTE_COLOR_LOOKUP_TABLE_DESCRIPTOR, tags::RED_PALETTE_COLOR_LOOKUP_TABLE_DATA),
             (tags::GREEN_PALETTE_COLOR_LOOKUP_TABLE_DESCRIPTOR, tags::GREEN_PALETTE_COLOR_LOOKUP_TABLE_DATA),
@@ -924,7 +951,7 @@ pub fn write_ivoct(
     obj.put(DataElement::new(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE, VR::SQ, DataSetSequence::from(vec![shared])));
     obj.put(el(tags::PIXEL_DATA, VR::OW, PrimitiveValue::U16(pixels.into())));
 
-    let dicom_err = |reason: String| Error::Format { format: "DICOM", path: path.to_path_buf(), offset: 0, reason };
+    let dicom_err = |reason: String| format_err(path, reason);
     let file = obj
         .with_meta(FileMetaTableBuilder::new().transfer_syntax("1.2.840.10008.1.2.1"))
         .map_err(|e| dicom_err(format!("cannot build the file meta group: {e}")))?;
