@@ -1,0 +1,198 @@
+//! `endoscopic_oct.segment` and `endoscopic_oct.Segmenter`: the surface encoders.
+
+use std::sync::Mutex;
+
+use ndarray::{Array1, Array4, ArrayView2, ArrayView3};
+use numpy::IntoPyArray;
+use oct_acenet::data::Task;
+use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_core::{Surface, SurfaceSet};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use crate::convert;
+use crate::errors::{OctError, PyResultExt, ToPyErr};
+
+/// Frames per ACE-Net forward pass.
+const BATCH: usize = 8;
+
+/// The encoders a model name selects.
+enum Encoder {
+    Net(Box<AceNetEncoder>),
+    Classical(PathSearchEncoder),
+    ClassicalIvus(IvusPathSearchEncoder),
+}
+
+impl Encoder {
+    fn open(model: &str) -> PyResult<Self> {
+        Ok(match model {
+            "classical" => Encoder::Classical(PathSearchEncoder::new(PathSearchParams::default()).py()?),
+            "classical-ivus" => Encoder::ClassicalIvus(IvusPathSearchEncoder::default()),
+            "oct" => Encoder::Net(Box::new(AceNetEncoder::shipped(Task::Oct).py()?)),
+            "ivus" => Encoder::Net(Box::new(AceNetEncoder::shipped(Task::Ivus).py()?)),
+            "oct-catheter" => Encoder::Net(Box::new(AceNetEncoder::shipped_catheter().py()?)),
+            dir => {
+                if !std::path::Path::new(dir).is_dir() {
+                    return Err(PyValueError::new_err(format!(
+                        "model '{dir}': expected 'oct', 'ivus', 'oct-catheter', 'classical', 'classical-ivus' or a model folder written by train-acenet"
+                    )));
+                }
+                let device = burn::prelude::Device::flex();
+                Encoder::Net(Box::new(AceNetEncoder::load(dir, &device).py()?))
+            }
+        })
+    }
+
+    fn objects(&self) -> Vec<String> {
+        match self {
+            Encoder::Net(n) => n.objects(),
+            Encoder::Classical(c) => c.objects(),
+            Encoder::ClassicalIvus(c) => c.objects(),
+        }
+    }
+
+    fn encode_all(&mut self, frames: ArrayView3<'_, f32>) -> Result<Vec<SurfaceSet>, (usize, oct_acenet::Error)> {
+        let views: Vec<ArrayView2<'_, f32>> = frames.outer_iter().collect();
+        match self {
+            Encoder::Net(net) => {
+                let mut out = Vec::with_capacity(views.len());
+                for (c, chunk) in views.chunks(BATCH).enumerate() {
+                    out.extend(net.encode_batch(chunk).map_err(|e| (c * BATCH, e))?);
+                }
+                Ok(out)
+            }
+            Encoder::Classical(e) => views.iter().enumerate().map(|(k, v)| e.encode(*v).map_err(|x| (k, x))).collect(),
+            Encoder::ClassicalIvus(e) => {
+                views.iter().enumerate().map(|(k, v)| e.encode(*v).map_err(|x| (k, x))).collect()
+            }
+        }
+    }
+}
+
+/// Surface sets -> `[n, n_obj, 3, n_alines]` (upper, lower, presence).
+pub fn surfaces_array(sets: &[SurfaceSet]) -> Array4<f32> {
+    let n_obj = sets.first().map_or(0, |s| s.surfaces().len());
+    let n_alines = sets.first().map_or(0, |s| s.n_alines());
+    let mut out = Array4::<f32>::zeros((sets.len(), n_obj, 3, n_alines));
+    for (k, set) in sets.iter().enumerate() {
+        for (o, s) in set.surfaces().iter().enumerate() {
+            for (r, row) in [s.upper(), s.lower(), s.presence()].into_iter().enumerate() {
+                out.slice_mut(ndarray::s![k, o, r, ..]).assign(&ndarray::ArrayView1::from(row));
+            }
+        }
+    }
+    out
+}
+
+/// `[n_obj, 3, n_alines]` and the object names -> a surface set.
+pub fn surface_set(surfaces: ArrayView3<'_, f32>, names: &[String]) -> PyResult<SurfaceSet> {
+    let (n_obj, rows, _) = surfaces.dim();
+    if rows != 3 || n_obj != names.len() {
+        return Err(PyValueError::new_err(format!(
+            "surfaces: expected shape ({}, 3, n_alines) for {} object names, got {:?}",
+            names.len(),
+            names.len(),
+            surfaces.shape()
+        )));
+    }
+    let list = names
+        .iter()
+        .zip(surfaces.outer_iter())
+        .map(|(name, s)| {
+            let row = |r: usize| s.row(r).to_vec();
+            Surface::new(name.clone(), row(0), row(1), row(2)).py()
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    SurfaceSet::new(list).py()
+}
+
+/// A loaded encoder, for segmenting many batches without reloading the model.
+///
+/// `model`: "oct" (ACE-Net, sheath / mucosa / submucosa / muscularis), "ivus" (ACE-Net,
+/// catheter / lumen / wall / plaque / calcium), "oct-catheter" (ACE-Net trained on the
+/// catheter simulator), "classical" (path search: sheath + tissue), "classical-ivus" (path
+/// search, the five IVUS objects), or a model folder written by `train-acenet`.
+#[pyclass(module = "endoscopic_oct")]
+pub struct Segmenter {
+    model: String,
+    objects: Vec<String>,
+    encoder: Mutex<Encoder>,
+}
+
+impl Segmenter {
+    fn run<'py>(&self, py: Python<'py>, frames: &Bound<'py, PyAny>, quality: bool) -> PyResult<Bound<'py, PyAny>> {
+        let (stream, ty) = convert::stream(frames, "frames", true)?;
+        let scale = ty.unit_scale();
+        let stream = if scale == 1.0 { stream } else { stream.mapv(|v| v * scale) };
+        let (sets, scores) = py.detach(|| -> PyResult<_> {
+            let mut enc =
+                self.encoder.lock().map_err(|_| OctError::new_err("the encoder was left inconsistent by a panic"))?;
+            let sets = enc.encode_all(stream.view()).map_err(|(k, e)| e.to_py_in(&format!("frame {k}")))?;
+            let scores = if quality {
+                let mut q = Array1::<f32>::from_elem(sets.len(), f32::NAN);
+                for (k, (set, f)) in sets.iter().zip(stream.outer_iter()).enumerate() {
+                    if let Some(st) = oct_acenet::metrics::SheathTissue::from_set(set) {
+                        q[k] =
+                            oct_acenet::quality::assess(f, &st).map_err(|e| e.to_py_in(&format!("frame {k}")))?.score;
+                    }
+                }
+                Some(q)
+            } else {
+                None
+            };
+            Ok((sets, scores))
+        })?;
+        let surfaces = surfaces_array(&sets).into_pyarray(py);
+        let names = self.objects.clone();
+        Ok(match scores {
+            Some(q) => (surfaces, names, q.into_pyarray(py)).into_pyobject(py)?.into_any(),
+            None => (surfaces, names).into_pyobject(py)?.into_any(),
+        })
+    }
+}
+
+#[pymethods]
+impl Segmenter {
+    #[new]
+    #[pyo3(signature = (model = "oct"))]
+    fn new(model: &str) -> PyResult<Self> {
+        let encoder = Encoder::open(model)?;
+        Ok(Self { model: model.to_string(), objects: encoder.objects(), encoder: Mutex::new(encoder) })
+    }
+
+    /// Object names, in the order of the surfaces' second axis.
+    #[getter]
+    fn objects(&self) -> Vec<String> {
+        self.objects.clone()
+    }
+
+    /// Segments frames `(n, n_alines, depth)` or one frame `(n_alines, depth)`.
+    ///
+    /// Float frames are display-scaled intensities (about [0, 1]); uint8 / uint16 frames are
+    /// divided by 255 / 65535. Returns `(surfaces, names)`: surfaces float32
+    /// `[n, n_obj, 3, n_alines]` (upper boundary, lower boundary in depth pixels, presence
+    /// probability). With `quality=True`, a third item: the per-frame quality score in [0, 1]
+    /// (NaN where the model has no sheath and tissue surface to check); a low score says do
+    /// not act on that frame. The GIL is released while segmenting.
+    #[pyo3(signature = (frames, quality = false))]
+    fn segment<'py>(&self, py: Python<'py>, frames: &Bound<'py, PyAny>, quality: bool) -> PyResult<Bound<'py, PyAny>> {
+        self.run(py, frames, quality)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Segmenter(model='{}', objects={:?})", self.model, self.objects)
+    }
+}
+
+/// Segments frames with `model` (see `Segmenter`); loads the model on every call, so keep a
+/// `Segmenter` for repeated use.
+#[pyfunction]
+#[pyo3(signature = (frames, model = "oct", quality = false))]
+pub fn segment<'py>(
+    py: Python<'py>,
+    frames: &Bound<'py, PyAny>,
+    model: &str,
+    quality: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    Segmenter::new(model)?.run(py, frames, quality)
+}

@@ -1,0 +1,64 @@
+"""The GIL is released while Rust works."""
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import endoscopic_oct as eo
+
+
+@pytest.fixture(scope="module")
+def frames():
+    v = eo.nurd_video(frames=9, n_alines=832, depth=512, mode="noise", seed=1)
+    return v["raw"]
+
+
+def push_all(stab, frames):
+    for f in frames:
+        stab.push(f)
+
+
+def test_python_runs_while_push_works(frames):
+    stab = eo.Stabilizer()
+    stab.push(frames[0])
+    ticks = 0
+    done = threading.Event()
+
+    def work():
+        push_all(stab, frames[1:])
+        done.set()
+
+    t = threading.Thread(target=work)
+    t.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0)
+    t.join()
+    # With the GIL held through each push, this loop could only run between pushes.
+    assert ticks > 100, ticks
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
+def test_two_threads_push_faster_than_in_series(frames):
+    def run(parallel):
+        stabs = [eo.Stabilizer(), eo.Stabilizer()]
+        for s in stabs:
+            s.push(frames[0])
+        start = time.perf_counter()
+        if parallel:
+            ts = [threading.Thread(target=push_all, args=(s, frames[1:])) for s in stabs]
+            for t in ts:
+                t.start()
+            for t in ts:
+                t.join()
+        else:
+            for s in stabs:
+                push_all(s, frames[1:])
+        return time.perf_counter() - start
+
+    series = min(run(False) for _ in range(3))
+    parallel = min(run(True) for _ in range(3))
+    assert parallel < 0.85 * series, f"parallel {parallel:.3f} s, series {series:.3f} s"
