@@ -39,6 +39,7 @@
 
 pub mod classical;
 pub mod classical_ivus;
+pub mod conformance;
 pub mod data;
 pub mod encoding;
 pub mod error;

@@ -17,6 +17,7 @@
 //! - [`grid`]: the grid of conditions a controller is judged on (`scan-experiments --grid`).
 #![deny(missing_docs)]
 
+pub mod conformance;
 pub mod controller;
 pub mod error;
 pub mod estimate;

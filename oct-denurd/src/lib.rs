@@ -20,6 +20,7 @@
 #![deny(missing_docs)]
 
 pub mod cnn;
+pub mod conformance;
 pub mod consensus;
 pub mod correlation;
 mod error;

@@ -54,7 +54,3 @@ pub use model::{ContinuumModel, Jacobian, Joint, JointKind, JointVector, MAX_DOF
 pub use pose::Pose;
 pub use section::ConstantCurvatureSection;
 pub use serial::{ArmMount, AxialDrive, EndoscopeWithArm, PostureRule, Serial};
-
-/// The exact nalgebra version used inside (for users who want to convert our plain
-/// arrays with the same types we use).
-pub use nalgebra;

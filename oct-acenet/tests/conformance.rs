@@ -1,0 +1,80 @@
+//! Every SurfaceEncoder of ours passes the conformance suite, and broken ones fail it.
+
+use ndarray::ArrayView2;
+use oct_acenet::conformance::{Options, check};
+use oct_acenet::data::Task;
+use oct_acenet::{
+    AceNetEncoder, GuidedEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, Result, SurfaceEncoder,
+};
+use oct_core::{Surface, SurfaceSet};
+
+#[test]
+fn classical_encoders_conform() {
+    let r = check(&mut PathSearchEncoder::new(PathSearchParams::default()).unwrap(), &Options::default()).unwrap();
+    assert_eq!(r.frames, 6);
+    let ivus = Options { task: Task::Ivus, ..Options::default() };
+    check(&mut IvusPathSearchEncoder::default(), &ivus).unwrap();
+}
+
+#[test]
+fn learned_encoders_conform() {
+    // ACE-Net is not exactly rotation-equivariant (measured: a median 0.5 - 1.3 px under a
+    // third-of-a-turn rotation on most frames, 3.35 px for the faint submucosa of the
+    // 97 x 71 frame). 4 px bounds that; the classical encoders give 0.
+    let oct = Options { seam_tolerance: 4.0, ..Options::default() };
+    let r = check(&mut AceNetEncoder::shipped(Task::Oct).unwrap(), &oct).unwrap();
+    assert!(r.max_seam_error > 0.0 && r.max_seam_error <= 4.0);
+    let ivus = Options { task: Task::Ivus, seam_tolerance: 4.0, ..Options::default() };
+    check(&mut AceNetEncoder::shipped(Task::Ivus).unwrap(), &ivus).unwrap();
+    let guided = GuidedEncoder::new(AceNetEncoder::shipped(Task::Oct).unwrap(), PathSearchParams::default(), 12);
+    check(&mut guided.unwrap(), &oct).unwrap();
+}
+
+/// Segments fine but never checks its input.
+struct NoRefusal(PathSearchEncoder);
+
+impl SurfaceEncoder for NoRefusal {
+    fn objects(&self) -> Vec<String> {
+        self.0.objects()
+    }
+    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+        let clean = frame.mapv(|v| if v.is_finite() { v } else { 0.0 });
+        self.0.encode(clean.view())
+    }
+}
+
+/// Adds a ramp anchored at A-line 0 (what an encoder that treats the seam as an image edge
+/// does): the result depends on where the seam falls.
+struct SeamBound(PathSearchEncoder);
+
+impl SurfaceEncoder for SeamBound {
+    fn objects(&self) -> Vec<String> {
+        self.0.objects()
+    }
+    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+        let set = self.0.encode(frame)?;
+        let (n, depth) = frame.dim();
+        let ramp = |i: usize| 20.0 * i as f32 / n as f32;
+        let d = depth as f32;
+        let out = set
+            .surfaces()
+            .iter()
+            .map(|s| {
+                let upper: Vec<f32> = (0..n).map(|i| (s.upper()[i] + ramp(i)).min(d)).collect();
+                let lower: Vec<f32> = (0..n).map(|i| (s.lower()[i] + ramp(i)).min(d).max(upper[i])).collect();
+                Surface::new(s.name(), upper, lower, s.presence().to_vec())
+            })
+            .collect::<oct_core::Result<Vec<_>>>()?;
+        Ok(SurfaceSet::new(out)?)
+    }
+}
+
+#[test]
+fn broken_encoders_fail() {
+    let e = check(&mut NoRefusal(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Options::default())
+        .unwrap_err();
+    assert_eq!(e.check, "refusal");
+    let e = check(&mut SeamBound(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Options::default())
+        .unwrap_err();
+    assert_eq!(e.check, "seam continuity", "{e}");
+}

@@ -1,0 +1,87 @@
+//! Every Correlator, WarpEstimator and RotationEstimator of ours passes its conformance
+//! suite, and deliberately broken ones fail it.
+
+use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
+use oct_denurd::conformance::{correlator, rotation, warp};
+use oct_denurd::{
+    ConsensusRotation, CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, GraphSearch,
+    ReferenceCorrelator, Result, RotationEstimate, RotationEstimator, RotationInput, SheathRotation, WarpEstimate,
+    WarpEstimator,
+};
+
+#[test]
+fn our_correlators_conform() {
+    for normalize_rows in [false, true] {
+        let params = CorrelationParams { normalize_rows, ..CorrelationParams::default() };
+        let r = correlator::check(&FastCorrelator { params }, &Default::default()).unwrap();
+        assert!(r.max_reference_error <= 1e-4 && r.shifts >= 5);
+        correlator::check(&ReferenceCorrelator { params }, &Default::default()).unwrap();
+    }
+    let params = CorrelationParams { window: 31, patch: 5, normalize_rows: true };
+    correlator::check(&FastCorrelator { params }, &Default::default()).unwrap();
+}
+
+#[test]
+fn our_warp_estimators_conform() {
+    let r = warp::check(&GraphSearch::default(), &Default::default()).unwrap();
+    assert!(r.worst_mean_error < 0.75);
+    warp::check(&CnnWarpEstimator::shipped().unwrap(), &Default::default()).unwrap();
+}
+
+#[test]
+fn our_rotation_estimators_conform() {
+    let r = rotation::check(&mut SheathRotation::default(), &Default::default()).unwrap();
+    assert!(r.rotations > 40 && r.max_error <= 1.0);
+    rotation::check(&mut ConsensusRotation::default(), &Default::default()).unwrap();
+    rotation::check(&mut CnnRotationEstimator::shipped().unwrap(), &Default::default()).unwrap();
+}
+
+/// Off by one column: what a wrong `w / 2` convention gives.
+struct ShiftedCorrelator(FastCorrelator);
+
+impl Correlator for ShiftedCorrelator {
+    fn params(&self) -> CorrelationParams {
+        self.0.params()
+    }
+    fn correlate(&self, a: ndarray::ArrayView2<'_, f32>, b: ndarray::ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+        let mut m = self.0.correlate(a, b)?;
+        let w = m.params.window;
+        let copy = m.values.clone();
+        for i in 0..m.values.nrows() {
+            for j in 0..w {
+                m.values[[i, j]] = copy[[i, (j + 1) % w]];
+            }
+        }
+        Ok(m)
+    }
+}
+
+/// Always no warp.
+struct ZeroWarp;
+
+impl WarpEstimator for ZeroWarp {
+    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+        Ok(WarpEstimate { warp: oct_core::WarpVector::zeros(m.n_alines())?, quality: 1.0 })
+    }
+}
+
+/// The sign convention backwards.
+struct Negated(SheathRotation);
+
+impl RotationEstimator for Negated {
+    fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
+        let e = self.0.estimate(input)?;
+        Ok(RotationEstimate { rotation: -e.rotation, ..e })
+    }
+}
+
+#[test]
+fn broken_implementations_fail() {
+    let fast = FastCorrelator { params: CorrelationParams::default() };
+    let e = correlator::check(&ShiftedCorrelator(fast), &Default::default()).unwrap_err();
+    assert_eq!(e.check, "reference");
+    let e = warp::check(&ZeroWarp, &Default::default()).unwrap_err();
+    assert_eq!(e.check, "known warp");
+    let e = rotation::check(&mut Negated(SheathRotation::default()), &Default::default()).unwrap_err();
+    assert_eq!(e.check, "pure rotation");
+}
