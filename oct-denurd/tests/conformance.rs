@@ -56,6 +56,47 @@ impl Correlator for ShiftedCorrelator {
     }
 }
 
+/// Pearson without the zero-variance guard: NaN for a flat patch.
+struct Unguarded(FastCorrelator);
+
+impl Correlator for Unguarded {
+    fn params(&self) -> CorrelationParams {
+        self.0.params()
+    }
+    fn correlate(&self, a: ndarray::ArrayView2<'_, f32>, b: ndarray::ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+        let mut m = self.0.correlate(a, b)?;
+        let first = a[[0, 0]];
+        if a.iter().all(|v| *v == first) {
+            m.values.fill(f32::NAN);
+        }
+        Ok(m)
+    }
+}
+
+/// Reports the peak's column instead of its shift (forgets `w / 2`).
+struct ColumnNotShift;
+
+impl WarpEstimator for ColumnNotShift {
+    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+        let e = GraphSearch::default().estimate(m)?;
+        let half = (m.params.window / 2) as f32;
+        let warp = oct_core::WarpVector::new(e.warp.as_slice().iter().map(|v| v + half).collect())?;
+        Ok(WarpEstimate { warp, quality: e.quality })
+    }
+}
+
+/// Answers its first estimate forever.
+struct Frozen(SheathRotation, Option<RotationEstimate>);
+
+impl RotationEstimator for Frozen {
+    fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
+        if self.1.is_none() {
+            self.1 = Some(self.0.estimate(input)?);
+        }
+        Ok(self.1.unwrap())
+    }
+}
+
 /// Always no warp.
 struct ZeroWarp;
 
@@ -80,8 +121,14 @@ fn broken_implementations_fail() {
     let fast = FastCorrelator { params: CorrelationParams::default() };
     let e = correlator::check(&ShiftedCorrelator(fast), &Default::default()).unwrap_err();
     assert_eq!(e.check, "reference");
+    let e = correlator::check(&Unguarded(fast), &Default::default()).unwrap_err();
+    assert_eq!(e.check, "zero variance");
     let e = warp::check(&ZeroWarp, &Default::default()).unwrap_err();
     assert_eq!(e.check, "known warp");
+    let e = warp::check(&ColumnNotShift, &Default::default()).unwrap_err();
+    assert_eq!(e.check, "known warp");
     let e = rotation::check(&mut Negated(SheathRotation::default()), &Default::default()).unwrap_err();
+    assert_eq!(e.check, "pure rotation");
+    let e = rotation::check(&mut Frozen(SheathRotation::default(), None), &Default::default()).unwrap_err();
     assert_eq!(e.check, "pure rotation");
 }
