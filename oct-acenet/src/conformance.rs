@@ -60,18 +60,10 @@ pub struct Report {
     pub max_seam_error: f32,
 }
 
-/// The first check that failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("conformance check `{check}` failed: {detail}")]
-pub struct ConformanceFailure {
-    /// Which check.
-    pub check: &'static str,
-    /// What was seen.
-    pub detail: String,
-}
+pub use oct_core::conformance::ConformanceFailure;
 
 fn fail<T>(check: &'static str, detail: String) -> Result<T, ConformanceFailure> {
-    Err(ConformanceFailure { check, detail })
+    ConformanceFailure::err(check, detail)
 }
 
 /// Runs `encode`, turning a panic into a failure.

@@ -24,6 +24,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use crate::controller::{Command, ContactController, ControlMode, RobotState};
 use crate::tactile::TactileEstimate;
+use oct_core::synth::Rng;
 
 /// Settings of [`check`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,36 +52,21 @@ pub struct Report {
     pub modes: [usize; 5],
 }
 
-/// The first check that failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("conformance check `{check}` failed: {detail}")]
-pub struct ConformanceFailure {
-    /// Which check.
-    pub check: &'static str,
-    /// What was seen.
-    pub detail: String,
-}
+pub use oct_core::conformance::ConformanceFailure;
 
 fn fail<T>(check: &'static str, detail: String) -> Result<T, ConformanceFailure> {
-    Err(ConformanceFailure { check, detail })
+    ConformanceFailure::err(check, detail)
 }
 
-/// SplitMix64: the suite's inputs, the same on every platform.
-struct Inputs(u64);
+/// The suite's inputs, the same on every platform (the workspace's one seeded generator).
+struct Inputs(Rng);
 
 impl Inputs {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
     fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
+        self.0.range(lo, hi)
     }
     fn chance(&mut self, p: f64) -> bool {
-        self.next() < p
+        self.0.uniform() < p
     }
 }
 
@@ -153,7 +139,7 @@ pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Options) -> Result<Re
         return fail("limits", format!("the controller's own limits are not a range: {l:?}"));
     }
     let mut report = Report::default();
-    let mut rng = Inputs(o.seed);
+    let mut rng = Inputs(Rng::new(o.seed));
     c.reset();
     let mut history = Vec::with_capacity(64);
     for k in 0..o.steps {

@@ -30,18 +30,10 @@ use oct_core::warp as core_warp;
 
 use crate::{Correlator, ReferenceCorrelator, RotationEstimator, WarpEstimator};
 
-/// The first check that failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("conformance check `{check}` failed: {detail}")]
-pub struct ConformanceFailure {
-    /// Which check.
-    pub check: &'static str,
-    /// What was seen.
-    pub detail: String,
-}
+pub use oct_core::conformance::ConformanceFailure;
 
 fn fail<T>(check: &'static str, detail: String) -> Result<T, ConformanceFailure> {
-    Err(ConformanceFailure { check, detail })
+    ConformanceFailure::err(check, detail)
 }
 
 /// A seeded synthetic frame `(n_alines, depth)` with a sheath and layers.
