@@ -105,7 +105,7 @@ pub fn stream(obj: &Bound<'_, PyAny>, what: &str, allow_single: bool) -> PyResul
 pub fn vector(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<Vec<f64>> {
     let v: Vec<f64> = match obj.cast::<PyUntypedArray>() {
         Ok(_) => {
-            let (a, _) = array_f32_or_f64(obj, what)?;
+            let a = array_f64(obj, what)?;
             if a.ndim() != 1 {
                 return Err(PyValueError::new_err(format!(
                     "{what}: expected a 1-D vector, got shape {}",
@@ -127,16 +127,16 @@ pub fn vector(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResul
 }
 
 /// A numeric array as f64 (for joint vectors, where f64 is the natural type: no warning).
-fn array_f32_or_f64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(ArrayD<f64>, ())> {
+fn array_f64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ArrayD<f64>> {
     let py = obj.py();
     let arr = obj.cast::<PyUntypedArray>()?;
     if arr.dtype().is_equiv_to(&dtype::<f64>(py)) {
         let a: PyReadonlyArrayDyn<'_, f64> = obj.extract()?;
-        return Ok((a.as_array().to_owned(), ()));
+        return Ok(a.as_array().to_owned());
     }
     if arr.dtype().is_equiv_to(&dtype::<f32>(py)) {
         let a: PyReadonlyArrayDyn<'_, f32> = obj.extract()?;
-        return Ok((a.as_array().mapv(f64::from), ()));
+        return Ok(a.as_array().mapv(f64::from));
     }
     let name = arr.dtype().str().map(|s| s.to_string()).unwrap_or_else(|_| "?".into());
     Err(PyValueError::new_err(format!("{what}: dtype {name} is not supported; pass float64 or float32")))
