@@ -59,6 +59,9 @@ def test_two_threads_push_faster_than_in_series(frames):
                 push_all(s, frames[1:])
         return time.perf_counter() - start
 
-    series = min(run(False) for _ in range(3))
-    parallel = min(run(True) for _ in range(3))
+    # Alternate the two, best of five each, so a passing load on the machine hits both alike.
+    series, parallel = float("inf"), float("inf")
+    for _ in range(5):
+        series = min(series, run(False))
+        parallel = min(parallel, run(True))
     assert parallel < 0.85 * series, f"parallel {parallel:.3f} s, series {series:.3f} s"
