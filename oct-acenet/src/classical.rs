@@ -30,6 +30,7 @@
 //!    (`acenet-eval --styles`, `docs/acenet.md`).
 
 use ndarray::{Array2, ArrayView2};
+use oct_core::path::CircularPathSearch;
 use oct_core::{Surface, SurfaceSet};
 
 use crate::metrics::SheathTissue;
@@ -269,99 +270,31 @@ fn parabola(vm: f32, v0: f32, vp: f32) -> f32 {
     if den < 0.0 { (0.5 * (vm - vp) / den).clamp(-0.5, 0.5) } else { 0.0 }
 }
 
-pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Vec<usize> {
-    let (n, depth) = cost.dim();
-    let wrap = n.min(48);
-    let m = n + 2 * wrap;
-    let row = |k: usize| (k + n - wrap % n) % n;
-    let mut acc = vec![f32::INFINITY; depth];
-    let mut next = vec![f32::INFINITY; depth];
-    let mut from = vec![0u32; m * depth];
-    for d in 0..depth {
-        acc[d] = cost[[row(0), d]];
-    }
-    for k in 1..m {
-        let r = row(k);
-        for d in 0..depth {
-            let c = cost[[r, d]];
-            if !c.is_finite() {
-                next[d] = f32::INFINITY;
-                continue;
-            }
-            let (best, arg) = best_predecessor(&acc[..depth], d, step, lambda, (f32::INFINITY, d));
-            next[d] = c + best;
-            from[k * depth + d] = arg as u32;
-        }
-        std::mem::swap(&mut acc, &mut next);
-    }
-    let mut d = acc.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(d, _)| d);
-    let mut path = vec![0usize; m];
-    for k in (0..m).rev() {
-        path[k] = d;
-        if k > 0 {
-            d = from[k * depth + d] as usize;
-        }
-    }
-    (0..n).map(|i| path[i + wrap]).collect()
-}
-
-/// The cheapest predecessor of depth `d` among `acc[d - step ..= d + step]` (each px of
-/// change costing `lambda`), starting from `init` (cost, state): ties keep the earlier.
-fn best_predecessor(acc: &[f32], d: usize, step: usize, lambda: f32, init: (f32, usize)) -> (f32, usize) {
-    let lo = d.saturating_sub(step);
-    let hi = (d + step).min(acc.len() - 1);
-    let (mut best, mut arg) = init;
-    for (p, &a) in acc.iter().enumerate().take(hi + 1).skip(lo) {
-        let v = a + lambda * p.abs_diff(d) as f32;
-        if v < best {
-            best = v;
-            arg = p;
-        }
-    }
-    (best, arg)
+/// Circular least-cost path over `depth` position states (`oct_core::path`): moves of up
+/// to `step` px per A-line, each px of change costing `lambda`, unrolled 48 A-lines on
+/// each side to close the seam.
+pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Result<Vec<usize>> {
+    let search = CircularPathSearch { max_step: step, step_cost: lambda as f64, seam_margin: 48, absent_cost: None };
+    Ok(search.solve(cost.view())?.states)
 }
 
 /// Circular path search over `depth` position states plus one *absent* state (the last
 /// column of `cost`): moves of up to `step` px cost `lambda` per px, entering or leaving
-/// the absent state costs `switch`. Returns `None` for an absent A-line.
-pub(crate) fn circular_path_absent(cost: &Array2<f32>, step: usize, lambda: f32, switch: f32) -> Vec<Option<usize>> {
-    let (n, states) = cost.dim();
-    let depth = states - 1;
-    let wrap = n.min(64);
-    let m = n + 2 * wrap;
-    let row = |k: usize| (k + n - wrap % n) % n;
-    let mut acc: Vec<f32> = (0..states).map(|d| cost[[row(0), d]]).collect();
-    let mut next = vec![f32::INFINITY; states];
-    let mut from = vec![0u32; m * states];
-    for k in 1..m {
-        let r = row(k);
-        // Best present state of the previous A-line (for entering the absent state).
-        let (best_p, best_arg) =
-            acc[..depth].iter().enumerate().fold((f32::INFINITY, 0), |b, (d, &v)| if v < b.0 { (v, d) } else { b });
-        for d in 0..depth {
-            let c = cost[[r, d]];
-            if !c.is_finite() {
-                next[d] = f32::INFINITY;
-                continue;
-            }
-            let (best, arg) = best_predecessor(&acc[..depth], d, step, lambda, (acc[depth] + switch, depth));
-            next[d] = c + best;
-            from[k * states + d] = arg as u32;
-        }
-        let (stay, enter) = (acc[depth], best_p + switch);
-        next[depth] = cost[[r, depth]] + stay.min(enter);
-        from[k * states + depth] = if stay <= enter { depth as u32 } else { best_arg as u32 };
-        std::mem::swap(&mut acc, &mut next);
-    }
-    let mut d = acc.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or(depth, |(d, _)| d);
-    let mut path = vec![0usize; m];
-    for k in (0..m).rev() {
-        path[k] = d;
-        if k > 0 {
-            d = from[k * states + d] as usize;
-        }
-    }
-    (0..n).map(|i| path[i + wrap]).map(|d| if d == depth { None } else { Some(d) }).collect()
+/// the absent state costs `switch`, unrolled 64 A-lines on each side. Returns `None` for
+/// an absent A-line.
+pub(crate) fn circular_path_absent(
+    cost: &Array2<f32>,
+    step: usize,
+    lambda: f32,
+    switch: f32,
+) -> Result<Vec<Option<usize>>> {
+    let search = CircularPathSearch {
+        max_step: step,
+        step_cost: lambda as f64,
+        seam_margin: 64,
+        absent_cost: Some(switch as f64),
+    };
+    Ok(search.solve(cost.view())?.present(cost.ncols()))
 }
 
 impl SurfaceEncoder for PathSearchEncoder {
@@ -529,10 +462,10 @@ impl PathSearchEncoder {
                 rise[[i, d]] = -(mean(d, d + w) - mean(d - w, d));
             }
         }
-        let outer_path = circular_path(&fall, p.sheath_step, 0.0);
+        let outer_path = circular_path(&fall, p.sheath_step, 0.0)?;
         let outer = outer_boundary(&frame, &outer_path, w, p.aline_smoothing.min(n | 1));
         // The inner boundary: the same rule seen from the probe (depth reversed).
-        let inner_path = circular_path(&rise, p.sheath_step, 0.0);
+        let inner_path = circular_path(&rise, p.sheath_step, 0.0)?;
         let flipped: Vec<usize> = inner_path.iter().map(|&d| depth - d).collect();
         let inner: Vec<f32> =
             outer_boundary(&frame.slice(ndarray::s![.., ..;-1]), &flipped, w, p.aline_smoothing.min(n | 1))
@@ -589,7 +522,7 @@ impl PathSearchEncoder {
             }
             cost[[i, depth]] = -p.presence_z;
         }
-        let path = circular_path_absent(&cost, p.tissue_step.max(p.sheath_guard + 2), p.smoothness, p.switch_cost);
+        let path = circular_path_absent(&cost, p.tissue_step.max(p.sheath_guard + 2), p.smoothness, p.switch_cost)?;
         let last = (depth - 1) as f32;
         let mut tissue = vec![last; n];
         let mut presence = vec![0.0f32; n];
@@ -613,10 +546,12 @@ impl PathSearchEncoder {
 /// Objects: `sheath` and `tissue`, as [`PathSearchEncoder`].
 ///
 /// ```no_run
+/// # #[cfg(feature = "nn")] {
 /// use oct_acenet::{AceNetEncoder, GuidedEncoder, PathSearchParams, SurfaceEncoder};
 /// let mut enc = GuidedEncoder::new(AceNetEncoder::shipped_catheter()?, PathSearchParams::default(), 16)?;
 /// # let frame = ndarray::Array2::<f32>::zeros((512, 512));
 /// let s = enc.encode(frame.view())?;
+/// # }
 /// # Ok::<(), oct_acenet::Error>(())
 /// ```
 pub struct GuidedEncoder<E> {

@@ -172,7 +172,7 @@ impl SurfaceEncoder for IvusPathSearchEncoder {
                 cost[[i, d]] = -img[[i, d]];
             }
         }
-        let ridge = circular_path(&cost, 1, p.smoothness);
+        let ridge = circular_path(&cost, 1, p.smoothness)?;
         let cath_lo: Vec<f32> = ridge.iter().map(|&r| (r as f32 / 0.9).min(last)).collect();
         let cath_up: Vec<f32> = ridge.iter().map(|&r| r as f32 * 0.8 / 0.9).collect();
 
@@ -187,7 +187,7 @@ impl SurfaceEncoder for IvusPathSearchEncoder {
         let from: Vec<usize> = cath_lo.iter().map(|&c| c as usize + p.guard).collect();
         let to = vec![depth; n];
         let (cost, _) = edge_cost(img, &from, &to, p.edge_window);
-        let lumen = circular_path(&cost, p.step, p.smoothness);
+        let lumen = circular_path(&cost, p.step, p.smoothness)?;
 
         // 5. Wall: next rising edge after the media.
         let from: Vec<usize> = lumen.iter().map(|&l| l + p.wall_min).collect();
@@ -199,7 +199,7 @@ impl SurfaceEncoder for IvusPathSearchEncoder {
                 cost[[i, depth - 1]] = 0.0;
             }
         }
-        let wall = circular_path(&cost, p.step, p.smoothness);
+        let wall = circular_path(&cost, p.step, p.smoothness)?;
 
         // 6. Plaque from the wall thickness.
         let mut thick: Vec<f32> = (0..n).map(|i| wall[i] as f32 - lumen[i] as f32).collect();

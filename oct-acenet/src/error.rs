@@ -88,6 +88,7 @@ pub enum Error {
     },
 }
 
+#[cfg(feature = "nn")]
 impl Error {
     pub(crate) fn config(name: &'static str, value: usize, reason: impl Into<String>) -> Self {
         Self::Config { name, value, reason: reason.into() }

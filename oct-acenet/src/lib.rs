@@ -26,13 +26,21 @@
 //!   (sec. 3.4.2); [`tissue`]: healthy / suspicious sectors from the layer structure
 //!   (sec. 4.7).
 //!
+//! Features: `nn` (default) is ACE-Net in Burn: [`net`], [`train`], [`federated`] and
+//! `AceNetEncoder`. Without it (`default-features = false`) the crate has no Burn in its
+//! build: the trait, the classical encoders, [`encoding`], [`labelme`], [`metrics`],
+//! [`quality`], [`tissue`], [`data`] and the [`conformance`] suite. `cuda` and `wgpu` turn
+//! on `nn` with a GPU backend.
+//!
 //! ```no_run
+//! # #[cfg(feature = "nn")] {
 //! use oct_acenet::{AceNetEncoder, SurfaceEncoder, data::Task};
 //! let mut net = AceNetEncoder::shipped(Task::Ivus)?;
 //! let frame = Task::Ivus.generate(512, 256, 1)?.image;   // any polar frame in [0, 1]
 //! let surfaces = net.encode(frame.view())?;
 //! let lumen = surfaces.get("lumen").unwrap();
 //! println!("lumen border at A-line 0: {:.1} px", lumen.lower()[0]);
+//! # }
 //! # Ok::<(), oct_acenet::Error>(())
 //! ```
 #![deny(missing_docs)]
@@ -43,19 +51,25 @@ pub mod conformance;
 pub mod data;
 pub mod encoding;
 pub mod error;
+#[cfg(feature = "nn")]
 pub mod federated;
 pub mod labelme;
+#[cfg(feature = "nn")]
 pub mod learned;
 pub mod metrics;
+#[cfg(feature = "nn")]
 pub mod net;
 pub mod quality;
 pub mod tissue;
+#[cfg(feature = "nn")]
 pub mod train;
 
 pub use classical::{GuidedEncoder, PathSearchEncoder, PathSearchParams};
 pub use classical_ivus::{IvusPathSearchEncoder, IvusPathSearchParams};
 pub use error::{Error, Result};
+#[cfg(feature = "nn")]
 pub use learned::AceNetEncoder;
+#[cfg(feature = "nn")]
 pub use net::{AceNet, AceNetConfig};
 
 use ndarray::ArrayView2;

@@ -30,6 +30,7 @@ mod frame;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+pub mod path;
 mod surface;
 pub mod synth;
 pub mod warp;

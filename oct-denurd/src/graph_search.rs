@@ -6,6 +6,7 @@
 //! with sub-pixel refinement of the path column.
 
 use oct_core::WarpVector;
+use oct_core::path::CircularPathSearch;
 
 use crate::{CorrelationMatrix, Error, Result};
 
@@ -58,43 +59,19 @@ impl WarpEstimator for GraphSearch {
         if v.iter().any(|x| !x.is_finite()) {
             return Err(Error::NonFinite { what: "correlation matrix" });
         }
-        // Rows k = 0 .. n + 2e of the extended sequence map to rows (k - e) mod n; the path
-        // is taken from the middle n rows, so both ends of the circle sit inside a longer
-        // continuous path.
-        let e = self.seam_margin.min(n / 2);
-        let len = n + 2 * e;
-        let row = |k: usize| (k + n - e) % n;
-        let s = self.max_step;
-        let mut score = v[row(0) * w..row(0) * w + w].iter().map(|&x| x as f64).collect::<Vec<f64>>();
-        let mut next = vec![0.0f64; w];
-        let mut back = vec![0u8; len * w];
-        for k in 1..len {
-            let r = row(k);
-            for j in 0..w {
-                let (lo, hi) = (j.saturating_sub(s), (j + s).min(w - 1));
-                let mut best = lo;
-                for c in lo + 1..=hi {
-                    if score[c] > score[best] || (score[c] == score[best] && c.abs_diff(j) < best.abs_diff(j)) {
-                        best = c;
-                    }
-                }
-                back[k * w + j] = (best + s - j) as u8;
-                next[j] = score[best] + v[r * w + j] as f64;
-            }
-            std::mem::swap(&mut score, &mut next);
-        }
-        let mut j = (0..w).max_by(|&a, &b| score[a].total_cmp(&score[b])).unwrap_or(w / 2);
-        let mut path = vec![0usize; len];
-        for k in (0..len).rev() {
-            path[k] = j;
-            if k > 0 {
-                j = j + back[k * w + j] as usize - s;
-            }
-        }
+        // The path of highest total correlation, by the workspace's one circular path
+        // search (oct_core::path), unrolled by `seam_margin` rows (at most half the rows) on
+        // each side so it closes across the seam.
+        let search = CircularPathSearch {
+            max_step: self.max_step,
+            step_cost: 0.0,
+            seam_margin: self.seam_margin.min(n / 2),
+            absent_cost: None,
+        };
+        let path = search.solve_max(vals.view())?.states;
         let mut warp = vec![0.0f32; n];
         let mut quality = 0.0f64;
-        for (k, &j) in path.iter().enumerate().skip(e).take(n) {
-            let r = row(k);
+        for (r, &j) in path.iter().enumerate() {
             let rowv = &v[r * w..(r + 1) * w];
             let mut col = j as f32;
             if self.subpixel && j > 0 && j + 1 < w {

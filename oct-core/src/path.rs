@@ -1,0 +1,360 @@
+//! Circular, seam-closed dynamic-programming path search: the one implementation behind
+//! the graph-search warp estimator of `oct-denurd` and the classical surface encoders of
+//! `oct-acenet`.
+//!
+//! A cost table `(n_rows, n_states)` is read as `n_rows` steps around a circle (A-lines of
+//! a B-scan, rows of a correlation matrix), each in one of `n_states` states (a depth, a
+//! correlation column). A path picks one state per row; moving between rows costs
+//! [`CircularPathSearch::step_cost`] per state of change and may change by at most
+//! [`CircularPathSearch::max_step`]. The search returns the path of least total cost.
+//!
+//! The circle has no first row, so the rows are unrolled: the sequence runs over
+//! `seam_margin` rows before row 0, all `n_rows` rows, and `seam_margin` rows after the
+//! last, and the path is read off the middle `n_rows`. Both ends of the circle then sit
+//! inside a longer continuous path, which closes the path across the 0/360 seam without
+//! fixing a start state. The search is exact for the unrolled sequence
+//! ([`CircularPath::total_cost`]); it is not an exact minimum over closed cycles.
+//!
+//! With [`CircularPathSearch::absent_cost`] set, the last column of the table is an
+//! *absent* state (no surface on this row): entering or leaving it costs the switch cost,
+//! staying in it costs nothing beyond its own column.
+//!
+//! Ties, so the answer is the same on every machine: a row's predecessor is the cheapest,
+//! then the nearest (the same state first), then the lower state, and the absent state
+//! before any present one; the path ends in the cheapest state, then the one nearest the
+//! middle of the present states, then the lower. Back-pointers are `u32`, so any
+//! `max_step` below the number of states works.
+//!
+//! ```
+//! use ndarray::Array2;
+//! use oct_core::path::CircularPathSearch;
+//! // A cheap valley along state 3, with one row where state 5 is cheaper.
+//! let mut cost = Array2::<f32>::ones((16, 8));
+//! for r in 0..16 { cost[[r, 3]] = 0.0; }
+//! cost[[7, 5]] = -5.0;
+//! let search = CircularPathSearch { max_step: 1, step_cost: 0.1, seam_margin: 8, absent_cost: None };
+//! let path = search.solve(cost.view())?;
+//! assert_eq!(path.states.len(), 16);
+//! assert_eq!(path.states[0], 3);
+//! assert_eq!(path.states[7], 5); // -5 outweighs the detour (two steps each way)
+//! assert!(path.states.windows(2).all(|w| w[0].abs_diff(w[1]) <= 1));
+//! # Ok::<(), oct_core::Error>(())
+//! ```
+
+use ndarray::ArrayView2;
+
+use crate::{Error, Result};
+
+/// The settings of a circular path search ([module docs](self)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CircularPathSearch {
+    /// Largest change of state between consecutive rows (present states only).
+    pub max_step: usize,
+    /// Cost per state of change between consecutive rows (finite, `>= 0`; 0 for a pure
+    /// bounded-step search).
+    pub step_cost: f64,
+    /// Rows of unrolling on each side of the circle (clamped to the number of rows).
+    pub seam_margin: usize,
+    /// `Some(switch)`: the last column is the absent state, and entering or leaving it
+    /// costs `switch` (finite, `>= 0`). `None`: every column is a present state.
+    pub absent_cost: Option<f64>,
+}
+
+/// The path a [`CircularPathSearch`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CircularPath {
+    /// One state per row, in row order: a column index, or the absent column (the last)
+    /// when [`CircularPathSearch::absent_cost`] is set.
+    pub states: Vec<usize>,
+    /// The whole unrolled path, `seam_margin` rows before row 0 to `seam_margin` rows after
+    /// the last; `states[r] == unrolled[seam_margin + r]`.
+    pub unrolled: Vec<usize>,
+    /// The seam margin used (the setting clamped to the number of rows).
+    pub seam_margin: usize,
+    /// Total cost of the unrolled path: its cells plus its steps and switches. The search
+    /// is exact for it: no other path over the unrolled rows costs less.
+    pub total_cost: f64,
+}
+
+impl CircularPath {
+    /// The states with the absent column mapped to `None` (for a search with an absent
+    /// state over `n_states` columns).
+    pub fn present(&self, n_states: usize) -> Vec<Option<usize>> {
+        self.states.iter().map(|&s| if s + 1 == n_states { None } else { Some(s) }).collect()
+    }
+}
+
+impl CircularPathSearch {
+    /// Finds the least-cost path through `cost` (`(n_rows, n_states)`). Cells may be
+    /// `+inf` (a forbidden state); NaN and `-inf` are refused, as are an empty table and
+    /// out-of-range settings.
+    pub fn solve(&self, cost: ArrayView2<'_, f32>) -> Result<CircularPath> {
+        self.run(cost, 1.0)
+    }
+
+    /// As [`CircularPathSearch::solve`] for a table of scores: the path of greatest total
+    /// score, step and switch costs subtracted ([`CircularPath::total_cost`] is then minus
+    /// that total). Cells may be `-inf` (forbidden); NaN and `+inf` are refused.
+    pub fn solve_max(&self, score: ArrayView2<'_, f32>) -> Result<CircularPath> {
+        self.run(score, -1.0)
+    }
+
+    /// The search over `sign * table`.
+    fn run(&self, cost: ArrayView2<'_, f32>, sign: f64) -> Result<CircularPath> {
+        let (n, states) = cost.dim();
+        let present = if self.absent_cost.is_some() { states.saturating_sub(1) } else { states };
+        if n == 0 || present == 0 {
+            return Err(Error::param(
+                "cost",
+                format!("{n}x{states}"),
+                if self.absent_cost.is_some() {
+                    "needs at least 1 row and 2 columns (a present state and the absent one)"
+                } else {
+                    "needs at least 1 row and 1 column"
+                },
+            ));
+        }
+        if states >= u32::MAX as usize {
+            return Err(Error::param("cost", format!("{n}x{states}"), "too many states for the back-pointers"));
+        }
+        if !(self.step_cost.is_finite() && self.step_cost >= 0.0) {
+            return Err(Error::param("step_cost", self.step_cost, "must be finite and >= 0"));
+        }
+        if let Some(sw) = self.absent_cost
+            && !(sw.is_finite() && sw >= 0.0)
+        {
+            return Err(Error::param("absent_cost", sw, "must be finite and >= 0"));
+        }
+        if let Some(((r, c), &v)) =
+            cost.indexed_iter().find(|(_, v)| v.is_nan() || (**v as f64) * sign == f64::NEG_INFINITY)
+        {
+            return Err(Error::NonFinite { what: "path-search cost", index: vec![r, c], value: v });
+        }
+        let e = self.seam_margin.min(n);
+        let m = n + 2 * e;
+        let row = |k: usize| (k + n - e % n) % n;
+        let step = self.max_step.min(present - 1);
+        let lambda = self.step_cost;
+        let absent = self.absent_cost.map(|sw| (present, sw));
+
+        let table = cost.as_standard_layout();
+        let cells = table.as_slice().expect("standard layout");
+        let cell_row = |k: usize| &cells[row(k) * states..(row(k) + 1) * states];
+        let mut acc: Vec<f64> = cell_row(0).iter().map(|&c| sign * c as f64).collect();
+        let mut next = vec![0.0f64; states];
+        let mut back = vec![0u32; m * states];
+        for k in 1..m {
+            let here = cell_row(k);
+            let from = &mut back[k * states..(k + 1) * states];
+            for d in 0..present {
+                // Candidates by distance (the same state, then d - t before d + t), each
+                // replacing the best only when strictly cheaper: the tie rule for free.
+                let (mut best, mut arg) = (acc[d], d);
+                for t in 1..=step {
+                    let pen = lambda * t as f64;
+                    if t <= d {
+                        let v = acc[d - t] + pen;
+                        if v < best {
+                            (best, arg) = (v, d - t);
+                        }
+                    }
+                    if d + t < present {
+                        let v = acc[d + t] + pen;
+                        if v < best {
+                            (best, arg) = (v, d + t);
+                        }
+                    }
+                }
+                if let Some((ab, sw)) = absent {
+                    let v = acc[ab] + sw;
+                    if v <= best {
+                        (best, arg) = (v, ab);
+                    }
+                }
+                next[d] = sign * here[d] as f64 + best;
+                from[d] = arg as u32;
+            }
+            if let Some((ab, sw)) = absent {
+                let (best_p, arg_p) = acc[..present]
+                    .iter()
+                    .enumerate()
+                    .fold((f64::INFINITY, 0), |b, (d, &v)| if v < b.0 { (v, d) } else { b });
+                let (stay, enter) = (acc[ab], best_p + sw);
+                let (best, arg) = if stay <= enter { (stay, ab) } else { (enter, arg_p) };
+                next[ab] = sign * here[ab] as f64 + best;
+                from[ab] = arg as u32;
+            }
+            std::mem::swap(&mut acc, &mut next);
+        }
+        let mid = (present - 1) / 2;
+        let mut end = 0usize;
+        for s in 1..states {
+            let (a, b) = (acc[s], acc[end]);
+            if a < b || (a == b && s.abs_diff(mid) < end.abs_diff(mid)) {
+                end = s;
+            }
+        }
+        let total_cost = acc[end];
+        let mut unrolled = vec![0usize; m];
+        let mut s = end;
+        for k in (0..m).rev() {
+            unrolled[k] = s;
+            if k > 0 {
+                s = back[k * states + s] as usize;
+            }
+        }
+        let states = unrolled[e..e + n].to_vec();
+        Ok(CircularPath { states, unrolled, seam_margin: e, total_cost })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use proptest::prelude::*;
+
+    /// Cost of an unrolled path by the rules of the module docs (brute-force reference).
+    fn path_cost(cost: &Array2<f32>, s: &CircularPathSearch, path: &[usize], e: usize) -> Option<f64> {
+        let (n, states) = cost.dim();
+        let absent = s.absent_cost.map(|_| states - 1);
+        let mut total = 0.0f64;
+        for (k, &st) in path.iter().enumerate() {
+            total += cost[[(k + n - e % n) % n, st]] as f64;
+            if k > 0 {
+                let prev = path[k - 1];
+                match (Some(prev) == absent, Some(st) == absent) {
+                    (true, true) => {}
+                    (true, false) | (false, true) => total += s.absent_cost.unwrap_or(0.0),
+                    (false, false) => {
+                        if prev.abs_diff(st) > s.max_step {
+                            return None;
+                        }
+                        total += s.step_cost * prev.abs_diff(st) as f64;
+                    }
+                }
+            }
+        }
+        Some(total)
+    }
+
+    /// The least cost over every unrolled path, by enumeration.
+    fn brute_force(cost: &Array2<f32>, s: &CircularPathSearch) -> f64 {
+        let (n, states) = cost.dim();
+        let e = s.seam_margin.min(n);
+        let m = n + 2 * e;
+        let mut best = f64::INFINITY;
+        let mut path = vec![0usize; m];
+        loop {
+            if let Some(c) = path_cost(cost, s, &path, e) {
+                best = best.min(c);
+            }
+            let mut i = 0;
+            loop {
+                if i == m {
+                    return best;
+                }
+                path[i] += 1;
+                if path[i] < states {
+                    break;
+                }
+                path[i] = 0;
+                i += 1;
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// The search is exact over the unrolled rows, with and without an absent state,
+        /// and its path obeys the step bound and reports its own cost.
+        #[test]
+        fn matches_brute_force(
+            n in 1usize..5, states in 2usize..4, max_step in 1usize..3, margin in 0usize..2,
+            lambda in 0.0f64..0.6, absent in proptest::option::of(0.0f64..1.0),
+            cells in proptest::collection::vec(-2.0f32..2.0, 16),
+        ) {
+            let cost = Array2::from_shape_fn((n, states), |(r, c)| cells[(r * states + c) % cells.len()]);
+            let s = CircularPathSearch { max_step, step_cost: lambda, seam_margin: margin, absent_cost: absent };
+            let p = s.solve(cost.view()).unwrap();
+            let own = path_cost(&cost, &s, &p.unrolled, p.seam_margin).expect("path obeys the step bound");
+            prop_assert!((own - p.total_cost).abs() < 1e-9, "reported {} vs {}", p.total_cost, own);
+            let best = brute_force(&cost, &s);
+            prop_assert!((p.total_cost - best).abs() < 1e-9, "dp {} vs brute force {}", p.total_cost, best);
+            prop_assert_eq!(&p.states[..], &p.unrolled[p.seam_margin..p.seam_margin + n]);
+        }
+    }
+
+    /// A step wider than 255 states: the back-pointers must not truncate (they were `u8`
+    /// in the first graph search).
+    #[test]
+    fn wide_steps_do_not_truncate() {
+        let (n, states) = (12, 600);
+        let mut cost = Array2::<f32>::ones((n, states));
+        for r in 0..n {
+            cost[[r, if r % 2 == 0 { 10 } else { 560 }]] = -10.0;
+        }
+        let s = CircularPathSearch { max_step: 550, step_cost: 0.0, seam_margin: 6, absent_cost: None };
+        let p = s.solve(cost.view()).unwrap();
+        let want: Vec<usize> = (0..n).map(|r| if r % 2 == 0 { 10 } else { 560 }).collect();
+        assert_eq!(p.states, want);
+    }
+
+    #[test]
+    fn absent_rows_and_forbidden_cells() {
+        let mut cost = Array2::<f32>::from_elem((10, 6), 1.0);
+        for r in 0..10 {
+            cost[[r, 2]] = 0.0;
+            cost[[r, 5]] = 0.5; // the absent column
+        }
+        for r in 4..7 {
+            cost[[r, 2]] = f32::INFINITY;
+            cost[[r, 5]] = -1.0;
+        }
+        let s = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 5, absent_cost: Some(0.2) };
+        let p = s.solve(cost.view()).unwrap();
+        let got = p.present(6);
+        for (r, g) in got.iter().enumerate() {
+            assert_eq!(*g, if (4..7).contains(&r) { None } else { Some(2) }, "row {r}");
+        }
+    }
+
+    #[test]
+    fn refuses_bad_tables_and_settings() {
+        let ok = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 2, absent_cost: None };
+        assert!(matches!(ok.solve(Array2::<f32>::zeros((0, 3)).view()), Err(Error::InvalidParameter { .. })));
+        let mut nan = Array2::<f32>::zeros((4, 3));
+        nan[[2, 1]] = f32::NAN;
+        match ok.solve(nan.view()) {
+            Err(Error::NonFinite { index, .. }) => assert_eq!(index, vec![2, 1]),
+            other => panic!("expected NonFinite, got {other:?}"),
+        }
+        let neg = CircularPathSearch { step_cost: -1.0, ..ok };
+        assert!(matches!(neg.solve(Array2::<f32>::zeros((4, 3)).view()), Err(Error::InvalidParameter { .. })));
+        let one_col = CircularPathSearch { absent_cost: Some(0.1), ..ok };
+        assert!(matches!(one_col.solve(Array2::<f32>::zeros((4, 1)).view()), Err(Error::InvalidParameter { .. })));
+    }
+
+    /// Maximising a score is minimising its negation.
+    #[test]
+    fn solve_max_is_solve_of_the_negation() {
+        let mut rng = crate::synth::Rng::new(9);
+        let score = Array2::from_shape_fn((40, 7), |_| rng.range(-1.0, 1.0) as f32);
+        let s = CircularPathSearch { max_step: 2, step_cost: 0.1, seam_margin: 10, absent_cost: None };
+        let a = s.solve_max(score.view()).unwrap();
+        let b = s.solve(score.mapv(|v| -v).view()).unwrap();
+        assert_eq!(a, b);
+        let mut inf = score.clone();
+        inf[[3, 3]] = f32::INFINITY;
+        assert!(matches!(s.solve_max(inf.view()), Err(Error::NonFinite { .. })));
+    }
+
+    /// A constant table has no information: the path sits at the middle state.
+    #[test]
+    fn featureless_table_gives_the_middle() {
+        let s = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 4, absent_cost: None };
+        let p = s.solve(Array2::<f32>::zeros((8, 9)).view()).unwrap();
+        assert!(p.states.iter().all(|&x| x == 4), "{:?}", p.states);
+    }
+}
