@@ -79,8 +79,13 @@ use oct_core::SurfaceSet;
 ///
 /// Frames are display-scaled intensities (log-compressed, roughly in `[0, 1]`), in the
 /// axis order of `docs/architecture.md`. Implementations refuse non-finite pixels and frames they cannot
-/// handle with an [`Error`]; they take `&mut self` so they can keep buffers between frames.
-pub trait SurfaceEncoder {
+/// handle with an [`Error`].
+///
+/// Receiver rule (the workspace's, `docs/architecture.md`): [`SurfaceEncoder::encode`] is
+/// called once per frame and takes `&mut self`, so an encoder keeps buffers or tracking
+/// state without a lock; encoders are `Send` (a scanning loop may run on a worker thread)
+/// but need not be `Sync`. The suite every encoder should pass is [`conformance::check`].
+pub trait SurfaceEncoder: Send {
     /// Names of the objects returned, in order (e.g. `["sheath", "tissue"]`).
     fn objects(&self) -> Vec<String>;
 

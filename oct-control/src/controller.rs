@@ -160,7 +160,12 @@ impl SafetyLimits {
 }
 
 /// Tactile estimate + robot state -> bending command, once per processed frame.
-pub trait ContactController {
+///
+/// Receiver rule (the workspace's, `docs/architecture.md`): [`ContactController::command`]
+/// is called once per frame and takes `&mut self` (controllers keep references, filters and
+/// lost-tissue counters); controllers are `Send`, not necessarily `Sync`. The suite every
+/// controller should pass is [`crate::conformance::check`].
+pub trait ContactController: Send {
     /// The command for this frame; `dt` is the control period (s).
     fn command(&mut self, tactile: &TactileEstimate, robot: &RobotState, dt: f64) -> Result<Command>;
     /// Forgets the controller's state (reference, derivative memory, lost counter).

@@ -19,8 +19,8 @@
 //! ```
 //! use oct_denurd::conformance::{correlator, rotation, warp};
 //! use oct_denurd::{CorrelationParams, FastCorrelator, GraphSearch, SheathRotation};
-//! correlator::check(&FastCorrelator { params: CorrelationParams::default() }, &Default::default()).unwrap();
-//! warp::check(&GraphSearch::default(), &Default::default()).unwrap();
+//! correlator::check(&mut FastCorrelator { params: CorrelationParams::default() }, &Default::default()).unwrap();
+//! warp::check(&mut GraphSearch::default(), &Default::default()).unwrap();
 //! rotation::check(&mut SheathRotation::default(), &Default::default()).unwrap();
 //! ```
 
@@ -28,7 +28,7 @@ use ndarray::Array2;
 use oct_core::synth::OctScene;
 use oct_core::warp as core_warp;
 
-use crate::{Correlator, ReferenceCorrelator, RotationEstimator, WarpEstimator};
+use crate::{CorrelationMatrix, Correlator, ReferenceCorrelator, RotationEstimator, WarpEstimator};
 
 pub use oct_core::conformance::ConformanceFailure;
 
@@ -85,14 +85,14 @@ pub mod correlator {
     }
 
     /// Runs the suite on `c`.
-    pub fn check<C: Correlator + ?Sized>(c: &C, o: &Options) -> Result<Report, ConformanceFailure> {
+    pub fn check<C: Correlator + ?Sized>(c: &mut C, o: &Options) -> Result<Report, ConformanceFailure> {
         let p = c.params();
         if p.window >= o.n_alines {
             return fail("options", format!("window {} needs more than {} A-lines", p.window, o.n_alines));
         }
         let a = scene(o.n_alines, o.depth, o.seed)?;
         let b = scene(o.n_alines, o.depth, o.seed + 1)?;
-        let reference = ReferenceCorrelator { params: p };
+        let mut reference = ReferenceCorrelator { params: p };
         let got = c.correlate(a.view(), b.view()).or_else(|e| fail("correlate", e.to_string()))?;
         if got.values.dim() != (o.n_alines, p.window) {
             return fail("shape", format!("{:?}, expected ({}, {})", got.values.dim(), o.n_alines, p.window));
@@ -155,6 +155,32 @@ pub mod correlator {
         if c.correlate(small.view(), a.view()).is_ok() {
             return fail("shape mismatch", "frames of different shapes were accepted".into());
         }
+        // The stream form (prepare, refill, correlate_into, as a stabiliser calls it) gives
+        // the matrices of `correlate`, including after a preparation is refilled.
+        let stream = |c: &mut C| -> crate::Result<(CorrelationMatrix, CorrelationMatrix)> {
+            let mut pa = c.prepare(a.view())?;
+            let pb = c.prepare(b.view())?;
+            let mut out = CorrelationMatrix { values: Array2::zeros((0, 0)), params: p };
+            c.correlate_into(&pa, &pb, &mut out)?;
+            let first = out.clone();
+            c.refill(&mut pa, ra.view())?;
+            c.correlate_into(&pa, &pb, &mut out)?;
+            Ok((first, out))
+        };
+        let (first, refilled) = stream(c).or_else(|e| fail("stream form", e.to_string()))?;
+        let direct = c.correlate(ra.view(), b.view()).or_else(|e| fail("correlate", e.to_string()))?;
+        for (name, got_s, want_s) in [("prepared", &first, &got), ("refilled", &refilled, &direct)] {
+            if got_s.values.dim() != want_s.values.dim() {
+                return fail(
+                    "stream form",
+                    format!("{name}: shape {:?} vs {:?}", got_s.values.dim(), want_s.values.dim()),
+                );
+            }
+            let d = got_s.values.iter().zip(want_s.values.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+            if d > 1e-6 {
+                return fail("stream form", format!("{name}: correlate_into differs from correlate by {d}"));
+            }
+        }
         Ok(Report { max_reference_error: worst, shifts: shifts.len() })
     }
 }
@@ -206,7 +232,7 @@ pub mod warp {
     }
 
     /// Runs the suite on `w`.
-    pub fn check<W: WarpEstimator + ?Sized>(w: &W, o: &Options) -> Result<Report, ConformanceFailure> {
+    pub fn check<W: WarpEstimator + ?Sized>(w: &mut W, o: &Options) -> Result<Report, ConformanceFailure> {
         let image = scene(o.n_alines, o.depth, o.seed)?;
         let corr = FastCorrelator { params: CorrelationParams { window: o.window, patch: 3, normalize_rows: true } };
         let mut report = Report::default();
@@ -215,7 +241,7 @@ pub mod warp {
         for (amp, k, phase) in cases {
             let truth = known(o.n_alines, amp, k, phase)?;
             let newest = core_warp::apply(image.view(), &truth).or_else(|e| fail("warp", e.to_string()))?;
-            let m = corr.correlate(newest.view(), image.view()).or_else(|e| fail("correlate", e.to_string()))?;
+            let m = corr.correlate_frames(newest.view(), image.view()).or_else(|e| fail("correlate", e.to_string()))?;
             let est = w.estimate(&m).or_else(|e| fail("estimate", e.to_string()))?;
             if est.warp.len() != o.n_alines {
                 return fail("length", format!("{} values for {} A-lines", est.warp.len(), o.n_alines));
@@ -239,7 +265,7 @@ pub mod warp {
             }
             report.seam_error = report.seam_error.max(seam);
         }
-        let m = corr.correlate(image.view(), image.view()).or_else(|e| fail("correlate", e.to_string()))?;
+        let m = corr.correlate_frames(image.view(), image.view()).or_else(|e| fail("correlate", e.to_string()))?;
         let est = w.estimate(&m).or_else(|e| fail("estimate", e.to_string()))?;
         let worst = est.warp.as_slice().iter().fold(0.0f32, |a, v| a.max(v.abs()));
         if worst > o.identity_tolerance {

@@ -12,6 +12,7 @@ use multiversion::multiversion;
 use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 
+use crate::traits::{Correlator, Prepared};
 use crate::{Error, Result};
 
 /// Window `w` (number of shifts) and patch height `h` (A-lines).
@@ -72,14 +73,6 @@ impl CorrelationMatrix {
     }
 }
 
-/// Computes correlation matrices between two frames.
-pub trait Correlator: Send + Sync {
-    /// The window and patch used.
-    fn params(&self) -> CorrelationParams;
-    /// Correlates `newest` against `previous` (both `(n_alines, depth)`).
-    fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix>;
-}
-
 fn check_inputs(newest: &ArrayView2<'_, f32>, previous: &ArrayView2<'_, f32>, p: &CorrelationParams) -> Result<()> {
     if newest.dim() != previous.dim() {
         return Err(Error::ShapeMismatch {
@@ -129,7 +122,7 @@ impl Correlator for ReferenceCorrelator {
         self.params
     }
 
-    fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+    fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
         let p = self.params;
         check_inputs(&newest, &previous, &p)?;
         if newest.iter().chain(previous.iter()).any(|v| !v.is_finite()) {
@@ -505,18 +498,65 @@ impl FastCorrelator {
     }
 }
 
-impl Correlator for FastCorrelator {
-    fn params(&self) -> CorrelationParams {
-        self.params
-    }
-
-    fn correlate(&self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+impl FastCorrelator {
+    /// [`Correlator::correlate`] without `&mut self` (the fast correlator keeps no state
+    /// between calls), for callers that hold it shared.
+    pub fn correlate_frames(
+        &self,
+        newest: ArrayView2<'_, f32>,
+        previous: ArrayView2<'_, f32>,
+    ) -> Result<CorrelationMatrix> {
         check_inputs(&newest, &previous, &self.params)?;
         let norm = self.params.normalize_rows;
         self.correlate_prepared(
             &PreparedFrame::with_normalization(newest, norm)?,
             &PreparedFrame::with_normalization(previous, norm)?,
         )
+    }
+}
+
+impl Correlator for FastCorrelator {
+    fn params(&self) -> CorrelationParams {
+        self.params
+    }
+
+    fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+        self.correlate_frames(newest, previous)
+    }
+
+    /// A [`PreparedFrame`] with this correlator's row normalisation.
+    fn prepare(&mut self, frame: ArrayView2<'_, f32>) -> Result<Prepared> {
+        Ok(Prepared::custom(PreparedFrame::with_normalization(frame, self.params.normalize_rows)?))
+    }
+
+    /// Refills the [`PreparedFrame`] in place (no allocation for an unchanged shape).
+    fn refill(&mut self, prepared: &mut Prepared, frame: ArrayView2<'_, f32>) -> Result<()> {
+        match prepared.downcast_mut::<PreparedFrame>() {
+            Some(p) if p.is_normalized() == self.params.normalize_rows => p.refill(frame),
+            _ => {
+                *prepared = self.prepare(frame)?;
+                Ok(())
+            }
+        }
+    }
+
+    /// [`FastCorrelator::correlate_prepared_into`] on two of its own preparations; frames
+    /// kept by the default `prepare` are correlated directly.
+    fn correlate_into(&mut self, newest: &Prepared, previous: &Prepared, out: &mut CorrelationMatrix) -> Result<()> {
+        match (newest.downcast_ref::<PreparedFrame>(), previous.downcast_ref::<PreparedFrame>()) {
+            (Some(a), Some(b)) => self.correlate_prepared_into(a, b, out),
+            _ => match (newest.as_frame(), previous.as_frame()) {
+                (Some(a), Some(b)) => {
+                    *out = self.correlate_frames(a, b)?;
+                    Ok(())
+                }
+                _ => Err(Error::param(
+                    "prepared",
+                    "a mix of preparations",
+                    "pass two FastCorrelator preparations or two frames",
+                )),
+            },
+        }
     }
 }
 

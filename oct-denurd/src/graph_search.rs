@@ -8,24 +8,7 @@
 use oct_core::WarpVector;
 use oct_core::path::CircularPathSearch;
 
-use crate::{CorrelationMatrix, Error, Result};
-
-/// A relative warp `P̄_k` with a quality score.
-#[derive(Debug, Clone, PartialEq)]
-pub struct WarpEstimate {
-    /// The relative warp between the previous and the newest raw frame:
-    /// `raw_k[i] = raw_{k-1}[i + P̄[i]]`.
-    pub warp: WarpVector,
-    /// Mean correlation along the estimated path, in `[-1, 1]`: near 1 when consecutive
-    /// frames match well, low when they decorrelate (evolving scenes, missing features).
-    pub quality: f32,
-}
-
-/// Estimates the relative warp between consecutive raw frames from their correlation matrix.
-pub trait WarpEstimator: Send + Sync {
-    /// Estimates `P̄_k` from `M_k`.
-    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate>;
-}
+use crate::{CorrelationMatrix, Error, Result, WarpEstimate, WarpEstimator};
 
 /// Dynamic-programming path search through the correlation matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,7 +29,7 @@ impl Default for GraphSearch {
 }
 
 impl WarpEstimator for GraphSearch {
-    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+    fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
         let (n, w) = m.values.dim();
         if n < 2 || w == 0 {
             return Err(Error::param("correlation matrix", format!("{n}x{w}"), "needs at least 2 rows and 1 column"));

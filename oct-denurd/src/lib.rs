@@ -3,6 +3,9 @@
 //! Online correction of non-uniform rotational distortion (NURD) in rotational OCT
 //! (thesis ch. 2), classical and learned estimators behind the same traits:
 //!
+//! - [`traits`]: the three pluggable stages ([`Correlator`], [`WarpEstimator`],
+//!   [`RotationEstimator`]), the values they exchange, and the receiver rule; their
+//!   suites are in [`conformance`];
 //! - [`correlation`]: correlation matrices between consecutive frames (eq. 2.3), a reference
 //!   implementation and a fast kernel;
 //! - [`graph_search`]: relative warp `P̄_k` from a correlation matrix by dynamic programming;
@@ -30,14 +33,16 @@ pub mod reference;
 pub mod rotation;
 mod simd;
 pub mod stabilizer;
+pub mod traits;
 
 pub use consensus::{BandReport, ConsensusParams, ConsensusRotation};
-pub use correlation::{
-    CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame, ReferenceCorrelator,
-};
+pub use correlation::{CorrelationMatrix, CorrelationParams, FastCorrelator, PreparedFrame, ReferenceCorrelator};
 pub use error::{Error, Result};
 pub use fusion::{FusionMode, FusionParams, GateMode, GateParams, Observation, PiFusion};
-pub use graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
+pub use graph_search::GraphSearch;
 pub use reference::{Lookup, ReferenceStack, RulerModel};
-pub use rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
+pub use rotation::SheathRotation;
 pub use stabilizer::{Corrected, Pullback, Reference, Stabilizer, StabilizerBuilder, StackReference, StepTimings};
+pub use traits::{
+    Correlator, Prepared, RotationEstimate, RotationEstimator, RotationInput, WarpEstimate, WarpEstimator,
+};

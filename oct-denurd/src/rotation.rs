@@ -26,38 +26,7 @@ use ndarray::ArrayView2;
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 
-use crate::{Error, Result};
-
-/// A group rotation with its confidence.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RotationEstimate {
-    /// Rotation `r̄_k` in A-line pixels: `newest[i] ≈ reference[i + r]`.
-    pub rotation: f32,
-    /// Normalised peak correlation in `[-1, 1]` of the band that was used.
-    pub confidence: f32,
-    /// The depth band `start..end` (of the reference) that was used.
-    pub band: (usize, usize),
-    /// Depth samples by which that band lies deeper in the newest frame than in the reference
-    /// (0 unless the estimator tracks depth, as [`crate::ConsensusRotation`] does).
-    pub depth_offset: i64,
-}
-
-/// The images a rotation estimator sees (sec. 2.4: `F̃_k`, `F̂_{k-1}`, `F_0`).
-#[derive(Debug, Clone, Copy)]
-pub struct RotationInput<'a> {
-    /// Newest raw frame `F̃_k`.
-    pub newest: ArrayView2<'a, f32>,
-    /// Previous corrected frame `F̂_{k-1}`, if there is one.
-    pub previous_corrected: Option<ArrayView2<'a, f32>>,
-    /// Reference frame `F_0` (or the reference-stack frame for this position).
-    pub reference: ArrayView2<'a, f32>,
-}
-
-/// Estimates the group rotation of the newest frame against the reference.
-pub trait RotationEstimator: Send {
-    /// Estimates `r̄_k`.
-    fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate>;
-}
+use crate::{Error, Result, RotationEstimate, RotationEstimator, RotationInput};
 
 /// FFT cross-correlation of sheath bands (see the module docs).
 pub struct SheathRotation {

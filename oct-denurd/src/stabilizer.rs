@@ -12,11 +12,14 @@ use std::time::Instant;
 use ndarray::{Array2, ArrayView2, s};
 use oct_core::{WarpVector, warp};
 
-use crate::correlation::{CorrelationMatrix, CorrelationParams, Correlator, FastCorrelator, PreparedFrame};
+use crate::correlation::{CorrelationMatrix, CorrelationParams, FastCorrelator};
 use crate::fusion::{FusionParams, GateMode, Observation, PiFusion};
-use crate::graph_search::{GraphSearch, WarpEstimate, WarpEstimator};
+use crate::graph_search::GraphSearch;
 use crate::reference::{Lookup, ReferenceStack};
-use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput, SheathRotation};
+use crate::rotation::SheathRotation;
+use crate::traits::{
+    Correlator, Prepared, RotationEstimate, RotationEstimator, RotationInput, WarpEstimate, WarpEstimator,
+};
 use crate::{Error, Result};
 
 /// What the group rotation is measured against.
@@ -161,15 +164,10 @@ fn absolute_warp(
         let src = (j as i64 + shift).rem_euclid(n as i64) as usize;
         row.assign(&reference.slice(s![src, lo..hi]));
     }
-    let m = correlator.correlate(newest.slice(s![.., start..start + (hi - lo)]), rotated.view())?;
+    let m = correlator.correlate_frames(newest.slice(s![.., start..start + (hi - lo)]), rotated.view())?;
     let est = GraphSearch::default().estimate(&m)?;
     let warp = WarpVector::new(est.warp.as_slice().iter().map(|&v| v + shift as f32).collect())?;
     Ok(Some(WarpEstimate { warp, quality: est.quality }))
-}
-
-enum CorrelatorChoice {
-    Fast(FastCorrelator),
-    Custom(Box<dyn Correlator>),
 }
 
 /// Builder for [`Stabilizer`] with validated parameters.
@@ -189,7 +187,7 @@ pub struct StabilizerBuilder {
 impl StabilizerBuilder {
     /// Every `period` frames, check dead reckoning: the warp from frame `k - 2` to `k`
     /// measured directly against the composition of the last two relative warps (default
-    /// `Some(4)`; `None` = off; needs the built-in correlator). See [`Stabilizer`].
+    /// `Some(4)`; `None` = off; with any correlator, through its stream form). See [`Stabilizer`].
     pub fn loop_check(mut self, period: Option<usize>) -> Self {
         self.loop_check = period;
         self
@@ -214,6 +212,9 @@ impl StabilizerBuilder {
         self
     }
     /// A custom correlator instead of [`FastCorrelator`] (its own parameters then apply).
+    /// The stabiliser prepares each frame once through [`Correlator::prepare`] /
+    /// [`Correlator::refill`] and correlates with [`Correlator::correlate_into`], so an
+    /// implementation that overrides them gets buffer reuse like the built-in one.
     pub fn correlator(mut self, c: Box<dyn Correlator>) -> Self {
         self.custom_correlator = Some(c);
         self
@@ -298,9 +299,9 @@ impl StabilizerBuilder {
                 }
             }
         }
-        let correlator = match self.custom_correlator {
-            Some(c) => CorrelatorChoice::Custom(c),
-            None => CorrelatorChoice::Fast(FastCorrelator { params: self.correlation }),
+        let correlator: Box<dyn Correlator> = match self.custom_correlator {
+            Some(c) => c,
+            None => Box::new(FastCorrelator { params: self.correlation }),
         };
         Ok(Stabilizer {
             correlator,
@@ -314,7 +315,6 @@ impl StabilizerBuilder {
             absolute: self.absolute.then_some(FastCorrelator {
                 params: CorrelationParams { window: self.correlation.window, patch: 3, normalize_rows: true },
             }),
-            prev_raw: None,
             ring: [None, None, None],
             loop_period: self.loop_check,
             loop_matrix: None,
@@ -322,7 +322,6 @@ impl StabilizerBuilder {
             warp_error: None,
             prev_corrected: None,
             matrix: None,
-            normalize_rows: self.correlation.normalize_rows,
             k: 0,
             shape: None,
         })
@@ -344,7 +343,7 @@ impl StabilizerBuilder {
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct Stabilizer {
-    correlator: CorrelatorChoice,
+    correlator: Box<dyn Correlator>,
     warp: Box<dyn WarpEstimator>,
     rotation: Box<dyn RotationEstimator>,
     fusion: PiFusion,
@@ -353,9 +352,8 @@ pub struct Stabilizer {
     diagnostics: bool,
     parallel: bool,
     absolute: Option<FastCorrelator>,
-    prev_raw: Option<Array2<f32>>,
     /// Prepared frames `k % 3` (the newest, the previous and the one before).
-    ring: [Option<PreparedFrame>; 3],
+    ring: [Option<Prepared>; 3],
     loop_period: Option<usize>,
     loop_matrix: Option<CorrelationMatrix>,
     prev_relative: Option<WarpVector>,
@@ -363,7 +361,6 @@ pub struct Stabilizer {
     warp_error: Option<f32>,
     prev_corrected: Option<Array2<f32>>,
     matrix: Option<CorrelationMatrix>,
-    normalize_rows: bool,
     k: usize,
     shape: Option<(usize, usize)>,
 }
@@ -508,21 +505,19 @@ impl Stabilizer {
             correlator,
             warp: warp_est,
             rotation: rot_est,
-            prev_raw,
             ring,
             loop_period,
             loop_matrix,
             prev_relative,
             prev_corrected,
             matrix,
-            normalize_rows,
             k,
             diagnostics,
             parallel,
             absolute,
             ..
         } = self;
-        let (k, normalize_rows, diagnostics, parallel) = (*k, *normalize_rows, *diagnostics, *parallel);
+        let (k, diagnostics, parallel) = (*k, *diagnostics, *parallel);
         let absolute = &*absolute;
         let mut rotation_job = || -> Result<(RotationEstimate, Option<WarpEstimate>, f64)> {
             let t0 = Instant::now();
@@ -541,47 +536,38 @@ impl Stabilizer {
         let mut warp_job = || -> Result<(Option<WarpEstimate>, Option<f32>, f64, f64)> {
             let t1 = Instant::now();
             let slot = k % 3;
+            // Every correlator through the trait: each frame is prepared once, into the
+            // ring slot it keeps for the next two pairs (the next frame's and the loop check's).
+            match &mut ring[slot] {
+                Some(p) => correlator.refill(p, raw.view())?,
+                None => ring[slot] = Some(correlator.prepare(raw.view())?),
+            }
             if k == 0 {
-                if let CorrelatorChoice::Fast(_) = correlator {
-                    ring[0] = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?);
-                }
                 return Ok((None, None, t1.elapsed().as_secs_f64() * 1e3, 0.0));
             }
-            let prev_raw = prev_raw.as_ref().expect("set after frame 0");
-            match correlator {
-                CorrelatorChoice::Fast(c) => {
-                    match &mut ring[slot] {
-                        Some(p) => p.refill(raw.view())?,
-                        None => ring[slot] = Some(PreparedFrame::with_normalization(raw.view(), normalize_rows)?),
-                    }
-                    let (Some(next), Some(prev)) = (&ring[slot], &ring[(k - 1) % 3]) else {
-                        return Err(Error::param("stabilizer", "state", "prepared frames missing"));
-                    };
-                    let m = matrix
-                        .get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params: c.params });
-                    c.correlate_prepared_into(next, prev, m)?;
-                }
-                CorrelatorChoice::Custom(c) => *matrix = Some(c.correlate(raw.view(), prev_raw.view())?),
-            }
+            let (Some(next), Some(prev)) = (&ring[slot], &ring[(k - 1) % 3]) else {
+                return Err(Error::param("stabilizer", "state", "prepared frames missing"));
+            };
+            let params = correlator.params();
+            let m = matrix.get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params });
+            correlator.correlate_into(next, prev, m)?;
             let m = matrix.as_ref().expect("set just above");
             let corr_ms = t1.elapsed().as_secs_f64() * 1e3;
             let t2 = Instant::now();
             let est = warp_est.estimate(m)?;
             // Loop check of dead reckoning (see `Stabilizer`).
             let mut loop_error = None;
-            if let (CorrelatorChoice::Fast(c), Some(period), Some(prev_rel)) =
-                (&*correlator, loop_period, &*prev_relative)
+            if let (Some(period), Some(prev_rel)) = (loop_period, &*prev_relative)
                 && k >= 2
                 && k.is_multiple_of(period)
                 && let (Some(next), Some(older)) = (&ring[slot], &ring[(k - 2) % 3])
                 && est.warp.len() == prev_rel.len()
             {
-                let m2 = loop_matrix
-                    .get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params: c.params });
-                c.correlate_prepared_into(next, older, m2)?;
+                let m2 = loop_matrix.get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params });
+                correlator.correlate_into(next, older, m2)?;
                 let direct = GraphSearch::default().estimate(m2)?;
                 let composed = prev_rel.compose(&est.warp)?;
-                let reach = (c.params.window / 2) as f32 - 4.0;
+                let reach = (params.window / 2) as f32 - 4.0;
                 let (mut sum, mut count) = (0.0f32, 0usize);
                 for (&a, &b) in composed.as_slice().iter().zip(direct.warp.as_slice()) {
                     if a.abs() <= reach {
@@ -643,7 +629,6 @@ impl Stabilizer {
         t.wall_ms = t_step.elapsed().as_secs_f64() * 1e3;
         self.prev_corrected = Some(corrected.clone());
         self.prev_relative = relative.clone();
-        self.prev_raw = Some(raw);
         let index = self.k;
         self.k += 1;
         let gate = self.fusion.gate();

@@ -38,7 +38,7 @@ fn correlator() -> FastCorrelator {
 
 #[test]
 fn warp_shapes_for_any_number_of_alines() {
-    let est = untrained_warp();
+    let mut est = untrained_warp();
     for n in [5, 37, 256, 501, 832, 1001] {
         let e = est.estimate(&random_matrix(n, 64, n as u64)).unwrap();
         assert_eq!(e.warp.len(), n, "n = {n}");
@@ -65,7 +65,7 @@ fn rotation_shapes_for_any_number_of_alines() {
 
 #[test]
 fn the_warp_network_is_equivariant_to_circular_shifts_by_four() {
-    let est = untrained_warp();
+    let mut est = untrained_warp();
     let m = random_matrix(128, 64, 9);
     let base = est.estimate(&m).unwrap();
     for s in [4usize, 20, 64] {
@@ -182,7 +182,7 @@ fn bad_weights_give_typed_errors_naming_the_problem() {
 
 #[test]
 fn bad_input_is_refused() {
-    let est = untrained_warp();
+    let mut est = untrained_warp();
     assert!(matches!(est.estimate(&random_matrix(100, 32, 1)), Err(Error::ShapeMismatch { .. })));
     let mut m = random_matrix(100, 64, 1);
     m.values[[3, 3]] = f32::NAN;
@@ -203,7 +203,7 @@ fn bad_input_is_refused() {
 
 #[test]
 fn the_shipped_branch_a_recovers_a_generated_warp_far_better_than_chance() {
-    let est = CnnWarpEstimator::shipped().unwrap();
+    let mut est = CnnWarpEstimator::shipped().unwrap();
     let mut total = (0.0, 0.0);
     for (k, preset) in ["colon", "vascular", "tube"].into_iter().enumerate() {
         let scene = OctScene::builder(832, 512)

@@ -13,19 +13,19 @@ use oct_denurd::{
 fn our_correlators_conform() {
     for normalize_rows in [false, true] {
         let params = CorrelationParams { normalize_rows, ..CorrelationParams::default() };
-        let r = correlator::check(&FastCorrelator { params }, &Default::default()).unwrap();
+        let r = correlator::check(&mut FastCorrelator { params }, &Default::default()).unwrap();
         assert!(r.max_reference_error <= 1e-4 && r.shifts >= 5);
-        correlator::check(&ReferenceCorrelator { params }, &Default::default()).unwrap();
+        correlator::check(&mut ReferenceCorrelator { params }, &Default::default()).unwrap();
     }
     let params = CorrelationParams { window: 31, patch: 5, normalize_rows: true };
-    correlator::check(&FastCorrelator { params }, &Default::default()).unwrap();
+    correlator::check(&mut FastCorrelator { params }, &Default::default()).unwrap();
 }
 
 #[test]
 fn our_warp_estimators_conform() {
-    let r = warp::check(&GraphSearch::default(), &Default::default()).unwrap();
+    let r = warp::check(&mut GraphSearch::default(), &Default::default()).unwrap();
     assert!(r.worst_mean_error < 0.75);
-    warp::check(&CnnWarpEstimator::shipped().unwrap(), &Default::default()).unwrap();
+    warp::check(&mut CnnWarpEstimator::shipped().unwrap(), &Default::default()).unwrap();
 }
 
 #[test]
@@ -43,7 +43,11 @@ impl Correlator for ShiftedCorrelator {
     fn params(&self) -> CorrelationParams {
         self.0.params()
     }
-    fn correlate(&self, a: ndarray::ArrayView2<'_, f32>, b: ndarray::ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+    fn correlate(
+        &mut self,
+        a: ndarray::ArrayView2<'_, f32>,
+        b: ndarray::ArrayView2<'_, f32>,
+    ) -> Result<CorrelationMatrix> {
         let mut m = self.0.correlate(a, b)?;
         let w = m.params.window;
         let copy = m.values.clone();
@@ -63,7 +67,11 @@ impl Correlator for Unguarded {
     fn params(&self) -> CorrelationParams {
         self.0.params()
     }
-    fn correlate(&self, a: ndarray::ArrayView2<'_, f32>, b: ndarray::ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+    fn correlate(
+        &mut self,
+        a: ndarray::ArrayView2<'_, f32>,
+        b: ndarray::ArrayView2<'_, f32>,
+    ) -> Result<CorrelationMatrix> {
         let mut m = self.0.correlate(a, b)?;
         let first = a[[0, 0]];
         if a.iter().all(|v| *v == first) {
@@ -77,7 +85,7 @@ impl Correlator for Unguarded {
 struct ColumnNotShift;
 
 impl WarpEstimator for ColumnNotShift {
-    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+    fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
         let e = GraphSearch::default().estimate(m)?;
         let half = (m.params.window / 2) as f32;
         let warp = oct_core::WarpVector::new(e.warp.as_slice().iter().map(|v| v + half).collect())?;
@@ -101,7 +109,7 @@ impl RotationEstimator for Frozen {
 struct ZeroWarp;
 
 impl WarpEstimator for ZeroWarp {
-    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+    fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
         Ok(WarpEstimate { warp: oct_core::WarpVector::zeros(m.n_alines())?, quality: 1.0 })
     }
 }
@@ -119,13 +127,13 @@ impl RotationEstimator for Negated {
 #[test]
 fn broken_implementations_fail() {
     let fast = FastCorrelator { params: CorrelationParams::default() };
-    let e = correlator::check(&ShiftedCorrelator(fast), &Default::default()).unwrap_err();
+    let e = correlator::check(&mut ShiftedCorrelator(fast), &Default::default()).unwrap_err();
     assert_eq!(e.check, "reference");
-    let e = correlator::check(&Unguarded(fast), &Default::default()).unwrap_err();
+    let e = correlator::check(&mut Unguarded(fast), &Default::default()).unwrap_err();
     assert_eq!(e.check, "zero variance");
-    let e = warp::check(&ZeroWarp, &Default::default()).unwrap_err();
+    let e = warp::check(&mut ZeroWarp, &Default::default()).unwrap_err();
     assert_eq!(e.check, "known warp");
-    let e = warp::check(&ColumnNotShift, &Default::default()).unwrap_err();
+    let e = warp::check(&mut ColumnNotShift, &Default::default()).unwrap_err();
     assert_eq!(e.check, "known warp");
     let e = rotation::check(&mut Negated(SheathRotation::default()), &Default::default()).unwrap_err();
     assert_eq!(e.check, "pure rotation");

@@ -66,14 +66,14 @@ fn the_peak_column_is_w_half_plus_the_shift() {
 #[test]
 fn bad_inputs_are_refused() {
     let a = Array2::<f32>::zeros((16, 8));
-    let c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3, normalize_rows: false } };
+    let mut c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3, normalize_rows: false } };
     assert!(matches!(c.correlate(a.view(), a.view()), Err(Error::InvalidParameter { name: "window", .. })));
-    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0, normalize_rows: false } };
+    let mut c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0, normalize_rows: false } };
     assert!(c.correlate(a.view(), a.view()).is_err());
-    let c = FastCorrelator::default();
+    let mut c = FastCorrelator::default();
     let b = Array2::<f32>::zeros((16, 9));
     assert!(matches!(c.correlate(a.view(), b.view()), Err(Error::ShapeMismatch { .. })));
-    let c = FastCorrelator { params: CorrelationParams { window: 8, patch: 3, normalize_rows: false } };
+    let mut c = FastCorrelator { params: CorrelationParams { window: 8, patch: 3, normalize_rows: false } };
     let mut nan = a.clone();
     nan[[3, 3]] = f32::NAN;
     assert!(matches!(c.correlate(nan.view(), a.view()), Err(Error::NonFinite { .. })));

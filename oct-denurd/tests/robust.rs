@@ -74,7 +74,7 @@ fn depth_tracking_follows_a_path_length_drift() {
 struct Biased(f32);
 
 impl WarpEstimator for Biased {
-    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+    fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
         let e = GraphSearch::default().estimate(m)?;
         let w = WarpVector::new(e.warp.as_slice().iter().map(|v| v + self.0).collect())?;
         Ok(WarpEstimate { warp: w, quality: e.quality })

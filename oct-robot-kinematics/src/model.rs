@@ -194,7 +194,11 @@ pub struct TipState {
 /// Every implementation must pass [`crate::conformance::check`]: SE(3)-valid poses,
 /// an analytic Jacobian that matches finite differences, smoothness through zero
 /// curvature, exact actuator round trips and inverse-kinematics round trips.
-pub trait ContinuumModel {
+///
+/// Receiver rule (the workspace's, `docs/architecture.md`): a model is a pure function of
+/// the joint vector, so every method takes `&self`, and models are `Send + Sync`: one model
+/// can serve a controller and a planner on different threads.
+pub trait ContinuumModel: Send + Sync {
     /// The joints, in the order the joint vector uses.
     fn joints(&self) -> &[Joint];
 

@@ -3,7 +3,6 @@
 //! their model folders.
 
 use std::path::Path;
-use std::sync::Mutex;
 
 use burn::prelude::*;
 use burn::store::ModuleRecord;
@@ -12,9 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use super::input::{coarse_shift, match_score, padding, push_padded_rows, roll_rows, sheath_crop};
 use super::nets::{RotationNet, RotationNetConfig, WarpNet, WarpNetConfig};
-use crate::graph_search::{WarpEstimate, WarpEstimator};
-use crate::rotation::{RotationEstimate, RotationEstimator, RotationInput};
 use crate::{CorrelationMatrix, Error, Result};
+use crate::{RotationEstimate, RotationEstimator, RotationInput};
+use crate::{WarpEstimate, WarpEstimator};
 
 /// Configuration file of a model folder.
 pub const CONFIG_FILE: &str = "config.json";
@@ -96,7 +95,7 @@ fn tensor_to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
 /// use oct_core::synth::{nurd::warp_pair, NurdParams, OctScene, Rng};
 /// let scene = OctScene::builder(200, 128).seed(3).build()?;
 /// let pair = warp_pair(&scene.render()?.image, &NurdParams::default(), &mut Rng::new(1))?;
-/// let corr = FastCorrelator { params: CorrelationParams { normalize_rows: true, ..Default::default() } };
+/// let mut corr = FastCorrelator { params: CorrelationParams { normalize_rows: true, ..Default::default() } };
 /// let m = corr.correlate(pair.distorted.view(), pair.reference.view())?;
 /// let est = CnnWarpEstimator::shipped()?.estimate(&m)?;
 /// assert_eq!(est.warp.len(), 200);
@@ -106,7 +105,6 @@ pub struct CnnWarpEstimator {
     cfg: WarpNetConfig,
     net: WarpNet,
     device: Device,
-    buffer: Mutex<Vec<f32>>,
     continuity: bool,
 }
 
@@ -127,7 +125,7 @@ impl CnnWarpEstimator {
             ));
         }
         let device = net.devices().first().cloned().unwrap_or_else(Device::flex);
-        Ok(Self { cfg, net: net.folded(), device, buffer: Mutex::new(Vec::new()), continuity: false })
+        Ok(Self { cfg, net: net.folded(), device, continuity: false })
     }
 
     /// The shipped weights (trained by `train-denurd --branch a`, see `models/warp/manifest.json`),
@@ -190,8 +188,8 @@ impl CnnWarpEstimator {
         }
         let (lo, hi) = padding(n, self.cfg.seam_pad);
         let l = n + lo + hi;
-        let mut buf = self.buffer.lock().unwrap_or_else(|p| p.into_inner());
-        buf.clear();
+        // The input tensor takes the buffer, so there is nothing to keep between calls.
+        let mut buf = Vec::with_capacity(ms.len() * l * w);
         for m in ms {
             if m.values.dim() != (n, w) {
                 return Err(Error::ShapeMismatch {
@@ -206,7 +204,7 @@ impl CnnWarpEstimator {
             push_padded_rows(m.values.view(), lo, hi, &mut buf);
         }
         let b = ms.len();
-        let x = Tensor::<4>::from_data(TensorData::new(std::mem::take(&mut *buf), [b, 1, l, w]), &self.device);
+        let x = Tensor::<4>::from_data(TensorData::new(buf, [b, 1, l, w]), &self.device);
         let fw = self.net.forward(x);
         if self.continuity {
             let scores = tensor_to_vec(fw.scores.exp())?;
@@ -248,7 +246,7 @@ fn path_quality(m: ArrayView2<'_, f32>, p: &[f32]) -> f32 {
 }
 
 impl WarpEstimator for CnnWarpEstimator {
-    fn estimate(&self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
+    fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
         Ok(self.estimate_batch(&[m])?.remove(0))
     }
 }

@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use super::input::{padding, push_padded_rows, roll_rows, sheath_crop};
 use super::nets::{RotationNet, RotationNetConfig, WarpNet, WarpNetConfig};
-use crate::{CorrelationParams, Correlator, Error, FastCorrelator, Result};
+use crate::{CorrelationParams, Error, FastCorrelator, Result};
 
 /// Scene seeds used for training start here (`denurd-eval` uses seeds below 1000).
 pub const TRAIN_SEED_OFFSET: u64 = 1_000_000;
@@ -301,7 +301,7 @@ pub fn warp_samples(
         let mut b = g.apply(next.raw.view());
         photometric(&mut a, rng);
         photometric(&mut b, rng);
-        let m = corr.correlate(b.view(), a.view())?;
+        let m = corr.correlate_frames(b.view(), a.view())?;
         let truth = relative_warp(&prev.warp, &next.warp)?;
         let n = m.values.nrows();
         for _ in 0..crops {
