@@ -29,7 +29,7 @@ use std::time::Instant;
 use clap::Parser;
 use common::plot::{CYCLE, Canvas, WHITE};
 use common::report_dicom;
-use ndarray::{Array2, Array4, Axis};
+use ndarray::{Array2, Axis};
 use oct_acenet::data::Task;
 use oct_acenet::metrics::SheathTissue;
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
@@ -424,16 +424,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let ms_q = tq.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
 
     let n_obj = objects.len();
-    let mut arr = Array4::<f32>::zeros((frames.len(), n_obj, 3, na));
-    for (k, set) in results.iter().enumerate() {
-        for (j, s) in set.surfaces().iter().enumerate() {
-            for i in 0..na {
-                arr[[k, j, 0, i]] = s.upper()[i];
-                arr[[k, j, 1, i]] = s.lower()[i];
-                arr[[k, j, 2, i]] = s.presence()[i];
-            }
-        }
-    }
+    let arr = SurfaceSet::stack(&results)?;
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     npy::write(&out, arr.view().into_dyn(), mode)?;
     let per_frame: Vec<serde_json::Value> = names

@@ -376,12 +376,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         println!("truth    {} ({n} x {h} f32 warps, frame 0 zeros)", t.display());
     }
     if let (Some(p), Some(s)) = (&args.surfaces, &surfaces0) {
-        let mut arr = Array3::<f32>::zeros((s.len(), 3, h));
-        for (o, surf) in s.surfaces().iter().enumerate() {
-            arr.slice_mut(ndarray::s![o, 0, ..]).assign(&ndarray::ArrayView1::from(surf.upper()));
-            arr.slice_mut(ndarray::s![o, 1, ..]).assign(&ndarray::ArrayView1::from(surf.lower()));
-            arr.slice_mut(ndarray::s![o, 2, ..]).assign(&ndarray::ArrayView1::from(surf.presence()));
-        }
+        let arr = s.to_array();
         npy::write(p, arr.view().into_dyn(), mode_w)?;
         let names: Vec<&str> = s.surfaces().iter().map(|s| s.name()).collect();
         println!("surfaces {} (objects {:?} x [upper, lower, presence] x {h})", p.display(), names);

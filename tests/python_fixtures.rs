@@ -43,16 +43,7 @@ fn video() -> Array3<f32> {
 }
 
 fn surfaces(sets: &[SurfaceSet]) -> Array4<f32> {
-    let n_obj = sets[0].surfaces().len();
-    let mut out = Array4::<f32>::zeros((sets.len(), n_obj, 3, sets[0].n_alines()));
-    for (k, set) in sets.iter().enumerate() {
-        for (o, s) in set.surfaces().iter().enumerate() {
-            for (r, row) in [s.upper(), s.lower(), s.presence()].into_iter().enumerate() {
-                out.slice_mut(ndarray::s![k, o, r, ..]).assign(&Array1::from(row.to_vec()));
-            }
-        }
-    }
-    out
+    SurfaceSet::stack(sets).expect("one stream's sets")
 }
 
 /// Name -> array, as the Rust API computes them.

@@ -2,7 +2,7 @@
 //! probability (sec. 3.3.5). This is the encoding every segmenter produces and the ground
 //! truth the synthetic scenes return.
 
-use ndarray::Array2;
+use ndarray::{Array2, Array3, Array4, ArrayView3, s};
 
 use crate::{Error, Result};
 
@@ -142,5 +142,65 @@ impl SurfaceSet {
     /// Number of A-lines (0 for an empty set).
     pub fn n_alines(&self) -> usize {
         self.surfaces.first().map_or(0, Surface::n_alines)
+    }
+
+    /// The set as one array `(n_objects, 3, n_alines)`: rows upper, lower, presence, in
+    /// the order of [`SurfaceSet::surfaces`] (the layout the examples and the Python
+    /// package write to NPY).
+    pub fn to_array(&self) -> Array3<f32> {
+        let mut out = Array3::<f32>::zeros((self.len(), 3, self.n_alines()));
+        for (o, surf) in self.surfaces.iter().enumerate() {
+            for (r, row) in [surf.upper(), surf.lower(), surf.presence()].into_iter().enumerate() {
+                for (dst, &v) in out.slice_mut(s![o, r, ..]).iter_mut().zip(row) {
+                    *dst = v;
+                }
+            }
+        }
+        out
+    }
+
+    /// The inverse of [`SurfaceSet::to_array`]: `names[o]` names row block `o` of
+    /// `(n_objects, 3, n_alines)`; refuses a wrong shape and what [`Surface::new`] and
+    /// [`SurfaceSet::new`] refuse.
+    pub fn from_array(names: &[impl AsRef<str>], array: ArrayView3<'_, f32>) -> Result<Self> {
+        let (n_obj, rows, n) = array.dim();
+        if rows != 3 || n_obj != names.len() {
+            return Err(Error::ShapeMismatch {
+                what: "surface array (objects, [upper, lower, presence], A-lines)",
+                expected: vec![names.len(), 3, n],
+                got: array.shape().to_vec(),
+            });
+        }
+        let list = names
+            .iter()
+            .zip(array.outer_iter())
+            .map(|(name, a)| Surface::new(name.as_ref(), a.row(0).to_vec(), a.row(1).to_vec(), a.row(2).to_vec()))
+            .collect::<Result<Vec<_>>>()?;
+        Self::new(list)
+    }
+
+    /// Sets of one stream as one array `(n_frames, n_objects, 3, n_alines)`; every set
+    /// must have the first one's object names and A-line count (a `ShapeMismatch` names
+    /// the first that does not). An empty slice gives `(0, 0, 3, 0)`.
+    pub fn stack(sets: &[SurfaceSet]) -> Result<Array4<f32>> {
+        let Some(first) = sets.first() else { return Ok(Array4::zeros((0, 0, 3, 0))) };
+        let mut out = Array4::<f32>::zeros((sets.len(), first.len(), 3, first.n_alines()));
+        for (k, set) in sets.iter().enumerate() {
+            let same_names =
+                set.len() == first.len() && set.surfaces.iter().zip(&first.surfaces).all(|(a, b)| a.name == b.name);
+            if !same_names || set.n_alines() != first.n_alines() {
+                return Err(Error::ShapeMismatch {
+                    what: if same_names {
+                        "A-lines of a surface set in a stack"
+                    } else {
+                        "objects of a surface set in a stack"
+                    },
+                    expected: vec![k, first.len(), first.n_alines()],
+                    got: vec![k, set.len(), set.n_alines()],
+                });
+            }
+            out.slice_mut(s![k, .., .., ..]).assign(&set.to_array());
+        }
+        Ok(out)
     }
 }

@@ -208,11 +208,8 @@ mod tests {
     /// Both intrinsics kernels against plain dot products, whichever this CPU dispatches to.
     #[test]
     fn avx2_and_avx512_kernels_match_plain_dots() {
-        let mut s = 1u64;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-        };
+        let mut rng = oct_core::synth::Rng::new(1);
+        let mut next = || rng.range(-0.5, 0.5) as f32;
         for (rows, w, len) in [(1usize, 3usize, 8usize), (5, 9, 40), (9, 64, 528)] {
             let av: Vec<Vec<f32>> = (0..rows).map(|_| (0..len).map(|_| next()).collect()).collect();
             let bv: Vec<Vec<f32>> = (0..rows + w - 1).map(|_| (0..len).map(|_| next()).collect()).collect();

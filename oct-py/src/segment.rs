@@ -6,7 +6,7 @@ use ndarray::{Array1, Array4, ArrayView2, ArrayView3};
 use numpy::IntoPyArray;
 use oct_acenet::data::Task;
 use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
-use oct_core::{Surface, SurfaceSet};
+use oct_core::SurfaceSet;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -70,18 +70,8 @@ impl Encoder {
 }
 
 /// Surface sets -> `[n, n_obj, 3, n_alines]` (upper, lower, presence).
-pub fn surfaces_array(sets: &[SurfaceSet]) -> Array4<f32> {
-    let n_obj = sets.first().map_or(0, |s| s.surfaces().len());
-    let n_alines = sets.first().map_or(0, |s| s.n_alines());
-    let mut out = Array4::<f32>::zeros((sets.len(), n_obj, 3, n_alines));
-    for (k, set) in sets.iter().enumerate() {
-        for (o, s) in set.surfaces().iter().enumerate() {
-            for (r, row) in [s.upper(), s.lower(), s.presence()].into_iter().enumerate() {
-                out.slice_mut(ndarray::s![k, o, r, ..]).assign(&ndarray::ArrayView1::from(row));
-            }
-        }
-    }
-    out
+pub fn surfaces_array(sets: &[SurfaceSet]) -> PyResult<Array4<f32>> {
+    SurfaceSet::stack(sets).py()
 }
 
 /// `[n_obj, 3, n_alines]` and the object names -> a surface set.
@@ -95,15 +85,7 @@ pub fn surface_set(surfaces: ArrayView3<'_, f32>, names: &[String]) -> PyResult<
             surfaces.shape()
         )));
     }
-    let list = names
-        .iter()
-        .zip(surfaces.outer_iter())
-        .map(|(name, s)| {
-            let row = |r: usize| s.row(r).to_vec();
-            Surface::new(name.clone(), row(0), row(1), row(2)).py()
-        })
-        .collect::<PyResult<Vec<_>>>()?;
-    SurfaceSet::new(list).py()
+    SurfaceSet::from_array(names, surfaces).py()
 }
 
 /// A loaded encoder, for segmenting many batches without reloading the model.
@@ -142,7 +124,7 @@ impl Segmenter {
             };
             Ok((sets, scores))
         })?;
-        let surfaces = surfaces_array(&sets).into_pyarray(py);
+        let surfaces = surfaces_array(&sets)?.into_pyarray(py);
         let names = self.objects.clone();
         Ok(match scores {
             Some(q) => (surfaces, names, q.into_pyarray(py)).into_pyobject(py)?.into_any(),

@@ -82,7 +82,7 @@ pub fn simulate_catheter<'py>(
             sets.push(f.surfaces);
         }
         let meta = (sim.pixel_size_m(), sim.frame_period_s());
-        Ok((image, wa, wr, rotation, contact, pullback, time, surfaces_array(&sets), meta))
+        Ok((image, wa, wr, rotation, contact, pullback, time, surfaces_array(&sets)?, meta))
     })?;
     let (image, wa, wr, rotation, contact, pullback, time, surfaces, (pixel, period)) = out;
     let d = PyDict::new(py);
@@ -151,7 +151,7 @@ pub fn nurd_video<'py>(
     d.set_item("clean", clean.into_pyarray(py))?;
     d.set_item("warp", warp.into_pyarray(py))?;
     d.set_item("rotation", rotation.into_pyarray(py))?;
-    d.set_item("surfaces", surfaces_array(&sets).into_pyarray(py))?;
+    d.set_item("surfaces", surfaces_array(&sets)?.into_pyarray(py))?;
     d.set_item("objects", names)?;
     Ok(d)
 }
