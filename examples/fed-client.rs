@@ -12,8 +12,9 @@
 //! fed-client compare   A B [--tolerance T] [--part all|shared|local]
 //! ```
 //!
-//! A site folder holds what never leaves the site: its network (`config.json`, `model.bpk`),
-//! Adam state (`optimizer.bpk`) and progress (`site.json`). Its private data are generated
+//! A site folder (`oct_acenet::federated::store::SiteStore`) holds what never leaves the
+//! site: its network (`config.json`, `model.bpk`), Adam state (`optimizer.bpk`) and
+//! progress (`site.json`). Its private data are generated
 //! from the site's seed (a real site would read its own annotated folder). `train` loads the
 //! received part into the site's network (the first call, with `--part all`, creates the
 //! site from it), trains, and writes the part the strategy sends back plus `update.json`
@@ -21,17 +22,14 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use burn::prelude::*;
-use burn::store::ModuleRecord;
 use clap::{Parser, Subcommand};
 use oct_acenet::AceNetConfig;
-use oct_acenet::data::{SHARED_OBJECTS, Task, load_annotated};
-use oct_acenet::federated::{Part, Partition, Site, SiteProgress, SiteSpec, Update, Weights, aggregate};
-use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
-use oct_acenet::train::{Stage, TrainParams};
-use serde::{Deserialize, Serialize};
+use oct_acenet::data::{SHARED_OBJECTS, Task};
+use oct_acenet::federated::{NewSite, Part, Partition, SiteStore, Update, UpdateRecord, Weights, aggregate};
+use oct_acenet::train::Stage;
 
 #[derive(Parser, Debug)]
 #[command(about = "Rust trainer and aggregator behind the Flower app of federated ACE-Net")]
@@ -149,28 +147,6 @@ enum Cmd {
     },
 }
 
-#[derive(Serialize, Deserialize)]
-struct SiteFile {
-    spec: SiteSpec,
-    batch: usize,
-    progress: SiteProgress,
-    /// The annotated folder the site trains on (`None`: generated scenes).
-    #[serde(default)]
-    data: Option<PathBuf>,
-}
-
-#[derive(Serialize, Deserialize)]
-struct UpdateFile {
-    #[serde(rename = "num-examples")]
-    num_examples: u64,
-    site: String,
-    loss_total: f32,
-    loss_coord_px: f32,
-    loss_pixel: f32,
-    epochs: u64,
-    steps: u64,
-}
-
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 /// Most local epochs in one round.
@@ -185,88 +161,6 @@ fn parse_part(s: &str) -> Res<Part> {
         "local" => Ok(Part::Local),
         _ => Err(format!("--part {s:?}: all, shared or local").into()),
     }
-}
-
-fn read_json<T: for<'de> Deserialize<'de>>(p: &Path) -> Res<T> {
-    let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?)
-}
-
-/// How a site is created on its first round.
-struct NewSite<'a> {
-    task: Option<&'a str>,
-    data: Option<&'a Path>,
-    tiny: bool,
-    train_size: usize,
-    test_size: usize,
-    batch: usize,
-    seed: u64,
-}
-
-/// The site's network and private data: an annotated folder, or generated scenes.
-fn make_site(spec: SiteSpec, cfg: AceNetConfig, batch: usize, data: Option<&Path>) -> Res<Site> {
-    let dev = device();
-    Ok(match data {
-        None => Site::new(spec, cfg, TrainParams::default(), batch, NEW_SITE_INIT_SEED, &dev)?,
-        Some(dir) => {
-            let mut all = load_annotated(dir, &SHARED_OBJECTS, cfg.alines, cfg.depth)?;
-            if all.len() < 2 {
-                return Err(format!("{}: needs at least 2 annotated images (train + test)", dir.display()).into());
-            }
-            let test = all.split_off(all.len() - (all.len() / 5).max(1));
-            Site::with_samples(spec, cfg, TrainParams::default(), batch, NEW_SITE_INIT_SEED, all, test, &dev)?
-        }
-    })
-}
-
-/// Initialisation seed of a new site's network: irrelevant, the first round loads the
-/// broadcast model over it.
-const NEW_SITE_INIT_SEED: u64 = 0;
-
-/// Opens the site folder, or creates it from `received` on the first round; returns the
-/// site and its batch size.
-fn open_site(dir: &Path, received: &Weights, part: Part, new: &NewSite) -> Res<(Site, usize)> {
-    let dev = device();
-    let partition = Partition::default();
-    let site_file = dir.join("site.json");
-    if site_file.exists() {
-        let sf: SiteFile = read_json(&site_file)?;
-        let cfg: AceNetConfig = read_json(&dir.join(CONFIG_FILE))?;
-        let mut site = make_site(sf.spec, cfg.clone(), sf.batch, sf.data.as_deref())?;
-        let w = dir.join(WEIGHTS_FILE);
-        let record = ModuleRecord::load(&w).map_err(|e| format!("{}: {e}", w.display()))?;
-        let model = cfg.init(&dev)?.try_load_record(record).map_err(|e| format!("{}: {e}", w.display()))?;
-        site.restore(model, sf.progress);
-        let opt = dir.join("optimizer.bpk");
-        if opt.exists() {
-            site.load_optimizer(&opt)?;
-        }
-        return Ok((site, sf.batch));
-    }
-    if part != Part::All {
-        return Err(format!(
-            "{}: no site state yet, so the first round must send the whole model (--part all)",
-            dir.display()
-        )
-        .into());
-    }
-    let task = Task::parse(new.task.ok_or("--task is needed to create a site")?)?;
-    let cfg = if new.tiny { AceNetConfig::tiny(&SHARED_OBJECTS) } else { AceNetConfig::small(&SHARED_OBJECTS) };
-    let name = dir.file_name().map_or_else(|| task.name().to_string(), |n| n.to_string_lossy().to_string());
-    let spec = SiteSpec { name, task, train_size: new.train_size, test_size: new.test_size, seed: new.seed };
-    let mut site = make_site(spec, cfg, new.batch, new.data)?;
-    site.load_global(received, Part::All, &partition)
-        .map_err(|e| format!("the received model does not fit this site's network (--tiny {}): {e}", new.tiny))?;
-    Ok((site, new.batch))
-}
-
-fn save_site(site: &Site, batch: usize, data: Option<PathBuf>, dir: &Path) -> Res<()> {
-    save_model(site.config(), &site.model(), dir, true)?;
-    site.save_optimizer(&dir.join("optimizer.bpk"))?;
-    let sf = SiteFile { spec: site.spec.clone(), batch, progress: site.progress(), data };
-    let p = dir.join("site.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&sf)?).map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(())
 }
 
 fn main() {
@@ -339,9 +233,10 @@ fn real_main() -> Res<()> {
             };
             let global = Weights::load_dir(&received)?;
             std::fs::create_dir_all(&site_dir).map_err(|e| format!("--site-dir {}: {e}", site_dir.display()))?;
-            let new =
-                NewSite { task: task.as_deref(), data: data.as_deref(), tiny, train_size, test_size, batch, seed };
-            let (mut site, batch) = open_site(&site_dir, &global, part, &new)?;
+            let task = task.as_deref().map(Task::parse).transpose()?;
+            let new = NewSite { task, data: data.clone(), tiny, train_size, test_size, batch, seed };
+            let store = SiteStore::new(&site_dir);
+            let (mut site, batch) = store.open(&global, part, &new, &device())?;
             site.load_global(&global, part, &partition)?;
             if let Some(log) = &log {
                 site.weights()?.save_dir(log.join("start"), true)?;
@@ -349,13 +244,13 @@ fn real_main() -> Res<()> {
             let loss = site.train_epochs(local_epochs, stage)?;
             let data = match data {
                 Some(d) => Some(std::fs::canonicalize(&d).map_err(|e| format!("--data {}: {e}", d.display()))?),
-                None => read_json::<SiteFile>(&site_dir.join("site.json")).ok().and_then(|f| f.data),
+                None => store.record().ok().and_then(|r| r.data),
             };
-            save_site(&site, batch, data, &site_dir)?;
+            store.save(&site, batch, data)?;
             let sent = site.weights()?.select(part, &partition);
             sent.save_dir(&out, false)?;
             let p = site.progress();
-            let meta = UpdateFile {
+            let meta = UpdateRecord {
                 num_examples: site.num_examples(),
                 site: site.spec.name.clone(),
                 loss_total: loss.total,
@@ -386,7 +281,7 @@ fn real_main() -> Res<()> {
             }
             let global = Weights::load_dir(&received)?;
             let new = NewSite { task: None, data: None, tiny: false, train_size: 1, test_size: 1, batch: 1, seed: 1 };
-            let (mut site, _) = open_site(&site_dir, &global, Part::Shared, &new)?;
+            let (mut site, _) = SiteStore::new(&site_dir).open(&global, Part::Shared, &new, &device())?;
             site.load_global(&global, part, &partition)?;
             let scores = site.evaluate(site.test_set())?;
             let n = scores.len().max(1) as f64;

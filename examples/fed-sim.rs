@@ -32,7 +32,7 @@ use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_acenet::AceNetConfig;
 use oct_acenet::data::{SHARED_OBJECTS, Sample, Task};
-use oct_acenet::federated::{Part, Partition, Schedule, Site, SiteSpec, Strategy, Weights, aggregate};
+use oct_acenet::federated::{Federation, Partition, Schedule, Site, SiteSpec, Strategy, Weights};
 use oct_acenet::metrics::ObjectScore;
 use oct_acenet::train::TrainParams;
 use serde::{Deserialize, Serialize};
@@ -153,14 +153,13 @@ fn run(
     let t0 = Instant::now();
     let dev = Device::flex();
     let partition = if args.share_bn_stats { Partition::backbone_only() } else { Partition::default() };
-    let mut sites = specs
+    let sites = specs
         .iter()
         .map(|s| Site::new(s.clone(), cfg.clone(), TrainParams::default(), args.batch, args.seed, &dev))
         .collect::<Result<Vec<_>, _>>()?;
-    for s in &mut sites {
-        s.load_global(init, Part::All, &partition)?;
-    }
-    let tests: Vec<(Task, Vec<Sample>)> = sites.iter().map(|s| (s.spec.task, s.test_set().to_vec())).collect();
+    let mut fed = Federation::new(sites, partition)?;
+    fed.broadcast(init)?;
+    let tests: Vec<(Task, Vec<Sample>)> = fed.sites().iter().map(|s| (s.spec.task, s.test_set().to_vec())).collect();
     let schedule = Schedule {
         pretrain_rounds: args.pretrain_rounds.min(args.rounds),
         finetune_rounds: args.rounds.saturating_sub(args.pretrain_rounds),
@@ -172,29 +171,17 @@ fn run(
             Strategy::PartialFed => schedule.strategy(round),
             s => s,
         };
-        let mut losses = Vec::new();
-        let mut own_local = Vec::new();
-        for s in &mut sites {
-            losses.push(s.train_epochs(args.local_epochs, stage)?);
-            own_local.push(if this.part().is_some() { s.evaluate(s.test_set())? } else { Vec::new() });
+        let outcome = fed.round(this, stage, args.local_epochs, true)?;
+        for r in outcome.aggregation.iter().flat_map(|a| &a.refused) {
+            eprintln!("  round {round}: {}", r.error);
         }
-        if let Some(part) = this.part() {
-            let updates = sites.iter().map(|s| s.update(this, &partition)).collect::<Result<Vec<_>, _>>()?;
-            let updates: Vec<_> = updates.into_iter().flatten().collect();
-            let expected = sites[0].weights()?.select(part, &partition).spec();
-            let agg = aggregate(&expected, &updates)?;
-            for r in &agg.refused {
-                eprintln!("  round {round}: {}", r.error);
-            }
-            for s in &mut sites {
-                s.load_global(&agg.weights, part, &partition)?;
-            }
-        }
+        let (losses, mut own_local) = (outcome.losses, outcome.local_scores.into_iter());
+        let sites = fed.sites();
         let mut line =
             format!("{:>10} round {:>3}/{} ({:?}, {:?})", strategy.name(), round + 1, args.rounds, this, stage);
-        for ((s, l), own_local) in sites.iter().zip(&losses).zip(own_local) {
+        for (s, l) in sites.iter().zip(&losses) {
             let own = s.evaluate(s.test_set())?;
-            let own_local = if own_local.is_empty() { own.clone() } else { own_local };
+            let own_local = own_local.next().unwrap_or_else(|| own.clone());
             let cross_samples = cross_set(&tests, s.spec.task);
             let cross = if cross_samples.is_empty() { Vec::new() } else { s.evaluate(&cross_samples)? };
             line += &format!(

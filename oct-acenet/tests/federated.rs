@@ -306,3 +306,70 @@ fn a_site_with_its_own_samples_checks_their_labels() {
     assert!(e.to_string().contains("catheter, lumen, tissue"), "{e}");
     assert!(Site::with_samples(spec, tiny(), TrainParams::default(), 2, 1, vec![], vec![], &dev).is_err());
 }
+
+#[test]
+fn a_site_store_creates_saves_and_restores_a_site() {
+    use oct_acenet::federated::{NewSite, SiteStore};
+    let tmp = tempfile::tempdir().unwrap();
+    let store = SiteStore::new(tmp.path().join("oct"));
+    std::fs::create_dir_all(store.dir()).unwrap();
+    let dev = Device::flex();
+    let received = Weights::from_model(&model(3)).unwrap();
+    let new = NewSite { task: Some(Task::Oct), data: None, tiny: true, train_size: 6, test_size: 2, batch: 3, seed: 5 };
+    // The first round must send the whole model, and a new site needs its modality.
+    assert!(matches!(store.open(&received, Part::Shared, &new, &dev), Err(Error::Model { .. })));
+    let no_task = NewSite { task: None, ..new.clone() };
+    assert!(matches!(store.open(&received, Part::All, &no_task, &dev), Err(Error::InvalidParameter { .. })));
+    assert!(!store.exists());
+
+    let (mut site, batch) = store.open(&received, Part::All, &new, &dev).unwrap();
+    assert_eq!((batch, site.spec.name.as_str()), (3, "oct"));
+    assert!(site.weights().unwrap() == received, "a new site starts from the received model");
+    site.train_epochs(1, Stage::Early).unwrap();
+    store.save(&site, batch, None).unwrap();
+    assert!(store.exists());
+    assert!(!store.dir().join(".saving").exists(), "the staging folder is gone after a save");
+    let record = store.record().unwrap();
+    assert_eq!(record.progress, site.progress());
+    assert_eq!((record.batch, record.spec.train_size), (3, 6));
+
+    // Reopened: the trained network and its progress, whatever the round sends.
+    let (again, batch) = store.open(&received, Part::Shared, &new, &dev).unwrap();
+    assert_eq!(batch, 3);
+    assert_eq!(again.progress(), site.progress());
+    let d = again.weights().unwrap().max_abs_diff(&site.weights().unwrap()).unwrap();
+    assert!(d < 1e-6, "restored weights differ by {d}");
+    assert!(again.weights().unwrap().max_abs_diff(&received).unwrap() > 0.0);
+
+    // A corrupt site.json is a typed error naming the file.
+    std::fs::write(store.dir().join("site.json"), "{ not json").unwrap();
+    match store.open(&received, Part::Shared, &new, &dev) {
+        Err(Error::Model { path, .. }) => assert!(path.ends_with("site.json"), "{path}"),
+        other => panic!("expected Error::Model, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn a_federation_round_trains_locally_then_shares_by_strategy() {
+    use oct_acenet::federated::Federation;
+    let p = Partition::default();
+    assert!(matches!(Federation::new(vec![], p.clone()), Err(Error::InvalidParameter { .. })));
+    let mut fed = Federation::new(vec![site(Task::Oct, 1), site(Task::Ivus, 2)], p.clone()).unwrap();
+    fed.broadcast(&Weights::from_model(&model(4)).unwrap()).unwrap();
+    // FedAvg: afterwards every site holds the same whole model.
+    let out = fed.round(Strategy::FedAvg, Stage::Early, 1, true).unwrap();
+    assert_eq!((out.losses.len(), out.local_scores.len()), (2, 2));
+    let agg = out.aggregation.expect("FedAvg aggregates");
+    assert!(agg.refused.is_empty());
+    assert!(fed.sites()[0].weights().unwrap() == fed.sites()[1].weights().unwrap());
+    // PartialFed: the shared part is common, the backbones stay apart.
+    fed.round(Strategy::PartialFed, Stage::Early, 1, false).unwrap();
+    let (a, b) = (fed.sites()[0].weights().unwrap(), fed.sites()[1].weights().unwrap());
+    assert!(a.select(Part::Shared, &p) == b.select(Part::Shared, &p));
+    assert!(a.select(Part::Local, &p) != b.select(Part::Local, &p));
+    // Local only: nothing is aggregated and the shared parts drift apart.
+    let out = fed.round(Strategy::LocalOnly, Stage::Early, 1, true).unwrap();
+    assert!(out.aggregation.is_none() && out.local_scores.is_empty());
+    let (a, b) = (fed.sites()[0].weights().unwrap(), fed.sites()[1].weights().unwrap());
+    assert!(a.select(Part::Shared, &p) != b.select(Part::Shared, &p));
+}

@@ -18,6 +18,10 @@
 //!   rounds.
 //! - [`Site`]: one institution: its private train / test split, its local network and
 //!   optimizer state, local epochs, and evaluation.
+//! - [`Federation`]: sites in one process, one round at a time ([`Federation::round`]:
+//!   local epochs, then the aggregation loaded back into every site).
+//! - [`store`]: a site's folder between rounds ([`SiteStore`]: open or create, save
+//!   atomically), the on-disk protocol of the Flower app's `fed-client`.
 //!
 //! ```
 //! use oct_acenet::federated::{aggregate, NamedTensor, Update, Weights};
@@ -48,6 +52,11 @@ use crate::metrics::ObjectScore;
 use crate::net::{AceNet, AceNetConfig};
 use crate::train::{Batch, LossParts, Stage, TrainParams, Trainer};
 use crate::{Error, Result};
+
+pub mod federation;
+pub mod store;
+pub use federation::{Federation, RoundOutcome};
+pub use store::{NewSite, SiteRecord, SiteStore, UpdateRecord};
 
 /// Name of the index file of a weights folder.
 pub const INDEX_FILE: &str = "index.json";
