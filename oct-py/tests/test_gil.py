@@ -64,4 +64,8 @@ def test_two_threads_push_faster_than_in_series(frames):
     for _ in range(5):
         series = min(series, run(False))
         parallel = min(parallel, run(True))
-    assert parallel < 0.85 * series, f"parallel {parallel:.3f} s, series {series:.3f} s"
+    # With the GIL held through a push the two threads would take turns: parallel >= series.
+    # Released, they overlap, but not fully: conftest's RAYON_NUM_THREADS=1 gives Rayon's
+    # global pool one worker, and both stabilisers' parallel sections queue on it. Measured
+    # ratios on 2-vCPU machines: 0.70 to 0.87 (a 0.85 bound failed CI at 0.872 and 0.87).
+    assert parallel < 0.95 * series, f"parallel {parallel:.3f} s, series {series:.3f} s"
