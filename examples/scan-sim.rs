@@ -21,6 +21,7 @@ use oct_control::controller::{
 };
 use oct_control::scan::ScanParams;
 use oct_control::sim::{Drive, Motion, SimConfig, SimResult, Simulator, TissueParams};
+use oct_control::tactile::TactileParams;
 use oct_core::io::{WriteMode, png};
 
 /// `--controller`.
@@ -316,17 +317,15 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
             Box::new(FixedBending::new(a.bend_deg.to_radians(), limits)?)
         }
     };
+    // The shipped OCT ACE-Net calls the tissue layer `mucosa`: the tactile reading follows.
+    if a.encoder == EncoderArg::Acenet {
+        config.tactile = Some(TactileParams { tissue_object: "mucosa".into(), ..config.default_tactile() });
+    }
     let sim = Simulator::new(config.clone())?;
     let band = sim.sheath_band();
     let mut classical =
         PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })?;
-    // The shipped OCT ACE-Net calls the tissue layer `mucosa`; the tactile perception reads
-    // the tissue surface from an object named `tissue`.
-    let mut acenet = Renamed {
-        inner: oct_acenet::AceNetEncoder::shipped(oct_acenet::data::Task::Oct)?,
-        from: "mucosa",
-        to: "tissue",
-    };
+    let mut acenet = oct_acenet::AceNetEncoder::shipped(oct_acenet::data::Task::Oct)?;
     let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder {
         EncoderArg::Classical => Some(&mut classical),
         EncoderArg::Truth => None,
@@ -404,7 +403,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
             return Err(format!("{} exists; choose a new --out folder", dir.display()).into());
         }
         std::fs::create_dir_all(dir)?;
-        write_outputs(dir, &result, band.1 as f32)?;
+        write_outputs(dir, &result, &config.tactile_params())?;
         println!("wrote {}", dir.display());
     }
     if a.json {
@@ -416,7 +415,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-fn write_outputs(dir: &Path, r: &SimResult, _sheath_px: f32) -> Result<(), Box<dyn std::error::Error>> {
+fn write_outputs(dir: &Path, r: &SimResult, tactile: &TactileParams) -> Result<(), Box<dyn std::error::Error>> {
     // Force and contact ratio over time.
     let t_end = r.frames.last().map_or(1.0, |f| f.time);
     let fmax = r.frames.iter().map(|f| f.force * 1e3).fold(10.0f64, f64::max) * 1.1;
@@ -453,8 +452,8 @@ fn write_outputs(dir: &Path, r: &SimResult, _sheath_px: f32) -> Result<(), Box<d
                 }
             }
         }
-        let sheath = k.surfaces.get("sheath").expect("encoder output");
-        let tissue = k.surfaces.get("tissue").expect("encoder output");
+        let get = |name: &str| k.surfaces.get(name).ok_or_else(|| format!("kept frame {}: no `{name}`", k.index));
+        let (sheath, tissue) = (get(&tactile.sheath_object)?, get(&tactile.tissue_object)?);
         for i in 0..n {
             let s = sheath.lower()[i].round() as usize;
             let put = |rgb: &mut ndarray::Array3<u8>, z: usize, c: [u8; 3]| {
@@ -476,30 +475,4 @@ fn write_outputs(dir: &Path, r: &SimResult, _sheath_px: f32) -> Result<(), Box<d
     }
     let _ = BLACK;
     Ok(())
-}
-
-/// A surface encoder whose object `from` is reported as `to`.
-struct Renamed<E> {
-    inner: E,
-    from: &'static str,
-    to: &'static str,
-}
-
-impl<E: SurfaceEncoder> SurfaceEncoder for Renamed<E> {
-    fn objects(&self) -> Vec<String> {
-        self.inner.objects().into_iter().map(|o| if o == self.from { self.to.to_string() } else { o }).collect()
-    }
-
-    fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<oct_core::SurfaceSet> {
-        let set = self.inner.encode(frame)?;
-        let renamed = set
-            .surfaces()
-            .iter()
-            .map(|s| {
-                let name = if s.name() == self.from { self.to } else { s.name() };
-                oct_core::Surface::new(name, s.upper().to_vec(), s.lower().to_vec(), s.presence().to_vec())
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(oct_core::SurfaceSet::new(renamed)?)
-    }
 }

@@ -34,6 +34,17 @@ pub enum Error {
     /// A surface the tactile state needs is missing from the surface set.
     #[error("surface set has no object named `{0}`")]
     MissingObject(String),
+    /// The surface encoder does not segment an object the tactile reading needs.
+    #[error(
+        "the encoder segments {objects:?}, without `{missing}` that the tactile reading needs \
+         (set SimConfig::tactile, or TactileParams' sheath_object / tissue_object, to its names)"
+    )]
+    EncoderObjects {
+        /// The object the reading needs.
+        missing: String,
+        /// The encoder's objects.
+        objects: Vec<String>,
+    },
     /// Too little or degenerate data for a fit.
     #[error("cannot fit {what}: {reason}")]
     Fit {

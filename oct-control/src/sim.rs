@@ -178,6 +178,12 @@ pub struct SimConfig {
     /// acted on: the frame counts as a failed perception (the tactile filter coasts, as
     /// for an encoder error). 0 acts on every frame.
     pub min_quality: f32,
+    /// How the segmented surfaces are read as tactile information; `None` is
+    /// [`SimConfig::default_tactile`]. Start from that one to change the reading (object
+    /// names, contact tolerance, quality threshold): its geometry (`pixel_size`,
+    /// `field_of_view`, `sheath_radius`) is the simulated catheter's, and
+    /// [`Simulator::new`] refuses a different one.
+    pub tactile: Option<TactileParams>,
 }
 
 impl SimConfig {
@@ -199,7 +205,26 @@ impl SimConfig {
             substeps: 10,
             keep_frames: Vec::new(),
             min_quality: 0.5,
+            tactile: None,
         }
+    }
+
+    /// Depth of one sample of the simulated B-scans (m): the imaged range (sheath radius
+    /// plus field of view) over `image.1` samples.
+    pub fn pixel_size(&self) -> f64 {
+        (SHEATH_RADIUS + SHEATH_FIELD_OF_VIEW) / self.image.1.max(1) as f64
+    }
+
+    /// The tactile reading used when [`SimConfig::tactile`] is `None`:
+    /// [`TactileParams::stras`] at [`SimConfig::pixel_size`], reading the objects `sheath`
+    /// and `tissue` (those of `oct_acenet::PathSearchEncoder`).
+    pub fn default_tactile(&self) -> TactileParams {
+        TactileParams::stras(self.pixel_size())
+    }
+
+    /// The tactile reading a run uses: [`SimConfig::tactile`], or the default.
+    pub fn tactile_params(&self) -> TactileParams {
+        self.tactile.clone().unwrap_or_else(|| self.default_tactile())
     }
 
     fn check(&self) -> Result<()> {
@@ -233,6 +258,24 @@ impl SimConfig {
                 value: format!("{:?}", self.image),
                 reason: "needs at least 16 A-lines and 64 depth samples",
             });
+        }
+        if let Some(t) = &self.tactile {
+            t.check()?;
+            let d = self.default_tactile();
+            let same = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+            for (name, got, want) in [
+                ("tactile.pixel_size", t.pixel_size, d.pixel_size),
+                ("tactile.field_of_view", t.field_of_view, d.field_of_view),
+                ("tactile.sheath_radius", t.sheath_radius, d.sheath_radius),
+            ] {
+                if !same(got, want) {
+                    return Err(Error::InvalidParameter {
+                        name,
+                        value: format!("{got} m (the simulated catheter has {want} m)"),
+                        reason: "must be the simulated catheter's: start from SimConfig::default_tactile",
+                    });
+                }
+            }
         }
         Ok(())
     }
@@ -382,7 +425,8 @@ impl Simulator {
                     .intensity(acq.speckle_sigma_aline, acq.speckle_sigma_depth)
             })
             .collect();
-        let tactile = TactileParams::stras(scene.pixel_size_m());
+        debug_assert!((scene.pixel_size_m() - config.pixel_size()).abs() <= 1e-12);
+        let tactile = config.tactile_params();
         let filter = TactileFilter::new(config.filter_gates.0, config.filter_gates.1, &tactile)?;
 
         let mut q = robot.home().to_vec();
@@ -518,8 +562,8 @@ impl Simulator {
         let up: Vec<f32> = radii.iter().map(|&r| ((r / dz) as f32).min(last)).collect();
         let pres: Vec<f32> = up.iter().map(|&u| if u < last { 1.0 } else { 0.0 }).collect();
         Ok(SurfaceSet::new(vec![
-            Surface::new("sheath", vec![s - 9.0; n], vec![s; n], vec![1.0; n])?,
-            Surface::new("tissue", up.clone(), up, pres)?,
+            Surface::new(&self.tactile.sheath_object, vec![s - 9.0; n], vec![s; n], vec![1.0; n])?,
+            Surface::new(&self.tactile.tissue_object, up.clone(), up, pres)?,
         ])?)
     }
 
@@ -575,6 +619,14 @@ impl Simulator {
         let mut quality = None;
         let perceived = match encoder {
             Some(enc) => {
+                // An encoder without the objects the tactile reading needs would fail every
+                // frame without a word: refuse it instead.
+                let objects = enc.objects();
+                for name in [&self.tactile.sheath_object, &self.tactile.tissue_object] {
+                    if !objects.contains(name) {
+                        return Err(Error::EncoderObjects { missing: name.clone(), objects });
+                    }
+                }
                 let k = self.frame % self.tissue_speckle.len();
                 let img = self.scene.render_surface(
                     &radii,

@@ -434,3 +434,47 @@ fn the_simulator_does_not_act_on_segmentations_the_image_does_not_support() {
     assert!(r.frames.iter().all(|f| f.measured_ratio > 0.5));
     assert!(Simulator::new(SimConfig { min_quality: 1.5, ..static_config(SOFT_PHANTOM_MODULUS, 2) }).is_err());
 }
+
+/// [`ContactEverywhere`] with the tissue layer named as the shipped OCT ACE-Net names it.
+struct MucosaEncoder;
+
+impl oct_acenet::SurfaceEncoder for MucosaEncoder {
+    fn objects(&self) -> Vec<String> {
+        vec!["sheath".into(), "mucosa".into()]
+    }
+    fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<SurfaceSet> {
+        let n = frame.nrows();
+        Ok(SurfaceSet::new(vec![
+            Surface::new("sheath", vec![20.0; n], vec![30.0; n], vec![1.0; n])?,
+            Surface::new("mucosa", vec![30.0; n], vec![30.0; n], vec![1.0; n])?,
+        ])?)
+    }
+}
+
+#[test]
+fn the_simulator_reads_the_tactile_objects_its_config_names() {
+    let cfg = SimConfig { min_quality: 0.0, ..static_config(SOFT_PHANTOM_MODULUS, 4) };
+    let ctrl = || AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    // The default reading wants `tissue`: an encoder without it is refused, by name.
+    let err = Simulator::new(cfg.clone()).unwrap().run(&mut ctrl(), Some(&mut MucosaEncoder)).unwrap_err();
+    match &err {
+        Error::EncoderObjects { missing, objects } => {
+            assert_eq!(missing, "tissue");
+            assert!(objects.contains(&"mucosa".to_string()));
+        }
+        e => panic!("wrong error: {e}"),
+    }
+    // Reading `mucosa` as the tissue, the same frames are acted on.
+    let tactile = TactileParams { tissue_object: "mucosa".into(), ..cfg.default_tactile() };
+    let named = SimConfig { tactile: Some(tactile.clone()), ..cfg.clone() };
+    let r = Simulator::new(named.clone()).unwrap().run(&mut ctrl(), Some(&mut MucosaEncoder)).unwrap();
+    assert!(r.frames.iter().all(|f| f.measured_ratio > 0.5));
+    // The truth path names its surfaces as the reading does, so it still perceives.
+    let r = Simulator::new(named).unwrap().run(&mut ctrl(), None).unwrap();
+    assert!(r.frames.iter().all(|f| f.measured_distance.is_finite()));
+    // A reading with another catheter's geometry is refused, naming the field.
+    let wrong = TactileParams { pixel_size: tactile.pixel_size * 2.0, ..tactile };
+    let err = Simulator::new(SimConfig { tactile: Some(wrong), ..cfg.clone() }).err().expect("refused");
+    assert!(err.to_string().contains("tactile.pixel_size"), "{err}");
+    assert_eq!(cfg.tactile_params(), cfg.default_tactile());
+}
