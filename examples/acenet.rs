@@ -62,7 +62,7 @@ struct Args {
     /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, default_value = "cpu")]
-    device: common::device::DeviceChoice,
+    device: oct_acenet::device::DeviceChoice,
     /// Frames: .npy, .tif / .tiff, .png (or a folder of them) or .dcm (IVOCT / IVUS DICOM); default: the bundled OCT sample.
     #[arg(long)]
     input: Option<PathBuf>,

@@ -72,7 +72,7 @@ struct Args {
     /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, default_value = "cpu")]
-    device: common::device::DeviceChoice,
+    device: oct_acenet::device::DeviceChoice,
     /// Input stream (.npy, .tif or .dcm: IVOCT or IVUS DICOM). Default: the bundled sample.
     #[arg(long)]
     input: Option<PathBuf>,

@@ -24,20 +24,16 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use burn::prelude::*;
+use burn::module::Module;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
-use oct_acenet::data::{Mixture, Sample, Source, Supervision, Task};
+use oct_acenet::data::{Mixture, Source, Task};
+use oct_acenet::fit::{Budget, FitEvent, FitParams, Progress, Record, TrainingData, Validation, split_every};
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
-use oct_acenet::train::{Batch, Stage, TrainParams, Trainer};
-use oct_acenet::{AceNet, AceNetConfig, AceNetEncoder, SurfaceEncoder};
-use oct_core::synth::Rng;
-use serde::{Deserialize, Serialize};
-
-/// Seeds of the validation set (training draws from `seed << 32`).
-pub const VALIDATION_SEED: u64 = 7 << 56;
+use oct_acenet::train::{TrainParams, Trainer};
+use oct_acenet::{AceNetConfig, AceNetEncoder};
+use serde::Serialize;
 
 #[derive(Parser, Debug)]
 #[command(about = "Train ACE-Net on generated OCT or IVUS scenes")]
@@ -45,7 +41,7 @@ struct Args {
     /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, default_value = "cpu")]
-    device: common::device::DeviceChoice,
+    device: oct_acenet::device::DeviceChoice,
     /// `oct` or `ivus`.
     #[arg(long, default_value = "oct")]
     task: String,
@@ -130,108 +126,22 @@ struct Args {
     no_aux: bool,
 }
 
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-struct Record {
-    step: usize,
-    minutes: f64,
-    stage: String,
-    train_total: f32,
-    train_coord_px: f32,
-    val_coord_px: f32,
-    val_dice: Vec<f64>,
-    val_mbd: Vec<f64>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct Progress {
-    step: usize,
-    samples: u64,
-    minutes: f64,
-    history: Vec<Record>,
-}
-
 #[derive(Debug, Serialize)]
 struct Manifest<'a> {
     command: String,
     task: &'a str,
-    seed: u64,
     git_revision: String,
     machine: String,
-    minutes_budget: f64,
     minutes_trained: f64,
     steps: usize,
     samples: u64,
-    batch: usize,
-    stage1_fraction: f64,
+    plan: &'a FitParams,
     sources: String,
-    appearance: bool,
     init: Option<String>,
     params: &'a TrainParams,
     parameters: usize,
     config: &'a AceNetConfig,
     validation: Validation,
-}
-
-#[derive(Debug, Clone, Serialize)]
-struct Validation {
-    frames: usize,
-    source: String,
-    objects: Vec<String>,
-    jaccard: Vec<f64>,
-    dice: Vec<f64>,
-    mbd_px: Vec<f64>,
-}
-
-fn validate(
-    model: &AceNet,
-    cfg: &AceNetConfig,
-    val: &[Sample],
-    source: &str,
-    device: &Device,
-) -> Result<Validation, Box<dyn std::error::Error>> {
-    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), device)?;
-    if val.iter().any(|s| s.supervision != Supervision::Full) {
-        // Partial annotations: mean |error| of each annotated boundary where the truth
-        // sees the object (native px); no masks to score.
-        let mut err = vec![(0.0f64, 0usize); cfg.n_objects()];
-        for s in val {
-            let pred = enc.encode(s.image.view())?;
-            for (j, (p, t)) in pred.surfaces().iter().zip(s.surfaces.surfaces()).enumerate() {
-                let k = s.supervision.known(j);
-                for i in 0..t.n_alines() {
-                    if !t.is_present(i) {
-                        continue;
-                    }
-                    for (on, a, b) in [(k.upper, p.upper()[i], t.upper()[i]), (k.lower, p.lower()[i], t.lower()[i])] {
-                        if on {
-                            err[j].0 += (a - b).abs() as f64;
-                            err[j].1 += 1;
-                        }
-                    }
-                }
-            }
-        }
-        return Ok(Validation {
-            frames: val.len(),
-            source: format!("{source} (partial annotations: mbd_px = mean boundary error of the annotated boundaries)"),
-            objects: cfg.objects.clone(),
-            jaccard: Vec::new(),
-            dice: Vec::new(),
-            mbd_px: err.iter().map(|(s, c)| if *c > 0 { s / *c as f64 } else { 0.0 }).collect(),
-        });
-    }
-    let scores = enc.mean_scores(val)?;
-    let ji = scores.iter().map(|o| o.jaccard).collect();
-    let dsc = scores.iter().map(|o| o.dice).collect();
-    let mbd = scores.iter().map(|o| o.mbd).collect();
-    Ok(Validation {
-        frames: val.len(),
-        source: source.to_string(),
-        objects: cfg.objects.clone(),
-        jaccard: ji,
-        dice: dsc,
-        mbd_px: mbd,
-    })
 }
 
 fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<dyn std::error::Error>> {
@@ -278,20 +188,16 @@ fn main() {
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let task = Task::parse(&args.task)?;
-    if args.batch == 0 || args.batch > 64 {
-        return Err("--batch must be 1 to 64".into());
-    }
-    if args.val_every == 0 {
-        return Err("--val-every 0: validation and checkpoints happen every N steps; N must be >= 1".into());
-    }
-    let stage1 = args.stage1.unwrap_or(if args.init.is_some() { 0.0 } else { 0.6 });
-    if !(args.minutes > 0.0 && args.minutes.is_finite() && (0.0..=1.0).contains(&stage1)) {
-        return Err("--minutes must be positive and --stage1 in [0, 1]".into());
-    }
+    let plan = FitParams {
+        budget: Budget::minutes(args.minutes),
+        stage1_fraction: args.stage1.unwrap_or(if args.init.is_some() { 0.0 } else { 0.6 }),
+        batch: args.batch,
+        val_every: args.val_every,
+        seed: args.seed,
+        appearance: args.appearance,
+    };
+    plan.check()?;
     let ckpt = args.out.join("checkpoint");
-    if args.out.exists() && !args.out.is_dir() {
-        return Err(format!("--out {}: exists and is not a folder", args.out.display()).into());
-    }
     let has_content = args.out.exists()
         && std::fs::read_dir(&args.out).map_err(|e| format!("--out {}: {e}", args.out.display()))?.next().is_some();
     if has_content && !args.resume && !args.overwrite {
@@ -301,8 +207,6 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    std::fs::create_dir_all(&ckpt).map_err(|e| format!("--out: cannot create {}: {e}", ckpt.display()))?;
-
     if args.init.is_some() && (args.resume || args.no_presence || args.one_branch || args.no_backbone || args.no_aux) {
         return Err("--init takes the model's own configuration: no --resume or ablation flags with it".into());
     }
@@ -310,31 +214,22 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     cfg.presence = !args.no_presence;
     cfg.backbone = !args.no_backbone;
     cfg.auxiliary = !args.no_aux;
-    if args.one_branch {
-        cfg.branches = 1;
-    }
-    let mut params = TrainParams::default();
-    if let Some(lr) = args.lr_stage1 {
-        params.lr_stage1 = lr;
-    }
-    if let Some(lr) = args.lr_stage2 {
-        params.lr_stage2 = lr;
-    }
+    cfg.branches = if args.one_branch { 1 } else { cfg.branches };
+    let defaults = TrainParams::default();
+    let params = TrainParams {
+        lr_stage1: args.lr_stage1.unwrap_or(defaults.lr_stage1),
+        lr_stage2: args.lr_stage2.unwrap_or(defaults.lr_stage2),
+        ..defaults
+    };
     if !(params.lr_stage1 > 0.0 && params.lr_stage1 < 1.0 && params.lr_stage2 > 0.0 && params.lr_stage2 < 1.0) {
         return Err("--lr-stage1 / --lr-stage2 must be in (0, 1)".into());
     }
     let device = args.device.device()?;
-    let (mut trainer, mut progress) = if args.resume {
-        let enc = AceNetEncoder::load(&ckpt, &device)?;
-        if enc.config() != &cfg {
+    let (mut trainer, progress) = if args.resume {
+        let (t, p) = Trainer::resume(&ckpt, params.clone(), &device)?;
+        if t.cfg != cfg {
             return Err("the checkpoint's configuration differs from the flags given".into());
         }
-        let mut t = Trainer::from_model(cfg.clone(), enc.model().clone(), params.clone(), &device);
-        let opt = ckpt.join("optimizer.bpk");
-        if opt.exists() {
-            t.load_optimizer(&opt)?;
-        }
-        let p: Progress = serde_json::from_str(&std::fs::read_to_string(ckpt.join("progress.json"))?)?;
         println!("resuming at step {} ({:.1} min)", p.step, p.minutes);
         (t, p)
     } else if let Some(init) = &args.init {
@@ -344,177 +239,85 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             dir => AceNetEncoder::load(dir, &device)?,
         };
         if enc.config().objects != cfg.objects {
-            return Err(format!(
-                "--init {init}: its objects {:?} are not the task's {:?}",
-                enc.config().objects,
-                cfg.objects
-            )
-            .into());
+            let (got, want) = (&enc.config().objects, &cfg.objects);
+            return Err(format!("--init {init}: its objects {got:?} are not the task's {want:?}").into());
         }
         cfg = enc.config().clone();
-        println!("starting from {init}");
-        (
-            Trainer::from_model(cfg.clone(), enc.model().clone(), params.clone(), &device),
-            Progress { step: 0, samples: 0, minutes: 0.0, history: Vec::new() },
-        )
+        (Trainer::from_model(cfg.clone(), enc.model().clone(), params.clone(), &device), Progress::default())
     } else {
-        (
-            Trainer::new(cfg.clone(), params.clone(), &device, args.seed)?,
-            Progress { step: 0, samples: 0, minutes: 0.0, history: Vec::new() },
-        )
+        (Trainer::new(cfg.clone(), params.clone(), &device, args.seed)?, Progress::default())
     };
-    println!(
-        "ACE-Net {} ({} parameters), batch {}, {:.1} min budget, validation on {} frames",
-        task.name(),
-        trainer.model.num_params(),
-        args.batch,
-        args.minutes,
-        args.val_frames
-    );
-    let val_source = match &args.data {
-        Some(d) => format!("every 10th file of {}", d.display()),
-        None => format!("generated ({}), seeds {VALIDATION_SEED}..", args.sources),
-    };
-    // Training source: generated scenes (never repeated), or the user's annotated folder.
     let sources = Source::parse_list(&args.sources)?;
     if task == Task::Ivus && sources.iter().any(|s| *s != Source::Generator) {
         return Err("--sources: IVUS has only the `generator` source".into());
     }
-    let mixture =
-        Mixture { sources, alines: parse_range(&args.native_alines)?, depth: parse_range(&args.native_depth)? };
-    let generate = |first: u64, n: usize| mixture.draw_many(task, first, n);
-    let (val, user_train) = match &args.data {
+    let (data, val) = match &args.data {
         Some(dir) => {
             let labels = match &args.labels {
                 Some(m) => oct_acenet::labelme::PolarLabels::parse(m)?,
                 None => oct_acenet::labelme::PolarLabels::identity(),
             };
-            let all = oct_acenet::data::load_folder(
-                dir,
-                task.objects(),
-                args.layout.parse()?,
-                &labels,
-                cfg.alines,
-                cfg.depth,
-            )?;
-            let (mut val, mut train) = (Vec::new(), Vec::new());
-            for (k, s) in all.into_iter().enumerate() {
-                if k % 10 == 0 { val.push(s) } else { train.push(s) }
-            }
+            let layout = args.layout.parse()?;
+            let all = oct_acenet::data::load_folder(dir, task.objects(), layout, &labels, cfg.alines, cfg.depth)?;
+            let (val, train) = split_every(all, 10);
             if train.is_empty() {
                 return Err(format!("{}: too few annotated frames (need at least 2)", dir.display()).into());
             }
             println!("{}: {} training and {} validation frames", dir.display(), train.len(), val.len());
-            (val, Some(train))
+            (TrainingData::Frames(train), val)
         }
-        None => (generate(VALIDATION_SEED, args.val_frames)?, None),
+        None => {
+            let mixture =
+                Mixture { sources, alines: parse_range(&args.native_alines)?, depth: parse_range(&args.native_depth)? };
+            let data = TrainingData::Generated { task, mixture };
+            let val = data.validation_set(args.val_frames)?;
+            (data, val)
+        }
     };
-    let started = Instant::now();
-    let base_minutes = progress.minutes;
-    let now_minutes = || base_minutes + started.elapsed().as_secs_f64() / 60.0;
-    let mut last_train = (0f32, 0f32);
-    let mut acc = (0f32, 0f32, 0usize);
+    let (objects, n) = (cfg.objects.clone(), trainer.model.num_params());
+    println!(
+        "ACE-Net {} ({n} parameters), batch {}, {:.1} min budget, {} validation frames",
+        task.name(),
+        args.batch,
+        args.minutes,
+        val.len()
+    );
     let bar = common::budget_bar(args.minutes);
-    loop {
-        let minutes = now_minutes();
-        if minutes >= args.minutes {
-            break;
-        }
-        let stage = if minutes < stage1 * args.minutes { Stage::Early } else { Stage::FineTune };
-        // Fresh, never repeated samples: seeds (seed << 32) + sample counter.
-        let first = (args.seed << 32) + progress.samples;
-        let mut rng = Rng::derive(first, 0xA06);
-        let drawn = match &user_train {
-            Some(train) => (0..args.batch).map(|_| train[rng.below(train.len())].clone()).collect(),
-            None => generate(first, args.batch)?,
-        };
-        let samples = drawn
-            .into_iter()
-            .map(|s| s.augment(&mut rng).map(|s| if args.appearance { s.augment_appearance(&mut rng) } else { s }))
-            .collect::<Result<Vec<_>, _>>()?;
-        progress.samples += args.batch as u64;
-        let batch = Batch::new(&samples, &cfg, trainer.device())?;
-        let parts = trainer.step(&batch, stage);
-        progress.step += 1;
-        acc = (acc.0 + parts.total, acc.1 + parts.coord_px, acc.2 + 1);
-        if progress.step.is_multiple_of(10) {
-            last_train = (acc.0 / acc.2 as f32, acc.1 / acc.2 as f32);
-            acc = (0.0, 0.0, 0);
+    let curves = args.out.join("curves.png");
+    let (progress, mut v) = trainer.fit(&plan, &data, &val, &ckpt, progress, |e| match e {
+        FitEvent::Steps { step, stage, minutes, loss, coord_px, .. } => {
             bar.set_position((minutes * 60.0) as u64);
-            bar.set_message(format!(
-                "{:>5} steps | {:?} | loss {:7.3} | L_c {:6.2} px",
-                progress.step, stage, last_train.0, last_train.1
-            ));
+            bar.set_message(format!("{step:>5} steps | {stage:?} | loss {loss:7.3} | L_c {coord_px:6.2} px"));
         }
-        if progress.step.is_multiple_of(args.val_every) {
-            let model = trainer.inference_model();
-            let v = validate(&model, &cfg, &val, &val_source, &device)?;
-            let vb = Batch::new(&val[..val.len().min(16)], &cfg, trainer.device())?;
-            let vl = trainer.evaluate(&vb);
-            let rec = Record {
-                step: progress.step,
-                minutes,
-                stage: format!("{stage:?}"),
-                train_total: last_train.0,
-                train_coord_px: last_train.1,
-                val_coord_px: vl.coord_px,
-                val_dice: v.dice.clone(),
-                val_mbd: v.mbd_px.clone(),
-            };
-            println!(
-                "\nvalidation @ {}: L_c {:.2} px | Dice {} | MBD {}",
-                progress.step,
-                vl.coord_px,
-                v.dice.iter().map(|d| format!("{d:.3}")).collect::<Vec<_>>().join(" "),
-                v.mbd_px.iter().map(|d| format!("{d:.2}")).collect::<Vec<_>>().join(" ")
-            );
-            progress.history.push(rec);
-            progress.minutes = now_minutes();
-            save_model(&cfg, &model, &ckpt, true)?;
-            trainer.save_optimizer(&ckpt.join("optimizer.bpk"))?;
-            std::fs::write(ckpt.join("progress.json"), serde_json::to_string(&progress)?)?;
-            plot(&progress.history, &cfg.objects, &args.out.join("curves.png"))?;
+        FitEvent::Validated { record, progress, .. } => {
+            let fmt = |v: &[f64], p: usize| v.iter().map(|d| format!("{d:.p$}")).collect::<Vec<_>>().join(" ");
+            let (dice, mbd) = (fmt(&record.val_dice, 3), fmt(&record.val_mbd, 2));
+            println!("\nvalidation @ {}: L_c {:.2} px | Dice {dice} | MBD {mbd}", record.step, record.val_coord_px);
+            if let Err(e) = plot(&progress.history, &objects, &curves) {
+                eprintln!("warning: {}: {e}", curves.display());
+            }
         }
-    }
-    progress.minutes = now_minutes();
+    })?;
     bar.finish();
+    if let Some(d) = &args.data {
+        v.source = format!("every 10th file of {}: {}", d.display(), v.source);
+    } else {
+        v.source = format!("{} ({})", v.source, args.sources);
+    }
     let model = trainer.inference_model();
-    let v = validate(&model, &cfg, &val, &val_source, &device)?;
     save_model(&cfg, &model, &args.out, true)?;
-    trainer.save_optimizer(&ckpt.join("optimizer.bpk"))?;
-    save_model(&cfg, &model, &ckpt, true)?;
-    std::fs::write(ckpt.join("progress.json"), serde_json::to_string(&progress)?)?;
-    let mut csv = String::from("step,minutes,stage,train_total,train_coord_px,val_coord_px");
-    for o in &cfg.objects {
-        csv += &format!(",dice_{o},mbd_{o}");
-    }
-    csv.push('\n');
-    for r in &progress.history {
-        csv += &format!(
-            "{},{:.3},{},{},{},{}",
-            r.step, r.minutes, r.stage, r.train_total, r.train_coord_px, r.val_coord_px
-        );
-        for (d, m) in r.val_dice.iter().zip(&r.val_mbd) {
-            csv += &format!(",{d:.4},{m:.3}");
-        }
-        csv.push('\n');
-    }
-    std::fs::write(args.out.join("history.csv"), csv)?;
-    plot(&progress.history, &cfg.objects, &args.out.join("curves.png"))?;
+    std::fs::write(args.out.join("history.csv"), progress.to_csv(&cfg.objects))?;
+    plot(&progress.history, &cfg.objects, &curves)?;
     let manifest = Manifest {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         task: task.name(),
-        seed: args.seed,
         git_revision: common::git_revision(),
         machine: format!("{} CPU threads (rayon), flex backend", rayon::current_num_threads()),
-        minutes_budget: args.minutes,
         minutes_trained: progress.minutes,
         steps: progress.step,
         samples: progress.samples,
-        batch: args.batch,
-        stage1_fraction: stage1,
+        plan: &plan,
         sources: args.sources.clone(),
-        appearance: args.appearance,
         init: args.init.clone(),
         params: &params,
         parameters: model.num_params(),
@@ -529,11 +332,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             _ => println!("  {o:<12} annotated-boundary error {:.2} px", v.mbd_px[j]),
         }
     }
+    let out = args.out.display();
     println!(
-        "wrote {}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, manifest.json, history.csv, curves.png}} after {} steps, {:.1} min",
-        args.out.display(),
-        progress.step,
-        progress.minutes
+        "wrote {out}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, manifest.json, history.csv, curves.png}} after {} steps, {:.1} min",
+        progress.step, progress.minutes
     );
     Ok(())
 }

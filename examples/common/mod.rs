@@ -1,7 +1,6 @@
 //! Helpers shared by the examples (included with `mod common;`).
 #![allow(dead_code)]
 
-pub mod device;
 pub mod plot;
 
 use std::path::{Path, PathBuf};

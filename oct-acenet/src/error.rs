@@ -78,6 +78,15 @@ pub enum Error {
         /// Every refusal, joined.
         reasons: String,
     },
+    /// A Burn device that cannot be used: an unknown name, a backend this build lacks, or a
+    /// GPU that did not start.
+    #[error("device `{device}`: {reason}")]
+    Device {
+        /// The device as named.
+        device: String,
+        /// Why it cannot be used.
+        reason: String,
+    },
     /// An I/O error with the file it concerns.
     #[error("{path}: {source}")]
     Io {

@@ -49,10 +49,14 @@ pub mod classical;
 pub mod classical_ivus;
 pub mod conformance;
 pub mod data;
+#[cfg(feature = "nn")]
+pub mod device;
 pub mod encoding;
 pub mod error;
 #[cfg(feature = "nn")]
 pub mod federated;
+#[cfg(feature = "nn")]
+pub mod fit;
 pub mod labelme;
 #[cfg(feature = "nn")]
 pub mod learned;

@@ -245,3 +245,94 @@ fn folding_batchnorm_keeps_the_outputs() {
     assert!(max_diff(a.presence.unwrap(), b.presence.unwrap()) < 1e-4);
     assert!(model.num_params() > folded.num_params());
 }
+
+/// Fit on 64 x 128 generated OCT frames (the tiny network's own size).
+fn tiny_data() -> oct_acenet::fit::TrainingData {
+    use oct_acenet::data::{Mixture, Source};
+    let mixture = Mixture { sources: vec![Source::Generator], alines: (64, 64), depth: (128, 128) };
+    oct_acenet::fit::TrainingData::Generated { task: Task::Oct, mixture }
+}
+
+#[test]
+fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
+    use oct_acenet::fit::{Budget, FitEvent, FitParams, Progress, TrainingData};
+    let cfg = tiny(Task::Oct);
+    let data = tiny_data();
+    let val = data.validation_set(2).unwrap();
+    let plan = |steps| FitParams {
+        budget: Budget::steps(steps),
+        batch: 2,
+        val_every: 2,
+        stage1_fraction: 0.5,
+        ..FitParams::default()
+    };
+    let (_t, dir) = temp_dir("ckpt");
+    // 4 steps in one go.
+    let mut straight = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 9).unwrap();
+    let mut validated = Vec::new();
+    let (p4, v4) = straight
+        .fit(&plan(4), &data, &val, &dir.join("a"), Progress::default(), |e| {
+            if let FitEvent::Validated { record, .. } = e {
+                validated.push((record.step, record.stage.clone()));
+            }
+        })
+        .unwrap();
+    assert_eq!((p4.step, p4.samples), (4, 8));
+    assert_eq!(validated, vec![(2, "Early".to_string()), (4, "FineTune".to_string())]);
+    assert_eq!(p4.history.len(), 2);
+    assert_eq!(v4.dice.len(), cfg.n_objects());
+    assert!(v4.dice.iter().all(|d| (0.0..=1.0).contains(d)));
+    // 2 steps, stop, resume from the checkpoint for 2 more: the same batches, the same Adam
+    // state, so the same network as the straight run.
+    let mut first = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 9).unwrap();
+    let half = FitParams { budget: Budget::steps(2), stage1_fraction: 1.0, ..plan(2) };
+    let (p2, _) = first.fit(&half, &data, &val, &dir.join("b"), Progress::default(), |_| {}).unwrap();
+    assert_eq!((p2.step, p2.samples), (2, 4));
+    drop(first);
+    let (mut resumed, progress) = Trainer::resume(&dir.join("b"), TrainParams::default(), &Device::flex()).unwrap();
+    // (JSON keeps the f64 scores to the last digit or one off: serde_json parses floats
+    // without its float_roundtrip feature.)
+    assert_eq!((progress.step, progress.samples, progress.history.len()), (p2.step, p2.samples, 1));
+    for (a, b) in progress.history[0].val_mbd.iter().zip(&p2.history[0].val_mbd) {
+        assert!((a - b).abs() <= 1e-12 * b.abs());
+    }
+    assert!(progress.history[0].train_total > 0.0, "the record holds the steps' mean loss");
+    assert_eq!(resumed.cfg, cfg);
+    let (p, v) = resumed.fit(&plan(4), &data, &val, &dir.join("b"), progress, |_| {}).unwrap();
+    assert_eq!((p.step, p.samples, p.history.len()), (4, 8, 2));
+    for (a, b) in v.mbd_px.iter().zip(&v4.mbd_px) {
+        assert!((a - b).abs() < 1e-3 * b.abs().max(1.0), "resumed {a} vs straight {b}");
+    }
+    let x = Tensor::<4>::from_data(
+        TensorData::new(val[0].image.iter().copied().collect::<Vec<_>>(), [1, 1, 64, 128]),
+        &Device::flex(),
+    );
+    let ya = straight
+        .inference_model()
+        .forward(&cfg, x.clone(), false, false)
+        .coords
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let yb = resumed.inference_model().forward(&cfg, x, false, false).coords.into_data().try_to_vec::<f32>().unwrap();
+    let diff = ya.iter().zip(&yb).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(diff < 1e-4, "resumed network differs from the straight one by {diff}");
+    // A user's frames instead of generated ones; a broken plan and a missing checkpoint are refused.
+    let frames = TrainingData::Frames(samples(Task::Oct, &cfg, 40, 3));
+    let mut t = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 2).unwrap();
+    let (p, _) = t.fit(&plan(2), &frames, &val, &dir.join("c"), Progress::default(), |_| {}).unwrap();
+    assert_eq!(p.step, 2);
+    assert!(frames.validation_set(2).is_err());
+    let bad = FitParams { batch: 0, ..plan(2) };
+    assert!(matches!(
+        t.fit(&bad, &data, &val, &dir.join("d"), Progress::default(), |_| {}),
+        Err(Error::InvalidParameter { name: "batch", .. })
+    ));
+    let none = FitParams { budget: Budget { minutes: None, steps: None }, ..plan(2) };
+    assert!(t.fit(&none, &data, &val, &dir.join("d"), Progress::default(), |_| {}).is_err());
+    assert!(t.fit(&plan(2), &data, &[], &dir.join("d"), Progress::default(), |_| {}).is_err());
+    assert!(Trainer::resume(&dir.join("missing"), TrainParams::default(), &Device::flex()).is_err());
+    std::fs::write(dir.join("b").join("progress.json"), "{ not json").unwrap();
+    let err = Trainer::resume(&dir.join("b"), TrainParams::default(), &Device::flex()).err().expect("refused");
+    assert!(err.to_string().contains("progress.json"), "{err}");
+}

@@ -20,8 +20,6 @@
 //! site from it), trains, and writes the part the strategy sends back plus `update.json`
 //! (`num-examples`, losses). `--log DIR` also keeps the network as it started the round.
 
-mod common;
-
 use std::path::PathBuf;
 
 use burn::prelude::*;
@@ -39,7 +37,7 @@ struct Cli {
     /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, global = true, default_value = "cpu")]
-    device: common::device::DeviceChoice,
+    device: oct_acenet::device::DeviceChoice,
 }
 
 /// The device chosen by `--device`, set once at start.

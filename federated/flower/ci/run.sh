@@ -8,21 +8,16 @@ if ! "$VENV/bin/flwr" --version 2>/dev/null | grep -q "1.42.0"; then
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet --disable-pip-version-check -r federated/flower/requirements.txt
 fi
-# The fed-client that the README's test command (`cargo test --workspace`) already built:
-# asking that same command for it reuses its build. A plain `cargo build --example` resolves
-# other features and rebuilds the Burn stack (5 min on CI).
-BIN="$(cargo test --workspace --locked --no-run --message-format=json 2>/dev/null | python3 -c '
-import json, sys
-for line in sys.stdin:
-    try:
-        m = json.loads(line)
-    except ValueError:
-        continue
-    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "fed-client" and m.get("executable"):
-        print(m["executable"])
-')"
-if [ -z "$BIN" ]; then
-  echo "could not find the fed-client example in the cargo test build" >&2
+# The fed-client binary (crate oct-fed-client) that the README's test command
+# (`cargo test --workspace`) builds for its own integration test: a stable path. Asking the
+# same command again reuses that build (a plain `cargo build` resolves other features and
+# rebuilds the Burn stack).
+cargo test --workspace --locked --no-run >/dev/null 2>&1 || cargo test --workspace --locked --no-run
+TARGET="${CARGO_TARGET_DIR:-target}"
+case "$TARGET" in /*) ;; *) TARGET="$(pwd)/$TARGET" ;; esac
+BIN="$TARGET/debug/fed-client"
+if [ ! -x "$BIN" ]; then
+  echo "no fed-client at $BIN after the test build" >&2
   exit 1
 fi
 VENV="$(cd "$VENV" && pwd)"

@@ -1,0 +1,482 @@
+//! The budgeted training loop of sec. 3.3.6, with validation, checkpoints and resume:
+//! [`Trainer::fit`].
+//!
+//! A run draws fresh batches from a [`TrainingData`] (generated scenes, never repeated, or
+//! a user's annotated frames), augments them, and spends the first
+//! [`FitParams::stage1_fraction`] of the budget in [`Stage::Early`] and the rest in
+//! [`Stage::FineTune`]. Every [`FitParams::val_every`] steps it scores the network on a
+//! fixed validation set and writes a checkpoint folder:
+//!
+//! | file | what |
+//! |---|---|
+//! | `config.json`, `model.bpk` | the network (a model folder [`AceNetEncoder::load`] reads) |
+//! | `optimizer.bpk` | the Adam state |
+//! | `progress.json` | [`Progress`]: steps, samples drawn, minutes, the validation history |
+//!
+//! [`Trainer::resume`] restores all three, so a resumed run draws the batches an
+//! uninterrupted one would have drawn: the sample stream is indexed by
+//! [`Progress::samples`].
+//!
+//! ```no_run
+//! use oct_acenet::data::{Mixture, Source, Task};
+//! use oct_acenet::fit::{Budget, FitParams, Progress, TrainingData};
+//! use oct_acenet::train::{TrainParams, Trainer};
+//! use oct_acenet::AceNetConfig;
+//!
+//! # fn main() -> oct_acenet::Result<()> {
+//! let device = burn::prelude::Device::default();
+//! let cfg = AceNetConfig::small(Task::Oct.objects());
+//! let data = TrainingData::Generated {
+//!     task: Task::Oct,
+//!     mixture: Mixture { sources: vec![Source::Generator], alines: (256, 256), depth: (256, 256) },
+//! };
+//! let val = data.validation_set(32)?;
+//! let mut trainer = Trainer::new(cfg, TrainParams::default(), &device, 1)?;
+//! let plan = FitParams { budget: Budget::minutes(30.0), ..FitParams::default() };
+//! let (progress, validation) =
+//!     trainer.fit(&plan, &data, &val, "ckpt".as_ref(), Progress::default(), |_| {})?;
+//! println!("{} steps, Dice {:?}", progress.step, validation.dice);
+//! # Ok(()) }
+//! ```
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::data::{Mixture, Sample, Supervision, Task};
+use crate::learned::{AceNetEncoder, save_model};
+use crate::net::{AceNet, AceNetConfig};
+use crate::train::{Batch, Stage, TrainParams, Trainer};
+use crate::{Error, Result, SurfaceEncoder};
+use oct_core::synth::Rng;
+
+/// Seeds of the validation set of generated data (training draws from `seed << 32`).
+pub const VALIDATION_SEED: u64 = 7 << 56;
+
+/// The Adam state's file in a checkpoint folder.
+pub const OPTIMIZER_FILE: &str = "optimizer.bpk";
+/// The progress file in a checkpoint folder.
+pub const PROGRESS_FILE: &str = "progress.json";
+/// Largest `progress.json` read (a validation record is about 200 bytes).
+const MAX_PROGRESS_BYTES: u64 = 64 << 20;
+
+/// Where training batches come from.
+#[derive(Debug, Clone)]
+pub enum TrainingData {
+    /// Scenes generated on the fly: sample `k` of a run seeded `s` is drawn with seed
+    /// `(s << 32) + k`, so no sample repeats.
+    Generated {
+        /// OCT or IVUS.
+        task: Task,
+        /// Sources and native sizes.
+        mixture: Mixture,
+    },
+    /// A user's annotated frames, drawn with replacement.
+    Frames(Vec<Sample>),
+}
+
+impl TrainingData {
+    /// A fixed validation set of `n` generated frames (seeds from [`VALIDATION_SEED`],
+    /// disjoint from every training stream); for [`TrainingData::Frames`], hold frames out
+    /// yourself (see [`split_every`]).
+    pub fn validation_set(&self, n: usize) -> Result<Vec<Sample>> {
+        match self {
+            TrainingData::Generated { task, mixture } => mixture.draw_many(*task, VALIDATION_SEED, n),
+            TrainingData::Frames(_) => Err(Error::InvalidParameter {
+                name: "validation_set",
+                value: "annotated frames".into(),
+                reason: "hold frames out of the folder instead (split_every)",
+            }),
+        }
+    }
+
+    /// The `n` samples of the stream starting at `first`, not yet augmented.
+    fn draw(&self, first: u64, n: usize, rng: &mut Rng) -> Result<Vec<Sample>> {
+        match self {
+            TrainingData::Generated { task, mixture } => mixture.draw_many(*task, first, n),
+            TrainingData::Frames(frames) => {
+                if frames.is_empty() {
+                    return Err(Error::InvalidParameter {
+                        name: "TrainingData::Frames",
+                        value: "0 frames".into(),
+                        reason: "needs at least one annotated frame",
+                    });
+                }
+                Ok((0..n).map(|_| frames[rng.below(frames.len())].clone()).collect())
+            }
+        }
+    }
+}
+
+/// Splits `samples` into (validation, training): every `every`-th one (from the first) is
+/// held out.
+pub fn split_every(samples: Vec<Sample>, every: usize) -> (Vec<Sample>, Vec<Sample>) {
+    let every = every.max(1);
+    let (mut val, mut train) = (Vec::new(), Vec::new());
+    for (k, s) in samples.into_iter().enumerate() {
+        if k % every == 0 { val.push(s) } else { train.push(s) }
+    }
+    (val, train)
+}
+
+/// When a run stops: at the first limit reached. Both count the resumed run's earlier part.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Budget {
+    /// Wall-clock minutes of training in total.
+    pub minutes: Option<f64>,
+    /// Optimisation steps in total.
+    pub steps: Option<usize>,
+}
+
+impl Budget {
+    /// A time budget.
+    pub fn minutes(minutes: f64) -> Self {
+        Self { minutes: Some(minutes), steps: None }
+    }
+
+    /// A step budget (reproducible runs, tests).
+    pub fn steps(steps: usize) -> Self {
+        Self { minutes: None, steps: Some(steps) }
+    }
+
+    fn spent(&self, step: usize, minutes: f64) -> bool {
+        self.minutes.is_some_and(|m| minutes >= m) || self.steps.is_some_and(|s| step >= s)
+    }
+
+    /// The fraction of the budget spent, in `[0, 1]` (the larger of the two limits').
+    fn fraction(&self, step: usize, minutes: f64) -> f64 {
+        let t = self.minutes.map_or(0.0, |m| minutes / m);
+        let s = self.steps.map_or(0.0, |n| step as f64 / n as f64);
+        t.max(s).clamp(0.0, 1.0)
+    }
+}
+
+/// How [`Trainer::fit`] runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitParams {
+    /// When to stop.
+    pub budget: Budget,
+    /// Fraction of the budget spent in [`Stage::Early`] (0.6; 0 to fine-tune a trained
+    /// network).
+    pub stage1_fraction: f64,
+    /// Samples per step.
+    pub batch: usize,
+    /// Steps between validations and checkpoints.
+    pub val_every: usize,
+    /// Seed of the sample stream and of the augmentation.
+    pub seed: u64,
+    /// Add the appearance augmentation ([`Sample::augment_appearance`]) to the geometric
+    /// one.
+    pub appearance: bool,
+}
+
+impl Default for FitParams {
+    fn default() -> Self {
+        Self {
+            budget: Budget::minutes(30.0),
+            stage1_fraction: 0.6,
+            batch: 8,
+            val_every: 100,
+            seed: 1,
+            appearance: false,
+        }
+    }
+}
+
+impl FitParams {
+    /// Checks the plan.
+    pub fn check(&self) -> Result<()> {
+        let bad = |name, value: String, reason| Err(Error::InvalidParameter { name, value, reason });
+        match (self.budget.minutes, self.budget.steps) {
+            (None, None) => return bad("budget", "no limit".into(), "give minutes, steps or both"),
+            (Some(m), _) if !(m > 0.0 && m.is_finite()) => {
+                return bad("budget.minutes", m.to_string(), "must be positive and finite");
+            }
+            (_, Some(0)) => return bad("budget.steps", "0".into(), "must be >= 1"),
+            _ => {}
+        }
+        if !(0.0..=1.0).contains(&self.stage1_fraction) {
+            return bad("stage1_fraction", self.stage1_fraction.to_string(), "must be in [0, 1]");
+        }
+        if self.batch == 0 || self.batch > 64 {
+            return bad("batch", self.batch.to_string(), "must be 1 to 64");
+        }
+        if self.val_every == 0 {
+            return bad("val_every", "0".into(), "validation and checkpoints happen every N steps; N >= 1");
+        }
+        Ok(())
+    }
+}
+
+/// One validation of the history.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Record {
+    /// Steps done.
+    pub step: usize,
+    /// Minutes trained.
+    pub minutes: f64,
+    /// `Early` or `FineTune`.
+    pub stage: String,
+    /// Mean training loss over the last 10 steps (those since the last multiple of 10 when
+    /// there are any).
+    pub train_total: f32,
+    /// Mean training coordinate error over the same steps (px of the network input).
+    pub train_coord_px: f32,
+    /// Validation coordinate error (px, first 16 validation frames).
+    pub val_coord_px: f32,
+    /// Validation Dice per object (empty with partial annotations).
+    pub val_dice: Vec<f64>,
+    /// Validation mean boundary distance per object (native px).
+    pub val_mbd: Vec<f64>,
+}
+
+/// Where a run stands: what a checkpoint stores besides the network and the optimiser.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// Optimisation steps done.
+    pub step: usize,
+    /// Samples drawn (the index of the next one in the stream).
+    pub samples: u64,
+    /// Minutes trained.
+    pub minutes: f64,
+    /// Every validation so far.
+    pub history: Vec<Record>,
+}
+
+impl Progress {
+    /// The history as CSV, one row per validation, with a Dice and an MBD column per object.
+    pub fn to_csv(&self, objects: &[String]) -> String {
+        let mut csv = String::from("step,minutes,stage,train_total,train_coord_px,val_coord_px");
+        for o in objects {
+            csv += &format!(",dice_{o},mbd_{o}");
+        }
+        csv.push('\n');
+        for r in &self.history {
+            csv += &format!(
+                "{},{:.3},{},{},{},{}",
+                r.step, r.minutes, r.stage, r.train_total, r.train_coord_px, r.val_coord_px
+            );
+            for (d, m) in r.val_dice.iter().zip(&r.val_mbd) {
+                csv += &format!(",{d:.4},{m:.3}");
+            }
+            csv.push('\n');
+        }
+        csv
+    }
+}
+
+/// Scores of a network on a validation set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Validation {
+    /// Frames scored.
+    pub frames: usize,
+    /// Where they came from (for the manifest).
+    pub source: String,
+    /// Object names.
+    pub objects: Vec<String>,
+    /// Jaccard index per object (empty with partial annotations).
+    pub jaccard: Vec<f64>,
+    /// Dice per object (empty with partial annotations).
+    pub dice: Vec<f64>,
+    /// Mean boundary distance per object (native px); with partial annotations the mean
+    /// error of the annotated boundaries where the truth sees the object.
+    pub mbd_px: Vec<f64>,
+}
+
+/// Scores `model` on `val`: JI, DSC and MBD per object, or, when any frame is only partly
+/// annotated, the mean error of the annotated boundaries.
+pub fn validate(
+    model: &AceNet,
+    cfg: &AceNetConfig,
+    val: &[Sample],
+    source: &str,
+    device: &Device,
+) -> Result<Validation> {
+    let mut enc = AceNetEncoder::new(cfg.clone(), model.clone(), device)?;
+    let mut v = Validation {
+        frames: val.len(),
+        source: source.to_string(),
+        objects: cfg.objects.clone(),
+        jaccard: Vec::new(),
+        dice: Vec::new(),
+        mbd_px: Vec::new(),
+    };
+    if val.iter().any(|s| s.supervision != Supervision::Full) {
+        let mut err = vec![(0.0f64, 0usize); cfg.n_objects()];
+        for s in val {
+            let pred = enc.encode(s.image.view())?;
+            for (j, (p, t)) in pred.surfaces().iter().zip(s.surfaces.surfaces()).enumerate() {
+                let k = s.supervision.known(j);
+                for i in (0..t.n_alines()).filter(|&i| t.is_present(i)) {
+                    for (on, a, b) in [(k.upper, p.upper()[i], t.upper()[i]), (k.lower, p.lower()[i], t.lower()[i])] {
+                        if on {
+                            err[j].0 += (a - b).abs() as f64;
+                            err[j].1 += 1;
+                        }
+                    }
+                }
+            }
+        }
+        v.source = format!("{source} (partial annotations: mbd_px = mean boundary error of the annotated boundaries)");
+        v.mbd_px = err.iter().map(|(s, c)| if *c > 0 { s / *c as f64 } else { 0.0 }).collect();
+        return Ok(v);
+    }
+    let scores = enc.mean_scores(val)?;
+    v.jaccard = scores.iter().map(|o| o.jaccard).collect();
+    v.dice = scores.iter().map(|o| o.dice).collect();
+    v.mbd_px = scores.iter().map(|o| o.mbd).collect();
+    Ok(v)
+}
+
+/// What [`Trainer::fit`] reports while it runs.
+#[derive(Debug)]
+pub enum FitEvent<'a> {
+    /// Every 10 steps: the means over those steps.
+    Steps {
+        /// Steps done.
+        step: usize,
+        /// Stage of the last step.
+        stage: Stage,
+        /// Minutes trained.
+        minutes: f64,
+        /// Fraction of the budget spent.
+        fraction: f64,
+        /// Mean total loss.
+        loss: f32,
+        /// Mean coordinate error (px of the network input).
+        coord_px: f32,
+    },
+    /// After each validation, once the checkpoint is written.
+    Validated {
+        /// The history's new record.
+        record: &'a Record,
+        /// The scores.
+        validation: &'a Validation,
+        /// The whole run so far.
+        progress: &'a Progress,
+    },
+}
+
+impl Trainer {
+    /// Trains until `plan.budget` is spent, starting from `progress` (the default for a new
+    /// run, or what [`Trainer::resume`] returned). Every `plan.val_every` steps it validates
+    /// on `val` and writes a checkpoint to `checkpoint_dir`; at the end it writes a last one
+    /// and returns the progress and the final validation. `val_source` says where `val`
+    /// came from (kept in the scores).
+    pub fn fit(
+        &mut self,
+        plan: &FitParams,
+        data: &TrainingData,
+        val: &[Sample],
+        checkpoint_dir: &Path,
+        mut progress: Progress,
+        mut on_event: impl FnMut(FitEvent<'_>),
+    ) -> Result<(Progress, Validation)> {
+        plan.check()?;
+        if val.is_empty() {
+            return Err(Error::InvalidParameter {
+                name: "val",
+                value: "0 frames".into(),
+                reason: "needs at least one validation frame",
+            });
+        }
+        let source = match data {
+            TrainingData::Generated { .. } => format!("generated, seeds {VALIDATION_SEED}.."),
+            TrainingData::Frames(_) => "held-out annotated frames".to_string(),
+        };
+        let started = Instant::now();
+        let base_minutes = progress.minutes;
+        let now = || base_minutes + started.elapsed().as_secs_f64() / 60.0;
+        let device = self.device().clone();
+        let inner = device.clone().inner();
+        let (mut last, mut acc) = ((0f32, 0f32), (0f32, 0f32, 0usize));
+        while !plan.budget.spent(progress.step, now()) {
+            let minutes = now();
+            let fraction = plan.budget.fraction(progress.step, minutes);
+            let stage = if fraction < plan.stage1_fraction { Stage::Early } else { Stage::FineTune };
+            let first = (plan.seed << 32) + progress.samples;
+            let mut rng = Rng::derive(first, 0xA06);
+            let samples = data
+                .draw(first, plan.batch, &mut rng)?
+                .into_iter()
+                .map(|s| s.augment(&mut rng).map(|s| if plan.appearance { s.augment_appearance(&mut rng) } else { s }))
+                .collect::<Result<Vec<_>>>()?;
+            progress.samples += plan.batch as u64;
+            let parts = self.step(&Batch::new(&samples, &self.cfg, &device)?, stage);
+            progress.step += 1;
+            acc = (acc.0 + parts.total, acc.1 + parts.coord_px, acc.2 + 1);
+            if progress.step.is_multiple_of(10) {
+                last = (acc.0 / acc.2 as f32, acc.1 / acc.2 as f32);
+                acc = (0.0, 0.0, 0);
+                let (loss, coord_px) = last;
+                on_event(FitEvent::Steps { step: progress.step, stage, minutes, fraction, loss, coord_px });
+            }
+            if progress.step.is_multiple_of(plan.val_every) {
+                let model = self.inference_model();
+                let v = validate(&model, &self.cfg, val, &source, &inner)?;
+                let vl = self.evaluate(&Batch::new(&val[..val.len().min(16)], &self.cfg, &device)?);
+                // The mean of the last 10 steps, or of those since the last full 10.
+                let train = if acc.2 > 0 { (acc.0 / acc.2 as f32, acc.1 / acc.2 as f32) } else { last };
+                progress.history.push(Record {
+                    step: progress.step,
+                    minutes,
+                    stage: format!("{stage:?}"),
+                    train_total: train.0,
+                    train_coord_px: train.1,
+                    val_coord_px: vl.coord_px,
+                    val_dice: v.dice.clone(),
+                    val_mbd: v.mbd_px.clone(),
+                });
+                progress.minutes = now();
+                self.save_checkpoint(checkpoint_dir, &progress)?;
+                let record = progress.history.last().expect("just pushed");
+                on_event(FitEvent::Validated { record, validation: &v, progress: &progress });
+            }
+        }
+        progress.minutes = now();
+        self.save_checkpoint(checkpoint_dir, &progress)?;
+        let v = validate(&self.inference_model(), &self.cfg, val, &source, &inner)?;
+        Ok((progress, v))
+    }
+
+    /// Writes a checkpoint folder (network, Adam state, `progress`) to `dir`, replacing the
+    /// one there.
+    pub fn save_checkpoint(&self, dir: &Path, progress: &Progress) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
+        save_model(&self.cfg, &self.inference_model(), dir, true)?;
+        self.save_optimizer(&dir.join(OPTIMIZER_FILE))?;
+        let json = serde_json::to_string(progress).map_err(|e| Error::model(dir, e.to_string()))?;
+        // Through a temporary file, so an interrupted write leaves the previous progress.
+        let tmp = dir.join(format!("{PROGRESS_FILE}.tmp"));
+        std::fs::write(&tmp, json).map_err(|e| io_error(&tmp, e))?;
+        let path = dir.join(PROGRESS_FILE);
+        std::fs::rename(&tmp, &path).map_err(|e| io_error(&path, e))
+    }
+
+    /// Restores a checkpoint written by [`Trainer::fit`] or [`Trainer::save_checkpoint`]:
+    /// the trainer (network, configuration, Adam state when saved, `params`) and the
+    /// progress to pass to [`Trainer::fit`].
+    pub fn resume(dir: &Path, params: TrainParams, device: &Device) -> Result<(Self, Progress)> {
+        let enc = AceNetEncoder::load(dir, device)?;
+        let mut t = Trainer::from_model(enc.config().clone(), enc.model().clone(), params, device);
+        let opt = dir.join(OPTIMIZER_FILE);
+        if opt.exists() {
+            t.load_optimizer(&opt)?;
+        }
+        let path = dir.join(PROGRESS_FILE);
+        let file = std::fs::File::open(&path).map_err(|e| io_error(&path, e))?;
+        let len = file.metadata().map_err(|e| io_error(&path, e))?.len();
+        if len > MAX_PROGRESS_BYTES {
+            return Err(Error::model(&path, format!("{len} bytes, more than a progress file holds")));
+        }
+        let progress: Progress = serde_json::from_reader(std::io::BufReader::new(file))
+            .map_err(|e| Error::model(&path, format!("not a progress file: {e}")))?;
+        Ok((t, progress))
+    }
+}
+
+fn io_error(path: &Path, source: std::io::Error) -> Error {
+    Error::Io { path: path.display().to_string(), source }
+}
