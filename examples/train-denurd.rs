@@ -18,22 +18,14 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-use std::time::Instant;
 
-use burn::prelude::*;
-use burn::store::ModuleRecord;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
-use oct_core::synth::Rng;
 use oct_core::synth::catheter::Style;
+use oct_denurd::cnn::ModelConfig;
+use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Progress, Record};
 use oct_denurd::cnn::nets::{RotationNetConfig, WarpNetConfig};
-use oct_denurd::cnn::train::{
-    Branch, ClipSource, DataSpec, Samples, Schedule, TRAIN_SEED_OFFSET, Trainee, VALIDATION_SEED_OFFSET, generate_clip,
-    optimizer, rotation_samples, rotation_set, warp_samples, warp_set,
-};
-use oct_denurd::cnn::{ModelConfig, save_model};
-use serde::{Deserialize, Serialize};
+use oct_denurd::cnn::train::{Branch, ClipSource};
 
 /// `--branch`.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,7 +44,7 @@ struct Args {
     /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, default_value = "cpu")]
-    device: common::device::DeviceChoice,
+    device: oct_acenet::device::DeviceChoice,
     /// Branch: a (warp vector from the correlation matrix) or b (group rotation).
     #[arg(long, value_enum)]
     branch: BranchArg,
@@ -94,27 +86,6 @@ struct Args {
     lr_scale: f64,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct Record {
-    step: u64,
-    minutes: f64,
-    stage: String,
-    samples: u64,
-    train_loss: f32,
-    train_main: f32,
-    val: f32,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    step: u64,
-    seconds: f64,
-    next_clip: u64,
-    samples: u64,
-    best_val: f32,
-    history: Vec<Record>,
-}
-
 fn plot(history: &[Record], branch: Branch, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let mut c = Canvas::new(620, 420, WHITE);
     let xmax = history.last().map_or(1.0, |r| r.minutes).max(1e-3);
@@ -147,12 +118,26 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         BranchArg::A => Branch::A,
         BranchArg::B => Branch::B,
     };
-    if !(args.minutes.is_finite() && args.minutes > 0.0 && args.minutes <= 10_000.0) {
-        return Err("--minutes must be in (0, 10000]".into());
+    let mut plan = FitParams {
+        budget: Budget::minutes(args.minutes),
+        seed: args.seed,
+        val_clips: args.val_clips,
+        sds_clips: args.sds_clips,
+        val_every_seconds: Some(args.val_every),
+        ..FitParams::new(branch)
+    };
+    plan.data.source = args.source.parse::<ClipSource>()?;
+    for name in args.hold_out.split(',').filter(|s| !s.is_empty()) {
+        let style: Style = name.parse()?;
+        plan.data.catheter_styles[Style::ALL.iter().position(|&s| s == style).expect("listed in ALL")] = false;
     }
-    if args.val_clips == 0 || !(args.val_every.is_finite() && args.val_every > 0.0) {
-        return Err("--val-clips must be >= 1 and --val-every > 0".into());
+    if !(args.lr_scale.is_finite() && args.lr_scale > 0.0 && args.lr_scale <= 10.0) {
+        return Err("--lr-scale must be in (0, 10]".into());
     }
+    for st in plan.schedule.stages.iter_mut() {
+        st.lr *= args.lr_scale;
+    }
+    plan.check()?;
     let ckpt = args.out.join("checkpoint");
     if !args.resume && args.out.exists() && std::fs::read_dir(&args.out)?.next().is_some() {
         return Err(format!(
@@ -161,266 +146,81 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    std::fs::create_dir_all(&ckpt)?;
-    let mut spec = DataSpec { source: args.source.parse::<ClipSource>()?, ..DataSpec::default() };
-    for name in args.hold_out.split(',').filter(|s| !s.is_empty()) {
-        let style: Style = name.parse()?;
-        let k = Style::ALL.iter().position(|&s| s == style).expect("listed in ALL");
-        spec.catheter_styles[k] = false;
-    }
-    spec.validate()?;
-    let device = args.device.device()?.autodiff();
-    device.seed(args.seed);
-    if !(args.lr_scale.is_finite() && args.lr_scale > 0.0 && args.lr_scale <= 10.0) {
-        return Err("--lr-scale must be in (0, 10]".into());
-    }
-    let mut schedule = Schedule::table_2_1(branch);
-    for st in schedule.stages.iter_mut() {
-        st.lr *= args.lr_scale;
-    }
-    let (mut trainee, model_cfg) = match branch {
-        Branch::A => {
-            let c = WarpNetConfig::default();
-            (Trainee::A(c, c.init(&device)?), ModelConfig::Warp(c))
-        }
-        Branch::B => {
-            let c = RotationNetConfig::default();
-            (Trainee::B(c, c.init(&device)?), ModelConfig::Rotation(c))
-        }
+    let device = args.device.device()?;
+    let model = match branch {
+        Branch::A => ModelConfig::Warp(WarpNetConfig::default()),
+        Branch::B => ModelConfig::Rotation(RotationNetConfig::default()),
     };
-    if let (Some(dir), false) = (&args.init, args.resume) {
-        let saved: ModelConfig = serde_json::from_str(
-            &std::fs::read_to_string(dir.join("config.json")).map_err(|e| format!("--init {}: {e}", dir.display()))?,
-        )?;
-        if saved != model_cfg {
-            return Err(format!("--init {} holds {saved:?}, this run trains {model_cfg:?}", dir.display()).into());
-        }
-        let rec = ModuleRecord::load(dir.join("model.bpk"))?;
-        trainee = match trainee {
-            Trainee::A(c, n) => Trainee::A(c, n.try_load_record(rec)?),
-            Trainee::B(c, n) => Trainee::B(c, n.try_load_record(rec)?),
-        };
-        eprintln!("initialised from {}", dir.display());
-    }
-    let mut optim = optimizer();
-    let mut state = State {
-        step: 0,
-        seconds: 0.0,
-        next_clip: args.sds_clips,
-        samples: 0,
-        best_val: f32::INFINITY,
-        history: vec![],
-    };
-    if args.resume {
-        let text = std::fs::read_to_string(ckpt.join("state.json"))
-            .map_err(|e| format!("--resume: {}: {e}", ckpt.join("state.json").display()))?;
-        state = serde_json::from_str(&text)?;
-        let cfg_text = std::fs::read_to_string(ckpt.join("config.json"))?;
-        let saved: ModelConfig = serde_json::from_str(&cfg_text)?;
-        if saved != model_cfg {
-            return Err(format!("checkpoint holds {saved:?}, this run trains {model_cfg:?}").into());
-        }
-        let rec = ModuleRecord::load(ckpt.join("model.bpk"))?;
-        trainee = match trainee {
-            Trainee::A(c, n) => Trainee::A(c, n.try_load_record(rec)?),
-            Trainee::B(c, n) => Trainee::B(c, n.try_load_record(rec)?),
-        };
-        let orec = burn::optim::OptimizerRecord::load(ckpt.join("optim.bpk"))?;
-        optim = optimizer().load_record(orec);
-        eprintln!("resumed at step {} ({:.1} min)", state.step, state.seconds / 60.0);
-    }
-    // Fixed sets: validation (own seeds) and the small data set.
-    let t0 = Instant::now();
-    let val_offset = VALIDATION_SEED_OFFSET + args.seed * 10_000;
-    let train_offset = TRAIN_SEED_OFFSET + args.seed * 100_000;
-    let (val, sds) = match &trainee {
-        Trainee::A(c, _) => (
-            Samples::A(warp_set(&spec, c, val_offset, 0, args.val_clips, 1)?),
-            Samples::A(warp_set(&spec, c, train_offset, 0, args.sds_clips, 3)?),
-        ),
-        Trainee::B(c, _) => (
-            Samples::B(rotation_set(&spec, c, val_offset, 0, args.val_clips, 1.0)?),
-            Samples::B(rotation_set(&spec, c, train_offset, 0, args.sds_clips, 0.0)?),
-        ),
-    };
-    eprintln!(
-        "validation set: {} samples, small data set: {} samples ({:.1} s)",
-        val.len(),
-        sds.len(),
-        t0.elapsed().as_secs_f64()
-    );
-
-    // Online generation in a background thread: one clip at a time, never reused.
-    let (tx, rx) = mpsc::sync_channel::<(u64, Samples)>(3);
-    let first_clip = state.next_clip;
-    let gen_trainee_cfg = model_cfg.clone();
-    let delta_for = {
-        let sch = schedule.clone();
-        let budget = args.minutes * 60.0;
-        let start = state.seconds;
-        let clock = Instant::now();
-        move || sch.at((start + clock.elapsed().as_secs_f64()) / budget).delta_max
-    };
-    std::thread::spawn(move || {
-        let mut i = first_clip;
-        loop {
-            let mut rng = Rng::derive(train_offset + i, 0xD47A);
-            let made = generate_clip(&spec, train_offset, i).and_then(|clip| match &gen_trainee_cfg {
-                ModelConfig::Warp(c) => warp_samples(&clip, &spec, c, 2, &mut rng).map(Samples::A),
-                ModelConfig::Rotation(c) => rotation_samples(&clip, c, delta_for(), &mut rng).map(Samples::B),
-            });
-            match made {
-                Ok(s) => {
-                    if tx.send((i, s)).is_err() {
-                        return;
-                    }
-                }
-                Err(e) => {
-                    eprintln!("generation of clip {i} failed: {e}");
-                    return;
-                }
+    let (mut trainer, progress) = match (&args.init, args.resume) {
+        (_, true) => {
+            let (t, p) = BranchTrainer::resume(&ckpt, &device)?;
+            if t.model_config() != &model {
+                return Err(format!("the checkpoint holds {:?}, this run trains {model:?}", t.model_config()).into());
             }
-            i += 1;
+            eprintln!("resumed at step {} ({:.1} min)", p.step, p.seconds / 60.0);
+            (t, p)
         }
-    });
-
-    let budget = args.minutes * 60.0;
-    let clock = Instant::now();
-    let start_seconds = state.seconds;
-    let mut pool_a = Vec::new();
-    let mut pool_b = Vec::new();
-    let mut sds_pos = 0usize;
-    let mut last_val = clock.elapsed().as_secs_f64() - args.val_every + 20.0;
-    let mut last_print = 0.0;
+        (Some(dir), false) => {
+            eprintln!("initialised from {}", dir.display());
+            (BranchTrainer::from_folder(dir, Some(&model), &device)?, Progress::new(&plan))
+        }
+        (None, false) => (BranchTrainer::new(model.clone(), &device, args.seed)?, Progress::new(&plan)),
+    };
     let bar = common::budget_bar(args.minutes);
-    let (mut acc_total, mut acc_main, mut acc_n) = (0.0f64, 0.0f64, 0u64);
-    let mut last_val_value = f32::NAN;
-    let mut gen_wait = 0.0f64;
-    loop {
-        let now = start_seconds + clock.elapsed().as_secs_f64();
-        let fraction = now / budget;
-        let done = fraction >= 1.0;
-        let stage = *schedule.at(fraction.min(0.999_999));
-        if done || clock.elapsed().as_secs_f64() - last_val >= args.val_every {
-            last_val = clock.elapsed().as_secs_f64();
-            let v = trainee.validate(&val)?;
-            last_val_value = v;
-            let rec = Record {
-                step: state.step,
-                minutes: now / 60.0,
-                stage: stage.name.to_string(),
-                samples: state.samples,
-                train_loss: if acc_n > 0 { (acc_total / acc_n as f64) as f32 } else { f32::NAN },
-                train_main: if acc_n > 0 { (acc_main / acc_n as f64) as f32 } else { f32::NAN },
-                val: v,
-            };
-            (acc_total, acc_main, acc_n) = (0.0, 0.0, 0);
-            state.history.push(rec);
-            state.seconds = now;
-            let save = |dir: &Path| -> Result<(), Box<dyn std::error::Error>> {
-                match &trainee {
-                    Trainee::A(_, n) => save_model(&model_cfg, &n.valid(), dir, true)?,
-                    Trainee::B(_, n) => save_model(&model_cfg, &n.valid(), dir, true)?,
-                }
-                Ok(())
-            };
-            save(&ckpt)?;
-            optim.to_record().save(ckpt.join("optim.bpk"))?;
-            if v < state.best_val {
-                state.best_val = v;
-                save(&args.out)?;
-            }
-            std::fs::write(ckpt.join("state.json"), serde_json::to_string(&state)?)?;
-            if done {
-                break;
-            }
-        }
-        // The batch: the small fixed set first, then fresh clips.
-        let samples = if stage.name == "SDS" {
-            let n = sds.len();
-            let idx: Vec<usize> = (0..stage.batch).map(|k| (sds_pos + k) % n).collect();
-            sds_pos += stage.batch;
-            match &sds {
-                Samples::A(v) => Samples::A(idx.iter().map(|&i| v[i].clone()).collect()),
-                Samples::B(v) => Samples::B(idx.iter().map(|&i| v[i].clone()).collect()),
-            }
-        } else {
-            let need = stage.batch;
-            let tw = Instant::now();
-            while pool_a.len() + pool_b.len() < need {
-                let (i, s) = rx.recv().map_err(|_| "the data generator stopped")?;
-                state.next_clip = i + 1;
-                match s {
-                    Samples::A(v) => pool_a.extend(v),
-                    Samples::B(v) => pool_b.extend(v),
-                }
-            }
-            gen_wait += tw.elapsed().as_secs_f64();
-            if !pool_a.is_empty() {
-                Samples::A(pool_a.drain(..need).collect())
-            } else {
-                Samples::B(pool_b.drain(..need).collect())
-            }
-        };
-        let loss = trainee.step(&mut optim, &samples, &stage, &device)?;
-        state.step += 1;
-        state.samples += samples.len() as u64;
-        acc_total += loss.total as f64;
-        acc_main += loss.main as f64;
-        acc_n += 1;
-        let el = clock.elapsed().as_secs_f64();
-        if el - last_print >= 2.0 {
-            last_print = el;
-            bar.set_position(now.min(budget) as u64);
+    let mut last_print = f64::NEG_INFINITY;
+    let progress = trainer.fit(&plan, &ckpt, &args.out, progress, |e| match e {
+        FitEvent::Step { stage, step, seconds, loss, last_val, data_wait } if seconds - last_print >= 2.0 => {
+            last_print = seconds;
+            bar.set_position(seconds.min(args.minutes * 60.0) as u64);
             bar.set_message(format!(
-                "{} step {} loss {:.4} main {:.4} val {:.4} (data wait {:.0} s)",
-                stage.name, state.step, loss.total, loss.main, last_val_value, gen_wait
+                "{} step {step} loss {:.4} main {:.4} val {last_val:.4} (data wait {data_wait:.0} s)",
+                stage.name, loss.total, loss.main
             ));
         }
-    }
+        FitEvent::Validated { record, best } => {
+            bar.println(format!(
+                "validation @ step {}: {:.4}{}",
+                record.step,
+                record.val,
+                if best { " (best)" } else { "" }
+            ));
+        }
+        _ => {}
+    })?;
     bar.finish();
-    // History, curves, manifest.
-    let mut csv = String::from("step,minutes,stage,samples,train_loss,train_main,val\n");
-    for r in &state.history {
-        csv += &format!(
-            "{},{:.3},{},{},{},{},{}\n",
-            r.step, r.minutes, r.stage, r.samples, r.train_loss, r.train_main, r.val
-        );
-    }
-    std::fs::write(args.out.join("history.csv"), csv)?;
-    plot(&state.history, branch, &args.out.join("curves.png"))?;
-    let best_at = state.history.iter().filter(|r| r.val == state.best_val).map(|r| r.minutes).next();
+    std::fs::write(args.out.join("history.csv"), progress.to_csv())?;
+    plot(&progress.history, branch, &args.out.join("curves.png"))?;
+    let best_at = progress.best_at_minutes();
     let manifest = serde_json::json!({
         "branch": common::cli_name(&args.branch),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "seed": args.seed,
         "git_revision": common::git_revision(),
         "rayon_threads": std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
-        "minutes": state.seconds / 60.0,
-        "steps": state.step,
-        "samples_seen": state.samples,
-        "clips_generated": state.next_clip,
-        "data": spec,
+        "minutes": progress.seconds / 60.0,
+        "steps": progress.step,
+        "samples_seen": progress.samples,
+        "clips_generated": progress.next_clip,
+        "data": plan.data,
         "held_out_styles": args.hold_out,
         "init": args.init.as_ref().map(|d| d.display().to_string()),
         "lr_scale": args.lr_scale,
-        "schedule": schedule,
-        "model": model_cfg,
+        "schedule": plan.schedule,
+        "model": model,
         "validation": {
             "clips": args.val_clips,
-            "samples": val.len(),
-            "seed_offset": val_offset,
+            "seed_offset": oct_denurd::cnn::train::VALIDATION_SEED_OFFSET + args.seed * 10_000,
             "metric": match branch { Branch::A => "warp MSE px^2 (central 256 rows of each crop)", Branch::B => "mean |residual rotation error| px" },
-            "best": state.best_val,
+            "best": progress.best_val,
             "best_at_minutes": best_at,
-            "final": state.history.last().map(|r| r.val),
+            "final": progress.history.last().map(|r| r.val),
         },
         "shipped_file": "model.bpk = the best validation checkpoint",
     });
     std::fs::write(args.out.join("manifest.json"), serde_json::to_string_pretty(&manifest)?)?;
     println!(
         "best validation {:.4} at {:.1} min; model in {}",
-        state.best_val,
+        progress.best_val,
         best_at.unwrap_or(0.0),
         args.out.display()
     );

@@ -281,3 +281,75 @@ fn shipped_branch_b_beats_zero_rotation_on_the_held_out_style() {
     }
     assert!(eb < 0.2 * z, "branch B {eb:.2} px vs zero rotation {z:.2} px (sums over 4 frames)");
 }
+
+#[test]
+fn fit_validates_checkpoints_keeps_the_best_and_resumes() {
+    use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Progress};
+    let t = tempfile::tempdir().unwrap();
+    let (ckpt, best) = (t.path().join("ckpt"), t.path().join("best"));
+    let small = |branch, steps| FitParams {
+        budget: Budget::steps(steps),
+        data: small_spec(),
+        val_clips: 1,
+        sds_clips: 1,
+        val_every_seconds: None,
+        val_every_steps: Some(3),
+        ..FitParams::new(branch)
+    };
+    let mut small_stages = small(Branch::A, 6);
+    for st in small_stages.schedule.stages.iter_mut() {
+        st.batch = 2;
+    }
+    let wcfg = WarpNetConfig { width1: 4, width2: 2, ..Default::default() };
+    let mut trainer = BranchTrainer::new(ModelConfig::Warp(wcfg), &Device::flex(), 3).unwrap();
+    let mut seen = Vec::new();
+    let p = trainer
+        .fit(&small_stages, &ckpt, &best, Progress::new(&small_stages), |e| {
+            if let FitEvent::Validated { record, best } = e {
+                seen.push((record.step, best));
+            }
+        })
+        .unwrap();
+    // Validations at steps 3 and 6 (the end); the first is the best so far by definition.
+    assert_eq!(seen.iter().map(|s| s.0).collect::<Vec<_>>(), vec![3, 6]);
+    assert!(seen[0].1);
+    assert_eq!(p.step, 6);
+    assert_eq!(p.samples, 12);
+    assert!(p.best_val.is_finite() && p.history.iter().all(|r| r.val >= p.best_val));
+    // Steps 0 (fraction 0) to 5 cross the SDS stage (10 % of the budget) into online clips.
+    assert!(p.next_clip > small_stages.sds_clips, "no online clip was drawn");
+    assert!(p.to_csv().lines().count() == 3);
+    // The best folder is a model the estimator loads.
+    assert!(CnnWarpEstimator::load(&best, &Device::flex()).is_ok());
+    // Resume: the same progress, and a longer budget continues from it.
+    let (mut resumed, q) = BranchTrainer::resume(&ckpt, &Device::flex()).unwrap();
+    // (Times and scores pass through JSON, whose float parsing may be one digit off.)
+    assert_eq!((q.step, q.samples, q.next_clip, q.history.len()), (p.step, p.samples, p.next_clip, p.history.len()));
+    assert!((q.best_val - p.best_val).abs() <= 1e-6 * p.best_val.abs());
+    assert_eq!(resumed.model_config(), &ModelConfig::Warp(wcfg));
+    let longer = FitParams { budget: Budget::steps(9), ..small_stages.clone() };
+    let r = resumed.fit(&longer, &ckpt, &best, q, |_| {}).unwrap();
+    assert_eq!((r.step, r.samples, r.history.len()), (9, 18, 3));
+    assert!(r.next_clip >= p.next_clip);
+    // Refusals: a plan without a budget, a folder of the other branch, a broken progress file.
+    let none = FitParams { budget: Budget { minutes: None, steps: None }, ..small_stages.clone() };
+    assert!(matches!(
+        resumed.fit(&none, &ckpt, &best, Progress::new(&none), |_| {}),
+        Err(Error::InvalidParameter { .. })
+    ));
+    let rot = ModelConfig::Rotation(RotationNetConfig::default());
+    assert!(BranchTrainer::from_folder(&best, Some(&rot), &Device::flex()).is_err());
+    let mut b = BranchTrainer::new(
+        ModelConfig::Rotation(RotationNetConfig { features: 4, width: 8, ..Default::default() }),
+        &Device::flex(),
+        1,
+    )
+    .unwrap();
+    assert!(
+        b.fit(&small(Branch::A, 2), &ckpt, &best, Progress::new(&small(Branch::A, 2)), |_| {}).is_err(),
+        "branch A's schedule trains nothing in B"
+    );
+    std::fs::write(ckpt.join("state.json"), "[1, 2").unwrap();
+    let err = BranchTrainer::resume(&ckpt, &Device::flex()).err().expect("refused");
+    assert!(err.to_string().contains("state.json"), "{err}");
+}

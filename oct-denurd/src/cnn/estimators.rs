@@ -39,7 +39,7 @@ fn parse_config(text: &str, name: &str) -> Result<ModelConfig> {
     serde_json::from_str(text).map_err(|e| Error::model(name, format!("config.json: {e}")))
 }
 
-fn read_folder(dir: &Path) -> Result<(ModelConfig, ModuleRecord, String)> {
+pub(crate) fn read_folder(dir: &Path) -> Result<(ModelConfig, ModuleRecord, String)> {
     let cfg_path = dir.join(CONFIG_FILE);
     let limits = oct_core::io::ReadLimits::default();
     let text = oct_core::io::read_text_bounded(&cfg_path, limits.max_text_bytes, "max_text_bytes")

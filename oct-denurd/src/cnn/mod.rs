@@ -12,6 +12,7 @@
 //! [`CnnRotationEstimator::shipped`]); `models/*/manifest.json` says how they were trained.
 mod blocks;
 mod estimators;
+pub mod fit;
 mod input;
 pub mod nets;
 pub mod train;
