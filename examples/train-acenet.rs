@@ -188,6 +188,9 @@ fn main() {
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let task = Task::parse(&args.task)?;
+    if args.val_every == 0 {
+        return Err("--val-every 0: validation and checkpoints happen every N steps; N must be >= 1".into());
+    }
     let plan = FitParams {
         budget: Budget::minutes(args.minutes),
         stage1_fraction: args.stage1.unwrap_or(if args.init.is_some() { 0.0 } else { 0.6 }),
