@@ -80,7 +80,8 @@ impl Default for PathSearchParams {
 
 impl PathSearchParams {
     fn check(&self) -> Result<()> {
-        let bad = |name, value: String, reason| Err(Error::InvalidParameter { name, value, reason });
+        let bad =
+            |name, value: String, reason: &str| Err(Error::InvalidParameter { name, value, expected: reason.into() });
         if let Some((a, b)) = self.sheath_band
             && a >= b
         {
@@ -330,7 +331,11 @@ impl PathSearchEncoder {
             });
         }
         if corridor == 0 {
-            return Err(Error::InvalidParameter { name: "corridor", value: "0".into(), reason: "must be >= 1 px" });
+            return Err(Error::InvalidParameter {
+                name: "corridor",
+                value: "0".into(),
+                expected: "must be >= 1 px".into(),
+            });
         }
         // A learned result can jitter between neighbouring A-lines; the corridors follow
         // its circular running median (1/32 of a turn), so they always overlap.
@@ -565,7 +570,11 @@ impl<E: SurfaceEncoder> GuidedEncoder<E> {
     /// [`SheathTissue::from_set`]) with a path search of `params` confined to `corridor` px.
     pub fn new(prior: E, params: PathSearchParams, corridor: usize) -> Result<Self> {
         if corridor == 0 {
-            return Err(Error::InvalidParameter { name: "corridor", value: "0".into(), reason: "must be >= 1 px" });
+            return Err(Error::InvalidParameter {
+                name: "corridor",
+                value: "0".into(),
+                expected: "must be >= 1 px".into(),
+            });
         }
         Ok(Self { prior, search: PathSearchEncoder::new(params)?, corridor })
     }
@@ -586,7 +595,7 @@ impl<E: SurfaceEncoder> SurfaceEncoder for GuidedEncoder<E> {
         let st = SheathTissue::from_set(&prior).ok_or(Error::InvalidParameter {
             name: "prior",
             value: format!("{:?}", self.prior.objects()),
-            reason: "the prior encoder gives no sheath and tissue (or mucosa) surface",
+            expected: "the prior encoder gives no sheath and tissue (or mucosa) surface".into(),
         })?;
         self.search.encode_guided(frame, &st, self.corridor)
     }

@@ -79,7 +79,7 @@ impl IvusPathSearchEncoder {
     /// An encoder with `params` (checked).
     pub fn new(params: IvusPathSearchParams) -> Result<Self> {
         let bad = |name: &'static str, v: String, reason: &'static str| {
-            Err(Error::InvalidParameter { name, value: v, reason })
+            Err(Error::InvalidParameter { name, value: v, expected: reason.into() })
         };
         if params.catheter_band.is_nan() || params.catheter_band <= 0.0 || params.catheter_band >= 0.8 {
             return bad("catheter_band", params.catheter_band.to_string(), "in (0, 0.8)");

@@ -27,7 +27,7 @@ impl Task {
         match s {
             "oct" => Ok(Self::Oct),
             "ivus" => Ok(Self::Ivus),
-            _ => Err(Error::InvalidParameter { name: "task", value: s.into(), reason: "oct or ivus" }),
+            _ => Err(Error::InvalidParameter { name: "task", value: s.into(), expected: "oct or ivus".into() }),
         }
     }
 
@@ -113,7 +113,7 @@ impl Task {
             return Err(Error::InvalidParameter {
                 name: "task",
                 value: self.name().into(),
-                reason: "the catheter simulator makes OCT frames only",
+                expected: "the catheter simulator makes OCT frames only".into(),
             });
         }
         let params = CatheterParams::from_style(style, NurdLevel::Mild, seed)?;
@@ -125,7 +125,7 @@ impl Task {
                 frame.surfaces.get(name).cloned().ok_or(Error::InvalidParameter {
                     name: "catheter object",
                     value: name.into(),
-                    reason: "missing from the simulated frame",
+                    expected: "missing from the simulated frame".into(),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -166,7 +166,11 @@ impl Source {
     pub fn parse_list(s: &str) -> Result<Vec<Source>> {
         let v = s.split(',').map(str::trim).filter(|t| !t.is_empty()).map(str::parse).collect::<Result<Vec<_>>>()?;
         if v.is_empty() {
-            return Err(Error::InvalidParameter { name: "sources", value: s.into(), reason: "lists no source" });
+            return Err(Error::InvalidParameter {
+                name: "sources",
+                value: s.into(),
+                expected: "lists no source".into(),
+            });
         }
         Ok(v)
     }
@@ -181,7 +185,7 @@ impl std::str::FromStr for Source {
         s.parse::<Style>().map(Source::Catheter).map_err(|_| Error::InvalidParameter {
             name: "source",
             value: s.into(),
-            reason: "must be one of generator, random, phantom, clean, clinical",
+            expected: "must be one of generator, random, phantom, clean, clinical".into(),
         })
     }
 }
@@ -213,7 +217,7 @@ impl Mixture {
             return Err(Error::InvalidParameter {
                 name: "mixture",
                 value: format!("{self:?}"),
-                reason: "needs at least one source and ordered size ranges",
+                expected: "needs at least one source and ordered size ranges".into(),
             });
         }
         let mut rng = Rng::derive(seed, 0x5EC);
@@ -325,14 +329,14 @@ impl Sample {
             return Err(Error::InvalidParameter {
                 name: "sample",
                 value: "partial supervision".into(),
-                reason: "relabelling needs every boundary of the task's objects",
+                expected: "relabelling needs every boundary of the task's objects".into(),
             });
         }
         let get = |name: &'static str| {
             self.surfaces.get(name).ok_or(Error::InvalidParameter {
                 name: "sample",
                 value: name.into(),
-                reason: "the sample lacks this object of its task",
+                expected: "the sample lacks this object of its task".into(),
             })
         };
         let (probe, lumen, tissue) = match task {
@@ -585,7 +589,11 @@ impl std::str::FromStr for Layout {
             "auto" => Ok(Self::Auto),
             "polar" => Ok(Self::Polar),
             "cartesian" => Ok(Self::Cartesian),
-            _ => Err(Error::InvalidParameter { name: "layout", value: s.into(), reason: "auto, polar or cartesian" }),
+            _ => Err(Error::InvalidParameter {
+                name: "layout",
+                value: s.into(),
+                expected: "auto, polar or cartesian".into(),
+            }),
         }
     }
 }
@@ -611,7 +619,7 @@ pub fn load_folder(
     alines: usize,
     depth: usize,
 ) -> Result<Vec<Sample>> {
-    let io = |source| Error::Io { path: dir.display().to_string(), source };
+    let io = |source| Error::Io { path: dir.to_path_buf(), source };
     let mut jsons: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
         .map_err(io)?
         .filter_map(|e| e.ok().map(|e| e.path()))

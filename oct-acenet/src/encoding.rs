@@ -91,7 +91,7 @@ pub fn polygons_mask(polygons: &[&[[f64; 2]]], geometry: &ScanGeometry) -> Resul
                 return Err(Error::InvalidParameter {
                     name: "polygon",
                     value: format!("{} vertices", poly.len()),
-                    reason: "its edges cross more than 2^26 scanlines: too complex to fill",
+                    expected: "its edges cross more than 2^26 scanlines: too complex to fill".into(),
                 });
             }
             for r in r0..r1 {
@@ -188,7 +188,8 @@ fn check_points(points: &[[f64; 2]], min: usize, size: usize) -> Result<()> {
         return Err(Error::InvalidParameter {
             name: "contour",
             value: format!("{} points", points.len()),
-            reason: if min == 3 { "a polygon needs at least 3 points" } else { "a contour needs at least 2 points" },
+            expected: if min == 3 { "a polygon needs at least 3 points" } else { "a contour needs at least 2 points" }
+                .into(),
         });
     }
     let s = size as f64;
@@ -196,7 +197,7 @@ fn check_points(points: &[[f64; 2]], min: usize, size: usize) -> Result<()> {
         return Err(Error::InvalidParameter {
             name: "contour point",
             value: format!("{k}: {p:?}"),
-            reason: "must be finite",
+            expected: "must be finite".into(),
         });
     }
     if let Some((k, p)) =
@@ -205,7 +206,7 @@ fn check_points(points: &[[f64; 2]], min: usize, size: usize) -> Result<()> {
         return Err(Error::InvalidParameter {
             name: "contour point",
             value: format!("{k}: {p:?}"),
-            reason: "lies outside the Cartesian image",
+            expected: "lies outside the Cartesian image".into(),
         });
     }
     Ok(())

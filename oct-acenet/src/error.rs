@@ -7,15 +7,15 @@ pub enum Error {
     /// An error from oct-core (frame checks, surface construction).
     #[error(transparent)]
     Core(#[from] oct_core::Error),
-    /// A parameter is out of range.
-    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    /// A parameter outside its valid range.
+    #[error("invalid parameter `{name}` = {value}: {expected}")]
     InvalidParameter {
         /// Parameter name.
         name: &'static str,
         /// The value given, formatted.
         value: String,
-        /// What it must satisfy.
-        reason: &'static str,
+        /// What it must be.
+        expected: String,
     },
     /// The frame does not fit the encoder (too small, band outside the frame, ...).
     #[error("frame {got:?} does not fit: {reason}")]
@@ -33,15 +33,15 @@ pub enum Error {
         /// What is wrong, with the shape index where it applies.
         reason: String,
     },
-    /// A pixel is NaN or infinite.
-    #[error("pixel ({aline}, {depth}) is not finite ({value})")]
+    /// A NaN or infinite value where a finite one is needed.
+    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
     NonFinite {
-        /// A-line index.
-        aline: usize,
-        /// Depth index.
-        depth: usize,
-        /// The value.
-        value: f32,
+        /// What held the value.
+        what: &'static str,
+        /// Index of the first offending element (empty for a scalar).
+        index: Vec<usize>,
+        /// The value itself.
+        value: f64,
     },
     /// A network configuration that does not fit together.
     #[error("invalid network configuration `{name}` = {value}: {reason}")]
@@ -88,11 +88,12 @@ pub enum Error {
         reason: String,
     },
     /// An I/O error with the file it concerns.
-    #[error("{path}: {source}")]
+    #[error("I/O error on {path}: {source}")]
     Io {
         /// The file.
-        path: String,
+        path: std::path::PathBuf,
         /// The underlying error.
+        #[source]
         source: std::io::Error,
     },
 }

@@ -87,7 +87,7 @@ impl TrainingData {
             TrainingData::Frames(_) => Err(Error::InvalidParameter {
                 name: "validation_set",
                 value: "annotated frames".into(),
-                reason: "hold frames out of the folder instead (split_every)",
+                expected: "hold frames out of the folder instead (split_every)".into(),
             }),
         }
     }
@@ -101,7 +101,7 @@ impl TrainingData {
                     return Err(Error::InvalidParameter {
                         name: "TrainingData::Frames",
                         value: "0 frames".into(),
-                        reason: "needs at least one annotated frame",
+                        expected: "needs at least one annotated frame".into(),
                     });
                 }
                 Ok((0..n).map(|_| frames[rng.below(frames.len())].clone()).collect())
@@ -188,7 +188,8 @@ impl Default for FitParams {
 impl FitParams {
     /// Checks the plan.
     pub fn check(&self) -> Result<()> {
-        let bad = |name, value: String, reason| Err(Error::InvalidParameter { name, value, reason });
+        let bad =
+            |name, value: String, reason: &str| Err(Error::InvalidParameter { name, value, expected: reason.into() });
         match (self.budget.minutes, self.budget.steps) {
             (None, None) => return bad("budget", "no limit".into(), "give minutes, steps or both"),
             (Some(m), _) if !(m > 0.0 && m.is_finite()) => {
@@ -379,7 +380,7 @@ impl Trainer {
             return Err(Error::InvalidParameter {
                 name: "val",
                 value: "0 frames".into(),
-                reason: "needs at least one validation frame",
+                expected: "needs at least one validation frame".into(),
             });
         }
         let source = match data {
@@ -478,5 +479,5 @@ impl Trainer {
 }
 
 fn io_error(path: &Path, source: std::io::Error) -> Error {
-    Error::Io { path: path.display().to_string(), source }
+    Error::Io { path: path.to_path_buf(), source }
 }

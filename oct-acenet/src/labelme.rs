@@ -295,7 +295,7 @@ impl PolarLabels {
         let bad = |value: &str, reason: &'static str| Error::InvalidParameter {
             name: "labels",
             value: value.to_string(),
-            reason,
+            expected: reason.into(),
         };
         let mut map = Vec::new();
         for pair in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {

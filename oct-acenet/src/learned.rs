@@ -220,7 +220,11 @@ impl AceNetEncoder {
     pub fn mean_scores(&mut self, samples: &[crate::data::Sample]) -> Result<Vec<crate::metrics::ObjectScore>> {
         use crate::metrics::{ObjectScore, PRESENCE_THRESHOLD, score};
         if samples.is_empty() {
-            return Err(Error::InvalidParameter { name: "samples", value: "0".into(), reason: "at least one sample" });
+            return Err(Error::InvalidParameter {
+                name: "samples",
+                value: "0".into(),
+                expected: "at least one sample".into(),
+            });
         }
         let mut sums: Vec<ObjectScore> = Vec::new();
         // Batches of up to 8 consecutive samples of one size (each scored at its own depth).
@@ -279,7 +283,7 @@ fn parse_config(text: &str, name: &str) -> Result<AceNetConfig> {
 
 /// Writes a model folder; refuses to replace existing files unless `overwrite`.
 pub fn save_model(cfg: &AceNetConfig, model: &AceNet, dir: &Path, overwrite: bool) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
     let cfg_path: PathBuf = dir.join(CONFIG_FILE);
     let w = dir.join(WEIGHTS_FILE);
     if !overwrite {
@@ -290,6 +294,6 @@ pub fn save_model(cfg: &AceNetConfig, model: &AceNet, dir: &Path, overwrite: boo
         }
     }
     let text = serde_json::to_string_pretty(cfg).expect("config serialises");
-    std::fs::write(&cfg_path, text).map_err(|source| Error::Io { path: cfg_path.display().to_string(), source })?;
+    std::fs::write(&cfg_path, text).map_err(|source| Error::Io { path: cfg_path.to_path_buf(), source })?;
     model.clone().save_file(&w).map_err(|e| Error::model(&w, e.to_string()))
 }

@@ -138,7 +138,9 @@ pub(crate) fn check_finite(frame: &ArrayView2<'_, f32>) -> Result<()> {
         return Ok(());
     }
     match frame.indexed_iter().find(|(_, v)| !v.is_finite()) {
-        Some(((aline, depth), &value)) => Err(Error::NonFinite { aline, depth, value }),
+        Some(((aline, depth), &value)) => {
+            Err(Error::NonFinite { what: "frame", index: vec![aline, depth], value: f64::from(value) })
+        }
         None => Ok(()),
     }
 }

@@ -49,7 +49,7 @@ pub fn score(predicted: &SurfaceSet, truth: &SurfaceSet, depth: usize, threshold
         return Err(Error::InvalidParameter {
             name: "threshold",
             value: threshold.to_string(),
-            reason: "must be in [0, 1]",
+            expected: "must be in [0, 1]".into(),
         });
     }
     let h = depth as f64;
@@ -58,7 +58,7 @@ pub fn score(predicted: &SurfaceSet, truth: &SurfaceSet, depth: usize, threshold
         let p = predicted.get(t.name()).ok_or_else(|| Error::InvalidParameter {
             name: "predicted",
             value: t.name().to_string(),
-            reason: "has no object of this name",
+            expected: "has no object of this name".into(),
         })?;
         if p.n_alines() != t.n_alines() {
             return Err(Error::FrameShape {
@@ -154,7 +154,7 @@ pub fn agreement(predicted: &SheathTissue, truth: &SheathTissue, threshold: f32)
         return Err(Error::InvalidParameter {
             name: "agreement",
             value: format!("{n} vs {lens:?}"),
-            reason: "every vector must have the truth's (non-zero) A-line count",
+            expected: "every vector must have the truth's (non-zero) A-line count".into(),
         });
     }
     let sheath_px = (0..n).map(|i| (predicted.sheath[i] - truth.sheath[i]).abs() as f64).sum::<f64>() / n as f64;

@@ -96,20 +96,24 @@ impl Default for TissueParams {
 pub fn identify(surfaces: &SurfaceSet, p: &TissueParams) -> Result<Vec<Sector>> {
     let n = surfaces.n_alines();
     if p.sectors == 0 || p.sectors > n {
-        return Err(Error::InvalidParameter { name: "sectors", value: p.sectors.to_string(), reason: "1 to n_alines" });
+        return Err(Error::InvalidParameter {
+            name: "sectors",
+            value: p.sectors.to_string(),
+            expected: "1 to n_alines".into(),
+        });
     }
     for (name, v) in
         [("presence_threshold", p.presence_threshold), ("min_tissue", p.min_tissue), ("min_layered", p.min_layered)]
     {
         if !(0.0..=1.0).contains(&v) {
-            return Err(Error::InvalidParameter { name, value: v.to_string(), reason: "in [0, 1]" });
+            return Err(Error::InvalidParameter { name, value: v.to_string(), expected: "in [0, 1]".into() });
         }
     }
     let get = |name: &str| {
         surfaces.get(name).ok_or_else(|| Error::InvalidParameter {
             name: "surfaces",
             value: name.to_string(),
-            reason: "object missing from the surface set",
+            expected: "object missing from the surface set".into(),
         })
     };
     let (tissue, layer) = (get(&p.tissue_object)?, get(&p.layer_object)?);

@@ -175,7 +175,7 @@ fn bad_frames_and_configurations_are_refused() {
     let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
     let mut f = Array2::<f32>::zeros((64, 128));
     f[[3, 40]] = f32::NAN;
-    assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { aline: 3, depth: 40, .. })));
+    assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { index, .. }) if index == vec![3, 40]));
     f[[3, 40]] = f32::INFINITY;
     assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { .. })));
     assert!(matches!(net.encode(Array2::<f32>::zeros((4, 128)).view()), Err(Error::FrameShape { .. })));

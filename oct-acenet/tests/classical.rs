@@ -137,7 +137,7 @@ fn refuses_bad_frames_and_parameters() {
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
     let mut img = Array2::<f32>::from_elem((64, 64), 0.1);
     img[[3, 7]] = f32::NAN;
-    assert!(matches!(enc.encode(img.view()), Err(Error::NonFinite { aline: 3, depth: 7, .. })));
+    assert!(matches!(enc.encode(img.view()), Err(Error::NonFinite { index, .. }) if index == vec![3, 7]));
     assert!(matches!(enc.encode(Array2::<f32>::zeros((4, 64)).view()), Err(Error::FrameShape { .. })));
     let mut banded =
         PathSearchEncoder::new(PathSearchParams { sheath_band: Some((50, 90)), ..PathSearchParams::default() })

@@ -29,7 +29,7 @@ fn bad_input_and_parameters_are_refused() {
     let mut enc = IvusPathSearchEncoder::default();
     let mut f = Array2::<f32>::zeros((64, 128));
     f[[5, 6]] = f32::NAN;
-    assert!(matches!(enc.encode(f.view()), Err(Error::NonFinite { aline: 5, depth: 6, .. })));
+    assert!(matches!(enc.encode(f.view()), Err(Error::NonFinite { index, .. }) if index == vec![5, 6]));
     assert!(matches!(enc.encode(Array2::<f32>::zeros((64, 32)).view()), Err(Error::FrameShape { .. })));
     for p in [
         IvusPathSearchParams { catheter_band: 0.0, ..Default::default() },

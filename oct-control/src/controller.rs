@@ -653,7 +653,7 @@ fn need_sensitivity(sens: f64) -> Result<()> {
         return Err(Error::InvalidParameter {
             name: "robot.axial_sensitivity",
             value: sens.to_string(),
-            reason: "the distance and tracking laws need a bending that moves the tip axially",
+            expected: "the distance and tracking laws need a bending that moves the tip axially".into(),
         });
     }
     Ok(())

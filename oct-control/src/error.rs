@@ -13,22 +13,24 @@ pub enum Error {
     /// From the kinematics.
     #[error(transparent)]
     Kinematics(#[from] oct_robot_kinematics::Error),
-    /// A parameter is out of range.
-    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    /// A parameter outside its valid range.
+    #[error("invalid parameter `{name}` = {value}: {expected}")]
     InvalidParameter {
-        /// Name.
+        /// Parameter name.
         name: &'static str,
-        /// The value, formatted.
+        /// The value given, formatted.
         value: String,
-        /// What it must satisfy.
-        reason: &'static str,
+        /// What it must be.
+        expected: String,
     },
-    /// A NaN or infinite input where a finite one is needed.
-    #[error("`{what}` is not finite ({value})")]
+    /// A NaN or infinite value where a finite one is needed.
+    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
     NonFinite {
-        /// Which input.
+        /// What held the value.
         what: &'static str,
-        /// The value.
+        /// Index of the first offending element (empty for a scalar).
+        index: Vec<usize>,
+        /// The value itself.
         value: f64,
     },
     /// A surface the tactile state needs is missing from the surface set.
@@ -62,10 +64,10 @@ pub(crate) fn param(name: &'static str, value: f64, ok: bool, reason: &'static s
     if value.is_finite() && ok {
         Ok(value)
     } else {
-        Err(Error::InvalidParameter { name, value: value.to_string(), reason })
+        Err(Error::InvalidParameter { name, value: value.to_string(), expected: reason.into() })
     }
 }
 
 pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64> {
-    if value.is_finite() { Ok(value) } else { Err(Error::NonFinite { what, value }) }
+    if value.is_finite() { Ok(value) } else { Err(Error::NonFinite { what, index: Vec::new(), value }) }
 }

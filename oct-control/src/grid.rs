@@ -190,7 +190,7 @@ pub fn run_cell(
         return Err(Error::InvalidParameter {
             name: "rate / min_seconds",
             value: format!("{rate} / {min_seconds}"),
-            reason: "the rate must be positive (Hz) and the duration >= 0 (s)",
+            expected: "the rate must be positive (Hz) and the duration >= 0 (s)".into(),
         });
     }
     let sim = Simulator::new(cell.config(rate, min_seconds, seed))?;

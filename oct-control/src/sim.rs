@@ -232,7 +232,9 @@ impl SimConfig {
             return Err(Error::InvalidParameter {
                 name: "frames",
                 value: self.frames.to_string(),
-                reason: "1 to MAX_FRAMES (100 000: 3.5 h at 8 Hz; the result holds every frame's log and en-face row)",
+                expected:
+                    "1 to MAX_FRAMES (100 000: 3.5 h at 8 Hz; the result holds every frame's log and en-face row)"
+                        .into(),
             });
         }
         param(
@@ -250,13 +252,17 @@ impl SimConfig {
             s.check()?;
         }
         if self.substeps == 0 {
-            return Err(Error::InvalidParameter { name: "substeps", value: "0".into(), reason: "must be >= 1" });
+            return Err(Error::InvalidParameter {
+                name: "substeps",
+                value: "0".into(),
+                expected: "must be >= 1".into(),
+            });
         }
         if self.image.0 < 16 || self.image.1 < 64 {
             return Err(Error::InvalidParameter {
                 name: "image",
                 value: format!("{:?}", self.image),
-                reason: "needs at least 16 A-lines and 64 depth samples",
+                expected: "needs at least 16 A-lines and 64 depth samples".into(),
             });
         }
         if let Some(t) = &self.tactile {
@@ -272,7 +278,7 @@ impl SimConfig {
                     return Err(Error::InvalidParameter {
                         name,
                         value: format!("{got} m (the simulated catheter has {want} m)"),
-                        reason: "must be the simulated catheter's: start from SimConfig::default_tactile",
+                        expected: "must be the simulated catheter's: start from SimConfig::default_tactile".into(),
                     });
                 }
             }

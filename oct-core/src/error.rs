@@ -27,15 +27,15 @@ pub enum Error {
         /// The shape that was given.
         got: Vec<usize>,
     },
-    /// A pixel or value was NaN or infinite where the policy rejects that.
+    /// A NaN or infinite value where a finite one is needed.
     #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
     NonFinite {
         /// What held the value.
         what: &'static str,
-        /// Multi-dimensional index of the first offending element.
+        /// Index of the first offending element (empty for a scalar).
         index: Vec<usize>,
         /// The value itself.
-        value: f32,
+        value: f64,
     },
     /// A finite value too large in magnitude for the computations downstream.
     #[error(
@@ -53,14 +53,14 @@ pub enum Error {
         limit: f32,
     },
     /// A parameter outside its valid range.
-    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    #[error("invalid parameter `{name}` = {value}: {expected}")]
     InvalidParameter {
         /// Parameter name.
         name: &'static str,
-        /// The value, formatted.
+        /// The value given, formatted.
         value: String,
-        /// Why it is rejected.
-        reason: String,
+        /// What it must be.
+        expected: String,
     },
     /// An I/O error, with the file it concerned.
     #[error("I/O error on {path}: {source}")]
@@ -171,7 +171,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     pub(crate) fn param(name: &'static str, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
-        Error::InvalidParameter { name, value: value.to_string(), reason: reason.into() }
+        Error::InvalidParameter { name, value: value.to_string(), expected: reason.into() }
     }
 
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {

@@ -51,7 +51,7 @@ fn apply_finite_policy<D: Dimension>(
     match policy {
         NonFinitePolicy::Reject => {
             if let Some((flat, v)) = data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-                return Err(Error::NonFinite { what, index: unravel(flat, data.shape()), value: *v });
+                return Err(Error::NonFinite { what, index: unravel(flat, data.shape()), value: f64::from(*v) });
             }
         }
         NonFinitePolicy::Replace(fill) => {
@@ -69,7 +69,7 @@ fn apply_finite_policy<D: Dimension>(
 pub(crate) fn check_frame_view(view: ArrayView2<'_, f32>, what: &'static str) -> Result<()> {
     check_non_empty(view.shape(), what)?;
     if let Some((flat, v)) = view.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(Error::NonFinite { what, index: unravel(flat, view.shape()), value: *v });
+        return Err(Error::NonFinite { what, index: unravel(flat, view.shape()), value: f64::from(*v) });
     }
     check_magnitude(view.iter(), view.shape(), what)
 }

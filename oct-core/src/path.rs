@@ -128,7 +128,7 @@ impl CircularPathSearch {
         if let Some(((r, c), &v)) =
             cost.indexed_iter().find(|(_, v)| v.is_nan() || (**v as f64) * sign == f64::NEG_INFINITY)
         {
-            return Err(Error::NonFinite { what: "path-search cost", index: vec![r, c], value: v });
+            return Err(Error::NonFinite { what: "path-search cost", index: vec![r, c], value: f64::from(v) });
         }
         let e = self.seam_margin.min(n);
         let m = n + 2 * e;

@@ -40,7 +40,7 @@ impl Surface {
             [("surface upper boundary", &upper), ("surface lower boundary", &lower), ("surface presence", &presence)]
         {
             if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                return Err(Error::NonFinite { what, index: vec![i], value: *x });
+                return Err(Error::NonFinite { what, index: vec![i], value: f64::from(*x) });
             }
         }
         if let Some((i, p)) = presence.iter().enumerate().find(|(_, p)| !(0.0..=1.0).contains(*p)) {

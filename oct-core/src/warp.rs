@@ -31,7 +31,7 @@ impl WarpVector {
             return Err(Error::Empty { what: "warp vector", shape: vec![0] });
         }
         if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "warp vector", index: vec![i], value: *v });
+            return Err(Error::NonFinite { what: "warp vector", index: vec![i], value: f64::from(*v) });
         }
         Ok(Self { values })
     }
@@ -233,7 +233,7 @@ pub fn correct(raw: ArrayView2<'_, f32>, warp: &WarpVector) -> Result<Array2<f32
 /// Group rotation by `r` A-line pixels: `out[i] = src[(i + r) mod n]`.
 pub fn rotate(src: ArrayView2<'_, f32>, r: f32) -> Result<Array2<f32>> {
     if !r.is_finite() {
-        return Err(Error::NonFinite { what: "rotation", index: vec![], value: r });
+        return Err(Error::NonFinite { what: "rotation", index: vec![], value: f64::from(r) });
     }
     let n = src.nrows();
     if n == 0 {

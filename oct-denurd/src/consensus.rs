@@ -415,9 +415,7 @@ impl RotationEstimator for ConsensusRotation {
             self.cache = Some(CachedReference { key, spectra, sheath, profile: profile(input.reference) });
             self.record.clear();
         }
-        if input.newest.iter().any(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "frame for rotation estimation" });
-        }
+        crate::error::check_finite("frame for rotation estimation", &input.newest)?;
         let cache = self.cache.as_ref().expect("filled above");
         // 1. Depth tracking.
         let width = end - start;

@@ -125,9 +125,8 @@ impl Correlator for ReferenceCorrelator {
     fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
         let p = self.params;
         check_inputs(&newest, &previous, &p)?;
-        if newest.iter().chain(previous.iter()).any(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "frame to correlate" });
-        }
+        crate::error::check_finite("newest frame to correlate", &newest)?;
+        crate::error::check_finite("previous frame to correlate", &previous)?;
         let (newest, previous) = if p.normalize_rows {
             (standardize_rows(newest), standardize_rows(previous))
         } else {
@@ -295,7 +294,7 @@ impl PreparedFrame {
         );
         *self = Self { normalized, data, stride, n, depth, mean, ss };
         if bad.into_inner() {
-            return Err(Error::NonFinite { what: "frame to correlate" });
+            crate::error::check_finite("frame to correlate", &frame)?;
         }
         Ok(())
     }

@@ -8,14 +8,14 @@ pub enum Error {
     #[error(transparent)]
     Core(#[from] oct_core::Error),
     /// A parameter outside its valid range.
-    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    #[error("invalid parameter `{name}` = {value}: {expected}")]
     InvalidParameter {
         /// Parameter name.
         name: &'static str,
-        /// The value, formatted.
+        /// The value given, formatted.
         value: String,
-        /// Why it is rejected.
-        reason: String,
+        /// What it must be.
+        expected: String,
     },
     /// A frame whose shape differs from the stream's.
     #[error(
@@ -62,11 +62,12 @@ pub enum Error {
         reason: String,
     },
     /// An I/O error on a file the crate wrote or read.
-    #[error("{path}: {source}")]
+    #[error("I/O error on {path}: {source}")]
     Io {
         /// The file.
-        path: String,
+        path: std::path::PathBuf,
         /// The underlying error.
+        #[source]
         source: std::io::Error,
     },
     /// A reference stack whose ruler was not found, or did not fit, in enough entries.
@@ -106,11 +107,15 @@ pub enum Error {
         /// What is wrong, naming the field.
         reason: String,
     },
-    /// Non-finite input where finite values are required.
-    #[error("{what} holds a non-finite value")]
+    /// A NaN or infinite value where a finite one is needed.
+    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
     NonFinite {
-        /// What held it.
+        /// What held the value.
         what: &'static str,
+        /// Index of the first offending element (empty for a scalar).
+        index: Vec<usize>,
+        /// The value itself.
+        value: f64,
     },
 }
 
@@ -119,10 +124,36 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     pub(crate) fn param(name: &'static str, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
-        Error::InvalidParameter { name, value: value.to_string(), reason: reason.into() }
+        Error::InvalidParameter { name, value: value.to_string(), expected: reason.into() }
     }
 
     pub(crate) fn model(path: impl std::fmt::Display, reason: impl Into<String>) -> Self {
         Error::Model { path: path.to_string(), reason: reason.into() }
     }
+}
+
+/// Refuses the first NaN or infinite element of `a` (in logical, row-major order) with
+/// [`Error::NonFinite`] naming its index.
+pub(crate) fn check_finite<S, D>(what: &'static str, a: &ndarray::ArrayBase<S, D>) -> Result<()>
+where
+    S: ndarray::Data<Elem = f32>,
+    D: ndarray::Dimension,
+{
+    match a.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        None => Ok(()),
+        Some((flat, v)) => {
+            let mut index = vec![0; a.ndim()];
+            let mut rest = flat;
+            for (k, &len) in a.shape().iter().enumerate().rev() {
+                index[k] = rest % len.max(1);
+                rest /= len.max(1);
+            }
+            Err(Error::NonFinite { what, index, value: f64::from(*v) })
+        }
+    }
+}
+
+/// Refuses a NaN or infinite scalar with [`Error::NonFinite`].
+pub(crate) fn check_finite_scalar(what: &'static str, v: f64) -> Result<()> {
+    if v.is_finite() { Ok(()) } else { Err(Error::NonFinite { what, index: Vec::new(), value: v }) }
 }

@@ -342,17 +342,13 @@ impl PiFusion {
     pub fn step_observed(&mut self, relative: &WarpVector, quality: f32, obs: &Observation<'_>) -> Result<WarpVector> {
         let prev = self.previous.as_ref().ok_or(Error::param("fusion", "step before start", "call start first"))?;
         let rotation = obs.rotation;
-        if !rotation.is_finite() {
-            return Err(Error::NonFinite { what: "rotation estimate" });
-        }
+        crate::error::check_finite_scalar("rotation estimate", f64::from(rotation))?;
         let n = prev.len();
         if let Some((a, q)) = obs.absolute {
             if a.len() != n {
                 return Err(Error::ShapeMismatch { what: "absolute warp", expected: vec![n], got: vec![a.len()] });
             }
-            if !q.is_finite() {
-                return Err(Error::NonFinite { what: "absolute warp quality" });
-            }
+            crate::error::check_finite_scalar("absolute warp quality", f64::from(q))?;
         }
         let dr = prev.compose(relative)?;
         let loop_trust = match (self.params.warp_error, obs.warp_error) {

@@ -40,7 +40,7 @@ impl WarpEstimator for GraphSearch {
         let vals = m.values.as_standard_layout();
         let v = vals.as_slice().expect("standard layout");
         if v.iter().any(|x| !x.is_finite()) {
-            return Err(Error::NonFinite { what: "correlation matrix" });
+            crate::error::check_finite("correlation matrix", &m.values)?;
         }
         // The path of highest total correlation, by the workspace's one circular path
         // search (oct_core::path), unrolled by `seam_margin` rows (at most half the rows) on

@@ -358,9 +358,7 @@ fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, u
         if f.dim() != dim {
             return Err(Error::FrameShape { frame: k, expected: [dim.0, dim.1], got: [f.dim().0, f.dim().1] });
         }
-        if f.iter().any(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "reference stack frame" });
-        }
+        crate::error::check_finite("reference stack frame", f)?;
     }
     for (k, w) in positions_m.windows(2).enumerate() {
         if w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater) {
@@ -371,8 +369,8 @@ fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, u
             ));
         }
     }
-    if positions_m.iter().any(|p| !p.is_finite()) {
-        return Err(Error::NonFinite { what: "reference stack positions" });
+    if let Some((k, p)) = positions_m.iter().enumerate().find(|(_, p)| !p.is_finite()) {
+        return Err(Error::NonFinite { what: "reference stack positions", index: vec![k], value: *p });
     }
     Ok(dim)
 }
@@ -820,7 +818,7 @@ impl ReferenceStack {
     /// quality). Existing files are replaced only with [`WriteMode::Overwrite`].
     pub fn save(&self, dir: impl AsRef<Path>, mode: WriteMode) -> Result<()> {
         let dir = dir.as_ref();
-        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.display().to_string(), source: e })?;
+        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
         let (n, depth) = self.frame_shape();
         let json = dir.join("stack.json");
         let npy_path = dir.join("stack.npy");

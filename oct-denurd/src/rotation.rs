@@ -234,9 +234,7 @@ impl SheathRotation {
         sigma: f32,
     ) -> Result<Spectra> {
         let region = img.slice(ndarray::s![.., start..end]);
-        if region.iter().any(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "frame for rotation estimation" });
-        }
+        crate::error::check_finite("frame for rotation estimation", &region)?;
         let img = clean_outlier_alines(region);
         let nn = img.nrows();
         let blur: Vec<f32> = (0..nn)

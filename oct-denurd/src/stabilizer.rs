@@ -261,9 +261,7 @@ impl StabilizerBuilder {
             if a.is_empty() {
                 return Err(Error::param(what, "empty", "the reference must not be empty"));
             }
-            if a.iter().any(|v| !v.is_finite()) {
-                return Err(Error::NonFinite { what });
-            }
+            crate::error::check_finite(what, a)?;
             Ok(())
         };
         match &self.reference {
@@ -456,7 +454,7 @@ impl Stabilizer {
             frame.iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > oct_core::MAX_PIXEL_MAGNITUDE)
         {
             if !v.is_finite() || frame.iter().skip(flat + 1).any(|x| !x.is_finite()) {
-                return Err(Error::NonFinite { what: "pushed frame" });
+                crate::error::check_finite("pushed frame", &frame)?;
             }
             return Err(Error::Core(oct_core::Error::OutOfRange {
                 what: "pushed frame",

@@ -9,15 +9,15 @@ use crate::model::JointVector;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// A model or solver parameter is out of its valid range.
-    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    /// A parameter outside its valid range.
+    #[error("invalid parameter `{name}` = {value}: {expected}")]
     InvalidParameter {
-        /// Parameter name, as in the builder.
+        /// Parameter name.
         name: &'static str,
-        /// The value given (SI units).
-        value: f64,
-        /// What the value must satisfy.
-        reason: &'static str,
+        /// The value given, formatted.
+        value: String,
+        /// What it must be.
+        expected: String,
     },
     /// A joint or actuator vector has the wrong length for the model.
     #[error("{what}: expected {expected} values, got {got}")]
@@ -30,12 +30,12 @@ pub enum Error {
         got: usize,
     },
     /// A NaN or infinite value where a finite one is needed.
-    #[error("{what}[{index}] is not finite ({value})")]
+    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
     NonFinite {
-        /// Which input.
+        /// What held the value.
         what: &'static str,
-        /// Index of the offending element.
-        index: usize,
+        /// Index of the first offending element (empty for a scalar).
+        index: Vec<usize>,
         /// The value itself.
         value: f64,
     },
@@ -74,7 +74,11 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// Checks that `value` is finite and satisfies `ok`, naming it otherwise.
 pub(crate) fn check_param(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<f64> {
-    if value.is_finite() && ok { Ok(value) } else { Err(Error::InvalidParameter { name, value, reason }) }
+    if value.is_finite() && ok {
+        Ok(value)
+    } else {
+        Err(Error::InvalidParameter { name, value: value.to_string(), expected: reason.into() })
+    }
 }
 
 /// Checks a `(low, high)` range: both finite, `low < high`; names each end in the error.
@@ -97,7 +101,7 @@ pub(crate) fn check_vector(what: &'static str, values: &[f64], expected: usize) 
     }
     for (index, &value) in values.iter().enumerate() {
         if !value.is_finite() {
-            return Err(Error::NonFinite { what, index, value });
+            return Err(Error::NonFinite { what, index: vec![index], value });
         }
     }
     Ok(())

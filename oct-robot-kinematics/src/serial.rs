@@ -34,7 +34,7 @@ impl<A: ContinuumModel, B: ContinuumModel> Serial<A, B> {
         check_param("mount rotation error", err, err < 1e-9, "the mount rotation must be orthonormal with det +1")?;
         for (k, &t) in mount.translation.iter().enumerate() {
             if !t.is_finite() {
-                return Err(Error::NonFinite { what: "mount translation", index: k, value: t });
+                return Err(Error::NonFinite { what: "mount translation", index: vec![k], value: t });
             }
         }
         let joints = first.joints().iter().chain(second.joints()).copied().collect();

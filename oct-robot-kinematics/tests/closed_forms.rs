@@ -253,7 +253,7 @@ fn builders_reject_impossible_parameters() {
     let arm = ArmParams::stras().build().unwrap();
     bad(arm.with_tip_force(-0.1).map(|_| ()), "tip_force");
     assert!(matches!(arm.forward(&[0.1, 0.0]), Err(Error::Length { expected: 3, got: 2, .. })));
-    assert!(matches!(arm.forward(&[0.1, f64::INFINITY, 0.0]), Err(Error::NonFinite { index: 1, .. })));
+    assert!(matches!(arm.forward(&[0.1, f64::INFINITY, 0.0]), Err(Error::NonFinite { index, .. }) if index == vec![1]));
 }
 
 fn robot() -> EndoscopeWithArm {

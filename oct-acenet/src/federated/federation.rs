@@ -35,7 +35,11 @@ impl Federation {
     /// A federation of `sites` (at least one) sharing by `partition`.
     pub fn new(sites: Vec<Site>, partition: Partition) -> Result<Self> {
         if sites.is_empty() {
-            return Err(Error::InvalidParameter { name: "sites", value: "0".into(), reason: "at least one site" });
+            return Err(Error::InvalidParameter {
+                name: "sites",
+                value: "0".into(),
+                expected: "at least one site".into(),
+            });
         }
         Ok(Self { sites, partition })
     }

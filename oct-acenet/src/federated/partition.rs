@@ -89,7 +89,7 @@ impl Strategy {
             _ => Err(Error::InvalidParameter {
                 name: "strategy",
                 value: s.into(),
-                reason: "fedavg, partial or local-only",
+                expected: "fedavg, partial or local-only".into(),
             }),
         }
     }

@@ -36,7 +36,11 @@ impl SiteSpec {
     /// [`SHARED_OBJECTS`]. Deterministic in the spec.
     pub fn generate(&self, alines: usize, depth: usize) -> Result<(Vec<Sample>, Vec<Sample>)> {
         if self.train_size == 0 {
-            return Err(Error::InvalidParameter { name: "train_size", value: "0".into(), reason: "at least 1" });
+            return Err(Error::InvalidParameter {
+                name: "train_size",
+                value: "0".into(),
+                expected: "at least 1".into(),
+            });
         }
         let base = self.seed.wrapping_mul(1_000_003);
         let gen_range = |first: u64, n: usize| -> Result<Vec<Sample>> {
@@ -109,17 +113,21 @@ impl Site {
             ));
         }
         if batch == 0 {
-            return Err(Error::InvalidParameter { name: "batch", value: "0".into(), reason: "at least 1" });
+            return Err(Error::InvalidParameter { name: "batch", value: "0".into(), expected: "at least 1".into() });
         }
         if train.is_empty() {
-            return Err(Error::InvalidParameter { name: "train", value: "0".into(), reason: "at least one sample" });
+            return Err(Error::InvalidParameter {
+                name: "train",
+                value: "0".into(),
+                expected: "at least one sample".into(),
+            });
         }
         for s in train.iter().chain(&test) {
             if s.surfaces.surfaces().iter().map(|x| x.name()).ne(SHARED_OBJECTS) {
                 return Err(Error::InvalidParameter {
                     name: "sample",
                     value: format!("{:?}", s.surfaces.surfaces().iter().map(|x| x.name()).collect::<Vec<_>>()),
-                    reason: "federated samples are labelled catheter, lumen, tissue (in this order)",
+                    expected: "federated samples are labelled catheter, lumen, tissue (in this order)".into(),
                 });
             }
         }
@@ -202,7 +210,7 @@ impl Site {
             return Err(Error::InvalidParameter {
                 name: "epochs",
                 value: "0".into(),
-                reason: "at least one local epoch: an untrained update would be sent as trained",
+                expected: "at least one local epoch: an untrained update would be sent as trained".into(),
             });
         }
         let mut sum = LossParts::default();

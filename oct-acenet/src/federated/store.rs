@@ -143,7 +143,7 @@ impl SiteStore {
             return Err(Error::InvalidParameter {
                 name: "task",
                 value: "none".into(),
-                reason: "a new site needs its modality (oct or ivus)",
+                expected: "a new site needs its modality (oct or ivus)".into(),
             });
         };
         let cfg = if new.tiny { AceNetConfig::tiny(&SHARED_OBJECTS) } else { AceNetConfig::small(&SHARED_OBJECTS) };
@@ -213,5 +213,5 @@ pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
 }
 
 fn io(path: &Path, source: std::io::Error) -> Error {
-    Error::Io { path: path.display().to_string(), source }
+    Error::Io { path: path.to_path_buf(), source }
 }

@@ -35,7 +35,7 @@ impl NamedTensor {
             return Err(Error::InvalidParameter {
                 name: "tensor",
                 value: format!("{name}: shape {shape:?} with {} values", values.len()),
-                reason: "the values must fill the shape",
+                expected: "the values must fill the shape".into(),
             });
         }
         Ok(Self { name, shape, values })
@@ -66,7 +66,7 @@ pub fn check_name(name: &str) -> Result<()> {
         Err(Error::InvalidParameter {
             name: "tensor name",
             value: format!("{name:?}"),
-            reason: "must be a module path of ASCII letters, digits, `_`, `-` and single dots",
+            expected: "must be a module path of ASCII letters, digits, `_`, `-` and single dots".into(),
         })
     }
 }
@@ -95,7 +95,7 @@ impl Weights {
                 return Err(Error::InvalidParameter {
                     name: "weights",
                     value: t.name.clone(),
-                    reason: "tensor names must be unique",
+                    expected: "tensor names must be unique".into(),
                 });
             }
         }
@@ -208,7 +208,7 @@ impl Weights {
     /// (little-endian `<f4`) per tensor. Existing files are replaced only with `overwrite`.
     pub fn save_dir(&self, dir: impl AsRef<Path>, overwrite: bool) -> Result<()> {
         let dir = dir.as_ref();
-        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
         let index_path = dir.join(INDEX_FILE);
         if !overwrite && index_path.exists() {
             return Err(Error::model(&index_path, "exists; pass overwrite to replace it"));
@@ -221,7 +221,7 @@ impl Weights {
         }
         let index = IndexFile { format: INDEX_FORMAT.into(), tensors: self.spec() };
         let text = serde_json::to_string_pretty(&index).expect("index serialises");
-        std::fs::write(&index_path, text).map_err(|source| Error::Io { path: index_path.display().to_string(), source })
+        std::fs::write(&index_path, text).map_err(|source| Error::Io { path: index_path.to_path_buf(), source })
     }
 
     /// Reads a folder written by [`Weights::save_dir`] (or by the Flower client).
@@ -313,7 +313,11 @@ impl Weights {
     /// an error ([`Error::InvalidParameter`]) names the first tensor missing from either,
     /// of another shape, or holding a non-finite value, so a comparison can fail.
     pub fn compare(&self, other: &Weights) -> Result<f32> {
-        let bad = |value: String, reason: &'static str| Error::InvalidParameter { name: "weights", value, reason };
+        let bad = |value: String, reason: &'static str| Error::InvalidParameter {
+            name: "weights",
+            value,
+            expected: reason.into(),
+        };
         for t in &self.tensors {
             let Some(o) = other.get(&t.name) else {
                 return Err(bad(t.name.clone(), "only in the first set"));

@@ -892,7 +892,7 @@ pub fn write_ivoct(
         return Err(Error::param("first_aline_deg", meta.first_aline_deg, "must be in 0..=360 degrees"));
     }
     if let Some(((k, i, j), &value)) = stream.indexed_iter().find(|(_, v)| !v.is_finite()) {
-        return Err(Error::NonFinite { what: "IVOCT stream", index: vec![k, i, j], value });
+        return Err(Error::NonFinite { what: "IVOCT stream", index: vec![k, i, j], value: f64::from(value) });
     }
     let scale = 65535.0 / meta.full_scale;
     let pixels: Vec<u16> = stream.iter().map(|&v| (v * scale).round().clamp(0.0, 65535.0) as u16).collect();

@@ -62,7 +62,7 @@ fn embedded(cfg: &str, weights: &[u8], name: &str) -> Result<(ModelConfig, Modul
 /// Writes `config.json` and `model.bpk` for `module` into `dir` (created if needed).
 /// Existing files are replaced only with `overwrite`.
 pub fn save_model<M: Module>(cfg: &ModelConfig, module: &M, dir: &Path, overwrite: bool) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
     let cfg_path = dir.join(CONFIG_FILE);
     let w = dir.join(WEIGHTS_FILE);
     if !overwrite {
@@ -73,7 +73,7 @@ pub fn save_model<M: Module>(cfg: &ModelConfig, module: &M, dir: &Path, overwrit
         }
     }
     let text = serde_json::to_string_pretty(cfg).expect("config serialises");
-    std::fs::write(&cfg_path, text).map_err(|source| Error::Io { path: cfg_path.display().to_string(), source })?;
+    std::fs::write(&cfg_path, text).map_err(|source| Error::Io { path: cfg_path.to_path_buf(), source })?;
     module.clone().save_file(&w).map_err(|e| Error::model(w.display(), e.to_string()))
 }
 
@@ -198,9 +198,7 @@ impl CnnWarpEstimator {
                     got: m.values.shape().to_vec(),
                 });
             }
-            if m.values.iter().any(|v| !v.is_finite()) {
-                return Err(Error::NonFinite { what: "correlation matrix" });
-            }
+            crate::error::check_finite("correlation matrix", &m.values)?;
             push_padded_rows(m.values.view(), lo, hi, &mut buf);
         }
         let b = ms.len();
@@ -376,9 +374,7 @@ impl RotationEstimator for CnnRotationEstimator {
             return Err(Error::param("frame", format!("{}x{}", dim.0, dim.1), "needs at least 4 A-lines"));
         }
         for img in [Some(input.newest), Some(input.reference), input.previous_corrected].into_iter().flatten() {
-            if img.iter().any(|v| !v.is_finite()) {
-                return Err(Error::NonFinite { what: "rotation input" });
-            }
+            crate::error::check_finite("rotation input", &img)?;
         }
         let (frac, rows) = (self.cfg.crop_fraction, self.cfg.crop_rows);
         let key = checksum(input.reference);

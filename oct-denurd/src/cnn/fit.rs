@@ -345,9 +345,9 @@ impl BranchTrainer {
         self.optim.to_record().save(&opt).map_err(|e| Error::model(opt.display(), e.to_string()))?;
         let json = serde_json::to_string(progress).map_err(|e| Error::model(dir.display(), e.to_string()))?;
         let tmp = dir.join(format!("{PROGRESS_FILE}.tmp"));
-        std::fs::write(&tmp, json).map_err(|source| Error::Io { path: tmp.display().to_string(), source })?;
+        std::fs::write(&tmp, json).map_err(|source| Error::Io { path: tmp.to_path_buf(), source })?;
         let path = dir.join(PROGRESS_FILE);
-        std::fs::rename(&tmp, &path).map_err(|source| Error::Io { path: path.display().to_string(), source })
+        std::fs::rename(&tmp, &path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
     }
 
     /// The fixed validation set of `plan`.
