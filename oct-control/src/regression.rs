@@ -97,20 +97,6 @@ pub struct RegressionReport {
     pub network: (NetworkFit, FitScore),
 }
 
-struct SplitMix(u64);
-impl SplitMix {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 fn rmse(model: &dyn ForceModel, x: &[f64], y: &[f64]) -> f64 {
     let s: f64 = x.iter().zip(y).map(|(&f, &d)| (model.predict(f) - d).powi(2)).sum();
     (s / x.len().max(1) as f64).sqrt()
@@ -153,7 +139,7 @@ fn fit_network(xt: &[f64], yt: &[f64], xv: &[f64], yv: &[f64], seed: u64) -> Net
     let std = |v: &[f64], m: f64| (v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt().max(1e-12);
     let (xm, ym) = (mean(xt), mean(yt));
     let (xs, ys) = (std(xt, xm), std(yt, ym));
-    let mut rng = SplitMix(seed ^ 0xA11CE);
+    let mut rng = oct_core::synth::rng::SplitMix64::new(seed ^ 0xA11CE);
     let mut net = NetworkFit {
         w1: [0.0; 8],
         b1: [0.0; 8],
@@ -246,7 +232,7 @@ pub fn regress(forces: &[f64], ratios: &[f64], seed: u64) -> Result<RegressionRe
         return Err(Error::Fit { what: "force regression", reason: format!("pair {i} is not finite") });
     }
     let mut idx: Vec<usize> = (0..forces.len()).collect();
-    let mut rng = SplitMix(seed);
+    let mut rng = oct_core::synth::rng::SplitMix64::new(seed);
     for i in (1..idx.len()).rev() {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         idx.swap(i, j);

@@ -74,19 +74,6 @@ fn fail(check: &'static str, detail: String) -> ConformanceFailure {
     ConformanceFailure { check, detail }
 }
 
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 fn pose_gap(a: &Pose, b: &Pose) -> f64 {
     let (dp, da) = a.distance(b);
     dp + da
@@ -125,14 +112,14 @@ pub fn check<M: ContinuumModel + ?Sized>(
         return Err(fail("non-finite", "forward accepted NaN".into()));
     }
 
-    let mut rng = SplitMix(options.seed);
+    let mut rng = oct_rng::SplitMix64::new(options.seed);
     let mut report = ConformanceReport::default();
     let mut iterations = 0usize;
     let bending: Vec<usize> = (0..n).filter(|&j| joints[j].kind == JointKind::Bending).collect();
     for sample in 0..options.samples.max(1) {
         let mut q = JointVector::zeros(n);
         for (v, j) in q.iter_mut().zip(&joints) {
-            *v = j.min + (j.max - j.min) * rng.next();
+            *v = j.min + (j.max - j.min) * rng.uniform();
         }
         // One sample in four puts a bending joint near zero curvature.
         if sample % 4 == 1 && !bending.is_empty() {
@@ -156,7 +143,7 @@ pub fn check<M: ContinuumModel + ?Sized>(
         let mut start = q;
         for (v, j) in start.iter_mut().zip(&joints) {
             let step = if j.kind == JointKind::Translation { 1e-3 } else { 0.05 };
-            *v = j.clamp(*v + step * (2.0 * rng.next() - 1.0));
+            *v = j.clamp(*v + step * (2.0 * rng.uniform() - 1.0));
         }
         let task = Task::Position(target.translation);
         let sol = solve(model, &task, &start, &all, &options.ik)

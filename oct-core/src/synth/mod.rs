@@ -16,7 +16,8 @@ pub mod catheter;
 pub mod ivus;
 pub mod nurd;
 pub mod oct;
-pub mod rng;
+/// The seeded generator ([`oct_rng`], re-exported so `oct_core::synth::Rng` stays its path).
+pub use oct_rng as rng;
 pub mod speckle;
 
 pub use ivus::{IvusParams, IvusScene};

@@ -1,8 +1,23 @@
-//! A small, fast, seedable generator (xoshiro256++ seeded through SplitMix64).
+//! The seeded random generator of the endoscopic-oct crates: xoshiro256++ seeded through
+//! SplitMix64, with per-stream derivation ([`Rng::derive`]) so that parallel work does not
+//! depend on the thread count.
 //!
-//! Written here rather than taken from `rand` so that a seed gives the same scene on every
-//! platform and across dependency upgrades: the images in tests, samples and published
-//! numbers must not change when a third-party crate changes its stream.
+//! Written here rather than taken from `rand` so that a seed gives the same scene, the same
+//! conformance inputs and the same training stream on every platform and across dependency
+//! upgrades: the images in tests, samples and published numbers must not change when a
+//! third-party crate changes its stream. It has no dependencies, so every crate of the
+//! family (the kinematics crate included, which does not depend on oct-core) uses this one.
+//!
+//! ```
+//! use oct_rng::Rng;
+//!
+//! let mut a = Rng::new(7);
+//! let mut b = Rng::new(7);
+//! assert_eq!(a.next_u64(), b.next_u64());
+//! let x = a.range(-1.0, 1.0);
+//! assert!((-1.0..1.0).contains(&x));
+//! ```
+#![deny(missing_docs)]
 
 /// xoshiro256++ pseudo-random generator.
 #[derive(Debug, Clone)]
@@ -17,6 +32,31 @@ fn splitmix(x: &mut u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// SplitMix64, the generator that seeds [`Rng`]: one `u64` of state, for the few places
+/// whose published streams were drawn from it (the force regression's initialisation and
+/// split, the kinematics conformance inputs). New code takes [`Rng`].
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A generator starting at `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// Next 64 random bits.
+    #[inline]
+    pub fn next_u64(&mut self) -> u64 {
+        splitmix(&mut self.0)
+    }
+
+    /// Uniform in `[0, 1)` (the top 53 bits).
+    #[inline]
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
 }
 
 impl Rng {
