@@ -23,9 +23,9 @@ use std::time::Instant;
 use burn::prelude::*;
 use clap::Parser;
 use oct_acenet::data::{Sample, Task};
-use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
+use oct_acenet::eval::{EvalColumns, evaluate_encoder as evaluate, markdown_table};
+use oct_acenet::metrics::PRESENCE_THRESHOLD;
 use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
-use oct_core::{Surface, SurfaceSet};
 
 /// First seed of the test frames.
 const TEST_SEED: u64 = 9 << 56;
@@ -217,114 +217,6 @@ fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
 }
 
 /// Mean JI / DSC / MBD per column and ms per frame.
-struct Row {
-    method: String,
-    cells: Vec<Option<(f64, f64, f64)>>,
-    ms: f64,
-}
-
-/// The columns of a modality: the truth's objects, plus the tissue surface for OCT.
-fn columns(task: Task) -> Vec<String> {
-    let mut c: Vec<String> = task.objects().iter().map(|s| s.to_string()).collect();
-    if task == Task::Oct {
-        c.push("tissue surface".into());
-    }
-    c
-}
-
-/// The upper boundary of `s` alone, as a zero-thickness surface.
-fn surface_only(s: &Surface, name: &str) -> Surface {
-    Surface::new(name, s.upper().to_vec(), s.upper().to_vec(), s.presence().to_vec()).expect("same lengths")
-}
-
-fn evaluate(
-    method: &str,
-    enc: &mut dyn SurfaceEncoder,
-    rename: &[(&str, &str)],
-    task: Task,
-    test: &[Sample],
-) -> Result<Row, Box<dyn std::error::Error>> {
-    let cols = columns(task);
-    let mut sums = vec![(0.0, 0.0, 0.0, 0usize); cols.len()];
-    let mut secs = 0.0;
-    enc.encode(test[0].image.view())?; // warm-up
-    for s in test {
-        let t0 = Instant::now();
-        let pred = enc.encode(s.image.view())?;
-        secs += t0.elapsed().as_secs_f64();
-        // Map the encoder's names onto the truth's.
-        let mut pred_s: Vec<Surface> = pred
-            .surfaces()
-            .iter()
-            .map(|p| {
-                let name = rename.iter().find(|(a, _)| *a == p.name()).map_or(p.name(), |(_, b)| *b);
-                Surface::new(name, p.upper().to_vec(), p.lower().to_vec(), p.presence().to_vec())
-            })
-            .collect::<Result<_, _>>()?;
-        let mut truth_s: Vec<Surface> = s.surfaces.surfaces().to_vec();
-        if task == Task::Oct {
-            if let Some(m) = pred_s.iter().find(|p| p.name() == "mucosa") {
-                let t = surface_only(m, "tissue surface");
-                pred_s.push(t);
-            }
-            let m = s.surfaces.get("mucosa").ok_or("truth lacks mucosa")?;
-            truth_s.push(surface_only(m, "tissue surface"));
-        }
-        let pred = SurfaceSet::new(pred_s)?;
-        for (j, col) in cols.iter().enumerate() {
-            let (Some(p), Some(t)) = (pred.get(col), truth_s.iter().find(|t| t.name() == col)) else { continue };
-            let sc = score(
-                &SurfaceSet::new(vec![p.clone()])?,
-                &SurfaceSet::new(vec![t.clone()])?,
-                s.image.ncols(),
-                PRESENCE_THRESHOLD,
-            )?;
-            sums[j].0 += sc[0].jaccard;
-            sums[j].1 += sc[0].dice;
-            sums[j].2 += sc[0].mbd;
-            sums[j].3 += 1;
-        }
-    }
-    let cells = sums
-        .iter()
-        .enumerate()
-        .map(|(j, &(a, b, c, n))| {
-            let surface = cols[j] == "tissue surface";
-            (n > 0).then(|| {
-                let k = n as f64;
-                // Region scores of a zero-thickness surface mean nothing: MBD only.
-                if surface { (f64::NAN, f64::NAN, c / k) } else { (a / k, b / k, c / k) }
-            })
-        })
-        .collect();
-    Ok(Row { method: method.into(), cells, ms: secs * 1e3 / test.len() as f64 })
-}
-
-fn table(title: &str, cols: &[String], rows: &[Row], report: &mut String) {
-    let _ = writeln!(report, "\n### {title}\n");
-    let mut head = String::from("| method |");
-    let mut rule = String::from("|---|");
-    for c in cols {
-        head += &format!(" {c} JI / DSC / MBD |");
-        rule += "---|";
-    }
-    head += " ms / frame |";
-    rule += "---|";
-    let _ = writeln!(report, "{head}\n{rule}");
-    for r in rows {
-        let mut line = format!("| {} |", r.method);
-        for c in &r.cells {
-            line += &match c {
-                Some((a, b, m)) if a.is_nan() => format!(" - / - / {m:.2} |"),
-                Some((a, b, m)) => format!(" {a:.3} / {b:.3} / {m:.2} |"),
-                None => " n/a |".into(),
-            };
-        }
-        line += &format!(" {:.1} |", r.ms);
-        let _ = writeln!(report, "{line}");
-    }
-}
-
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e}");
@@ -373,17 +265,19 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         let list: Vec<String> = parts.iter().map(|(n, c)| format!("{n} {c}")).collect();
         let _ = writeln!(report, "\n{task} model parameters: {total} ({})", list.join(", "));
     }
-    let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], Task::Oct, &oct)?];
+    let cols = EvalColumns::for_task(Task::Oct);
+    let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], &cols, &oct)?];
     let mut classical = PathSearchEncoder::new(PathSearchParams::default())?;
-    rows.push(evaluate("classical path search", &mut classical, &[("tissue", "tissue surface")], Task::Oct, &oct)?);
-    table("OCT (sheath, mucosa, submucosa, muscularis)", &columns(Task::Oct), &rows, &mut report);
+    rows.push(evaluate("classical path search", &mut classical, &[("tissue", "tissue surface")], &cols, &oct)?);
+    report += &markdown_table("OCT (sheath, mucosa, submucosa, muscularis)", &cols, &rows);
 
     let ivus = Task::Ivus.generate_many(256, 256, TEST_SEED, args.frames)?;
     let mut net = load(&args.ivus_model, Task::Ivus)?;
-    let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], Task::Ivus, &ivus)?];
+    let cols = EvalColumns::for_task(Task::Ivus);
+    let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], &cols, &ivus)?];
     let mut classical = IvusPathSearchEncoder::default();
-    rows.push(evaluate("classical path search + rules", &mut classical, &[], Task::Ivus, &ivus)?);
-    table("IVUS (catheter, lumen, wall, plaque, calcium)", &columns(Task::Ivus), &rows, &mut report);
+    rows.push(evaluate("classical path search + rules", &mut classical, &[], &cols, &ivus)?);
+    report += &markdown_table("IVUS (catheter, lumen, wall, plaque, calcium)", &cols, &rows);
 
     if let Some(dir) = &args.ablation {
         let mut rows = Vec::new();
@@ -395,9 +289,9 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             ("no-aux", "w/o auxiliary encoder"),
         ] {
             let mut m = AceNetEncoder::load(dir.join(name), &dev)?;
-            rows.push(evaluate(label, &mut m, &[], Task::Ivus, &ivus)?);
+            rows.push(evaluate(label, &mut m, &[], &cols, &ivus)?);
         }
-        table(&format!("Ablation on IVUS (models in {})", dir.display()), &columns(Task::Ivus), &rows, &mut report);
+        report += &markdown_table(&format!("Ablation on IVUS (models in {})", dir.display()), &cols, &rows);
     }
     let _ = writeln!(report, "\n(total {:.0} s)", started.elapsed().as_secs_f64());
     print!("{report}");

@@ -53,6 +53,7 @@ pub mod data;
 pub mod device;
 pub mod encoding;
 pub mod error;
+pub mod eval;
 #[cfg(feature = "nn")]
 pub mod federated;
 #[cfg(feature = "nn")]
