@@ -267,8 +267,12 @@ fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
         ..FitParams::default()
     };
     let (_t, dir) = temp_dir("ckpt");
+    // Both runs start from one initialisation (Burn's seed is global to the backend, and
+    // other tests run beside this one).
+    let init = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 9).unwrap().inference_model();
+    let start = || Trainer::from_model(cfg.clone(), init.clone(), TrainParams::default(), &Device::flex());
     // 4 steps in one go.
-    let mut straight = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 9).unwrap();
+    let mut straight = start();
     let mut validated = Vec::new();
     let (p4, v4) = straight
         .fit(&plan(4), &data, &val, &dir.join("a"), Progress::default(), |e| {
@@ -284,7 +288,7 @@ fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
     assert!(v4.dice.iter().all(|d| (0.0..=1.0).contains(d)));
     // 2 steps, stop, resume from the checkpoint for 2 more: the same batches, the same Adam
     // state, so the same network as the straight run.
-    let mut first = Trainer::new(cfg.clone(), TrainParams::default(), &Device::flex(), 9).unwrap();
+    let mut first = start();
     let half = FitParams { budget: Budget::steps(2), stage1_fraction: 1.0, ..plan(2) };
     let (p2, _) = first.fit(&half, &data, &val, &dir.join("b"), Progress::default(), |_| {}).unwrap();
     assert_eq!((p2.step, p2.samples), (2, 4));

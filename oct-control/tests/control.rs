@@ -402,17 +402,21 @@ fn contact_edges_are_refined_past_the_resolution_limit() {
 }
 
 /// An encoder that reports the tissue touching the sheath all round, whatever the image.
-struct ContactEverywhere;
+/// A made-up contact on every A-line, with the tissue layer named `tissue` (or, as the
+/// shipped OCT ACE-Net names it, `mucosa`).
+struct ContactEverywhere {
+    tissue: &'static str,
+}
 
 impl oct_acenet::SurfaceEncoder for ContactEverywhere {
     fn objects(&self) -> Vec<String> {
-        vec!["sheath".into(), "tissue".into()]
+        vec!["sheath".into(), self.tissue.into()]
     }
     fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<SurfaceSet> {
         let n = frame.nrows();
         Ok(SurfaceSet::new(vec![
             Surface::new("sheath", vec![20.0; n], vec![30.0; n], vec![1.0; n])?,
-            Surface::new("tissue", vec![30.0; n], vec![30.0; n], vec![1.0; n])?,
+            Surface::new(self.tissue, vec![30.0; n], vec![30.0; n], vec![1.0; n])?,
         ])?)
     }
 }
@@ -421,7 +425,8 @@ impl oct_acenet::SurfaceEncoder for ContactEverywhere {
 fn the_simulator_does_not_act_on_segmentations_the_image_does_not_support() {
     let cfg = static_config(SOFT_PHANTOM_MODULUS, 6);
     let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
-    let r = Simulator::new(cfg.clone()).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere)).unwrap();
+    let r =
+        Simulator::new(cfg.clone()).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere { tissue: "tissue" })).unwrap();
     for f in &r.frames {
         let q = f.quality.expect("a sheath + tissue result is scored");
         assert!(q < cfg.min_quality, "a made-up contact scored {q}");
@@ -430,25 +435,9 @@ fn the_simulator_does_not_act_on_segmentations_the_image_does_not_support() {
     // With the floor off, the same frames are acted on.
     let cfg = SimConfig { min_quality: 0.0, ..cfg };
     let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
-    let r = Simulator::new(cfg).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere)).unwrap();
+    let r = Simulator::new(cfg).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere { tissue: "tissue" })).unwrap();
     assert!(r.frames.iter().all(|f| f.measured_ratio > 0.5));
     assert!(Simulator::new(SimConfig { min_quality: 1.5, ..static_config(SOFT_PHANTOM_MODULUS, 2) }).is_err());
-}
-
-/// [`ContactEverywhere`] with the tissue layer named as the shipped OCT ACE-Net names it.
-struct MucosaEncoder;
-
-impl oct_acenet::SurfaceEncoder for MucosaEncoder {
-    fn objects(&self) -> Vec<String> {
-        vec!["sheath".into(), "mucosa".into()]
-    }
-    fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<SurfaceSet> {
-        let n = frame.nrows();
-        Ok(SurfaceSet::new(vec![
-            Surface::new("sheath", vec![20.0; n], vec![30.0; n], vec![1.0; n])?,
-            Surface::new("mucosa", vec![30.0; n], vec![30.0; n], vec![1.0; n])?,
-        ])?)
-    }
 }
 
 #[test]
@@ -456,7 +445,10 @@ fn the_simulator_reads_the_tactile_objects_its_config_names() {
     let cfg = SimConfig { min_quality: 0.0, ..static_config(SOFT_PHANTOM_MODULUS, 4) };
     let ctrl = || AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
     // The default reading wants `tissue`: an encoder without it is refused, by name.
-    let err = Simulator::new(cfg.clone()).unwrap().run(&mut ctrl(), Some(&mut MucosaEncoder)).unwrap_err();
+    let err = Simulator::new(cfg.clone())
+        .unwrap()
+        .run(&mut ctrl(), Some(&mut ContactEverywhere { tissue: "mucosa" }))
+        .unwrap_err();
     match &err {
         Error::EncoderObjects { missing, objects } => {
             assert_eq!(missing, "tissue");
@@ -467,7 +459,10 @@ fn the_simulator_reads_the_tactile_objects_its_config_names() {
     // Reading `mucosa` as the tissue, the same frames are acted on.
     let tactile = TactileParams { tissue_object: "mucosa".into(), ..cfg.default_tactile() };
     let named = SimConfig { tactile: Some(tactile.clone()), ..cfg.clone() };
-    let r = Simulator::new(named.clone()).unwrap().run(&mut ctrl(), Some(&mut MucosaEncoder)).unwrap();
+    let r = Simulator::new(named.clone())
+        .unwrap()
+        .run(&mut ctrl(), Some(&mut ContactEverywhere { tissue: "mucosa" }))
+        .unwrap();
     assert!(r.frames.iter().all(|f| f.measured_ratio > 0.5));
     // The truth path names its surfaces as the reading does, so it still perceives.
     let r = Simulator::new(named).unwrap().run(&mut ctrl(), None).unwrap();
