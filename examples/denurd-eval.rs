@@ -32,11 +32,12 @@ use ndarray::{Array2, Axis};
 use oct_core::WarpVector;
 use oct_core::display::DisplayMap;
 use oct_core::io::{WriteMode, png};
-use oct_core::metrics::{StackStdStream, warp_mse};
+use oct_core::metrics::StackStdStream;
 use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{NurdParams, OctParams, OctScene};
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
+use oct_denurd::eval::WarpScore;
 use oct_denurd::{
     ConsensusRotation, FusionMode, FusionParams, RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
 };
@@ -251,22 +252,14 @@ fn scene_params(name: &str) -> Result<OctParams, String> {
 struct Variant {
     name: &'static str,
     stab: Option<Stabilizer>,
-    mse: Vec<f64>,
-    /// Group-rotation error per frame (estimated minus true mean warp, px): its drift is the
-    /// en-face drift.
-    rot_err: Vec<f64>,
+    /// Warp MSE and group-rotation error per frame (the latter's drift is the en-face drift).
+    score: WarpScore,
     sigma: Option<[StackStdStream; 3]>,
     enface: Option<Array2<f32>>,
 }
 
 fn sigmas(start: usize, end: usize) -> [StackStdStream; 3] {
     [3, 10, 17].map(|n| StackStdStream::new(n, start, end, 2).expect("valid band"))
-}
-
-fn stats(v: &[f64]) -> (f64, f64) {
-    let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt();
-    (m, s)
 }
 
 fn main() {
@@ -318,12 +311,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 }
                 Ok(bld.build()?)
             };
-            let plain = |name, stab| Variant { name, stab, mse: vec![], rot_err: vec![], sigma: None, enface: None };
+            let plain = |name, stab| Variant { name, stab, score: WarpScore::default(), sigma: None, enface: None };
             let mut variants = vec![Variant {
                 name: "none",
                 stab: None,
-                mse: vec![],
-                rot_err: vec![],
+                score: WarpScore::default(),
                 sigma: Some(sigmas(band, w)),
                 enface: Some(Array2::zeros((h, nf))),
             }];
@@ -331,8 +323,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 variants.push(Variant {
                     name: "fusion",
                     stab: Some(mk(fusion)?),
-                    mse: vec![],
-                    rot_err: vec![],
+                    score: WarpScore::default(),
                     sigma: Some(sigmas(band, w)),
                     enface: Some(Array2::zeros((h, nf))),
                 });
@@ -368,16 +359,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 variants.push(Variant {
                     name: "warp only",
                     stab: Some(with(warp_only, false, None)?),
-                    mse: vec![],
-                    rot_err: vec![],
+                    score: WarpScore::default(),
                     sigma: Some(sigmas(band, w)),
                     enface: None,
                 });
                 variants.push(Variant {
                     name: "rotation only",
                     stab: Some(with(rot_only, false, None)?),
-                    mse: vec![],
-                    rot_err: vec![],
+                    score: WarpScore::default(),
                     sigma: Some(sigmas(band, w)),
                     enface: None,
                 });
@@ -388,8 +377,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 variants.push(Variant {
                     name: "CNN fusion P2",
                     stab: Some(learned_mk(true, true, p(0.85, 1e-4))?),
-                    mse: vec![],
-                    rot_err: vec![],
+                    score: WarpScore::default(),
                     sigma: Some(sigmas(band, w)),
                     enface: Some(Array2::zeros((h, nf))),
                 });
@@ -428,15 +416,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                         (None, _) => (WarpVector::constant(h, truth.mean())?, raw.clone()),
                     };
                     if k > 0 {
-                        v.mse.push(warp_mse(&est, &truth)?);
-                        // Circular per A-line, so a rotation past the seam is no error.
-                        let n = est.len() as f32;
-                        let e = est
-                            .as_slice()
-                            .iter()
-                            .zip(truth.as_slice())
-                            .map(|(&a, &b)| ((a - b + n / 2.0).rem_euclid(n) - n / 2.0) as f64);
-                        v.rot_err.push(e.sum::<f64>() / n as f64);
+                        v.score.push(&est, &truth)?;
                     }
                     if let Some(s) = &mut v.sigma {
                         for x in s.iter_mut() {
@@ -452,22 +432,17 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             let secs = t0.elapsed().as_secs_f64();
             let mut row = format!("{scene_name:<10} {cond:<9}");
             for v in &variants {
-                let (m, s) = stats(&v.mse);
-                let first = stats(&v.mse[..v.mse.len().min(100)]).0;
-                let last = stats(&v.mse[v.mse.len().saturating_sub(100)..]).0;
-                row += &format!(" | {m:>7.2} ± {s:<6.2} ({first:.1}→{last:.1})");
+                let m = v.score.mse_summary(100);
+                row += &format!(" | {:>7.2} ± {:<6.2} ({:.1}→{:.1})", m.mean, m.std, m.first, m.last);
             }
             mse_rows.push(row);
             let mut drow = format!("{scene_name:<10} {cond:<9}");
-            for v in variants.iter().filter(|v| !v.rot_err.is_empty()) {
-                let e = &v.rot_err;
-                let abs = e.iter().map(|x| x.abs()).sum::<f64>() / e.len() as f64;
-                let k = e.len().min(50);
-                let (first, last) = (stats(&e[..k]).0, stats(&e[e.len() - k..]).0);
-                drow += &format!(" | {:<13} {abs:>5.2} ({first:>+6.2}→{last:>+6.2})", v.name);
+            for v in variants.iter().filter(|v| !v.score.is_empty()) {
+                let r = v.score.rotation_summary(50);
+                drow += &format!(" | {:<13} {:>5.2} ({:>+6.2}→{:>+6.2})", v.name, r.mean_abs, r.first, r.last);
             }
             drift_rows.push(drow);
-            let mean_of = |name: &str| variants.iter().find(|v| v.name == name).map(|v| stats(&v.mse).0);
+            let mean_of = |name: &str| variants.iter().find(|v| v.name == name).map(|v| v.score.mse_summary(100).mean);
             if let (Some(g), Some(c)) = (mean_of("fusion"), mean_of("CNN fusion P2")) {
                 let a = mean_of("CNN A only").unwrap_or(f64::NAN);
                 let b = mean_of("CNN B only").unwrap_or(f64::NAN);

@@ -27,6 +27,7 @@ pub mod conformance;
 pub mod consensus;
 pub mod correlation;
 mod error;
+pub mod eval;
 pub mod fusion;
 pub mod graph_search;
 pub mod reference;
