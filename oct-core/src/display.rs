@@ -90,3 +90,117 @@ impl DisplayMap {
         }
     }
 }
+
+/// Three consecutive frames `k - 1`, `k`, `k + 1` of a polar stream, scan-converted to a
+/// `side x side` picture and laid over each other as the red, green and blue channels (the
+/// thesis' fig. 2.14): where the frames agree the picture is grey, where they moved it shows
+/// colour fringes. Intensities are scaled by the whole stream's range.
+///
+/// Refuses a stream of fewer than 3 frames, a `k` without both neighbours, or a side below 8.
+pub fn rgb_consecutive(stream: ndarray::ArrayView3<'_, f32>, k: usize, side: usize) -> Result<ndarray::Array3<u8>> {
+    let (n, h, w) = stream.dim();
+    if n < 3 || k == 0 || k + 1 >= n {
+        return Err(Error::param(
+            "k",
+            k.to_string(),
+            format!("1 to {} (a frame with both neighbours)", n.saturating_sub(2)),
+        ));
+    }
+    if side < 8 {
+        return Err(Error::param("side", side.to_string(), "at least 8 pixels"));
+    }
+    let conv = crate::ScanConverter::new(crate::ScanGeometry::builder(h, w).output_size(side).build()?);
+    let lo = stream.iter().copied().filter(|v| v.is_finite()).fold(f32::INFINITY, f32::min);
+    let hi = stream.iter().copied().filter(|v| v.is_finite()).fold(f32::NEG_INFINITY, f32::max);
+    let span = (hi - lo).max(1e-12);
+    let mut rgb = ndarray::Array3::<u8>::zeros((side, side, 3));
+    for (ch, kk) in [k - 1, k, k + 1].into_iter().enumerate() {
+        let cart = conv.convert(stream.index_axis(ndarray::Axis(0), kk))?;
+        let to = |v: f32| (((v - lo) / span).clamp(0.0, 1.0) * 255.0) as u8;
+        rgb.slice_mut(ndarray::s![.., .., ch]).assign(&cart.mapv(to));
+    }
+    Ok(rgb)
+}
+
+/// Colour-blind-safe colours (Okabe-Ito) for the objects of a [`surface_overlay`], in
+/// object order, repeating after six: blue, vermillion, bluish green, reddish purple,
+/// orange, sky blue.
+pub const PALETTE: [[u8; 3]; 6] =
+    [[0, 114, 178], [213, 94, 0], [0, 158, 115], [204, 121, 167], [230, 159, 0], [86, 180, 233]];
+
+/// A polar frame with its surfaces drawn over it, as one RGB picture `side` high: on the
+/// left the polar view (A-lines across, resampled to `side` columns; depth down), on the
+/// right the Cartesian view, `gap` white columns between. Each object `j` is drawn in
+/// `PALETTE[j % 6]` where its presence is at least `threshold`: the upper boundary solid,
+/// the lower one dotted (every third A-line). Grey levels are the frame's values on
+/// `0..=1`, clamped.
+///
+/// Refuses a set whose A-lines differ from the frame's, a non-finite threshold, or a side
+/// below 8.
+pub fn surface_overlay(
+    frame: ArrayView2<'_, f32>,
+    set: &crate::SurfaceSet,
+    side: usize,
+    gap: usize,
+    threshold: f32,
+) -> Result<ndarray::Array3<u8>> {
+    let (na, nd) = frame.dim();
+    if side < 8 {
+        return Err(Error::param("side", side.to_string(), "at least 8 pixels"));
+    }
+    if !threshold.is_finite() {
+        return Err(Error::param("threshold", threshold, "a finite presence threshold"));
+    }
+    if set.n_alines() != na {
+        return Err(Error::ShapeMismatch {
+            what: "surface set A-lines against the frame",
+            expected: vec![na],
+            got: vec![set.n_alines()],
+        });
+    }
+    let geo = crate::ScanGeometry::builder(na, nd).output_size(side).build()?;
+    let width = 2 * side + gap;
+    let mut rgb = ndarray::Array3::<u8>::from_elem((side, width, 3), 255);
+    let grey = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    for y in 0..side {
+        let d = y * nd / side;
+        for x in 0..side {
+            rgb.slice_mut(ndarray::s![y, x, ..]).fill(grey(frame[[x * na / side, d]]));
+        }
+    }
+    for row in 0..side {
+        for col in 0..side {
+            let (a, d) = geo.cartesian_to_polar(col as f64, row as f64);
+            if (0.0..nd as f64).contains(&d) {
+                let v = grey(frame[[(a as usize).min(na - 1), d as usize]]);
+                rgb.slice_mut(ndarray::s![row, side + gap + col, ..]).fill(v);
+            }
+        }
+    }
+    let mut dot = |x: f64, y: f64, c: [u8; 3]| {
+        let (x, y) = (x.round() as i64, y.round() as i64);
+        for (dx, dy) in [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let (px, py) = (x + dx, y + dy);
+            if px >= 0 && py >= 0 && (px as usize) < width && (py as usize) < side {
+                rgb.slice_mut(ndarray::s![py as usize, px as usize, ..]).assign(&ndarray::ArrayView1::from(&c));
+            }
+        }
+    };
+    for (j, s) in set.surfaces().iter().enumerate() {
+        let c = PALETTE[j % PALETTE.len()];
+        for i in 0..na {
+            if s.presence()[i] < threshold {
+                continue;
+            }
+            for (k, depth) in [s.upper()[i], s.lower()[i]].into_iter().enumerate() {
+                if k == 1 && i % 3 != 0 {
+                    continue;
+                }
+                dot(i as f64 * side as f64 / na as f64, f64::from(depth) * side as f64 / nd as f64, c);
+                let (cc, rr) = geo.polar_to_cartesian(i as f64, f64::from(depth));
+                dot((side + gap) as f64 + cc, rr, c);
+            }
+        }
+    }
+    Ok(rgb)
+}

@@ -147,6 +147,33 @@ impl StackStdStream {
     }
 }
 
+/// Mean squared change between consecutive frames of a stream: the mean over
+/// `k = 1..n` of the per-pixel mean of `(frame_k - frame_{k-1})^2`; 0 for fewer than two
+/// frames.
+///
+/// A stabilised stream should change less from frame to frame than its input, never more,
+/// so `frame_to_frame_change(corrected) > frame_to_frame_change(raw)` flags a correction
+/// not to trust (what the `oct-denurd` command line checks). Non-finite frames give a
+/// non-finite result; refuse them before.
+///
+/// ```
+/// use ndarray::Array3;
+/// let still = Array3::<f32>::ones((4, 8, 8));
+/// assert_eq!(oct_core::metrics::frame_to_frame_change(still.view()), 0.0);
+/// ```
+pub fn frame_to_frame_change(stream: ArrayView3<'_, f32>) -> f64 {
+    let n = stream.dim().0;
+    if n < 2 || stream.is_empty() {
+        return 0.0;
+    }
+    let mut sum = 0.0f64;
+    for k in 1..n {
+        let (a, b) = (stream.index_axis(Axis(0), k - 1), stream.index_axis(Axis(0), k));
+        sum += a.iter().zip(b.iter()).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>() / a.len() as f64;
+    }
+    sum / (n - 1) as f64
+}
+
 /// En-face max-intensity drift: for every frame (column of an `(n_alines, n_frames)` en-face
 /// image) the A-line of maximum intensity, and the mean absolute circular change of that
 /// A-line between consecutive frames (A-line pixels). A stabilised stream drifts less.

@@ -42,6 +42,10 @@ fn ivoct_for_processing_matches_pydicom_after_padding_seam_and_z_offset() {
     assert_eq!(m.aline_spacing_mm, Some(0.0125));
     assert_eq!(m.first_aline_deg, Some(90.0));
     assert_eq!(m.grey, GreyConversion::AsStored);
+    let text = m.summary(None);
+    assert!(text.contains("IvoctForProcessing") && text.contains("50000 Hz") && text.contains("0.0125 mm"), "{text}");
+    assert!(text.contains("removed 8 padded A-lines, seam rolled true, Z offsets applied true"), "{text}");
+    assert!(!text.contains("catheter centre"), "{text}");
 }
 
 #[test]
@@ -72,6 +76,10 @@ fn ivoct_for_presentation_keeps_pixels_and_finds_the_catheter() {
     assert!((c.centre[0] - 52.0).abs() <= 1.0 && (c.centre[1] - 41.0).abs() <= 1.0, "{c:?}");
     assert!(c.is_confident() && !c.given, "{c:?}");
     assert!((c.sheath_radius - 7.0).abs() < 2.5, "{c:?}");
+    let text = img.meta.summary(Some(&c));
+    assert!(text.contains("catheter centre [") && text.contains("(found;") && !text.contains("DOUBTFUL"), "{text}");
+    let doubtful = oct_core::io::dicom::CatheterCentre { coverage: 0.3, ..c };
+    assert!(img.meta.summary(Some(&doubtful)).contains("found, DOUBTFUL"));
     assert_eq!(stream.n_frames(), 2);
     assert_eq!(stream.n_alines(), 512);
     // Around the right centre the sheath is a straight band: the brightest of the first 12

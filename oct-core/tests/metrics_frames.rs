@@ -126,3 +126,67 @@ fn streaming_stack_std_matches_the_batch_version() {
     assert!(s.push(Array2::<f32>::zeros((5, 5)).view()).is_err());
     assert!(StackStdStream::new(1, 0, 5, 1).is_err());
 }
+
+#[test]
+fn frame_to_frame_change_is_the_mean_squared_step() {
+    use oct_core::metrics::frame_to_frame_change;
+    // Frames 0, 1, 3 (constant): steps of 1 and 2 give (1 + 4) / 2.
+    let mut s = ndarray::Array3::<f32>::zeros((3, 4, 5));
+    s.index_axis_mut(ndarray::Axis(0), 1).fill(1.0);
+    s.index_axis_mut(ndarray::Axis(0), 2).fill(3.0);
+    assert_eq!(frame_to_frame_change(s.view()), 2.5);
+    assert_eq!(frame_to_frame_change(s.slice(ndarray::s![..1, .., ..])), 0.0);
+    // Shifting one frame by an A-line costs; the stream order matters, not only the values.
+    let f = ndarray::Array2::from_shape_fn((8, 6), |(i, _)| i as f32);
+    let mut moved = ndarray::Array3::<f32>::zeros((2, 8, 6));
+    moved.index_axis_mut(ndarray::Axis(0), 0).assign(&f);
+    for i in 0..8 {
+        moved.slice_mut(ndarray::s![1, i, ..]).assign(&f.row((i + 1) % 8));
+    }
+    assert!(frame_to_frame_change(moved.view()) > 1.0);
+}
+
+#[test]
+fn consecutive_frames_in_rgb_are_grey_where_still_and_coloured_where_moved() {
+    use oct_core::display::rgb_consecutive;
+    let f = oct_core::synth::OctScene::builder(128, 64).seed(2).build().unwrap().render().unwrap().image;
+    let mut still = ndarray::Array3::<f32>::zeros((3, 128, 64));
+    for k in 0..3 {
+        still.index_axis_mut(ndarray::Axis(0), k).assign(&f);
+    }
+    let rgb = rgb_consecutive(still.view(), 1, 64).unwrap();
+    assert_eq!(rgb.dim(), (64, 64, 3));
+    assert!(rgb.outer_iter().all(|row| row.outer_iter().all(|px| px[0] == px[1] && px[1] == px[2])));
+    let mut moved = still.clone();
+    let shifted = oct_core::warp::apply(f.view(), &oct_core::WarpVector::constant(128, 6.0).unwrap()).unwrap();
+    moved.index_axis_mut(ndarray::Axis(0), 2).assign(&shifted);
+    let rgb = rgb_consecutive(moved.view(), 1, 64).unwrap();
+    let coloured =
+        rgb.outer_iter().flat_map(|r| r.outer_iter().map(|p| p[2] != p[1]).collect::<Vec<_>>()).filter(|&c| c).count();
+    assert!(coloured > 100, "{coloured} pixels show the motion");
+    for (k, side) in [(0, 64), (2, 64), (1, 4)] {
+        assert!(matches!(rgb_consecutive(still.view(), k, side), Err(oct_core::Error::InvalidParameter { .. })));
+    }
+}
+
+#[test]
+fn the_overlay_draws_each_object_in_its_colour() {
+    use oct_core::display::{PALETTE, surface_overlay};
+    let scene = oct_core::synth::OctScene::builder(256, 128).seed(3).build().unwrap().render().unwrap();
+    let pic = surface_overlay(scene.image.view(), &scene.surfaces, 128, 10, 0.5).unwrap();
+    assert_eq!(pic.dim(), (128, 266, 3));
+    for (j, _) in scene.surfaces.surfaces().iter().enumerate().take(2) {
+        let c = PALETTE[j];
+        let n = pic
+            .outer_iter()
+            .flat_map(|r| r.outer_iter().map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>())
+            .filter(|p| *p == c)
+            .count();
+        assert!(n > 100, "object {j}: {n} pixels in its colour");
+    }
+    // The gap stays white.
+    assert!(pic.slice(ndarray::s![.., 130, ..]).iter().all(|&v| v == 255));
+    let other = oct_core::synth::OctScene::builder(200, 128).seed(3).build().unwrap().render().unwrap();
+    assert!(surface_overlay(scene.image.view(), &other.surfaces, 128, 10, 0.5).is_err());
+    assert!(surface_overlay(scene.image.view(), &scene.surfaces, 4, 10, 0.5).is_err());
+}

@@ -156,6 +156,48 @@ impl DicomMeta {
             _ => stored,
         }
     }
+
+    /// What the file said about its frames and the steps the reader applied, as lines of
+    /// text for a log: kind, grey conversion, A-line rate and spacing, pullback rate, removed
+    /// padding, seam roll, Z offsets, and the catheter centre when one was looked for (with
+    /// `DOUBTFUL` when it is not [`CatheterCentre::is_confident`]).
+    pub fn summary(&self, centre: Option<&CatheterCentre>) -> String {
+        let opt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v} {unit}"));
+        let mut s = format!(
+            "dicom    {:?} ({}), {} -> grey {:?}; A-line rate {}, A-line spacing {}, pullback {}",
+            self.kind,
+            self.sop_class_uid,
+            self.photometric,
+            self.grey,
+            opt(self.aline_rate_hz, "Hz"),
+            opt(self.aline_spacing_mm, "mm"),
+            opt(self.pullback_rate_mm_s, "mm/s"),
+        );
+        if self.padded_alines > 0 || self.seam_rolled || self.z_offset_applied || self.log_compressed {
+            s += &format!(
+                "\n         removed {} padded A-lines, seam rolled {}, Z offsets applied {}, LIN log-compressed {}",
+                self.padded_alines, self.seam_rolled, self.z_offset_applied, self.log_compressed
+            );
+        }
+        if let Some(c) = centre {
+            let how = if c.given {
+                "given"
+            } else if c.is_confident() {
+                "found"
+            } else {
+                "found, DOUBTFUL"
+            };
+            s += &format!(
+                "\n         catheter centre [{:.2}, {:.2}] ({how}; sheath radius {:.1} px, spread {:.2} px, {:.0} % of rays)",
+                c.centre[0],
+                c.centre[1],
+                c.sheath_radius,
+                c.spread,
+                100.0 * c.coverage
+            );
+        }
+        s
+    }
 }
 
 /// Frames read from a DICOM file, converted to grey `f32`, with what the file says of them.

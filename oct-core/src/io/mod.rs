@@ -9,6 +9,7 @@
 
 #[cfg(feature = "dicom")]
 pub mod dicom;
+pub mod frames;
 pub mod npy;
 pub mod png;
 pub mod raw;

@@ -1,0 +1,216 @@
+//! Frames for a segmenter from whatever a lab has on disk: an NPY or TIFF stack, one PNG, a
+//! folder of PNGs, or a DICOM file, as polar frames `(n_alines, depth)` on `0..=1`, each
+//! named after where it came from.
+//!
+//! Scaling: `u8` samples are divided by 255, `u16` by 65535, DICOM frames by
+//! [`DicomMeta::full_scale`](super::dicom::DicomMeta::full_scale); `f32` data is taken as it
+//! is. A PNG is polar (rows are depth, columns A-lines, as `oct_core::io::png` writes them)
+//! or a Cartesian view around the catheter, which is resampled to polar
+//! ([`PngLayout`]).
+//!
+//! ```no_run
+//! use oct_core::io::frames::{read_frames, FrameOptions};
+//! let frames = read_frames("scan.npy", &FrameOptions::default())?;
+//! for (name, f) in frames.names.iter().zip(&frames.frames) {
+//!     println!("{name}: {:?}", f.dim());
+//! }
+//! # Ok::<(), oct_core::Error>(())
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array2, Axis, Ix3};
+
+use super::{ArrayData, npy, png, tiff};
+use crate::{Error, NonFinitePolicy, PolarSampler, Result, ScanGeometry};
+
+/// How a PNG is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PngLayout {
+    /// Square pictures are Cartesian views, others polar.
+    #[default]
+    Auto,
+    /// Columns are A-lines, rows depth.
+    Polar,
+    /// A Cartesian view centred on the catheter (square).
+    Cartesian,
+}
+
+/// Settings of [`read_frames`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameOptions {
+    /// How PNGs are read.
+    pub png_layout: PngLayout,
+    /// A-lines of the polar frame sampled from a Cartesian PNG (its depth is half the
+    /// picture's side); at least 8.
+    pub cartesian_alines: usize,
+    /// What a non-finite sample in an `f32` file does (DICOM input is always refused).
+    pub policy: NonFinitePolicy,
+}
+
+impl Default for FrameOptions {
+    fn default() -> Self {
+        Self { png_layout: PngLayout::Auto, cartesian_alines: 832, policy: NonFinitePolicy::Reject }
+    }
+}
+
+/// What [`read_frames`] found.
+#[derive(Debug, Clone)]
+pub struct Frames {
+    /// One name per frame: `PATH[k]` for a stack, the file for a PNG.
+    pub names: Vec<String>,
+    /// Polar frames `(n_alines, depth)` on `0..=1`; all of one size.
+    pub frames: Vec<Array2<f32>>,
+    /// For DICOM input, what the file said and the catheter centre, if one was looked for.
+    #[cfg(feature = "dicom")]
+    pub dicom: Option<(super::dicom::DicomMeta, Option<super::dicom::CatheterCentre>)>,
+}
+
+impl Frames {
+    /// The size `(n_alines, depth)` every frame has.
+    pub fn frame_size(&self) -> (usize, usize) {
+        self.frames[0].dim()
+    }
+}
+
+fn in_file(path: &Path, e: Error) -> Error {
+    Error::InFile { path: path.to_path_buf(), source: Box::new(e) }
+}
+
+fn refuse(path: &Path, expected: impl Into<String>) -> Error {
+    Error::InvalidParameter { name: "path", value: path.display().to_string(), expected: expected.into() }
+}
+
+/// Reads the frames at `path` (a file or a folder of PNGs, sorted by name).
+///
+/// Errors name the file: an unknown extension, an empty folder or stack, an array that is
+/// neither `[n, n_alines, depth]` nor `[n_alines, depth]`, a folder whose pictures differ in
+/// size, a non-square Cartesian picture or one too small, and everything the format
+/// readers refuse.
+pub fn read_frames(path: impl AsRef<Path>, opts: &FrameOptions) -> Result<Frames> {
+    let path = path.as_ref();
+    if opts.cartesian_alines < 8 {
+        return Err(Error::InvalidParameter {
+            name: "cartesian_alines",
+            value: opts.cartesian_alines.to_string(),
+            expected: "at least 8".into(),
+        });
+    }
+    let frames = |names, frames| Frames {
+        names,
+        frames,
+        #[cfg(feature = "dicom")]
+        dicom: None,
+    };
+    if path.is_dir() {
+        let entries = std::fs::read_dir(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+        let mut pngs: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+            .collect();
+        pngs.sort();
+        if pngs.is_empty() {
+            return Err(refuse(path, "a folder with .png files; this one has none"));
+        }
+        let mut names = Vec::with_capacity(pngs.len());
+        let mut out: Vec<Array2<f32>> = Vec::with_capacity(pngs.len());
+        for p in &pngs {
+            let f = read_png(p, opts)?;
+            if let Some(first) = out.first()
+                && first.dim() != f.dim()
+            {
+                let mismatch = Error::ShapeMismatch {
+                    what: "frame (A-lines x depth) against the folder's first picture",
+                    expected: vec![first.nrows(), first.ncols()],
+                    got: vec![f.nrows(), f.ncols()],
+                };
+                return Err(in_file(p, mismatch));
+            }
+            names.push(p.display().to_string());
+            out.push(f);
+        }
+        return Ok(frames(names, out));
+    }
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+    let data = match ext.as_str() {
+        "npy" => npy::read(path)?,
+        "tif" | "tiff" => tiff::read(path)?,
+        "png" => return Ok(frames(vec![path.display().to_string()], vec![read_png(path, opts)?])),
+        #[cfg(feature = "dicom")]
+        "dcm" | "dicom" => {
+            use super::dicom;
+            let (stream, meta, centre) =
+                dicom::read_stream(path, NonFinitePolicy::Reject, &dicom::DicomOptions::default())?;
+            let scale = 1.0 / meta.full_scale();
+            let (names, out) = stacked(path, stream.view().outer_iter().map(|f| f.mapv(|v| v * scale)));
+            return Ok(Frames { names, frames: out, dicom: Some((meta, centre)) });
+        }
+        _ => {
+            let dicom = if cfg!(feature = "dicom") { ", .dcm" } else { "" };
+            return Err(refuse(path, format!("a .npy, .tif, .tiff, .png{dicom} file or a folder of PNGs")));
+        }
+    };
+    let scale = match &data {
+        ArrayData::U8(_) => 1.0 / 255.0,
+        ArrayData::U16(_) => 1.0 / 65535.0,
+        ArrayData::F32(_) => 1.0,
+    };
+    let a = data.into_f32();
+    let a = match a.ndim() {
+        2 => a.insert_axis(Axis(0)),
+        3 => a,
+        n => {
+            return Err(refuse(path, format!("an array [n, n_alines, depth] or [n_alines, depth]; this one is {n}-D")));
+        }
+    };
+    let a = a.into_dimensionality::<Ix3>().expect("3-D by the match above");
+    if a.is_empty() {
+        return Err(in_file(path, Error::Empty { what: "stack", shape: a.shape().to_vec() }));
+    }
+    let a = match opts.policy {
+        NonFinitePolicy::Reject => {
+            if let Some((index, &value)) = a.indexed_iter().find(|(_, v)| !v.is_finite()) {
+                let e =
+                    Error::NonFinite { what: "stack", index: vec![index.0, index.1, index.2], value: f64::from(value) };
+                return Err(in_file(path, e));
+            }
+            a
+        }
+        NonFinitePolicy::Replace(r) => a.mapv_into(|v| if v.is_finite() { v } else { r }),
+    };
+    let (names, out) =
+        stacked(path, a.outer_iter().map(|f| if scale == 1.0 { f.to_owned() } else { f.mapv(|v| v * scale) }));
+    Ok(frames(names, out))
+}
+
+/// Names `PATH[k]` for the frames of one stack.
+fn stacked(path: &Path, frames: impl Iterator<Item = Array2<f32>>) -> (Vec<String>, Vec<Array2<f32>>) {
+    let name = path.display().to_string();
+    frames.enumerate().map(|(k, f)| (format!("{name}[{k}]"), f)).unzip()
+}
+
+/// One PNG as a polar frame `(n_alines, depth)`.
+fn read_png(path: &Path, opts: &FrameOptions) -> Result<Array2<f32>> {
+    let img = png::read_gray(path)?;
+    let (h, w) = img.dim();
+    let cartesian = match opts.png_layout {
+        PngLayout::Auto => h == w,
+        PngLayout::Polar => false,
+        PngLayout::Cartesian => true,
+    };
+    if cartesian {
+        if h != w {
+            return Err(refuse(path, format!("a square Cartesian view; this picture is {w} x {h}")));
+        }
+        if w < 16 {
+            return Err(refuse(path, format!("a Cartesian view of at least 16 x 16; this picture is {w} x {h}")));
+        }
+        let geo = ScanGeometry::builder(opts.cartesian_alines, w / 2).output_size(w).build()?;
+        let cart = img.mapv(|v| f32::from(v) / 255.0);
+        return PolarSampler::new(geo).convert(cart.view());
+    }
+    if h < 8 || w < 8 {
+        return Err(refuse(path, format!("a polar picture of at least 8 x 8; this one is {w} x {h}")));
+    }
+    Ok(Array2::from_shape_fn((w, h), |(i, d)| f32::from(img[[d, i]]) / 255.0))
+}
