@@ -71,6 +71,32 @@ impl CorrelationMatrix {
     pub fn n_alines(&self) -> usize {
         self.values.nrows()
     }
+
+    /// The matrix as an RGB picture `(n_alines, window * stretch, 3)` in the thesis'
+    /// figure style: grey `255 (1 - M) / 2` (white where the frames agree), each column
+    /// repeated `stretch` times (at least 1), and `path` (a relative warp, one shift per
+    /// A-line, as [`crate::WarpEstimator::estimate`] gives it) drawn in red.
+    ///
+    /// A path of another length than the matrix's A-lines is refused.
+    pub fn picture(&self, path: &oct_core::WarpVector, stretch: usize) -> Result<ndarray::Array3<u8>> {
+        let (h, window) = self.values.dim();
+        if path.len() != h {
+            return Err(Error::ShapeMismatch { what: "path of the picture", expected: vec![h], got: vec![path.len()] });
+        }
+        let sx = stretch.max(1);
+        let mut rgb = ndarray::Array3::<u8>::zeros((h, window * sx, 3));
+        for i in 0..h {
+            for j in 0..window * sx {
+                let v = self.values[[i, j / sx]];
+                let g = (255.0 * (1.0 - v).clamp(0.0, 2.0) / 2.0) as u8;
+                rgb.slice_mut(ndarray::s![i, j, ..]).fill(g);
+            }
+            let col = (path.as_slice()[i] + (window / 2) as f32) * sx as f32;
+            let c0 = (col.round() as isize).clamp(0, (window * sx - 1) as isize) as usize;
+            rgb.slice_mut(ndarray::s![i, c0, ..]).assign(&ndarray::arr1(&[255u8, 0, 0]));
+        }
+        Ok(rgb)
+    }
 }
 
 fn check_inputs(newest: &ArrayView2<'_, f32>, previous: &ArrayView2<'_, f32>, p: &CorrelationParams) -> Result<()> {

@@ -82,3 +82,24 @@ fn bad_inputs_are_refused() {
         Err(Error::NonFinite { .. })
     ));
 }
+
+#[test]
+fn the_picture_draws_the_path_where_the_peak_is() {
+    let prev = OctScene::builder(128, 96).seed(5).build().unwrap().render().unwrap().image;
+    let newest = warp::apply(prev.view(), &WarpVector::constant(128, 4.0).unwrap()).unwrap();
+    let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3, normalize_rows: false } }
+        .correlate(newest.view(), prev.view())
+        .unwrap();
+    let path = WarpVector::constant(128, 4.0).unwrap();
+    let pic = m.picture(&path, 3).unwrap();
+    assert_eq!(pic.dim(), (128, 96, 3));
+    // The red path sits at column (16 + 4) * 3, where the coefficients are highest (white
+    // in the matrix, so any red there is the path's).
+    for i in [0, 60, 127] {
+        assert_eq!([pic[[i, 60, 0]], pic[[i, 60, 1]], pic[[i, 60, 2]]], [255, 0, 0], "row {i}");
+        let g = pic[[i, 10, 0]];
+        assert_eq!((pic[[i, 10, 1]], pic[[i, 10, 2]]), (g, g), "grey away from the path");
+    }
+    let short = WarpVector::constant(100, 0.0).unwrap();
+    assert!(matches!(m.picture(&short, 1), Err(Error::ShapeMismatch { .. })));
+}
