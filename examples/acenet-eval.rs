@@ -57,8 +57,9 @@ struct Args {
     /// realistic native size (`--native-alines`, `--native-depth`).
     #[arg(long)]
     styles: bool,
-    /// Extra OCT models for `--styles`: `NAME=DIR` pairs, comma-separated; `DIR` may be
-    /// `oct-catheter`, and `guided:DIR` wraps the model in `GuidedEncoder` (16 px corridor).
+    /// Extra OCT models for `--styles`: `NAME=MODEL` pairs, comma-separated, `MODEL` any
+    /// `oct_acenet::ModelSpec` name (`oct-catheter`, a folder, `guided:M` with the
+    /// `--corridor`).
     #[arg(long)]
     models: Option<String>,
     /// Sources for `--styles` (default: all).
@@ -114,26 +115,8 @@ fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
         ));
         if let Some(list) = &args.models {
             for pair in list.split(',').filter(|p| !p.is_empty()) {
-                let (name, dir) = pair.split_once('=').ok_or("--models takes NAME=DIR pairs")?;
-                // `guided:DIR` (or `guided:oct-catheter`): the model refined by the path search.
-                let (guided, dir) = match dir.strip_prefix("guided:") {
-                    Some(d) => (true, d),
-                    None => (false, dir),
-                };
-                let net = if dir == "oct-catheter" {
-                    AceNetEncoder::shipped_catheter()?
-                } else {
-                    AceNetEncoder::load(dir, dev)?
-                };
-                let corridor = args.corridor;
-                if guided {
-                    encoders.push((
-                        name.into(),
-                        Box::new(oct_acenet::GuidedEncoder::new(net, PathSearchParams::default(), corridor)?),
-                    ));
-                } else {
-                    encoders.push((name.into(), Box::new(net)));
-                }
+                let (name, model) = pair.split_once('=').ok_or("--models takes NAME=MODEL pairs")?;
+                encoders.push((name.into(), model.parse::<oct_acenet::ModelSpec>()?.open(dev, args.corridor)?));
             }
         }
     }

@@ -10,7 +10,10 @@
 //!   input makes the encoder panic;
 //! - **seam continuity**: the frame rotated by a third of a turn gives the same surfaces
 //!   rotated, so the seam at A-line 0 is not special (median difference within a tolerance);
-//! - **repeatability**: the same frame twice gives the same result.
+//! - **repeatability**: the same frame twice gives the same result;
+//! - **batches**: [`SurfaceEncoder::encode_batch`] on a frame and its rotation gives what
+//!   [`SurfaceEncoder::encode`] gives on each (within [`BATCH_TOLERANCE`] px), and a batch
+//!   with a non-finite frame is refused.
 //!
 //! It returns the worst numbers it saw, or the first failure.
 //!
@@ -61,6 +64,32 @@ pub struct Report {
 }
 
 pub use oct_core::conformance::ConformanceFailure;
+
+/// Largest allowed difference (px, or presence) between a batched and a single-frame
+/// result: batching may reorder floating-point sums, nothing more.
+pub const BATCH_TOLERANCE: f32 = 1e-3;
+
+/// Runs `encode_batch`, turning a panic into a failure.
+fn encode_batch<E: SurfaceEncoder + ?Sized>(
+    e: &mut E,
+    frames: &[ArrayView2<'_, f32>],
+) -> Result<crate::Result<Vec<SurfaceSet>>, ConformanceFailure> {
+    catch_unwind(AssertUnwindSafe(|| e.encode_batch(frames)))
+        .or_else(|_| fail("no panic", format!("the encoder panicked on a batch of {}", frames.len())))
+}
+
+/// The largest difference between two results of one frame.
+fn max_difference(a: &SurfaceSet, b: &SurfaceSet) -> f32 {
+    let mut m = 0.0f32;
+    for (x, y) in a.surfaces().iter().zip(b.surfaces()) {
+        for (p, q) in [(x.upper(), y.upper()), (x.lower(), y.lower()), (x.presence(), y.presence())] {
+            for (u, v) in p.iter().zip(q) {
+                m = m.max((u - v).abs());
+            }
+        }
+    }
+    m
+}
 
 fn fail<T>(check: &'static str, detail: String) -> Result<T, ConformanceFailure> {
     ConformanceFailure::err(check, detail)
@@ -157,12 +186,33 @@ pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Options) -> Result<Repor
             }
             report.max_seam_error = report.max_seam_error.max(m);
         }
-        // Non-finite pixels are refused.
+        // Batches agree with single frames.
+        let batch = encode_batch(e, &[frame.view(), rotated.view()])?
+            .or_else(|err| fail("encode_batch", format!("{n} x {depth}: {err}")))?;
+        if batch.len() != 2 {
+            return fail("encode_batch", format!("{n} x {depth}: {} results for a batch of 2", batch.len()));
+        }
+        for (got, single) in batch.iter().zip([&set, &rset]) {
+            check_set(got, &names, n, depth)?;
+            let d = max_difference(got, single);
+            if d > BATCH_TOLERANCE {
+                return fail(
+                    "encode_batch",
+                    format!(
+                        "{n} x {depth}: a batched frame differs from the same frame alone by {d} (tolerance {BATCH_TOLERANCE})"
+                    ),
+                );
+            }
+        }
+        // Non-finite pixels are refused, alone and in a batch.
         for bad in [f32::NAN, f32::INFINITY] {
             let mut f = frame.clone();
             f[[n / 2, depth / 2]] = bad;
             if encode(e, f.view(), "a frame with a non-finite pixel")?.is_ok() {
                 return fail("refusal", format!("a frame with a {bad} pixel was accepted"));
+            }
+            if encode_batch(e, &[frame.view(), f.view()])?.is_ok() {
+                return fail("refusal", format!("a batch with a {bad} pixel in its second frame was accepted"));
             }
         }
     }

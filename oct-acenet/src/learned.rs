@@ -270,7 +270,11 @@ impl SurfaceEncoder for AceNetEncoder {
     }
 
     fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
-        Ok(self.encode_batch(&[frame])?.pop().expect("one frame in, one out"))
+        Ok(AceNetEncoder::encode_batch(self, &[frame])?.pop().expect("one frame in, one out"))
+    }
+
+    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+        AceNetEncoder::encode_batch(self, frames)
     }
 }
 

@@ -16,6 +16,9 @@
 //!   five IVUS objects): classical baselines from edge costs and circular
 //!   dynamic-programming path searches; [`GuidedEncoder`] confines the OCT search to a
 //!   corridor around a learned result.
+//! - [`ModelSpec`]: the model names the command lines and the Python package take
+//!   (`oct`, `ivus`, `oct-catheter`, `classical`, `classical-ivus`, `guided:M`, a folder),
+//!   opened as one boxed encoder; [`encode_all`] segments a list of frames in batches.
 //! - [`encoding`]: masks, Cartesian polygons and polylines -> per-A-line boundaries and
 //!   presence; [`labelme`]: LabelMe JSON annotations.
 //! - [`federated`]: FedAvg and PartialFed over named tensors, validated updates, the
@@ -63,6 +66,8 @@ pub mod labelme;
 pub mod learned;
 pub mod metrics;
 #[cfg(feature = "nn")]
+pub mod model;
+#[cfg(feature = "nn")]
 pub mod net;
 pub mod quality;
 pub mod tissue;
@@ -74,6 +79,8 @@ pub use classical_ivus::{IvusPathSearchEncoder, IvusPathSearchParams};
 pub use error::{Error, Result};
 #[cfg(feature = "nn")]
 pub use learned::AceNetEncoder;
+#[cfg(feature = "nn")]
+pub use model::ModelSpec;
 #[cfg(feature = "nn")]
 pub use net::{AceNet, AceNetConfig};
 
@@ -109,6 +116,42 @@ pub trait SurfaceEncoder: Send {
         };
         Ok(Scored { surfaces, quality })
     }
+
+    /// Segments several frames, in order, one result per frame. The default calls
+    /// [`SurfaceEncoder::encode`] on each; encoders that gain from batching override it
+    /// ([`AceNetEncoder`] runs one forward pass, so its frames must share one size). The
+    /// results equal those of [`SurfaceEncoder::encode`] frame by frame (the conformance
+    /// suite checks it).
+    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+        frames.iter().map(|f| self.encode(*f)).collect()
+    }
+}
+
+/// Segments `frames` in batches of at most `batch` ([`SurfaceEncoder::encode_batch`]).
+///
+/// On failure the error comes with the index of the first frame of the batch that failed,
+/// so a caller can say which input it was. A `batch` of 0 is taken as 1.
+///
+/// ```
+/// use oct_acenet::{encode_all, PathSearchEncoder, PathSearchParams, data::Task};
+/// let mut enc = PathSearchEncoder::new(PathSearchParams::default())?;
+/// let frames: Vec<_> = (0..3).map(|s| Task::Oct.generate(128, 96, s).map(|g| g.image)).collect::<Result<_, _>>()?;
+/// let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+/// let sets = encode_all(&mut enc, &views, 2).map_err(|(_, e)| e)?;
+/// assert_eq!(sets.len(), 3);
+/// # Ok::<(), oct_acenet::Error>(())
+/// ```
+pub fn encode_all<E: SurfaceEncoder + ?Sized>(
+    encoder: &mut E,
+    frames: &[ArrayView2<'_, f32>],
+    batch: usize,
+) -> std::result::Result<Vec<SurfaceSet>, (usize, Error)> {
+    let batch = batch.max(1);
+    let mut out = Vec::with_capacity(frames.len());
+    for (c, chunk) in frames.chunks(batch).enumerate() {
+        out.extend(encoder.encode_batch(chunk).map_err(|e| (c * batch, e))?);
+    }
+    Ok(out)
 }
 
 /// A segmentation and its quality ([`SurfaceEncoder::encode_scored`]).
@@ -129,6 +172,9 @@ impl<E: SurfaceEncoder + ?Sized> SurfaceEncoder for Box<E> {
     }
     fn encode_scored(&mut self, frame: ArrayView2<'_, f32>) -> Result<Scored> {
         (**self).encode_scored(frame)
+    }
+    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+        (**self).encode_batch(frames)
     }
 }
 

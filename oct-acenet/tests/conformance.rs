@@ -69,8 +69,32 @@ impl SurfaceEncoder for SeamBound {
     }
 }
 
+/// Batches by segmenting the first frame only and repeating it (a batching bug that
+/// single-frame tests never see).
+struct BatchRepeatsFirst(PathSearchEncoder);
+
+impl SurfaceEncoder for BatchRepeatsFirst {
+    fn objects(&self) -> Vec<String> {
+        self.0.objects()
+    }
+    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+        self.0.encode(frame)
+    }
+    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+        let Some(first) = frames.first() else { return Ok(Vec::new()) };
+        let set = self.0.encode(*first)?;
+        Ok(vec![set; frames.len()])
+    }
+}
+
 #[test]
 fn broken_encoders_fail() {
+    let e = check(
+        &mut BatchRepeatsFirst(PathSearchEncoder::new(PathSearchParams::default()).unwrap()),
+        &Options::default(),
+    )
+    .unwrap_err();
+    assert_eq!(e.check, "encode_batch", "{e}");
     let e = check(&mut NoRefusal(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Options::default())
         .unwrap_err();
     assert_eq!(e.check, "refusal");

@@ -4,8 +4,8 @@ use std::sync::Mutex;
 
 use ndarray::{Array1, Array4, ArrayView2, ArrayView3};
 use numpy::IntoPyArray;
-use oct_acenet::data::Task;
-use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_acenet::model::MODEL_NAMES;
+use oct_acenet::{ModelSpec, SurfaceEncoder};
 use oct_core::SurfaceSet;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -16,56 +16,32 @@ use crate::errors::{OctError, PyResultExt, ToPyErr};
 /// Frames per ACE-Net forward pass.
 const BATCH: usize = 8;
 
-/// The encoders a model name selects.
-enum Encoder {
-    Net(Box<AceNetEncoder>),
-    Classical(PathSearchEncoder),
-    ClassicalIvus(IvusPathSearchEncoder),
-}
+/// Corridor (px) of a `guided:M` model.
+const GUIDED_CORRIDOR: usize = 16;
+
+/// The encoder a model name selects (`oct_acenet::ModelSpec`), on the CPU.
+struct Encoder(Box<dyn SurfaceEncoder>);
 
 impl Encoder {
     fn open(model: &str) -> PyResult<Self> {
-        Ok(match model {
-            "classical" => Encoder::Classical(PathSearchEncoder::new(PathSearchParams::default()).py()?),
-            "classical-ivus" => Encoder::ClassicalIvus(IvusPathSearchEncoder::default()),
-            "oct" => Encoder::Net(Box::new(AceNetEncoder::shipped(Task::Oct).py()?)),
-            "ivus" => Encoder::Net(Box::new(AceNetEncoder::shipped(Task::Ivus).py()?)),
-            "oct-catheter" => Encoder::Net(Box::new(AceNetEncoder::shipped_catheter().py()?)),
-            dir => {
-                if !std::path::Path::new(dir).is_dir() {
-                    return Err(PyValueError::new_err(format!(
-                        "model '{dir}': expected 'oct', 'ivus', 'oct-catheter', 'classical', 'classical-ivus' or a model folder written by train-acenet"
-                    )));
-                }
-                let device = burn::prelude::Device::flex();
-                Encoder::Net(Box::new(AceNetEncoder::load(dir, &device).py()?))
-            }
-        })
+        let spec: ModelSpec = model.parse().py()?;
+        if let ModelSpec::Folder(dir) = &spec
+            && !dir.is_dir()
+        {
+            return Err(PyValueError::new_err(format!(
+                "model '{model}': expected one of {MODEL_NAMES} (a folder written by train-acenet)"
+            )));
+        }
+        Ok(Self(spec.open(&burn::prelude::Device::flex(), GUIDED_CORRIDOR).py()?))
     }
 
     fn objects(&self) -> Vec<String> {
-        match self {
-            Encoder::Net(n) => n.objects(),
-            Encoder::Classical(c) => c.objects(),
-            Encoder::ClassicalIvus(c) => c.objects(),
-        }
+        self.0.objects()
     }
 
     fn encode_all(&mut self, frames: ArrayView3<'_, f32>) -> Result<Vec<SurfaceSet>, (usize, oct_acenet::Error)> {
         let views: Vec<ArrayView2<'_, f32>> = frames.outer_iter().collect();
-        match self {
-            Encoder::Net(net) => {
-                let mut out = Vec::with_capacity(views.len());
-                for (c, chunk) in views.chunks(BATCH).enumerate() {
-                    out.extend(net.encode_batch(chunk).map_err(|e| (c * BATCH, e))?);
-                }
-                Ok(out)
-            }
-            Encoder::Classical(e) => views.iter().enumerate().map(|(k, v)| e.encode(*v).map_err(|x| (k, x))).collect(),
-            Encoder::ClassicalIvus(e) => {
-                views.iter().enumerate().map(|(k, v)| e.encode(*v).map_err(|x| (k, x))).collect()
-            }
-        }
+        oct_acenet::encode_all(&mut self.0, &views, BATCH)
     }
 }
 
@@ -93,7 +69,8 @@ pub fn surface_set(surfaces: ArrayView3<'_, f32>, names: &[String]) -> PyResult<
 /// `model`: "oct" (ACE-Net, sheath / mucosa / submucosa / muscularis), "ivus" (ACE-Net,
 /// catheter / lumen / wall / plaque / calcium), "oct-catheter" (ACE-Net trained on the
 /// catheter simulator), "classical" (path search: sheath + tissue), "classical-ivus" (path
-/// search, the five IVUS objects), or a model folder written by `train-acenet`.
+/// search, the five IVUS objects), "guided:M" (the OCT model M refined by the path search
+/// in a 16 px corridor), or a model folder written by `train-acenet`.
 #[pyclass(module = "endoscopic_oct")]
 pub struct Segmenter {
     model: String,

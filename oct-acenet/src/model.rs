@@ -1,0 +1,138 @@
+//! [`ModelSpec`]: the model names a user types (`--model` of the command lines, `model=` of
+//! the Python package), parsed once and opened as one boxed [`SurfaceEncoder`].
+//!
+//! | name | encoder |
+//! |---|---|
+//! | `oct`, `ivus` | the shipped ACE-Net ([`AceNetEncoder::shipped_on`]) |
+//! | `oct-catheter` | the shipped catheter-trained OCT model ([`AceNetEncoder::shipped_catheter_on`]) |
+//! | `classical` | [`PathSearchEncoder`] with default parameters (sheath + tissue) |
+//! | `classical-ivus` | [`IvusPathSearchEncoder`] with default parameters (the five IVUS objects) |
+//! | `guided:M` | the OCT model `M` (`oct`, `oct-catheter` or a folder) refined by the path search in a corridor ([`GuidedEncoder`]) |
+//! | anything else | a model folder (`config.json` + `model.bpk`, [`AceNetEncoder::load`]) |
+//!
+//! ```
+//! use oct_acenet::ModelSpec;
+//! let spec: ModelSpec = "guided:oct-catheter".parse()?;
+//! assert!(spec.is_learned());
+//! assert_eq!(spec.to_string(), "guided:oct-catheter");
+//! let mut enc = "classical".parse::<ModelSpec>()?.open(&burn::prelude::Device::flex(), 16)?;
+//! assert_eq!(enc.objects(), ["sheath", "tissue"]);
+//! # Ok::<(), oct_acenet::Error>(())
+//! ```
+
+use std::fmt;
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use burn::prelude::Device;
+
+use crate::data::Task;
+use crate::{
+    AceNetEncoder, Error, GuidedEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, Result,
+    SurfaceEncoder,
+};
+
+/// A model named by the user; see the [module docs](self) for the names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ModelSpec {
+    /// The shipped ACE-Net for a task (`oct`, `ivus`).
+    Shipped(Task),
+    /// The shipped catheter-trained OCT model (`oct-catheter`).
+    ShippedCatheter,
+    /// A model folder written by [`AceNetEncoder::save`] or `train-acenet`.
+    Folder(PathBuf),
+    /// The OCT path search with default parameters (`classical`).
+    Classical,
+    /// The IVUS path search with default parameters (`classical-ivus`).
+    ClassicalIvus,
+    /// A learned OCT model refined by the path search (`guided:M`).
+    Guided(Box<ModelSpec>),
+}
+
+/// The names [`ModelSpec`] knows, for messages.
+pub const MODEL_NAMES: &str = "oct, ivus, oct-catheter, classical, classical-ivus, guided:M or a model folder";
+
+impl FromStr for ModelSpec {
+    type Err = Error;
+
+    /// Parses a name. A folder name is not checked here ([`ModelSpec::open`] reads it); an
+    /// empty name, `guided:` without a model, a guided classical or a nested guide is refused.
+    fn from_str(s: &str) -> Result<Self> {
+        let refuse =
+            |expected: &str| Error::InvalidParameter { name: "model", value: s.into(), expected: expected.into() };
+        Ok(match s {
+            "" => return Err(refuse(MODEL_NAMES)),
+            "oct" => Self::Shipped(Task::Oct),
+            "ivus" => Self::Shipped(Task::Ivus),
+            "oct-catheter" => Self::ShippedCatheter,
+            "classical" => Self::Classical,
+            "classical-ivus" => Self::ClassicalIvus,
+            _ => match s.strip_prefix("guided:") {
+                Some(inner) => {
+                    let inner: ModelSpec = inner.parse().map_err(|_| refuse("guided:M with M an OCT model"))?;
+                    if !inner.is_learned() || matches!(inner, Self::Guided(_)) {
+                        return Err(refuse("guided:M with M a learned OCT model (oct, oct-catheter or a folder)"));
+                    }
+                    Self::Guided(Box::new(inner))
+                }
+                None => Self::Folder(PathBuf::from(s)),
+            },
+        })
+    }
+}
+
+impl fmt::Display for ModelSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Shipped(t) => f.write_str(t.name()),
+            Self::ShippedCatheter => f.write_str("oct-catheter"),
+            Self::Folder(d) => write!(f, "{}", d.display()),
+            Self::Classical => f.write_str("classical"),
+            Self::ClassicalIvus => f.write_str("classical-ivus"),
+            Self::Guided(m) => write!(f, "guided:{m}"),
+        }
+    }
+}
+
+impl ModelSpec {
+    /// Whether the model is a network (it then runs on a Burn device).
+    pub fn is_learned(&self) -> bool {
+        !matches!(self, Self::Classical | Self::ClassicalIvus)
+    }
+
+    /// Opens the encoder. Networks go to `device` (the classical encoders ignore it);
+    /// `corridor` (px) is the guided search's, unused otherwise.
+    ///
+    /// A folder that does not exist, or is not a model folder, gives [`Error::Model`] naming
+    /// it and listing the other names; a guided model whose objects have no sheath and
+    /// tissue (or mucosa) surface, an IVUS one say, is refused before any frame.
+    pub fn open(&self, device: &Device, corridor: usize) -> Result<Box<dyn SurfaceEncoder>> {
+        Ok(match self {
+            Self::Classical => Box::new(PathSearchEncoder::new(PathSearchParams::default())?),
+            Self::ClassicalIvus => Box::new(IvusPathSearchEncoder::default()),
+            Self::Guided(inner) => {
+                let prior = inner.open(device, corridor)?;
+                let objects = prior.objects();
+                let has = |names: &[&str]| objects.iter().any(|o| names.contains(&o.as_str()));
+                if !(has(&["sheath", "catheter"]) && has(&["tissue", "mucosa"])) {
+                    return Err(Error::InvalidParameter {
+                        name: "model",
+                        value: self.to_string(),
+                        expected: format!(
+                            "a guided model needs a sheath and a tissue (or mucosa) surface; {inner} gives {objects:?}"
+                        ),
+                    });
+                }
+                Box::new(GuidedEncoder::new(prior, PathSearchParams::default(), corridor)?)
+            }
+            Self::Shipped(task) => Box::new(AceNetEncoder::shipped_on(*task, device)?),
+            Self::ShippedCatheter => Box::new(AceNetEncoder::shipped_catheter_on(device)?),
+            Self::Folder(dir) => {
+                if !dir.is_dir() {
+                    return Err(Error::model(dir, format!("not a model folder; a model is one of {MODEL_NAMES}")));
+                }
+                Box::new(AceNetEncoder::load(dir, device)?)
+            }
+        })
+    }
+}
