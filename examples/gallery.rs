@@ -8,6 +8,12 @@
 //! `--catheter` draws 12 frames of the catheter simulator's `random` style (seeds 0 - 11,
 //! mild NURD), each as a Cartesian B-scan above its polar frame (depth downwards, A-lines
 //! across), with the true tissue surface dotted in the polar frame where it is present.
+//! `--encoding FILE` draws the A-line encoding (sec. 3.3.5) of a generated IVUS frame's
+//! true surfaces: polar and Cartesian views with every object's upper (solid) and lower
+//! (dotted) boundary, and under them one presence strip per object
+//! (`cargo run --release --example gallery -- --encoding docs/img/acenet_encoding.png`).
+
+mod common;
 
 use ndarray::{Array2, s};
 use oct_core::io::{WriteMode, png};
@@ -71,6 +77,48 @@ fn catheter_gallery(out: &str) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+/// The encoding figure: the overlay of a generated IVUS frame, and a presence strip per object.
+fn encoding_figure(out: &str) -> Result<(), Box<dyn std::error::Error>> {
+    use common::plot::{Canvas, WHITE};
+    use oct_core::display::{PALETTE, surface_overlay};
+    // The first seed from 40 whose frame shows both plaque and calcium.
+    let shown = |s: &oct_acenet::data::Sample, o: &str| {
+        s.surfaces.get(o).is_some_and(|x| x.presence().iter().any(|&p| p > 0.5))
+    };
+    let mut seed = 40;
+    let s = loop {
+        let s = oct_acenet::data::Task::Ivus.generate(512, 256, seed)?;
+        if (shown(&s, "plaque") && shown(&s, "calcium")) || seed > 80 {
+            break s;
+        }
+        seed += 1;
+    };
+    let threshold = oct_acenet::metrics::PRESENCE_THRESHOLD;
+    let pic = surface_overlay(s.image.view(), &s.surfaces, 512, 30, threshold)?;
+    let n_obj = s.surfaces.len();
+    let mut c = Canvas::new(pic.dim().1, 552 + 18 * n_obj + 30, WHITE);
+    for ((y, x, _), _) in pic.indexed_iter().filter(|((_, _, ch), _)| *ch == 0) {
+        c.set(x as i64, (y + 30) as i64, [pic[[y, x, 0]], pic[[y, x, 1]], pic[[y, x, 2]]]);
+    }
+    let na = s.image.nrows();
+    for (j, surf) in s.surfaces.surfaces().iter().enumerate() {
+        let col = PALETTE[j % PALETTE.len()];
+        c.text(4.0 + 130.0 * j as f64, 8.0, surf.name(), col, 2);
+        let y0 = 552.0 + 18.0 * j as f64 + 10.0;
+        for x in 0..512usize {
+            let on = surf.presence()[x * na / 512] >= threshold;
+            for dy in 0..12 {
+                c.set(x as i64, (y0 + dy as f64) as i64, if on { col } else { [235, 235, 235] });
+            }
+        }
+        c.text(530.0, y0 + 2.0, &format!("presence of {} (upper: solid, lower: dotted)", surf.name()), col, 1);
+    }
+    c.text(530.0, 552.0 - 4.0, "A-line (angle) ->", [0, 0, 0], 1);
+    c.save(std::path::Path::new(out))?;
+    println!("wrote {out}");
+    Ok(())
+}
+
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e}");
@@ -82,6 +130,9 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().is_some_and(|a| a == "--catheter") {
         return catheter_gallery(args.get(1).map_or("catheter-gallery.png", |s| s.as_str()));
+    }
+    if args.first().is_some_and(|a| a == "--encoding") {
+        return encoding_figure(args.get(1).map_or("acenet_encoding.png", |s| s.as_str()));
     }
     let out = args.first().cloned().unwrap_or_else(|| "gallery.png".into());
     let size = 400;

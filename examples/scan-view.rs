@@ -66,7 +66,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Some("dcm") | Some("dicom") => {
             let opts = io::dicom::DicomOptions::default();
             let (stream, meta, centre) = io::dicom::read_stream(&input, NonFinitePolicy::Reject, &opts)?;
-            common::report_dicom(&meta, centre.as_ref());
+            println!("{}", meta.summary(centre.as_ref()));
             (stream, 1.0 / meta.full_scale(), format!("DICOM, {} bits", meta.bits_stored))
         }
         _ => {

@@ -1,6 +1,7 @@
 //! Hostile input to the example programs, as a user or attacker would give it: absurd
 //! counts, bad options, outputs that exist (the `fed-client` binary's own cases are in
-//! `oct-fed-client/tests/hostile.rs`). Every case must
+//! `oct-fed-client/tests/hostile.rs`, the `oct-denurd` and `oct-segment` command lines' in
+//! `oct-cli/tests/hostile.rs`). Every case must
 //! end in a clear error (exit status 1 or clap's 2), never a panic (101), an abort (a
 //! signal) or a silently wrong result. Each is a regression test for a found defect.
 //!
@@ -72,33 +73,6 @@ fn outputs_are_checked_before_the_work() {
     );
     assert_eq!(std::fs::read(d.path().join("truth.npy")).unwrap(), b"precious");
     assert!(!d.path().join("v.npy").exists(), "no stream was started");
-}
-
-fn write_stream(path: &Path, shape: &[usize]) {
-    let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|k| ((k * 7919) % 97) as f32).collect();
-    let a = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(shape), v).unwrap();
-    oct_core::io::npy::write(path, a.view(), oct_core::io::WriteMode::CreateNew).unwrap();
-}
-
-#[test]
-fn denurd_refuses_frames_it_cannot_correct_and_bad_options() {
-    let d = tempfile::tempdir().unwrap();
-    let thin = d.path().join("depth1.npy");
-    write_stream(&thin, &[6, 256, 1]);
-    let e = assert_refused(&run("denurd", &["--input", &s(&d, "depth1.npy")]), &["depth"]);
-    assert!(!e.contains("[3, 1]"), "{e}");
-    let ok = d.path().join("ok.npy");
-    write_stream(&ok, &[4, 128, 64]);
-    assert_refused(&run("denurd", &["--input", &s(&d, "ok.npy"), "--band=-5:10"]), &["--band", "START", "\"-5\""]);
-    assert_refused(&run("denurd", &["--input", &s(&d, "ok.npy"), "--report-frame", "99999"]), &["--report-frame"]);
-    assert_refused(&run("denurd", &["--input", &s(&d, "ok.npy"), "--truth", &s(&d, "missing.npy")]), &["--truth"]);
-    let big = d.path().join("huge.npy");
-    let mut a = ndarray::Array3::<f32>::zeros((2, 64, 32));
-    a[[1, 3, 4]] = 3.4e38;
-    oct_core::io::npy::write(&big, a.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
-    let e = assert_refused(&run("denurd", &["--input", &s(&d, "huge.npy")]), &["3.4e38", "finite"]);
-    assert!(!e.contains("non-finite"), "{e}");
 }
 
 #[test]

@@ -51,44 +51,6 @@ pub fn git_revision() -> String {
     }
 }
 
-/// Prints what a DICOM file said about its frames (kind, spacing, rates, the steps applied).
-pub fn report_dicom(meta: &oct_core::io::dicom::DicomMeta, centre: Option<&oct_core::io::dicom::CatheterCentre>) {
-    let opt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v} {unit}"));
-    println!(
-        "dicom    {:?} ({}), {} -> grey {:?}; A-line rate {}, A-line spacing {}, pullback {}",
-        meta.kind,
-        meta.sop_class_uid,
-        meta.photometric,
-        meta.grey,
-        opt(meta.aline_rate_hz, "Hz"),
-        opt(meta.aline_spacing_mm, "mm"),
-        opt(meta.pullback_rate_mm_s, "mm/s"),
-    );
-    if meta.padded_alines > 0 || meta.seam_rolled || meta.z_offset_applied || meta.log_compressed {
-        println!(
-            "         removed {} padded A-lines, seam rolled {}, Z offsets applied {}, LIN log-compressed {}",
-            meta.padded_alines, meta.seam_rolled, meta.z_offset_applied, meta.log_compressed
-        );
-    }
-    if let Some(c) = centre {
-        let how = if c.given {
-            "given"
-        } else if c.is_confident() {
-            "found"
-        } else {
-            "found, DOUBTFUL"
-        };
-        println!(
-            "         catheter centre [{:.2}, {:.2}] ({how}; sheath radius {:.1} px, spread {:.2} px, {:.0} % of rays)",
-            c.centre[0],
-            c.centre[1],
-            c.sheath_radius,
-            c.spread,
-            100.0 * c.coverage
-        );
-    }
-}
-
 /// The command-line spelling of a `clap::ValueEnum` value (for messages and reports).
 pub fn cli_name<T: clap::ValueEnum>(v: &T) -> String {
     v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_string())

@@ -1,0 +1,495 @@
+//! `oct-denurd`: corrects NURD in a polar OCT stream, frame by frame (online, causal).
+//!
+//! ```text
+//! oct-denurd --input video.npy --output corrected.npy --warp-out warp.npy \
+//!     [--estimator gs|cnn|cnn-a|cnn-b] [--weights DIR] [--kp 0.85 --ki 1e-4] \
+//!     [--window 64 --patch 3] [--band A:B] [--reference N] [--report DIR] [--timings] \
+//!     [--truth true_warp.npy]
+//! ```
+//! Estimators: `gs` graph search + sheath FFT rotation (classical); `cnn` both learned
+//! branches (the shipped weights, or `--weights DIR` holding `warp/` and `rotation/` model
+//! folders as written by `train-denurd`); `cnn-a` learned warp + sheath FFT rotation; `cnn-b`
+//! graph search + learned rotation. `--rotation consensus` lets many depth bands vote
+//! (`oct_denurd::ConsensusRotation`); `--band A:B` fixes the sheath FFT's band; `--thesis` runs eq. 2.10 - 2.11
+//! as printed (sheath FFT, no absolute warp, no loop check, no innovation gate). The
+//! summary line counts the frames of each innovation-gate mode.
+//! Input: NPY (u8, u16 or f32) `[n_frames, n_alines, depth]`, a TIFF stack, or an IVOCT /
+//! IVUS DICOM file. Outputs:
+//! the corrected stream (f32 NPY, same shape, same value scale as the input) and the final
+//! warp `P̂_k` of every frame (f32 NPY `[n_frames, n_alines]`, the workspace's convention: raw
+//! A-line `i` shows true position `i + P[i]`; frame 0 zeros with the default reference).
+//! `--report DIR`: en-face before / after, the correlation matrix of one frame with the
+//! estimated path, three consecutive frames as RGB before / after (fig. 2.14 style).
+//! `--timings`: one JSON line of per-frame medians at the end.
+//! The summary compares the frame-to-frame change of the input and of the corrected stream;
+//! when the correction made it larger (worse than doing nothing), a warning is printed and
+//! the exit status is 3.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::prelude::Device;
+use clap::Parser;
+use ndarray::{Array2, Array3, Axis};
+use oct_core::display::{DisplayMap, rgb_consecutive};
+use oct_core::enface::{Projection, project};
+use oct_core::io::{self, WriteMode, npy, png};
+use oct_core::metrics::{frame_to_frame_change, warp_mse};
+use oct_core::{NonFinitePolicy, WarpVector};
+use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
+use oct_denurd::{
+    ConsensusRotation, CorrelationMatrix, CorrelationParams, FusionParams, GateMode, GraphSearch, Reference,
+    RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
+};
+
+/// Which estimators correct the stream (`--estimator`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Estimators {
+    /// Graph search + sheath FFT.
+    Gs,
+    /// Both learned branches.
+    Cnn,
+    /// Learned warp + sheath FFT.
+    CnnA,
+    /// Graph search + learned rotation.
+    CnnB,
+}
+
+/// The classical rotation (`--rotation`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Rotation {
+    /// The sheath band, else the best band.
+    Sheath,
+    /// Many bands vote.
+    Consensus,
+}
+
+#[derive(Parser, Debug)]
+#[command(about = "Online NURD correction of a polar OCT stream")]
+struct Args {
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, default_value = "cpu")]
+    device: oct_acenet::device::DeviceChoice,
+    /// Input stream (.npy, .tif or .dcm: IVOCT or IVUS DICOM).
+    #[arg(long)]
+    input: PathBuf,
+    /// Corrected stream: f32 NPY, or an IVOCT For Processing DICOM file when it ends in
+    /// `.dcm` (16-bit, the input's full scale at 65535).
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Final warps (f32 NPY [frames, A-lines]).
+    #[arg(long)]
+    warp_out: Option<PathBuf>,
+    /// Estimators: gs (graph search + sheath FFT), cnn (both learned branches), cnn-a
+    /// (learned warp + sheath FFT), cnn-b (graph search + learned rotation).
+    #[arg(long, value_enum, default_value_t = Estimators::Gs)]
+    estimator: Estimators,
+    /// Folder with `warp/` and / or `rotation/` model folders (default: the shipped weights).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Proportional fusion gain.
+    #[arg(long, default_value_t = 0.85)]
+    kp: f32,
+    /// Integral fusion gain.
+    #[arg(long, default_value_t = 1e-4)]
+    ki: f32,
+    /// Correlation window w (shifts).
+    #[arg(long, default_value_t = 64)]
+    window: usize,
+    /// Correlation patch h (A-lines).
+    #[arg(long, default_value_t = 3)]
+    patch: usize,
+    /// Sheath band for the rotation, START:END (the sheath FFT only; default: searched).
+    #[arg(long)]
+    band: Option<String>,
+    /// Classical rotation: sheath (the sheath band, else the best band; default) or
+    /// consensus (many bands vote).
+    #[arg(long, value_enum, default_value_t = Rotation::Sheath)]
+    rotation: Rotation,
+    /// The fusion as printed in the thesis: sheath FFT rotation, no absolute warp, no loop
+    /// check, no innovation gate (for comparison).
+    #[arg(long)]
+    thesis: bool,
+    /// Use frame N of the input as the reference (default: the first frame).
+    #[arg(long)]
+    reference: Option<usize>,
+    /// Internal pullback: a reference stack calibrated by `denurd-calibrate`; frame `k` is
+    /// compared with the entry at lens position `--start + k * --pullback-speed / --frame-rate`.
+    #[arg(long, conflicts_with = "reference")]
+    reference_stack: Option<PathBuf>,
+    /// With --reference-stack: pullback speed (mm/s).
+    #[arg(long, requires = "reference_stack")]
+    pullback_speed: Option<f64>,
+    /// With --reference-stack: frame rate (Hz).
+    #[arg(long, requires = "reference_stack")]
+    frame_rate: Option<f64>,
+    /// With --reference-stack: lens position of frame 0 (mm).
+    #[arg(long, default_value_t = 0.0)]
+    start: f64,
+    /// With --reference-stack: blend the two entries around the lens position instead of
+    /// taking the nearest.
+    #[arg(long)]
+    interpolate: bool,
+    /// Folder for report pictures.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Frame shown in the report's correlation matrix (default: the middle one).
+    #[arg(long)]
+    report_frame: Option<usize>,
+    /// Print per-frame median timings as one JSON line.
+    #[arg(long)]
+    timings: bool,
+    /// True warps (f32 NPY [frames, A-lines]), to print the warp MSE.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Replace existing output files.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+fn main() {
+    if let Err(e) = run(Args::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn parse_band(b: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
+    let (a, c) = b.split_once(':').ok_or_else(|| format!("--band {b:?}: expected START:END depth samples"))?;
+    let num = |v: &str, what: &str| -> Result<usize, Box<dyn std::error::Error>> {
+        v.trim()
+            .parse()
+            .map_err(|_| format!("--band {b:?}: {what} {v:?} is not a depth sample index (a whole number >= 0)").into())
+    };
+    let (a, c) = (num(a, "START")?, num(c, "END")?);
+    if a >= c {
+        return Err(format!("--band {b:?}: START must be below END").into());
+    }
+    Ok((a, c))
+}
+
+/// Exit status when the corrected stream drifts more from frame to frame than the input.
+const EXIT_WORSE: i32 = 3;
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The command-line spelling of a `clap::ValueEnum` value.
+fn cli_name<T: clap::ValueEnum>(v: &T) -> String {
+    v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_string())
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let input = args.input.clone();
+    let (learned_warp, learned_rotation) = match args.estimator {
+        Estimators::Gs => (false, false),
+        Estimators::Cnn => (true, true),
+        Estimators::CnnA => (true, false),
+        Estimators::CnnB => (false, true),
+    };
+    if args.weights.is_some() && !(learned_warp || learned_rotation) {
+        return Err("--weights needs --estimator cnn, cnn-a or cnn-b".into());
+    }
+    if let Some(b) = &args.band {
+        parse_band(b)?;
+    }
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    for (flag, p) in [("--output", &args.output), ("--warp-out", &args.warp_out)] {
+        let Some(p) = p else { continue };
+        if p.exists() && !args.overwrite {
+            return Err(format!("{flag} {}: exists; pass --overwrite to replace it", p.display()).into());
+        }
+        if let Some(parent) = p.parent().filter(|q| !q.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| format!("{flag} {}: cannot create its folder: {e}", p.display()))?;
+        }
+    }
+    let is_dicom = input.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm") || e.eq_ignore_ascii_case("dicom"));
+    let raw = if is_dicom {
+        let (stream, meta, centre) =
+            io::dicom::read_stream(&input, NonFinitePolicy::Reject, &io::dicom::DicomOptions::default())?;
+        println!("{}", meta.summary(centre.as_ref()));
+        let scale = 1.0 / meta.full_scale();
+        stream.into_inner().mapv_into(|v| v * scale)
+    } else {
+        io::read_stream(&input, NonFinitePolicy::Reject)?.into_inner()
+    };
+    let (n, h, w) = raw.dim();
+    println!("input    {} ({n} frames x {h} A-lines x {w} depth)", input.display());
+    // The truth is checked before the work, not after it.
+    if let Some(tp) = &args.truth {
+        let hdr = npy::read_header(tp).map_err(|e| format!("--truth: {e}"))?;
+        if hdr.shape != [n, h] {
+            return Err(format!("--truth {}: shape {:?}, the input needs [{n}, {h}]", tp.display(), hdr.shape).into());
+        }
+    }
+    if let Some(r) = args.report_frame
+        && (r == 0 || r >= n)
+    {
+        return Err(format!("--report-frame {r}: 1 to {} (frame 0 has no correlation)", n.saturating_sub(1)).into());
+    }
+    let reference = match (args.reference, &args.reference_stack) {
+        (None, Some(dir)) => {
+            let (Some(speed), Some(rate)) = (args.pullback_speed, args.frame_rate) else {
+                return Err("--reference-stack needs --pullback-speed MM_PER_S and --frame-rate HZ".into());
+            };
+            for (name, v) in [("--pullback-speed", speed), ("--frame-rate", rate)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(format!("{name} {v}: must be a positive number").into());
+                }
+            }
+            if !args.start.is_finite() {
+                return Err(format!("--start {}: must be finite", args.start).into());
+            }
+            let stack = oct_denurd::ReferenceStack::load(dir, io::ReadLimits::default())?;
+            if stack.frame_shape() != (h, w) {
+                return Err(format!(
+                    "--reference-stack {}: entries are {:?} (A-lines x depth), the input's frames ({h}, {w})",
+                    dir.display(),
+                    stack.frame_shape()
+                )
+                .into());
+            }
+            let pullback = oct_denurd::Pullback {
+                start_m: args.start * 1e-3,
+                speed_m_s: speed * 1e-3,
+                frame_period_s: 1.0 / rate,
+            };
+            let last = pullback.position(n.saturating_sub(1));
+            stack.locate(pullback.position(0)).and_then(|_| stack.locate(last)).map_err(|e| {
+                format!("--reference-stack {}: the scan's lens travel does not fit the stack: {e}", dir.display())
+            })?;
+            println!(
+                "reference stack {} ({} entries, {}, quality {:.2})",
+                dir.display(),
+                stack.len(),
+                if stack.is_calibrated() { "calibrated" } else { "uncalibrated" },
+                stack.quality()
+            );
+            let lookup = if args.interpolate { oct_denurd::Lookup::Linear } else { oct_denurd::Lookup::Nearest };
+            Reference::Calibrated(Box::new(oct_denurd::StackReference { stack, lookup, pullback: Some(pullback) }))
+        }
+        (None, None) => Reference::FirstFrame,
+        (Some(k), _) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
+        (Some(k), _) => return Err(format!("--reference {k}: the input has {n} frames").into()),
+    };
+    let device = if learned_rotation || learned_warp { args.device.device()? } else { Device::flex() };
+    let rotation: Box<dyn RotationEstimator> = if learned_rotation {
+        if args.band.is_some() {
+            return Err("--band applies to the sheath FFT rotation, not to the learned branch B".into());
+        }
+        Box::new(match &args.weights {
+            Some(d) => CnnRotationEstimator::load(d.join("rotation"), &device)?,
+            None => CnnRotationEstimator::shipped_on(&device)?,
+        })
+    } else {
+        match (&args.band, args.rotation, args.thesis) {
+            (Some(b), Rotation::Sheath, _) | (Some(b), _, true) => {
+                let (a, c) = parse_band(b)?;
+                Box::new(SheathRotation::with_band(a, c))
+            }
+            (Some(_), _, false) => return Err("--band applies to --rotation sheath".into()),
+            (None, Rotation::Sheath, _) | (None, _, true) => Box::new(SheathRotation::default()),
+            (None, Rotation::Consensus, false) => Box::new(ConsensusRotation::default()),
+        }
+    };
+    let warp_estimator: Box<dyn WarpEstimator> = if learned_warp {
+        let e = match &args.weights {
+            Some(d) => CnnWarpEstimator::load(d.join("warp"), &device)?,
+            None => CnnWarpEstimator::shipped_on(&device)?,
+        };
+        if e.config().window != args.window {
+            return Err(format!(
+                "--window {}: the warp network was trained on a window of {}",
+                args.window,
+                e.config().window
+            )
+            .into());
+        }
+        Box::new(e)
+    } else {
+        Box::new(GraphSearch::default())
+    };
+    println!(
+        "estimator {} (warp: {}, rotation: {})",
+        cli_name(&args.estimator),
+        if learned_warp { "CNN branch A" } else { "graph search" },
+        if learned_rotation {
+            "CNN branch B"
+        } else if args.thesis || args.rotation == Rotation::Sheath {
+            "sheath FFT"
+        } else {
+            "band consensus"
+        }
+    );
+    let fusion = FusionParams { kp: args.kp, ki: args.ki, ..FusionParams::default() };
+    let fusion = if args.thesis { FusionParams { gate: None, warp_error: None, ..fusion } } else { fusion };
+    let mut stab = Stabilizer::builder()
+        .correlation(CorrelationParams { window: args.window, patch: args.patch, normalize_rows: true })
+        .warp_estimator(warp_estimator)
+        .rotation_estimator(rotation)
+        .fusion(fusion)
+        .absolute_warp(!args.thesis)
+        .loop_check(if args.thesis { None } else { Some(oct_denurd::stabilizer::LOOP_PERIOD) })
+        .reference(reference)
+        .diagnostics(args.report.is_some())
+        .build()?;
+    let report_frame = args.report_frame.unwrap_or(n / 2).min(n - 1).max(1.min(n - 1));
+    let mut corrected = Array3::<f32>::zeros((n, h, w));
+    let mut warps = Array2::<f32>::zeros((n, h));
+    let mut stage: [Vec<f64>; 5] = Default::default();
+    let mut report_matrix = None;
+    let mut modes = [0usize; 3];
+    let t_all = Instant::now();
+    for k in 0..n {
+        let t = Instant::now();
+        let out = stab.push(raw.index_axis(Axis(0), k))?;
+        let total = t.elapsed().as_secs_f64() * 1e3;
+        if k > 0 {
+            let tm = out.timings;
+            for (v, x) in
+                stage.iter_mut().zip([tm.correlation_ms, tm.warp_estimate_ms, tm.rotation_ms, tm.fusion_warp_ms, total])
+            {
+                v.push(x);
+            }
+        }
+        if k == report_frame
+            && let (Some(m), Some(p)) = (out.correlation.clone(), out.relative.clone())
+        {
+            report_matrix = Some((m, p));
+        }
+        modes[match out.gate {
+            GateMode::Fused => 0,
+            GateMode::WarpOnly => 1,
+            GateMode::RotationOnly => 2,
+        }] += 1;
+        corrected.index_axis_mut(Axis(0), k).assign(&out.frame);
+        warps.row_mut(k).assign(&ndarray::ArrayView1::from(out.warp.as_slice()));
+    }
+    let secs = t_all.elapsed().as_secs_f64();
+    println!(
+        "corrected {n} frames in {secs:.2} s ({:.1} frames/s); gate: {} fused, {} warp only, {} rotation only",
+        n as f64 / secs,
+        modes[0],
+        modes[1],
+        modes[2]
+    );
+    if let Some(o) = &args.output {
+        if o.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm")) {
+            // DICOM inputs were brought to 0..1; other inputs keep their scale, and the
+            // largest value goes to 65535.
+            let full_scale =
+                if is_dicom { 1.0 } else { corrected.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12) };
+            let meta = io::dicom::IvoctWriteMeta { full_scale, ..Default::default() };
+            io::dicom::write_ivoct(o, corrected.view(), &meta, mode)?;
+            println!("output   {} (IVOCT For Processing DICOM, u16, {n} x {h} x {w})", o.display());
+        } else {
+            npy::write(o, corrected.view().into_dyn(), mode)?;
+            println!("output   {} (f32, {n} x {h} x {w})", o.display());
+        }
+    }
+    if let Some(o) = &args.warp_out {
+        npy::write(o, warps.view().into_dyn(), mode)?;
+        println!("warps    {} (f32, {n} x {h})", o.display());
+    }
+    if let Some(tp) = &args.truth {
+        let truth = npy::read_f32(tp, 2)?;
+        if truth.shape() != [n, h] {
+            return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), truth.shape()).into());
+        }
+        let mut before = 0.0;
+        let mut after = 0.0;
+        for k in 1..n {
+            let t = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
+            before += warp_mse(&WarpVector::zeros(h)?, &t)?;
+            after += warp_mse(&WarpVector::new(warps.row(k).to_vec())?, &t)?;
+        }
+        let m = (n - 1).max(1) as f64;
+        println!(
+            "warp MSE vs {}: uncorrected {:.2} px^2, corrected {:.2} px^2 (frames 1..{})",
+            tp.display(),
+            before / m,
+            after / m,
+            n - 1
+        );
+    }
+    if let Some(dir) = &args.report {
+        std::fs::create_dir_all(dir).map_err(|e| format!("--report {}: {e}", dir.display()))?;
+        write_report(dir, &raw, &corrected, report_frame, report_matrix.as_ref())?;
+        println!(
+            "report   {}/ (enface_before/after, correlation_frame{report_frame}, rgb_before/after)",
+            dir.display()
+        );
+    }
+    let (drift_in, drift_out) = (frame_to_frame_change(raw.view()), frame_to_frame_change(corrected.view()));
+    println!("frame-to-frame change (mean squared): input {drift_in:.4e}, corrected {drift_out:.4e}");
+    let worse = n >= 2 && drift_out > 1.05 * drift_in;
+    if worse {
+        eprintln!(
+            "WARNING: the corrected stream changes more from frame to frame than the input \
+             ({drift_out:.4e} vs {drift_in:.4e}): the correction made it worse and should not be trusted \
+             (exit status {EXIT_WORSE})"
+        );
+    }
+    if args.timings {
+        let [mut c, mut e, mut r, mut f, mut t] = stage;
+        let tot = median(&mut t);
+        println!(
+            "{{\"frames\": {n}, \"estimator\": \"{}\", \"correlation_ms\": {:.3}, \"warp_estimate_ms\": {:.3}, \"rotation_ms\": {:.3}, \"fusion_warp_ms\": {:.3}, \"total_ms\": {:.3}, \"fps\": {:.1}}}",
+            cli_name(&args.estimator),
+            median(&mut c),
+            median(&mut e),
+            median(&mut r),
+            median(&mut f),
+            tot,
+            if tot > 0.0 { 1e3 / tot } else { 0.0 }
+        );
+    }
+    if worse {
+        std::process::exit(EXIT_WORSE);
+    }
+    Ok(())
+}
+
+/// Report pictures: en-face before / after, the correlation matrix of `frame` with the
+/// estimated path, and three consecutive Cartesian frames as RGB before / after.
+fn write_report(
+    dir: &Path,
+    raw: &Array3<f32>,
+    fixed: &Array3<f32>,
+    frame: usize,
+    matrix: Option<&(CorrelationMatrix, WarpVector)>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (n, _, w) = raw.dim();
+    let band = (w / 4, w);
+    let map = DisplayMap::default();
+    let m = WriteMode::Overwrite;
+    png::write_mapped(
+        dir.join("enface_before.png"),
+        project(raw.view(), band.0, band.1, Projection::Mean)?.view(),
+        &map,
+        m,
+    )?;
+    png::write_mapped(
+        dir.join("enface_after.png"),
+        project(fixed.view(), band.0, band.1, Projection::Mean)?.view(),
+        &map,
+        m,
+    )?;
+    if let Some((mat, path)) = matrix {
+        // Scaled 4x horizontally.
+        png::write_rgb(dir.join(format!("correlation_frame{frame}.png")), mat.picture(path, 4)?.view(), m)?;
+    }
+    if n >= 3 {
+        let k = frame.clamp(1, n - 2);
+        png::write_rgb(dir.join("rgb_before.png"), rgb_consecutive(raw.view(), k, 768)?.view(), m)?;
+        png::write_rgb(dir.join("rgb_after.png"), rgb_consecutive(fixed.view(), k, 768)?.view(), m)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,233 @@
+//! `oct-segment`: segments polar OCT / IVUS frames with ACE-Net or a classical encoder and
+//! writes per-A-line surfaces with a quality score per frame.
+//!
+//! ```text
+//! oct-segment --input frames.npy --model ivus --out surfaces.npy --overlay pics
+//! oct-segment --input stack.tif --model path/to/model-folder --out s.npy
+//! oct-segment --input my-pngs/ --model classical --out s.npy --overlay pics
+//! ```
+//!
+//! `--input` is NPY `[n, n_alines, depth]` or `[n_alines, depth]`, a TIFF stack, a PNG, a
+//! folder of PNGs (sorted by name; polar = rows are depth and columns A-lines, Cartesian =
+//! square scan-converted views, see `--layout`) or an IVOCT / IVUS DICOM file
+//! (`oct_core::io::frames`): u8 and u16 data are scaled to [0, 1], f32 data are taken as
+//! display values in [0, 1]. `--model` is one of `oct_acenet::ModelSpec`'s names: `oct`,
+//! `ivus`, `oct-catheter` (the shipped networks), `classical`, `classical-ivus` (the path
+//! searches), `guided:M` or a model folder. `SURFACES.npy` is f32
+//! `[n, n_objects, 3, n_alines]` (upper, lower, presence) at the input's native A-line and
+//! depth resolution; `SURFACES.json` beside it names the objects and gives each frame's
+//! source and quality (`oct_acenet::quality`, `null` where the model has no sheath and
+//! tissue surface). Overlays (`oct_core::display::surface_overlay`) show each frame in polar
+//! and Cartesian views with every object's upper (solid) and lower (dotted) boundary where
+//! it is present, in the colours the output lists. For OCT models the output also reports
+//! tissue identification per sector (sec. 4.7): `H` healthy (submucosa under the surface),
+//! `S` suspicious, `-` no tissue.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Parser;
+use oct_acenet::metrics::{PRESENCE_THRESHOLD, SheathTissue, score};
+use oct_acenet::quality::{self, FrameQuality};
+use oct_acenet::tissue::{TissueParams, identify};
+use oct_acenet::{ModelSpec, encode_all};
+use oct_core::display::{PALETTE, surface_overlay};
+use oct_core::io::frames::{FrameOptions, PngLayout, read_frames};
+use oct_core::io::{WriteMode, npy, png};
+use oct_core::{NonFinitePolicy, SurfaceSet};
+
+/// How PNG inputs are read (`--layout`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Layout {
+    /// Square pictures are Cartesian, others polar.
+    Auto,
+    /// Rows are depth, columns A-lines.
+    Polar,
+    /// A Cartesian view around the catheter.
+    Cartesian,
+}
+
+#[derive(Parser, Debug)]
+#[command(about = "Segment polar OCT / IVUS frames with ACE-Net or a classical encoder")]
+struct Args {
+    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// `wgpu` cargo feature).
+    #[arg(long, default_value = "cpu")]
+    device: oct_acenet::device::DeviceChoice,
+    /// Frames: .npy, .tif / .tiff, .png (or a folder of them) or .dcm (IVOCT / IVUS DICOM).
+    #[arg(long)]
+    input: PathBuf,
+    /// `oct`, `ivus`, `oct-catheter` (the shipped models), `classical`, `classical-ivus`, a
+    /// model folder (config.json + model.bpk), or `guided:M` (OCT model `M` refined by the
+    /// path search within `--corridor` px).
+    #[arg(long, default_value = "oct")]
+    model: ModelSpec,
+    /// Output NPY; `.json` beside it gets the sidecar.
+    #[arg(long)]
+    out: PathBuf,
+    /// Folder for overlay PNGs.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Most frames to draw overlays for.
+    #[arg(long, default_value_t = 8)]
+    max_overlays: usize,
+    /// Replace existing output files.
+    #[arg(long)]
+    overwrite: bool,
+    /// How PNG inputs are read: `auto` (square = Cartesian, else polar), `polar` or
+    /// `cartesian`.
+    #[arg(long, value_enum, default_value_t = Layout::Auto)]
+    layout: Layout,
+    /// A-lines of the polar frame sampled from a Cartesian PNG (its depth is half the
+    /// image side).
+    #[arg(long, default_value_t = 832)]
+    cartesian_alines: usize,
+    /// Corridor (px) of `--model guided:M`.
+    #[arg(long, default_value_t = 16)]
+    corridor: usize,
+    /// Frames per forward pass.
+    #[arg(long, default_value_t = 4)]
+    batch: usize,
+    /// True surfaces `[n_objects, 3, n_alines]` of the first frame, to score against.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+}
+
+fn main() {
+    if let Err(e) = run(Args::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// Refuses an existing file unless `--overwrite`.
+fn check_new(p: &Path, overwrite: bool) -> Result<(), String> {
+    if p.exists() && !overwrite {
+        return Err(format!("{} exists; pass --overwrite to replace it", p.display()));
+    }
+    Ok(())
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    if args.batch == 0 || args.batch > 256 {
+        return Err(format!("--batch {}: 1 to 256 frames per forward pass", args.batch).into());
+    }
+    let side = args.out.with_extension("json");
+    for p in [&args.out, &side] {
+        check_new(p, args.overwrite)?;
+    }
+    let device = if args.model.is_learned() { args.device.device()? } else { burn::prelude::Device::flex() };
+    let mut enc = args.model.open(&device, args.corridor)?;
+    let objects = enc.objects();
+    let png_layout = match args.layout {
+        Layout::Auto => PngLayout::Auto,
+        Layout::Polar => PngLayout::Polar,
+        Layout::Cartesian => PngLayout::Cartesian,
+    };
+    let opts = FrameOptions { png_layout, cartesian_alines: args.cartesian_alines, policy: NonFinitePolicy::Reject };
+    let input = read_frames(&args.input, &opts)?;
+    if let Some((meta, centre)) = &input.dicom {
+        println!("{}", meta.summary(centre.as_ref()));
+    }
+    let (names, frames) = (&input.names, &input.frames);
+    let (na, nd) = input.frame_size();
+    println!(
+        "{}: {} frames of {na} A-lines x {nd} depth; model {} ({})",
+        args.input.display(),
+        frames.len(),
+        args.model,
+        objects.join(", ")
+    );
+    let truth = match &args.truth {
+        Some(t) => {
+            let a = npy::read_f32(t, 3)?.into_dimensionality::<ndarray::Ix3>()?;
+            Some((t, SurfaceSet::from_array(&objects, a.view()).map_err(|e| format!("--truth {}: {e}", t.display()))?))
+        }
+        None => None,
+    };
+    if let Some(dir) = &args.overlay {
+        for k in 0..frames.len().min(args.max_overlays) {
+            check_new(&dir.join(format!("overlay_{k:03}.png")), args.overwrite)?;
+        }
+    }
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| format!("--out {}: {e}", args.out.display()))?;
+    }
+
+    // Warm-up, then timed segmentation; the quality check is timed apart.
+    let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+    enc.encode(views[0]).map_err(|e| format!("{}: {e}", names[0]))?;
+    let started = Instant::now();
+    let results = encode_all(&mut enc, &views, args.batch).map_err(|(k, e)| format!("{}: {e}", names[k]))?;
+    let ms = started.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
+    let tq = Instant::now();
+    let quality: Vec<Option<FrameQuality>> = views
+        .iter()
+        .zip(&results)
+        .map(|(f, set)| SheathTissue::from_set(set).map(|st| quality::assess(*f, &st)).transpose())
+        .collect::<Result<_, _>>()?;
+    let ms_q = tq.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
+
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    npy::write(&args.out, SurfaceSet::stack(&results)?.view().into_dyn(), mode)?;
+    let per_frame: Vec<serde_json::Value> = names
+        .iter()
+        .zip(&quality)
+        .enumerate()
+        .map(|(k, (n, q))| serde_json::json!({"index": k, "source": n, "quality": q}))
+        .collect();
+    let sidecar = serde_json::json!({
+        "surfaces": args.out.file_name().map(|f| f.to_string_lossy().to_string()),
+        "shape": [frames.len(), objects.len(), 3, na],
+        "objects": objects,
+        "rows": ["upper", "lower", "presence"],
+        "model": args.model.to_string(),
+        "frames": per_frame,
+    });
+    oct_core::io::write_text(&side, &serde_json::to_string_pretty(&sidecar)?, mode)?;
+    println!(
+        "wrote {} [{}, {}, 3, {na}] and {}; {ms:.1} ms per frame to segment (batch {}), {ms_q:.1} ms to score",
+        args.out.display(),
+        frames.len(),
+        objects.len(),
+        side.display(),
+        args.batch
+    );
+    let scored: Vec<f32> = quality.iter().flatten().map(|q| q.score).collect();
+    if !scored.is_empty() {
+        let low = scored.iter().filter(|&&q| q < 0.7).count();
+        println!(
+            "quality: mean {:.2}, lowest {:.2}; {low} of {} frames below 0.7 (do not act on those)",
+            scored.iter().sum::<f32>() / scored.len() as f32,
+            scored.iter().copied().fold(f32::INFINITY, f32::min),
+            scored.len()
+        );
+    }
+    if objects.iter().any(|o| o == "submucosa") && objects.iter().any(|o| o == "mucosa") {
+        println!("tissue identification, 16 sectors (H healthy, S suspicious, - no tissue):");
+        for (k, set) in results.iter().enumerate().take(16) {
+            let sectors = identify(set, &TissueParams::default())?;
+            let codes: String = sectors.iter().map(|s| s.class.code()).collect();
+            let layered: f32 = sectors.iter().map(|s| s.layered_fraction).sum::<f32>() / sectors.len() as f32;
+            println!("  frame {k:>3}: {codes}  (mean layered fraction {layered:.2})");
+        }
+    }
+    if let Some((t, truth)) = truth {
+        println!("frame 0 against {}:", t.display());
+        for (o, sc) in objects.iter().zip(score(&results[0], &truth, nd, PRESENCE_THRESHOLD)?) {
+            println!("  {o:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", sc.jaccard, sc.dice, sc.mbd);
+        }
+    }
+    if let Some(dir) = &args.overlay {
+        std::fs::create_dir_all(dir).map_err(|e| format!("--overlay {}: {e}", dir.display()))?;
+        for (k, (f, set)) in views.iter().zip(&results).enumerate().take(args.max_overlays) {
+            let p = dir.join(format!("overlay_{k:03}.png"));
+            let pic = surface_overlay(*f, set, 512, 30, PRESENCE_THRESHOLD)?;
+            png::write_rgb(&p, pic.view(), mode)?;
+        }
+        let legend: Vec<String> =
+            objects.iter().enumerate().map(|(j, o)| format!("{o} {:?}", PALETTE[j % PALETTE.len()])).collect();
+        println!("overlays in {} (colours RGB: {})", dir.display(), legend.join(", "));
+    }
+    Ok(())
+}

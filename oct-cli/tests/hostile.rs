@@ -1,0 +1,94 @@
+//! Hostile input to `oct-denurd` and `oct-segment`, as a user or attacker would give it.
+//! Every case must end in a clear error (exit status 1 or clap's 2), never a panic (101),
+//! an abort (a signal) or a silently wrong result, and nothing the user had is replaced.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(exe: &str, args: &[&str]) -> Output {
+    Command::new(exe).args(args).output().unwrap()
+}
+
+fn denurd(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_oct-denurd"), args)
+}
+
+fn segment(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_oct-segment"), args)
+}
+
+/// Fails unless the program exited with a clear error: status 1 or 2, a message holding
+/// every needle, no panic and no Debug-formatted error.
+fn assert_refused(out: &Output, needles: &[&str]) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    assert!(matches!(out.status.code(), Some(1) | Some(2)), "status {:?}: {err}", out.status);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!err.contains(" { "), "Debug-formatted error: {err}");
+    for n in needles {
+        assert!(err.contains(n), "expected {n:?} in: {err}");
+    }
+    err
+}
+
+fn s(d: &tempfile::TempDir, name: &str) -> String {
+    d.path().join(name).display().to_string()
+}
+
+fn write_stream(path: &Path, shape: &[usize]) {
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|k| ((k * 7919) % 97) as f32 / 97.0).collect();
+    let a = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(shape), v).unwrap();
+    oct_core::io::npy::write(path, a.view(), oct_core::io::WriteMode::CreateNew).unwrap();
+}
+
+#[test]
+fn denurd_refuses_frames_it_cannot_correct_and_bad_options() {
+    let d = tempfile::tempdir().unwrap();
+    write_stream(&d.path().join("depth1.npy"), &[6, 256, 1]);
+    let e = assert_refused(&denurd(&["--input", &s(&d, "depth1.npy")]), &["depth"]);
+    assert!(!e.contains("[3, 1]"), "{e}");
+    write_stream(&d.path().join("ok.npy"), &[4, 128, 64]);
+    let ok = s(&d, "ok.npy");
+    assert_refused(&denurd(&["--input", &ok, "--band=-5:10"]), &["--band", "START", "\"-5\""]);
+    assert_refused(&denurd(&["--input", &ok, "--report-frame", "99999"]), &["--report-frame"]);
+    assert_refused(&denurd(&["--input", &ok, "--truth", &s(&d, "missing.npy")]), &["--truth"]);
+    assert_refused(&denurd(&[]), &["--input"]);
+    let mut a = ndarray::Array3::<f32>::zeros((2, 64, 32));
+    a[[1, 3, 4]] = 3.4e38;
+    oct_core::io::npy::write(d.path().join("huge.npy"), a.view().into_dyn(), oct_core::io::WriteMode::CreateNew)
+        .unwrap();
+    let e = assert_refused(&denurd(&["--input", &s(&d, "huge.npy")]), &["3.4e38", "finite"]);
+    assert!(!e.contains("non-finite"), "{e}");
+    // An existing output is refused before the work, and kept.
+    std::fs::write(d.path().join("mine.npy"), b"precious").unwrap();
+    assert_refused(&denurd(&["--input", &ok, "--output", &s(&d, "mine.npy")]), &["exists", "--overwrite"]);
+    assert_eq!(std::fs::read(d.path().join("mine.npy")).unwrap(), b"precious");
+}
+
+#[test]
+fn segment_refuses_bad_models_inputs_and_existing_outputs_before_the_work() {
+    let d = tempfile::tempdir().unwrap();
+    write_stream(&d.path().join("ok.npy"), &[2, 96, 64]);
+    let ok = s(&d, "ok.npy");
+    let out = s(&d, "s.npy");
+    assert_refused(
+        &segment(&["--input", &ok, "--out", &out, "--model", "no/such/model"]),
+        &["no/such/model", "oct-catheter"],
+    );
+    assert_refused(&segment(&["--input", &ok, "--out", &out, "--model", "guided:classical"]), &["guided"]);
+    assert_refused(&segment(&["--input", &ok, "--out", &out, "--batch", "0"]), &["--batch"]);
+    assert_refused(&segment(&["--input", &s(&d, "x.txt"), "--out", &out, "--model", "classical"]), &["x.txt"]);
+    std::fs::write(d.path().join("s.json"), b"precious").unwrap();
+    assert_refused(&segment(&["--input", &ok, "--out", &out, "--model", "classical"]), &["s.json", "exists"]);
+    assert_eq!(std::fs::read(d.path().join("s.json")).unwrap(), b"precious");
+    assert!(!d.path().join("s.npy").exists(), "nothing written");
+    // An existing overlay is refused before the surfaces are written.
+    std::fs::create_dir(d.path().join("pics")).unwrap();
+    std::fs::write(d.path().join("pics/overlay_001.png"), b"mine").unwrap();
+    let out2 = s(&d, "t.npy");
+    assert_refused(
+        &segment(&["--input", &ok, "--out", &out2, "--model", "classical", "--overlay", &s(&d, "pics")]),
+        &["overlay_001.png", "exists"],
+    );
+    assert!(!d.path().join("t.npy").exists(), "refused before the work");
+}
