@@ -2,7 +2,7 @@
 //!
 //! `cargo bench --bench core` — targets: scan conversion to 1024 x 1024 <= 2 ms, warp of a
 //! frame <= 0.3 ms, synthetic scene <= 50 ms, catheter simulator frame <= 33 ms (30 frames/s
-//! with the NPY write, which the `synth --kind catheter` example times).
+//! with the NPY write, which the `oct-synth --kind catheter` example times).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use ndarray::Array2;

@@ -46,7 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("  {:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", s.name(), sc.jaccard, sc.dice, sc.mbd);
     }
 
-    let dir = common::fresh_dir("acenet-out")?;
+    let dir = oct_core::io::fresh_dir("acenet-out")?;
     npy::write(dir.join("surfaces.npy"), SurfaceSet::stack(&sets)?.view().into_dyn(), WriteMode::CreateNew)?;
     for k in 0..2.min(sets.len()) {
         let pic = surface_overlay(views[k], &sets[k], 512, 30, PRESENCE_THRESHOLD)?;

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! # record a ruler stack with the simulator (or use your own recording, .npy or .tif)
-//! cargo run --release --example synth -- --kind catheter --style clinical --nurd strong \
+//! cargo run --release -p oct-cli --bin oct-synth -- --kind catheter --style clinical --nurd strong \
 //!     --internal-pullback --pullback-speed 2 --ruler --sheath-seed 7 --frames 200 \
 //!     --alines 512 --depth 512 --out ruler.npy
 //! cargo run --release --example denurd-calibrate -- --input ruler.npy --pitch 0.3 \

@@ -278,10 +278,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let out = match &args.out {
         Some(d) => {
-            common::ensure_dir(d)?;
+            std::fs::create_dir_all(d)?;
             d.clone()
         }
-        None => common::fresh_dir("denurd-eval-out")?,
+        None => oct_core::io::fresh_dir("denurd-eval-out")?,
     };
     let (h, w, nf) = (args.alines, args.depth, args.frames);
     let (classical, learned) = match args.set {

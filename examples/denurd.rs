@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let raw = oct_core::io::read_stream(data.join("sample_oct.npy"), NonFinitePolicy::Reject)?.into_inner();
     let truth = npy::read_f32(data.join("sample_oct_warp.npy"), 2)?.into_dimensionality::<ndarray::Ix2>()?;
     let (n, h, w) = raw.dim();
-    let dir = common::fresh_dir("denurd-out")?;
+    let dir = oct_core::io::fresh_dir("denurd-out")?;
     println!("correcting the bundled sample ({n} frames x {h} A-lines x {w} depth) into {}/", dir.display());
 
     let mut stab = Stabilizer::builder().diagnostics(true).build()?;

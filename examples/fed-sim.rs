@@ -352,19 +352,19 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         let report = merged.ok_or("--merge needs at least one folder")?;
         let out = match &args.out {
             Some(p) => {
-                common::ensure_dir(p)?;
+                std::fs::create_dir_all(p)?;
                 p.clone()
             }
-            None => common::fresh_dir("fed-sim-out")?,
+            None => oct_core::io::fresh_dir("fed-sim-out")?,
         };
         return finish(report, &out);
     }
     let out = match &args.out {
         Some(p) => {
-            common::ensure_dir(p)?;
+            std::fs::create_dir_all(p)?;
             p.clone()
         }
-        None => common::fresh_dir("fed-sim-out")?,
+        None => oct_core::io::fresh_dir("fed-sim-out")?,
     };
     // The broadcast initial model, one for every strategy.
     let dev = Device::flex();

@@ -169,11 +169,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                 return Err(format!("{} exists; pass --overwrite to replace it", p.display()).into());
             }
             if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                common::ensure_dir(dir)?;
+                std::fs::create_dir_all(dir)?;
             }
             p
         }
-        None => common::fresh_dir("kinematics-out")?.join("kinematics.png"),
+        None => oct_core::io::fresh_dir("kinematics-out")?.join("kinematics.png"),
     };
     figure(&path, mount)?;
     println!("wrote {}", path.display());

@@ -181,7 +181,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             std::fs::create_dir_all(&p)?;
             p
         }
-        None => common::fresh_dir("scan-experiments-out")?,
+        None => oct_core::io::fresh_dir("scan-experiments-out")?,
     };
     let started = std::time::Instant::now();
     let stiffness = [("softer", SOFT_PHANTOM_MODULUS), ("stiffer", STIFF_PHANTOM_MODULUS)];
@@ -430,7 +430,7 @@ fn grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
             std::fs::create_dir_all(d)?;
             std::path::PathBuf::from(d)
         }
-        None => common::fresh_dir("scan-grid-out")?,
+        None => oct_core::io::fresh_dir("scan-grid-out")?,
     };
     let started = std::time::Instant::now();
     let queue = Mutex::new(cells.iter().copied().enumerate().collect::<Vec<_>>());

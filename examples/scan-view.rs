@@ -101,10 +101,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     let out = match args.out {
         Some(d) => {
-            common::ensure_dir(&d)?;
+            std::fs::create_dir_all(&d)?;
             d
         }
-        None => common::fresh_dir("scan-view-out")?,
+        None => oct_core::io::fresh_dir("scan-view-out")?,
     };
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     let conv = ScanConverter::new(ScanGeometry::builder(h, w).output_size(args.size).build()?);

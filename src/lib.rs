@@ -13,8 +13,9 @@
 //! - [`control`] (`oct-control`): tactile perception, contact controllers, the scanning
 //!   loop, force regression and the closed-loop tissue simulator.
 //!
-//! The learned estimators (De-NURD CNNs, ACE-Net) join these crates as they land. The examples and benches of the workspace live in this
-//! package, so `cargo run --release --example synth` works from the repository root.
+//! The examples and benches of the workspace live in this package, so
+//! `cargo run --release --example denurd` works from the repository root; the command lines
+//! for a lab's own data (`oct-denurd`, `oct-segment`, `oct-synth`) are the `oct-cli` crate.
 #![deny(missing_docs)]
 
 pub use oct_acenet as acenet;

@@ -1,6 +1,6 @@
 //! Hostile input to the example programs, as a user or attacker would give it: absurd
 //! counts, bad options, outputs that exist (the `fed-client` binary's own cases are in
-//! `oct-fed-client/tests/hostile.rs`, the `oct-denurd` and `oct-segment` command lines' in
+//! `oct-fed-client/tests/hostile.rs`, the `oct-denurd`, `oct-segment` and `oct-synth` command lines' in
 //! `oct-cli/tests/hostile.rs`). Every case must
 //! end in a clear error (exit status 1 or clap's 2), never a panic (101), an abort (a
 //! signal) or a silently wrong result. Each is a regression test for a found defect.
@@ -46,33 +46,14 @@ fn s(d: &tempfile::TempDir, name: &str) -> String {
 }
 
 #[test]
-fn synth_and_scan_sim_refuse_absurd_frame_counts_at_once() {
+fn scan_sim_refuses_absurd_frame_counts_and_missing_folders_at_once() {
     for frames in ["1000000000", "18446744073709551615"] {
-        assert_refused(&run("synth", &["--frames", frames, "--out", "/nonexistent/x.npy"]), &["--frames"]);
         assert_refused(&run("scan-sim", &["--frames", frames]), &["--frames"]);
     }
-    // Within the frame bound but too large to write: the bound says how to raise it.
-    let e = assert_refused(
-        &run("synth", &["--frames", "100000", "--alines", "832", "--depth", "512", "--out", "/nonexistent/x.npy"]),
-        &["--max-output-gib"],
-    );
-    assert!(e.contains("GiB"), "{e}");
-}
-
-#[test]
-fn outputs_are_checked_before_the_work() {
     let d = tempfile::tempdir().unwrap();
-    // scan-sim: a CSV in a folder that does not exist is refused before simulating.
+    // A CSV in a folder that does not exist is refused before simulating.
     let csv = d.path().join("missing/run.csv").display().to_string();
     assert_refused(&run("scan-sim", &["--frames", "100000", "--csv", &csv]), &["--csv", "does not exist"]);
-    // synth: an existing truth file is refused before generating.
-    std::fs::write(d.path().join("truth.npy"), b"precious").unwrap();
-    assert_refused(
-        &run("synth", &["--frames", "20000", "--out", &s(&d, "v.npy"), "--truth", &s(&d, "truth.npy")]),
-        &["exists"],
-    );
-    assert_eq!(std::fs::read(d.path().join("truth.npy")).unwrap(), b"precious");
-    assert!(!d.path().join("v.npy").exists(), "no stream was started");
 }
 
 #[test]

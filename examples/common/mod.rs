@@ -3,26 +3,6 @@
 
 pub mod plot;
 
-use std::path::{Path, PathBuf};
-
-/// The first of `base`, `base-2`, `base-3`, ... that does not exist yet, created.
-pub fn fresh_dir(base: &str) -> std::io::Result<PathBuf> {
-    for k in 1.. {
-        let p = if k == 1 { PathBuf::from(base) } else { PathBuf::from(format!("{base}-{k}")) };
-        match std::fs::create_dir(&p) {
-            Ok(()) => return Ok(p),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return Err(e),
-        }
-    }
-    unreachable!()
-}
-
-/// Creates `dir` (and parents) if missing.
-pub fn ensure_dir(dir: &Path) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)
-}
-
 /// Display value in [0, 1] to u8.
 pub fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8

@@ -46,3 +46,29 @@ fn denurd_corrects_the_sample_and_segment_reads_the_result_back() {
     assert!(s.index_axis(Axis(0), 0).iter().all(|v| v.is_finite()));
     assert!(d.path().join("pics/overlay_007.png").exists());
 }
+
+#[test]
+fn synth_writes_a_stream_with_its_truth_that_denurd_corrects() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).display().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_oct-synth"))
+        .args(["--frames", "6", "--alines", "256", "--depth", "96", "--seed", "3"])
+        .args(["--out", &p("v.npy"), "--truth", &p("w.npy"), "--surfaces", &p("s.npy")])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(npy::read_f32(d.path().join("v.npy"), 3).unwrap().shape(), &[6, 256, 96]);
+    let truth = npy::read_f32(d.path().join("w.npy"), 2).unwrap();
+    assert_eq!(truth.shape(), &[6, 256]);
+    assert!(truth.index_axis(Axis(0), 0).iter().all(|&v| v == 0.0), "frame 0 is the reference");
+    assert!(truth.iter().any(|&v| v.abs() > 0.5), "the later frames carry NURD");
+    let out = Command::new(env!("CARGO_BIN_EXE_oct-denurd"))
+        .args(["--input", &p("v.npy"), "--truth", &p("w.npy")])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{log}{}", String::from_utf8_lossy(&out.stderr));
+    let line = log.lines().find(|l| l.starts_with("warp MSE")).expect("a warp MSE line");
+    let nums: Vec<f64> = line.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+    assert!(nums[1] < nums[0], "{line}");
+}

@@ -1,4 +1,4 @@
-//! Hostile input to `oct-denurd` and `oct-segment`, as a user or attacker would give it.
+//! Hostile input to `oct-denurd`, `oct-segment` and `oct-synth`, as a user or attacker would give it.
 //! Every case must end in a clear error (exit status 1 or clap's 2), never a panic (101),
 //! an abort (a signal) or a silently wrong result, and nothing the user had is replaced.
 
@@ -15,6 +15,10 @@ fn denurd(args: &[&str]) -> Output {
 
 fn segment(args: &[&str]) -> Output {
     run(env!("CARGO_BIN_EXE_oct-segment"), args)
+}
+
+fn synth(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_oct-synth"), args)
 }
 
 /// Fails unless the program exited with a clear error: status 1 or 2, a message holding
@@ -91,4 +95,26 @@ fn segment_refuses_bad_models_inputs_and_existing_outputs_before_the_work() {
         &["overlay_001.png", "exists"],
     );
     assert!(!d.path().join("t.npy").exists(), "refused before the work");
+}
+
+#[test]
+fn synth_refuses_absurd_counts_and_existing_outputs_at_once() {
+    for frames in ["1000000000", "18446744073709551615"] {
+        assert_refused(&synth(&["--frames", frames, "--out", "/nonexistent/x.npy"]), &["--frames"]);
+    }
+    // Within the frame bound but too large to write: the bound says how to raise it.
+    let e = assert_refused(
+        &synth(&["--frames", "100000", "--alines", "832", "--depth", "512", "--out", "/nonexistent/x.npy"]),
+        &["--max-output-gib"],
+    );
+    assert!(e.contains("GiB"), "{e}");
+    // An existing truth file is refused before generating.
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("truth.npy"), b"precious").unwrap();
+    assert_refused(
+        &synth(&["--frames", "20000", "--out", &s(&d, "v.npy"), "--truth", &s(&d, "truth.npy")]),
+        &["exists"],
+    );
+    assert_eq!(std::fs::read(d.path().join("truth.npy")).unwrap(), b"precious");
+    assert!(!d.path().join("v.npy").exists(), "no stream was started");
 }

@@ -340,6 +340,39 @@ pub fn read_stream_with_limits(
     data.into_stream(policy).map_err(|e| Error::InFile { path: path.to_path_buf(), source: Box::new(e) })
 }
 
+/// Creates and returns the first of `base`, `base-2`, `base-3`, ... that does not exist
+/// yet, so a program's default output folder never lands in an earlier run's. Creation is
+/// atomic (`create_dir`), so two programs started together get two folders. Gives up after
+/// 10 000 names with [`Error::Io`].
+///
+/// ```
+/// let d = tempfile::tempdir()?;
+/// let base = d.path().join("run");
+/// let a = oct_core::io::fresh_dir(&base)?;
+/// let b = oct_core::io::fresh_dir(&base)?;
+/// assert_eq!((a, b), (base.clone(), d.path().join("run-2")));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn fresh_dir(base: impl AsRef<Path>) -> Result<PathBuf> {
+    let base = base.as_ref();
+    for k in 1..=10_000u32 {
+        let p = if k == 1 {
+            base.to_path_buf()
+        } else {
+            let mut name = base.as_os_str().to_os_string();
+            name.push(format!("-{k}"));
+            PathBuf::from(name)
+        };
+        match std::fs::create_dir(&p) {
+            Ok(()) => return Ok(p),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(Error::io(p, e)),
+        }
+    }
+    let exhausted = std::io::Error::new(std::io::ErrorKind::AlreadyExists, "10 000 folders of this name exist");
+    Err(Error::io(base, exhausted))
+}
+
 /// Writes `text` to `path` under `mode` (a new file, or an atomic replacement).
 pub fn write_text(path: impl AsRef<Path>, text: &str, mode: WriteMode) -> Result<()> {
     let path = path.as_ref();

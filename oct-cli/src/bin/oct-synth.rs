@@ -1,11 +1,11 @@
-//! Writes a synthetic OCT (or IVUS) stream distorted by known NURD, its true warps and
-//! pictures.
+//! `oct-synth`: writes a synthetic OCT (or IVUS) stream distorted by known NURD, its true
+//! warps and pictures.
 //!
 //! ```text
-//! cargo run --release --example synth -- --frames 100 --alines 832 --depth 512 --seed 1 \
+//! oct-synth --frames 100 --alines 832 --depth 512 --seed 1 \
 //!     --mode pullback --out video.npy --truth warp.npy --png pics
-//! cargo run --release --example synth            # a small sample in a fresh folder
-//! cargo run --release --example synth -- --kind catheter --frames 100 --alines 832 --depth 512 \
+//! oct-synth                # a small sample in a fresh folder
+//! oct-synth --kind catheter --frames 100 --alines 832 --depth 512 \
 //!     --seed 1 --pullback-speed 2 --nurd mild --style random --out V.npy --truth T.npy \
 //!     --truth-absolute TA.npy --surfaces S.npy --png pics
 //! ```
@@ -19,8 +19,6 @@
 //! zeros, `raw[i] = true[(i + P[i]) mod H]`), optionally the frame-0 surfaces as f32 NPY
 //! `[objects, 3, H]` (upper, lower, presence), and PNGs: Cartesian B-scans of the clean
 //! and the distorted first / last frames, en-face images before and after distortion.
-
-mod common;
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -170,6 +168,11 @@ struct Args {
     max_output_gib: u64,
 }
 
+/// Display value in [0, 1] to u8.
+fn to_u8(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
 fn main() {
     if let Err(e) = run(Args::parse()) {
         eprintln!("error: {e}");
@@ -244,7 +247,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         && args.surfaces.is_none()
         && args.labelme.is_none()
     {
-        let dir = common::fresh_dir("synth-sample")?;
+        let dir = oct_core::io::fresh_dir("synth-sample")?;
         args.out = Some(dir.join("video.npy"));
         args.truth = Some(dir.join("warp.npy"));
         args.surfaces = Some(dir.join("surfaces.npy"));
@@ -338,7 +341,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
             sw.write(f.raw.view().into_dyn())?;
         }
         if let Some(sw) = stream_u8.as_mut() {
-            sw.write(f.raw.mapv(common::to_u8).view().into_dyn())?;
+            sw.write(f.raw.mapv(to_u8).view().into_dyn())?;
         }
         if is_tif {
             tif_frames.push(f.raw.clone());
@@ -365,7 +368,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         let units = tiff::ImageJMeta::polar(sample_m * 1e3, h, None);
         match args.dtype {
             OutType::F32 => tiff::write_imagej(out, raw.view(), &units, mode_w)?,
-            OutType::U8 => tiff::write_imagej(out, raw.mapv(common::to_u8).view(), &units, mode_w)?,
+            OutType::U8 => tiff::write_imagej(out, raw.mapv(to_u8).view(), &units, mode_w)?,
         }
     }
     if let Some(out) = &args.out {
@@ -382,7 +385,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         println!("surfaces {} (objects {:?} x [upper, lower, presence] x {h})", p.display(), names);
     }
     if let Some(dir) = &args.png {
-        common::ensure_dir(dir)?;
+        std::fs::create_dir_all(dir)?;
         let conv = ScanConverter::new(ScanGeometry::builder(h, w).output_size(1024.min(2 * w)).build()?);
         let fixed = DisplayMap { log: false, window: oct_core::display::Window::Fixed(0.0, 1.0) };
         let clean0 = first_clean.expect("at least one frame");
@@ -488,7 +491,7 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             v.write(f.image.view().into_dyn())?;
         }
         if let Some(v) = video_u8.as_mut() {
-            v.write(f.image.mapv(common::to_u8).view().into_dyn())?;
+            v.write(f.image.mapv(to_u8).view().into_dyn())?;
         }
         if let Some(t) = truth.as_mut() {
             t.write(ndarray::ArrayView1::from(f.warp_relative.as_slice()).into_dyn())?;
@@ -508,7 +511,7 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         if let Some(dir) = &args.labelme {
             std::fs::create_dir_all(dir)?;
             let stem = format!("s{}_f{k:04}", args.seed);
-            let img = f.image.mapv(common::to_u8);
+            let img = f.image.mapv(to_u8);
             png::write_gray(dir.join(format!("{stem}.png")), img.t(), mode_w)?;
             let (sh, ti) = (f.surfaces.get("sheath").ok_or("no sheath")?, f.surfaces.get("tissue").ok_or("no tissue")?);
             let all = vec![true; h];
@@ -591,7 +594,7 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         println!("contact  {} ({n} x {h} u8)", c.display());
     }
     if let Some(dir) = &args.png {
-        common::ensure_dir(dir)?;
+        std::fs::create_dir_all(dir)?;
         let offset = sim.start_radius_m() / sim.pixel_size_m();
         let conv =
             ScanConverter::new(ScanGeometry::builder(h, w).output_size(1024.min(2 * w)).probe_offset(offset).build()?);
