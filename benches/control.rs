@@ -55,10 +55,7 @@ fn step(c: &mut Criterion) {
 
     // With rendering and the classical segmentation (what the simulator does per frame).
     let mut sim = Simulator::new(config(oct_control::sim::MAX_FRAMES)).unwrap();
-    let band = sim.sheath_band();
-    let mut enc =
-        PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })
-            .unwrap();
+    let mut enc = sim.classical_encoder().unwrap();
     c.bench_function("closed_loop_step/render+classical_256x256", |b| {
         b.iter(|| sim.step(&mut ctrl, Some(&mut enc)).unwrap())
     });

@@ -18,7 +18,7 @@ use oct_robot_kinematics::contact::{ContactParams, SOFT_PHANTOM_MODULUS, STIFF_P
 use oct_robot_kinematics::ik::IkOptions;
 use oct_robot_kinematics::serial::joint;
 use oct_robot_kinematics::{
-    ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams, EndoscopeWithArm, JointKind, Pose,
+    ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams, EndoscopeWithArm, JointKind,
 };
 
 /// How the arm sits on the endoscope (`--mount`).
@@ -64,17 +64,6 @@ fn robot(mount: ArmMount, force: f64) -> Result<EndoscopeWithArm, oct_robot_kine
     EndoscopeWithArm::endoscope_with_arm(EndoscopeParams::stras().build()?, arm, mount)
 }
 
-fn print_pose(p: &Pose) {
-    let t = p.translation;
-    println!("  position (mm): [{:9.4} {:9.4} {:9.4}]", t[0] * 1e3, t[1] * 1e3, t[2] * 1e3);
-    for row in &p.rotation {
-        println!("  rotation     : [{:9.6} {:9.6} {:9.6}]", row[0], row[1], row[2]);
-    }
-    let w = p.rotation_vector();
-    let angle = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-    println!("  rotation angle {:.3} deg, SO(3) error {:.1e}", angle.to_degrees(), p.rotation_error());
-}
-
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e}");
@@ -118,7 +107,9 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
 
     let state = r.tip_state(&q)?;
     println!("OCT probe tip in F^0:");
-    print_pose(&state.pose);
+    for line in state.pose.to_string().lines() {
+        println!("  {line}");
+    }
     println!(
         "axial sensitivity dT0[0]: {:.4} mm per deg of beta_a, {:.4} mm per deg of beta_e, {:.4} mm per mN of force",
         state.jacobian.linear(joint::BETA_A)[0] * 1e3 * 1f64.to_radians(),

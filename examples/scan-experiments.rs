@@ -10,11 +10,9 @@
 
 mod common;
 
-use std::sync::Mutex;
-
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
-use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_acenet::SurfaceEncoder;
 use oct_control::controller::{
     AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits, TrackingParams,
 };
@@ -116,47 +114,22 @@ struct Job {
 
 fn run(job: &Job) -> Result<SimResult, oct_control::Error> {
     let sim = Simulator::new(job.config.clone())?;
-    let band = sim.sheath_band();
-    let mut enc =
-        PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })?;
-    let (limits, params) = match job.config.drive {
-        Drive::Arm => (SafetyLimits::arm(), AdaptiveParams::arm()),
-        Drive::Endoscope => (SafetyLimits::endoscope(), AdaptiveParams::endoscope()),
-    };
+    let mut enc = sim.classical_encoder()?;
+    let (drive, limits) = (job.config.drive, SafetyLimits::for_drive(job.config.drive));
     let mut ctrl: Box<dyn ContactController> = match job.method {
         Method::Fixed(d) => Box::new(FixedBending::new(d.to_radians(), limits)?),
-        Method::Thesis => Box::new(AdaptiveContact::new(params, limits)?),
+        Method::Thesis => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive(drive), limits)?),
         Method::DistanceFf => Box::new(AdaptiveContact::new(AdaptiveParams::distance_feedforward(), limits)?),
-        Method::Fast32 => {
-            let p = match job.config.drive {
-                Drive::Arm => AdaptiveParams::arm_32hz(),
-                Drive::Endoscope => AdaptiveParams::endoscope_32hz(),
-            };
-            Box::new(AdaptiveContact::new(p, limits)?)
-        }
+        Method::Fast32 => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive_32hz(drive), limits)?),
     };
     let encoder: &mut dyn SurfaceEncoder = &mut enc;
     sim.run(ctrl.as_mut(), Some(encoder))
 }
 
-fn run_all(jobs: Vec<Job>) -> Vec<(Job, SimResult)> {
-    let queue = Mutex::new(jobs.into_iter().enumerate().collect::<Vec<_>>());
-    let done = Mutex::new(Vec::new());
-    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                loop {
-                    let Some((i, job)) = queue.lock().unwrap().pop() else { break };
-                    let r = run(&job).unwrap_or_else(|e| panic!("run failed: {e}"));
-                    done.lock().unwrap().push((i, job, r));
-                }
-            });
-        }
-    });
-    let mut v = done.into_inner().unwrap();
-    v.sort_by_key(|(i, _, _)| *i);
-    v.into_iter().map(|(_, j, r)| (j, r)).collect()
+/// Runs every job on the rayon pool, results in job order; the first failure is the error.
+fn run_all(jobs: Vec<Job>) -> Result<Vec<(Job, SimResult)>, oct_control::Error> {
+    use rayon::prelude::*;
+    jobs.into_par_iter().map(|job| run(&job).map(|r| (job, r))).collect()
 }
 
 fn main() {
@@ -222,7 +195,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
-    let table = run_all(jobs);
+    let table = run_all(jobs)?;
     println!(
         "## Table 4.2 (simulated): {:.2} s per run ({frames} frames at 8 Hz, 4x as many at 32 Hz), 3.6 mm/s over 12 mm (9 cycles/min), arm translation 13 mm at 1.13 mm/s, arm bending, classical segmentation in the loop\n",
         frames as f64 / 8.0
@@ -311,7 +284,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
-    let sweep = run_all(jobs);
+    let sweep = run_all(jobs)?;
     println!(
         "## Fig. 4.15 (simulated): speed sweep over 30 mm, endoscope bending, 125 s per run ({sweep_frames} frames at 8 Hz)\n"
     );
@@ -381,22 +354,10 @@ fn grid_cell(a: &Args, cell: &GridCell, seed: u64) -> Result<CellRun, oct_contro
     let limits = cell.limits();
     let mut ctrl: Box<dyn ContactController> = match a.controller {
         GridController::Default => Box::new(AdaptiveContact::tracking(TrackingParams::stras(1.0 / a.rate), limits)?),
-        GridController::Thesis | GridController::Fast32 => {
-            let p = match (a.controller, cell.drive) {
-                (GridController::Thesis, Drive::Arm) => AdaptiveParams::arm(),
-                (GridController::Thesis, Drive::Endoscope) => AdaptiveParams::endoscope(),
-                (_, Drive::Arm) => AdaptiveParams::arm_32hz(),
-                (_, Drive::Endoscope) => AdaptiveParams::endoscope_32hz(),
-            };
-            Box::new(AdaptiveContact::new(p, limits)?)
-        }
+        GridController::Thesis => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive(cell.drive), limits)?),
+        GridController::Fast32 => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive_32hz(cell.drive), limits)?),
     };
-    let sim_band = Simulator::new(cell.config(a.rate, 1.0, seed))?.sheath_band();
-    let mut enc = PathSearchEncoder::new(PathSearchParams {
-        sheath_band: Some(sim_band),
-        tissue_step: 16,
-        ..Default::default()
-    })?;
+    let mut enc = Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?;
     let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder {
         GridEncoder::Classical => Some(&mut enc),
         GridEncoder::Truth => None,
@@ -433,29 +394,11 @@ fn grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
         None => oct_core::io::fresh_dir("scan-grid-out")?,
     };
     let started = std::time::Instant::now();
-    let queue = Mutex::new(cells.iter().copied().enumerate().collect::<Vec<_>>());
-    let done = Mutex::new(Vec::new());
-    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
-    let failed = Mutex::new(None);
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                loop {
-                    let Some((i, cell)) = queue.lock().unwrap().pop() else { break };
-                    match grid_cell(a, &cell, seed) {
-                        Ok(r) => done.lock().unwrap().push((i, r)),
-                        Err(e) => *failed.lock().unwrap() = Some(format!("{}: {e}", cell.label())),
-                    }
-                }
-            });
-        }
-    });
-    if let Some(e) = failed.into_inner().unwrap() {
-        return Err(e.into());
-    }
-    let mut runs = done.into_inner().unwrap();
-    runs.sort_by_key(|(i, _)| *i);
-    let runs: Vec<CellRun> = runs.into_iter().map(|(_, r)| r).collect();
+    let runs: Vec<CellRun> = {
+        use rayon::prelude::*;
+        let label = |cell: &GridCell, e: oct_control::Error| format!("{}: {e}", cell.label());
+        cells.par_iter().map(|cell| grid_cell(a, cell, seed).map_err(|e| label(cell, e))).collect::<Result<_, _>>()?
+    };
 
     let mut csv = String::from(
         "speed_mm_s,range_mm,modulus_kpa,translation,drive,motion,reachable,visible,force_mean_mn,force_std_mn,good_quality,ratio_rmse,meets_target,fix13_visible,fix13_force_mn,fix39_visible,fix39_force_mn,fix65_visible,fix65_force_mn,below_fixed\n",

@@ -15,7 +15,7 @@ use std::path::Path;
 use clap::Parser;
 use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
 use ndarray::Array2;
-use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_acenet::SurfaceEncoder;
 use oct_control::controller::{
     AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits, TrackingParams,
 };
@@ -263,10 +263,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
     config.frame_rate = rate;
     config.latency = a.latency.unwrap_or(1.0 / rate);
     config.keep_frames = (0..4).map(|k| k * a.frames / 4 + a.frames / 8).collect();
-    let (limits, params) = match config.drive {
-        Drive::Arm => (SafetyLimits::arm(), AdaptiveParams::arm()),
-        Drive::Endoscope => (SafetyLimits::endoscope(), AdaptiveParams::endoscope()),
-    };
+    let (limits, params) = (SafetyLimits::for_drive(config.drive), AdaptiveParams::for_drive(config.drive));
     let mut controller: Box<dyn ContactController> = match a.controller {
         ControllerArg::Adaptive if a.variant == Variant::Tracking => {
             let mut p = TrackingParams::stras(config.latency);
@@ -288,10 +285,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         ControllerArg::Adaptive => {
             let base = match a.variant {
                 Variant::Thesis | Variant::Tracking => params,
-                Variant::Fast32 => match config.drive {
-                    Drive::Arm => AdaptiveParams::arm_32hz(),
-                    Drive::Endoscope => AdaptiveParams::endoscope_32hz(),
-                },
+                Variant::Fast32 => AdaptiveParams::for_drive_32hz(config.drive),
                 Variant::Distance => AdaptiveParams { feedforward: false, ..AdaptiveParams::distance_feedforward() },
                 Variant::DistanceFf => AdaptiveParams::distance_feedforward(),
             };
@@ -322,9 +316,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         config.tactile = Some(TactileParams { tissue_object: "mucosa".into(), ..config.default_tactile() });
     }
     let sim = Simulator::new(config.clone())?;
-    let band = sim.sheath_band();
-    let mut classical =
-        PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() })?;
+    let mut classical = sim.classical_encoder()?;
     let mut acenet = oct_acenet::AceNetEncoder::shipped(oct_acenet::data::Task::Oct)?;
     let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder {
         EncoderArg::Classical => Some(&mut classical),

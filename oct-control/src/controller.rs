@@ -90,6 +90,14 @@ pub enum OutOfView {
 }
 
 impl SafetyLimits {
+    /// [`SafetyLimits::arm`] or [`SafetyLimits::endoscope`], for the bending `drive` moves.
+    pub fn for_drive(drive: crate::sim::Drive) -> Self {
+        match drive {
+            crate::sim::Drive::Arm => Self::arm(),
+            crate::sim::Drive::Endoscope => Self::endoscope(),
+        }
+    }
+
     /// Limits for the OCT arm bending: 0 - 90 degrees, 90 degrees/s, contact ratio <= 0.35
     /// (retreat at >= 20 degrees/s), hold 2 frames (0.25 s at 8 Hz), back off at 10
     /// degrees/s, seek at up to 45 degrees/s when the tissue is out of view.
@@ -313,6 +321,24 @@ impl AdaptiveParams {
     /// (docs/control.md). Not the thesis' rate or symmetric PD.
     pub fn endoscope_32hz() -> Self {
         Self { kp: 1.0, kd: 0.0, pressing_gain: 3.0, ..Self::arm() }
+    }
+
+    /// The thesis' controller for `drive` at 8 Hz: [`AdaptiveParams::arm`] or
+    /// [`AdaptiveParams::endoscope`].
+    pub fn for_drive(drive: crate::sim::Drive) -> Self {
+        match drive {
+            crate::sim::Drive::Arm => Self::arm(),
+            crate::sim::Drive::Endoscope => Self::endoscope(),
+        }
+    }
+
+    /// The thesis' controller for `drive` at 32 Hz: [`AdaptiveParams::arm_32hz`] or
+    /// [`AdaptiveParams::endoscope_32hz`].
+    pub fn for_drive_32hz(drive: crate::sim::Drive) -> Self {
+        match drive {
+            crate::sim::Drive::Arm => Self::arm_32hz(),
+            crate::sim::Drive::Endoscope => Self::endoscope_32hz(),
+        }
     }
 
     /// The distance-form controller with tissue-velocity feed-forward (gains in 1/s and

@@ -482,6 +482,18 @@ impl Simulator {
         (px.saturating_sub(5), px + 6)
     }
 
+    /// The classical segmentation set up for this simulated catheter: the OCT path search
+    /// with the sheath searched in [`Simulator::sheath_band`] and a tissue step of 16 px per
+    /// A-line (the surfaces `sheath` and `tissue`, what the default tactile reading needs).
+    pub fn classical_encoder(&self) -> Result<oct_acenet::PathSearchEncoder> {
+        let params = oct_acenet::PathSearchParams {
+            sheath_band: Some(self.sheath_band()),
+            tissue_step: 16,
+            ..Default::default()
+        };
+        Ok(oct_acenet::PathSearchEncoder::new(params)?)
+    }
+
     /// The platform displacements (m, lowest and highest) at which the controlled bending,
     /// within `[min_bending, max_bending]` (rad) and the other joints as at the start, can
     /// bring the sheath onto the tissue's surface (the slope along the arm translation

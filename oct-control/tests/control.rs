@@ -473,3 +473,31 @@ fn the_simulator_reads_the_tactile_objects_its_config_names() {
     assert!(err.to_string().contains("tactile.pixel_size"), "{err}");
     assert_eq!(cfg.tactile_params(), cfg.default_tactile());
 }
+
+#[test]
+fn the_simulators_classical_encoder_and_drive_presets_fit_the_simulated_catheter() {
+    use oct_control::sim::Drive;
+    assert_eq!(SafetyLimits::for_drive(Drive::Endoscope), SafetyLimits::endoscope());
+    assert_eq!(AdaptiveParams::for_drive(Drive::Endoscope), AdaptiveParams::endoscope());
+    assert_eq!(AdaptiveParams::for_drive_32hz(Drive::Arm), AdaptiveParams::arm_32hz());
+    // The path search set to the simulator's sheath band sees what the truth sees.
+    let cfg = static_config(SOFT_PHANTOM_MODULUS, 24);
+    let sim = Simulator::new(cfg.clone()).unwrap();
+    let mut enc = sim.classical_encoder().unwrap();
+    let (lo, hi) = sim.sheath_band();
+    let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    let r = sim.run(&mut ctrl, Some(&mut enc)).unwrap();
+    // The contact ratio read from its segmentation follows the true one.
+    let errs: Vec<f64> = r.frames.iter().map(|f| (f.measured_ratio - f.true_ratio).abs()).collect();
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    assert!(mean < 0.05, "mean contact-ratio error {mean:.3}");
+    // And a wrong band (a third of the true radius) does not.
+    let wrong =
+        oct_acenet::PathSearchParams { sheath_band: Some((lo / 3, hi / 3)), tissue_step: 16, ..Default::default() };
+    let mut bad = oct_acenet::PathSearchEncoder::new(wrong).unwrap();
+    let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    let r = Simulator::new(cfg).unwrap().run(&mut ctrl, Some(&mut bad)).unwrap();
+    let bad_mean =
+        r.frames.iter().map(|f| (f.measured_ratio - f.true_ratio).abs()).sum::<f64>() / r.frames.len() as f64;
+    assert!(bad_mean > 2.0 * mean, "a wrong sheath band reads as well ({bad_mean:.3} vs {mean:.3})");
+}

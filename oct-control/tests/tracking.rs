@@ -1,7 +1,7 @@
 //! The tracking law: the tissue Kalman filter, the stiffness identification, the default
 //! controller in the closed loop, and its limits.
 
-use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_acenet::{PathSearchEncoder, SurfaceEncoder};
 use oct_control::controller::{
     AdaptiveContact, AdaptiveLaw, Command, ContactController, ControlMode, FixedBending, RobotState, SafetyLimits,
     TrackingParams,
@@ -139,8 +139,7 @@ fn contact_phi_and_its_inverse_agree() {
 }
 
 fn classical(cell: &GridCell) -> PathSearchEncoder {
-    let band = Simulator::new(cell.config(32.0, 1.0, 0)).unwrap().sheath_band();
-    PathSearchEncoder::new(PathSearchParams { sheath_band: Some(band), tissue_step: 16, ..Default::default() }).unwrap()
+    Simulator::new(cell.config(32.0, 1.0, 0)).unwrap().classical_encoder().unwrap()
 }
 
 #[test]

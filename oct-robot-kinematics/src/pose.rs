@@ -38,6 +38,27 @@ impl Default for Pose {
     }
 }
 
+/// Five lines for a log: the position in millimetres, the three rotation rows, and the
+/// rotation angle with the distance of the rotation from SO(3) ([`Pose::rotation_error`]).
+///
+/// ```
+/// use oct_robot_kinematics::Pose;
+/// let text = Pose::IDENTITY.to_string();
+/// assert!(text.starts_with("position (mm): [") && text.contains("rotation angle 0.000 deg"));
+/// ```
+impl std::fmt::Display for Pose {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let t = self.translation;
+        writeln!(f, "position (mm): [{:9.4} {:9.4} {:9.4}]", t[0] * 1e3, t[1] * 1e3, t[2] * 1e3)?;
+        for row in &self.rotation {
+            writeln!(f, "rotation     : [{:9.6} {:9.6} {:9.6}]", row[0], row[1], row[2])?;
+        }
+        let w = self.rotation_vector();
+        let angle = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+        write!(f, "rotation angle {:.3} deg, SO(3) error {:.1e}", angle.to_degrees(), self.rotation_error())
+    }
+}
+
 impl Pose {
     /// The identity transform.
     pub const IDENTITY: Pose = Pose { rotation: IDENTITY3, translation: [0.0; 3] };
