@@ -143,27 +143,44 @@ impl CircularPathSearch {
         let mut acc: Vec<f64> = cell_row(0).iter().map(|&c| sign * c as f64).collect();
         let mut next = vec![0.0f64; states];
         let mut back = vec![0u32; m * states];
+        // The penalty of t states of change, t = 0 ..= step.
+        let penalty: Vec<f64> = (0..=step).map(|t| lambda * t as f64).collect();
         for k in 1..m {
             let here = cell_row(k);
             let from = &mut back[k * states..(k + 1) * states];
             for d in 0..present {
-                // Candidates by distance (the same state, then d - t before d + t), each
-                // replacing the best only when strictly cheaper: the tie rule for free.
-                let (mut best, mut arg) = (acc[d], d);
-                for t in 1..=step {
-                    let pen = lambda * t as f64;
-                    if t <= d {
-                        let v = acc[d - t] + pen;
-                        if v < best {
-                            (best, arg) = (v, d - t);
-                        }
+                // A state that costs +inf here is on no finite path: its predecessor does
+                // not matter, so it is not searched (cost tables mark excluded depths so).
+                let c = sign * here[d] as f64;
+                if c == f64::INFINITY {
+                    (next[d], from[d]) = (c, d as u32);
+                    continue;
+                }
+                // The tie rule: the cheapest, then the nearest, then the lower state. Each
+                // side is one contiguous scan outwards from d (a strict `<` keeps the nearer
+                // of equal candidates); the sides meet at the end, the lower side winning at
+                // equal cost and distance.
+                let (lo, hi) = (d.saturating_sub(step), (d + step).min(present - 1));
+                let (mut left, mut left_t) = (f64::INFINITY, usize::MAX);
+                for (t, (&a, &pen)) in acc[lo..d].iter().rev().zip(&penalty[1..]).enumerate() {
+                    let v = a + pen;
+                    if v < left {
+                        (left, left_t) = (v, t + 1);
                     }
-                    if d + t < present {
-                        let v = acc[d + t] + pen;
-                        if v < best {
-                            (best, arg) = (v, d + t);
-                        }
+                }
+                let (mut right, mut right_t) = (f64::INFINITY, usize::MAX);
+                for (t, (&a, &pen)) in acc[d + 1..=hi].iter().zip(&penalty[1..]).enumerate() {
+                    let v = a + pen;
+                    if v < right {
+                        (right, right_t) = (v, t + 1);
                     }
+                }
+                let (mut best, mut arg, mut near) = (acc[d], d, 0);
+                if left < best || (left == best && left_t < near) {
+                    (best, arg, near) = (left, d - left_t, left_t);
+                }
+                if right < best || (right == best && right_t < near) {
+                    (best, arg) = (right, d + right_t);
                 }
                 if let Some((ab, sw)) = absent {
                     let v = acc[ab] + sw;
@@ -171,7 +188,7 @@ impl CircularPathSearch {
                         (best, arg) = (v, ab);
                     }
                 }
-                next[d] = sign * here[d] as f64 + best;
+                next[d] = c + best;
                 from[d] = arg as u32;
             }
             if let Some((ab, sw)) = absent {
