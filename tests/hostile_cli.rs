@@ -11,6 +11,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use oct_test_support::assert_refused;
+
 fn example(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let profile_dir = exe.parent().and_then(Path::parent).unwrap();
@@ -25,19 +27,6 @@ fn example(name: &str) -> PathBuf {
 
 fn run(name: &str, args: &[&str]) -> Output {
     Command::new(example(name)).args(args).output().unwrap()
-}
-
-/// Fails unless the program exited with a clear error: status 1 or 2, a message holding
-/// every needle, no panic and no Debug-formatted error.
-fn assert_refused(out: &Output, needles: &[&str]) -> String {
-    let err = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
-    assert!(matches!(out.status.code(), Some(1) | Some(2)), "status {:?}: {err}", out.status);
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(!err.contains(" { "), "Debug-formatted error: {err}");
-    for n in needles {
-        assert!(err.contains(n), "expected {n:?} in: {err}");
-    }
-    err
 }
 
 /// `name` inside the folder `d`, as a string for a command line.

@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use oct_test_support::assert_refused;
+
 fn run(exe: &str, args: &[&str]) -> Output {
     Command::new(exe).args(args).output().unwrap()
 }
@@ -19,19 +21,6 @@ fn segment(args: &[&str]) -> Output {
 
 fn synth(args: &[&str]) -> Output {
     run(env!("CARGO_BIN_EXE_oct-synth"), args)
-}
-
-/// Fails unless the program exited with a clear error: status 1 or 2, a message holding
-/// every needle, no panic and no Debug-formatted error.
-fn assert_refused(out: &Output, needles: &[&str]) -> String {
-    let err = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
-    assert!(matches!(out.status.code(), Some(1) | Some(2)), "status {:?}: {err}", out.status);
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(!err.contains(" { "), "Debug-formatted error: {err}");
-    for n in needles {
-        assert!(err.contains(n), "expected {n:?} in: {err}");
-    }
-    err
 }
 
 fn s(d: &tempfile::TempDir, name: &str) -> String {

@@ -6,23 +6,12 @@
 
 use std::process::{Command, Output};
 
+use oct_test_support::assert_refused;
+
 use oct_acenet::federated::{NamedTensor, Weights};
 
 fn fed_client(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_fed-client")).args(args).output().unwrap()
-}
-
-/// Fails unless the program exited with a clear error: status 1 or 2, a message holding
-/// every needle, no panic and no Debug-formatted error.
-fn assert_refused(out: &Output, needles: &[&str]) -> String {
-    let err = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
-    assert!(matches!(out.status.code(), Some(1) | Some(2)), "status {:?}: {err}", out.status);
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(!err.contains(" { "), "Debug-formatted error: {err}");
-    for n in needles {
-        assert!(err.contains(n), "expected {n:?} in: {err}");
-    }
-    err
 }
 
 /// `name` inside the folder `d`, as a string for a command line.
