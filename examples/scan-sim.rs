@@ -13,7 +13,7 @@ mod common;
 use std::path::Path;
 
 use clap::Parser;
-use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
+use common::plot::{Axes, CYCLE, Canvas, GREY, WHITE};
 use ndarray::Array2;
 use oct_acenet::SurfaceEncoder;
 use oct_control::controller::{
@@ -369,24 +369,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         if Path::new(path).exists() {
             return Err(format!("{path} exists; choose another --csv file").into());
         }
-        let mut text = String::from(
-            "time_s,tissue_mm,force_mN,true_ratio,measured_ratio,true_gap_mm,measured_distance_mm,bending_deg,translation_mm,mode\n",
-        );
-        for f in &result.frames {
-            text += &format!(
-                "{:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.4},{:?}\n",
-                f.time,
-                f.tissue_displacement * 1e3,
-                f.force * 1e3,
-                f.true_ratio,
-                f.measured_ratio,
-                f.true_gap * 1e3,
-                f.measured_distance * 1e3,
-                f.bending.to_degrees(),
-                f.translation * 1e3,
-                f.mode
-            );
-        }
+        let text = result.frames_csv();
         std::fs::write(path, text)?;
     }
     if let Some(dir) = &a.out {
@@ -434,37 +417,8 @@ fn write_outputs(dir: &Path, r: &SimResult, tactile: &TactileParams) -> Result<(
     png::write_gray(dir.join("enface.png"), img.view(), WriteMode::CreateNew)?;
     // B-scans (polar) with the segmentation drawn: sheath red, tissue green, contact orange.
     for k in &r.kept {
-        let (n, d) = k.image.dim();
-        let mut rgb = ndarray::Array3::<u8>::zeros((d, n, 3));
-        for i in 0..n {
-            for z in 0..d {
-                let v = (k.image[[i, z]].clamp(0.0, 1.0) * 255.0) as u8;
-                for ch in 0..3 {
-                    rgb[[z, i, ch]] = v;
-                }
-            }
-        }
-        let get = |name: &str| k.surfaces.get(name).ok_or_else(|| format!("kept frame {}: no `{name}`", k.index));
-        let (sheath, tissue) = (get(&tactile.sheath_object)?, get(&tactile.tissue_object)?);
-        for i in 0..n {
-            let s = sheath.lower()[i].round() as usize;
-            let put = |rgb: &mut ndarray::Array3<u8>, z: usize, c: [u8; 3]| {
-                if z < d {
-                    for ch in 0..3 {
-                        rgb[[z, i, ch]] = c[ch];
-                    }
-                }
-            };
-            put(&mut rgb, s, [230, 40, 40]);
-            if tissue.is_present(i) {
-                let t = tissue.upper()[i].round() as usize;
-                let contact = t <= s;
-                put(&mut rgb, t + 1, if contact { [255, 150, 0] } else { [40, 220, 60] });
-                put(&mut rgb, t + 2, if contact { [255, 150, 0] } else { [40, 220, 60] });
-            }
-        }
-        png::write_rgb(dir.join(format!("bscan_{:04}.png", k.index)), rgb.view(), WriteMode::CreateNew)?;
+        let pic = k.picture(tactile)?;
+        png::write_rgb(dir.join(format!("bscan_{:04}.png", k.index)), pic.view(), WriteMode::CreateNew)?;
     }
-    let _ = BLACK;
     Ok(())
 }

@@ -330,6 +330,45 @@ pub struct KeptFrame {
     pub surfaces: SurfaceSet,
 }
 
+impl KeptFrame {
+    /// The polar B-scan as RGB `(depth, n_alines, 3)` (depth down, A-lines across) with
+    /// the reading drawn: the sheath's outer boundary (`tactile.sheath_object`'s lower
+    /// boundary) in red, and where `tactile.tissue_object` is present its surface two pixels
+    /// below, green off contact and orange in contact (the surface at or above the sheath).
+    ///
+    /// Refuses a frame whose surfaces lack either object, naming it.
+    pub fn picture(&self, tactile: &TactileParams) -> Result<ndarray::Array3<u8>> {
+        let (n, d) = self.image.dim();
+        let get = |name: &str| {
+            self.surfaces.get(name).ok_or_else(|| Error::EncoderObjects {
+                missing: name.to_string(),
+                objects: self.surfaces.surfaces().iter().map(|s| s.name().to_string()).collect(),
+            })
+        };
+        let (sheath, tissue) = (get(&tactile.sheath_object)?, get(&tactile.tissue_object)?);
+        let mut rgb = ndarray::Array3::<u8>::zeros((d, n, 3));
+        for i in 0..n {
+            for z in 0..d {
+                rgb.slice_mut(ndarray::s![z, i, ..]).fill((self.image[[i, z]].clamp(0.0, 1.0) * 255.0) as u8);
+            }
+            let mut put = |z: usize, c: [u8; 3]| {
+                if z < d {
+                    rgb.slice_mut(ndarray::s![z, i, ..]).assign(&ndarray::ArrayView1::from(&c));
+                }
+            };
+            let s = sheath.lower()[i].round() as usize;
+            put(s, [230, 40, 40]);
+            if tissue.is_present(i) {
+                let t = tissue.upper()[i].round() as usize;
+                let c = if t <= s { [255, 150, 0] } else { [40, 220, 60] };
+                put(t + 1, c);
+                put(t + 2, c);
+            }
+        }
+        Ok(rgb)
+    }
+}
+
 /// The metrics of sec. 4.6.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimMetrics {
@@ -364,6 +403,33 @@ pub struct SimResult {
     pub kept: Vec<KeptFrame>,
     /// Metrics over all frames.
     pub metrics: SimMetrics,
+}
+
+impl SimResult {
+    /// The frame log as CSV with a header line, one row per frame, in millimetres, mN and
+    /// degrees: `time_s, tissue_mm, force_mN, true_ratio, measured_ratio, true_gap_mm,
+    /// measured_distance_mm, bending_deg, translation_mm, mode`.
+    pub fn frames_csv(&self) -> String {
+        let mut text = String::from(
+            "time_s,tissue_mm,force_mN,true_ratio,measured_ratio,true_gap_mm,measured_distance_mm,bending_deg,translation_mm,mode\n",
+        );
+        for f in &self.frames {
+            text += &format!(
+                "{:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.4},{:?}\n",
+                f.time,
+                f.tissue_displacement * 1e3,
+                f.force * 1e3,
+                f.true_ratio,
+                f.measured_ratio,
+                f.true_gap * 1e3,
+                f.measured_distance * 1e3,
+                f.bending.to_degrees(),
+                f.translation * 1e3,
+                f.mode
+            );
+        }
+        text
+    }
 }
 
 struct Pending {

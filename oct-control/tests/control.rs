@@ -501,3 +501,29 @@ fn the_simulators_classical_encoder_and_drive_presets_fit_the_simulated_catheter
         r.frames.iter().map(|f| (f.measured_ratio - f.true_ratio).abs()).sum::<f64>() / r.frames.len() as f64;
     assert!(bad_mean > 2.0 * mean, "a wrong sheath band reads as well ({bad_mean:.3} vs {mean:.3})");
 }
+
+#[test]
+fn a_run_writes_its_log_as_csv_and_draws_its_kept_frames() {
+    let mut cfg = static_config(SOFT_PHANTOM_MODULUS, 6);
+    cfg.keep_frames = vec![2];
+    let sim = Simulator::new(cfg.clone()).unwrap();
+    let mut enc = sim.classical_encoder().unwrap();
+    let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    let r = sim.run(&mut ctrl, Some(&mut enc)).unwrap();
+    let csv = r.frames_csv();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 7);
+    assert!(lines[0].starts_with("time_s,tissue_mm,force_mN"));
+    let force: f64 = lines[3].split(',').nth(2).unwrap().parse().unwrap();
+    assert!((force - r.frames[2].force * 1e3).abs() < 1e-3);
+    let kept = &r.kept[0];
+    let pic = kept.picture(&cfg.tactile_params()).unwrap();
+    let (n, d) = kept.image.dim();
+    assert_eq!(pic.dim(), (d, n, 3));
+    // The sheath line is drawn in red on every A-line.
+    let i = n / 2;
+    let s = kept.surfaces.get("sheath").unwrap().lower()[i].round() as usize;
+    assert_eq!([pic[[s, i, 0]], pic[[s, i, 1]], pic[[s, i, 2]]], [230, 40, 40]);
+    let other = TactileParams { tissue_object: "mucosa".into(), ..cfg.default_tactile() };
+    assert!(matches!(kept.picture(&other), Err(Error::EncoderObjects { ref missing, .. }) if missing == "mucosa"));
+}
