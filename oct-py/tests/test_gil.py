@@ -60,12 +60,19 @@ def test_two_threads_push_faster_than_in_series(frames):
         return time.perf_counter() - start
 
     # Alternate the two, best of five each, so a passing load on the machine hits both alike.
-    series, parallel = float("inf"), float("inf")
-    for _ in range(5):
-        series = min(series, run(False))
-        parallel = min(parallel, run(True))
-    # With the GIL held through a push the two threads would take turns: parallel >= series.
-    # Released, they overlap, but not fully: conftest's RAYON_NUM_THREADS=1 gives Rayon's
-    # global pool one worker, and both stabilisers' parallel sections queue on it. Measured
-    # ratios on 2-vCPU machines: 0.70 to 0.87 (a 0.85 bound failed CI at 0.872 and 0.87).
-    assert parallel < 0.95 * series, f"parallel {parallel:.3f} s, series {series:.3f} s"
+    # With the GIL held through a push the two threads would take turns: parallel >= series,
+    # in every attempt. Released, they overlap, but not fully: conftest's RAYON_NUM_THREADS=1
+    # gives Rayon's global pool one worker, and both stabilisers' parallel sections queue on
+    # it. Measured ratios on 2-vCPU machines: 0.70 to 0.87 (a 0.85 bound failed CI at 0.872
+    # and 0.87), and once 0.955 during a clean-clone CI run (0.83 - 0.87 in four reruns
+    # right after). So up to three attempts: one that overlaps passes, a held GIL fails all.
+    ratios = []
+    for _ in range(3):
+        series, parallel = float("inf"), float("inf")
+        for _ in range(5):
+            series = min(series, run(False))
+            parallel = min(parallel, run(True))
+        ratios.append(parallel / series)
+        if parallel < 0.95 * series:
+            return
+    pytest.fail(f"parallel / series in three attempts: {', '.join(f'{r:.3f}' for r in ratios)} (need < 0.95)")
