@@ -276,7 +276,7 @@ fn parabola(vm: f32, v0: f32, vp: f32) -> f32 {
 /// each side to close the seam.
 pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Result<Vec<usize>> {
     let search = CircularPathSearch { max_step: step, step_cost: lambda as f64, seam_margin: 48, absent_cost: None };
-    Ok(search.solve(cost.view())?.states)
+    Ok(search.solve_f32(cost.view())?.states)
 }
 
 /// Circular path search over `depth` position states plus one *absent* state (the last
@@ -295,7 +295,7 @@ pub(crate) fn circular_path_absent(
         seam_margin: 64,
         absent_cost: Some(switch as f64),
     };
-    Ok(search.solve(cost.view())?.present(cost.ncols()))
+    Ok(search.solve_f32(cost.view())?.present(cost.ncols()))
 }
 
 impl SurfaceEncoder for PathSearchEncoder {
