@@ -373,6 +373,34 @@ pub fn fresh_dir(base: impl AsRef<Path>) -> Result<PathBuf> {
     Err(Error::io(base, exhausted))
 }
 
+/// Checks before any work that `path` can be written under `mode`: refused with
+/// [`Error::WouldOverwrite`] when it exists under [`WriteMode::CreateNew`], and with
+/// [`Error::Io`] naming the folder when the folder it would go into does not exist or is
+/// not a folder. A program calls it for every output before minutes of computation, so a
+/// typo does not cost the run.
+///
+/// ```
+/// use oct_core::io::{check_writable, WriteMode};
+/// let d = tempfile::tempdir()?;
+/// check_writable(&d.path().join("new.csv"), WriteMode::CreateNew)?;
+/// assert!(check_writable(d.path(), WriteMode::CreateNew).is_err()); // exists
+/// assert!(check_writable(&d.path().join("no/such/x.csv"), WriteMode::Overwrite).is_err());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn check_writable(path: &Path, mode: WriteMode) -> Result<()> {
+    if mode == WriteMode::CreateNew && (path.exists() || path.is_symlink()) {
+        return Err(Error::WouldOverwrite { path: path.to_path_buf() });
+    }
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty())
+        && !parent.is_dir()
+    {
+        let why = if parent.exists() { "is not a folder" } else { "does not exist" };
+        let e = std::io::Error::new(std::io::ErrorKind::NotFound, format!("the folder to write into {why}"));
+        return Err(Error::io(parent, e));
+    }
+    Ok(())
+}
+
 /// Writes `text` to `path` under `mode` (a new file, or an atomic replacement).
 pub fn write_text(path: impl AsRef<Path>, text: &str, mode: WriteMode) -> Result<()> {
     let path = path.as_ref();
