@@ -10,16 +10,18 @@
 
 mod common;
 
+use std::ops::Not;
+
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_acenet::SurfaceEncoder;
-use oct_control::controller::{
-    AdaptiveContact, AdaptiveParams, ContactController, FixedBending, SafetyLimits, TrackingParams,
+use oct_control::grid::{
+    CellResult, FORCE_TARGET_MN, Grid, GridCell, MotionShape, VISIBLE_TARGET, judge_cell, results_csv, summary,
 };
-use oct_control::grid::{Grid, GridCell, MotionShape, run_cell};
 use oct_control::regression::regress;
 use oct_control::scan::ScanParams;
 use oct_control::sim::{Drive, Motion, SimConfig, SimMetrics, SimResult, Simulator, TissueParams};
+use oct_control::spec::ControllerSpec;
 use oct_robot_kinematics::contact::{SOFT_PHANTOM_MODULUS, STIFF_PHANTOM_MODULUS};
 
 #[derive(Parser)]
@@ -50,12 +52,13 @@ struct Args {
     /// Grid: control rate (Hz), one frame of latency.
     #[arg(long, default_value_t = 32.0)]
     rate: f64,
-    /// Grid: controller.
-    #[arg(long, value_enum, default_value_t = GridController::Default)]
-    controller: GridController,
-    /// Grid: perception in the loop.
-    #[arg(long, value_enum, default_value_t = GridEncoder::Classical)]
-    encoder: GridEncoder,
+    /// Grid: controller (`tracking`, the default law; `thesis`; `fast32`; any name of
+    /// `oct_control::spec`).
+    #[arg(long, default_value = "tracking")]
+    controller: ControllerSpec,
+    /// Grid: the true surfaces in the loop instead of the classical segmentation.
+    #[arg(long)]
+    truth: bool,
     /// Grid: shortest simulated time per cell (s); every cell covers two motion cycles.
     #[arg(long, default_value_t = 20.0)]
     min_seconds: f64,
@@ -64,64 +67,19 @@ struct Args {
     max_speed: Option<f64>,
 }
 
-/// Controllers the grid can judge.
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum GridController {
-    /// `AdaptiveContact::default()` law (tracking) on the drive's limits.
-    Default,
-    /// The thesis' eq. 4.6 - 4.9 with its 8 Hz gains.
-    Thesis,
-    /// The thesis' law with the 32 Hz gains and pressing gain.
-    Fast32,
-}
-
-/// Perception in the grid's loop.
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum GridEncoder {
-    /// The classical path-search segmentation.
-    Classical,
-    /// The true surfaces.
-    Truth,
-}
-
-#[derive(Clone, Copy, PartialEq)]
-enum Method {
-    Fixed(f64),
-    Thesis,
-    DistanceFf,
-    Fast32,
-}
-
-impl Method {
-    fn name(self) -> String {
-        match self {
-            Method::Fixed(d) => format!("Fix-{d:.0}°"),
-            Method::Thesis => "Adaptive (eq. 4.6-4.9)".into(),
-            Method::DistanceFf => "Adaptive, distance + FF".into(),
-            Method::Fast32 => "Adaptive at 32 Hz, pressing gain".into(),
-        }
-    }
-}
-
-const SWEEP: [Method; 3] = [Method::Thesis, Method::DistanceFf, Method::Fast32];
+const SWEEP: [ControllerSpec; 3] = [ControllerSpec::Thesis, ControllerSpec::DistanceFf, ControllerSpec::Fast32];
 
 #[derive(Clone)]
 struct Job {
     key: (usize, usize, usize, usize),
     config: SimConfig,
-    method: Method,
+    method: ControllerSpec,
 }
 
 fn run(job: &Job) -> Result<SimResult, oct_control::Error> {
     let sim = Simulator::new(job.config.clone())?;
     let mut enc = sim.classical_encoder()?;
-    let (drive, limits) = (job.config.drive, SafetyLimits::for_drive(job.config.drive));
-    let mut ctrl: Box<dyn ContactController> = match job.method {
-        Method::Fixed(d) => Box::new(FixedBending::new(d.to_radians(), limits)?),
-        Method::Thesis => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive(drive), limits)?),
-        Method::DistanceFf => Box::new(AdaptiveContact::new(AdaptiveParams::distance_feedforward(), limits)?),
-        Method::Fast32 => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive_32hz(drive), limits)?),
-    };
+    let mut ctrl = job.method.build(job.config.drive, job.config.latency, &[])?;
     let encoder: &mut dyn SurfaceEncoder = &mut enc;
     sim.run(ctrl.as_mut(), Some(encoder))
 }
@@ -160,12 +118,12 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let stiffness = [("softer", SOFT_PHANTOM_MODULUS), ("stiffer", STIFF_PHANTOM_MODULUS)];
     let conditions = ["Moving phantom only", "Arm translation only", "Moving phantom + arm translation"];
     let methods = [
-        Method::Fixed(13.0),
-        Method::Fixed(39.0),
-        Method::Fixed(65.0),
-        Method::Thesis,
-        Method::DistanceFf,
-        Method::Fast32,
+        ControllerSpec::Fixed(13.0),
+        ControllerSpec::Fixed(39.0),
+        ControllerSpec::Fixed(65.0),
+        ControllerSpec::Thesis,
+        ControllerSpec::DistanceFf,
+        ControllerSpec::Fast32,
     ];
     let moving = Motion::Trapezoid { range: 0.012, speed: 0.0036, dwell: 0.0 };
 
@@ -175,7 +133,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         for ci in 0..3 {
             for (mi, &m) in methods.iter().enumerate() {
                 let motion = if ci == 1 { Motion::Static } else { moving };
-                let fast = m == Method::Fast32;
+                let fast = m == ControllerSpec::Fast32;
                 let mut cfg = SimConfig::thesis(
                     TissueParams::with_modulus(e, motion),
                     if fast { 4 * frames } else { frames },
@@ -188,8 +146,8 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                 if ci > 0 {
                     cfg.scan = Some(ScanParams::thesis(0.0));
                 }
-                if let Method::Fixed(d) = m {
-                    cfg.initial_arm_bending = d.to_radians();
+                if let Some(bending) = m.initial_arm_bending() {
+                    cfg.initial_arm_bending = bending;
                 }
                 jobs.push(Job { key: (si, ci, mi, 0), config: cfg, method: m });
             }
@@ -212,7 +170,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                 let x = r.metrics;
                 println!(
                     "| {sname} | {} | {:.1} | {:.1} | {:.3} | {:.3} | {:.3} |",
-                    m.name(),
+                    m.label(),
                     x.force_mean_mn,
                     x.force_std_mn,
                     x.visible_rate,
@@ -231,10 +189,12 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     for (set, pick) in [
         (
             "fixed bending (13°, 39°)",
-            &(|m: Method| matches!(m, Method::Fixed(d) if d < 50.0)) as &dyn Fn(Method) -> bool,
+            &(|m: ControllerSpec| matches!(m, ControllerSpec::Fixed(d) if d < 50.0)) as &dyn Fn(ControllerSpec) -> bool,
         ),
-        ("closed loop", &|m: Method| m == Method::Thesis),
-        ("mixed", &|m: Method| matches!(m, Method::Fixed(d) if d < 50.0) || m == Method::Thesis),
+        ("closed loop", &|m: ControllerSpec| m == ControllerSpec::Thesis),
+        ("mixed", &|m: ControllerSpec| {
+            matches!(m, ControllerSpec::Fixed(d) if d < 50.0) || m == ControllerSpec::Thesis
+        }),
     ] {
         for (si, (sname, _)) in stiffness.iter().enumerate() {
             let (mut f, mut d) = (Vec::new(), Vec::new());
@@ -268,7 +228,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             for (vi, &v) in speeds.iter().enumerate() {
                 for (mi, m) in SWEEP.into_iter().enumerate() {
                     let motion = Motion::Trapezoid { range: 0.030, speed: v * 1e-3, dwell: 0.0 };
-                    let fast = m == Method::Fast32;
+                    let fast = m == ControllerSpec::Fast32;
                     let frames = if fast { 4 * sweep_frames } else { sweep_frames };
                     let mut cfg = SimConfig::thesis(TissueParams::with_modulus(e, motion), frames, a.seed);
                     if fast {
@@ -303,7 +263,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                     println!(
                         "| {sname} | {} | {} | {v:.1} | {:.1} | {:.1} | {:.3} | {:.3} |",
                         if tr == 1 { "on" } else { "off" },
-                        m.name(),
+                        m.label(),
                         x.force_mean_mn,
                         x.force_std_mn,
                         x.visible_rate,
@@ -342,182 +302,47 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-struct CellRun {
-    cell: GridCell,
-    reachable: bool,
-    metrics: SimMetrics,
-    /// Fixed 13 / 39 / 65 degrees of arm bending (arm cells only).
-    fixed: Vec<(f64, SimMetrics)>,
-}
-
-fn grid_cell(a: &Args, cell: &GridCell, seed: u64) -> Result<CellRun, oct_control::Error> {
-    let limits = cell.limits();
-    let mut ctrl: Box<dyn ContactController> = match a.controller {
-        GridController::Default => Box::new(AdaptiveContact::tracking(TrackingParams::stras(1.0 / a.rate), limits)?),
-        GridController::Thesis => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive(cell.drive), limits)?),
-        GridController::Fast32 => Box::new(AdaptiveContact::new(AdaptiveParams::for_drive_32hz(cell.drive), limits)?),
-    };
-    let mut enc = Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?;
-    let encoder: Option<&mut dyn SurfaceEncoder> = match a.encoder {
-        GridEncoder::Classical => Some(&mut enc),
-        GridEncoder::Truth => None,
-    };
-    let metrics = run_cell(cell, a.rate, a.min_seconds, seed, ctrl.as_mut(), encoder)?;
-    let mut fixed = Vec::new();
-    if cell.drive == Drive::Arm {
-        // A fixed bending ignores the images, so the true surfaces give the same metrics.
-        for deg in [13.0f64, 39.0, 65.0] {
-            let mut cfg = cell.config(a.rate, a.min_seconds, seed);
-            cfg.initial_arm_bending = deg.to_radians();
-            let mut f = FixedBending::new(deg.to_radians(), limits)?;
-            fixed.push((deg, Simulator::new(cfg)?.run(&mut f, None)?.metrics));
-        }
-    }
-    Ok(CellRun { cell: *cell, reachable: cell.reachable()?, metrics, fixed })
-}
-
-const VISIBLE_TARGET: f64 = 0.95;
-const FORCE_TARGET_MN: f64 = 50.0;
-
 fn grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let (cells, seed) = if a.tuning { (Grid::tuning(), 101) } else { (Grid::report().cells(), a.seed) };
     let cells: Vec<GridCell> =
         cells.into_iter().filter(|c| a.max_speed.is_none_or(|v| c.speed <= v * 1e-3 + 1e-12)).collect();
     let out = match &a.out {
-        Some(d) if std::path::Path::new(d).exists() => {
-            return Err(format!("{d} exists; choose a new --out folder").into());
-        }
         Some(d) => {
-            std::fs::create_dir_all(d)?;
+            std::fs::create_dir(d).map_err(|e| format!("--out {d}: {e}"))?;
             std::path::PathBuf::from(d)
         }
         None => oct_core::io::fresh_dir("scan-grid-out")?,
     };
     let started = std::time::Instant::now();
-    let runs: Vec<CellRun> = {
+    let runs: Vec<CellResult> = {
         use rayon::prelude::*;
-        let label = |cell: &GridCell, e: oct_control::Error| format!("{}: {e}", cell.label());
-        cells.par_iter().map(|cell| grid_cell(a, cell, seed).map_err(|e| label(cell, e))).collect::<Result<_, _>>()?
+        let judge = |cell: &GridCell| -> Result<CellResult, oct_control::Error> {
+            let mut enc = Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?;
+            let encoder: Option<&mut dyn SurfaceEncoder> = a.truth.not().then_some(&mut enc);
+            judge_cell(cell, a.controller, a.rate, a.min_seconds, seed, encoder)
+        };
+        cells.par_iter().map(|c| judge(c).map_err(|e| format!("{}: {e}", c.label()))).collect::<Result<_, _>>()?
     };
-
-    let mut csv = String::from(
-        "speed_mm_s,range_mm,modulus_kpa,translation,drive,motion,reachable,visible,force_mean_mn,force_std_mn,good_quality,ratio_rmse,meets_target,fix13_visible,fix13_force_mn,fix39_visible,fix39_force_mn,fix65_visible,fix65_force_mn,below_fixed\n",
-    );
-    for r in &runs {
-        let m = r.metrics;
-        let c = r.cell;
-        let label = c.label();
-        let parts: Vec<&str> = label.split(' ').collect();
-        csv.push_str(&format!(
-            "{:.1},{:.1},{:.1},{},{},{},{},{:.4},{:.2},{:.2},{:.4},{:.4},{}",
-            c.speed * 1e3,
-            c.range * 1e3,
-            c.modulus * 1e-3,
-            c.translation,
-            parts[4],
-            parts[5],
-            r.reachable,
-            m.visible_rate,
-            m.force_mean_mn,
-            m.force_std_mn,
-            m.good_quality_rate,
-            m.ratio_rmse,
-            meets(&m)
-        ));
-        for k in 0..3 {
-            match r.fixed.get(k) {
-                Some((_, f)) => csv.push_str(&format!(",{:.4},{:.2}", f.visible_rate, f.force_mean_mn)),
-                None => csv.push_str(",,"),
-            }
-        }
-        csv.push_str(&format!(",{}\n", below_fixed(r).map_or("".into(), |b| b.to_string())));
-    }
     let csv_path = out.join("grid.csv");
-    oct_core::io::write_text(&csv_path, &csv, oct_core::io::WriteMode::CreateNew)?;
-
+    oct_core::io::write_text(&csv_path, &results_csv(&runs), oct_core::io::WriteMode::CreateNew)?;
     println!(
         "## Grid: {} cells, controller {}, encoder {}, {} Hz with one frame of latency, seed {seed}{}\n",
         runs.len(),
-        match a.controller {
-            GridController::Default => "default (tracking)",
-            GridController::Thesis => "thesis (eq. 4.6-4.9)",
-            GridController::Fast32 => "thesis law, 32 Hz gains",
-        },
-        match a.encoder {
-            GridEncoder::Classical => "classical",
-            GridEncoder::Truth => "truth",
-        },
+        a.controller.label(),
+        if a.truth { "truth" } else { "classical" },
         a.rate,
         if a.tuning { " (tuning cells)" } else { "" }
     );
-    for (name, limit) in [("up to 16 mm/s", 16e-3 + 1e-9), ("all speeds", f64::INFINITY)] {
-        let sel: Vec<&CellRun> = runs.iter().filter(|r| r.cell.speed <= limit).collect();
-        let reach: Vec<&CellRun> = sel.iter().copied().filter(|r| r.reachable).collect();
-        for (what, set) in [("reachable", &reach), ("every", &sel)] {
-            if set.is_empty() {
-                continue;
-            }
-            let n = set.len() as f64;
-            let vis = set.iter().map(|r| r.metrics.visible_rate).sum::<f64>() / n;
-            let force = set.iter().map(|r| r.metrics.force_mean_mn).sum::<f64>() / n;
-            let ok = set.iter().filter(|r| meets(&r.metrics)).count();
-            let worst_v = set.iter().min_by(|x, y| x.metrics.visible_rate.total_cmp(&y.metrics.visible_rate)).unwrap();
-            let worst_f =
-                set.iter().max_by(|x, y| x.metrics.force_mean_mn.total_cmp(&y.metrics.force_mean_mn)).unwrap();
-            let below: Vec<bool> = set.iter().filter_map(|r| below_fixed(r)).collect();
-            println!(
-                "- {name}, {what} cell ({}): visible mean {vis:.3}, force mean {force:.1} mN; {ok} / {} meet visible >= {VISIBLE_TARGET} at <= {FORCE_TARGET_MN} mN; worst visible {:.3} ({}), worst force {:.1} mN ({}); below every fixed bending of equal visibility in {} / {} arm cells",
-                set.len(),
-                set.len(),
-                worst_v.metrics.visible_rate,
-                worst_v.cell.label(),
-                worst_f.metrics.force_mean_mn,
-                worst_f.cell.label(),
-                below.iter().filter(|&&b| b).count(),
-                below.len()
-            );
-        }
-    }
-    let failing: Vec<&CellRun> = runs.iter().filter(|r| r.cell.speed <= 16e-3 + 1e-9 && !meets(&r.metrics)).collect();
-    if !failing.is_empty() {
-        println!("\nCells up to 16 mm/s that miss the target (visible / force mN, reachable):");
-        for r in failing {
-            println!(
-                "  {:<40} {:.3} / {:.1}  {}",
-                r.cell.label(),
-                r.metrics.visible_rate,
-                r.metrics.force_mean_mn,
-                if r.reachable { "reachable" } else { "beyond the drive's reach" }
-            );
-        }
-    }
+    print!("{}", summary(&runs));
     let png = out.join("grid.png");
     heat_map(&runs, &Grid::report(), &png)?;
     println!("\nwrote {} and {} in {:.0} s", csv_path.display(), png.display(), started.elapsed().as_secs_f64());
     Ok(())
 }
 
-fn meets(m: &SimMetrics) -> bool {
-    m.visible_rate >= VISIBLE_TARGET && m.force_mean_mn <= FORCE_TARGET_MN
-}
-
-/// Whether the controller presses less than every fixed bending that sees the tissue at
-/// least as often (`None` for endoscope cells, which have no fixed baseline).
-fn below_fixed(r: &CellRun) -> Option<bool> {
-    if r.fixed.is_empty() {
-        return None;
-    }
-    Some(
-        r.fixed
-            .iter()
-            .filter(|(_, f)| f.visible_rate >= r.metrics.visible_rate)
-            .all(|(_, f)| f.force_mean_mn > r.metrics.force_mean_mn),
-    )
-}
-
 /// One panel per (drive, motion, translation); rows modulus x range, columns speed; the
 /// colour is the visible rate (red below 0.8, green at the target), the text the force.
-fn heat_map(runs: &[CellRun], g: &Grid, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+fn heat_map(runs: &[CellResult], g: &Grid, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     let (cw, ch) = (64.0, 22.0);
     let rows = g.moduli.len() * g.ranges.len();
     let cols = g.speeds.len();

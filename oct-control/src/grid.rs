@@ -10,6 +10,7 @@ use crate::controller::{ContactController, SafetyLimits};
 use crate::error::{Error, Result};
 use crate::scan::ScanParams;
 use crate::sim::{Drive, Motion, SimConfig, SimMetrics, Simulator, TissueParams};
+use crate::spec::ControllerSpec;
 use oct_acenet::SurfaceEncoder;
 
 /// Shape of the platform motion.
@@ -38,13 +39,41 @@ pub struct GridCell {
     pub shape: MotionShape,
 }
 
+impl MotionShape {
+    /// The platform motion of this shape over `range` (m, peak to peak) at peak `speed`
+    /// (m/s); [`Motion::Static`] when either is zero.
+    pub fn motion(self, range: f64, speed: f64) -> Motion {
+        if range == 0.0 || speed == 0.0 {
+            return Motion::Static;
+        }
+        match self {
+            MotionShape::Trapezoid => Motion::Trapezoid { range, speed, dwell: 0.0 },
+            MotionShape::Sinusoid => Motion::Sinusoid { range, speed },
+        }
+    }
+}
+
+impl std::str::FromStr for MotionShape {
+    type Err = Error;
+
+    /// `trapezoid` or `sinusoid`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "trapezoid" => Ok(Self::Trapezoid),
+            "sinusoid" => Ok(Self::Sinusoid),
+            _ => Err(Error::InvalidParameter {
+                name: "motion",
+                value: s.to_string(),
+                expected: "trapezoid or sinusoid".into(),
+            }),
+        }
+    }
+}
+
 impl GridCell {
     /// The platform motion.
     pub fn motion(&self) -> Motion {
-        match self.shape {
-            MotionShape::Trapezoid => Motion::Trapezoid { range: self.range, speed: self.speed, dwell: 0.0 },
-            MotionShape::Sinusoid => Motion::Sinusoid { range: self.range, speed: self.speed },
-        }
+        self.shape.motion(self.range, self.speed)
     }
 
     /// Simulated time (s) that covers at least two motion cycles and `min_seconds`.
@@ -195,4 +224,158 @@ pub fn run_cell(
     }
     let sim = Simulator::new(cell.config(rate, min_seconds, seed))?;
     Ok(sim.run(controller, encoder)?.metrics)
+}
+
+/// The grid's target visible rate: a controller meets the target in a cell when the tissue
+/// is visible at least this often ...
+pub const VISIBLE_TARGET: f64 = 0.95;
+/// ... at a mean force of at most this (mN).
+pub const FORCE_TARGET_MN: f64 = 50.0;
+
+/// Whether `m` meets the grid's target ([`VISIBLE_TARGET`] at [`FORCE_TARGET_MN`]).
+pub fn meets_target(m: &SimMetrics) -> bool {
+    m.visible_rate >= VISIBLE_TARGET && m.force_mean_mn <= FORCE_TARGET_MN
+}
+
+/// One cell judged by [`judge_cell`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellResult {
+    /// The cell.
+    pub cell: GridCell,
+    /// [`GridCell::reachable`].
+    pub reachable: bool,
+    /// The controller's metrics.
+    pub metrics: SimMetrics,
+    /// Fixed 13 / 39 / 65 degrees of arm bending in the same cell (arm cells only).
+    pub fixed: Vec<(f64, SimMetrics)>,
+}
+
+impl CellResult {
+    /// Whether the controller presses less than every fixed bending that sees the tissue at
+    /// least as often (`None` for endoscope cells, which have no fixed baseline).
+    pub fn below_fixed(&self) -> Option<bool> {
+        if self.fixed.is_empty() {
+            return None;
+        }
+        Some(
+            self.fixed
+                .iter()
+                .filter(|(_, f)| f.visible_rate >= self.metrics.visible_rate)
+                .all(|(_, f)| f.force_mean_mn > self.metrics.force_mean_mn),
+        )
+    }
+}
+
+/// Runs `controller` on `cell` at `rate` Hz with one frame of latency ([`run_cell`]), and on
+/// arm cells the fixed bendings of 13, 39 and 65 degrees as the baseline (a fixed bending
+/// ignores the images, so it runs on the true surfaces).
+pub fn judge_cell(
+    cell: &GridCell,
+    controller: ControllerSpec,
+    rate: f64,
+    min_seconds: f64,
+    seed: u64,
+    encoder: Option<&mut dyn SurfaceEncoder>,
+) -> Result<CellResult> {
+    let mut ctrl = controller.build(cell.drive, 1.0 / rate, &[])?;
+    let metrics = run_cell(cell, rate, min_seconds, seed, ctrl.as_mut(), encoder)?;
+    let mut fixed = Vec::new();
+    if cell.drive == Drive::Arm {
+        for deg in [13.0f64, 39.0, 65.0] {
+            let mut cfg = cell.config(rate, min_seconds, seed);
+            cfg.initial_arm_bending = deg.to_radians();
+            let mut f = ControllerSpec::Fixed(deg).build(Drive::Arm, 1.0 / rate, &[])?;
+            fixed.push((deg, Simulator::new(cfg)?.run(f.as_mut(), None)?.metrics));
+        }
+    }
+    Ok(CellResult { cell: *cell, reachable: cell.reachable()?, metrics, fixed })
+}
+
+/// One CSV row per judged cell, with a header: the cell, reachability, the controller's
+/// metrics, whether it meets the target, each fixed bending's visible rate and force, and
+/// [`CellResult::below_fixed`].
+pub fn results_csv(runs: &[CellResult]) -> String {
+    let mut csv = String::from(
+        "speed_mm_s,range_mm,modulus_kpa,translation,drive,motion,reachable,visible,force_mean_mn,force_std_mn,good_quality,ratio_rmse,meets_target,fix13_visible,fix13_force_mn,fix39_visible,fix39_force_mn,fix65_visible,fix65_force_mn,below_fixed\n",
+    );
+    for r in runs {
+        let (m, c) = (r.metrics, r.cell);
+        let label = c.label();
+        let parts: Vec<&str> = label.split(' ').collect();
+        csv.push_str(&format!(
+            "{:.1},{:.1},{:.1},{},{},{},{},{:.4},{:.2},{:.2},{:.4},{:.4},{}",
+            c.speed * 1e3,
+            c.range * 1e3,
+            c.modulus * 1e-3,
+            c.translation,
+            parts[4],
+            parts[5],
+            r.reachable,
+            m.visible_rate,
+            m.force_mean_mn,
+            m.force_std_mn,
+            m.good_quality_rate,
+            m.ratio_rmse,
+            meets_target(&m)
+        ));
+        for k in 0..3 {
+            match r.fixed.get(k) {
+                Some((_, f)) => csv.push_str(&format!(",{:.4},{:.2}", f.visible_rate, f.force_mean_mn)),
+                None => csv.push_str(",,"),
+            }
+        }
+        csv.push_str(&format!(",{}\n", r.below_fixed().map_or("".into(), |b| b.to_string())));
+    }
+    csv
+}
+
+/// The grid's summary in words: for cells up to 16 mm/s and for all, over the reachable
+/// and over every cell, the mean visible rate and force, how many meet the target, the
+/// worst cells and the comparison with the fixed bendings; then the cells up to 16 mm/s
+/// that miss the target.
+pub fn summary(runs: &[CellResult]) -> String {
+    let mut text = String::new();
+    for (name, limit) in [("up to 16 mm/s", 16e-3 + 1e-9), ("all speeds", f64::INFINITY)] {
+        let sel: Vec<&CellResult> = runs.iter().filter(|r| r.cell.speed <= limit).collect();
+        let reach: Vec<&CellResult> = sel.iter().copied().filter(|r| r.reachable).collect();
+        for (what, set) in [("reachable", &reach), ("every", &sel)] {
+            let (Some(worst_v), Some(worst_f)) = (
+                set.iter().min_by(|x, y| x.metrics.visible_rate.total_cmp(&y.metrics.visible_rate)),
+                set.iter().max_by(|x, y| x.metrics.force_mean_mn.total_cmp(&y.metrics.force_mean_mn)),
+            ) else {
+                continue;
+            };
+            let n = set.len() as f64;
+            let vis = set.iter().map(|r| r.metrics.visible_rate).sum::<f64>() / n;
+            let force = set.iter().map(|r| r.metrics.force_mean_mn).sum::<f64>() / n;
+            let ok = set.iter().filter(|r| meets_target(&r.metrics)).count();
+            let below: Vec<bool> = set.iter().filter_map(|r| r.below_fixed()).collect();
+            text += &format!(
+                "- {name}, {what} cell ({}): visible mean {vis:.3}, force mean {force:.1} mN; {ok} / {} meet visible >= {VISIBLE_TARGET} at <= {FORCE_TARGET_MN} mN; worst visible {:.3} ({}), worst force {:.1} mN ({}); below every fixed bending of equal visibility in {} / {} arm cells\n",
+                set.len(),
+                set.len(),
+                worst_v.metrics.visible_rate,
+                worst_v.cell.label(),
+                worst_f.metrics.force_mean_mn,
+                worst_f.cell.label(),
+                below.iter().filter(|&&b| b).count(),
+                below.len()
+            );
+        }
+    }
+    let failing: Vec<&CellResult> =
+        runs.iter().filter(|r| r.cell.speed <= 16e-3 + 1e-9 && !meets_target(&r.metrics)).collect();
+    if !failing.is_empty() {
+        text += "\nCells up to 16 mm/s that miss the target (visible / force mN, reachable):\n";
+        for r in failing {
+            text += &format!(
+                "  {:<40} {:.3} / {:.1}  {}\n",
+                r.cell.label(),
+                r.metrics.visible_rate,
+                r.metrics.force_mean_mn,
+                if r.reachable { "reachable" } else { "beyond the drive's reach" }
+            );
+        }
+    }
+    text
 }

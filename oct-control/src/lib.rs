@@ -14,6 +14,8 @@
 //! - [`scan`]: [`scan::ScanLoop`], the state machine of Algorithm 1.
 //! - [`regression`]: force -> contact ratio fits (log, cubic, 8-neuron network).
 //! - [`sim`]: the simulator and the metrics of sec. 4.6.
+//! - [`spec`]: controllers by name ([`spec::ControllerSpec`], `tracking`, `thesis`, `fixed:39`, ...)
+//!   with parameter overrides by field name.
 //! - [`grid`]: the grid of conditions a controller is judged on (`scan-experiments --grid`).
 #![deny(missing_docs)]
 
@@ -25,6 +27,7 @@ pub mod grid;
 pub mod regression;
 pub mod scan;
 pub mod sim;
+pub mod spec;
 pub mod tactile;
 
 pub use controller::{

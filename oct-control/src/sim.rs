@@ -141,6 +141,32 @@ pub enum Drive {
     Endoscope,
 }
 
+impl std::str::FromStr for Drive {
+    type Err = Error;
+
+    /// `arm` or `endoscope`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "arm" => Ok(Self::Arm),
+            "endoscope" => Ok(Self::Endoscope),
+            _ => Err(Error::InvalidParameter {
+                name: "drive",
+                value: s.to_string(),
+                expected: "arm or endoscope".into(),
+            }),
+        }
+    }
+}
+
+impl std::fmt::Display for Drive {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Arm => "arm",
+            Self::Endoscope => "endoscope",
+        })
+    }
+}
+
 /// Most frames one [`Simulator`] run may have (the result keeps a log and an en-face row
 /// per frame).
 pub const MAX_FRAMES: usize = 100_000;
@@ -390,6 +416,39 @@ pub struct SimMetrics {
     pub control_us: f64,
     /// Mean rendering + segmentation time per frame (ms).
     pub perception_ms: f64,
+}
+
+impl SimMetrics {
+    /// The five metrics of Table 4.2 as one JSON object on one line (`visible_rate`,
+    /// `good_quality_rate`, `force_mean_mN`, `force_std_mN`, `low_force_rate`).
+    pub fn table_json(&self) -> String {
+        format!(
+            "{{\"visible_rate\": {:.4}, \"good_quality_rate\": {:.4}, \"force_mean_mN\": {:.3}, \"force_std_mN\": {:.3}, \"low_force_rate\": {:.4}}}",
+            self.visible_rate, self.good_quality_rate, self.force_mean_mn, self.force_std_mn, self.low_force_rate
+        )
+    }
+}
+
+/// Two lines: the metrics of sec. 4.6 with the perception's own, then the time per frame.
+impl std::fmt::Display for SimMetrics {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "visible {:.3}  good quality {:.3}  force {:.1} +- {:.1} mN  low force {:.3}  (perceived visible {:.3}, contact-ratio RMSE {:.4})",
+            self.visible_rate,
+            self.good_quality_rate,
+            self.force_mean_mn,
+            self.force_std_mn,
+            self.low_force_rate,
+            self.perceived_visible_rate,
+            self.ratio_rmse
+        )?;
+        write!(
+            f,
+            "time per frame: perception + control {:.1} us, rendering + segmentation {:.2} ms",
+            self.control_us, self.perception_ms
+        )
+    }
 }
 
 /// A finished run.
