@@ -1,7 +1,7 @@
 //! Federated training of ACE-Net across sites that never share images (sec. 3.5).
 //!
 //! Only weights travel. This module holds the semantics; the transport is either the
-//! in-process simulation (`examples/fed-sim.rs`) or Flower (`federated/flower/`, driving
+//! in-process simulation ([`simulation`], the `fed-sim` example) or Flower (`federated/flower/`, driving
 //! the `fed-client` binary of the `oct-fed-client` crate).
 //!
 //! - [`Weights`]: a model's parameters as named `f32` tensors, in module order, read from
@@ -20,6 +20,9 @@
 //!   optimizer state, local epochs, and evaluation.
 //! - [`Federation`]: sites in one process, one round at a time ([`Federation::round`]:
 //!   local epochs, then the aggregation loaded back into every site).
+//! - [`simulation`]: the in-process experiment of figs. 3.14 / 3.15 (every strategy from
+//!   one initial model, each site scored on its own and the other modalities every round),
+//!   and its [`simulation::Report`] of tables.
 //! - [`store`]: a site's folder between rounds ([`SiteStore`]: open or create, save
 //!   atomically), the on-disk protocol of the Flower app's `fed-client`.
 //!
@@ -39,6 +42,7 @@
 mod aggregate;
 pub mod federation;
 mod partition;
+pub mod simulation;
 mod site;
 pub mod store;
 mod weights;
