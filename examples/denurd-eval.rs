@@ -26,21 +26,17 @@ mod common;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use burn::prelude::Device;
 use clap::Parser;
 use ndarray::{Array2, Axis};
 use oct_core::WarpVector;
 use oct_core::display::DisplayMap;
 use oct_core::io::{WriteMode, png};
 use oct_core::metrics::StackStdStream;
-use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
-use oct_core::synth::nurd::{NurdGenerator, VideoMode};
-use oct_core::synth::{NurdParams, OctParams, OctScene};
-use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
-use oct_denurd::eval::WarpScore;
-use oct_denurd::{
-    ConsensusRotation, FusionMode, FusionParams, RotationEstimator, SheathRotation, Stabilizer, WarpEstimator,
-};
+use oct_core::synth::catheter::{CatheterParams, CatheterSim, Style};
+use oct_denurd::eval::ablations;
+use oct_denurd::eval::videos::{CatheterRun, EvalVideo};
+use oct_denurd::eval::{AlignedWarpScore, RotationFit, WarpScore, mean_std};
+use oct_denurd::{FusionParams, Stabilizer};
 
 /// Which variants run (`--set`).
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -120,133 +116,30 @@ struct Args {
     depth_drift: f64,
 }
 
-/// A raw frame and its true warp relative to frame 0.
-type Frame = (Array2<f32>, WarpVector);
-
-/// One evaluation video: frames with their true warps relative to frame 0.
-struct Video {
-    scene: String,
-    condition: String,
-    /// First depth sample past the sheath (for sigma_n and the en-face projection).
-    band: usize,
-    frames: Box<dyn Iterator<Item = Result<Frame, Box<dyn std::error::Error>>>>,
-}
-
-/// `out[i, z] = img[i, z - shift]` (linear interpolation, edge values repeated).
-fn depth_shift(img: &Array2<f32>, shift: f64) -> Array2<f32> {
-    let (n, d) = img.dim();
-    let mut out = Array2::<f32>::zeros((n, d));
-    for z in 0..d {
-        let src = (z as f64 - shift).clamp(0.0, (d - 1) as f64);
-        let j = src.floor() as usize;
-        let f = (src - j as f64) as f32;
-        let j1 = (j + 1).min(d - 1);
-        for i in 0..n {
-            out[[i, z]] = img[[i, j]] * (1.0 - f) + img[[i, j1]] * f;
-        }
-    }
-    out
-}
-
-fn videos(args: &Args) -> Result<Vec<Video>, Box<dyn std::error::Error>> {
+fn videos(args: &Args) -> Result<Vec<EvalVideo>, Box<dyn std::error::Error>> {
     let (h, w, nf) = (args.alines, args.depth, args.frames);
-    let mut out = Vec::new();
-    match args.source {
+    let mut out = match args.source {
         Source::Synth => {
-            for scene_name in args.scenes.split(',') {
-                let params = scene_params(scene_name)?;
-                let scene = OctScene::builder(h, w).seed(args.seed).params(params).build()?;
-                let band = ((scene.params().sheath_outer_m / scene.pixel_size_m()).ceil() as usize + 4).min(w - 2);
-                for cond in args.conditions.split(',') {
-                    let (mode, nurd) = match cond {
-                        "noise" => (VideoMode::Noise, NurdParams::default()),
-                        "bright" => (VideoMode::Speckle, NurdParams { bright_alines: 6, ..NurdParams::default() }),
-                        "pullback" => (VideoMode::Pullback, NurdParams::default()),
-                        other => return Err(format!("unknown condition '{other}' (noise, bright, pullback)").into()),
-                    };
-                    let video_seed =
-                        args.seed ^ 0xE7A1 ^ (scene_name.len() as u64 * 7919 + cond.len() as u64 * 104_729);
-                    let frames = NurdGenerator::new(&scene, mode, nf, nurd, video_seed)?;
-                    out.push(Video {
-                        scene: scene_name.to_string(),
-                        condition: cond.to_string(),
-                        band,
-                        frames: Box::new(frames.map(|f| f.map(|f| (f.raw, f.warp)).map_err(Into::into))),
-                    });
-                }
-            }
+            let scenes: Vec<&str> = args.scenes.split(',').collect();
+            let conditions: Vec<&str> = args.conditions.split(',').collect();
+            EvalVideo::synth_all(&scenes, &conditions, h, w, nf, args.seed)?
         }
         Source::Catheter => {
-            for style_name in args.styles.split(',') {
-                let style: Style = style_name.parse()?;
+            let mut out = Vec::new();
+            for style in args.styles.split(',') {
                 for run in args.runs.split(',') {
-                    let (speed, level, nurd) = parse_run(run, "--runs")?;
-                    let seed = args.seed ^ 0xCA7 ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
-                    let mut params = CatheterParams::from_style(style, level, seed)?;
-                    params.pullback_speed_m_s = speed * 1e-3;
-                    let mut sim = CatheterSim::new(params, h, w, seed)?;
-                    let first = sim.next_frame()?;
-                    let sheath = first.surfaces.get("sheath").ok_or("catheter frame without a sheath surface")?;
-                    let band = (sheath.lower().iter().fold(0.0f32, |a, &b| a.max(b)).ceil() as usize + 4).min(w - 2);
-                    let inv0 = first.warp_absolute.inverse();
-                    let head = std::iter::once(Ok((first.image, WarpVector::zeros(h)?)));
-                    let rest = (1..nf).map(move |_| {
-                        let f = sim.next_frame()?;
-                        Ok((f.image, inv0.compose(&f.warp_absolute)?))
-                    });
-                    out.push(Video {
-                        scene: style_name.to_string(),
-                        condition: format!("{speed}mm_s-{nurd}"),
-                        band,
-                        frames: Box::new(head.chain(rest)),
-                    });
+                    let run: CatheterRun = run.parse().map_err(|e| format!("--runs: {e}"))?;
+                    out.push(EvalVideo::catheter(style, &run, h, w, nf, args.seed)?);
                 }
             }
+            out
         }
         Source::Internal => return Err("internal pullbacks are evaluated by their own path".into()),
-    }
+    };
     if args.depth_drift != 0.0 {
-        let drift = args.depth_drift;
-        for v in out.iter_mut() {
-            let frames = std::mem::replace(&mut v.frames, Box::new(std::iter::empty()));
-            v.frames =
-                Box::new(frames.enumerate().map(move |(k, f)| {
-                    f.map(|(img, warp)| (depth_shift(&img, drift * k as f64 / (nf - 1) as f64), warp))
-                }));
-            v.condition += &format!("-drift{drift}");
-            v.band = (v.band as f64 + drift.max(0.0)).ceil().min((w - 2) as f64) as usize;
-        }
+        out = out.into_iter().map(|v| v.with_depth_drift(args.depth_drift, nf)).collect();
     }
     Ok(out)
-}
-
-/// A `SPEED:NURD` entry of `flag`: speed (mm/s), the NURD level and its name.
-fn parse_run<'a>(run: &'a str, flag: &str) -> Result<(f64, NurdLevel, &'a str), Box<dyn std::error::Error>> {
-    let (speed, nurd) =
-        run.split_once(':').ok_or_else(|| format!("{flag} entry '{run}': expected SPEED:NURD, e.g. 5:strong"))?;
-    let speed: f64 = speed.parse().map_err(|_| format!("{flag} entry '{run}': bad speed"))?;
-    if !speed.is_finite() {
-        return Err(format!("{flag} entry '{run}': the speed must be finite").into());
-    }
-    Ok((speed, nurd.parse()?, nurd))
-}
-
-fn cnn_warp(w: &Option<PathBuf>) -> Result<Box<dyn WarpEstimator>, Box<dyn std::error::Error>> {
-    Ok(Box::new(match w {
-        Some(d) => CnnWarpEstimator::load(d.join("warp"), &Device::flex())?,
-        None => CnnWarpEstimator::shipped()?,
-    }))
-}
-
-fn cnn_rotation(w: &Option<PathBuf>) -> Result<Box<dyn RotationEstimator>, Box<dyn std::error::Error>> {
-    Ok(Box::new(match w {
-        Some(d) => CnnRotationEstimator::load(d.join("rotation"), &Device::flex())?,
-        None => CnnRotationEstimator::shipped()?,
-    }))
-}
-
-fn scene_params(name: &str) -> Result<OctParams, String> {
-    OctParams::preset(name).map_err(|e| e.to_string())
 }
 
 struct Variant {
@@ -296,109 +189,33 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut drift_rows = Vec::new();
     let t_all = Instant::now();
     for video in videos(&args)? {
-        let Video { scene, condition, band, frames: video } = video;
+        let EvalVideo { scene, condition, band, frames: video, .. } = video;
         let (scene_name, cond) = (scene.as_str(), condition.as_str());
         {
-            let mk = |f: FusionParams| Stabilizer::builder().fusion(f).build();
-            let fusion = FusionParams::default();
-            let learned_mk = |a: bool, b: bool, f: FusionParams| -> Result<Stabilizer, Box<dyn std::error::Error>> {
-                let mut bld = Stabilizer::builder().fusion(f);
-                if a {
-                    bld = bld.warp_estimator(cnn_warp(&args.weights)?);
-                }
-                if b {
-                    bld = bld.rotation_estimator(cnn_rotation(&args.weights)?);
-                }
-                Ok(bld.build()?)
-            };
-            let plain = |name, stab| Variant { name, stab, score: WarpScore::default(), sigma: None, enface: None };
-            let mut variants = vec![Variant {
-                name: "none",
-                stab: None,
+            // Sigma and en-face are tracked for a few variants only (memory and time).
+            let sigma_of = ["none", "fusion", "warp only", "rotation only", "CNN fusion P2"];
+            let enface_of = ["none", "fusion", "CNN fusion P2"];
+            let variant = |name: &'static str, stab: Option<Stabilizer>| Variant {
+                name,
+                stab,
                 score: WarpScore::default(),
-                sigma: Some(sigmas(band, w)),
-                enface: Some(Array2::zeros((h, nf))),
-            }];
-            if classical || learned {
-                variants.push(Variant {
-                    name: "fusion",
-                    stab: Some(mk(fusion)?),
-                    score: WarpScore::default(),
-                    sigma: Some(sigmas(band, w)),
-                    enface: Some(Array2::zeros((h, nf))),
-                });
-            }
+                sigma: sigma_of.contains(&name).then(|| sigmas(band, w)),
+                enface: enface_of.contains(&name).then(|| Array2::zeros((h, nf))),
+            };
+            let fusion = FusionParams::default();
+            let mut variants = vec![variant("none", None)];
             if classical {
-                // Each ablation changes one thing of the default ("fusion"): the old default
-                // (no absolute warp, no loop check, no gate) is "thesis fusion".
-                let sheath = || -> Box<dyn RotationEstimator> { Box::new(SheathRotation::default()) };
-                let with = |f: FusionParams, abs: bool, rot: Option<Box<dyn RotationEstimator>>| {
-                    let mut b = Stabilizer::builder().fusion(f).absolute_warp(abs);
-                    if let Some(r) = rot {
-                        b = b.rotation_estimator(r);
-                    }
-                    b.build()
-                };
-                let printed = FusionParams { gate: None, warp_error: None, ..fusion };
-                let rot_only = FusionParams { kp: 0.0, ki: 0.0, adapt: None, gate: None, warp_error: None, ..fusion };
-                let warp_only = FusionParams { kp: 1.0, ki: 0.0, adapt: None, gate: None, warp_error: None, ..fusion };
-                variants.push(plain("oracle rotation", None));
-                variants.push(plain("thesis fusion", Some(with(printed, false, Some(sheath()))?)));
-                variants.push(plain("no gate", Some(with(FusionParams { gate: None, ..fusion }, true, None)?)));
-                variants
-                    .push(plain("no loop check", Some(with(FusionParams { warp_error: None, ..fusion }, true, None)?)));
-                variants.push(plain("no absolute", Some(with(fusion, false, None)?)));
-                variants.push(plain(
-                    "consensus rot.",
-                    Some(with(fusion, true, Some(Box::new(ConsensusRotation::default())))?),
-                ));
-                variants.push(plain(
-                    "mean-pull fusion",
-                    Some(with(FusionParams { mode: FusionMode::GroupOnly, ..fusion }, true, None)?),
-                ));
-                variants.push(Variant {
-                    name: "warp only",
-                    stab: Some(with(warp_only, false, None)?),
-                    score: WarpScore::default(),
-                    sigma: Some(sigmas(band, w)),
-                    enface: None,
-                });
-                variants.push(Variant {
-                    name: "rotation only",
-                    stab: Some(with(rot_only, false, None)?),
-                    score: WarpScore::default(),
-                    sigma: Some(sigmas(band, w)),
-                    enface: None,
-                });
-                variants.push(plain("absolute only", Some(with(rot_only, true, None)?)));
+                let mut list = ablations::classical(fusion)?.into_iter();
+                let (name, stab) = list.next().expect("the default comes first");
+                variants.push(variant(name, Some(stab)));
+                variants.push(variant("oracle rotation", None));
+                variants.extend(list.map(|(n, s)| variant(n, Some(s))));
+            } else {
+                variants.push(variant("fusion", Some(Stabilizer::builder().fusion(fusion).build()?)));
             }
             if learned {
-                let p = |kp, ki| FusionParams { kp, ki, ..fusion };
-                variants.push(Variant {
-                    name: "CNN fusion P2",
-                    stab: Some(learned_mk(true, true, p(0.85, 1e-4))?),
-                    score: WarpScore::default(),
-                    sigma: Some(sigmas(band, w)),
-                    enface: Some(Array2::zeros((h, nf))),
-                });
-                variants.push(plain("CNN fusion P1", Some(learned_mk(true, true, p(0.55, 1e-3))?)));
-                variants.push(plain("CNN fusion P3", Some(learned_mk(true, true, p(0.95, 1e-5))?)));
-                variants.push(plain("CNN A only", Some(learned_mk(true, false, p(0.85, 1e-4))?)));
-                variants.push(plain("CNN B only", Some(learned_mk(false, true, p(0.85, 1e-4))?)));
-                let dp = match &args.weights {
-                    Some(d) => CnnWarpEstimator::load(d.join("warp"), &Device::flex())?,
-                    None => CnnWarpEstimator::shipped()?,
-                }
-                .with_continuity(true);
-                variants.push(plain(
-                    "CNN A+DP fusion",
-                    Some(
-                        Stabilizer::builder()
-                            .warp_estimator(Box::new(dp))
-                            .rotation_estimator(cnn_rotation(&args.weights)?)
-                            .build()?,
-                    ),
-                ));
+                let list = ablations::learned(fusion, args.weights.as_deref())?;
+                variants.extend(list.into_iter().map(|(n, s)| variant(n, Some(s))));
             }
             if names.is_empty() {
                 names = variants.iter().map(|v| v.name).collect();
@@ -518,48 +335,6 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// Per-method accumulators of the internal-pullback evaluation.
-#[derive(Default)]
-struct Acc {
-    sum: f64,
-    sum2: f64,
-    count: f64,
-    /// Mean error of every frame (px).
-    rot: Vec<f64>,
-}
-
-impl Acc {
-    fn push(&mut self, est: &WarpVector, truth: &WarpVector) {
-        let n = est.len() as f64;
-        let (mut s, mut s2) = (0.0, 0.0);
-        for (&a, &b) in est.as_slice().iter().zip(truth.as_slice()) {
-            let d = ((a - b) as f64 + n / 2.0).rem_euclid(n) - n / 2.0;
-            s += d;
-            s2 += d * d;
-        }
-        self.sum += s;
-        self.sum2 += s2;
-        self.count += n;
-        self.rot.push(s / n);
-    }
-    /// The one rotation of the whole video that fits best (the stack's or frame 0's
-    /// orientation against the true beam angles).
-    fn offset(&self) -> f64 {
-        self.sum / self.count
-    }
-    /// Warp MSE after that rotation (px^2).
-    fn mse(&self) -> f64 {
-        self.sum2 / self.count - self.offset().powi(2)
-    }
-    /// Mean |rotation error| of the first and last 50 frames, after the offset.
-    fn drift(&self) -> (f64, f64) {
-        let k = self.rot.len().min(50);
-        let o = self.offset();
-        let m = |v: &[f64]| v.iter().map(|x| (x - o).abs()).sum::<f64>() / v.len().max(1) as f64;
-        (m(&self.rot[..k]), m(&self.rot[self.rot.len() - k..]))
-    }
-}
-
 /// Internal pullbacks: a ruler recording per style and run, calibrated; a scan with the same
 /// sheath, stabilised against the first frame, the uncalibrated stack and the calibrated
 /// stack. Truth: the warps against the true beam angles; every method is scored after the
@@ -575,7 +350,8 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     for style_name in args.styles.split(',') {
         let style: Style = style_name.parse()?;
         for run in args.internal_runs.split(',') {
-            let (speed, level, _) = parse_run(run, "--internal-runs")?;
+            let parsed: CatheterRun = run.parse().map_err(|e| format!("--internal-runs: {e}"))?;
+            let (speed, level) = (parsed.speed_mm_s, parsed.nurd);
             let seed = args.seed ^ 0x1A7E ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
             let sheath_seed = seed ^ 0x5EA7;
             let base = CatheterParams::from_style(style, level, seed)?
@@ -598,18 +374,8 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             let cal = match ReferenceStack::calibrate(&frames, &positions, &model) {
                 Ok(cal) => {
                     let est: Vec<f64> = cal.stack.entries().iter().map(|e| e.rotation_px).collect();
-                    let d: Vec<f64> = est
-                        .iter()
-                        .zip(&truth_rot)
-                        .map(|(e, t)| (e - t + h as f64 / 2.0).rem_euclid(h as f64) - h as f64 / 2.0)
-                        .collect();
-                    let off = d.iter().sum::<f64>() / d.len() as f64;
-                    let rms = (d.iter().map(|x| (x - off).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
-                    let abs_rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
-                    let spread = {
-                        let m = truth_rot.iter().sum::<f64>() / nf as f64;
-                        (truth_rot.iter().map(|t| (t - m).powi(2)).sum::<f64>() / nf as f64).sqrt()
-                    };
+                    let RotationFit { offset: off, rms, abs_rms } = RotationFit::new(&est, &truth_rot, h)?;
+                    let spread = mean_std(&truth_rot).1;
                     cal_rows.push(format!(
                         "{style_name:<9} {run:<11} | {spread:>8.2} | {rms:>8.3} | {off:>+7.2} | {abs_rms:>8.3} | {:>5.2}",
                         cal.stack.quality()
@@ -627,8 +393,12 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 Reference::Calibrated(Box::new(StackReference { stack, lookup: Lookup::Nearest, pullback: None }))
             };
             let mut methods = vec![
-                ("first frame", Stabilizer::builder().build()?, Acc::default()),
-                ("uncalibrated stack", Stabilizer::builder().reference(stack_ref(uncal)).build()?, Acc::default()),
+                ("first frame", Stabilizer::builder().build()?, AlignedWarpScore::default()),
+                (
+                    "uncalibrated stack",
+                    Stabilizer::builder().reference(stack_ref(uncal)).build()?,
+                    AlignedWarpScore::default(),
+                ),
             ];
             if let Some(stack) = cal {
                 // The entries keep the NURD within them (only their rotation is undone), so
@@ -638,27 +408,27 @@ fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 methods.push((
                     "calibrated stack",
                     Stabilizer::builder().reference(stack_ref(stack)).build()?,
-                    Acc::default(),
+                    AlignedWarpScore::default(),
                 ));
-                methods.push(("calibrated, no absolute", no_abs, Acc::default()));
+                methods.push(("calibrated, no absolute", no_abs, AlignedWarpScore::default()));
             }
-            let mut none = Acc::default();
+            let mut none = AlignedWarpScore::default();
             let mut scan = CatheterSim::new(base, h, w, seed)?.with_sheath_seed(sheath_seed);
             for k in 0..nf {
                 let f = scan.next_frame()?;
                 for (_, stab, acc) in methods.iter_mut() {
                     let c = stab.push_at_position(f.image.view(), f.pullback_m)?;
                     if k > 0 {
-                        acc.push(&c.warp, &f.warp_absolute);
+                        acc.push(&c.warp, &f.warp_absolute)?;
                     }
                 }
                 if k > 0 {
-                    none.push(&WarpVector::zeros(h)?, &f.warp_absolute);
+                    none.push(&WarpVector::zeros(h)?, &f.warp_absolute)?;
                 }
             }
             let mut row = format!("{style_name:<9} {run:<11} | {:>9.1}", none.mse());
             for (_, _, acc) in &methods {
-                let (a, b) = acc.drift();
+                let (a, b) = acc.drift(50);
                 row += &format!(" | {:>8.2} ({a:>5.2}→{b:>5.2})", acc.mse());
             }
             rows.push(row);
