@@ -102,12 +102,25 @@ pub struct SheathTissue {
 }
 
 impl SheathTissue {
+    /// The names the sheath may go by, in order of preference.
+    pub const SHEATH_NAMES: [&'static str; 2] = ["sheath", "catheter"];
+    /// The names the tissue may go by, in order of preference.
+    pub const TISSUE_NAMES: [&'static str; 2] = ["tissue", "mucosa"];
+
+    /// Whether an encoder segmenting `objects` gives a sheath and a tissue surface
+    /// ([`SheathTissue::from_set`] finds both in its results).
+    pub fn fits<S: AsRef<str>>(objects: &[S]) -> bool {
+        let has = |names: &[&str]| objects.iter().any(|o| names.contains(&o.as_ref()));
+        has(&Self::SHEATH_NAMES) && has(&Self::TISSUE_NAMES)
+    }
+
     /// Picks the boundaries out of a surface set by name: the `sheath`'s (or `catheter`'s)
     /// lower boundary, and the upper boundary of `tissue` or else `mucosa` (the layer whose
     /// top is the surface). `None` when the set has neither pair.
     pub fn from_set(set: &SurfaceSet) -> Option<Self> {
-        let sheath = set.get("sheath").or_else(|| set.get("catheter"))?;
-        let tissue = set.get("tissue").or_else(|| set.get("mucosa"))?;
+        let first = |names: &[&str]| names.iter().find_map(|n| set.get(n));
+        let sheath = first(&Self::SHEATH_NAMES)?;
+        let tissue = first(&Self::TISSUE_NAMES)?;
         Some(Self {
             sheath: sheath.lower().to_vec(),
             tissue: tissue.upper().to_vec(),

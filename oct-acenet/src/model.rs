@@ -27,6 +27,7 @@ use std::str::FromStr;
 use burn::prelude::Device;
 
 use crate::data::Task;
+use crate::metrics::SheathTissue;
 use crate::{
     AceNetEncoder, Error, GuidedEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, Result,
     SurfaceEncoder,
@@ -103,9 +104,10 @@ impl ModelSpec {
     /// Opens the encoder. Networks go to `device` (the classical encoders ignore it);
     /// `corridor` (px) is the guided search's, unused otherwise.
     ///
-    /// A folder that does not exist, or is not a model folder, gives [`Error::Model`] naming
-    /// it and listing the other names; a guided model whose objects have no sheath and
-    /// tissue (or mucosa) surface, an IVUS one say, is refused before any frame.
+    /// A folder that does not exist gives [`Error::InvalidParameter`] naming it and listing
+    /// the other names, one that is not a model folder [`Error::Model`]; a guided model
+    /// whose objects have no sheath and tissue (or mucosa) surface, an IVUS one say, is
+    /// refused before any frame.
     pub fn open(&self, device: &Device, corridor: usize) -> Result<Box<dyn SurfaceEncoder>> {
         Ok(match self {
             Self::Classical => Box::new(PathSearchEncoder::new(PathSearchParams::default())?),
@@ -113,8 +115,7 @@ impl ModelSpec {
             Self::Guided(inner) => {
                 let prior = inner.open(device, corridor)?;
                 let objects = prior.objects();
-                let has = |names: &[&str]| objects.iter().any(|o| names.contains(&o.as_str()));
-                if !(has(&["sheath", "catheter"]) && has(&["tissue", "mucosa"])) {
+                if !SheathTissue::fits(&objects) {
                     return Err(Error::InvalidParameter {
                         name: "model",
                         value: self.to_string(),
@@ -129,7 +130,12 @@ impl ModelSpec {
             Self::ShippedCatheter => Box::new(AceNetEncoder::shipped_catheter_on(device)?),
             Self::Folder(dir) => {
                 if !dir.is_dir() {
-                    return Err(Error::model(dir, format!("not a model folder; a model is one of {MODEL_NAMES}")));
+                    // A name that is neither a model nor a folder: most often a typo.
+                    return Err(Error::InvalidParameter {
+                        name: "model",
+                        value: dir.display().to_string(),
+                        expected: format!("one of {MODEL_NAMES} (no such folder)"),
+                    });
                 }
                 Box::new(AceNetEncoder::load(dir, device)?)
             }

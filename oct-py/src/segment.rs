@@ -4,7 +4,6 @@ use std::sync::Mutex;
 
 use ndarray::{Array1, Array4, ArrayView2, ArrayView3};
 use numpy::IntoPyArray;
-use oct_acenet::model::MODEL_NAMES;
 use oct_acenet::{ModelSpec, SurfaceEncoder};
 use oct_core::SurfaceSet;
 use pyo3::exceptions::PyValueError;
@@ -25,13 +24,6 @@ struct Encoder(Box<dyn SurfaceEncoder>);
 impl Encoder {
     fn open(model: &str) -> PyResult<Self> {
         let spec: ModelSpec = model.parse().py()?;
-        if let ModelSpec::Folder(dir) = &spec
-            && !dir.is_dir()
-        {
-            return Err(PyValueError::new_err(format!(
-                "model '{model}': expected one of {MODEL_NAMES} (a folder written by train-acenet)"
-            )));
-        }
         Ok(Self(spec.open(&burn::prelude::Device::flex(), GUIDED_CORRIDOR).py()?))
     }
 

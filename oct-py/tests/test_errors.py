@@ -52,7 +52,7 @@ def test_unknown_names_are_refused():
         eo.Stabilizer(estimator="fast")
     with pytest.raises(ValueError, match="rotation 'best'"):
         eo.Stabilizer(rotation="best")
-    with pytest.raises(ValueError, match="model 'nope'"):
+    with pytest.raises(ValueError, match="`model` = nope: one of oct, ivus"):
         eo.Segmenter("nope")
     with pytest.raises(ValueError, match="style"):
         eo.simulate_catheter(style="dreamy")
