@@ -92,10 +92,10 @@ impl CircularPathSearch {
         self.run::<f64>(cost, 1.0)
     }
 
-    /// As [`CircularPathSearch::solve`], accumulating in `f32` instead of `f64`: about
-    /// 15 % faster on depth tables (the classical surface encoders use it). The tie rules
-    /// are the same, but sums are rounded to `f32`, so two paths whose costs differ by
-    /// less than that rounding may swap; [`CircularPath::total_cost`] is the `f32` total.
+    /// As [`CircularPathSearch::solve`], accumulating in `f32` instead of `f64`, as the
+    /// classical surface encoders do on their depth tables. The tie rules are the same, but
+    /// sums are rounded to `f32`, so two paths whose costs differ by less than that
+    /// rounding may swap; [`CircularPath::total_cost`] is the `f32` total.
     pub fn solve_f32(&self, cost: ArrayView2<'_, f32>) -> Result<CircularPath> {
         self.run::<f32>(cost, 1.0)
     }
@@ -133,11 +133,6 @@ impl CircularPathSearch {
         {
             return Err(Error::param("absent_cost", sw, "must be finite and >= 0"));
         }
-        if let Some(((r, c), &v)) =
-            cost.indexed_iter().find(|(_, v)| v.is_nan() || (**v as f64) * sign == f64::NEG_INFINITY)
-        {
-            return Err(Error::NonFinite { what: "path-search cost", index: vec![r, c], value: f64::from(v) });
-        }
         let e = self.seam_margin.min(n);
         let m = n + 2 * e;
         let row = |k: usize| (k + n - e % n) % n;
@@ -148,6 +143,13 @@ impl CircularPathSearch {
         let inf = A::from_f64(f64::INFINITY);
         let table = cost.as_standard_layout();
         let cells = table.as_slice().expect("standard layout");
+        // One flat scan (the table is contiguous now): NaN, and the infinity of the wrong
+        // sign, are refused.
+        let forbidden = if sign > A::from_f64(0.0) { f32::NEG_INFINITY } else { f32::INFINITY };
+        if let Some(i) = cells.iter().position(|&v| v.is_nan() || v == forbidden) {
+            let (r, c) = (i / states, i % states);
+            return Err(Error::NonFinite { what: "path-search cost", index: vec![r, c], value: f64::from(cells[i]) });
+        }
         let cell_row = |k: usize| &cells[row(k) * states..(row(k) + 1) * states];
         let mut acc: Vec<A> = cell_row(0).iter().map(|&c| sign * A::from_f32(c)).collect();
         let mut next = vec![A::from_f64(0.0); states];
@@ -165,31 +167,32 @@ impl CircularPathSearch {
                     (next[d], from[d]) = (c, d as u32);
                     continue;
                 }
-                // The tie rule: the cheapest, then the nearest, then the lower state. Each
-                // side is one contiguous scan outwards from d (a strict `<` keeps the nearer
-                // of equal candidates); the sides meet at the end, the lower side winning at
-                // equal cost and distance.
-                let (lo, hi) = (d.saturating_sub(step), (d + step).min(present - 1));
-                let (mut left, mut left_t) = (inf, usize::MAX);
-                for (t, (&a, &pen)) in acc[lo..d].iter().rev().zip(&penalty[1..]).enumerate() {
-                    let v = a + pen;
-                    if v < left {
-                        (left, left_t) = (v, t + 1);
+                // The tie rule: the cheapest, then the nearest, then the lower state. The
+                // candidates are visited in that order (distance t = 1, 2, ...; at each
+                // distance the lower state first) and a strict `<` keeps the first of equals.
+                let (below, above) = (d - d.saturating_sub(step), (d + step).min(present - 1) - d);
+                let both = below.min(above);
+                let (mut best, mut arg) = (acc[d], d);
+                for (t, &pen) in penalty.iter().enumerate().take(both + 1).skip(1) {
+                    let (lo, hi) = (acc[d - t] + pen, acc[d + t] + pen);
+                    if lo < best {
+                        (best, arg) = (lo, d - t);
+                    }
+                    if hi < best {
+                        (best, arg) = (hi, d + t);
                     }
                 }
-                let (mut right, mut right_t) = (inf, usize::MAX);
-                for (t, (&a, &pen)) in acc[d + 1..=hi].iter().zip(&penalty[1..]).enumerate() {
-                    let v = a + pen;
-                    if v < right {
-                        (right, right_t) = (v, t + 1);
+                for (t, &pen) in penalty.iter().enumerate().take(below + 1).skip(both + 1) {
+                    let v = acc[d - t] + pen;
+                    if v < best {
+                        (best, arg) = (v, d - t);
                     }
                 }
-                let (mut best, mut arg, mut near) = (acc[d], d, 0);
-                if left < best || (left == best && left_t < near) {
-                    (best, arg, near) = (left, d - left_t, left_t);
-                }
-                if right < best || (right == best && right_t < near) {
-                    (best, arg) = (right, d + right_t);
+                for (t, &pen) in penalty.iter().enumerate().take(above + 1).skip(both + 1) {
+                    let v = acc[d + t] + pen;
+                    if v < best {
+                        (best, arg) = (v, d + t);
+                    }
                 }
                 if let Some((ab, sw)) = absent {
                     let v = acc[ab] + sw;
