@@ -99,7 +99,7 @@ fn range(s: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
 /// agreement (and the mean quality when the encoder reports one).
 fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error>> {
     use oct_acenet::data::{Mixture, Source};
-    use oct_acenet::metrics::{SheathTissue, agreement};
+    use oct_acenet::eval::{mean_agreement, quality_calibration, sheath_tissue_agreement};
     let sources = Source::parse_list(&args.sources)?;
     let (alines, depth) = (range(&args.native_alines)?, range(&args.native_depth)?);
     let mut encoders: Vec<(String, Box<dyn SurfaceEncoder>)> = Vec::new();
@@ -138,64 +138,25 @@ fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
         .iter()
         .map(|&s| Mixture { sources: vec![s], alines, depth }.draw_many(Task::Oct, args.first_seed, args.frames))
         .collect::<Result<_, _>>()?;
-    let mut calib: Vec<(f64, oct_acenet::metrics::Agreement)> = Vec::new();
+    let mut calib = Vec::new();
     for (name, enc) in &mut encoders {
         let _ = write!(report, "| {name} |");
         for frames in &test {
-            let (mut sh, mut ti, mut pr, mut qs) = (0.0, 0.0, 0.0, 0.0);
-            for f in frames {
-                let scored = enc.encode_scored(f.image.view())?;
-                let q = scored.quality.map_or(f64::NAN, |q| q.score as f64);
-                let pred = scored.surfaces;
-                let truth = SheathTissue::from_set(&f.surfaces).ok_or("truth lacks sheath / tissue")?;
-                let p = SheathTissue::from_set(&pred).ok_or("encoder gives no sheath / tissue")?;
-                let a = agreement(&p, &truth, PRESENCE_THRESHOLD)?;
-                if args.verbose {
-                    let bias =
-                        p.sheath.iter().zip(&truth.sheath).map(|(a, b)| a - b).sum::<f32>() / truth.sheath.len() as f32;
-                    let cnt = |v: &[f32]| v.iter().filter(|&&x| x >= 0.5).count();
-                    eprintln!(
-                        "{name} {:?}: present {} vs truth {} bias {bias:.2} {a:?} truth sheath {:.1}..{:.1}",
-                        f.image.dim(),
-                        cnt(&p.presence),
-                        cnt(&truth.presence),
-                        truth.sheath.iter().copied().fold(f32::INFINITY, f32::min),
-                        truth.sheath.iter().copied().fold(0.0, f32::max)
-                    );
+            let scored = sheath_tissue_agreement(enc.as_mut(), frames)?;
+            if args.verbose {
+                for (f, s) in frames.iter().zip(&scored) {
+                    eprintln!("{name} {:?}: {:?} quality {:?}", f.image.dim(), s.agreement, s.quality);
                 }
-                sh += a.sheath_px;
-                ti += a.tissue_px;
-                pr += a.presence;
-                qs += q;
-                calib.push((q, a));
             }
-            let k = frames.len() as f64;
-            let _ = write!(report, " {:.1} / {:.1} / {:.3} (q {:.2}) |", sh / k, ti / k, pr / k, qs / k);
+            let (sh, ti, pr, q) = mean_agreement(&scored);
+            let _ = write!(report, " {sh:.1} / {ti:.1} / {pr:.3} (q {q:.2}) |");
+            calib.extend(scored);
         }
         report.push('\n');
     }
     // Calibration of the quality score over every frame and encoder above.
-    let _ = write!(
-        report,
-        "\nquality calibration (all encoders and sources): | quality | frames | sheath px | tissue px | presence |\n|---|---|---|---|---|\n"
-    );
-    for (lo, hi) in [(0.0, 0.5), (0.5, 0.7), (0.7, 0.85), (0.85, 0.95), (0.95, 1.01)] {
-        let sel: Vec<_> = calib.iter().filter(|(q, _)| *q >= lo && *q < hi).collect();
-        if sel.is_empty() {
-            continue;
-        }
-        let k = sel.len() as f64;
-        let m = |f: &dyn Fn(&oct_acenet::metrics::Agreement) -> f64| sel.iter().map(|(_, a)| f(a)).sum::<f64>() / k;
-        let _ = writeln!(
-            report,
-            "| {lo:.2} - {:.2} | {} | {:.1} | {:.1} | {:.3} |",
-            hi.min(1.0),
-            sel.len(),
-            m(&|a| a.sheath_px),
-            m(&|a| a.tissue_px),
-            m(&|a| a.presence)
-        );
-    }
+    report += "\nquality calibration (all encoders and sources): ";
+    report += &quality_calibration(&calib);
     Ok(report)
 }
 

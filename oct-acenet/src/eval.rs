@@ -182,3 +182,106 @@ pub fn markdown_table(title: &str, columns: &EvalColumns, rows: &[EncoderScores]
     }
     out
 }
+
+/// One frame of [`sheath_tissue_agreement`]: how far the encoder's sheath and tissue are from
+/// the truth, and the quality it reported (`None` when it reports none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameAgreement {
+    /// The agreement ([`crate::metrics::agreement`], presence at [`PRESENCE_THRESHOLD`]).
+    pub agreement: crate::metrics::Agreement,
+    /// [`crate::quality::FrameQuality::score`], when the encoder scores its frames.
+    pub quality: Option<f32>,
+}
+
+/// Scores `enc` on every sample by its sheath and tissue surfaces
+/// ([`crate::metrics::SheathTissue`]), frame by frame, with the quality it reports
+/// ([`SurfaceEncoder::encode_scored`]): the measure for frames whose other layers are not
+/// annotated, and the data of a quality calibration ([`quality_calibration`]). Refused: a
+/// truth or a result without a sheath and a tissue surface, naming the sample.
+pub fn sheath_tissue_agreement(enc: &mut dyn SurfaceEncoder, samples: &[Sample]) -> Result<Vec<FrameAgreement>> {
+    use crate::metrics::{SheathTissue, agreement};
+    let missing = |k: usize, what: &str| Error::InvalidParameter {
+        name: "samples",
+        value: format!("sample {k}"),
+        expected: format!("{what} with a sheath (or catheter) and a tissue (or mucosa) surface"),
+    };
+    samples
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let scored = enc.encode_scored(s.image.view())?;
+            let truth = SheathTissue::from_set(&s.surfaces).ok_or_else(|| missing(k, "a truth"))?;
+            let pred = SheathTissue::from_set(&scored.surfaces).ok_or_else(|| missing(k, "an encoder result"))?;
+            let agreement = agreement(&pred, &truth, PRESENCE_THRESHOLD)?;
+            Ok(FrameAgreement { agreement, quality: scored.quality.map(|q| q.score) })
+        })
+        .collect()
+}
+
+/// The mean of the frames' agreement: sheath px, tissue px, presence, and the mean quality
+/// (NaN when a frame has none, or there is no frame).
+pub fn mean_agreement(frames: &[FrameAgreement]) -> (f64, f64, f64, f64) {
+    let k = frames.len() as f64;
+    let sum = |f: &dyn Fn(&FrameAgreement) -> f64| frames.iter().map(f).sum::<f64>() / k;
+    (
+        sum(&|f| f.agreement.sheath_px),
+        sum(&|f| f.agreement.tissue_px),
+        sum(&|f| f.agreement.presence),
+        sum(&|f| f.quality.map_or(f64::NAN, f64::from)),
+    )
+}
+
+/// Whether the quality score means what it says: the frames binned by quality (0 - 0.5,
+/// 0.5 - 0.7, 0.7 - 0.85, 0.85 - 0.95, 0.95 - 1), with the mean agreement per bin, as a
+/// markdown table. Frames without a quality are left out; empty bins are not printed.
+pub fn quality_calibration(frames: &[FrameAgreement]) -> String {
+    let mut t = String::from("| quality | frames | sheath px | tissue px | presence |\n|---|---|---|---|---|\n");
+    for (lo, hi) in [(0.0, 0.5), (0.5, 0.7), (0.7, 0.85), (0.85, 0.95), (0.95, 1.01)] {
+        let sel: Vec<FrameAgreement> =
+            frames.iter().filter(|f| f.quality.is_some_and(|q| (lo..hi).contains(&f64::from(q)))).copied().collect();
+        if sel.is_empty() {
+            continue;
+        }
+        let (sh, ti, pr, _) = mean_agreement(&sel);
+        let _ = writeln!(t, "| {lo:.2} - {:.2} | {} | {sh:.1} | {ti:.1} | {pr:.3} |", f64::min(hi, 1.0), sel.len());
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::Agreement;
+
+    fn frame(q: Option<f32>, sheath_px: f64) -> FrameAgreement {
+        FrameAgreement {
+            agreement: Agreement { sheath_px, tissue_px: 2.0, presence: 0.9, tissue_alines: 8 },
+            quality: q,
+        }
+    }
+
+    #[test]
+    fn calibration_bins_by_quality() {
+        let frames = [frame(Some(0.2), 10.0), frame(Some(0.3), 20.0), frame(Some(0.97), 1.0), frame(None, 99.0)];
+        let t = quality_calibration(&frames);
+        assert!(t.contains("| 0.00 - 0.50 | 2 | 15.0 | 2.0 | 0.900 |"), "{t}");
+        assert!(t.contains("| 0.95 - 1.00 | 1 | 1.0 |"), "{t}");
+        assert_eq!(t.lines().count(), 4, "header, rule and two bins: {t}");
+        let (sh, _, _, q) = mean_agreement(&frames[..3]);
+        assert!((sh - 31.0 / 3.0).abs() < 1e-12 && (q - 1.47 / 3.0).abs() < 1e-6);
+        assert!(mean_agreement(&frames).3.is_nan(), "a frame without quality");
+    }
+
+    #[test]
+    fn agreement_of_the_classical_encoder_on_generated_frames() {
+        let samples = Task::Oct.generate_many(128, 128, 11 << 56, 2).unwrap();
+        let mut enc = crate::PathSearchEncoder::new(crate::PathSearchParams::default()).unwrap();
+        let frames = sheath_tissue_agreement(&mut enc, &samples).unwrap();
+        assert_eq!(frames.len(), 2);
+        assert!(frames.iter().all(|f| f.agreement.sheath_px < 10.0 && f.quality.is_some()), "{frames:?}");
+        // An IVUS truth has no tissue surface: refused, naming the sample.
+        let ivus = Task::Ivus.generate_many(128, 128, 11 << 56, 1).unwrap();
+        let err = sheath_tissue_agreement(&mut enc, &ivus).unwrap_err().to_string();
+        assert!(err.contains("sample 0"), "{err}");
+    }
+}
