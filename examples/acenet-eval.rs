@@ -86,22 +86,13 @@ struct Args {
     verbose: bool,
 }
 
-fn range(s: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
-    let (a, b) = s.split_once(':').unwrap_or((s, s));
-    let r = (a.trim().parse()?, b.trim().parse()?);
-    if r.0 < 32 || r.0 > r.1 {
-        return Err(format!("range {s}: needs 32 <= MIN <= MAX").into());
-    }
-    Ok(r)
-}
-
 /// The `--styles` report: per encoder and source, mean sheath px / tissue px / presence
 /// agreement (and the mean quality when the encoder reports one).
 fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error>> {
-    use oct_acenet::data::{Mixture, Source};
+    use oct_acenet::data::{Mixture, Source, parse_size_range};
     use oct_acenet::eval::{mean_agreement, quality_calibration, sheath_tissue_agreement};
     let sources = Source::parse_list(&args.sources)?;
-    let (alines, depth) = (range(&args.native_alines)?, range(&args.native_depth)?);
+    let (alines, depth) = (parse_size_range(&args.native_alines)?, parse_size_range(&args.native_depth)?);
     let mut encoders: Vec<(String, Box<dyn SurfaceEncoder>)> = Vec::new();
     encoders.push(("classical".into(), Box::new(PathSearchEncoder::new(PathSearchParams::default())?)));
     if !args.classical_only {

@@ -28,11 +28,11 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
-use oct_acenet::data::{Mixture, Source, Task};
+use oct_acenet::data::{Mixture, Source, Task, parse_size_range};
 use oct_acenet::fit::{Budget, FitEvent, FitParams, Progress, Record, TrainingData, Validation, split_every};
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
 use oct_acenet::train::{TrainParams, Trainer};
-use oct_acenet::{AceNetConfig, AceNetEncoder};
+use oct_acenet::{AceNetConfig, ModelSpec};
 use serde::Serialize;
 
 #[derive(Parser, Debug)]
@@ -168,16 +168,6 @@ fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<d
     Ok(())
 }
 
-/// Parses `MIN:MAX` (or a single number) into an inclusive range.
-fn parse_range(s: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
-    let (a, b) = s.split_once(':').unwrap_or((s, s));
-    let (a, b): (usize, usize) = (a.trim().parse()?, b.trim().parse()?);
-    if a < 32 || a > b || b > 4096 {
-        return Err(format!("size range {s}: needs 32 <= MIN <= MAX <= 4096").into());
-    }
-    Ok((a, b))
-}
-
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e}");
@@ -236,11 +226,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         println!("resuming at step {} ({:.1} min)", p.step, p.minutes);
         (t, p)
     } else if let Some(init) = &args.init {
-        let enc = match init.as_str() {
-            "oct" | "ivus" => AceNetEncoder::shipped(Task::parse(init)?)?,
-            "oct-catheter" => AceNetEncoder::shipped_catheter()?,
-            dir => AceNetEncoder::load(dir, &device)?,
-        };
+        let enc = init.parse::<ModelSpec>()?.open_acenet(&device)?;
         if enc.config().objects != cfg.objects {
             let (got, want) = (&enc.config().objects, &cfg.objects);
             return Err(format!("--init {init}: its objects {got:?} are not the task's {want:?}").into());
@@ -270,8 +256,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             (TrainingData::Frames(train), val)
         }
         None => {
-            let mixture =
-                Mixture { sources, alines: parse_range(&args.native_alines)?, depth: parse_range(&args.native_depth)? };
+            let mixture = Mixture {
+                sources,
+                alines: parse_size_range(&args.native_alines)?,
+                depth: parse_size_range(&args.native_depth)?,
+            };
             let data = TrainingData::Generated { task, mixture };
             let val = data.validation_set(args.val_frames)?;
             (data, val)

@@ -196,6 +196,29 @@ impl std::fmt::Display for Source {
     }
 }
 
+/// Parses a native frame-size range `MIN:MAX` (or one number for both), as [`Mixture`]
+/// takes it: refused unless `32 <= MIN <= MAX <= 4096`.
+///
+/// ```
+/// assert_eq!(oct_acenet::data::parse_size_range("512:1024")?, (512, 1024));
+/// assert_eq!(oct_acenet::data::parse_size_range("256")?, (256, 256));
+/// assert!(oct_acenet::data::parse_size_range("900:300").is_err());
+/// # Ok::<(), oct_acenet::Error>(())
+/// ```
+pub fn parse_size_range(s: &str) -> Result<(usize, usize)> {
+    let bad = || Error::InvalidParameter {
+        name: "size range",
+        value: s.to_string(),
+        expected: "MIN:MAX with 32 <= MIN <= MAX <= 4096".into(),
+    };
+    let (a, b) = s.split_once(':').unwrap_or((s, s));
+    let (a, b): (usize, usize) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+    if a < 32 || a > b || b > 4096 {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
 /// A training distribution: samples drawn from several [`Source`]s, each at a random
 /// native frame size, so the network sees the speckle grain and the box-averaging of
 /// frames much larger than its input (real frames are 500 - 1000 A-lines by 500 - 800

@@ -126,8 +126,17 @@ impl ModelSpec {
                 }
                 Box::new(GuidedEncoder::new(prior, PathSearchParams::default(), corridor)?)
             }
-            Self::Shipped(task) => Box::new(AceNetEncoder::shipped_on(*task, device)?),
-            Self::ShippedCatheter => Box::new(AceNetEncoder::shipped_catheter_on(device)?),
+            Self::Shipped(_) | Self::ShippedCatheter | Self::Folder(_) => Box::new(self.open_acenet(device)?),
+        })
+    }
+
+    /// The ACE-Net of a learned name (`oct`, `ivus`, `oct-catheter`, a folder) as the
+    /// network itself, with its configuration and weights (to fine-tune from, say).
+    /// Refused: a classical or guided name, and what [`ModelSpec::open`] refuses.
+    pub fn open_acenet(&self, device: &Device) -> Result<AceNetEncoder> {
+        match self {
+            Self::Shipped(task) => AceNetEncoder::shipped_on(*task, device),
+            Self::ShippedCatheter => AceNetEncoder::shipped_catheter_on(device),
             Self::Folder(dir) => {
                 if !dir.is_dir() {
                     // A name that is neither a model nor a folder: most often a typo.
@@ -137,8 +146,13 @@ impl ModelSpec {
                         expected: format!("one of {MODEL_NAMES} (no such folder)"),
                     });
                 }
-                Box::new(AceNetEncoder::load(dir, device)?)
+                AceNetEncoder::load(dir, device)
             }
-        })
+            Self::Classical | Self::ClassicalIvus | Self::Guided(_) => Err(Error::InvalidParameter {
+                name: "model",
+                value: self.to_string(),
+                expected: "a learned model: oct, ivus, oct-catheter or a model folder".into(),
+            }),
+        }
     }
 }

@@ -74,3 +74,18 @@ fn encode_all_batches_and_names_the_failed_batch() {
     assert_eq!(first, 2, "the batch of frames 2 and 3 failed");
     assert!(matches!(err, Error::NonFinite { .. }), "{err}");
 }
+
+/// `open_acenet` gives the network of a learned name, and refuses the others by name.
+#[test]
+fn open_acenet_takes_learned_names_only() {
+    let dev = Device::flex();
+    let net = "ivus".parse::<ModelSpec>().unwrap().open_acenet(&dev).unwrap();
+    assert_eq!(net.config().objects, Task::Ivus.objects().iter().map(|s| s.to_string()).collect::<Vec<_>>());
+    for name in ["classical", "classical-ivus", "guided:oct"] {
+        match name.parse::<ModelSpec>().unwrap().open_acenet(&dev) {
+            Err(Error::InvalidParameter { name: "model", value, .. }) => assert_eq!(value, name),
+            Err(e) => panic!("{name}: {e}"),
+            Ok(_) => panic!("{name} opened as a network"),
+        }
+    }
+}
