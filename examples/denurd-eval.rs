@@ -32,10 +32,9 @@ use oct_core::WarpVector;
 use oct_core::display::DisplayMap;
 use oct_core::io::{WriteMode, png};
 use oct_core::metrics::StackStdStream;
-use oct_core::synth::catheter::{CatheterParams, CatheterSim, Style};
+use oct_denurd::eval::WarpScore;
 use oct_denurd::eval::ablations;
 use oct_denurd::eval::videos::{CatheterRun, EvalVideo};
-use oct_denurd::eval::{AlignedWarpScore, RotationFit, WarpScore, mean_std};
 use oct_denurd::{FusionParams, Stabilizer};
 
 /// Which variants run (`--set`).
@@ -341,99 +340,37 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 /// one rotation of the whole video that fits it best (a stabiliser aligned to frame 0, or to
 /// a stack centred on zero, is right up to that rotation).
 fn run_internal(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    use oct_denurd::reference::{Lookup, ReferenceStack, RulerModel};
-    use oct_denurd::{Reference, StackReference};
-    let (h, w, nf) = (args.alines, args.depth, args.frames);
-    let mut rows = Vec::new();
-    let mut cal_rows = Vec::new();
+    use oct_denurd::eval::internal::{CalibrationScore, InternalSetup, evaluate_internal};
+    let nf = args.frames;
+    let setup = InternalSetup {
+        alines: args.alines,
+        depth: args.depth,
+        frames: nf,
+        seed: args.seed,
+        sheath_texture_m: args.sheath_texture_mm * 1e-3,
+    };
+    let (mut rows, mut cal_rows) = (Vec::new(), Vec::new());
     let t_all = Instant::now();
-    for style_name in args.styles.split(',') {
-        let style: Style = style_name.parse()?;
+    for style in args.styles.split(',') {
         for run in args.internal_runs.split(',') {
             let parsed: CatheterRun = run.parse().map_err(|e| format!("--internal-runs: {e}"))?;
-            let (speed, level) = (parsed.speed_mm_s, parsed.nurd);
-            let seed = args.seed ^ 0x1A7E ^ (style_name.len() as u64 * 7919 + run.len() as u64 * 104_729);
-            let sheath_seed = seed ^ 0x5EA7;
-            let base = CatheterParams::from_style(style, level, seed)?
-                .internal_pullback(speed * 1e-3, args.sheath_texture_mm * 1e-3);
-            let outer = base.sheath.inner_radius_m + base.sheath.thickness_m;
-            let normal = 60f64.to_radians();
-            let ruler = base.ruler_recording(outer + 0.3 * base.optics.range_m, normal, 0.3e-3);
-            // The reference recording, over the same lens travel as the scan.
             let t0 = Instant::now();
-            let mut rec = CatheterSim::new(ruler, h, w, seed ^ 0x2121)?.with_sheath_seed(sheath_seed);
-            let (mut frames, mut positions, mut truth_rot) = (Vec::new(), Vec::new(), Vec::new());
-            for _ in 0..nf {
-                let f = rec.next_frame()?;
-                positions.push(f.pullback_m);
-                truth_rot.push(f.rotation_px() as f64);
-                frames.push(f.image);
-            }
-            let mut model = RulerModel::new(0.3e-3);
-            model.normal_rad = Some(normal);
-            let cal = match ReferenceStack::calibrate(&frames, &positions, &model) {
-                Ok(cal) => {
-                    let est: Vec<f64> = cal.stack.entries().iter().map(|e| e.rotation_px).collect();
-                    let RotationFit { offset: off, rms, abs_rms } = RotationFit::new(&est, &truth_rot, h)?;
-                    let spread = mean_std(&truth_rot).1;
-                    cal_rows.push(format!(
-                        "{style_name:<9} {run:<11} | {spread:>8.2} | {rms:>8.3} | {off:>+7.2} | {abs_rms:>8.3} | {:>5.2}",
-                        cal.stack.quality()
-                    ));
-                    Some(cal.stack)
-                }
-                Err(e @ oct_denurd::Error::RulerNotFound { .. }) => {
-                    cal_rows.push(format!("{style_name:<9} {run:<11} | calibration refused: {e}"));
-                    None
-                }
-                Err(e) => return Err(e.into()),
-            };
-            let uncal = ReferenceStack::uncalibrated(frames, positions)?;
-            let stack_ref = |stack: ReferenceStack| {
-                Reference::Calibrated(Box::new(StackReference { stack, lookup: Lookup::Nearest, pullback: None }))
-            };
-            let mut methods = vec![
-                ("first frame", Stabilizer::builder().build()?, AlignedWarpScore::default()),
-                (
-                    "uncalibrated stack",
-                    Stabilizer::builder().reference(stack_ref(uncal)).build()?,
-                    AlignedWarpScore::default(),
+            let r = evaluate_internal(style, &parsed, &setup)?;
+            cal_rows.push(match &r.calibration {
+                CalibrationScore::Calibrated { spread_px, fit, quality } => format!(
+                    "{style:<9} {run:<11} | {spread_px:>8.2} | {:>8.3} | {:>+7.2} | {:>8.3} | {quality:>5.2}",
+                    fit.rms, fit.offset, fit.abs_rms
                 ),
-            ];
-            if let Some(stack) = cal {
-                // The entries keep the NURD within them (only their rotation is undone), so
-                // the variant without the absolute warp shows what pulling the non-uniform
-                // part towards them costs.
-                let no_abs = Stabilizer::builder().reference(stack_ref(stack.clone())).absolute_warp(false).build()?;
-                methods.push((
-                    "calibrated stack",
-                    Stabilizer::builder().reference(stack_ref(stack)).build()?,
-                    AlignedWarpScore::default(),
-                ));
-                methods.push(("calibrated, no absolute", no_abs, AlignedWarpScore::default()));
-            }
-            let mut none = AlignedWarpScore::default();
-            let mut scan = CatheterSim::new(base, h, w, seed)?.with_sheath_seed(sheath_seed);
-            for k in 0..nf {
-                let f = scan.next_frame()?;
-                for (_, stab, acc) in methods.iter_mut() {
-                    let c = stab.push_at_position(f.image.view(), f.pullback_m)?;
-                    if k > 0 {
-                        acc.push(&c.warp, &f.warp_absolute)?;
-                    }
-                }
-                if k > 0 {
-                    none.push(&WarpVector::zeros(h)?, &f.warp_absolute)?;
-                }
-            }
-            let mut row = format!("{style_name:<9} {run:<11} | {:>9.1}", none.mse());
-            for (_, _, acc) in &methods {
-                let (a, b) = acc.drift(50);
-                row += &format!(" | {:>8.2} ({a:>5.2}→{b:>5.2})", acc.mse());
+                CalibrationScore::Refused(e) => format!("{style:<9} {run:<11} | calibration refused: {e}"),
+            });
+            let mut row = format!("{style:<9} {run:<11} | {:>9.1}", r.none.mse());
+            for (_, score) in &r.methods {
+                let (a, b) = score.drift(50);
+                row += &format!(" | {:>8.2} ({a:>5.2}→{b:>5.2})", score.mse());
             }
             rows.push(row);
             eprintln!(
-                "{style_name}/{run}: {nf} frames recorded, calibrated and scanned in {:.1} s",
+                "{style}/{run}: {nf} frames recorded, calibrated and scanned in {:.1} s",
                 t0.elapsed().as_secs_f64()
             );
         }

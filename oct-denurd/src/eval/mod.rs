@@ -23,6 +23,7 @@ use oct_core::metrics::warp_mse;
 use crate::Result;
 
 pub mod ablations;
+pub mod internal;
 pub mod videos;
 
 /// Per-frame scores of estimated warps against true ones.
