@@ -15,14 +15,15 @@ use std::ops::Not;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_acenet::SurfaceEncoder;
+use oct_control::experiments::{
+    Run, STIFFNESS, SWEEP_CONTROLLERS, SWEEP_SPEEDS_MM_S, speed_sweep, speed_sweep_markdown, table_4_2,
+    table_4_2_markdown, table_4_3_markdown,
+};
 use oct_control::grid::{
     CellResult, FORCE_TARGET_MN, Grid, GridCell, MotionShape, VISIBLE_TARGET, judge_cell, results_csv, summary,
 };
-use oct_control::regression::regress;
-use oct_control::scan::ScanParams;
-use oct_control::sim::{Drive, Motion, SimConfig, SimMetrics, SimResult, Simulator, TissueParams};
+use oct_control::sim::{Drive, SimMetrics, Simulator};
 use oct_control::spec::ControllerSpec;
-use oct_robot_kinematics::contact::{SOFT_PHANTOM_MODULUS, STIFF_PHANTOM_MODULUS};
 
 #[derive(Parser)]
 #[command(about = "Table 4.2, Table 4.3 and fig. 4.15 of the thesis, in simulation")]
@@ -67,29 +68,6 @@ struct Args {
     max_speed: Option<f64>,
 }
 
-const SWEEP: [ControllerSpec; 3] = [ControllerSpec::Thesis, ControllerSpec::DistanceFf, ControllerSpec::Fast32];
-
-#[derive(Clone)]
-struct Job {
-    key: (usize, usize, usize, usize),
-    config: SimConfig,
-    method: ControllerSpec,
-}
-
-fn run(job: &Job) -> Result<SimResult, oct_control::Error> {
-    let sim = Simulator::new(job.config.clone())?;
-    let mut enc = sim.classical_encoder()?;
-    let mut ctrl = job.method.build(job.config.drive, job.config.latency, &[])?;
-    let encoder: &mut dyn SurfaceEncoder = &mut enc;
-    sim.run(ctrl.as_mut(), Some(encoder))
-}
-
-/// Runs every job on the rayon pool, results in job order; the first failure is the error.
-fn run_all(jobs: Vec<Job>) -> Result<Vec<(Job, SimResult)>, oct_control::Error> {
-    use rayon::prelude::*;
-    jobs.into_par_iter().map(|job| run(&job).map(|r| (job, r))).collect()
-}
-
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e}");
@@ -115,162 +93,18 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         None => oct_core::io::fresh_dir("scan-experiments-out")?,
     };
     let started = std::time::Instant::now();
-    let stiffness = [("softer", SOFT_PHANTOM_MODULUS), ("stiffer", STIFF_PHANTOM_MODULUS)];
-    let conditions = ["Moving phantom only", "Arm translation only", "Moving phantom + arm translation"];
-    let methods = [
-        ControllerSpec::Fixed(13.0),
-        ControllerSpec::Fixed(39.0),
-        ControllerSpec::Fixed(65.0),
-        ControllerSpec::Thesis,
-        ControllerSpec::DistanceFf,
-        ControllerSpec::Fast32,
-    ];
-    let moving = Motion::Trapezoid { range: 0.012, speed: 0.0036, dwell: 0.0 };
-
-    // Table 4.2.
-    let mut jobs = Vec::new();
-    for (si, &(_, e)) in stiffness.iter().enumerate() {
-        for ci in 0..3 {
-            for (mi, &m) in methods.iter().enumerate() {
-                let motion = if ci == 1 { Motion::Static } else { moving };
-                let fast = m == ControllerSpec::Fast32;
-                let mut cfg = SimConfig::thesis(
-                    TissueParams::with_modulus(e, motion),
-                    if fast { 4 * frames } else { frames },
-                    a.seed,
-                );
-                if fast {
-                    cfg.frame_rate = 32.0;
-                    cfg.latency = 1.0 / 32.0;
-                }
-                if ci > 0 {
-                    cfg.scan = Some(ScanParams::thesis(0.0));
-                }
-                if let Some(bending) = m.initial_arm_bending() {
-                    cfg.initial_arm_bending = bending;
-                }
-                jobs.push(Job { key: (si, ci, mi, 0), config: cfg, method: m });
-            }
-        }
-    }
-    let table = run_all(jobs)?;
-    println!(
-        "## Table 4.2 (simulated): {:.2} s per run ({frames} frames at 8 Hz, 4x as many at 32 Hz), 3.6 mm/s over 12 mm (9 cycles/min), arm translation 13 mm at 1.13 mm/s, arm bending, classical segmentation in the loop\n",
-        frames as f64 / 8.0
-    );
-    for (ci, cname) in conditions.iter().enumerate() {
-        println!("### {cname}\n");
-        println!(
-            "| stiffness | method | F-mean (mN) | F-STD (mN) | visible rate | good quality rate | low force rate |"
-        );
-        println!("|---|---|---|---|---|---|---|");
-        for (si, (sname, _)) in stiffness.iter().enumerate() {
-            for (mi, m) in methods.iter().enumerate() {
-                let (_, r) = table.iter().find(|(j, _)| j.key == (si, ci, mi, 0)).expect("every job ran");
-                let x = r.metrics;
-                println!(
-                    "| {sname} | {} | {:.1} | {:.1} | {:.3} | {:.3} | {:.3} |",
-                    m.label(),
-                    x.force_mean_mn,
-                    x.force_std_mn,
-                    x.visible_rate,
-                    x.good_quality_rate,
-                    x.low_force_rate
-                );
-            }
-        }
-        println!();
-    }
-
-    // Table 4.3: regression on the runs' (force, measured contact ratio) pairs.
-    println!("## Table 4.3 (simulated): force -> measured contact ratio, test RMSE on a seeded 70/15/15 split\n");
-    println!("| data set | stiffness | samples | log | polynomial | NN-8 |");
-    println!("|---|---|---|---|---|---|");
-    for (set, pick) in [
-        (
-            "fixed bending (13°, 39°)",
-            &(|m: ControllerSpec| matches!(m, ControllerSpec::Fixed(d) if d < 50.0)) as &dyn Fn(ControllerSpec) -> bool,
-        ),
-        ("closed loop", &|m: ControllerSpec| m == ControllerSpec::Thesis),
-        ("mixed", &|m: ControllerSpec| {
-            matches!(m, ControllerSpec::Fixed(d) if d < 50.0) || m == ControllerSpec::Thesis
-        }),
-    ] {
-        for (si, (sname, _)) in stiffness.iter().enumerate() {
-            let (mut f, mut d) = (Vec::new(), Vec::new());
-            for (j, r) in &table {
-                if j.key.0 == si && pick(j.method) {
-                    for fr in &r.frames {
-                        f.push(fr.force);
-                        d.push(fr.measured_ratio);
-                    }
-                }
-            }
-            match regress(&f, &d, a.seed) {
-                Ok(rep) => println!(
-                    "| {set} | {sname} | {} | {:.4} | {:.4} | {:.4} |",
-                    f.len(),
-                    rep.log.1.rmse_test,
-                    rep.polynomial.1.rmse_test,
-                    rep.network.1.rmse_test
-                ),
-                Err(e) => println!("| {set} | {sname} | {} | - | - | - ({e}) |", f.len()),
-            }
-        }
-    }
-    println!();
-
-    // Fig. 4.15: speed sweep over 30 mm with the endoscope bending.
-    let speeds = [3.6, 7.2, 10.8, 14.4, 18.0];
-    let mut jobs = Vec::new();
-    for (si, &(_, e)) in stiffness.iter().enumerate() {
-        for tr in 0..2 {
-            for (vi, &v) in speeds.iter().enumerate() {
-                for (mi, m) in SWEEP.into_iter().enumerate() {
-                    let motion = Motion::Trapezoid { range: 0.030, speed: v * 1e-3, dwell: 0.0 };
-                    let fast = m == ControllerSpec::Fast32;
-                    let frames = if fast { 4 * sweep_frames } else { sweep_frames };
-                    let mut cfg = SimConfig::thesis(TissueParams::with_modulus(e, motion), frames, a.seed);
-                    if fast {
-                        cfg.frame_rate = 32.0;
-                        cfg.latency = 1.0 / 32.0;
-                    }
-                    cfg.drive = Drive::Endoscope;
-                    if tr == 1 {
-                        cfg.scan = Some(ScanParams::thesis(0.0));
-                    }
-                    jobs.push(Job { key: (si, tr, vi, mi), config: cfg, method: m });
-                }
-            }
-        }
-    }
-    let sweep = run_all(jobs)?;
-    println!(
-        "## Fig. 4.15 (simulated): speed sweep over 30 mm, endoscope bending, 125 s per run ({sweep_frames} frames at 8 Hz)\n"
-    );
-    println!(
-        "| stiffness | arm translation | method | speed (mm/s) | F-mean (mN) | F-STD (mN) | visible rate | good quality rate |"
-    );
-    println!("|---|---|---|---|---|---|---|---|");
+    let table = table_4_2(frames, a.seed)?;
+    print!("{}", table_4_2_markdown(&table, frames));
+    print!("{}", table_4_3_markdown(&table, a.seed));
+    let sweep = speed_sweep(sweep_frames, a.seed)?;
+    print!("{}", speed_sweep_markdown(&sweep, sweep_frames));
+    let speeds = SWEEP_SPEEDS_MM_S;
     let mut curves: Vec<(String, Vec<SimMetrics>)> = Vec::new();
-    for (si, (sname, _)) in stiffness.iter().enumerate() {
+    for (si, (sname, _)) in STIFFNESS.iter().enumerate() {
         for tr in 0..2 {
-            for (mi, m) in SWEEP.into_iter().enumerate() {
-                let mut ms = Vec::new();
-                for (vi, &v) in speeds.iter().enumerate() {
-                    let (_, r) = sweep.iter().find(|(j, _)| j.key == (si, tr, vi, mi)).expect("every job ran");
-                    let x = r.metrics;
-                    println!(
-                        "| {sname} | {} | {} | {v:.1} | {:.1} | {:.1} | {:.3} | {:.3} |",
-                        if tr == 1 { "on" } else { "off" },
-                        m.label(),
-                        x.force_mean_mn,
-                        x.force_std_mn,
-                        x.visible_rate,
-                        x.good_quality_rate
-                    );
-                    ms.push(x);
-                }
+            for (mi, m) in SWEEP_CONTROLLERS.into_iter().enumerate() {
+                let pick = |r: &&Run| (r.stiffness, r.condition, r.controller) == (si, tr, m);
+                let ms = sweep.iter().filter(pick).map(|r| r.result.metrics).collect();
                 let label = ["8 HZ", "8 HZ DIST+FF", "32 HZ"][mi];
                 curves.push((format!("{} {}{}", sname.to_uppercase(), label, if tr == 1 { " +TA" } else { "" }), ms));
             }

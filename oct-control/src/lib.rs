@@ -16,6 +16,7 @@
 //! - [`sim`]: the simulator and the metrics of sec. 4.6.
 //! - [`spec`]: controllers by name ([`spec::ControllerSpec`], `tracking`, `thesis`, `fixed:39`, ...)
 //!   with parameter overrides by field name.
+//! - [`experiments`]: Table 4.2, Table 4.3 and the speed sweep of fig. 4.15 in simulation.
 //! - [`grid`]: the grid of conditions a controller is judged on (`scan-experiments --grid`).
 #![deny(missing_docs)]
 
@@ -23,6 +24,7 @@ pub mod conformance;
 pub mod controller;
 pub mod error;
 pub mod estimate;
+pub mod experiments;
 pub mod grid;
 pub mod regression;
 pub mod scan;
