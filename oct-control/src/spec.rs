@@ -124,35 +124,57 @@ impl FromStr for Override {
     }
 }
 
-/// The fields `tracking` takes overrides for.
-const TRACKING_FIELDS: [&str; 13] = [
-    "time_constant_periods",
-    "target_ratio",
-    "max_force",
-    "integral_gain",
-    "feedforward",
-    "horizon",
-    "smoothing",
-    "confident_scale",
-    "accel_noise",
-    "contact_noise",
-    "reversal_speed",
-    "initial_scale",
-    "maneuver_gate",
+/// A parameter that takes an override: its name and where it is in the struct.
+type Field<P> = (&'static str, fn(&mut P) -> &mut f64);
+
+/// The `f64` fields `tracking` takes overrides for (and `horizon`, a whole number).
+const TRACKING_FIELDS: [Field<TrackingParams>; 12] = [
+    ("time_constant_periods", |p| &mut p.time_constant_periods),
+    ("target_ratio", |p| &mut p.target_ratio),
+    ("max_force", |p| &mut p.max_force),
+    ("integral_gain", |p| &mut p.integral_gain),
+    ("feedforward", |p| &mut p.feedforward),
+    ("smoothing", |p| &mut p.smoothing),
+    ("confident_scale", |p| &mut p.confident_scale),
+    ("accel_noise", |p| &mut p.estimator.accel_noise),
+    ("contact_noise", |p| &mut p.estimator.contact_noise),
+    ("reversal_speed", |p| &mut p.estimator.reversal_speed),
+    ("initial_scale", |p| &mut p.estimator.initial_scale),
+    ("maneuver_gate", |p| &mut p.estimator.maneuver_gate),
 ];
 
 /// The fields the thesis' law takes overrides for.
-const ADAPTIVE_FIELDS: [&str; 8] =
-    ["kp", "kd", "mu", "leak", "quality_threshold", "target_scale", "pressing_gain", "pressing_margin"];
+const ADAPTIVE_FIELDS: [Field<AdaptiveParams>; 8] = [
+    ("kp", |p| &mut p.kp),
+    ("kd", |p| &mut p.kd),
+    ("mu", |p| &mut p.mu),
+    ("leak", |p| &mut p.leak),
+    ("quality_threshold", |p| &mut p.quality_threshold),
+    ("target_scale", |p| &mut p.target_scale),
+    ("pressing_gain", |p| &mut p.pressing_gain),
+    ("pressing_margin", |p| &mut p.pressing_margin),
+];
 
-fn unknown(o: &Override, fields: &[&str]) -> Error {
+/// Sets `o` in `params` through `fields`; `false` when no field has its name.
+fn set_field<P>(params: &mut P, fields: &[Field<P>], o: &Override) -> bool {
+    match fields.iter().find(|(name, _)| *name == o.name) {
+        Some((_, field)) => {
+            *field(params) = o.value;
+            true
+        }
+        None => false,
+    }
+}
+
+/// The refusal of an override no field has, listing the names that exist.
+fn unknown(o: &Override, names: &[&str]) -> Error {
     Error::InvalidParameter {
         name: "override",
         value: o.name.clone(),
-        expected: if fields.is_empty() {
+        expected: if names.is_empty() {
             "no override: a fixed bending has no parameter".into()
         } else {
-            format!("one of {}", fields.join(", "))
+            format!("one of {}", names.join(", "))
         },
     }
 }
@@ -206,33 +228,20 @@ impl ControllerSpec {
             Self::Tracking => {
                 let mut p = TrackingParams::stras(latency);
                 for o in overrides {
-                    let field = match o.name.as_str() {
-                        "time_constant_periods" => &mut p.time_constant_periods,
-                        "target_ratio" => &mut p.target_ratio,
-                        "max_force" => &mut p.max_force,
-                        "integral_gain" => &mut p.integral_gain,
-                        "feedforward" => &mut p.feedforward,
-                        "smoothing" => &mut p.smoothing,
-                        "confident_scale" => &mut p.confident_scale,
-                        "accel_noise" => &mut p.estimator.accel_noise,
-                        "contact_noise" => &mut p.estimator.contact_noise,
-                        "reversal_speed" => &mut p.estimator.reversal_speed,
-                        "initial_scale" => &mut p.estimator.initial_scale,
-                        "maneuver_gate" => &mut p.estimator.maneuver_gate,
-                        "horizon" => {
-                            if !(o.value >= 0.0 && o.value.fract() == 0.0 && o.value <= 1e6) {
-                                return Err(Error::InvalidParameter {
-                                    name: "horizon",
-                                    value: o.value.to_string(),
-                                    expected: "a whole number of periods, 0 ..= 1e6".into(),
-                                });
-                            }
-                            p.horizon = o.value as usize;
-                            continue;
+                    if o.name == "horizon" {
+                        if !(o.value >= 0.0 && o.value.fract() == 0.0 && o.value <= 1e6) {
+                            return Err(Error::InvalidParameter {
+                                name: "horizon",
+                                value: o.value.to_string(),
+                                expected: "a whole number of periods, 0 ..= 1e6".into(),
+                            });
                         }
-                        _ => return Err(unknown(o, &TRACKING_FIELDS)),
-                    };
-                    *field = o.value;
+                        p.horizon = o.value as usize;
+                    } else if !set_field(&mut p, &TRACKING_FIELDS, o) {
+                        let mut names: Vec<&str> = TRACKING_FIELDS.iter().map(|f| f.0).collect();
+                        names.insert(5, "horizon");
+                        return Err(unknown(o, &names));
+                    }
                 }
                 Box::new(AdaptiveContact::tracking(p, limits)?)
             }
@@ -252,18 +261,9 @@ impl ControllerSpec {
             _ => {
                 let mut p = self.adaptive_params(drive).expect("a thesis-law variant");
                 for o in overrides {
-                    let field = match o.name.as_str() {
-                        "kp" => &mut p.kp,
-                        "kd" => &mut p.kd,
-                        "mu" => &mut p.mu,
-                        "leak" => &mut p.leak,
-                        "quality_threshold" => &mut p.quality_threshold,
-                        "target_scale" => &mut p.target_scale,
-                        "pressing_gain" => &mut p.pressing_gain,
-                        "pressing_margin" => &mut p.pressing_margin,
-                        _ => return Err(unknown(o, &ADAPTIVE_FIELDS)),
-                    };
-                    *field = o.value;
+                    if !set_field(&mut p, &ADAPTIVE_FIELDS, o) {
+                        return Err(unknown(o, &ADAPTIVE_FIELDS.map(|f| f.0)));
+                    }
                 }
                 Box::new(AdaptiveContact::new(p, limits)?)
             }
