@@ -8,10 +8,10 @@
 //! With `raw_k[i] = raw_{k-1}[i + P̄[i]]`, the best match of row `i` is at column
 //! `j = w/2 + P̄[i]`: see [`CorrelationMatrix::shift_of_column`].
 
-use multiversion::multiversion;
 use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 
+use crate::simd::{centre_row, gram_band};
 use crate::traits::{Correlator, Prepared};
 use crate::{Error, Result};
 
@@ -214,8 +214,9 @@ fn pearson(cov: f64, va: f64, vb: f64, ea: f64, eb: f64) -> f32 {
 /// products `<A_k^r, A_{k-1}^{r + s}>` for the `w` shifts `s` (a band of the Gram matrix,
 /// the only `O(n w depth)` part). Rows are centred first, so the dot products carry no
 /// large offset; the offset terms are added back exactly in f64. The band is split over
-/// A-line blocks with rayon; the dot products are compiled for AVX-512 / AVX2 / NEON and
-/// dispatched at run time (`multiversion`), so a portable build still runs wide vectors.
+/// A-line blocks with rayon; the dot products run on the widest kernel the CPU has,
+/// chosen at run time (AVX-512VL / AVX2 intrinsics, or a portable kernel compiled for
+/// AVX-512 / AVX2 / NEON), so a portable build still runs wide vectors.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FastCorrelator {
     /// Window and patch.
@@ -335,83 +336,6 @@ impl PreparedFrame {
     }
 }
 
-/// Dot products of `RA` A-lines with `RB` B-lines over the whole depth, in a register
-/// tile: each 8-float step loads `RA + RB` vectors and does `RA * RB` multiply-adds into
-/// independent accumulators (2 FMAs per load for 4 x 4), so the band runs near the FMA
-/// peak instead of the load or add-latency limit.
-#[inline(always)]
-fn tile<const RA: usize, const RB: usize>(a: &[&[f32]], b: &[&[f32]], fma: bool) -> [[f32; RB]; RA] {
-    let len = a[0].len() / 8 * 8;
-    let mut acc = [[[0.0f32; 8]; RB]; RA];
-    let mut c = 0;
-    while c < len {
-        let av: [[f32; 8]; RA] = std::array::from_fn(|x| a[x][c..c + 8].try_into().expect("8 floats"));
-        let bv: [[f32; 8]; RB] = std::array::from_fn(|y| b[y][c..c + 8].try_into().expect("8 floats"));
-        for x in 0..RA {
-            for y in 0..RB {
-                for k in 0..8 {
-                    acc[x][y][k] =
-                        if fma { av[x][k].mul_add(bv[y][k], acc[x][y][k]) } else { acc[x][y][k] + av[x][k] * bv[y][k] };
-                }
-            }
-        }
-        c += 8;
-    }
-    std::array::from_fn(|x| std::array::from_fn(|y| acc[x][y].iter().sum()))
-}
-
-#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn gram_rows(a: &[&[f32]], b: &[&[f32]], w: usize, out: &mut [f32]) {
-    let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
-    // 4 x 4 tiles need 16 accumulators + 8 operands: 32 vector registers (AVX-512, NEON);
-    // AVX2 and baseline x86 have 16, so use 2 x 4 there to avoid spills.
-    let wide = multiversion::target::target_cfg_f!(any(target_feature = "avx512f", target_arch = "aarch64"));
-    let ra = if wide { 4 } else { 2 };
-    let mut x = 0;
-    while x < a.len() {
-        let rows = (a.len() - x).min(ra);
-        let o = &mut out[x * w..(x + rows) * w];
-        let (ax, bx) = (&a[x..x + rows], &b[x..]);
-        match (rows, wide) {
-            (4, _) => crate::simd::band_rows::<4, 4>(ax, bx, w, o, |at, bt| tile::<4, 4>(at, bt, fma)),
-            (2, _) => crate::simd::band_rows::<2, 4>(ax, bx, w, o, |at, bt| tile::<2, 4>(at, bt, fma)),
-            (3, _) => crate::simd::band_rows::<3, 4>(ax, bx, w, o, |at, bt| tile::<3, 4>(at, bt, fma)),
-            _ => crate::simd::band_rows::<1, 4>(ax, bx, w, o, |at, bt| tile::<1, 4>(at, bt, fma)),
-        }
-        x += rows;
-    }
-}
-
-#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn centre_row(row: &[f32], dst: &mut [f32]) -> (f64, f64) {
-    // 64-lane partial sums: independent chains; f32 is exact enough per lane.
-    const M: usize = 64;
-    let n = row.len();
-    let main = n / M * M;
-    let mut acc = [0.0f32; M];
-    for c in row[..main].chunks_exact(M) {
-        for k in 0..M {
-            acc[k] += c[k];
-        }
-    }
-    let sum = acc.iter().map(|&v| v as f64).sum::<f64>() + row[main..].iter().map(|&v| v as f64).sum::<f64>();
-    let mu = sum / n as f64;
-    let muf = mu as f32;
-    let mut sq = [0.0f32; M];
-    for (d, r) in dst[..main].chunks_exact_mut(M).zip(row[..main].chunks_exact(M)) {
-        for k in 0..M {
-            d[k] = r[k] - muf;
-            sq[k] += d[k] * d[k];
-        }
-    }
-    let mut tail = 0.0f64;
-    for (d, &r) in dst[main..n].iter_mut().zip(&row[main..]) {
-        *d = r - muf;
-        tail += (*d as f64) * (*d as f64);
-    }
-    (mu, sq.iter().map(|&v| v as f64).sum::<f64>() + tail)
-}
-
 impl FastCorrelator {
     /// Correlates two prepared frames (see [`PreparedFrame`]); same result as
     /// [`Correlator::correlate`] on the original frames.
@@ -489,9 +413,7 @@ impl FastCorrelator {
                 let brows: Vec<&[f32]> =
                     (0..g_rows + w - 1).map(|t| b.row(wrap(first + t as isize - half, n))).collect();
                 let mut g = vec![0.0f32; g_rows * w];
-                if !crate::simd::gram_band(&arows, &brows, w, &mut g) {
-                    gram_rows(&arows, &brows, w, &mut g);
-                }
+                gram_band(&arows, &brows, w, &mut g);
                 let mut dma = vec![0.0f64; h];
                 for (li, row) in out_rows.chunks_mut(w).enumerate() {
                     let i = i0 + li;
@@ -581,39 +503,6 @@ impl Correlator for FastCorrelator {
                     "pass two FastCorrelator preparations or two frames",
                 )),
             },
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The portable Gram kernel (used where no wide kernel exists) against plain dot
-    /// products, and against the dispatched kernel when the CPU has one.
-    #[test]
-    fn portable_and_dispatched_gram_kernels_agree_with_plain_dots() {
-        let mut rng = oct_core::synth::Rng::new(3);
-        for (rows, w, len) in [(1usize, 1usize, 16usize), (4, 7, 48), (7, 64, 528), (13, 5, 32)] {
-            let av: Vec<Vec<f32>> =
-                (0..rows).map(|_| (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect()).collect();
-            let bv: Vec<Vec<f32>> =
-                (0..rows + w - 1).map(|_| (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect()).collect();
-            let a: Vec<&[f32]> = av.iter().map(|v| v.as_slice()).collect();
-            let b: Vec<&[f32]> = bv.iter().map(|v| v.as_slice()).collect();
-            let mut portable = vec![0.0f32; rows * w];
-            gram_rows(&a, &b, w, &mut portable);
-            let mut dispatched = vec![0.0f32; rows * w];
-            let wide = crate::simd::gram_band(&a, &b, w, &mut dispatched);
-            for x in 0..rows {
-                for j in 0..w {
-                    let exact: f64 = a[x].iter().zip(b[x + j]).map(|(&p, &q)| p as f64 * q as f64).sum();
-                    assert!((portable[x * w + j] as f64 - exact).abs() < 1e-3, "portable ({x},{j})");
-                    if wide {
-                        assert!((dispatched[x * w + j] as f64 - exact).abs() < 1e-3, "dispatched ({x},{j})");
-                    }
-                }
-            }
         }
     }
 }
