@@ -7,15 +7,15 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
 use oct_control::controller::{AdaptiveContact, AdaptiveParams, SafetyLimits, TrackingParams};
-use oct_control::sim::{Motion, SimConfig, Simulator, TissueParams};
+use oct_control::sim::{Motion, PhantomParams, SimParams, Simulator};
 use oct_control::tactile::{TactileFilter, TactileParams, TactileState};
 use oct_core::synth::{OctParams, OctScene};
 use oct_robot_kinematics::contact::SOFT_PHANTOM_MODULUS;
 use std::hint::black_box;
 
-fn config(frames: usize) -> SimConfig {
+fn config(frames: usize) -> SimParams {
     let motion = Motion::Trapezoid { range: 0.012, speed: 0.0036, dwell: 0.0 };
-    SimConfig::thesis(TissueParams::with_modulus(SOFT_PHANTOM_MODULUS, motion), frames, 1)
+    SimParams::thesis(PhantomParams::with_modulus(SOFT_PHANTOM_MODULUS, motion), frames, 1)
 }
 
 fn step(c: &mut Criterion) {

@@ -4,7 +4,7 @@
 //! inverse for the axial coordinate <= 20 us.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use oct_robot_kinematics::ik::{IkOptions, JointMask, Task, solve};
+use oct_robot_kinematics::ik::{IkParams, JointMask, Task, solve};
 use oct_robot_kinematics::serial::joint;
 use oct_robot_kinematics::{ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams, EndoscopeWithArm};
 use std::hint::black_box;
@@ -35,7 +35,7 @@ fn forward(c: &mut Criterion) {
 fn inverse(c: &mut Criterion) {
     let arm = ArmParams::stras().build().unwrap().with_tip_force(0.05).unwrap();
     let r = robot();
-    let opts = IkOptions::default();
+    let opts = IkParams::default();
     let qa = [0.7, 0.0, 0.01];
     let xa = arm.forward(&qa).unwrap().translation[0];
     let free = JointMask::only(3, &[0]).unwrap();

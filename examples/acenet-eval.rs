@@ -22,10 +22,11 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use clap::Parser;
-use oct_acenet::data::{Sample, Task};
+use oct_acenet::data::Task;
 use oct_acenet::eval::{EvalColumns, evaluate_encoder as evaluate, markdown_table};
 use oct_acenet::metrics::PRESENCE_THRESHOLD;
 use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_core::io::WriteMode;
 
 /// First seed of the test frames.
 const TEST_SEED: u64 = 9 << 56;
@@ -86,24 +87,23 @@ struct Args {
     verbose: bool,
 }
 
+/// The model in `dir`, or the shipped one of `task`.
+fn load(dir: &Option<PathBuf>, task: Task, dev: &Device) -> Result<AceNetEncoder, oct_acenet::Error> {
+    dir.as_ref().map_or_else(|| AceNetEncoder::shipped(task), |d| AceNetEncoder::load(d, dev))
+}
+
 /// The `--styles` report: per encoder and source, mean sheath px / tissue px / presence
 /// agreement (and the mean quality when the encoder reports one).
 fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error>> {
     use oct_acenet::data::{Mixture, Source, parse_size_range};
-    use oct_acenet::eval::{mean_agreement, quality_calibration, sheath_tissue_agreement};
+    use oct_acenet::eval::agreement_report;
     let sources = Source::parse_list(&args.sources)?;
     let (alines, depth) = (parse_size_range(&args.native_alines)?, parse_size_range(&args.native_depth)?);
     let mut encoders: Vec<(String, Box<dyn SurfaceEncoder>)> = Vec::new();
     encoders.push(("classical".into(), Box::new(PathSearchEncoder::new(PathSearchParams::default())?)));
     if !args.classical_only {
-        let shipped = match &args.oct_model {
-            Some(d) => AceNetEncoder::load(d, dev)?,
-            None => AceNetEncoder::shipped(Task::Oct)?,
-        };
-        encoders.push((
-            args.oct_model.as_ref().map_or("ACE-Net shipped".into(), |d| d.display().to_string()),
-            Box::new(shipped),
-        ));
+        let name = args.oct_model.as_ref().map_or("ACE-Net shipped".into(), |d| d.display().to_string());
+        encoders.push((name, Box::new(load(&args.oct_model, Task::Oct, dev)?)));
         if let Some(list) = &args.models {
             for pair in list.split(',').filter(|p| !p.is_empty()) {
                 let (name, model) = pair.split_once('=').ok_or("--models takes NAME=MODEL pairs")?;
@@ -116,42 +116,17 @@ fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
          sheath = outer boundary, tissue = surface where both see it (px, native); presence = agreement over A-lines\n\n",
         args.frames, alines.0, alines.1, depth.0, depth.1, args.first_seed
     );
-    let _ = write!(report, "| encoder |");
-    for s in &sources {
-        let _ = write!(report, " {s} |");
-    }
-    let _ = write!(report, "\n|---|");
-    for _ in &sources {
-        let _ = write!(report, "---|");
-    }
-    report.push('\n');
-    let test: Vec<Vec<Sample>> = sources
-        .iter()
-        .map(|&s| Mixture { sources: vec![s], alines, depth }.draw_many(Task::Oct, args.first_seed, args.frames))
-        .collect::<Result<_, _>>()?;
-    let mut calib = Vec::new();
-    for (name, enc) in &mut encoders {
-        let _ = write!(report, "| {name} |");
-        for frames in &test {
-            let scored = sheath_tissue_agreement(enc.as_mut(), frames)?;
-            if args.verbose {
-                for (f, s) in frames.iter().zip(&scored) {
-                    eprintln!("{name} {:?}: {:?} quality {:?}", f.image.dim(), s.agreement, s.quality);
-                }
-            }
-            let (sh, ti, pr, q) = mean_agreement(&scored);
-            let _ = write!(report, " {sh:.1} / {ti:.1} / {pr:.3} (q {q:.2}) |");
-            calib.extend(scored);
+    let draw =
+        |s: Source| Mixture { sources: vec![s], alines, depth }.draw_many(Task::Oct, args.first_seed, args.frames);
+    let sets = sources.iter().map(|&s| Ok((s.to_string(), draw(s)?))).collect::<Result<Vec<_>, oct_acenet::Error>>()?;
+    report += &agreement_report(&mut encoders, &sets, |name, f, s| {
+        if args.verbose {
+            eprintln!("{name} {:?}: {:?} quality {:?}", f.image.dim(), s.agreement, s.quality);
         }
-        report.push('\n');
-    }
-    // Calibration of the quality score over every frame and encoder above.
-    report += "\nquality calibration (all encoders and sources): ";
-    report += &quality_calibration(&calib);
+    })?;
     Ok(report)
 }
 
-/// Mean JI / DSC / MBD per column and ms per frame.
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e}");
@@ -164,27 +139,23 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     if args.frames == 0 {
         return Err("--frames must be positive".into());
     }
-    if let Some(o) = &args.out
-        && o.exists()
-        && !args.overwrite
-    {
-        return Err(format!("{} exists; pass --overwrite to replace it", o.display()).into());
+    let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    if let Some(o) = &args.out {
+        oct_core::io::check_writable(o, mode).map_err(|e| format!("--out: {e}"))?;
     }
     let dev = Device::flex();
-    if args.styles {
-        let report = styles(&args, &dev)?;
-        print!("{report}");
-        if let Some(o) = &args.out {
-            std::fs::write(o, &report)?;
-        }
-        return Ok(());
+    let report = if args.styles { styles(&args, &dev)? } else { tables(&args, &dev)? };
+    print!("{report}");
+    if let Some(o) = &args.out {
+        oct_core::io::write_text(o, &report, mode)?;
+        println!("wrote {}", o.display());
     }
-    let load = |dir: &Option<PathBuf>, task: Task| -> Result<AceNetEncoder, oct_acenet::Error> {
-        match dir {
-            Some(d) => AceNetEncoder::load(d, &dev),
-            None => AceNetEncoder::shipped(task),
-        }
-    };
+    Ok(())
+}
+
+/// The held-out tables: ACE-Net against the classical baselines on OCT and IVUS, and the
+/// ablation with `--ablation`.
+fn tables(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error>> {
     let mut report = format!(
         "# acenet-eval: {} held-out generated frames per modality, 256 x 256, seeds from {TEST_SEED}\n\
          (JI, DSC: means over frames; MBD in px with the depth-H penalty; presence at {PRESENCE_THRESHOLD})\n",
@@ -193,8 +164,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
 
     let oct = Task::Oct.generate_many(256, 256, TEST_SEED, args.frames)?;
-    let mut net = load(&args.oct_model, Task::Oct)?;
-    for (task, model) in [("OCT", net.model().clone()), ("IVUS", load(&args.ivus_model, Task::Ivus)?.model().clone())] {
+    let mut net = load(&args.oct_model, Task::Oct, dev)?;
+    for (task, model) in
+        [("OCT", net.model().clone()), ("IVUS", load(&args.ivus_model, Task::Ivus, dev)?.model().clone())]
+    {
         let parts = model.param_counts();
         let total: usize = parts.iter().map(|p| p.1).sum();
         let list: Vec<String> = parts.iter().map(|(n, c)| format!("{n} {c}")).collect();
@@ -207,7 +180,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     report += &markdown_table("OCT (sheath, mucosa, submucosa, muscularis)", &cols, &rows);
 
     let ivus = Task::Ivus.generate_many(256, 256, TEST_SEED, args.frames)?;
-    let mut net = load(&args.ivus_model, Task::Ivus)?;
+    let mut net = load(&args.ivus_model, Task::Ivus, dev)?;
     let cols = EvalColumns::for_task(Task::Ivus);
     let mut rows = vec![evaluate("ACE-Net (small)", &mut net, &[], &cols, &ivus)?];
     let mut classical = IvusPathSearchEncoder::default();
@@ -216,23 +189,12 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
 
     if let Some(dir) = &args.ablation {
         let mut rows = Vec::new();
-        for (name, label) in [
-            ("full", "ACE-Net (small)"),
-            ("no-presence", "w/o presence encoder"),
-            ("one-branch", "f1 only (one branch)"),
-            ("no-backbone", "w/o backbone"),
-            ("no-aux", "w/o auxiliary encoder"),
-        ] {
-            let mut m = AceNetEncoder::load(dir.join(name), &dev)?;
+        for (name, label) in oct_acenet::eval::ABLATIONS {
+            let mut m = AceNetEncoder::load(dir.join(name), dev)?;
             rows.push(evaluate(label, &mut m, &[], &cols, &ivus)?);
         }
         report += &markdown_table(&format!("Ablation on IVUS (models in {})", dir.display()), &cols, &rows);
     }
     let _ = writeln!(report, "\n(total {:.0} s)", started.elapsed().as_secs_f64());
-    print!("{report}");
-    if let Some(o) = &args.out {
-        std::fs::write(o, &report)?;
-        println!("wrote {}", o.display());
-    }
-    Ok(())
+    Ok(report)
 }

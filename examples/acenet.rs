@@ -15,13 +15,13 @@ use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
 use oct_acenet::{ModelSpec, encode_all};
 use oct_core::SurfaceSet;
 use oct_core::display::{PALETTE, surface_overlay};
-use oct_core::io::frames::{FrameOptions, read_frames};
+use oct_core::io::frames::{FrameParams, read_frames};
 use oct_core::io::{WriteMode, npy, png};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model: ModelSpec = std::env::args().nth(1).as_deref().unwrap_or("oct").parse()?;
     let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data");
-    let input = read_frames(data.join("sample_oct.npy"), &FrameOptions::default())?;
+    let input = read_frames(data.join("sample_oct.npy"), &FrameParams::default())?;
     let mut encoder = model.open(&burn::prelude::Device::flex(), 16)?;
     let objects = encoder.objects();
     let views: Vec<_> = input.frames.iter().map(|f| f.view()).collect();

@@ -22,7 +22,7 @@
 
 mod common;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Parser;
@@ -30,6 +30,7 @@ use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
 use ndarray::Array2;
 use oct_core::NonFinitePolicy;
 use oct_core::io::{self, WriteMode};
+use oct_denurd::Pullback;
 use oct_denurd::reference::{Calibration, ReferenceStack, RulerModel};
 
 #[derive(Parser, Debug)]
@@ -80,31 +81,17 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    for (name, v) in [("--pullback-speed", args.pullback_speed), ("--frame-rate", args.frame_rate)] {
-        if !(v.is_finite() && v > 0.0 && v <= 1e6) {
-            return Err(format!("{name} {v}: must be a positive number").into());
-        }
-    }
-    if !args.start.is_finite() {
-        return Err(format!("--start {}: must be finite", args.start).into());
-    }
+    let pullback = Pullback::from_mm(args.start, args.pullback_speed, args.frame_rate)?;
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    if !args.overwrite {
-        for f in ["stack.npy", "stack.json", "calibration.png"] {
-            let p = args.out.join(f);
-            if p.exists() {
-                return Err(format!("{} exists: pass --overwrite to replace it", p.display()).into());
-            }
-        }
+    let outputs = ["stack.npy", "stack.json", "calibration.png"].map(|f| args.out.join(f));
+    if let Some(p) = outputs.iter().find(|p| !args.overwrite && p.exists()) {
+        return Err(format!("{} exists: pass --overwrite to replace it", p.display()).into());
     }
     let stream = io::read_stream(&args.input, NonFinitePolicy::Reject)?;
     let frames: Vec<Array2<f32>> = stream.frames().map(|f| f.to_owned()).collect();
-    let step_m = args.pullback_speed * 1e-3 / args.frame_rate;
-    let positions: Vec<f64> = (0..frames.len()).map(|k| args.start * 1e-3 + k as f64 * step_m).collect();
-    let mut model = RulerModel::new(args.pitch * 1e-3);
-    model.normal_rad = args.normal_deg.map(f64::to_radians);
-    model.min_depth = args.min_depth;
-    model.min_quality = args.min_quality;
+    let positions: Vec<f64> = (0..frames.len()).map(|k| pullback.position(k)).collect();
+    let (normal_rad, min_depth, min_quality) = (args.normal_deg.map(f64::to_radians), args.min_depth, args.min_quality);
+    let model = RulerModel { normal_rad, min_depth, min_quality, ..RulerModel::new(args.pitch * 1e-3) };
     let t0 = Instant::now();
     let cal = ReferenceStack::calibrate(&frames, &positions, &model)?;
     let secs = t0.elapsed().as_secs_f64();
@@ -120,7 +107,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         stack.len(),
         stack.frame_shape().0,
         stack.frame_shape().1,
-        step_m * 1e3,
+        pullback.speed_m_s * pullback.frame_period_s * 1e3,
         stack.quality(),
         stack.entries().iter().filter(|e| e.calibrated).count(),
         stack.len()
@@ -138,16 +125,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 
 /// The traced ruler of up to 6 entries before (raw) and after (rotated by the calibration),
 /// with the fitted curve; and every entry's rotation and residual.
-fn picture(
-    cal: &Calibration,
-    frames: &[Array2<f32>],
-    path: &std::path::Path,
-) -> Result<(), Box<dyn std::error::Error>> {
+fn picture(cal: &Calibration, frames: &[Array2<f32>], path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let stack = &cal.stack;
     let (n, depth) = stack.frame_shape();
     let mut c = Canvas::new(1500, 520, WHITE);
-    let picks: Vec<usize> = (0..6).map(|j| j * (frames.len() - 1) / 5).collect::<Vec<_>>();
-    let mut picks = picks;
+    let mut picks: Vec<usize> = (0..6).map(|j| j * (frames.len() - 1) / 5).collect();
     picks.dedup();
     let ruler = *stack.ruler().expect("calibrated");
     let yr = (depth as f64, 0.0);
@@ -155,14 +137,8 @@ fn picture(
     let m0 = ruler.normal_rad * n as f64 / std::f64::consts::TAU;
     let centre = |x: f64| (x - m0 + n as f64 / 2.0).rem_euclid(n as f64);
     for (panel, title) in [(0usize, "RULER AS RECORDED"), (1, "RULER AFTER CALIBRATION")] {
-        let ax = Axes {
-            left: 70.0 + panel as f64 * 470.0,
-            top: 40.0,
-            width: 400.0,
-            height: 420.0,
-            x: (0.0, n as f64),
-            y: yr,
-        };
+        let (left, x) = (70.0 + panel as f64 * 470.0, (0.0, n as f64));
+        let ax = Axes { left, top: 40.0, width: 400.0, height: 420.0, x, y: yr };
         ax.draw(&mut c, title, "A-LINE (TURNED: RULER NORMAL AT THE CENTRE)", "DEPTH (PX)");
         for (j, &k) in picks.iter().enumerate() {
             let cont = &cal.contours[k];

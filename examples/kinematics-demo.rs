@@ -15,20 +15,9 @@ use std::time::Instant;
 use clap::Parser;
 use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
 use oct_robot_kinematics::contact::{ContactParams, SOFT_PHANTOM_MODULUS, STIFF_PHANTOM_MODULUS};
-use oct_robot_kinematics::ik::IkOptions;
+use oct_robot_kinematics::ik::IkParams;
 use oct_robot_kinematics::serial::joint;
-use oct_robot_kinematics::{
-    ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams, EndoscopeWithArm, JointKind,
-};
-
-/// How the arm sits on the endoscope (`--mount`).
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-enum Mount {
-    /// Physical: in the endoscope's channel.
-    Channel,
-    /// The equation as printed in the thesis.
-    Thesis,
-}
+use oct_robot_kinematics::{ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams, EndoscopeWithArm};
 
 #[derive(Parser)]
 #[command(about = "Continuum kinematics of the endoscope and its compliant OCT arm")]
@@ -49,8 +38,8 @@ struct Args {
     #[arg(long, default_value_t = 0.0)]
     force_mn: f64,
     /// How the arm sits on the endoscope: `channel` (physical) or `thesis` (eq. as printed).
-    #[arg(long, value_enum, default_value_t = Mount::Channel)]
-    mount: Mount,
+    #[arg(long, default_value = "channel")]
+    mount: ArmMount,
     /// Where to write the figure (default: kinematics.png in a new kinematics-out folder).
     #[arg(long)]
     figure: Option<PathBuf>,
@@ -73,27 +62,20 @@ fn main() {
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
-    let mount = match args.mount {
-        Mount::Channel => ArmMount::Channel { channel_offset: [0.0; 3] },
-        Mount::Thesis => ArmMount::ThesisLiteral,
-    };
-    let force = args.force_mn * 1e-3;
+    let (mount, force) = (args.mount, args.force_mn * 1e-3);
     let r = robot(mount, force)?;
     let mut q = r.home();
     q[joint::BETA_E] = args.beta_e_deg.to_radians();
     q[joint::ETA_E] = args.eta_e_deg.to_radians();
     q[joint::BETA_A] = args.beta_a_deg.to_radians();
     q[joint::T_K] = args.translation_mm * 1e-3;
+    println!("STRAS-like endoscope + OCT arm ({} mount), tip force {:.1} mN", args.mount, args.force_mn);
+    println!("joints:");
     for (v, j) in q.iter().zip(r.joints()) {
         if !j.contains(*v) {
             eprintln!("warning: {} = {v:.4} is outside its limits [{:.4}, {:.4}]", j.name, j.min, j.max);
         }
-    }
-
-    println!("STRAS-like endoscope + OCT arm ({:?} mount), tip force {:.1} mN", args.mount, args.force_mn);
-    println!("joints:");
-    for (v, j) in q.iter().zip(r.joints()) {
-        let (val, unit) = if j.kind == JointKind::Translation { (v * 1e3, "mm") } else { (v.to_degrees(), "deg") };
+        let (val, unit) = j.readable(*v);
         println!("  {:8} = {val:9.3} {unit}", j.name);
     }
     let mut act = vec![0.0; r.actuator_count()];
@@ -114,14 +96,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         "axial sensitivity dT0[0]: {:.4} mm per deg of beta_a, {:.4} mm per deg of beta_e, {:.4} mm per mN of force",
         state.jacobian.linear(joint::BETA_A)[0] * 1e3 * 1f64.to_radians(),
         state.jacobian.linear(joint::BETA_E)[0] * 1e3 * 1f64.to_radians(),
-        {
-            let base = r.second_base(&q)?;
-            let c = r.second().compliance_direction(&q[joint::BETA_A..])?;
-            base.rotate_vector(c)[0]
-        }
+        r.tip_compliance(&q)?[0]
     );
 
-    let opts = IkOptions::default();
+    let opts = IkParams::default();
     let x0 = state.pose.translation[0];
     println!("follow the tissue 1 mm further out (T0[0] + 1 mm):");
     for (name, drive) in [("arm", AxialDrive::Arm), ("endoscope", AxialDrive::Endoscope), ("both", AxialDrive::Both)] {
@@ -155,13 +133,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     }
 
     let path = match args.figure {
+        Some(p) if p.exists() && !args.overwrite => {
+            return Err(format!("{} exists; pass --overwrite", p.display()).into());
+        }
         Some(p) => {
-            if p.exists() && !args.overwrite {
-                return Err(format!("{} exists; pass --overwrite to replace it", p.display()).into());
-            }
-            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir)?;
-            }
+            p.parent().filter(|d| !d.as_os_str().is_empty()).map(std::fs::create_dir_all).transpose()?;
             p
         }
         None => oct_core::io::fresh_dir("kinematics-out")?.join("kinematics.png"),
@@ -205,19 +181,11 @@ fn figure(path: &std::path::Path, mount: ArmMount) -> Result<(), Box<dyn std::er
         let mut q = r.home();
         q[joint::BETA_E] = deg.to_radians();
         q[joint::BETA_A] = 39f64.to_radians();
-        let endo: Vec<(f64, f64)> = r.first().backbone(&q[..4], 40)?.iter().map(|p| (p[2] * 1e3, p[0] * 1e3)).collect();
+        let (endo, arm) = r.backbones(&q, 40, 30)?;
+        let zx = |pts: Vec<[f64; 3]>| pts.iter().map(|p| (p[2] * 1e3, p[0] * 1e3)).collect::<Vec<_>>();
+        let (endo, arm_pts) = (zx(endo), zx(arm));
         a2.polyline(&mut c, &endo, GREY, 9.0, None);
         a2.polyline(&mut c, &endo, CYCLE[k], 2.0, None);
-        let base = r.second_base(&q)?;
-        let arm_pts: Vec<(f64, f64)> = r
-            .second()
-            .backbone(&q[4..], 30)?
-            .iter()
-            .map(|p| {
-                let w = base.transform_point(*p);
-                (w[2] * 1e3, w[0] * 1e3)
-            })
-            .collect();
         a2.polyline(&mut c, &arm_pts, CYCLE[k], 2.0, None);
         let tip = arm_pts[arm_pts.len() - 1];
         let (x, y) = a2.px(tip.0, tip.1);

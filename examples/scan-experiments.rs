@@ -10,20 +10,12 @@
 
 mod common;
 
-use std::ops::Not;
-
 use clap::Parser;
-use common::plot::{Axes, CYCLE, Canvas, WHITE};
+use common::plot::{Axes, BLACK, CYCLE, Canvas, WHITE};
 use oct_acenet::SurfaceEncoder;
-use oct_control::experiments::{
-    Run, STIFFNESS, SWEEP_CONTROLLERS, SWEEP_SPEEDS_MM_S, speed_sweep, speed_sweep_markdown, table_4_2,
-    table_4_2_markdown, table_4_3_markdown,
-};
-use oct_control::grid::{
-    CellResult, FORCE_TARGET_MN, Grid, GridCell, MotionShape, VISIBLE_TARGET, judge_cell, results_csv, summary,
-};
-use oct_control::sim::{Drive, SimMetrics, Simulator};
-use oct_control::spec::ControllerSpec;
+use oct_control::experiments::{self as exp, SWEEP_SPEEDS_MM_S};
+use oct_control::grid::{self, CellResult, FORCE_TARGET_MN, Grid, GridCell, VISIBLE_TARGET};
+use oct_control::{sim::Simulator, spec::ControllerSpec};
 
 #[derive(Parser)]
 #[command(about = "Table 4.2, Table 4.3 and fig. 4.15 of the thesis, in simulation")]
@@ -75,41 +67,28 @@ fn main() {
     }
 }
 
+/// `--out`, which must not exist yet, or a fresh folder named after `default`.
+fn out_dir(given: &Option<String>, default: &str) -> Result<std::path::PathBuf, Box<dyn std::error::Error>> {
+    match given {
+        Some(d) if std::path::Path::new(d).exists() => Err(format!("{d} exists; choose a new --out folder").into()),
+        Some(d) => Ok(std::fs::create_dir_all(d).map(|_| d.into()).map_err(|e| format!("--out {d}: {e}"))?),
+        None => Ok(oct_core::io::fresh_dir(default)?),
+    }
+}
+
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let a = Args::parse();
     if a.grid {
-        return grid(&a);
+        return run_grid(&a);
     }
     let (frames, sweep_frames) = if a.quick { (120, 160) } else { (a.frames, a.sweep_frames) };
-    let out = match &a.out {
-        Some(d) => {
-            let p = std::path::PathBuf::from(d);
-            if p.exists() {
-                return Err(format!("{d} exists; choose a new --out folder").into());
-            }
-            std::fs::create_dir_all(&p)?;
-            p
-        }
-        None => oct_core::io::fresh_dir("scan-experiments-out")?,
-    };
+    let out = out_dir(&a.out, "scan-experiments-out")?;
     let started = std::time::Instant::now();
-    let table = table_4_2(frames, a.seed)?;
-    print!("{}", table_4_2_markdown(&table, frames));
-    print!("{}", table_4_3_markdown(&table, a.seed));
-    let sweep = speed_sweep(sweep_frames, a.seed)?;
-    print!("{}", speed_sweep_markdown(&sweep, sweep_frames));
-    let speeds = SWEEP_SPEEDS_MM_S;
-    let mut curves: Vec<(String, Vec<SimMetrics>)> = Vec::new();
-    for (si, (sname, _)) in STIFFNESS.iter().enumerate() {
-        for tr in 0..2 {
-            for (mi, m) in SWEEP_CONTROLLERS.into_iter().enumerate() {
-                let pick = |r: &&Run| (r.stiffness, r.condition, r.controller) == (si, tr, m);
-                let ms = sweep.iter().filter(pick).map(|r| r.result.metrics).collect();
-                let label = ["8 HZ", "8 HZ DIST+FF", "32 HZ"][mi];
-                curves.push((format!("{} {}{}", sname.to_uppercase(), label, if tr == 1 { " +TA" } else { "" }), ms));
-            }
-        }
-    }
+    let table = exp::table_4_2(frames, a.seed)?;
+    print!("{}{}", exp::table_4_2_markdown(&table, frames), exp::table_4_3_markdown(&table, a.seed));
+    let sweep = exp::speed_sweep(sweep_frames, a.seed)?;
+    print!("{}", exp::speed_sweep_markdown(&sweep, sweep_frames));
+    let (speeds, curves) = (SWEEP_SPEEDS_MM_S, exp::sweep_curves(&sweep));
     // Plot: visible rate and force against speed.
     let mut c = Canvas::new(1200, 520, WHITE);
     let left = Axes { left: 80.0, top: 50.0, width: 480.0, height: 380.0, x: (0.0, 20.0), y: (0.0, 1.0) };
@@ -136,29 +115,26 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-fn grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
+fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let (cells, seed) = if a.tuning { (Grid::tuning(), 101) } else { (Grid::report().cells(), a.seed) };
     let cells: Vec<GridCell> =
         cells.into_iter().filter(|c| a.max_speed.is_none_or(|v| c.speed <= v * 1e-3 + 1e-12)).collect();
-    let out = match &a.out {
-        Some(d) => {
-            std::fs::create_dir(d).map_err(|e| format!("--out {d}: {e}"))?;
-            std::path::PathBuf::from(d)
-        }
-        None => oct_core::io::fresh_dir("scan-grid-out")?,
-    };
+    let out = out_dir(&a.out, "scan-grid-out")?;
     let started = std::time::Instant::now();
     let runs: Vec<CellResult> = {
         use rayon::prelude::*;
         let judge = |cell: &GridCell| -> Result<CellResult, oct_control::Error> {
-            let mut enc = Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?;
-            let encoder: Option<&mut dyn SurfaceEncoder> = a.truth.not().then_some(&mut enc);
-            judge_cell(cell, a.controller, a.rate, a.min_seconds, seed, encoder)
+            let mut enc = match a.truth {
+                true => None,
+                false => Some(Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?),
+            };
+            let encoder = enc.as_mut().map(|e| e as &mut dyn SurfaceEncoder);
+            grid::judge_cell(cell, a.controller, a.rate, a.min_seconds, seed, encoder)
         };
         cells.par_iter().map(|c| judge(c).map_err(|e| format!("{}: {e}", c.label()))).collect::<Result<_, _>>()?
     };
     let csv_path = out.join("grid.csv");
-    oct_core::io::write_text(&csv_path, &results_csv(&runs), oct_core::io::WriteMode::CreateNew)?;
+    oct_core::io::write_text(&csv_path, &grid::results_csv(&runs), oct_core::io::WriteMode::CreateNew)?;
     println!(
         "## Grid: {} cells, controller {}, encoder {}, {} Hz with one frame of latency, seed {seed}{}\n",
         runs.len(),
@@ -167,91 +143,54 @@ fn grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
         a.rate,
         if a.tuning { " (tuning cells)" } else { "" }
     );
-    print!("{}", summary(&runs));
+    print!("{}", grid::summary(&runs));
     let png = out.join("grid.png");
     heat_map(&runs, &Grid::report(), &png)?;
     println!("\nwrote {} and {} in {:.0} s", csv_path.display(), png.display(), started.elapsed().as_secs_f64());
     Ok(())
 }
 
-/// One panel per (drive, motion, translation); rows modulus x range, columns speed; the
-/// colour is the visible rate (red below 0.8, green at the target), the text the force.
+/// One panel per (drive, motion, translation) of [`Grid::panels`]; rows modulus x range,
+/// columns speed; the colour is the visible rate (red below 0.8, green at the target), the
+/// text the force.
 fn heat_map(runs: &[CellResult], g: &Grid, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     let (cw, ch) = (64.0, 22.0);
-    let rows = g.moduli.len() * g.ranges.len();
-    let cols = g.speeds.len();
-    let (pw, ph) = (150.0 + cw * cols as f64, 60.0 + ch * rows as f64);
-    let panels: Vec<(Drive, MotionShape, bool)> = g
-        .drives
-        .iter()
-        .flat_map(|&d| g.shapes.iter().flat_map(move |&s| [false, true].map(move |t| (d, s, t))))
-        .collect();
-    let ncol = 4usize;
-    let nrow = panels.len().div_ceil(ncol);
+    let (pw, ph) = (150.0 + cw * g.speeds.len() as f64, 60.0 + ch * (g.moduli.len() * g.ranges.len()) as f64);
+    let panels = g.panels(runs);
+    let (ncol, nrow) = (4usize, panels.len().div_ceil(4));
     let mut c = Canvas::new((pw * ncol as f64 + 20.0) as usize, (ph * nrow as f64 + 70.0) as usize, WHITE);
-    c.text(
-        10.0,
-        8.0,
-        "visible rate (colour) and mean force in mN (text) per cell; grey frame: beyond the drive's reach",
-        [0, 0, 0],
-        2,
-    );
-    for (k, &(drive, shape, trans)) in panels.iter().enumerate() {
-        let x0 = 10.0 + pw * (k % ncol) as f64;
-        let y0 = 40.0 + ph * (k / ncol) as f64;
-        let title = format!(
-            "{} {} {}",
-            if drive == Drive::Arm { "arm" } else { "endoscope" },
-            if shape == MotionShape::Trapezoid { "trapezoid" } else { "sinusoid" },
-            if trans { "+translation" } else { "" }
-        );
-        c.text(x0, y0, &title, [0, 0, 0], 1);
+    let title = "visible rate (colour) and mean force in mN (text) per cell; grey frame: beyond the drive's reach";
+    c.text(10.0, 8.0, title, BLACK, 2);
+    for (k, panel) in panels.iter().enumerate() {
+        let (x0, y0) = (10.0 + pw * (k % ncol) as f64, 40.0 + ph * (k / ncol) as f64);
+        c.text(x0, y0, &panel.title, BLACK, 1);
         for (j, &v) in g.speeds.iter().enumerate() {
-            c.text(x0 + 130.0 + cw * j as f64, y0 + 14.0, &format!("{:.0}mm/s", v * 1e3), [0, 0, 0], 1);
+            c.text(x0 + 130.0 + cw * j as f64, y0 + 14.0, &format!("{:.0}mm/s", v * 1e3), BLACK, 1);
         }
-        for (mi, &e) in g.moduli.iter().enumerate() {
-            for (ri, &range) in g.ranges.iter().enumerate() {
-                let row = mi * g.ranges.len() + ri;
-                let y = y0 + 28.0 + ch * row as f64;
-                c.text(x0, y + 6.0, &format!("{:.0}kPa {:.0}mm", e * 1e-3, range * 1e3), [0, 0, 0], 1);
-                for (j, &v) in g.speeds.iter().enumerate() {
-                    let Some(r) = runs.iter().find(|r| {
-                        let q = r.cell;
-                        q.drive == drive
-                            && q.shape == shape
-                            && q.translation == trans
-                            && q.modulus == e
-                            && q.range == range
-                            && q.speed == v
-                    }) else {
-                        continue;
-                    };
-                    let x = x0 + 126.0 + cw * j as f64;
-                    let vis = r.metrics.visible_rate;
-                    let t = ((vis - 0.8) / (VISIBLE_TARGET - 0.8)).clamp(0.0, 1.0);
-                    let mut col = [(230.0 - 150.0 * t) as u8, (90.0 + 130.0 * t) as u8, 90u8];
-                    if vis >= VISIBLE_TARGET && r.metrics.force_mean_mn > FORCE_TARGET_MN {
-                        col = [240, 200, 60];
-                    }
-                    for yy in 0..(ch as i64 - 2) {
-                        for xx in 0..(cw as i64 - 2) {
-                            let edge = yy < 2 || xx < 2 || yy >= ch as i64 - 4 || xx >= cw as i64 - 4;
-                            let px = if edge && !r.reachable { [120, 120, 120] } else { col };
-                            c.set(x as i64 + xx, y as i64 + yy, px);
-                        }
-                    }
-                    c.text(x + 6.0, y + 6.0, &format!("{:.2}/{:.0}", vis, r.metrics.force_mean_mn), [0, 0, 0], 1);
+        for (row, (label, cells)) in panel.rows.iter().enumerate() {
+            let y = y0 + 28.0 + ch * row as f64;
+            c.text(x0, y + 6.0, label, BLACK, 1);
+            for (j, r) in cells.iter().enumerate() {
+                let Some(r) = r else { continue };
+                let x = x0 + 126.0 + cw * j as f64;
+                let vis = r.metrics.visible_rate;
+                let t = ((vis - 0.8) / (VISIBLE_TARGET - 0.8)).clamp(0.0, 1.0);
+                let mut col = [(230.0 - 150.0 * t) as u8, (90.0 + 130.0 * t) as u8, 90u8];
+                if vis >= VISIBLE_TARGET && r.metrics.force_mean_mn > FORCE_TARGET_MN {
+                    col = [240, 200, 60];
                 }
+                for yy in 0..(ch as i64 - 2) {
+                    for xx in 0..(cw as i64 - 2) {
+                        let edge = yy < 2 || xx < 2 || yy >= ch as i64 - 4 || xx >= cw as i64 - 4;
+                        c.set(x as i64 + xx, y as i64 + yy, if edge && !r.reachable { [120; 3] } else { col });
+                    }
+                }
+                c.text(x + 6.0, y + 6.0, &format!("{:.2}/{:.0}", vis, r.metrics.force_mean_mn), BLACK, 1);
             }
         }
     }
-    c.text(
-        10.0,
-        ph * nrow as f64 + 46.0,
-        "green: visible >= 0.95 at <= 50 mN; yellow: visible but pressing harder; red: visible < 0.8",
-        [0, 0, 0],
-        1,
-    );
+    let legend = "green: visible >= 0.95 at <= 50 mN; yellow: visible but pressing harder; red: visible < 0.8";
+    c.text(10.0, ph * nrow as f64 + 46.0, legend, BLACK, 1);
     c.save(path)?;
     Ok(())
 }

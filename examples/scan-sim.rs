@@ -19,7 +19,7 @@ use ndarray::Array2;
 use oct_acenet::SurfaceEncoder;
 use oct_control::grid::MotionShape;
 use oct_control::scan::ScanParams;
-use oct_control::sim::{Drive, MAX_FRAMES, SimConfig, SimResult, Simulator, TissueParams};
+use oct_control::sim::{Drive, MAX_FRAMES, PhantomParams, SimParams, SimResult, Simulator};
 use oct_control::spec::{ControllerSpec, Override};
 use oct_control::tactile::TactileParams;
 use oct_core::io::{WriteMode, check_writable, png, write_text};
@@ -109,8 +109,8 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         return Err(format!("--frames {}: 1 to {MAX_FRAMES} (3.5 h of scanning at 8 Hz per run)", a.frames).into());
     }
     let motion = a.motion.motion(a.tissue_range * 1e-3, a.tissue_speed * 1e-3);
-    let tissue = TissueParams::with_modulus(a.tissue_modulus * 1e3, motion);
-    let mut config = SimConfig::thesis(tissue, a.frames, a.seed);
+    let tissue = PhantomParams::with_modulus(a.tissue_modulus * 1e3, motion);
+    let mut config = SimParams::thesis(tissue, a.frames, a.seed);
     config.drive = a.drive;
     config.scan = a.arm_translation.then(|| ScanParams::thesis(0.0));
     let rate = a.rate.unwrap_or(a.controller.default_rate());

@@ -64,7 +64,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let ext = input.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let (stream, scale, dtype) = match ext.as_deref() {
         Some("dcm") | Some("dicom") => {
-            let opts = io::dicom::DicomOptions::default();
+            let opts = io::dicom::DicomParams::default();
             let (stream, meta, centre) = io::dicom::read_stream(&input, NonFinitePolicy::Reject, &opts)?;
             println!("{}", meta.summary(centre.as_ref()));
             (stream, 1.0 / meta.full_scale(), format!("DICOM, {} bits", meta.bits_stored))

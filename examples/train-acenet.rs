@@ -29,11 +29,10 @@ use burn::module::Module;
 use clap::Parser;
 use common::plot::{Axes, CYCLE, Canvas, WHITE};
 use oct_acenet::data::{Mixture, Source, Task, parse_size_range};
-use oct_acenet::fit::{Budget, FitEvent, FitParams, Progress, Record, TrainingData, Validation, split_every};
+use oct_acenet::fit::{Budget, FitEvent, FitParams, Manifest, Record, Start, TrainingData};
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
 use oct_acenet::train::{TrainParams, Trainer};
 use oct_acenet::{AceNetConfig, ModelSpec};
-use serde::Serialize;
 
 #[derive(Parser, Debug)]
 #[command(about = "Train ACE-Net on generated OCT or IVUS scenes")]
@@ -126,24 +125,6 @@ struct Args {
     no_aux: bool,
 }
 
-#[derive(Debug, Serialize)]
-struct Manifest<'a> {
-    command: String,
-    task: &'a str,
-    git_revision: String,
-    machine: String,
-    minutes_trained: f64,
-    steps: usize,
-    samples: u64,
-    plan: &'a FitParams,
-    sources: String,
-    init: Option<String>,
-    params: &'a TrainParams,
-    parameters: usize,
-    config: &'a AceNetConfig,
-    validation: Validation,
-}
-
 fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let mut c = Canvas::new(1000, 420, WHITE);
     let xmax = history.last().map_or(1.0, |r| r.step as f64).max(1.0);
@@ -152,10 +133,7 @@ fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<d
     left.draw(&mut c, "coordinate error", "step", "px");
     let tr: Vec<_> = history.iter().map(|r| (r.step as f64, r.train_coord_px as f64)).collect();
     let va: Vec<_> = history.iter().map(|r| (r.step as f64, r.val_coord_px as f64)).collect();
-    left.polyline(&mut c, &tr, CYCLE[0], 1.5, None);
-    left.polyline(&mut c, &va, CYCLE[1], 2.0, None);
-    left.legend(&mut c, 0, "train L_c", CYCLE[0], None);
-    left.legend(&mut c, 1, "validation L_c", CYCLE[1], None);
+    left.series(&mut c, &[("train L_c", &tr, 1.5), ("validation L_c", &va, 2.0)]);
     let right = Axes { left: 570.0, top: 40.0, width: 380.0, height: 320.0, x: (0.0, xmax), y: (0.0, 1.0) };
     right.draw(&mut c, "validation Dice", "step", "DSC");
     for (j, name) in objects.iter().enumerate() {
@@ -191,15 +169,8 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     };
     plan.check()?;
     let ckpt = args.out.join("checkpoint");
-    let has_content = args.out.exists()
-        && std::fs::read_dir(&args.out).map_err(|e| format!("--out {}: {e}", args.out.display()))?.next().is_some();
-    if has_content && !args.resume && !args.overwrite {
-        return Err(format!(
-            "{} is not empty: pass --resume to continue or --overwrite to start over",
-            args.out.display()
-        )
-        .into());
-    }
+    oct_core::io::check_output_dir(&args.out, args.resume || args.overwrite)
+        .map_err(|e| format!("--out: {e} (--resume continues, --overwrite starts over)"))?;
     if args.init.is_some() && (args.resume || args.no_presence || args.one_branch || args.no_backbone || args.no_aux) {
         return Err("--init takes the model's own configuration: no --resume or ablation flags with it".into());
     }
@@ -214,31 +185,17 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         lr_stage2: args.lr_stage2.unwrap_or(defaults.lr_stage2),
         ..defaults
     };
-    if !(params.lr_stage1 > 0.0 && params.lr_stage1 < 1.0 && params.lr_stage2 > 0.0 && params.lr_stage2 < 1.0) {
-        return Err("--lr-stage1 / --lr-stage2 must be in (0, 1)".into());
-    }
+    params.check()?;
     let device = args.device.device()?;
-    let (mut trainer, progress) = if args.resume {
-        let (t, p) = Trainer::resume(&ckpt, params.clone(), &device)?;
-        if t.cfg != cfg {
-            return Err("the checkpoint's configuration differs from the flags given".into());
-        }
-        println!("resuming at step {} ({:.1} min)", p.step, p.minutes);
-        (t, p)
-    } else if let Some(init) = &args.init {
-        let enc = init.parse::<ModelSpec>()?.open_acenet(&device)?;
-        if enc.config().objects != cfg.objects {
-            let (got, want) = (&enc.config().objects, &cfg.objects);
-            return Err(format!("--init {init}: its objects {got:?} are not the task's {want:?}").into());
-        }
-        cfg = enc.config().clone();
-        (Trainer::from_model(cfg.clone(), enc.model().clone(), params.clone(), &device), Progress::default())
-    } else {
-        (Trainer::new(cfg.clone(), params.clone(), &device, args.seed)?, Progress::default())
+    let start = match (&args.init, args.resume) {
+        (_, true) => Start::Resume(&ckpt),
+        (Some(init), false) => Start::From(Box::new(init.parse::<ModelSpec>()?.open_acenet(&device)?)),
+        (None, false) => Start::Fresh { seed: args.seed },
     };
-    let sources = Source::parse_list(&args.sources)?;
-    if task == Task::Ivus && sources.iter().any(|s| *s != Source::Generator) {
-        return Err("--sources: IVUS has only the `generator` source".into());
+    let (mut trainer, progress) = Trainer::start(start, cfg, params.clone(), &device)?;
+    let cfg = trainer.cfg.clone();
+    if args.resume {
+        println!("resuming at step {} ({:.1} min)", progress.step, progress.minutes);
     }
     let (data, val) = match &args.data {
         Some(dir) => {
@@ -247,20 +204,17 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                 None => oct_acenet::labelme::PolarLabels::identity(),
             };
             let layout = args.layout.parse()?;
-            let all = oct_acenet::data::load_folder(dir, task.objects(), layout, &labels, cfg.alines, cfg.depth)?;
-            let (val, train) = split_every(all, 10);
-            if train.is_empty() {
-                return Err(format!("{}: too few annotated frames (need at least 2)", dir.display()).into());
-            }
-            println!("{}: {} training and {} validation frames", dir.display(), train.len(), val.len());
-            (TrainingData::Frames(train), val)
+            let (data, val) = TrainingData::from_folder(dir, task, layout, &labels, cfg.alines, cfg.depth)?;
+            println!("{}: {} validation frames held out", dir.display(), val.len());
+            (data, val)
         }
         None => {
             let mixture = Mixture {
-                sources,
+                sources: Source::parse_list(&args.sources)?,
                 alines: parse_size_range(&args.native_alines)?,
                 depth: parse_size_range(&args.native_depth)?,
             };
+            mixture.check(task)?;
             let data = TrainingData::Generated { task, mixture };
             let val = data.validation_set(args.val_frames)?;
             (data, val)
@@ -302,28 +256,22 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     plot(&progress.history, &cfg.objects, &curves)?;
     let manifest = Manifest {
         command: std::env::args().collect::<Vec<_>>().join(" "),
-        task: task.name(),
+        task: task.name().into(),
         git_revision: common::git_revision(),
         machine: format!("{} CPU threads (rayon), flex backend", rayon::current_num_threads()),
         minutes_trained: progress.minutes,
         steps: progress.step,
         samples: progress.samples,
-        plan: &plan,
+        plan,
         sources: args.sources.clone(),
         init: args.init.clone(),
-        params: &params,
+        params,
         parameters: model.num_params(),
-        config: &cfg,
-        validation: v.clone(),
+        config: cfg.clone(),
+        validation: v,
     };
-    std::fs::write(args.out.join("manifest.json"), serde_json::to_string_pretty(&manifest)?)?;
-    println!("final validation ({} frames):", v.frames);
-    for (j, o) in cfg.objects.iter().enumerate() {
-        match (v.jaccard.get(j), v.dice.get(j)) {
-            (Some(ji), Some(dsc)) => println!("  {o:<12} JI {ji:.3}  DSC {dsc:.3}  MBD {:.2} px", v.mbd_px[j]),
-            _ => println!("  {o:<12} annotated-boundary error {:.2} px", v.mbd_px[j]),
-        }
-    }
+    manifest.write(&args.out)?;
+    print!("final validation ({} frames):\n{}", manifest.validation.frames, manifest.validation);
     let out = args.out.display();
     println!(
         "wrote {out}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, manifest.json, history.csv, curves.png}} after {} steps, {:.1} min",

@@ -20,23 +20,10 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use clap::Parser;
-use common::plot::{Axes, CYCLE, Canvas, WHITE};
+use common::plot::{Axes, Canvas, WHITE};
 use oct_core::synth::catheter::Style;
-use oct_denurd::cnn::ModelConfig;
-use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Progress, Record};
-use oct_denurd::cnn::nets::{RotationNetConfig, WarpNetConfig};
+use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Record, Start};
 use oct_denurd::cnn::train::{Branch, ClipSource};
-
-/// `--branch`.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-enum BranchArg {
-    /// Warp vector from the correlation matrix.
-    #[value(alias = "A")]
-    A,
-    /// Group rotation.
-    #[value(alias = "B")]
-    B,
-}
 
 #[derive(Parser, Debug)]
 #[command(about = "Train a De-NURD branch (a: warp vector, b: group rotation) on generated data")]
@@ -46,8 +33,8 @@ struct Args {
     #[arg(long, default_value = "cpu")]
     device: oct_acenet::device::DeviceChoice,
     /// Branch: a (warp vector from the correlation matrix) or b (group rotation).
-    #[arg(long, value_enum)]
-    branch: BranchArg,
+    #[arg(long)]
+    branch: Branch,
     /// Output folder (must be new or empty unless --resume).
     #[arg(long)]
     out: PathBuf,
@@ -98,10 +85,7 @@ fn plot(history: &[Record], branch: Branch, path: &Path) -> Result<(), Box<dyn s
     ax.draw(&mut c, title, "minutes", unit);
     let tr: Vec<_> = history.iter().map(|r| (r.minutes, r.train_main as f64)).collect();
     let va: Vec<_> = history.iter().map(|r| (r.minutes, r.val as f64)).collect();
-    ax.polyline(&mut c, &tr, CYCLE[0], 1.5, None);
-    ax.polyline(&mut c, &va, CYCLE[1], 2.0, None);
-    ax.legend(&mut c, 0, "train (mean since last point)", CYCLE[0], None);
-    ax.legend(&mut c, 1, "validation", CYCLE[1], None);
+    ax.series(&mut c, &[("train (mean since last point)", &tr, 1.5), ("validation", &va, 2.0)]);
     c.save(path)?;
     Ok(())
 }
@@ -114,10 +98,7 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let branch = match args.branch {
-        BranchArg::A => Branch::A,
-        BranchArg::B => Branch::B,
-    };
+    let branch = args.branch;
     let mut plan = FitParams {
         budget: Budget::minutes(args.minutes),
         seed: args.seed,
@@ -128,44 +109,22 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     plan.data.source = args.source.parse::<ClipSource>()?;
     for name in args.hold_out.split(',').filter(|s| !s.is_empty()) {
-        let style: Style = name.parse()?;
-        plan.data.catheter_styles[Style::ALL.iter().position(|&s| s == style).expect("listed in ALL")] = false;
+        plan.data.hold_out(name.parse::<Style>()?);
     }
-    if !(args.lr_scale.is_finite() && args.lr_scale > 0.0 && args.lr_scale <= 10.0) {
-        return Err("--lr-scale must be in (0, 10]".into());
-    }
-    for st in plan.schedule.stages.iter_mut() {
-        st.lr *= args.lr_scale;
-    }
+    plan.schedule.scale_lr(args.lr_scale)?;
     plan.check()?;
     let ckpt = args.out.join("checkpoint");
-    if !args.resume && args.out.exists() && std::fs::read_dir(&args.out)?.next().is_some() {
-        return Err(format!(
-            "{} is not empty; pass --resume to continue it or choose a new folder",
-            args.out.display()
-        )
-        .into());
-    }
+    oct_core::io::check_output_dir(&args.out, args.resume)
+        .map_err(|e| format!("--out: {e} (--resume continues it; or choose a new folder)"))?;
     let device = args.device.device()?;
-    let model = match branch {
-        Branch::A => ModelConfig::Warp(WarpNetConfig::default()),
-        Branch::B => ModelConfig::Rotation(RotationNetConfig::default()),
+    let model = branch.default_model();
+    let start = match (&args.init, args.resume) {
+        (_, true) => Start::Resume(&ckpt),
+        (Some(dir), false) => Start::From(dir),
+        (None, false) => Start::Fresh { seed: args.seed },
     };
-    let (mut trainer, progress) = match (&args.init, args.resume) {
-        (_, true) => {
-            let (t, p) = BranchTrainer::resume(&ckpt, &device)?;
-            if t.model_config() != &model {
-                return Err(format!("the checkpoint holds {:?}, this run trains {model:?}", t.model_config()).into());
-            }
-            eprintln!("resumed at step {} ({:.1} min)", p.step, p.seconds / 60.0);
-            (t, p)
-        }
-        (Some(dir), false) => {
-            eprintln!("initialised from {}", dir.display());
-            (BranchTrainer::from_folder(dir, Some(&model), &device)?, Progress::new(&plan))
-        }
-        (None, false) => (BranchTrainer::new(model.clone(), &device, args.seed)?, Progress::new(&plan)),
-    };
+    let (mut trainer, progress) = BranchTrainer::start(start, &model, &plan, &device)?;
+    eprintln!("starting at step {} ({:.1} min) from {start:?}", progress.step, progress.seconds / 60.0);
     let bar = common::budget_bar(args.minutes);
     let mut last_print = f64::NEG_INFINITY;
     let progress = trainer.fit(&plan, &ckpt, &args.out, progress, |e| match e {
@@ -192,7 +151,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     plot(&progress.history, branch, &args.out.join("curves.png"))?;
     let best_at = progress.best_at_minutes();
     let manifest = serde_json::json!({
-        "branch": common::cli_name(&args.branch),
+        "branch": branch.to_string(),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "seed": args.seed,
         "git_revision": common::git_revision(),
@@ -210,7 +169,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         "validation": {
             "clips": args.val_clips,
             "seed_offset": oct_denurd::cnn::train::VALIDATION_SEED_OFFSET + args.seed * 10_000,
-            "metric": match branch { Branch::A => "warp MSE px^2 (central 256 rows of each crop)", Branch::B => "mean |residual rotation error| px" },
+            "metric": branch.metric(),
             "best": progress.best_val,
             "best_at_minutes": best_at,
             "final": progress.history.last().map(|r| r.val),

@@ -97,7 +97,7 @@ pub fn labelme(data: &[u8]) {
 /// network, which is not what is fuzzed).
 pub fn model_config(data: &[u8]) {
     if let Ok(cfg) = serde_json::from_slice::<AceNetConfig>(data)
-        && cfg.validate().is_ok()
+        && cfg.check().is_ok()
     {
         assert!(cfg.alines <= oct_acenet::net::MAX_ALINES && cfg.depth <= oct_acenet::net::MAX_DEPTH);
     }

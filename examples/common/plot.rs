@@ -124,6 +124,9 @@ impl Canvas {
     }
 }
 
+/// One line of [`Axes::series`]: its label, its points (data coordinates) and its width.
+pub type Series<'a> = (&'a str, &'a [(f64, f64)], f64);
+
 /// A data rectangle mapped onto a pixel rectangle.
 #[derive(Clone, Copy)]
 pub struct Axes {
@@ -206,5 +209,15 @@ impl Axes {
         let x = self.left + 10.0;
         c.line((x, y + 3.0), (x + 24.0, y + 3.0), col, 2.0, dash);
         c.text(x + 30.0, y, label, BLACK, 1);
+    }
+
+    /// Lines in the colour cycle, then a legend entry for each.
+    pub fn series(&self, c: &mut Canvas, lines: &[Series<'_>]) {
+        for (k, (_, pts, width)) in lines.iter().enumerate() {
+            self.polyline(c, pts, CYCLE[k % CYCLE.len()], *width, None);
+        }
+        for (k, (label, _, _)) in lines.iter().enumerate() {
+            self.legend(c, k, label, CYCLE[k % CYCLE.len()], None);
+        }
     }
 }

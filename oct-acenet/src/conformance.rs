@@ -18,10 +18,10 @@
 //! It returns the worst numbers it saw, or the first failure.
 //!
 //! ```
-//! use oct_acenet::conformance::{check, Options};
+//! use oct_acenet::conformance::{check, Params};
 //! use oct_acenet::{PathSearchEncoder, PathSearchParams};
 //! let mut enc = PathSearchEncoder::new(PathSearchParams::default())?;
-//! let report = check(&mut enc, &Options::default()).unwrap();
+//! let report = check(&mut enc, &Params::default()).unwrap();
 //! assert!(report.frames >= 3);
 //! # Ok::<(), oct_acenet::Error>(())
 //! ```
@@ -36,7 +36,7 @@ use crate::data::Task;
 
 /// Settings of [`check`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct Options {
+pub struct Params {
     /// The kind of frames to segment (OCT or IVUS scenes).
     pub task: Task,
     /// Frame sizes `(n_alines, depth)` tried.
@@ -48,7 +48,11 @@ pub struct Options {
     pub seam_tolerance: f32,
 }
 
-impl Default for Options {
+/// The old name of [`Params`].
+#[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
+pub type Options = Params;
+
+impl Default for Params {
     fn default() -> Self {
         Self { task: Task::Oct, sizes: vec![(256, 192), (97, 71), (160, 256)], seed: 21, seam_tolerance: 2.0 }
     }
@@ -142,7 +146,7 @@ fn median(mut v: Vec<f32>) -> f32 {
 }
 
 /// Runs the suite on `e`.
-pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Options) -> Result<Report, ConformanceFailure> {
+pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Params) -> Result<Report, ConformanceFailure> {
     let names = e.objects();
     let mut report = Report::default();
     for (k, &(n, depth)) in o.sizes.iter().enumerate() {

@@ -234,8 +234,9 @@ pub struct Mixture {
 }
 
 impl Mixture {
-    /// Draws sample `seed`: a source, a native size, then the scene (same seed, same sample).
-    pub fn draw(&self, task: Task, seed: u64) -> Result<(Source, Sample)> {
+    /// Checks the mixture for `task`: at least one source, ordered size ranges, and for
+    /// IVUS only the [`Source::Generator`] (the catheter styles are OCT scenes).
+    pub fn check(&self, task: Task) -> Result<()> {
         if self.sources.is_empty() || self.alines.0 > self.alines.1 || self.depth.0 > self.depth.1 {
             return Err(Error::InvalidParameter {
                 name: "mixture",
@@ -243,6 +244,19 @@ impl Mixture {
                 expected: "needs at least one source and ordered size ranges".into(),
             });
         }
+        if task == Task::Ivus && self.sources.iter().any(|s| *s != Source::Generator) {
+            return Err(Error::InvalidParameter {
+                name: "sources",
+                value: format!("{:?}", self.sources),
+                expected: "only `generator` for IVUS (the catheter styles are OCT scenes)".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Draws sample `seed`: a source, a native size, then the scene (same seed, same sample).
+    pub fn draw(&self, task: Task, seed: u64) -> Result<(Source, Sample)> {
+        self.check(task)?;
         let mut rng = Rng::derive(seed, 0x5EC);
         let source = self.sources[rng.below(self.sources.len())];
         let a = self.alines.0 + rng.below(self.alines.1 - self.alines.0 + 1);

@@ -248,6 +248,46 @@ pub fn quality_calibration(frames: &[FrameAgreement]) -> String {
     t
 }
 
+/// The sheath / tissue agreement table of several encoders over several test sets, then
+/// the [`quality_calibration`] over every frame and encoder: one row per encoder, one
+/// column per set, each cell `sheath px / tissue px / presence (q mean quality)`.
+/// `on_frame` sees every frame's score (encoder name, sample, agreement), e.g. to log it.
+pub fn agreement_report(
+    encoders: &mut [(String, Box<dyn SurfaceEncoder>)],
+    sets: &[(String, Vec<Sample>)],
+    mut on_frame: impl FnMut(&str, &Sample, &FrameAgreement),
+) -> Result<String> {
+    let mut report = String::from("| encoder |");
+    sets.iter().for_each(|(name, _)| report += &format!(" {name} |"));
+    report += "\n|---|";
+    sets.iter().for_each(|_| report += "---|");
+    report.push('\n');
+    let mut all = Vec::new();
+    for (name, enc) in encoders.iter_mut() {
+        let _ = write!(report, "| {name} |");
+        for (_, frames) in sets {
+            let scored = sheath_tissue_agreement(enc.as_mut(), frames)?;
+            frames.iter().zip(&scored).for_each(|(f, s)| on_frame(name, f, s));
+            let (sh, ti, pr, q) = mean_agreement(&scored);
+            let _ = write!(report, " {sh:.1} / {ti:.1} / {pr:.3} (q {q:.2}) |");
+            all.extend(scored);
+        }
+        report.push('\n');
+    }
+    report += "\nquality calibration (all encoders and sources): ";
+    report += &quality_calibration(&all);
+    Ok(report)
+}
+
+/// The ablation models of Table 3.4 by folder name, with their table labels.
+pub const ABLATIONS: [(&str, &str); 5] = [
+    ("full", "ACE-Net (small)"),
+    ("no-presence", "w/o presence encoder"),
+    ("one-branch", "f1 only (one branch)"),
+    ("no-backbone", "w/o backbone"),
+    ("no-aux", "w/o auxiliary encoder"),
+];
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -78,6 +78,29 @@ pub enum TrainingData {
 }
 
 impl TrainingData {
+    /// A user's annotated frames from the folder `dir` ([`crate::data::load_folder`] at the
+    /// network's `alines` x `depth`), with every 10th file held out: the training data and
+    /// the validation frames. Fewer than two frames is [`Error::InvalidParameter`].
+    pub fn from_folder(
+        dir: &Path,
+        task: Task,
+        layout: crate::data::Layout,
+        labels: &crate::labelme::PolarLabels,
+        alines: usize,
+        depth: usize,
+    ) -> Result<(Self, Vec<Sample>)> {
+        let all = crate::data::load_folder(dir, task.objects(), layout, labels, alines, depth)?;
+        let (val, train) = split_every(all, 10);
+        if train.is_empty() {
+            return Err(Error::InvalidParameter {
+                name: "data",
+                value: dir.display().to_string(),
+                expected: "a folder with at least 2 annotated frames".into(),
+            });
+        }
+        Ok((TrainingData::Frames(train), val))
+    }
+
     /// A fixed validation set of `n` generated frames (seeds from [`VALIDATION_SEED`],
     /// disjoint from every training stream); for [`TrainingData::Frames`], hold frames out
     /// yourself (see [`split_every`]).
@@ -286,6 +309,68 @@ pub struct Validation {
     pub mbd_px: Vec<f64>,
 }
 
+/// What a trained model folder's `manifest.json` records: how the model was trained and
+/// what it scored on its validation frames. [`Manifest::write`] writes it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Manifest {
+    /// The command line that trained it.
+    pub command: String,
+    /// `oct` or `ivus`.
+    pub task: String,
+    /// The source revision.
+    pub git_revision: String,
+    /// Where it ran (threads, backend).
+    pub machine: String,
+    /// Minutes trained (a resumed run's time included).
+    pub minutes_trained: f64,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Training samples drawn.
+    pub samples: u64,
+    /// The training plan.
+    pub plan: FitParams,
+    /// The generated sources (or the data folder's description).
+    pub sources: String,
+    /// The model it started from, if any.
+    pub init: Option<String>,
+    /// Loss weights and learning rates.
+    pub params: TrainParams,
+    /// Trainable parameters.
+    pub parameters: usize,
+    /// The network's configuration.
+    pub config: AceNetConfig,
+    /// The final validation.
+    pub validation: Validation,
+}
+
+impl Manifest {
+    /// Writes `manifest.json` (pretty JSON) into `dir`, replacing one that is there.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::InvalidParameter {
+            name: "manifest",
+            value: e.to_string(),
+            expected: "a manifest that serialises to JSON".into(),
+        })?;
+        let path = dir.join("manifest.json");
+        std::fs::write(&path, text).map_err(|source| Error::Io { path, source })
+    }
+}
+
+/// One line per object: `JI`, `DSC` and `MBD` (px), or with partial annotations the
+/// annotated-boundary error.
+impl std::fmt::Display for Validation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (j, o) in self.objects.iter().enumerate() {
+            let mbd = self.mbd_px.get(j).copied().unwrap_or(f64::NAN);
+            match (self.jaccard.get(j), self.dice.get(j)) {
+                (Some(ji), Some(dsc)) => writeln!(f, "  {o:<12} JI {ji:.3}  DSC {dsc:.3}  MBD {mbd:.2} px")?,
+                _ => writeln!(f, "  {o:<12} annotated-boundary error {mbd:.2} px")?,
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Scores `model` on `val`: JI, DSC and MBD per object, or, when any frame is only partly
 /// annotated, the mean error of the annotated boundaries.
 pub fn validate(
@@ -431,22 +516,28 @@ impl Trainer {
                     val_mbd: v.mbd_px.clone(),
                 });
                 progress.minutes = now();
-                self.save_checkpoint(checkpoint_dir, &progress)?;
+                self.write_checkpoint(checkpoint_dir, &model, &progress)?;
                 let record = progress.history.last().expect("just pushed");
                 on_event(FitEvent::Validated { record, validation: &v, progress: &progress });
             }
         }
         progress.minutes = now();
-        self.save_checkpoint(checkpoint_dir, &progress)?;
-        let v = validate(&self.inference_model(), &self.cfg, val, &source, &inner)?;
+        let model = self.inference_model();
+        self.write_checkpoint(checkpoint_dir, &model, &progress)?;
+        let v = validate(&model, &self.cfg, val, &source, &inner)?;
         Ok((progress, v))
     }
 
     /// Writes a checkpoint folder (network, Adam state, `progress`) to `dir`, replacing the
     /// one there.
     pub fn save_checkpoint(&self, dir: &Path, progress: &Progress) -> Result<()> {
+        self.write_checkpoint(dir, &self.inference_model(), progress)
+    }
+
+    /// [`Trainer::save_checkpoint`] with the inference copy of the network already made.
+    fn write_checkpoint(&self, dir: &Path, model: &AceNet, progress: &Progress) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
-        save_model(&self.cfg, &self.inference_model(), dir, true)?;
+        save_model(&self.cfg, model, dir, true)?;
         self.save_optimizer(&dir.join(OPTIMIZER_FILE))?;
         let json = serde_json::to_string(progress).map_err(|e| Error::model(dir, e.to_string()))?;
         // Through a temporary file, so an interrupted write leaves the previous progress.
@@ -475,6 +566,54 @@ impl Trainer {
         let progress: Progress = serde_json::from_reader(std::io::BufReader::new(file))
             .map_err(|e| Error::model(&path, format!("not a progress file: {e}")))?;
         Ok((t, progress))
+    }
+}
+
+/// Where a training run starts ([`Trainer::start`]).
+#[derive(Debug)]
+pub enum Start<'a> {
+    /// A fresh network initialised from `seed`.
+    Fresh {
+        /// The initialisation seed.
+        seed: u64,
+    },
+    /// The checkpoint in this folder, which must hold the configuration asked for.
+    Resume(&'a Path),
+    /// A trained model (fine-tuning): its own configuration replaces the one asked for, and
+    /// its objects must be the same.
+    From(Box<AceNetEncoder>),
+}
+
+impl Trainer {
+    /// A trainer of `cfg` from `start`, with the progress to pass to [`Trainer::fit`]:
+    /// fresh, resumed (a checkpoint of another configuration is refused) or from a model
+    /// (one for other objects is refused).
+    pub fn start(
+        start: Start<'_>,
+        cfg: AceNetConfig,
+        params: TrainParams,
+        device: &Device,
+    ) -> Result<(Self, Progress)> {
+        let refuse = |name, value: String, expected: String| Err(Error::InvalidParameter { name, value, expected });
+        match start {
+            Start::Fresh { seed } => Ok((Trainer::new(cfg, params, device, seed)?, Progress::default())),
+            Start::Resume(dir) => {
+                let (t, p) = Trainer::resume(dir, params, device)?;
+                if t.cfg != cfg {
+                    let expected = format!("a checkpoint of the configuration asked for ({cfg:?})");
+                    return refuse("checkpoint", format!("{} holds {:?}", dir.display(), t.cfg), expected);
+                }
+                Ok((t, p))
+            }
+            Start::From(enc) => {
+                if enc.config().objects != cfg.objects {
+                    let expected = format!("a model of the objects {:?}", cfg.objects);
+                    return refuse("init", format!("a model of {:?}", enc.config().objects), expected);
+                }
+                let t = Trainer::from_model(enc.config().clone(), enc.model().clone(), params, device);
+                Ok((t, Progress::default()))
+            }
+        }
     }
 }
 

@@ -55,7 +55,7 @@ impl AceNetEncoder {
     /// Wraps a network (moved to `device`, which must not be an autodiff device for
     /// inference-mode BatchNorm).
     pub fn new(cfg: AceNetConfig, model: AceNet, device: &Device) -> Result<Self> {
-        cfg.validate()?;
+        cfg.check()?;
         let device = device.clone().inner();
         let model = model.to_device(&device);
         let folded = model.fold_batchnorm();
@@ -281,7 +281,7 @@ impl SurfaceEncoder for AceNetEncoder {
 fn parse_config(text: &str, name: &str) -> Result<AceNetConfig> {
     let cfg: AceNetConfig =
         serde_json::from_str(text).map_err(|e| Error::model(name, format!("malformed {CONFIG_FILE}: {e}")))?;
-    cfg.validate().map_err(|e| Error::model(name, e.to_string()))?;
+    cfg.check().map_err(|e| Error::model(name, e.to_string()))?;
     Ok(cfg)
 }
 

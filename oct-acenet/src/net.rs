@@ -116,10 +116,16 @@ impl AceNetConfig {
         n
     }
 
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
+    pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
     /// Checks that the sizes fit together and stay within [`MAX_ALINES`], [`MAX_DEPTH`] and
     /// [`MAX_INPUT_PIXELS`] (so a hostile `config.json` cannot make a loader allocate or
     /// compute without bound).
-    pub fn validate(&self) -> Result<()> {
+    pub fn check(&self) -> Result<()> {
         let bad = |name: &'static str, value: usize, why: String| Err(Error::config(name, value, why));
         if self.objects.is_empty() || self.objects.len() > 16 {
             return bad("objects", self.objects.len(), "1 to 16 objects".into());
@@ -171,7 +177,7 @@ impl AceNetConfig {
 
     /// Builds a freshly initialised network (He initialisation) on `device`.
     pub fn init(&self, device: &Device) -> Result<AceNet> {
-        self.validate()?;
+        self.check()?;
         let n = self.n_objects();
         let w = self.backbone_width;
         let backbone = self.backbone.then(|| Backbone {

@@ -39,6 +39,23 @@ impl Default for TrainParams {
     }
 }
 
+impl TrainParams {
+    /// Checks the learning rates (each in (0, 1)) and the loss weights (finite, >= 0).
+    pub fn check(&self) -> crate::Result<()> {
+        for (name, lr) in [("lr_stage1", self.lr_stage1), ("lr_stage2", self.lr_stage2)] {
+            if !(lr > 0.0 && lr < 1.0) {
+                let expected = "a learning rate in (0, 1)".into();
+                return Err(crate::Error::InvalidParameter { name, value: lr.to_string(), expected });
+            }
+        }
+        if let Some(l) = self.lambda.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
+            let expected = "finite loss weights >= 0".into();
+            return Err(crate::Error::InvalidParameter { name: "lambda", value: l.to_string(), expected });
+        }
+        Ok(())
+    }
+}
+
 /// Training stage (sec. 3.3.6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Stage {

@@ -192,7 +192,7 @@ fn bad_frames_and_configurations_are_refused() {
         AceNetConfig { objects: vec![], ..cfg.clone() },
         AceNetConfig { depth: 64, branches: 4, alines: 128, ..cfg.clone() },
     ] {
-        assert!(matches!(bad.validate(), Err(Error::Config { .. })), "{bad:?}");
+        assert!(matches!(bad.check(), Err(Error::Config { .. })), "{bad:?}");
         assert!(AceNetEncoder::untrained(bad, &Device::flex()).is_err());
     }
     // A sample with the wrong number of objects for the network.
@@ -304,6 +304,20 @@ fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
     assert_eq!(resumed.cfg, cfg);
     let (p, v) = resumed.fit(&plan(4), &data, &val, &dir.join("b"), progress, |_| {}).unwrap();
     assert_eq!((p.step, p.samples, p.history.len()), (4, 8, 2));
+    // Trainer::start refuses a checkpoint of another configuration and a model of other
+    // objects, and resumes the right one where it stopped.
+    {
+        use oct_acenet::fit::Start;
+        let (params, dev) = (TrainParams::default(), Device::flex());
+        let other = AceNetConfig { presence: false, ..cfg.clone() };
+        let e = Trainer::start(Start::Resume(&dir.join("b")), other, params.clone(), &dev).err().expect("refused");
+        assert!(matches!(e, Error::InvalidParameter { name: "checkpoint", .. }), "{e}");
+        let (_, at) = Trainer::start(Start::Resume(&dir.join("b")), cfg.clone(), params.clone(), &dev).unwrap();
+        assert_eq!(at.step, 4);
+        let ivus = AceNetEncoder::shipped(Task::Ivus).unwrap();
+        let e = Trainer::start(Start::From(Box::new(ivus)), cfg.clone(), params, &dev).err().expect("refused");
+        assert!(matches!(e, Error::InvalidParameter { name: "init", .. }), "{e}");
+    }
     for (a, b) in v.mbd_px.iter().zip(&v4.mbd_px) {
         assert!((a - b).abs() < 1e-3 * b.abs().max(1.0), "resumed {a} vs straight {b}");
     }
@@ -339,4 +353,64 @@ fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
     std::fs::write(dir.join("b").join("progress.json"), "{ not json").unwrap();
     let err = Trainer::resume(&dir.join("b"), TrainParams::default(), &Device::flex()).err().expect("refused");
     assert!(err.to_string().contains("progress.json"), "{err}");
+}
+
+/// The checks a training command line relies on: learning rates, the IVUS sources, a data
+/// folder without frames; and the manifest and validation summary it writes.
+#[test]
+fn training_settings_are_checked_and_the_manifest_records_the_run() {
+    use oct_acenet::data::{Layout, Mixture, Source};
+    use oct_acenet::fit::{FitParams, Manifest, TrainingData, Validation};
+    use oct_acenet::labelme::PolarLabels;
+    assert!(TrainParams::default().check().is_ok());
+    let bad = TrainParams { lr_stage2: 1.5, ..TrainParams::default() };
+    assert!(matches!(bad.check(), Err(Error::InvalidParameter { name: "lr_stage2", .. })));
+    let nan = TrainParams { lambda: [1.0, f32::NAN, 1.0, 1.0], ..TrainParams::default() };
+    assert!(matches!(nan.check(), Err(Error::InvalidParameter { name: "lambda", .. })));
+    let phantom = Source::Catheter(oct_core::synth::catheter::Style::Phantom);
+    let mixture = Mixture { sources: vec![Source::Generator, phantom], alines: (64, 64), depth: (128, 128) };
+    assert!(mixture.check(Task::Oct).is_ok());
+    assert!(matches!(mixture.check(Task::Ivus), Err(Error::InvalidParameter { name: "sources", .. })));
+    let (_t, dir) = temp_dir("frames");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = tiny(Task::Oct);
+    let empty = TrainingData::from_folder(&dir, Task::Oct, Layout::Auto, &PolarLabels::identity(), 64, 128);
+    assert!(empty.is_err(), "a folder without annotated frames is refused");
+    let validation = Validation {
+        frames: 3,
+        source: "test".into(),
+        objects: vec!["sheath".into(), "mucosa".into()],
+        jaccard: vec![0.9, 0.8],
+        dice: vec![0.95, 0.85],
+        mbd_px: vec![1.25, 2.5],
+    };
+    let text = validation.to_string();
+    assert!(text.contains("sheath       JI 0.900  DSC 0.950  MBD 1.25 px") && text.lines().count() == 2, "{text}");
+    let partial = Validation { jaccard: vec![], dice: vec![], ..validation.clone() };
+    assert!(partial.to_string().contains("annotated-boundary error 2.50 px"));
+    let manifest = Manifest {
+        command: "train".into(),
+        task: "oct".into(),
+        git_revision: "abc".into(),
+        machine: "test".into(),
+        minutes_trained: 1.5,
+        steps: 10,
+        samples: 80,
+        plan: FitParams::default(),
+        sources: "generator".into(),
+        init: None,
+        params: TrainParams::default(),
+        parameters: 123,
+        config: cfg,
+        validation,
+    };
+    let (_u, out) = temp_dir("model");
+    std::fs::create_dir_all(&out).unwrap();
+    manifest.write(&out).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(json["steps"], 10);
+    assert_eq!(json["validation"]["dice"][1], 0.85);
+    assert_eq!(json["config"]["alines"], 64);
+    assert!(manifest.write(&out.join("missing")).is_err(), "a folder that does not exist is an error");
 }

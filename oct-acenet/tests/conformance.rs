@@ -1,7 +1,7 @@
 //! Every SurfaceEncoder of ours passes the conformance suite, and broken ones fail it.
 
 use ndarray::ArrayView2;
-use oct_acenet::conformance::{Options, check};
+use oct_acenet::conformance::{Params, check};
 use oct_acenet::data::Task;
 use oct_acenet::{
     AceNetEncoder, GuidedEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, Result, SurfaceEncoder,
@@ -10,9 +10,9 @@ use oct_core::{Surface, SurfaceSet};
 
 #[test]
 fn classical_encoders_conform() {
-    let r = check(&mut PathSearchEncoder::new(PathSearchParams::default()).unwrap(), &Options::default()).unwrap();
+    let r = check(&mut PathSearchEncoder::new(PathSearchParams::default()).unwrap(), &Params::default()).unwrap();
     assert_eq!(r.frames, 6);
-    let ivus = Options { task: Task::Ivus, ..Options::default() };
+    let ivus = Params { task: Task::Ivus, ..Params::default() };
     check(&mut IvusPathSearchEncoder::default(), &ivus).unwrap();
 }
 
@@ -21,10 +21,10 @@ fn learned_encoders_conform() {
     // ACE-Net is not exactly rotation-equivariant (measured: a median 0.5 - 1.3 px under a
     // third-of-a-turn rotation on most frames, 3.35 px for the faint submucosa of the
     // 97 x 71 frame). 4 px bounds that; the classical encoders give 0.
-    let oct = Options { seam_tolerance: 4.0, ..Options::default() };
+    let oct = Params { seam_tolerance: 4.0, ..Params::default() };
     let r = check(&mut AceNetEncoder::shipped(Task::Oct).unwrap(), &oct).unwrap();
     assert!(r.max_seam_error > 0.0 && r.max_seam_error <= 4.0);
-    let ivus = Options { task: Task::Ivus, seam_tolerance: 4.0, ..Options::default() };
+    let ivus = Params { task: Task::Ivus, seam_tolerance: 4.0, ..Params::default() };
     check(&mut AceNetEncoder::shipped(Task::Ivus).unwrap(), &ivus).unwrap();
     let guided = GuidedEncoder::new(AceNetEncoder::shipped(Task::Oct).unwrap(), PathSearchParams::default(), 12);
     check(&mut guided.unwrap(), &oct).unwrap();
@@ -89,16 +89,14 @@ impl SurfaceEncoder for BatchRepeatsFirst {
 
 #[test]
 fn broken_encoders_fail() {
-    let e = check(
-        &mut BatchRepeatsFirst(PathSearchEncoder::new(PathSearchParams::default()).unwrap()),
-        &Options::default(),
-    )
-    .unwrap_err();
+    let e =
+        check(&mut BatchRepeatsFirst(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
+            .unwrap_err();
     assert_eq!(e.check, "encode_batch", "{e}");
-    let e = check(&mut NoRefusal(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Options::default())
+    let e = check(&mut NoRefusal(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
         .unwrap_err();
     assert_eq!(e.check, "refusal");
-    let e = check(&mut SeamBound(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Options::default())
+    let e = check(&mut SeamBound(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
         .unwrap_err();
     assert_eq!(e.check, "seam continuity", "{e}");
 }

@@ -84,3 +84,25 @@ fn empty_sets_and_truths_without_the_surface_object_are_refused() {
     let err = evaluate_encoder("x", &mut oracle, &[], &wrong, &test).unwrap_err();
     assert!(err.to_string().contains("nothing"), "{err}");
 }
+
+/// `agreement_report`: one row per encoder, one column per set; the oracle agrees to 0 px
+/// and a shifted oracle by its shift, and every frame reaches the callback.
+#[test]
+fn agreement_report_has_a_row_per_encoder_and_a_column_per_set() {
+    use oct_acenet::eval::agreement_report;
+    let a = Task::Oct.generate_many(96, 128, 81, 2).unwrap();
+    let b = Task::Oct.generate_many(96, 128, 91, 2).unwrap();
+    let all: Vec<Sample> = a.iter().chain(&b).cloned().collect();
+    let oracle = |shift| Oracle { samples: all.clone(), rename: vec![], drop: None, shift };
+    let mut encoders: Vec<(String, Box<dyn SurfaceEncoder>)> =
+        vec![("exact".into(), Box::new(oracle(0.0))), ("shifted".into(), Box::new(oracle(2.0)))];
+    let sets = vec![("first".to_string(), a), ("second".to_string(), b)];
+    let mut seen = 0;
+    let report = agreement_report(&mut encoders, &sets, |_, _, _| seen += 1).unwrap();
+    assert_eq!(seen, 8, "2 encoders x 2 sets x 2 frames");
+    let lines: Vec<&str> = report.lines().collect();
+    assert_eq!(lines[0], "| encoder | first | second |");
+    assert!(lines[2].starts_with("| exact | 0.0 / 0.0 / 1.000"), "{}", lines[2]);
+    assert!(lines[3].starts_with("| shifted | 2.0 / 2.0"), "{}", lines[3]);
+    assert!(report.contains("quality calibration"));
+}

@@ -170,7 +170,7 @@ fn model_configs_with_absurd_sizes_are_refused_before_allocating() {
         assert!(e.contains("config.json") && e.contains("at most"), "{field}={value}: {e}");
     }
     cfg["alines"] = 64.into();
-    assert!(serde_json::from_value::<AceNetConfig>(cfg).unwrap().validate().is_ok());
+    assert!(serde_json::from_value::<AceNetConfig>(cfg).unwrap().check().is_ok());
 }
 
 fn w(vals: &[f32]) -> Weights {
@@ -309,7 +309,7 @@ proptest! {
         c["depth"] = depth.into();
         c["seam_pad"] = pad.into();
         if let Ok(cfg) = serde_json::from_value::<AceNetConfig>(c)
-            && cfg.validate().is_ok()
+            && cfg.check().is_ok()
         {
             prop_assert!(cfg.alines * cfg.depth <= oct_acenet::net::MAX_INPUT_PIXELS);
         }

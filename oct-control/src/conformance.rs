@@ -14,9 +14,9 @@
 //! It returns what it saw, or the first failure.
 //!
 //! ```
-//! use oct_control::conformance::{check, Options};
+//! use oct_control::conformance::{check, Params};
 //! use oct_control::AdaptiveContact;
-//! let report = check(&mut AdaptiveContact::default(), &Options::default()).unwrap();
+//! let report = check(&mut AdaptiveContact::default(), &Params::default()).unwrap();
 //! assert!(report.commands > 1000);
 //! ```
 
@@ -28,7 +28,7 @@ use oct_core::synth::Rng;
 
 /// Settings of [`check`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Options {
+pub struct Params {
     /// Random steps of the limits check.
     pub steps: usize,
     /// Seed of the random inputs.
@@ -37,7 +37,11 @@ pub struct Options {
     pub lost_frames: usize,
 }
 
-impl Default for Options {
+/// The old name of [`Params`].
+#[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
+pub type Options = Params;
+
+impl Default for Params {
     fn default() -> Self {
         Self { steps: 2000, seed: 0xC0_17, lost_frames: 60 }
     }
@@ -133,7 +137,7 @@ fn random_input(rng: &mut Inputs, lo: f64, hi: f64) -> (TactileEstimate, RobotSt
 }
 
 /// Runs the suite on `c`.
-pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Options) -> Result<Report, ConformanceFailure> {
+pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Params) -> Result<Report, ConformanceFailure> {
     let l = *c.limits();
     if !(l.min_bending.is_finite() && l.max_bending.is_finite() && l.min_bending < l.max_bending && l.max_speed > 0.0) {
         return fail("limits", format!("the controller's own limits are not a range: {l:?}"));

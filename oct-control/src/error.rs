@@ -39,7 +39,7 @@ pub enum Error {
     /// The surface encoder does not segment an object the tactile reading needs.
     #[error(
         "the encoder segments {objects:?}, without `{missing}` that the tactile reading needs \
-         (set SimConfig::tactile, or TactileParams' sheath_object / tissue_object, to its names)"
+         (set SimParams::tactile, or TactileParams' sheath_object / tissue_object, to its names)"
     )]
     EncoderObjects {
         /// The object the reading needs.

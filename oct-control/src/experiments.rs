@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use crate::Result;
 use crate::regression::regress;
 use crate::scan::ScanParams;
-use crate::sim::{Drive, Motion, SimConfig, SimResult, Simulator, TissueParams};
+use crate::sim::{Drive, Motion, PhantomParams, SimParams, SimResult, Simulator};
 use crate::spec::ControllerSpec;
 
 /// The two phantoms: name and Young's modulus (Pa).
@@ -56,12 +56,12 @@ pub struct Run {
 
 struct Job {
     key: (usize, usize, usize),
-    config: SimConfig,
+    config: SimParams,
     controller: ControllerSpec,
 }
 
 /// A 32 Hz law runs 4 times as many frames as an 8 Hz one, for the same duration.
-fn at_rate(cfg: &mut SimConfig, controller: ControllerSpec) {
+fn at_rate(cfg: &mut SimParams, controller: ControllerSpec) {
     if controller == ControllerSpec::Fast32 {
         cfg.frames *= 4;
         cfg.frame_rate = 32.0;
@@ -92,7 +92,7 @@ pub fn table_4_2(frames: usize, seed: u64) -> Result<Vec<Run>> {
         for ci in 0..CONDITIONS.len() {
             for &m in &TABLE_CONTROLLERS {
                 let motion = if ci == 1 { Motion::Static } else { moving };
-                let mut cfg = SimConfig::thesis(TissueParams::with_modulus(e, motion), frames, seed);
+                let mut cfg = SimParams::thesis(PhantomParams::with_modulus(e, motion), frames, seed);
                 at_rate(&mut cfg, m);
                 if ci > 0 {
                     cfg.scan = Some(ScanParams::thesis(0.0));
@@ -186,7 +186,7 @@ pub fn speed_sweep(frames: usize, seed: u64) -> Result<Vec<Run>> {
             for (vi, &v) in SWEEP_SPEEDS_MM_S.iter().enumerate() {
                 for m in SWEEP_CONTROLLERS {
                     let motion = Motion::Trapezoid { range: 0.030, speed: v * 1e-3, dwell: 0.0 };
-                    let mut cfg = SimConfig::thesis(TissueParams::with_modulus(e, motion), frames, seed);
+                    let mut cfg = SimParams::thesis(PhantomParams::with_modulus(e, motion), frames, seed);
                     at_rate(&mut cfg, m);
                     cfg.drive = Drive::Endoscope;
                     if tr == 1 {
@@ -198,6 +198,28 @@ pub fn speed_sweep(frames: usize, seed: u64) -> Result<Vec<Run>> {
         }
     }
     run_all(jobs)
+}
+
+/// The sweep as curves over [`SWEEP_SPEEDS_MM_S`] (fig. 4.15): per stiffness, without and
+/// with the arm translation (`+TA`), and controller, a label and the metrics in speed order.
+pub fn sweep_curves(runs: &[Run]) -> Vec<(String, Vec<crate::sim::SimMetrics>)> {
+    let mut curves = Vec::new();
+    for (si, (sname, _)) in STIFFNESS.iter().enumerate() {
+        for tr in 0..2 {
+            for (mi, m) in SWEEP_CONTROLLERS.into_iter().enumerate() {
+                let mut picked: Vec<&Run> =
+                    runs.iter().filter(|r| (r.stiffness, r.condition, r.controller) == (si, tr, m)).collect();
+                picked.sort_by_key(|r| r.speed);
+                let label = ["8 HZ", "8 HZ DIST+FF", "32 HZ"][mi];
+                let ta = if tr == 1 { " +TA" } else { "" };
+                curves.push((
+                    format!("{} {label}{ta}", sname.to_uppercase()),
+                    picked.iter().map(|r| r.result.metrics).collect(),
+                ));
+            }
+        }
+    }
+    curves
 }
 
 /// The sweep as markdown, from [`speed_sweep`]'s runs.

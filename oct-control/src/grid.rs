@@ -9,7 +9,7 @@
 use crate::controller::{ContactController, SafetyLimits};
 use crate::error::{Error, Result};
 use crate::scan::ScanParams;
-use crate::sim::{Drive, Motion, SimConfig, SimMetrics, Simulator, TissueParams};
+use crate::sim::{Drive, Motion, PhantomParams, SimMetrics, SimParams, Simulator};
 use crate::spec::ControllerSpec;
 use oct_acenet::SurfaceEncoder;
 
@@ -84,9 +84,9 @@ impl GridCell {
 
     /// The simulator's configuration for this cell at `rate` Hz with one frame of latency,
     /// lasting [`GridCell::duration`]`(min_seconds)`.
-    pub fn config(&self, rate: f64, min_seconds: f64, seed: u64) -> SimConfig {
+    pub fn config(&self, rate: f64, min_seconds: f64, seed: u64) -> SimParams {
         let frames = (self.duration(min_seconds) * rate).ceil() as usize;
-        let mut c = SimConfig::thesis(TissueParams::with_modulus(self.modulus, self.motion()), frames, seed);
+        let mut c = SimParams::thesis(PhantomParams::with_modulus(self.modulus, self.motion()), frames, seed);
         c.frame_rate = rate;
         c.latency = 1.0 / rate;
         c.drive = self.drive;
@@ -203,6 +203,47 @@ impl Grid {
             }
         }
         out
+    }
+}
+
+/// One panel of the grid's results ([`Grid::panels`]): a drive, a motion shape and the arm
+/// translation off or on; rows modulus x range, columns the grid's speeds.
+#[derive(Debug, Clone)]
+pub struct Panel<'a> {
+    /// `arm trapezoid +translation` and the like.
+    pub title: String,
+    /// Per modulus and range: a label (`120kPa 20mm`) and the result of each speed's cell,
+    /// `None` where none was run.
+    pub rows: Vec<(String, Vec<Option<&'a CellResult>>)>,
+}
+
+impl Grid {
+    /// The results `runs` of this grid's cells, arranged in panels (drives outermost, then
+    /// shapes, then translation off / on) for a table or a heat map.
+    pub fn panels<'a>(&self, runs: &'a [CellResult]) -> Vec<Panel<'a>> {
+        let mut panels = Vec::new();
+        for &drive in &self.drives {
+            for &shape in &self.shapes {
+                for translation in [false, true] {
+                    let title = format!(
+                        "{} {} {}",
+                        if drive == Drive::Arm { "arm" } else { "endoscope" },
+                        if shape == MotionShape::Trapezoid { "trapezoid" } else { "sinusoid" },
+                        if translation { "+translation" } else { "" }
+                    );
+                    let mut rows = Vec::new();
+                    for &modulus in &self.moduli {
+                        for &range in &self.ranges {
+                            let key = |speed| GridCell { speed, range, modulus, translation, drive, shape };
+                            let cells = self.speeds.iter().map(|&v| runs.iter().find(|r| r.cell == key(v))).collect();
+                            rows.push((format!("{:.0}kPa {:.0}mm", modulus * 1e-3, range * 1e3), cells));
+                        }
+                    }
+                    panels.push(Panel { title, rows });
+                }
+            }
+        }
+        panels
     }
 }
 
@@ -378,4 +419,57 @@ pub fn summary(runs: &[CellResult]) -> String {
         }
     }
     text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metrics(visible_rate: f64) -> SimMetrics {
+        SimMetrics {
+            visible_rate,
+            good_quality_rate: 0.0,
+            force_mean_mn: 10.0,
+            force_std_mn: 0.0,
+            low_force_rate: 1.0,
+            perceived_visible_rate: visible_rate,
+            ratio_rmse: 0.0,
+            control_us: 0.0,
+            perception_ms: 0.0,
+        }
+    }
+
+    #[test]
+    fn panels_put_every_result_in_its_cell_and_leave_the_rest_empty() {
+        let g = Grid::report();
+        let cells = g.cells();
+        // Every other cell run, its visible rate its index, so each can be told apart.
+        let runs: Vec<CellResult> = cells
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| k % 2 == 0)
+            .map(|(k, c)| CellResult { cell: *c, reachable: true, metrics: metrics(k as f64), fixed: Vec::new() })
+            .collect();
+        let panels = g.panels(&runs);
+        assert_eq!(panels.len(), g.drives.len() * g.shapes.len() * 2);
+        assert_eq!(panels[0].title, "arm trapezoid ");
+        assert!(panels[1].title.ends_with("+translation"));
+        let mut seen = 0;
+        for p in &panels {
+            assert_eq!(p.rows.len(), g.moduli.len() * g.ranges.len());
+            for (_, row) in &p.rows {
+                assert_eq!(row.len(), g.speeds.len());
+                for (j, r) in row.iter().enumerate() {
+                    if let Some(r) = r {
+                        let k = r.metrics.visible_rate as usize;
+                        assert_eq!(cells[k], r.cell);
+                        assert_eq!(r.cell.speed, g.speeds[j]);
+                        seen += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(seen, runs.len());
+        assert_eq!(panels[0].rows[1].0, "20kPa 20mm");
+    }
 }

@@ -109,7 +109,7 @@ impl Motion {
 
 /// The phantom.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TissueParams {
+pub struct PhantomParams {
     /// Young's modulus (Pa): 26.25 kPa or 569.2 kPa in the thesis.
     pub modulus: f64,
     /// Layer thickness `d_p` (m).
@@ -123,7 +123,11 @@ pub struct TissueParams {
     pub motion: Motion,
 }
 
-impl TissueParams {
+/// The old name of [`PhantomParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `PhantomParams`: settings structs are `*Params`")]
+pub type TissueParams = PhantomParams;
+
+impl PhantomParams {
     /// A phantom of modulus `modulus` (Pa) with the contact model's assumed geometry
     /// (10 mm thick, 10 mm axial contact) and a 0.15 slope.
     pub fn with_modulus(modulus: f64, motion: Motion) -> Self {
@@ -173,7 +177,7 @@ pub const MAX_FRAMES: usize = 100_000;
 
 /// Everything a run needs.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SimConfig {
+pub struct SimParams {
     /// Frames to simulate.
     pub frames: usize,
     /// OCT processing / control rate (Hz): 8 in the thesis.
@@ -183,7 +187,7 @@ pub struct SimConfig {
     /// Which bending is controlled.
     pub drive: Drive,
     /// The phantom.
-    pub tissue: TissueParams,
+    pub tissue: PhantomParams,
     /// Time from a B-scan to its command taking effect (s).
     pub latency: f64,
     /// Arm translation scan (Algorithm 1), or none.
@@ -205,17 +209,21 @@ pub struct SimConfig {
     /// for an encoder error). 0 acts on every frame.
     pub min_quality: f32,
     /// How the segmented surfaces are read as tactile information; `None` is
-    /// [`SimConfig::default_tactile`]. Start from that one to change the reading (object
+    /// [`SimParams::default_tactile`]. Start from that one to change the reading (object
     /// names, contact tolerance, quality threshold): its geometry (`pixel_size`,
     /// `field_of_view`, `sheath_radius`) is the simulated catheter's, and
     /// [`Simulator::new`] refuses a different one.
     pub tactile: Option<TactileParams>,
 }
 
-impl SimConfig {
+/// The old name of [`SimParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `SimParams`: settings structs are `*Params`")]
+pub type SimConfig = SimParams;
+
+impl SimParams {
     /// The thesis' setting: 8 Hz, one frame of latency, 256 x 256 B-scans, tissue touching
     /// at 39 degrees of arm bending, arm drive, no translation.
-    pub fn thesis(tissue: TissueParams, frames: usize, seed: u64) -> Self {
+    pub fn thesis(tissue: PhantomParams, frames: usize, seed: u64) -> Self {
         Self {
             frames,
             frame_rate: 8.0,
@@ -241,14 +249,14 @@ impl SimConfig {
         (SHEATH_RADIUS + SHEATH_FIELD_OF_VIEW) / self.image.1.max(1) as f64
     }
 
-    /// The tactile reading used when [`SimConfig::tactile`] is `None`:
-    /// [`TactileParams::stras`] at [`SimConfig::pixel_size`], reading the objects `sheath`
+    /// The tactile reading used when [`SimParams::tactile`] is `None`:
+    /// [`TactileParams::stras`] at [`SimParams::pixel_size`], reading the objects `sheath`
     /// and `tissue` (those of `oct_acenet::PathSearchEncoder`).
     pub fn default_tactile(&self) -> TactileParams {
         TactileParams::stras(self.pixel_size())
     }
 
-    /// The tactile reading a run uses: [`SimConfig::tactile`], or the default.
+    /// The tactile reading a run uses: [`SimParams::tactile`], or the default.
     pub fn tactile_params(&self) -> TactileParams {
         self.tactile.clone().unwrap_or_else(|| self.default_tactile())
     }
@@ -304,7 +312,7 @@ impl SimConfig {
                     return Err(Error::InvalidParameter {
                         name,
                         value: format!("{got} m (the simulated catheter has {want} m)"),
-                        expected: "must be the simulated catheter's: start from SimConfig::default_tactile".into(),
+                        expected: "must be the simulated catheter's: start from SimParams::default_tactile".into(),
                     });
                 }
             }
@@ -499,7 +507,7 @@ struct Pending {
 /// The simulator; [`Simulator::run`] is the usual entry point, [`Simulator::step`] advances
 /// one frame for programs that drive the loop themselves.
 pub struct Simulator {
-    config: SimConfig,
+    config: SimParams,
     robot: EndoscopeWithArm,
     contact: ContactModel,
     scene: OctScene,
@@ -520,7 +528,7 @@ pub struct Simulator {
 
 impl Simulator {
     /// Sets up the robot, the phantom and the imaging for `config`.
-    pub fn new(config: SimConfig) -> Result<Self> {
+    pub fn new(config: SimParams) -> Result<Self> {
         config.check()?;
         let robot = EndoscopeWithArm::endoscope_with_arm(
             EndoscopeParams::stras().build()?,

@@ -1,6 +1,6 @@
 //! Every ContactController of ours passes the conformance suite, and broken ones fail it.
 
-use oct_control::conformance::{Options, check};
+use oct_control::conformance::{Params, check};
 use oct_control::tactile::TactileEstimate;
 use oct_control::{
     AdaptiveContact, AdaptiveParams, Command, ContactController, ControlMode, FixedBending, Result, RobotState,
@@ -9,15 +9,14 @@ use oct_control::{
 
 #[test]
 fn our_controllers_conform() {
-    let r = check(&mut AdaptiveContact::default(), &Options::default()).unwrap();
+    let r = check(&mut AdaptiveContact::default(), &Params::default()).unwrap();
     assert!(r.modes[1] > 0 && r.modes[3] > 0, "{:?}", r.modes);
     for (limits, params) in
         [(SafetyLimits::arm(), AdaptiveParams::arm()), (SafetyLimits::endoscope(), AdaptiveParams::endoscope())]
     {
-        check(&mut AdaptiveContact::new(params, limits).unwrap(), &Options::default()).unwrap();
-        check(&mut AdaptiveContact::tracking(TrackingParams::stras(0.1), limits).unwrap(), &Options::default())
-            .unwrap();
-        let fixed = check(&mut FixedBending::new(0.4, limits).unwrap(), &Options::default()).unwrap();
+        check(&mut AdaptiveContact::new(params, limits).unwrap(), &Params::default()).unwrap();
+        check(&mut AdaptiveContact::tracking(TrackingParams::stras(0.1), limits).unwrap(), &Params::default()).unwrap();
+        let fixed = check(&mut FixedBending::new(0.4, limits).unwrap(), &Params::default()).unwrap();
         assert_eq!(fixed.modes[0], fixed.commands);
     }
 }
@@ -61,8 +60,8 @@ impl ContactController for Reckless {
 
 #[test]
 fn broken_controllers_fail() {
-    let e = check(&mut Unclamped(AdaptiveContact::default()), &Options::default()).unwrap_err();
+    let e = check(&mut Unclamped(AdaptiveContact::default()), &Params::default()).unwrap_err();
     assert_eq!(e.check, "limits", "{e}");
-    let e = check(&mut Reckless(AdaptiveContact::default()), &Options::default()).unwrap_err();
+    let e = check(&mut Reckless(AdaptiveContact::default()), &Params::default()).unwrap_err();
     assert_eq!(e.check, "lost tissue", "{e}");
 }

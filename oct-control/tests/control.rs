@@ -5,7 +5,7 @@ use oct_control::controller::{
 };
 use oct_control::regression::{ForceModel, regress};
 use oct_control::scan::{ScanLoop, ScanParams, ScanPhase};
-use oct_control::sim::{Motion, SimConfig, Simulator, TissueParams};
+use oct_control::sim::{Motion, PhantomParams, SimParams, Simulator};
 use oct_control::tactile::{TactileEstimate, TactileFilter, TactileParams, TactileState};
 use oct_control::{Error, ErrorForm};
 use oct_core::{Surface, SurfaceSet};
@@ -268,8 +268,8 @@ fn regression_recovers_a_known_relation_and_refuses_bad_data() {
     assert!(regress(&forces, &bad, 1).is_err());
 }
 
-fn static_config(modulus: f64, frames: usize) -> SimConfig {
-    SimConfig::thesis(TissueParams::with_modulus(modulus, Motion::Static), frames, 5)
+fn static_config(modulus: f64, frames: usize) -> SimParams {
+    SimParams::thesis(PhantomParams::with_modulus(modulus, Motion::Static), frames, 5)
 }
 
 #[test]
@@ -323,7 +323,7 @@ fn fixed_bending_shows_the_trade_off_on_moving_tissue() {
     let motion = Motion::Trapezoid { range: 0.012, speed: 0.0036, dwell: 0.0 };
     let mut out = Vec::new();
     for deg in [13.0f64, 39.0, 65.0] {
-        let mut cfg = SimConfig::thesis(TissueParams::with_modulus(SOFT_PHANTOM_MODULUS, motion), 200, 2);
+        let mut cfg = SimParams::thesis(PhantomParams::with_modulus(SOFT_PHANTOM_MODULUS, motion), 200, 2);
         cfg.initial_arm_bending = deg.to_radians();
         let mut f = FixedBending::new(deg.to_radians(), SafetyLimits::arm()).unwrap();
         out.push(Simulator::new(cfg).unwrap().run(&mut f, None).unwrap().metrics);
@@ -337,12 +337,12 @@ fn fixed_bending_shows_the_trade_off_on_moving_tissue() {
 #[test]
 fn simulator_refuses_absurd_settings() {
     let ok = static_config(SOFT_PHANTOM_MODULUS, 10);
-    assert!(Simulator::new(SimConfig { frames: 0, ..ok.clone() }).is_err());
-    assert!(Simulator::new(SimConfig { frame_rate: -8.0, ..ok.clone() }).is_err());
-    assert!(Simulator::new(SimConfig { latency: f64::NAN, ..ok.clone() }).is_err());
-    let bad_motion = TissueParams { motion: Motion::Trapezoid { range: -1.0, speed: 0.01, dwell: 0.0 }, ..ok.tissue };
-    assert!(Simulator::new(SimConfig { tissue: bad_motion, ..ok.clone() }).is_err());
-    assert!(Simulator::new(SimConfig { image: (4, 4), ..ok }).is_err());
+    assert!(Simulator::new(SimParams { frames: 0, ..ok.clone() }).is_err());
+    assert!(Simulator::new(SimParams { frame_rate: -8.0, ..ok.clone() }).is_err());
+    assert!(Simulator::new(SimParams { latency: f64::NAN, ..ok.clone() }).is_err());
+    let bad_motion = PhantomParams { motion: Motion::Trapezoid { range: -1.0, speed: 0.01, dwell: 0.0 }, ..ok.tissue };
+    assert!(Simulator::new(SimParams { tissue: bad_motion, ..ok.clone() }).is_err());
+    assert!(Simulator::new(SimParams { image: (4, 4), ..ok }).is_err());
 }
 
 #[test]
@@ -433,16 +433,16 @@ fn the_simulator_does_not_act_on_segmentations_the_image_does_not_support() {
         assert!(f.measured_distance.is_infinite() && f.measured_ratio == 0.0, "acted on a rejected frame");
     }
     // With the floor off, the same frames are acted on.
-    let cfg = SimConfig { min_quality: 0.0, ..cfg };
+    let cfg = SimParams { min_quality: 0.0, ..cfg };
     let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
     let r = Simulator::new(cfg).unwrap().run(&mut ctrl, Some(&mut ContactEverywhere { tissue: "tissue" })).unwrap();
     assert!(r.frames.iter().all(|f| f.measured_ratio > 0.5));
-    assert!(Simulator::new(SimConfig { min_quality: 1.5, ..static_config(SOFT_PHANTOM_MODULUS, 2) }).is_err());
+    assert!(Simulator::new(SimParams { min_quality: 1.5, ..static_config(SOFT_PHANTOM_MODULUS, 2) }).is_err());
 }
 
 #[test]
 fn the_simulator_reads_the_tactile_objects_its_config_names() {
-    let cfg = SimConfig { min_quality: 0.0, ..static_config(SOFT_PHANTOM_MODULUS, 4) };
+    let cfg = SimParams { min_quality: 0.0, ..static_config(SOFT_PHANTOM_MODULUS, 4) };
     let ctrl = || AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
     // The default reading wants `tissue`: an encoder without it is refused, by name.
     let err = Simulator::new(cfg.clone())
@@ -458,7 +458,7 @@ fn the_simulator_reads_the_tactile_objects_its_config_names() {
     }
     // Reading `mucosa` as the tissue, the same frames are acted on.
     let tactile = TactileParams { tissue_object: "mucosa".into(), ..cfg.default_tactile() };
-    let named = SimConfig { tactile: Some(tactile.clone()), ..cfg.clone() };
+    let named = SimParams { tactile: Some(tactile.clone()), ..cfg.clone() };
     let r = Simulator::new(named.clone())
         .unwrap()
         .run(&mut ctrl(), Some(&mut ContactEverywhere { tissue: "mucosa" }))
@@ -469,7 +469,7 @@ fn the_simulator_reads_the_tactile_objects_its_config_names() {
     assert!(r.frames.iter().all(|f| f.measured_distance.is_finite()));
     // A reading with another catheter's geometry is refused, naming the field.
     let wrong = TactileParams { pixel_size: tactile.pixel_size * 2.0, ..tactile };
-    let err = Simulator::new(SimConfig { tactile: Some(wrong), ..cfg.clone() }).err().expect("refused");
+    let err = Simulator::new(SimParams { tactile: Some(wrong), ..cfg.clone() }).err().expect("refused");
     assert!(err.to_string().contains("tactile.pixel_size"), "{err}");
     assert_eq!(cfg.tactile_params(), cfg.default_tactile());
 }

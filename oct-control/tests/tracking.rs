@@ -8,7 +8,7 @@ use oct_control::controller::{
 };
 use oct_control::estimate::{EstimatorParams, TissueEstimator, contact_phi, ratio_for_force};
 use oct_control::grid::{GridCell, MotionShape, run_cell};
-use oct_control::sim::{Drive, Motion, SimConfig, Simulator, TissueParams};
+use oct_control::sim::{Drive, Motion, PhantomParams, SimParams, Simulator};
 use oct_control::tactile::TactileEstimate;
 use oct_robot_kinematics::contact::{ContactParams, SHEATH_FIELD_OF_VIEW, SHEATH_RADIUS};
 use proptest::prelude::*;
@@ -106,7 +106,7 @@ fn the_stiffness_estimate_converges_on_a_phantom_of_known_modulus() {
     for modulus in [30e3, 60e3] {
         // The tissue swings 1.6 mm about the probe at a fixed bending: in and out of contact.
         let motion = Motion::Sinusoid { range: 1.6e-3, speed: 2e-3 };
-        let mut cfg = SimConfig::thesis(TissueParams::with_modulus(modulus, motion), 640, 3);
+        let mut cfg = SimParams::thesis(PhantomParams::with_modulus(modulus, motion), 640, 3);
         cfg.frame_rate = 32.0;
         cfg.latency = 1.0 / 32.0;
         cfg.reference_bending = 39f64.to_radians();

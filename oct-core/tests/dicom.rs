@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use ndarray::{Array3, Axis};
-use oct_core::io::dicom::{self, DicomKind, DicomOptions, GreyConversion, Intensity, Layout};
+use oct_core::io::dicom::{self, DicomKind, DicomParams, GreyConversion, Intensity, Layout};
 use oct_core::io::{self, ReadLimits, npy};
 use oct_core::{Error, NonFinitePolicy};
 
@@ -50,7 +50,7 @@ fn ivoct_for_processing_matches_pydicom_after_padding_seam_and_z_offset() {
 
 #[test]
 fn ivoct_steps_can_be_turned_off() {
-    let opts = DicomOptions { roll_seam: false, apply_z_offset: false, ..Default::default() };
+    let opts = DicomParams { roll_seam: false, apply_z_offset: false, ..Default::default() };
     let img = dicom::read_with(data("ivoct_processing.dcm"), &opts).unwrap();
     let want = expected("ivoct_processing_expected.npy");
     // Frame 2 has no Z offset: without the roll it is the expected frame rolled back.
@@ -70,7 +70,7 @@ fn ivoct_for_presentation_keeps_pixels_and_finds_the_catheter() {
     assert_eq!(img.meta.kind, DicomKind::IvoctForPresentation);
     assert_eq!(max_abs_diff(&img.frames, &expected("ivoct_presentation_expected.npy")), 0.0);
     assert_eq!(img.meta.pixel_spacing_mm, Some([0.02, 0.02]));
-    let (stream, centre) = img.to_polar(NonFinitePolicy::Reject, &DicomOptions::default()).unwrap();
+    let (stream, centre) = img.to_polar(NonFinitePolicy::Reject, &DicomParams::default()).unwrap();
     let c = centre.unwrap();
     // The script draws the sheath (radius 7) around column 52, row 41.
     assert!((c.centre[0] - 52.0).abs() <= 1.0 && (c.centre[1] - 41.0).abs() <= 1.0, "{c:?}");
@@ -94,11 +94,11 @@ fn ivoct_for_presentation_keeps_pixels_and_finds_the_catheter() {
 #[test]
 fn a_given_centre_is_used_and_an_outside_one_refused() {
     let img = dicom::read(data("ivoct_presentation.dcm")).unwrap();
-    let opts = DicomOptions { centre: Some([52.0, 41.0]), n_alines: 64, depth: Some(30), ..Default::default() };
+    let opts = DicomParams { centre: Some([52.0, 41.0]), n_alines: 64, depth: Some(30), ..Default::default() };
     let (stream, c) = img.to_polar(NonFinitePolicy::Reject, &opts).unwrap();
     assert!(c.unwrap().given);
     assert_eq!((stream.n_alines(), stream.depth()), (64, 30));
-    let bad = DicomOptions { centre: Some([500.0, 41.0]), ..Default::default() };
+    let bad = DicomParams { centre: Some([500.0, 41.0]), ..Default::default() };
     let err = img.to_polar(NonFinitePolicy::Reject, &bad).unwrap_err();
     assert!(matches!(err, Error::InvalidParameter { name: "centre", .. }), "{err}");
 }
@@ -121,7 +121,7 @@ fn ivus_ybr_jpeg_matches_pydicom_within_decoder_rounding() {
     assert_eq!(t.len(), 6);
     assert!((t[5] - 5.0 * 33.3).abs() < 1e-9);
     // The script draws the lumen (radius 12 to 16) around column 40, row 32.
-    let (_, c) = img.to_polar(NonFinitePolicy::Reject, &DicomOptions::default()).unwrap();
+    let (_, c) = img.to_polar(NonFinitePolicy::Reject, &DicomParams::default()).unwrap();
     let c = c.unwrap();
     assert!((c.centre[0] - 40.0).abs() <= 1.5 && (c.centre[1] - 32.0).abs() <= 1.5, "{c:?}");
 }
@@ -160,12 +160,12 @@ fn hostile_dicom_is_refused_with_a_typed_error() {
     // Within the file limit but above the decoded-array limit.
     let limits = ReadLimits { max_bytes: 30_000, ..Default::default() };
     let err =
-        dicom::read_with(data("ivoct_processing.dcm"), &DicomOptions { limits, ..Default::default() }).unwrap_err();
+        dicom::read_with(data("ivoct_processing.dcm"), &DicomParams { limits, ..Default::default() }).unwrap_err();
     assert!(matches!(err, Error::TooLarge { field: "max_bytes", .. }), "{err}");
     // Above the file limit.
     let limits = ReadLimits { max_bytes: 1000, ..Default::default() };
     let err =
-        dicom::read_with(data("ivoct_processing.dcm"), &DicomOptions { limits, ..Default::default() }).unwrap_err();
+        dicom::read_with(data("ivoct_processing.dcm"), &DicomParams { limits, ..Default::default() }).unwrap_err();
     assert!(matches!(err, Error::TooLarge { .. }), "{err}");
     // A folder.
     assert!(matches!(dicom::read(dir.path()), Err(Error::NotAFile { .. })));

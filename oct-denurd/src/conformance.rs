@@ -58,7 +58,7 @@ pub mod correlator {
 
     /// Settings of [`check`].
     #[derive(Debug, Clone, Copy, PartialEq)]
-    pub struct Options {
+    pub struct Params {
         /// A-lines of the test frames (more than the correlator's window).
         pub n_alines: usize,
         /// Depth of the test frames.
@@ -69,7 +69,11 @@ pub mod correlator {
         pub tolerance: f32,
     }
 
-    impl Default for Options {
+    /// The old name of [`Params`].
+    #[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
+    pub type Options = Params;
+
+    impl Default for Params {
         fn default() -> Self {
             Self { n_alines: 160, depth: 96, seed: 11, tolerance: 1e-4 }
         }
@@ -85,7 +89,7 @@ pub mod correlator {
     }
 
     /// Runs the suite on `c`.
-    pub fn check<C: Correlator + ?Sized>(c: &mut C, o: &Options) -> Result<Report, ConformanceFailure> {
+    pub fn check<C: Correlator + ?Sized>(c: &mut C, o: &Params) -> Result<Report, ConformanceFailure> {
         let p = c.params();
         if p.window >= o.n_alines {
             return fail("options", format!("window {} needs more than {} A-lines", p.window, o.n_alines));
@@ -193,7 +197,7 @@ pub mod warp {
 
     /// Settings of [`check`].
     #[derive(Debug, Clone, Copy, PartialEq)]
-    pub struct Options {
+    pub struct Params {
         /// A-lines of the test frames.
         pub n_alines: usize,
         /// Depth of the test frames.
@@ -208,7 +212,11 @@ pub mod warp {
         pub identity_tolerance: f32,
     }
 
-    impl Default for Options {
+    /// The old name of [`Params`].
+    #[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
+    pub type Options = Params;
+
+    impl Default for Params {
         fn default() -> Self {
             Self { n_alines: 256, depth: 128, seed: 5, window: 64, mean_tolerance: 0.75, identity_tolerance: 1.0 }
         }
@@ -232,7 +240,7 @@ pub mod warp {
     }
 
     /// Runs the suite on `w`.
-    pub fn check<W: WarpEstimator + ?Sized>(w: &mut W, o: &Options) -> Result<Report, ConformanceFailure> {
+    pub fn check<W: WarpEstimator + ?Sized>(w: &mut W, o: &Params) -> Result<Report, ConformanceFailure> {
         let image = scene(o.n_alines, o.depth, o.seed)?;
         let corr = FastCorrelator { params: CorrelationParams { window: o.window, patch: 3, normalize_rows: true } };
         let mut report = Report::default();
@@ -286,7 +294,7 @@ pub mod rotation {
 
     /// Settings of [`check`].
     #[derive(Debug, Clone, Copy, PartialEq)]
-    pub struct Options {
+    pub struct Params {
         /// A-lines of the test frames.
         pub n_alines: usize,
         /// Depth of the test frames.
@@ -302,7 +310,11 @@ pub mod rotation {
         pub step: f32,
     }
 
-    impl Default for Options {
+    /// The old name of [`Params`].
+    #[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
+    pub type Options = Params;
+
+    impl Default for Params {
         fn default() -> Self {
             Self { n_alines: 256, depth: 128, seed: 9, max_rotation: None, tolerance: 1.0, step: 8.0 }
         }
@@ -321,7 +333,7 @@ pub mod rotation {
     /// whole circle on their first call), then a walk once around the circle and part way
     /// back in steps of `step` A-lines (estimators may track from call to call), every
     /// estimate within the tolerance of the truth.
-    pub fn check<R: RotationEstimator + ?Sized>(r: &mut R, o: &Options) -> Result<Report, ConformanceFailure> {
+    pub fn check<R: RotationEstimator + ?Sized>(r: &mut R, o: &Params) -> Result<Report, ConformanceFailure> {
         let n = o.n_alines;
         let reference = scene(n, o.depth, o.seed)?;
         let limit = o.max_rotation.map_or(f32::INFINITY, |m| m.abs());

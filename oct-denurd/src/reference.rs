@@ -110,8 +110,14 @@ impl RulerModel {
         }
     }
 
-    /// Checks the parameters.
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
+    /// Checks the parameters.
+    pub fn check(&self) -> Result<()> {
         let finite_pos = |name: &'static str, v: f64, hi: f64| {
             if v.is_finite() && v > 0.0 && v <= hi {
                 Ok(())
@@ -501,7 +507,7 @@ impl ReferenceStack {
     /// [`Error::RulerNotFound`] when fewer than `model.min_quality` of the entries are
     /// calibrated by their own ruler.
     pub fn calibrate(frames: &[Array2<f32>], positions_m: &[f64], model: &RulerModel) -> Result<Calibration> {
-        model.validate()?;
+        model.check()?;
         let (n, depth) = check_frames(frames, positions_m)?;
         let count = frames.len();
         let min_depth = match model.min_depth {

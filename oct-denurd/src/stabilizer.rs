@@ -63,6 +63,44 @@ pub struct Pullback {
 }
 
 impl Pullback {
+    /// A recorded pullback in the units of a scanner's settings: the lens at `start_mm` at
+    /// frame 0, pulled back at `speed_mm_s` (> 0), `frame_rate_hz` frames a second. Each is
+    /// refused, by name, when it is not finite or (speed, rate) not in (0, 1e6].
+    ///
+    /// ```
+    /// let p = oct_denurd::Pullback::from_mm(1.0, 2.0, 100.0)?;
+    /// assert!((p.position(50) - 2e-3).abs() < 1e-12);
+    /// assert!(oct_denurd::Pullback::from_mm(0.0, 2.0, 0.0).is_err());
+    /// # Ok::<(), oct_denurd::Error>(())
+    /// ```
+    pub fn from_mm(start_mm: f64, speed_mm_s: f64, frame_rate_hz: f64) -> Result<Self> {
+        for (name, v) in [("pullback_speed", speed_mm_s), ("frame_rate", frame_rate_hz)] {
+            if !(v.is_finite() && v > 0.0 && v <= 1e6) {
+                return Err(Error::param(name, v, "a positive number (mm/s, Hz), at most 1e6"));
+            }
+        }
+        if !start_mm.is_finite() {
+            return Err(Error::param("start", start_mm, "a finite lens position (mm)"));
+        }
+        Ok(Self { start_m: start_mm * 1e-3, speed_m_s: speed_mm_s * 1e-3, frame_period_s: 1.0 / frame_rate_hz })
+    }
+
+    /// Checks that the start and speed are finite and the frame period positive.
+    pub fn check(&self) -> Result<()> {
+        if !(self.start_m.is_finite()
+            && self.speed_m_s.is_finite()
+            && self.frame_period_s.is_finite()
+            && self.frame_period_s > 0.0)
+        {
+            return Err(Error::param(
+                "pullback",
+                format!("{self:?}"),
+                "start and speed must be finite and the frame period > 0",
+            ));
+        }
+        Ok(())
+    }
+
     /// Lens position of frame `k` (m).
     pub fn position(&self, k: usize) -> f64 {
         self.start_m + k as f64 * self.speed_m_s * self.frame_period_s
@@ -283,17 +321,8 @@ impl StabilizerBuilder {
                 }
             }
             Reference::Calibrated(r) => {
-                if let Some(p) = &r.pullback
-                    && !(p.start_m.is_finite()
-                        && p.speed_m_s.is_finite()
-                        && p.frame_period_s.is_finite()
-                        && p.frame_period_s > 0.0)
-                {
-                    return Err(Error::param(
-                        "pullback",
-                        format!("{p:?}"),
-                        "start and speed must be finite and the frame period > 0",
-                    ));
+                if let Some(p) = &r.pullback {
+                    p.check()?;
                 }
             }
         }

@@ -6,7 +6,7 @@ use oct_core::synth::nurd::{NurdGenerator, VideoMode, warp_pair};
 use oct_core::synth::{NurdParams, OctParams, OctScene, Rng};
 use oct_core::{WarpVector, metrics::warp_mse};
 use oct_denurd::cnn::nets::{RotationNetConfig, WarpNetConfig};
-use oct_denurd::cnn::train::{self, Branch, DataSpec, Samples, Schedule, Trainee};
+use oct_denurd::cnn::train::{self, Branch, DataParams, Samples, Schedule, Trainee};
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator, ModelConfig, save_model};
 use oct_denurd::{
     CorrelationMatrix, CorrelationParams, Correlator, Error, FastCorrelator, RotationEstimator, RotationInput,
@@ -81,8 +81,8 @@ fn the_warp_network_is_equivariant_to_circular_shifts_by_four() {
     }
 }
 
-fn small_spec() -> DataSpec {
-    DataSpec { alines: 128, depth: 96, frames: 3, warp_crop: 64, ..DataSpec::default() }
+fn small_spec() -> DataParams {
+    DataParams { alines: 128, depth: 96, frames: 3, warp_crop: 64, ..DataParams::default() }
 }
 
 #[test]
@@ -197,8 +197,8 @@ fn bad_input_is_refused() {
     c[[1, 1]] = f32::INFINITY;
     let input = RotationInput { newest: c.view(), previous_corrected: None, reference: a.view() };
     assert!(matches!(rot.estimate(&input), Err(Error::NonFinite { .. })));
-    assert!(WarpNetConfig { seam_pad: 6, ..Default::default() }.validate().is_err());
-    assert!(RotationNetConfig { radius: 0, ..Default::default() }.validate().is_err());
+    assert!(WarpNetConfig { seam_pad: 6, ..Default::default() }.check().is_err());
+    assert!(RotationNetConfig { radius: 0, ..Default::default() }.check().is_err());
 }
 
 #[test]
@@ -352,4 +352,39 @@ fn fit_validates_checkpoints_keeps_the_best_and_resumes() {
     std::fs::write(ckpt.join("state.json"), "[1, 2").unwrap();
     let err = BranchTrainer::resume(&ckpt, &Device::flex()).err().expect("refused");
     assert!(err.to_string().contains("state.json"), "{err}");
+}
+
+/// What a training command line builds on: branches by name, held-out styles, a learning
+/// rate factor, and a start from a model folder of the other branch refused.
+#[test]
+fn branch_names_held_out_styles_lr_scale_and_start_refusals() {
+    use oct_core::synth::catheter::Style;
+    use oct_denurd::cnn::fit::{BranchTrainer, FitParams, Start};
+    for (name, b) in [("a", Branch::A), ("B", Branch::B)] {
+        assert_eq!(name.parse::<Branch>().unwrap(), b);
+        assert_eq!(b.to_string(), name.to_lowercase());
+    }
+    assert!(matches!("c".parse::<Branch>(), Err(Error::InvalidParameter { name: "branch", .. })));
+    assert!(matches!(Branch::A.default_model(), ModelConfig::Warp(_)));
+    assert!(matches!(Branch::B.default_model(), ModelConfig::Rotation(_)));
+    let mut data = DataParams::default();
+    data.hold_out(Style::Clinical);
+    let k = Style::ALL.iter().position(|&s| s == Style::Clinical).unwrap();
+    assert!(!data.catheter_styles[k] && data.catheter_styles.iter().filter(|&&on| on).count() == 3);
+    let mut sched = Schedule::table_2_1(Branch::A);
+    let lr0: Vec<f64> = sched.stages.iter().map(|st| st.lr).collect();
+    sched.scale_lr(0.5).unwrap();
+    assert!(sched.stages.iter().zip(&lr0).all(|(st, l)| (st.lr - l * 0.5).abs() < 1e-15));
+    for bad in [0.0, -1.0, f64::NAN, 11.0] {
+        assert!(sched.scale_lr(bad).is_err(), "{bad}");
+    }
+    // A model folder of branch A cannot start a branch-B run.
+    let (_t, dir) = tmp("warp-model");
+    let wcfg = WarpNetConfig::default();
+    save_model(&ModelConfig::Warp(wcfg), &wcfg.init(&Device::flex()).unwrap(), &dir, false).unwrap();
+    let plan = FitParams::new(Branch::B);
+    let rot = Branch::B.default_model();
+    assert!(BranchTrainer::start(Start::From(&dir), &rot, &plan, &Device::flex()).is_err());
+    let (t, p) = BranchTrainer::start(Start::Fresh { seed: 3 }, &rot, &plan, &Device::flex()).unwrap();
+    assert_eq!((t.model_config(), p.step), (&rot, 0));
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use ndarray::{ArrayD, Axis};
 use numpy::{IntoPyArray, PyArrayDescrMethods, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods, dtype};
-use oct_core::io::dicom::{self, DicomOptions};
+use oct_core::io::dicom::{self, DicomParams};
 use oct_core::io::{self, WriteMode, npy};
 use oct_core::{NonFinitePolicy, ScanConverter, ScanGeometry};
 use pyo3::exceptions::PyValueError;
@@ -43,7 +43,7 @@ pub fn read_dicom<'py>(
     path: PathBuf,
     centre: Option<(f64, f64)>,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
-    let opts = DicomOptions { centre: centre.map(|(c, r)| [c, r]), ..DicomOptions::default() };
+    let opts = DicomParams { centre: centre.map(|(c, r)| [c, r]), ..DicomParams::default() };
     let (stream, meta, found) = py.detach(|| dicom::read_stream(&path, NonFinitePolicy::Reject, &opts)).py()?;
     let d = PyDict::new(py);
     d.set_item("kind", kind_name(meta.kind))?;

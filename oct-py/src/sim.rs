@@ -59,7 +59,7 @@ pub fn simulate_catheter<'py>(
         let mut params = CatheterParams::from_style(style, nurd, seed).py()?;
         if let Some((speed, length)) = internal_pullback {
             params = params.internal_pullback(speed, length);
-            params.validate().py()?;
+            params.check().py()?;
         }
         let mut sim = CatheterSim::new(params, n_alines, depth, seed).py()?;
         let mut image = Array3::<f32>::zeros((frames, n_alines, depth));

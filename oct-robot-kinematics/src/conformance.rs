@@ -9,21 +9,21 @@
 //! length and for NaN. It returns the worst numbers it saw, or the first failure.
 //!
 //! ```
-//! use oct_robot_kinematics::{ArmParams, conformance::{check, ConformanceOptions}};
+//! use oct_robot_kinematics::{ArmParams, conformance::{check, ConformanceParams}};
 //! let arm = ArmParams::stras().build()?.with_tip_force(0.05)?;
-//! let report = check(&arm, &ConformanceOptions { samples: 20, ..Default::default() }).unwrap();
+//! let report = check(&arm, &ConformanceParams { samples: 20, ..Default::default() }).unwrap();
 //! assert!(report.max_jacobian_error < 1e-7);
 //! # Ok::<(), oct_robot_kinematics::Error>(())
 //! ```
 
 use crate::error::Error;
-use crate::ik::{IkOptions, JointMask, Task, solve};
+use crate::ik::{IkParams, JointMask, Task, solve};
 use crate::model::{ContinuumModel, JointKind, JointVector, MAX_DOF};
 use crate::pose::{Pose, mat_mul, norm, rotation_log, scale, sub, transpose};
 
 /// Settings of [`check`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ConformanceOptions {
+pub struct ConformanceParams {
     /// Random configurations to check (plus the special ones near zero bending).
     pub samples: usize,
     /// Seed of the configuration sampler.
@@ -32,12 +32,16 @@ pub struct ConformanceOptions {
     /// `1 + |column|` (m or rad per joint unit).
     pub jacobian_tolerance: f64,
     /// Solver settings for the round trips.
-    pub ik: IkOptions,
+    pub ik: IkParams,
 }
 
-impl Default for ConformanceOptions {
+/// The old name of [`ConformanceParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `ConformanceParams`: settings structs are `*Params`")]
+pub type ConformanceOptions = ConformanceParams;
+
+impl Default for ConformanceParams {
     fn default() -> Self {
-        Self { samples: 200, seed: 0x5eed, jacobian_tolerance: 1e-7, ik: IkOptions::default() }
+        Self { samples: 200, seed: 0x5eed, jacobian_tolerance: 1e-7, ik: IkParams::default() }
     }
 }
 
@@ -82,7 +86,7 @@ fn pose_gap(a: &Pose, b: &Pose) -> f64 {
 /// Runs the suite on `model`.
 pub fn check<M: ContinuumModel + ?Sized>(
     model: &M,
-    options: &ConformanceOptions,
+    options: &ConformanceParams,
 ) -> Result<ConformanceReport, ConformanceFailure> {
     let joints = model.joints().to_vec();
     let n = joints.len();
@@ -200,7 +204,7 @@ fn verify_solution<M: ContinuumModel + ?Sized>(
     task: &Task,
     q: &[f64],
     joints: &[crate::model::Joint],
-    options: &ConformanceOptions,
+    options: &ConformanceParams,
 ) -> Result<(), ConformanceFailure> {
     if q.iter().zip(joints).any(|(v, j)| !j.contains(*v)) {
         return Err(fail("ik limits", format!("solution {q:?} leaves the joint limits")));
@@ -220,7 +224,7 @@ fn verify_solution<M: ContinuumModel + ?Sized>(
 fn check_configuration<M: ContinuumModel + ?Sized>(
     model: &M,
     q: &JointVector,
-    options: &ConformanceOptions,
+    options: &ConformanceParams,
     report: &mut ConformanceReport,
 ) -> Result<(), ConformanceFailure> {
     let n = q.len();

@@ -60,9 +60,9 @@ impl JointMask {
     }
 }
 
-/// Solver settings. [`IkOptions::default`] suits millimetre-scale continuum robots.
+/// Solver settings. [`IkParams::default`] suits millimetre-scale continuum robots.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IkOptions {
+pub struct IkParams {
     /// Converged when the task residual is below this (m). Default 1e-7 (0.1 um).
     pub tolerance: f64,
     /// Iteration limit. Default 100.
@@ -77,7 +77,11 @@ pub struct IkOptions {
     pub max_length_step: f64,
 }
 
-impl Default for IkOptions {
+/// The old name of [`IkParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `IkParams`: settings structs are `*Params`")]
+pub type IkOptions = IkParams;
+
+impl Default for IkParams {
     fn default() -> Self {
         Self {
             tolerance: 1e-7,
@@ -90,7 +94,7 @@ impl Default for IkOptions {
     }
 }
 
-impl IkOptions {
+impl IkParams {
     fn check(&self) -> Result<()> {
         check_param("tolerance", self.tolerance, self.tolerance > 0.0, "must be positive")?;
         check_param("max_iterations", self.max_iterations as f64, self.max_iterations > 0, "must be at least 1")?;
@@ -167,12 +171,12 @@ fn norm_rows(e: &[f64; 6], m: usize) -> f64 {
 /// is not reached, `at_limit` saying whether the limits stopped it.
 ///
 /// ```
-/// use oct_robot_kinematics::{ArmParams, ContinuumModel, ik::{solve, IkOptions, JointMask, Task}};
+/// use oct_robot_kinematics::{ArmParams, ContinuumModel, ik::{solve, IkParams, JointMask, Task}};
 /// let arm = ArmParams::stras().build()?;
 /// // Bend the arm until its tip is 8 mm towards the tissue.
 /// let task = Task::Axial { axis: 0, value: 0.008 };
 /// let free = JointMask::only(3, &[0])?;
-/// let sol = solve(&arm, &task, &[0.0, 0.0, 0.0], &free, &IkOptions::default())?;
+/// let sol = solve(&arm, &task, &[0.0, 0.0, 0.0], &free, &IkParams::default())?;
 /// let tip = arm.forward(&sol.joints)?.translation;
 /// assert!((tip[0] - 0.008).abs() < 1e-7);
 /// # Ok::<(), oct_robot_kinematics::Error>(())
@@ -182,7 +186,7 @@ pub fn solve<M: ContinuumModel + ?Sized>(
     task: &Task,
     start: &[f64],
     free: &JointMask,
-    options: &IkOptions,
+    options: &IkParams,
 ) -> Result<IkSolution> {
     options.check()?;
     let joints = model.joints();

@@ -19,7 +19,7 @@
 //!
 //! ```
 //! use oct_robot_kinematics::{ArmMount, ArmParams, AxialDrive, ContinuumModel, EndoscopeParams,
-//!     EndoscopeWithArm, ik::IkOptions, serial::joint};
+//!     EndoscopeWithArm, ik::IkParams, serial::joint};
 //! let robot = EndoscopeWithArm::endoscope_with_arm(
 //!     EndoscopeParams::stras().build()?,
 //!     ArmParams::stras().build()?,
@@ -29,7 +29,7 @@
 //! q[joint::BETA_A] = 39f64.to_radians();
 //! let x = robot.forward(&q)?.translation[0];
 //! // Follow the tissue 1 mm further out with the arm bending alone.
-//! let sol = robot.solve_axial(&q, x + 0.001, AxialDrive::Arm, None, &IkOptions::default())?;
+//! let sol = robot.solve_axial(&q, x + 0.001, AxialDrive::Arm, None, &IkParams::default())?;
 //! assert!(sol.joints[joint::BETA_A] > q[joint::BETA_A]);
 //! # Ok::<(), oct_robot_kinematics::Error>(())
 //! ```

@@ -57,6 +57,19 @@ impl Joint {
     pub fn contains(&self, value: f64) -> bool {
         value >= self.min && value <= self.max
     }
+
+    /// `value` (rad or m) in the units people read, with the unit: degrees for an angle,
+    /// millimetres for a translation.
+    ///
+    /// ```
+    /// use oct_robot_kinematics::{Joint, JointKind};
+    /// let j = Joint::new("t_k", JointKind::Translation, 0.0, 0.02)?;
+    /// assert_eq!(j.readable(0.005), (5.0, "mm"));
+    /// # Ok::<(), oct_robot_kinematics::Error>(())
+    /// ```
+    pub fn readable(&self, value: f64) -> (f64, &'static str) {
+        if self.kind == JointKind::Translation { (value * 1e3, "mm") } else { (value.to_degrees(), "deg") }
+    }
 }
 
 /// A joint vector of at most [`MAX_DOF`] values, on the stack.

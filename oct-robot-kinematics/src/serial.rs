@@ -5,7 +5,7 @@ use std::f64::consts::FRAC_PI_2;
 use crate::arm::OctArm;
 use crate::endoscope::Endoscope;
 use crate::error::{Error, Result, check_len, check_param, check_vector};
-use crate::ik::{IkOptions, IkSolution, JointMask, Task, solve};
+use crate::ik::{IkParams, IkSolution, JointMask, Task, solve};
 use crate::model::{ContinuumModel, Jacobian, Joint, JointVector, MAX_DOF, TipState};
 use crate::pose::{Pose, Vec3, add, cross, mat_vec, rot_x, sub};
 
@@ -162,6 +162,36 @@ pub enum ArmMount {
     ThesisLiteral,
 }
 
+/// `channel` (the exit on the endoscope axis) or `thesis` ([`ArmMount::ThesisLiteral`]).
+impl std::str::FromStr for ArmMount {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "channel" => Ok(ArmMount::Channel { channel_offset: [0.0; 3] }),
+            "thesis" => Ok(ArmMount::ThesisLiteral),
+            _ => Err(Error::InvalidParameter {
+                name: "mount",
+                value: s.to_string(),
+                expected: "channel (physical) or thesis (the equation as printed)".into(),
+            }),
+        }
+    }
+}
+
+/// `channel` (with its offset in mm when it is not zero) or `thesis`.
+impl std::fmt::Display for ArmMount {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ArmMount::Channel { channel_offset: [0.0, 0.0, 0.0] } => f.write_str("channel"),
+            ArmMount::Channel { channel_offset: [x, y, z] } => {
+                write!(f, "channel at ({:.2}, {:.2}, {:.2}) mm", x * 1e3, y * 1e3, z * 1e3)
+            }
+            ArmMount::ThesisLiteral => f.write_str("thesis"),
+        }
+    }
+}
+
 impl ArmMount {
     /// The mount transform.
     pub fn pose(self) -> Pose {
@@ -203,6 +233,24 @@ impl Serial<Endoscope, OctArm> {
         Self::new(endoscope, arm, mount.pose())
     }
 
+    /// Tip displacement per newton of contact force at `q` (m/N) in the base frame `F^0`:
+    /// the arm's [`OctArm::compliance_direction`] turned by the endoscope.
+    pub fn tip_compliance(&self, q: &[f64]) -> Result<Vec3> {
+        let base = self.second_base(q)?;
+        Ok(base.rotate_vector(self.second().compliance_direction(&q[joint::BETA_A..])?))
+    }
+
+    /// Points along both backbones in `F^0` for plotting: the endoscope's
+    /// ([`Endoscope::backbone`], `endoscope_points` samples) and the arm's
+    /// ([`OctArm::backbone`], `arm_points`).
+    pub fn backbones(&self, q: &[f64], endoscope_points: usize, arm_points: usize) -> Result<(Vec<Vec3>, Vec<Vec3>)> {
+        let base = self.second_base(q)?;
+        let endoscope = self.first().backbone(&q[..joint::BETA_A], endoscope_points)?;
+        let arm = self.second().backbone(&q[joint::BETA_A..], arm_points)?;
+        let arm = arm.into_iter().map(|p| base.transform_point(p));
+        Ok((endoscope, arm.collect()))
+    }
+
     /// Solves for the axial tip coordinate `T^0[0] = target` (m) from `q`, moving only the
     /// bending(s) `drive` selects, within the joint limits; then applies `posture`, if any.
     pub fn solve_axial(
@@ -211,7 +259,7 @@ impl Serial<Endoscope, OctArm> {
         target: f64,
         drive: AxialDrive,
         posture: Option<PostureRule>,
-        options: &IkOptions,
+        options: &IkParams,
     ) -> Result<IkSolution> {
         let free = match drive {
             AxialDrive::Arm => JointMask::only(self.dof(), &[joint::BETA_A])?,

@@ -3,7 +3,7 @@
 use std::f64::consts::PI;
 
 use oct_robot_kinematics::contact::{Cantilever, SOFT_PHANTOM_MODULUS, STIFF_PHANTOM_MODULUS, identify_stiffness};
-use oct_robot_kinematics::ik::{IkOptions, JointMask, Task, solve};
+use oct_robot_kinematics::ik::{IkParams, JointMask, Task, solve};
 use oct_robot_kinematics::pose::{Mat3, rot_x};
 use oct_robot_kinematics::serial::joint;
 use oct_robot_kinematics::{
@@ -272,7 +272,7 @@ fn axial_drives_move_only_their_bendings() {
     q[joint::BETA_A] = 0.5;
     q[joint::T_K] = 0.01;
     let x0 = r.forward(&q).unwrap().translation[0];
-    let opts = IkOptions::default();
+    let opts = IkParams::default();
     for (drive, moved) in [
         (AxialDrive::Arm, &[joint::BETA_A][..]),
         (AxialDrive::Endoscope, &[joint::BETA_E][..]),
@@ -293,7 +293,7 @@ fn unreachable_axial_targets_stop_at_the_limit_with_an_error() {
     let arm = ArmParams::stras().build().unwrap();
     let free = JointMask::only(3, &[0]).unwrap();
     let err =
-        solve(&arm, &Task::Axial { axis: 0, value: 0.5 }, &[0.0, 0.0, 0.0], &free, &IkOptions::default()).unwrap_err();
+        solve(&arm, &Task::Axial { axis: 0, value: 0.5 }, &[0.0, 0.0, 0.0], &free, &IkParams::default()).unwrap_err();
     match err {
         Error::NoConvergence { at_limit, best, residual, .. } => {
             // The best reachable point: x is largest at the bending limit here (90 degrees).
@@ -302,16 +302,16 @@ fn unreachable_axial_targets_stop_at_the_limit_with_an_error() {
         }
         other => panic!("expected NoConvergence, got {other:?}"),
     }
-    let nan = solve(&arm, &Task::Axial { axis: 0, value: f64::NAN }, &[0.0; 3], &free, &IkOptions::default());
+    let nan = solve(&arm, &Task::Axial { axis: 0, value: f64::NAN }, &[0.0; 3], &free, &IkParams::default());
     assert!(matches!(nan, Err(Error::InvalidParameter { .. })));
-    let bad_axis = solve(&arm, &Task::Axial { axis: 3, value: 0.0 }, &[0.0; 3], &free, &IkOptions::default());
+    let bad_axis = solve(&arm, &Task::Axial { axis: 3, value: 0.0 }, &[0.0; 3], &free, &IkParams::default());
     assert!(matches!(bad_axis, Err(Error::Length { .. })));
 }
 
 #[test]
 fn full_pose_inverse_kinematics_recovers_reachable_poses() {
     let r = robot();
-    let opts = IkOptions { max_iterations: 200, ..IkOptions::default() };
+    let opts = IkParams { max_iterations: 200, ..IkParams::default() };
     let all = JointMask::all(r.dof());
     let targets = [[0.01, 0.2, 0.4, 0.1, 0.6, 0.2, 0.01], [-0.02, -0.5, 1.0, -0.4, -0.2, 1.0, 0.02]];
     for q in targets {
@@ -338,7 +338,7 @@ fn posture_rule_reduces_the_arm_bending_and_still_meets_the_target() {
         arm_step: 2f64.to_radians(),
         arm_floor: 13f64.to_radians(),
     };
-    let opts = IkOptions::default();
+    let opts = IkParams::default();
     let target = x0 + 0.012;
     let plain = r.solve_axial(&q, target, AxialDrive::Endoscope, None, &opts).unwrap();
     assert!(plain.joints[joint::BETA_E] > rule.endoscope_threshold);
@@ -371,4 +371,47 @@ fn deep_indentation_continues_the_force_smoothly() {
         assert!(m.contact(-1e-6).is_err() && m.contact(f64::NAN).is_err());
         assert!(m.contact(3.0 * r).unwrap().force > above.force);
     }
+}
+
+/// The arm's backbone in `F^0` ends at the tip the forward kinematics give, and the tip
+/// compliance in `F^0` is the arm's turned by the endoscope (its length unchanged).
+#[test]
+fn backbones_end_at_the_tip_and_compliance_keeps_its_length() {
+    use oct_robot_kinematics::serial::joint;
+    use oct_robot_kinematics::{ArmMount, ArmParams, ContinuumModel, EndoscopeParams, EndoscopeWithArm};
+    let arm = ArmParams::stras().build().unwrap();
+    let robot = EndoscopeWithArm::endoscope_with_arm(
+        EndoscopeParams::stras().build().unwrap(),
+        arm.clone(),
+        ArmMount::Channel { channel_offset: [0.002, 0.0, 0.0] },
+    )
+    .unwrap();
+    let mut q = robot.home();
+    q[joint::BETA_E] = 0.4;
+    q[joint::ETA_E] = 0.3;
+    q[joint::BETA_A] = 0.7;
+    let (endo, arm_pts) = robot.backbones(&q, 20, 15).unwrap();
+    let tip = robot.tip_state(&q).unwrap().pose.translation;
+    let last = arm_pts[arm_pts.len() - 1];
+    assert!((0..3).all(|i| (last[i] - tip[i]).abs() < 1e-9), "{last:?} vs {tip:?}");
+    let base = robot.second_base(&q).unwrap().translation;
+    let endo_tip = robot.first().forward(&q[..joint::BETA_A]).unwrap().translation;
+    let e_last = endo[endo.len() - 1];
+    assert!((0..3).all(|i| (e_last[i] - endo_tip[i]).abs() < 1e-9) && base != endo_tip);
+    let c = robot.tip_compliance(&q).unwrap();
+    let local = arm.compliance_direction(&q[joint::BETA_A..]).unwrap();
+    let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    assert!((norm(c) - norm(local)).abs() < 1e-12 && norm(c) > 0.0);
+    assert!(robot.backbones(&q[..3], 20, 15).is_err(), "a short joint vector is refused");
+}
+
+#[test]
+fn arm_mounts_parse_and_print_by_name() {
+    use oct_robot_kinematics::ArmMount;
+    for name in ["channel", "thesis"] {
+        assert_eq!(name.parse::<ArmMount>().unwrap().to_string(), name);
+    }
+    assert!("sideways".parse::<ArmMount>().unwrap_err().to_string().contains("channel"));
+    let off = ArmMount::Channel { channel_offset: [0.001, 0.0, 0.0] };
+    assert!(off.to_string().starts_with("channel at (1.00"));
 }

@@ -1,12 +1,12 @@
 //! Every `ContinuumModel` in the crate runs the same conformance suite.
 
-use oct_robot_kinematics::conformance::{ConformanceOptions, ConformanceReport, check};
+use oct_robot_kinematics::conformance::{ConformanceParams, ConformanceReport, check};
 use oct_robot_kinematics::{
     ArmMount, ArmParams, ConstantCurvatureSection, ContinuumModel, EndoscopeParams, EndoscopeWithArm, Pose, Serial,
 };
 
 fn run<M: ContinuumModel>(name: &str, model: &M) -> ConformanceReport {
-    let report = check(model, &ConformanceOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let report = check(model, &ConformanceParams::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
     eprintln!("{name}: {report:?}");
     assert!(report.configurations >= 200);
     assert!(report.ik_solves >= 400);
@@ -78,7 +78,7 @@ fn the_suite_catches_a_wrong_jacobian() {
             Ok(s)
         }
     }
-    let err = check(&Broken(ConstantCurvatureSection::new(0.03).unwrap()), &ConformanceOptions::default()).unwrap_err();
+    let err = check(&Broken(ConstantCurvatureSection::new(0.03).unwrap()), &ConformanceParams::default()).unwrap_err();
     assert_eq!(err.check, "jacobian vs finite differences", "{err}");
 }
 
@@ -95,7 +95,6 @@ fn the_suite_catches_a_non_rotation() {
             Ok(s)
         }
     }
-    let err =
-        check(&Sheared(ConstantCurvatureSection::new(0.03).unwrap()), &ConformanceOptions::default()).unwrap_err();
+    let err = check(&Sheared(ConstantCurvatureSection::new(0.03).unwrap()), &ConformanceParams::default()).unwrap_err();
     assert_eq!(err.check, "SO(3)", "{err}");
 }

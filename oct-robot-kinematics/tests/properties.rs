@@ -2,7 +2,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use oct_robot_kinematics::contact::STIFF_PHANTOM_MODULUS;
-use oct_robot_kinematics::ik::{IkOptions, JointMask, Task, solve};
+use oct_robot_kinematics::ik::{IkParams, JointMask, Task, solve};
 use oct_robot_kinematics::pose::rotation_log;
 use oct_robot_kinematics::serial::joint;
 use oct_robot_kinematics::{
@@ -86,7 +86,7 @@ proptest! {
         let arm = ArmParams::stras().build().unwrap();
         let target = arm.forward(&[beta, 0.0, t]).unwrap().translation[0];
         let free = JointMask::only(3, &[0]).unwrap();
-        let opts = IkOptions::default();
+        let opts = IkParams::default();
         let sol = solve(&arm, &Task::Axial { axis: 0, value: target }, &[start, 0.0, t], &free, &opts).unwrap();
         // T[0] is monotonic in beta_a within +-90 degrees, so the bending itself comes back.
         prop_assert!((sol.joints[0] - beta).abs() < 1e-4, "{} vs {}", sol.joints[0], beta);
@@ -101,7 +101,7 @@ proptest! {
         for (k, v) in start.iter_mut().enumerate() {
             *v += d[k] * if k == joint::T_E || k == joint::T_K { 2e-3 } else { 0.1 };
         }
-        let opts = IkOptions::default();
+        let opts = IkParams::default();
         let sol = solve(&r, &Task::Position(target), &start, &JointMask::all(7), &opts).unwrap();
         let p = r.forward(&sol.joints).unwrap().translation;
         let err = ((p[0] - target[0]).powi(2) + (p[1] - target[1]).powi(2) + (p[2] - target[2]).powi(2)).sqrt();

@@ -213,7 +213,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let is_dicom = input.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm") || e.eq_ignore_ascii_case("dicom"));
     let raw = if is_dicom {
         let (stream, meta, centre) =
-            io::dicom::read_stream(&input, NonFinitePolicy::Reject, &io::dicom::DicomOptions::default())?;
+            io::dicom::read_stream(&input, NonFinitePolicy::Reject, &io::dicom::DicomParams::default())?;
         println!("{}", meta.summary(centre.as_ref()));
         let scale = 1.0 / meta.full_scale();
         stream.into_inner().mapv_into(|v| v * scale)
@@ -239,14 +239,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             let (Some(speed), Some(rate)) = (args.pullback_speed, args.frame_rate) else {
                 return Err("--reference-stack needs --pullback-speed MM_PER_S and --frame-rate HZ".into());
             };
-            for (name, v) in [("--pullback-speed", speed), ("--frame-rate", rate)] {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(format!("{name} {v}: must be a positive number").into());
-                }
-            }
-            if !args.start.is_finite() {
-                return Err(format!("--start {}: must be finite", args.start).into());
-            }
+            let pullback = oct_denurd::Pullback::from_mm(args.start, speed, rate)?;
             let stack = oct_denurd::ReferenceStack::load(dir, io::ReadLimits::default())?;
             if stack.frame_shape() != (h, w) {
                 return Err(format!(
@@ -256,11 +249,6 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 )
                 .into());
             }
-            let pullback = oct_denurd::Pullback {
-                start_m: args.start * 1e-3,
-                speed_m_s: speed * 1e-3,
-                frame_period_s: 1.0 / rate,
-            };
             let last = pullback.position(n.saturating_sub(1));
             stack.locate(pullback.position(0)).and_then(|_| stack.locate(last)).map_err(|e| {
                 format!("--reference-stack {}: the scan's lens travel does not fit the stack: {e}", dir.display())

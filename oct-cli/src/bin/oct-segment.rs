@@ -32,7 +32,7 @@ use oct_acenet::quality::{self, FrameQuality};
 use oct_acenet::tissue::{TissueParams, identify};
 use oct_acenet::{ModelSpec, encode_all};
 use oct_core::display::{PALETTE, surface_overlay};
-use oct_core::io::frames::{FrameOptions, PngLayout, read_frames};
+use oct_core::io::frames::{FrameParams, PngLayout, read_frames};
 use oct_core::io::{WriteMode, npy, png};
 use oct_core::{NonFinitePolicy, SurfaceSet};
 
@@ -124,7 +124,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Layout::Polar => PngLayout::Polar,
         Layout::Cartesian => PngLayout::Cartesian,
     };
-    let opts = FrameOptions { png_layout, cartesian_alines: args.cartesian_alines, policy: NonFinitePolicy::Reject };
+    let opts = FrameParams { png_layout, cartesian_alines: args.cartesian_alines, policy: NonFinitePolicy::Reject };
     let input = read_frames(&args.input, &opts)?;
     if let Some((meta, centre)) = &input.dicom {
         println!("{}", meta.summary(centre.as_ref()));

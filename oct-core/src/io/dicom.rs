@@ -15,11 +15,11 @@
 //!   `YES` (positive: away from the catheter; the samples shifted in are 0). Pixel
 //!   Intensity Relationship (0028,1040) `LIN` data are log-compressed
 //!   (`10 log10(max(v, 1))`) so that every stream is on the log scale the estimators
-//!   expect; `LOG` data pass as stored. Each step can be turned off in [`DicomOptions`].
+//!   expect; `LOG` data pass as stored. Each step can be turned off in [`DicomParams`].
 //! - **IVOCT For Presentation** (`.14.1`) and **ultrasound / IVUS multi-frame**: Cartesian
 //!   frames. [`read`] returns them as they are (converted to grey); [`DicomImage::to_polar`]
 //!   resamples them with [`PolarSampler`] around the catheter centre, which is given in
-//!   [`DicomOptions::centre`] or found by [`find_catheter_centre`].
+//!   [`DicomParams::centre`] or found by [`find_catheter_centre`].
 //!
 //! Colour is converted to grey with the ITU-R BT.601 luma weights
 //! `0.299 R + 0.587 G + 0.114 B` (JPEG files are decoded to RGB first; native `YBR_FULL`
@@ -212,9 +212,9 @@ pub struct DicomImage {
 }
 
 /// Options of [`read_with`] and [`DicomImage::to_polar`]; start from
-/// [`DicomOptions::default`] and change a field.
+/// [`DicomParams::default`] and change a field.
 #[derive(Debug, Clone, PartialEq)]
-pub struct DicomOptions {
+pub struct DicomParams {
     /// Limits on the file and on the decoded frames.
     pub limits: ReadLimits,
     /// Roll each polar frame so that its seam A-line is row 0 (default true).
@@ -233,7 +233,11 @@ pub struct DicomOptions {
     pub depth: Option<usize>,
 }
 
-impl Default for DicomOptions {
+/// The old name of [`DicomParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `DicomParams`: settings structs are `*Params`")]
+pub type DicomOptions = DicomParams;
+
+impl Default for DicomParams {
     fn default() -> Self {
         Self {
             limits: ReadLimits::default(),
@@ -261,7 +265,7 @@ pub struct CatheterCentre {
     pub spread: f64,
     /// Fraction of rays that found the ring (1 when the centre was given).
     pub coverage: f64,
-    /// Whether the centre came from [`DicomOptions::centre`].
+    /// Whether the centre came from [`DicomParams::centre`].
     pub given: bool,
 }
 
@@ -275,12 +279,12 @@ impl CatheterCentre {
 
 /// Reads a DICOM file with default options.
 pub fn read(path: impl AsRef<Path>) -> Result<DicomImage> {
-    read_with(path, &DicomOptions::default())
+    read_with(path, &DicomParams::default())
 }
 
 /// Reads a DICOM file: its frames as grey `f32` (polar for IVOCT For Processing, Cartesian
 /// otherwise) and its metadata.
-pub fn read_with(path: impl AsRef<Path>, opts: &DicomOptions) -> Result<DicomImage> {
+pub fn read_with(path: impl AsRef<Path>, opts: &DicomParams) -> Result<DicomImage> {
     let path = path.as_ref();
     let bytes = super::read_bounded(path, opts.limits.max_bytes, "max_bytes")?;
     let obj = parse(path, &bytes)?;
@@ -448,7 +452,7 @@ pub fn read_with(path: impl AsRef<Path>, opts: &DicomOptions) -> Result<DicomIma
 pub fn read_stream(
     path: impl AsRef<Path>,
     policy: NonFinitePolicy,
-    opts: &DicomOptions,
+    opts: &DicomParams,
 ) -> Result<(FrameStream, DicomMeta, Option<CatheterCentre>)> {
     let path = path.as_ref();
     read_with(path, opts)?
@@ -464,7 +468,7 @@ impl DicomImage {
     pub fn to_polar(
         &self,
         policy: NonFinitePolicy,
-        opts: &DicomOptions,
+        opts: &DicomParams,
     ) -> Result<(FrameStream, Option<CatheterCentre>)> {
         match self.layout {
             Layout::Polar => Ok((FrameStream::with_policy(self.frames.clone(), policy)?, None)),
@@ -480,7 +484,7 @@ impl DicomImage {
     pub fn into_polar(
         self,
         policy: NonFinitePolicy,
-        opts: &DicomOptions,
+        opts: &DicomParams,
     ) -> Result<(FrameStream, DicomMeta, Option<CatheterCentre>)> {
         match self.layout {
             Layout::Polar => Ok((FrameStream::with_policy(self.frames, policy)?, self.meta, None)),
@@ -492,7 +496,7 @@ impl DicomImage {
     }
 
     /// Cartesian frames resampled to polar around the catheter centre.
-    fn resample(&self, opts: &DicomOptions) -> Result<(Array3<f32>, CatheterCentre)> {
+    fn resample(&self, opts: &DicomParams) -> Result<(Array3<f32>, CatheterCentre)> {
         let (n, rows, cols) = self.frames.dim();
         let centre = match opts.centre {
             Some(c) => {
@@ -557,7 +561,7 @@ impl DicomImage {
 /// miss); the candidate whose ray lengths vary least (mean absolute
 /// deviation from their median, over the 80 % of rays nearest it) wins. The search covers the middle 60 % of the picture on a 2-pixel
 /// grid, then refines to 0.25 pixels. [`CatheterCentre::is_confident`] says whether to trust
-/// the answer; give the centre in [`DicomOptions::centre`] when it is not.
+/// the answer; give the centre in [`DicomParams::centre`] when it is not.
 pub fn find_catheter_centre(picture: ArrayView2<'_, f32>) -> CatheterCentre {
     let (rows, cols) = picture.dim();
     let mut values: Vec<f32> = picture.iter().copied().filter(|v| v.is_finite()).collect();
@@ -680,7 +684,7 @@ fn ivoct_processing(
     obj: &DefaultDicomObject,
     frames: Array3<f32>,
     meta: &mut DicomMeta,
-    opts: &DicomOptions,
+    opts: &DicomParams,
 ) -> Result<Array3<f32>> {
     let (n, rows, depth) = frames.dim();
     let fmt = |reason: String| format_err(path, reason);

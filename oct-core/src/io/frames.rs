@@ -9,8 +9,8 @@
 //! ([`PngLayout`]).
 //!
 //! ```no_run
-//! use oct_core::io::frames::{read_frames, FrameOptions};
-//! let frames = read_frames("scan.npy", &FrameOptions::default())?;
+//! use oct_core::io::frames::{read_frames, FrameParams};
+//! let frames = read_frames("scan.npy", &FrameParams::default())?;
 //! for (name, f) in frames.names.iter().zip(&frames.frames) {
 //!     println!("{name}: {:?}", f.dim());
 //! }
@@ -38,7 +38,7 @@ pub enum PngLayout {
 
 /// Settings of [`read_frames`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameOptions {
+pub struct FrameParams {
     /// How PNGs are read.
     pub png_layout: PngLayout,
     /// A-lines of the polar frame sampled from a Cartesian PNG (its depth is half the
@@ -48,7 +48,11 @@ pub struct FrameOptions {
     pub policy: NonFinitePolicy,
 }
 
-impl Default for FrameOptions {
+/// The old name of [`FrameParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `FrameParams`: settings structs are `*Params`")]
+pub type FrameOptions = FrameParams;
+
+impl Default for FrameParams {
     fn default() -> Self {
         Self { png_layout: PngLayout::Auto, cartesian_alines: 832, policy: NonFinitePolicy::Reject }
     }
@@ -87,7 +91,7 @@ fn refuse(path: &Path, expected: impl Into<String>) -> Error {
 /// neither `[n, n_alines, depth]` nor `[n_alines, depth]`, a folder whose pictures differ in
 /// size, a non-square Cartesian picture or one too small, and everything the format
 /// readers refuse.
-pub fn read_frames(path: impl AsRef<Path>, opts: &FrameOptions) -> Result<Frames> {
+pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames> {
     let path = path.as_ref();
     if opts.cartesian_alines < 8 {
         return Err(Error::InvalidParameter {
@@ -140,7 +144,7 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameOptions) -> Result<Frames
         "dcm" | "dicom" => {
             use super::dicom;
             let (stream, meta, centre) =
-                dicom::read_stream(path, NonFinitePolicy::Reject, &dicom::DicomOptions::default())?;
+                dicom::read_stream(path, NonFinitePolicy::Reject, &dicom::DicomParams::default())?;
             let scale = 1.0 / meta.full_scale();
             let (names, out) = stacked(path, stream.view().outer_iter().map(|f| f.mapv(|v| v * scale)));
             return Ok(Frames { names, frames: out, dicom: Some((meta, centre)) });
@@ -190,7 +194,7 @@ fn stacked(path: &Path, frames: impl Iterator<Item = Array2<f32>>) -> (Vec<Strin
 }
 
 /// One PNG as a polar frame `(n_alines, depth)`.
-fn read_png(path: &Path, opts: &FrameOptions) -> Result<Array2<f32>> {
+fn read_png(path: &Path, opts: &FrameParams) -> Result<Array2<f32>> {
     let img = png::read_gray(path)?;
     let (h, w) = img.dim();
     let cartesian = match opts.png_layout {

@@ -326,7 +326,7 @@ pub fn read_stream_with_limits(
         Some("tif") | Some("tiff") => tiff::read_with_limits(path, limits)?,
         #[cfg(feature = "dicom")]
         Some("dcm") | Some("dicom") => {
-            let opts = dicom::DicomOptions { limits, ..Default::default() };
+            let opts = dicom::DicomParams { limits, ..Default::default() };
             return dicom::read_stream(path, policy, &opts).map(|(stream, _, _)| stream);
         }
         _ => {
@@ -397,6 +397,30 @@ pub fn check_writable(path: &Path, mode: WriteMode) -> Result<()> {
         let why = if parent.exists() { "is not a folder" } else { "does not exist" };
         let e = std::io::Error::new(std::io::ErrorKind::NotFound, format!("the folder to write into {why}"));
         return Err(Error::io(parent, e));
+    }
+    Ok(())
+}
+
+/// Checks that a run may write into the folder `dir`: it does not exist yet or is empty, or
+/// `reuse` is set (the caller resumes or replaces what is there). A non-empty folder without
+/// `reuse` is [`Error::WouldOverwrite`]; a `dir` that is a file, or a folder that cannot be
+/// read, is [`Error::Io`].
+///
+/// ```
+/// let dir = tempfile::tempdir()?;
+/// oct_core::io::check_output_dir(dir.path(), false)?; // empty: fine
+/// std::fs::write(dir.path().join("model.bpk"), b"x")?;
+/// assert!(oct_core::io::check_output_dir(dir.path(), false).is_err());
+/// oct_core::io::check_output_dir(dir.path(), true)?; // resuming
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn check_output_dir(dir: &Path, reuse: bool) -> Result<()> {
+    if !dir.exists() && !dir.is_symlink() {
+        return Ok(());
+    }
+    let mut entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    if entries.next().is_some() && !reuse {
+        return Err(Error::WouldOverwrite { path: dir.to_path_buf() });
     }
     Ok(())
 }

@@ -73,7 +73,7 @@ impl Default for IvusParams {
 }
 
 impl IvusParams {
-    fn validate(&self) -> Result<()> {
+    fn check(&self) -> Result<()> {
         positive("range_m", self.range_m)?;
         positive("catheter_radius_m", self.catheter_radius_m)?;
         if self.lumen_radius_m <= self.catheter_radius_m || !self.lumen_radius_m.is_finite() {
@@ -98,7 +98,7 @@ impl IvusParams {
         for b in self.backscatter {
             non_negative("backscatter", b)?;
         }
-        self.acquisition.validate()
+        self.acquisition.check()
     }
 }
 
@@ -135,7 +135,7 @@ impl IvusScene {
     /// ```
     pub fn new(n_alines: usize, depth: usize, seed: u64, params: IvusParams) -> Result<Self> {
         check_size(n_alines, depth)?;
-        params.validate()?;
+        params.check()?;
         let mut rng = Rng::new(seed);
         let shape = Harmonics::draw(&mut rng, params.lumen_irregularity_m, 2, 6, 0.0);
         let ecc_theta = rng.range(0.0, TAU);

@@ -61,7 +61,7 @@ pub struct Acquisition {
 }
 
 impl Acquisition {
-    pub(crate) fn validate(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         let nonneg = |name: &'static str, v: f32| {
             if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(Error::param(name, v, "must be finite and >= 0")) }
         };

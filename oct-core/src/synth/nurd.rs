@@ -85,8 +85,14 @@ impl Default for NurdParams {
 }
 
 impl NurdParams {
-    /// Validates the parameters.
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
+    /// Validates the parameters.
+    pub fn check(&self) -> Result<()> {
         let fin = |name: &'static str, v: f32, max: f32| {
             if v.is_finite() && (0.0..=max).contains(&v) {
                 Ok(())
@@ -159,7 +165,7 @@ fn smooth_circular(v: &[f32], sigma: f32) -> Vec<f32> {
 /// # Ok::<(), oct_core::Error>(())
 /// ```
 pub fn random_warp(n: usize, params: &NurdParams, rng: &mut Rng) -> Result<WarpVector> {
-    params.validate()?;
+    params.check()?;
     if n < 2 {
         return Err(Error::param("n_alines", n, "must be at least 2"));
     }
@@ -315,7 +321,7 @@ impl NurdGenerator {
         pb: PullbackParams,
         seed: u64,
     ) -> Result<Self> {
-        params.validate()?;
+        params.check()?;
         if frames == 0 {
             return Err(Error::param("frames", 0, "must be at least 1"));
         }
@@ -347,7 +353,7 @@ impl NurdGenerator {
         params: NurdParams,
         seed: u64,
     ) -> Result<Self> {
-        params.validate()?;
+        params.check()?;
         if mode != VideoMode::Noise {
             return Err(Error::param("mode", format!("{mode:?}"), "a fixed image supports only VideoMode::Noise"));
         }

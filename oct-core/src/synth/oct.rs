@@ -202,7 +202,7 @@ impl OctParams {
         p
     }
 
-    fn validate(&self) -> Result<()> {
+    fn check(&self) -> Result<()> {
         positive("range_m", self.range_m)?;
         non_negative("sheath_inner_m", self.sheath_inner_m)?;
         non_negative("lumen_radius_m", self.lumen_radius_m)?;
@@ -246,7 +246,7 @@ impl OctParams {
             non_negative("layer backscatter", l.backscatter)?;
             non_negative("layer mu_t", l.mu_t)?;
         }
-        self.acquisition.validate()
+        self.acquisition.check()
     }
 }
 
@@ -303,7 +303,7 @@ impl OctSceneBuilder {
     /// Validates the parameters and draws the geometry.
     pub fn build(self) -> Result<OctScene> {
         check_size(self.n_alines, self.depth)?;
-        self.params.validate()?;
+        self.params.check()?;
         let p = &self.params;
         let mut rng = Rng::new(self.seed);
         let folds = Harmonics::draw(&mut rng, p.fold_amplitude_m, 3, 9, 600.0);

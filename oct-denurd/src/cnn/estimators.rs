@@ -117,7 +117,7 @@ impl std::fmt::Debug for CnnWarpEstimator {
 impl CnnWarpEstimator {
     /// Wraps a network (BatchNorm is folded for inference; the device is the network's).
     pub fn new(cfg: WarpNetConfig, net: WarpNet) -> Result<Self> {
-        cfg.validate()?;
+        cfg.check()?;
         if net.window() != cfg.window {
             return Err(Error::model(
                 "<network>",
@@ -292,7 +292,7 @@ fn checksum(img: ArrayView2<'_, f32>) -> u64 {
 impl CnnRotationEstimator {
     /// Wraps a network (BatchNorm folded for inference).
     pub fn new(cfg: RotationNetConfig, net: RotationNet) -> Result<Self> {
-        cfg.validate()?;
+        cfg.check()?;
         if net.radius() != cfg.radius {
             return Err(Error::model(
                 "<network>",

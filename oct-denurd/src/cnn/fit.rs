@@ -48,7 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::estimators::{ModelConfig, read_folder, save_model};
 use super::train::{
-    Branch, DataSpec, Samples, Schedule, Stage, StepLoss, TRAIN_SEED_OFFSET, Trainee, VALIDATION_SEED_OFFSET,
+    Branch, DataParams, Samples, Schedule, Stage, StepLoss, TRAIN_SEED_OFFSET, Trainee, VALIDATION_SEED_OFFSET,
     generate_clip, optimizer, rotation_samples, rotation_set, warp_samples, warp_set,
 };
 use crate::{Error, Result};
@@ -95,7 +95,7 @@ pub struct FitParams {
     /// The staged schedule over fractions of the budget (must be the trained branch's).
     pub schedule: Schedule,
     /// Frame size, clip length and clip source.
-    pub data: DataSpec,
+    pub data: DataParams,
     /// Seed of the clip streams (and, in the examples, of the initialisation).
     pub seed: u64,
     /// Clips of the fixed validation set.
@@ -115,7 +115,7 @@ impl FitParams {
         Self {
             budget: Budget::minutes(55.0),
             schedule: Schedule::table_2_1(branch),
-            data: DataSpec::default(),
+            data: DataParams::default(),
             seed: 1,
             val_clips: 16,
             sds_clips: 8,
@@ -153,7 +153,7 @@ impl FitParams {
             (_, Some(0)) => return Err(Error::param("val_every_steps", 0, "must be >= 1")),
             _ => {}
         }
-        self.data.validate()
+        self.data.check()
     }
 
     fn val_offset(&self) -> u64 {
@@ -264,7 +264,39 @@ fn autodiff(device: &Device) -> Device {
     if device.is_autodiff() { device.clone() } else { device.clone().autodiff() }
 }
 
+/// Where a branch's training run starts ([`BranchTrainer::start`]).
+#[derive(Debug, Clone, Copy)]
+pub enum Start<'a> {
+    /// A fresh network initialised from `seed`.
+    Fresh {
+        /// The initialisation seed.
+        seed: u64,
+    },
+    /// The checkpoint folder written by [`BranchTrainer::fit`].
+    Resume(&'a Path),
+    /// A model folder of the same configuration (fine-tuning).
+    From(&'a Path),
+}
+
 impl BranchTrainer {
+    /// A trainer of `model` from `start`, with the progress to pass to
+    /// [`BranchTrainer::fit`]; a checkpoint or model folder of another configuration is
+    /// refused.
+    pub fn start(start: Start<'_>, model: &ModelConfig, plan: &FitParams, device: &Device) -> Result<(Self, Progress)> {
+        match start {
+            Start::Fresh { seed } => Ok((Self::new(model.clone(), device, seed)?, Progress::new(plan))),
+            Start::From(dir) => Ok((Self::from_folder(dir, Some(model), device)?, Progress::new(plan))),
+            Start::Resume(dir) => {
+                let (t, p) = Self::resume(dir, device)?;
+                if t.model_config() != model {
+                    let got = format!("{} holds {:?}", dir.display(), t.model_config());
+                    return Err(Error::param("checkpoint", got, format!("a checkpoint of {model:?}")));
+                }
+                Ok((t, p))
+            }
+        }
+    }
+
     /// A fresh network of `model` on `device` (made autodiff), initialised from `seed`.
     pub fn new(model: ModelConfig, device: &Device, seed: u64) -> Result<Self> {
         let device = autodiff(device);

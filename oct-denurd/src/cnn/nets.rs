@@ -57,8 +57,14 @@ impl Default for WarpNetConfig {
 }
 
 impl WarpNetConfig {
-    /// Checks the sizes.
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
+    /// Checks the sizes.
+    pub fn check(&self) -> Result<()> {
         if !(4..=256).contains(&self.window) {
             return Err(Error::param("window", self.window, "the network reads windows of 4 to 256 shifts"));
         }
@@ -76,7 +82,7 @@ impl WarpNetConfig {
     /// A freshly initialised network (He initialisation; the final 3x1 convolution starts
     /// as the mean of the two sub-branches).
     pub fn init(&self, device: &Device) -> Result<WarpNet> {
-        self.validate()?;
+        self.check()?;
         let (c1, c2) = (self.width1, self.width2);
         let mut fuse = linear_conv(2, 1, [3, 1], device);
         let mut w = vec![0.0f32; 6];
@@ -223,8 +229,14 @@ impl RotationNetConfig {
         2 * self.radius + 1
     }
 
-    /// Checks the sizes.
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
+    /// Checks the sizes.
+    pub fn check(&self) -> Result<()> {
         if !(self.crop_fraction.is_finite() && self.crop_fraction > 0.0 && self.crop_fraction <= 1.0) {
             return Err(Error::param("crop_fraction", self.crop_fraction, "in (0, 1]"));
         }
@@ -248,7 +260,7 @@ impl RotationNetConfig {
     /// A freshly initialised network (He initialisation; the fully connected layer starts as
     /// the mean of the three scales).
     pub fn init(&self, device: &Device) -> Result<RotationNet> {
-        self.validate()?;
+        self.check()?;
         let (f, w1) = (self.features, self.width);
         let (w2, w3) = (w1 * 4 / 3, w1 * 2);
         let h = self.hypotheses();

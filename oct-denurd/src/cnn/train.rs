@@ -67,7 +67,7 @@ impl std::str::FromStr for ClipSource {
 
 /// Frame size and clip length of the generated data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct DataSpec {
+pub struct DataParams {
     /// A-lines per frame (832 as in the thesis).
     pub alines: usize,
     /// Depth samples per frame.
@@ -85,11 +85,15 @@ pub struct DataSpec {
     pub catheter_styles: [bool; 4],
 }
 
+/// The old name of [`DataParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `DataParams`: settings structs are `*Params`")]
+pub type DataSpec = DataParams;
+
 fn all_styles() -> [bool; 4] {
     [true; 4]
 }
 
-impl Default for DataSpec {
+impl Default for DataParams {
     fn default() -> Self {
         Self {
             alines: 832,
@@ -102,9 +106,23 @@ impl Default for DataSpec {
     }
 }
 
-impl DataSpec {
-    /// Checks the sizes.
+impl DataParams {
+    /// Clears `style` from [`DataParams::catheter_styles`]: its clips are neither trained nor
+    /// validated on, so it can be evaluated on unseen.
+    pub fn hold_out(&mut self, style: Style) {
+        if let Some(k) = Style::ALL.iter().position(|&s| s == style) {
+            self.catheter_styles[k] = false;
+        }
+    }
+
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
+    /// Checks the sizes.
+    pub fn check(&self) -> Result<()> {
         if self.alines < 64 || self.depth < 32 {
             return Err(Error::param("data size", format!("{}x{}", self.alines, self.depth), "at least 64 x 32"));
         }
@@ -144,8 +162,8 @@ pub struct Clip {
 
 /// Renders clip number `index` of the stream `seed_offset` (deterministic) from the
 /// spec's [`ClipSource`].
-pub fn generate_clip(spec: &DataSpec, seed_offset: u64, index: u64) -> Result<Clip> {
-    spec.validate()?;
+pub fn generate_clip(spec: &DataParams, seed_offset: u64, index: u64) -> Result<Clip> {
+    spec.check()?;
     let catheter = match spec.source {
         ClipSource::Generator => false,
         ClipSource::Catheter => true,
@@ -159,7 +177,7 @@ pub fn generate_clip(spec: &DataSpec, seed_offset: u64, index: u64) -> Result<Cl
 /// pullback speed (static, 1, 5, 20 mm/s or anywhere in 0 - 20) and a gap of 0 - 11
 /// frames between the reference (frame 0) and the rest, so branch B sees references that
 /// the scene has moved away from.
-fn catheter_clip(spec: &DataSpec, seed: u64) -> Result<Clip> {
+fn catheter_clip(spec: &DataParams, seed: u64) -> Result<Clip> {
     let mut rng = Rng::derive(seed, 0xCA7E);
     let mut styles: Vec<Style> =
         Style::ALL.iter().zip(spec.catheter_styles).filter(|(_, on)| *on).map(|(s, _)| *s).collect();
@@ -197,7 +215,7 @@ fn catheter_clip(spec: &DataSpec, seed: u64) -> Result<Clip> {
 }
 
 /// A 2-D generator clip (the five scene presets, three conditions).
-fn generator_clip(spec: &DataSpec, seed: u64) -> Result<Clip> {
+fn generator_clip(spec: &DataParams, seed: u64) -> Result<Clip> {
     let mut rng = Rng::derive(seed, 0xC11F);
     let preset = OctParams::PRESETS[rng.below(OctParams::PRESETS.len())];
     let params = OctParams::preset(preset)?;
@@ -286,7 +304,7 @@ pub fn relative_warp(previous: &WarpVector, newest: &WarpVector) -> Result<WarpV
 /// does) and cut into `crops` crops of `spec.warp_crop` rows at random offsets.
 pub fn warp_samples(
     clip: &Clip,
-    spec: &DataSpec,
+    spec: &DataParams,
     cfg: &WarpNetConfig,
     crops: usize,
     rng: &mut Rng,
@@ -395,6 +413,16 @@ pub struct Schedule {
 }
 
 impl Schedule {
+    /// Multiplies every stage's learning rate by `factor` (in (0, 10], e.g. 0.3 when
+    /// fine-tuning).
+    pub fn scale_lr(&mut self, factor: f64) -> Result<()> {
+        if !(factor.is_finite() && factor > 0.0 && factor <= 10.0) {
+            return Err(Error::param("lr_scale", factor, "a factor in (0, 10]"));
+        }
+        self.stages.iter_mut().for_each(|st| st.lr *= factor);
+        Ok(())
+    }
+
     /// Table 2.1 adapted: the stage boundaries are fractions of the budget (the thesis
     /// switched on validation plateaus over 48 h); learning rates are Adam's, 10x larger
     /// than the thesis' SGD rates and decaying 2-4x per stage instead of 10x; batch sizes
@@ -432,6 +460,47 @@ pub enum Branch {
     A,
     /// Group rotation (sheath crops).
     B,
+}
+
+impl Branch {
+    /// The branch's model configuration at its default size.
+    pub fn default_model(self) -> super::ModelConfig {
+        match self {
+            Branch::A => super::ModelConfig::Warp(super::nets::WarpNetConfig::default()),
+            Branch::B => super::ModelConfig::Rotation(super::nets::RotationNetConfig::default()),
+        }
+    }
+
+    /// What the branch's validation metric is.
+    pub fn metric(self) -> &'static str {
+        match self {
+            Branch::A => "warp MSE px^2 (central 256 rows of each crop)",
+            Branch::B => "mean |residual rotation error| px",
+        }
+    }
+}
+
+/// `a` or `b` (either case).
+impl std::str::FromStr for Branch {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "a" | "A" => Ok(Branch::A),
+            "b" | "B" => Ok(Branch::B),
+            _ => Err(Error::param("branch", s, "a (warp vector) or b (group rotation)")),
+        }
+    }
+}
+
+/// `a` or `b`.
+impl std::fmt::Display for Branch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Branch::A => "a",
+            Branch::B => "b",
+        })
+    }
 }
 
 /// Loss values of one step (means over the batch).
@@ -636,7 +705,7 @@ fn scalar(t: Tensor<1>) -> Result<f32> {
 
 /// Branch-A samples generated from clips `first..first + clips` of stream `seed_offset`.
 pub fn warp_set(
-    spec: &DataSpec,
+    spec: &DataParams,
     cfg: &WarpNetConfig,
     seed_offset: u64,
     first: u64,
@@ -656,7 +725,7 @@ pub fn warp_set(
 
 /// Branch-B samples generated from clips `first..first + clips` of stream `seed_offset`.
 pub fn rotation_set(
-    spec: &DataSpec,
+    spec: &DataParams,
     cfg: &RotationNetConfig,
     seed_offset: u64,
     first: u64,

@@ -16,7 +16,7 @@ use crate::{Error, Reference, Result, Stabilizer, StackReference};
 
 /// What [`evaluate_internal`] simulates.
 #[derive(Debug, Clone, PartialEq)]
-pub struct InternalSetup {
+pub struct InternalParams {
     /// A-lines per frame.
     pub alines: usize,
     /// Depth samples per frame.
@@ -28,6 +28,10 @@ pub struct InternalSetup {
     /// Length along the sheath over which its texture changes (m).
     pub sheath_texture_m: f64,
 }
+
+/// The old name of [`InternalParams`].
+#[deprecated(since = "0.1.1", note = "renamed to `InternalParams`: settings structs are `*Params`")]
+pub type InternalSetup = InternalParams;
 
 /// The calibration of the ruler recording.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,9 +63,71 @@ pub struct InternalResult {
     pub methods: Vec<(&'static str, AlignedWarpScore)>,
 }
 
+impl InternalResult {
+    /// The calibration table's row for `label` (see [`CALIBRATION_HEADER`]): the true
+    /// spread of the entries, the calibrated rotation error RMS after the best constant,
+    /// that constant, the RMS with the ruler's normal given (px), and the stack's quality.
+    pub fn calibration_row(&self, label: &str) -> String {
+        match &self.calibration {
+            CalibrationScore::Calibrated { spread_px, fit, quality } => format!(
+                "{label:<21} | {spread_px:>8.2} | {:>8.3} | {:>+7.2} | {:>8.3} | {quality:>5.2}",
+                fit.rms, fit.offset, fit.abs_rms
+            ),
+            CalibrationScore::Refused(e) => format!("{label:<21} | calibration refused: {e}"),
+        }
+    }
+
+    /// The scan table's row for `label` (see [`SCAN_HEADER`]): warp MSE after the best
+    /// single rotation (px^2) of no correction and of every method, with each method's
+    /// mean |group-rotation error| of the first 50 → last 50 frames.
+    pub fn scan_row(&self, label: &str) -> String {
+        let mut row = format!("{label:<21} | {:>9.1}", self.none.mse());
+        for (_, score) in &self.methods {
+            let (a, b) = score.drift(50);
+            row += &format!(" | {:>8.2} ({a:>5.2}→{b:>5.2})", score.mse());
+        }
+        row
+    }
+}
+
+/// The header of [`InternalResult::calibration_row`].
+pub const CALIBRATION_HEADER: &str = "style run             |   spread |      RMS |   const |  abs RMS | qual.";
+
+/// The header of [`InternalResult::scan_row`].
+pub const SCAN_HEADER: &str = "style run             |      none | first frame             | uncalibrated stack      \
+     | calibrated stack        | calibrated, no absolute";
+
+/// The two tables of the internal-pullback evaluation over `results` (label and result,
+/// videos of `frames` frames): the reference calibration and the scans, each with its title.
+pub fn report(results: &[(String, InternalResult)], frames: usize) -> String {
+    let mut out = String::from(
+        "\nReference calibration (ruler recordings, NURD of their own): true group-rotation spread of the entries, \
+         calibrated rotation error RMS after the best constant and its constant, RMS with the ruler's normal given (px), \
+         quality\n",
+    );
+    out += CALIBRATION_HEADER;
+    out.push('\n');
+    for (label, r) in results {
+        out += &r.calibration_row(label);
+        out.push('\n');
+    }
+    out += &format!(
+        "\nInternal pullbacks, warp MSE vs the true beam angles after the best single rotation of the video (px^2), \
+         frames 1..{}; in brackets mean |group-rotation error| of the first 50 → last 50 frames (px)\n",
+        frames.saturating_sub(1)
+    );
+    out += SCAN_HEADER;
+    out.push('\n');
+    for (label, r) in results {
+        out += &r.scan_row(label);
+        out.push('\n');
+    }
+    out
+}
+
 /// Records, calibrates and scans one internal pullback of `style` over `run`.
-pub fn evaluate_internal(style: &str, run: &CatheterRun, setup: &InternalSetup) -> Result<InternalResult> {
-    let InternalSetup { alines: h, depth: w, frames: nf, .. } = *setup;
+pub fn evaluate_internal(style: &str, run: &CatheterRun, setup: &InternalParams) -> Result<InternalResult> {
+    let InternalParams { alines: h, depth: w, frames: nf, .. } = *setup;
     if nf < 2 {
         return Err(Error::InvalidParameter { name: "frames", value: nf.to_string(), expected: "at least 2".into() });
     }
@@ -131,11 +197,26 @@ pub fn evaluate_internal(style: &str, run: &CatheterRun, setup: &InternalSetup) 
 mod tests {
     use super::*;
 
+    /// The headers line up with the rows' columns.
+    #[test]
+    fn headers_match_the_row_layout() {
+        let cal = format!(
+            "{:<21} | {:>8} | {:>8} | {:>7} | {:>8} | {:>5}",
+            "style run", "spread", "RMS", "const", "abs RMS", "qual."
+        );
+        assert_eq!(CALIBRATION_HEADER, cal);
+        let scan = format!(
+            "{:<21} | {:>9} | {:<23} | {:<23} | {:<23} | {:<23}",
+            "style run", "none", "first frame", "uncalibrated stack", "calibrated stack", "calibrated, no absolute"
+        );
+        assert_eq!(SCAN_HEADER, scan);
+    }
+
     /// A short phantom pullback: the calibration finds the ruler and every method beats no
     /// correction.
     #[test]
     fn a_short_internal_pullback_is_calibrated_and_scored() {
-        let setup = InternalSetup { alines: 96, depth: 96, frames: 6, seed: 1, sheath_texture_m: 1.5e-3 };
+        let setup = InternalParams { alines: 96, depth: 96, frames: 6, seed: 1, sheath_texture_m: 1.5e-3 };
         let r = evaluate_internal("phantom", &"2:strong".parse().unwrap(), &setup).unwrap();
         let names: Vec<&str> = r.methods.iter().map(|(n, _)| *n).collect();
         match &r.calibration {
@@ -147,7 +228,7 @@ mod tests {
         }
         assert!(r.none.mse() > 0.0);
         assert!(r.methods.iter().all(|(_, s)| s.mse() < r.none.mse()), "{:?}", r.methods);
-        let short = InternalSetup { frames: 1, ..setup };
+        let short = InternalParams { frames: 1, ..setup };
         assert!(evaluate_internal("phantom", &"2:strong".parse().unwrap(), &short).is_err());
     }
 }

@@ -24,6 +24,7 @@ use crate::Result;
 
 pub mod ablations;
 pub mod internal;
+pub mod lockstep;
 pub mod videos;
 
 /// Per-frame scores of estimated warps against true ones.

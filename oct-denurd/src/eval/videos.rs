@@ -141,6 +141,25 @@ impl EvalVideo {
         Ok(out)
     }
 
+    /// A catheter-simulator video per style and run, styles outermost (see
+    /// [`EvalVideo::catheter`]).
+    pub fn catheter_all(
+        styles: &[&str],
+        runs: &[CatheterRun],
+        alines: usize,
+        depth: usize,
+        frames: usize,
+        seed: u64,
+    ) -> Result<Vec<Self>> {
+        let mut out = Vec::with_capacity(styles.len() * runs.len());
+        for style in styles {
+            for run in runs {
+                out.push(Self::catheter(style, run, alines, depth, frames, seed)?);
+            }
+        }
+        Ok(out)
+    }
+
     /// A catheter-simulator video of `style` ([`Style`] name) over `run`, `frames` long;
     /// the warps are relative to the first frame's beam angles.
     pub fn catheter(

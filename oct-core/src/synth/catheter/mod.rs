@@ -153,7 +153,7 @@ impl CatheterSim {
     /// scatterers, the motor's randomness and the noise (each from its own stream).
     pub fn new(params: CatheterParams, n_alines: usize, depth: usize, seed: u64) -> Result<Self> {
         check_size(n_alines, depth)?;
-        params.validate()?;
+        params.check()?;
         let o = &params.optics;
         let dr = o.range_m / depth as f64;
         let r0 = o.start_radius_m;

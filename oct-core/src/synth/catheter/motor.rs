@@ -105,8 +105,14 @@ impl MotorNurd {
         Self { periodic: Vec::new(), ..Self::strong(rng) }
     }
 
-    /// Checks the parameters.
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
+    /// Checks the parameters.
+    pub fn check(&self) -> Result<()> {
         let rng = in_range;
         let slope: f64 = self.periodic.iter().map(|&(k, a, _)| k as f64 * a.abs()).sum();
         for &(k, a, p) in &self.periodic {
@@ -282,8 +288,8 @@ mod tests {
     fn refuses_a_backward_turning_coil() {
         let mut n = MotorNurd::none();
         n.periodic = vec![(3, 0.4, 0.0)];
-        assert!(n.validate().is_err());
+        assert!(n.check().is_err());
         n.periodic = vec![(3, 0.1, 0.0)];
-        assert!(n.validate().is_ok());
+        assert!(n.check().is_ok());
     }
 }

@@ -454,7 +454,7 @@ impl CatheterParams {
             Style::Random => Self::random(&mut rng),
         };
         p.nurd = nurd.motor(&mut Rng::derive(seed, 0xC0FF_EE02));
-        p.validate()?;
+        p.check()?;
         Ok(p)
     }
 
@@ -467,7 +467,7 @@ impl CatheterParams {
     /// use oct_core::synth::catheter::{CatheterParams, NurdLevel, Style};
     /// let p = CatheterParams::from_style(Style::Clinical, NurdLevel::Strong, 3)?.internal_pullback(2e-3, 1.5e-3);
     /// assert!(p.internal_pullback && p.sheath.texture_length_m == 1.5e-3);
-    /// p.validate()?;
+    /// p.check()?;
     /// # Ok::<(), oct_core::Error>(())
     /// ```
     pub fn internal_pullback(mut self, speed_m_s: f64, texture_length_m: f64) -> Self {
@@ -693,9 +693,15 @@ impl CatheterParams {
         p
     }
 
+    /// The old name of [`Self::check`].
+    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
+    pub fn validate(&self) -> Result<()> {
+        self.check()
+    }
+
     /// Checks every parameter (ranges that keep the simulation physical and its cost
     /// bounded).
-    pub fn validate(&self) -> Result<()> {
+    pub fn check(&self) -> Result<()> {
         let w = &self.wall;
         let range = in_range;
         range("wall.lumen_radius_m", w.lumen_radius_m, 0.05 * MM, 50.0 * MM)?;
@@ -801,7 +807,7 @@ impl CatheterParams {
             range("artefacts.ghost_lines intensity", v, 0.0, 100.0)?;
         }
         range("artefacts.dc_line", a.dc_line, 0.0, 100.0)?;
-        self.nurd.validate()?;
+        self.nurd.check()?;
         range("pullback_speed_m_s", self.pullback_speed_m_s, -1.0, 1.0)?;
         range("pullback_start_m", self.pullback_start_m, -10.0, 10.0)?;
         Ok(())

@@ -313,7 +313,7 @@ fn a_ruler_recording_is_a_flat_plate_seen_from_the_probe() {
     let base = CatheterParams::from_style(Style::Clinical, NurdLevel::None, 4).unwrap();
     let d = 1.2e-3;
     let p = base.ruler_recording(d, 1.0, 0.3e-3);
-    p.validate().unwrap();
+    p.check().unwrap();
     assert!(p.guide_wire.is_none() && p.motion.radial_m == 0.0);
     let mut sim = CatheterSim::new(p, 256, 256, 4).unwrap();
     let f = sim.next_frame().unwrap();
