@@ -189,9 +189,9 @@ fn tables(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
 
     if let Some(dir) = &args.ablation {
         let mut rows = Vec::new();
-        for (name, label) in oct_acenet::eval::ABLATIONS {
-            let mut m = AceNetEncoder::load(dir.join(name), dev)?;
-            rows.push(evaluate(label, &mut m, &[], &cols, &ivus)?);
+        for a in oct_acenet::Ablation::ALL {
+            let mut m = AceNetEncoder::load(dir.join(a.name()), dev)?;
+            rows.push(evaluate(a.label(), &mut m, &[], &cols, &ivus)?);
         }
         report += &markdown_table(&format!("Ablation on IVUS (models in {})", dir.display()), &cols, &rows);
     }

@@ -2,24 +2,19 @@
 //!
 //! ```text
 //! cargo run --release --example train-acenet -- --task oct --out acenet-oct --minutes 40
-//! cargo run --release --example train-acenet -- --task ivus --out acenet-ivus --minutes 40 --seed 2
 //! cargo run --release --example train-acenet -- --task oct --out acenet-oct --resume --minutes 10
 //! # the shipped OCT model: every source but the held-out clinical style, appearance augmentation
 //! cargo run --release --example train-acenet -- --task oct --out acenet-oct --minutes 50 \
 //!     --sources generator,random,clean,phantom --native-alines 256:900 --native-depth 256:800 --appearance
 //! # fine-tuning a shipped model on a lab's annotated frames
 //! cargo run --release --example train-acenet -- --task oct --init oct --data my-frames --out my-model --minutes 5
+//! # an ablation of Table 3.4 (the model folder names `acenet-eval --ablation` reads)
+//! cargo run --release --example train-acenet -- --task ivus --out abl/no-aux --ablation no-aux --minutes 6
 //! ```
 //!
-//! Every batch is drawn fresh from the scene generators (the seed fixes the stream, no
-//! sample repeats) and augmented. The first `--stage1` fraction of the time budget is the
-//! early stage (backbone trained by the pixel loss only, lr 1e-3), the rest fine-tuning of
-//! everything (lr 1e-4). Every `--val-every` steps the network is scored on a fixed
-//! validation set (seeds disjoint from training and from `acenet-eval`'s test set), and a
-//! checkpoint is written. The output folder gets `config.json` + `model.bpk` (a model folder
-//! that `acenet --model DIR` loads), `manifest.json`, `history.csv` and `curves.png`.
-//!
-//! Ablations (Table 3.4): `--no-presence`, `--one-branch`, `--no-backbone`, `--no-aux`.
+//! The loop is `oct_acenet::fit::Trainer::fit` (stages, validation, checkpoints: docs/acenet.md).
+//! `--out` gets a model folder (`config.json`, `model.bpk`), `manifest.json`, `history.csv`
+//! and `curves.png`.
 
 mod common;
 
@@ -27,43 +22,39 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use clap::Parser;
-use common::plot::{Axes, CYCLE, Canvas, WHITE};
-use oct_acenet::data::{Mixture, Source, Task, parse_size_range};
-use oct_acenet::fit::{Budget, FitEvent, FitParams, Manifest, Record, Start, TrainingData};
-use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE, save_model};
+use common::plot::{Axes, Canvas, WHITE};
+use oct_acenet::data::{Layout, Mixture, Source, Task, parse_size_range};
+use oct_acenet::fit::{Budget, DataSource, FitEvent, FitParams, Manifest, Record, Start, Validation};
+use oct_acenet::labelme::PolarLabels;
+use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE};
 use oct_acenet::train::{TrainParams, Trainer};
-use oct_acenet::{AceNetConfig, ModelSpec};
+use oct_acenet::{Ablation, AceNetConfig, ModelSpec};
 
 #[derive(Parser, Debug)]
 #[command(about = "Train ACE-Net on generated OCT or IVUS scenes")]
 struct Args {
-    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
-    /// `wgpu` cargo feature).
+    /// cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` / `wgpu` feature).
     #[arg(long, default_value = "cpu")]
     device: oct_acenet::device::DeviceChoice,
     /// `oct` or `ivus`.
-    #[arg(long, default_value = "oct")]
-    task: String,
-    /// Generated sources, comma-separated, drawn with equal probability: `generator` (the
-    /// 2-D scene generator) and, for OCT, the catheter-simulator styles `random`,
-    /// `phantom`, `clean`, `clinical`. Leave a style out to evaluate on it unseen.
+    #[arg(long, default_value = "oct", value_parser = Task::parse)]
+    task: Task,
+    /// Generated sources, comma-separated, equally likely: `generator` and, for OCT, the
+    /// catheter styles `random`, `phantom`, `clean`, `clinical` (leave one out to test on).
     #[arg(long, default_value = "generator")]
     sources: String,
     /// Native A-line count range `MIN:MAX` of generated frames (resampled to the network).
-    #[arg(long, default_value = "256:256")]
-    native_alines: String,
+    #[arg(long, default_value = "256:256", value_parser = parse_size_range)]
+    native_alines: (usize, usize),
     /// Native depth range `MIN:MAX` of generated frames.
-    #[arg(long, default_value = "256:256")]
-    native_depth: String,
-    /// Add the appearance augmentation (blur, grey floor, noise, streaks, gamma,
-    /// quantisation; `Sample::augment_appearance`) to the geometric one.
+    #[arg(long, default_value = "256:256", value_parser = parse_size_range)]
+    native_depth: (usize, usize),
+    /// Add the appearance augmentation (`Sample::augment_appearance`) to the geometric one.
     #[arg(long)]
     appearance: bool,
-    /// Start from a model instead of a fresh network: `oct`, `ivus` (the shipped ones) or
-    /// `oct-catheter` or
-    /// a model folder. Training then runs the fine-tuning stage only (lr 1e-4), unless
-    /// `--stage1` is given explicitly.
-    #[arg(long)]
+    /// Start from a model: `oct`, `ivus`, `oct-catheter` (shipped) or a model folder, in its
+    /// own configuration; then only the fine-tuning stage runs, unless `--stage1` is given.
+    #[arg(long, conflicts_with_all = ["resume", "ablation"])]
     init: Option<String>,
     /// Output folder (model, manifest, curves, checkpoints).
     #[arg(long)]
@@ -80,12 +71,12 @@ struct Args {
     /// Fraction of the budget spent in the early stage (default 0.6, or 0 with `--init`).
     #[arg(long)]
     stage1: Option<f64>,
-    /// Adam learning rate of the early stage (default 1e-3).
-    #[arg(long)]
-    lr_stage1: Option<f64>,
-    /// Adam learning rate of the fine-tuning stage (default 1e-4).
-    #[arg(long)]
-    lr_stage2: Option<f64>,
+    /// Adam learning rate of the early stage.
+    #[arg(long, default_value_t = TrainParams::default().lr_stage1)]
+    lr_stage1: f64,
+    /// Adam learning rate of the fine-tuning stage.
+    #[arg(long, default_value_t = TrainParams::default().lr_stage2)]
+    lr_stage2: f64,
     /// Steps between validations and checkpoints.
     #[arg(long, default_value_t = 100)]
     val_every: usize,
@@ -98,31 +89,19 @@ struct Args {
     /// Replace what is in `--out`.
     #[arg(long)]
     overwrite: bool,
-    /// Train on a folder of annotated frames instead of generated scenes: LabelMe
-    /// `NAME.json` over Cartesian or polar images (see `--layout`, `--labels`); every 10th
-    /// file is held out for validation.
+    /// Train on a folder of LabelMe-annotated frames (Cartesian or polar) instead of
+    /// generated scenes; every 10th file is held out for validation.
     #[arg(long)]
     data: Option<PathBuf>,
-    /// How the `--data` files are drawn: `auto` (per file), `polar` (rows = depth, columns
-    /// = A-lines, one linestrip per boundary) or `cartesian`.
+    /// How the `--data` files are drawn: `auto` (per file), `polar` or `cartesian`.
     #[arg(long, default_value = "auto")]
-    layout: String,
-    /// Label map of polar `--data` annotations, e.g. `1=sheath,2=tissue` (default: labels
-    /// are object names).
-    #[arg(long)]
-    labels: Option<String>,
-    /// Ablation: no presence encoder.
-    #[arg(long)]
-    no_presence: bool,
-    /// Ablation: only the first A-line branch.
-    #[arg(long)]
-    one_branch: bool,
-    /// Ablation: no backbone.
-    #[arg(long)]
-    no_backbone: bool,
-    /// Ablation: no auxiliary encoder.
-    #[arg(long)]
-    no_aux: bool,
+    layout: Layout,
+    /// Label map of polar `--data` annotations, e.g. `1=sheath,2=tissue` (default: names).
+    #[arg(long, value_parser = PolarLabels::parse)]
+    labels: Option<PolarLabels>,
+    /// Variant of Table 3.4: full, no-presence, one-branch, no-backbone or no-aux.
+    #[arg(long, default_value = "full")]
+    ablation: Ablation,
 }
 
 fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<dyn std::error::Error>> {
@@ -131,17 +110,14 @@ fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<d
     let ymax = history.iter().map(|r| r.train_coord_px.max(r.val_coord_px) as f64).fold(1.0, f64::max).min(60.0);
     let left = Axes { left: 70.0, top: 40.0, width: 380.0, height: 320.0, x: (0.0, xmax), y: (0.0, ymax) };
     left.draw(&mut c, "coordinate error", "step", "px");
-    let tr: Vec<_> = history.iter().map(|r| (r.step as f64, r.train_coord_px as f64)).collect();
-    let va: Vec<_> = history.iter().map(|r| (r.step as f64, r.val_coord_px as f64)).collect();
+    let line = |f: fn(&Record) -> f32| history.iter().map(|r| (r.step as f64, f(r) as f64)).collect::<Vec<_>>();
+    let (tr, va) = (line(|r| r.train_coord_px), line(|r| r.val_coord_px));
     left.series(&mut c, &[("train L_c", &tr, 1.5), ("validation L_c", &va, 2.0)]);
     let right = Axes { left: 570.0, top: 40.0, width: 380.0, height: 320.0, x: (0.0, xmax), y: (0.0, 1.0) };
     right.draw(&mut c, "validation Dice", "step", "DSC");
-    for (j, name) in objects.iter().enumerate() {
-        let pts: Vec<_> =
-            history.iter().filter(|r| r.val_dice.len() > j).map(|r| (r.step as f64, r.val_dice[j])).collect();
-        right.polyline(&mut c, &pts, CYCLE[j % CYCLE.len()], 2.0, None);
-        right.legend(&mut c, j, name, CYCLE[j % CYCLE.len()], None);
-    }
+    let dice = |j: usize| history.iter().filter_map(|r| Some((r.step as f64, *r.val_dice.get(j)?))).collect();
+    let pts: Vec<Vec<_>> = (0..objects.len()).map(dice).collect();
+    right.series(&mut c, &objects.iter().zip(&pts).map(|(o, p)| (o.as_str(), &p[..], 2.0)).collect::<Vec<_>>());
     c.save(path)?;
     Ok(())
 }
@@ -155,7 +131,7 @@ fn main() {
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
-    let task = Task::parse(&args.task)?;
+    let task = args.task;
     if args.val_every == 0 {
         return Err("--val-every 0: validation and checkpoints happen every N steps; N must be >= 1".into());
     }
@@ -168,114 +144,57 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         appearance: args.appearance,
     };
     plan.check()?;
-    let ckpt = args.out.join("checkpoint");
+    let (ckpt, curves) = (args.out.join("checkpoint"), args.out.join("curves.png"));
     oct_core::io::check_output_dir(&args.out, args.resume || args.overwrite)
         .map_err(|e| format!("--out: {e} (--resume continues, --overwrite starts over)"))?;
-    if args.init.is_some() && (args.resume || args.no_presence || args.one_branch || args.no_backbone || args.no_aux) {
-        return Err("--init takes the model's own configuration: no --resume or ablation flags with it".into());
-    }
-    let mut cfg = AceNetConfig::small(task.objects());
-    cfg.presence = !args.no_presence;
-    cfg.backbone = !args.no_backbone;
-    cfg.auxiliary = !args.no_aux;
-    cfg.branches = if args.one_branch { 1 } else { cfg.branches };
-    let defaults = TrainParams::default();
-    let params = TrainParams {
-        lr_stage1: args.lr_stage1.unwrap_or(defaults.lr_stage1),
-        lr_stage2: args.lr_stage2.unwrap_or(defaults.lr_stage2),
-        ..defaults
-    };
-    params.check()?;
+    let params = TrainParams { lr_stage1: args.lr_stage1, lr_stage2: args.lr_stage2, ..TrainParams::default() };
     let device = args.device.device()?;
     let start = match (&args.init, args.resume) {
         (_, true) => Start::Resume(&ckpt),
         (Some(init), false) => Start::From(Box::new(init.parse::<ModelSpec>()?.open_acenet(&device)?)),
         (None, false) => Start::Fresh { seed: args.seed },
     };
-    let (mut trainer, progress) = Trainer::start(start, cfg, params.clone(), &device)?;
-    let cfg = trainer.cfg.clone();
-    if args.resume {
-        println!("resuming at step {} ({:.1} min)", progress.step, progress.minutes);
-    }
-    let (data, val) = match &args.data {
-        Some(dir) => {
-            let labels = match &args.labels {
-                Some(m) => oct_acenet::labelme::PolarLabels::parse(m)?,
-                None => oct_acenet::labelme::PolarLabels::identity(),
-            };
-            let layout = args.layout.parse()?;
-            let (data, val) = TrainingData::from_folder(dir, task, layout, &labels, cfg.alines, cfg.depth)?;
-            println!("{}: {} validation frames held out", dir.display(), val.len());
-            (data, val)
-        }
+    let cfg = args.ablation.apply(AceNetConfig::small(task.objects()));
+    let (mut trainer, progress) = Trainer::start(start, cfg, params, &device)?;
+    let resumed = if args.resume { format!(", resumed at step {}", progress.step) } else { String::new() };
+    let source = match args.data.clone() {
+        Some(dir) => DataSource::Folder { dir, layout: args.layout, labels: args.labels.clone().unwrap_or_default() },
         None => {
-            let mixture = Mixture {
-                sources: Source::parse_list(&args.sources)?,
-                alines: parse_size_range(&args.native_alines)?,
-                depth: parse_size_range(&args.native_depth)?,
-            };
-            mixture.check(task)?;
-            let data = TrainingData::Generated { task, mixture };
-            let val = data.validation_set(args.val_frames)?;
-            (data, val)
+            let (sources, alines, depth) = (Source::parse_list(&args.sources)?, args.native_alines, args.native_depth);
+            DataSource::Generated { mixture: Mixture { sources, alines, depth }, validation_frames: args.val_frames }
         }
     };
-    let (objects, n) = (cfg.objects.clone(), trainer.model.num_params());
-    println!(
-        "ACE-Net {} ({n} parameters), batch {}, {:.1} min budget, {} validation frames",
-        task.name(),
-        args.batch,
-        args.minutes,
-        val.len()
-    );
+    let (data, val) = source.open(task, trainer.cfg.alines, trainer.cfg.depth)?;
+    let (objects, n, frames, what) = (trainer.cfg.objects.clone(), trainer.model.num_params(), val.len(), task.name());
+    let (b, m) = (args.batch, args.minutes);
+    println!("ACE-Net {what} ({n} parameters), batch {b}, {m:.1} min budget, {frames} validation frames{resumed}");
     let bar = common::budget_bar(args.minutes);
-    let curves = args.out.join("curves.png");
-    let (progress, mut v) = trainer.fit(&plan, &data, &val, &ckpt, progress, |e| match e {
+    let (progress, v) = trainer.fit(&plan, &data, &val, &ckpt, progress, |e| match e {
         FitEvent::Steps { step, stage, minutes, loss, coord_px, .. } => {
             bar.set_position((minutes * 60.0) as u64);
             bar.set_message(format!("{step:>5} steps | {stage:?} | loss {loss:7.3} | L_c {coord_px:6.2} px"));
         }
         FitEvent::Validated { record, progress, .. } => {
-            let fmt = |v: &[f64], p: usize| v.iter().map(|d| format!("{d:.p$}")).collect::<Vec<_>>().join(" ");
-            let (dice, mbd) = (fmt(&record.val_dice, 3), fmt(&record.val_mbd, 2));
-            println!("\nvalidation @ {}: L_c {:.2} px | Dice {dice} | MBD {mbd}", record.step, record.val_coord_px);
+            println!("\nvalidation @ {}: {record}", record.step);
             if let Err(e) = plot(&progress.history, &objects, &curves) {
                 eprintln!("warning: {}: {e}", curves.display());
             }
         }
     })?;
     bar.finish();
-    if let Some(d) = &args.data {
-        v.source = format!("every 10th file of {}: {}", d.display(), v.source);
-    } else {
-        v.source = format!("{} ({})", v.source, args.sources);
-    }
-    let model = trainer.inference_model();
-    save_model(&cfg, &model, &args.out, true)?;
-    std::fs::write(args.out.join("history.csv"), progress.to_csv(&cfg.objects))?;
-    plot(&progress.history, &cfg.objects, &curves)?;
+    let validation = Validation { source: source.describe(&v.source), ..v };
     let manifest = Manifest {
         command: std::env::args().collect::<Vec<_>>().join(" "),
-        task: task.name().into(),
         git_revision: common::git_revision(),
         machine: format!("{} CPU threads (rayon), flex backend", rayon::current_num_threads()),
-        minutes_trained: progress.minutes,
-        steps: progress.step,
-        samples: progress.samples,
-        plan,
         sources: args.sources.clone(),
         init: args.init.clone(),
-        params,
-        parameters: model.num_params(),
-        config: cfg.clone(),
-        validation: v,
+        ..Manifest::of_run(task, &plan, &trainer, &progress, validation)
     };
-    manifest.write(&args.out)?;
-    print!("final validation ({} frames):\n{}", manifest.validation.frames, manifest.validation);
-    let out = args.out.display();
-    println!(
-        "wrote {out}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, manifest.json, history.csv, curves.png}} after {} steps, {:.1} min",
-        progress.step, progress.minutes
-    );
+    trainer.write_model_folder(&args.out, &progress, &manifest)?;
+    plot(&progress.history, &objects, &curves)?;
+    let (out, steps, minutes, v) = (args.out.display(), progress.step, progress.minutes, &manifest.validation);
+    print!("final validation ({} frames):\n{v}wrote {out}/{{{CONFIG_FILE}, {WEIGHTS_FILE}, ", v.frames);
+    println!("manifest.json, history.csv, curves.png}}: {steps} steps, {minutes:.1} min");
     Ok(())
 }

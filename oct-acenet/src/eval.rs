@@ -279,15 +279,6 @@ pub fn agreement_report(
     Ok(report)
 }
 
-/// The ablation models of Table 3.4 by folder name, with their table labels.
-pub const ABLATIONS: [(&str, &str); 5] = [
-    ("full", "ACE-Net (small)"),
-    ("no-presence", "w/o presence encoder"),
-    ("one-branch", "f1 only (one branch)"),
-    ("no-backbone", "w/o backbone"),
-    ("no-aux", "w/o auxiliary encoder"),
-];
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -39,17 +39,19 @@
 //! # Ok(()) }
 //! ```
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{Mixture, Sample, Supervision, Task};
+use crate::data::{Layout, Mixture, Sample, Supervision, Task};
+use crate::labelme::PolarLabels;
 use crate::learned::{AceNetEncoder, save_model};
 use crate::net::{AceNet, AceNetConfig};
 use crate::train::{Batch, Stage, TrainParams, Trainer};
 use crate::{Error, Result, SurfaceEncoder};
+use oct_core::io::{WriteMode, write_text};
 use oct_core::synth::Rng;
 
 /// Seeds of the validation set of generated data (training draws from `seed << 32`).
@@ -129,6 +131,61 @@ impl TrainingData {
                 }
                 Ok((0..n).map(|_| frames[rng.below(frames.len())].clone()).collect())
             }
+        }
+    }
+}
+
+/// What a training run learns from, as a trainer's command line names it: generated
+/// scenes or a folder of annotated frames. [`DataSource::open`] gives the
+/// [`TrainingData`] and the validation frames.
+#[derive(Debug, Clone)]
+pub enum DataSource {
+    /// Scenes from a [`Mixture`], validated on `validation_frames` frames of the fixed
+    /// validation seeds ([`TrainingData::validation_set`]).
+    Generated {
+        /// Sources and native sizes.
+        mixture: Mixture,
+        /// Validation frames.
+        validation_frames: usize,
+    },
+    /// A folder of annotated frames, every 10th file held out
+    /// ([`TrainingData::from_folder`]).
+    Folder {
+        /// The folder.
+        dir: PathBuf,
+        /// How its frames are drawn.
+        layout: Layout,
+        /// Label map of polar annotations.
+        labels: PolarLabels,
+    },
+}
+
+impl DataSource {
+    /// The training data and the validation frames for `task` at the network's `alines` x
+    /// `depth`; a mixture is checked for the task first ([`Mixture::check`]).
+    pub fn open(&self, task: Task, alines: usize, depth: usize) -> Result<(TrainingData, Vec<Sample>)> {
+        match self {
+            DataSource::Generated { mixture, validation_frames } => {
+                mixture.check(task)?;
+                let data = TrainingData::Generated { task, mixture: mixture.clone() };
+                let val = data.validation_set(*validation_frames)?;
+                Ok((data, val))
+            }
+            DataSource::Folder { dir, layout, labels } => {
+                TrainingData::from_folder(dir, task, *layout, labels, alines, depth)
+            }
+        }
+    }
+
+    /// `validation` (the source [`Trainer::fit`] recorded) with where the frames came from:
+    /// the generated sources, or the folder they were held out of.
+    pub fn describe(&self, validation: &str) -> String {
+        match self {
+            DataSource::Generated { mixture, .. } => {
+                let names: Vec<_> = mixture.sources.iter().map(|s| s.name()).collect();
+                format!("{validation} ({})", names.join(","))
+            }
+            DataSource::Folder { dir, .. } => format!("every 10th file of {}: {validation}", dir.display()),
         }
     }
 }
@@ -344,15 +401,49 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// The manifest of a finished run of `trainer` on `task`: its plan, parameters,
+    /// configuration, progress and final `validation`. The provenance (`command`,
+    /// `git_revision`, `machine`, `sources`, `init`) is left empty for the caller to fill
+    /// in, e.g. with struct update syntax.
+    pub fn of_run(
+        task: Task,
+        plan: &FitParams,
+        trainer: &Trainer,
+        progress: &Progress,
+        validation: Validation,
+    ) -> Self {
+        Manifest {
+            command: String::new(),
+            task: task.name().into(),
+            git_revision: String::new(),
+            machine: String::new(),
+            minutes_trained: progress.minutes,
+            steps: progress.step,
+            samples: progress.samples,
+            plan: plan.clone(),
+            sources: String::new(),
+            init: None,
+            params: trainer.params.clone(),
+            parameters: trainer.model.num_params(),
+            config: trainer.cfg.clone(),
+            validation,
+        }
+    }
+
     /// Writes `manifest.json` (pretty JSON) into `dir`, replacing one that is there.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::InvalidParameter {
-            name: "manifest",
-            value: e.to_string(),
-            expected: "a manifest that serialises to JSON".into(),
-        })?;
         let path = dir.join("manifest.json");
-        std::fs::write(&path, text).map_err(|source| Error::Io { path, source })
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::model(&path, e.to_string()))?;
+        Ok(write_text(&path, &text, WriteMode::Overwrite)?)
+    }
+}
+
+/// `L_c` (px), then Dice and MBD per object: `L_c 3.21 px | Dice 0.912 0.871 | MBD 1.20 2.31`.
+impl std::fmt::Display for Record {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let list = |v: &[f64], p: usize| v.iter().map(|d| format!("{d:.p$}")).collect::<Vec<_>>().join(" ");
+        let (dice, mbd) = (list(&self.val_dice, 3), list(&self.val_mbd, 2));
+        write!(f, "L_c {:.2} px | Dice {dice} | MBD {mbd}", self.val_coord_px)
     }
 }
 
@@ -534,17 +625,25 @@ impl Trainer {
         self.write_checkpoint(dir, &self.inference_model(), progress)
     }
 
+    /// Writes the model folder `out` of a finished run: the inference network
+    /// (`config.json`, `model.bpk`; see [`AceNetEncoder::load`]), `history.csv`
+    /// ([`Progress::to_csv`]) and `manifest.json`, replacing what is there.
+    pub fn write_model_folder(&self, out: &Path, progress: &Progress, manifest: &Manifest) -> Result<()> {
+        save_model(&self.cfg, &self.inference_model(), out, true)?;
+        write_text(out.join("history.csv"), &progress.to_csv(&self.cfg.objects), WriteMode::Overwrite)?;
+        manifest.write(out)
+    }
+
     /// [`Trainer::save_checkpoint`] with the inference copy of the network already made.
     fn write_checkpoint(&self, dir: &Path, model: &AceNet, progress: &Progress) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
         save_model(&self.cfg, model, dir, true)?;
         self.save_optimizer(&dir.join(OPTIMIZER_FILE))?;
-        let json = serde_json::to_string(progress).map_err(|e| Error::model(dir, e.to_string()))?;
-        // Through a temporary file, so an interrupted write leaves the previous progress.
-        let tmp = dir.join(format!("{PROGRESS_FILE}.tmp"));
-        std::fs::write(&tmp, json).map_err(|e| io_error(&tmp, e))?;
         let path = dir.join(PROGRESS_FILE);
-        std::fs::rename(&tmp, &path).map_err(|e| io_error(&path, e))
+        let json = serde_json::to_string(progress).map_err(|e| Error::model(&path, e.to_string()))?;
+        // An overwrite goes through a temporary file and a rename, so an interrupted write
+        // leaves the previous progress.
+        Ok(write_text(&path, &json, WriteMode::Overwrite)?)
     }
 
     /// Restores a checkpoint written by [`Trainer::fit`] or [`Trainer::save_checkpoint`]:
@@ -587,13 +686,15 @@ pub enum Start<'a> {
 impl Trainer {
     /// A trainer of `cfg` from `start`, with the progress to pass to [`Trainer::fit`]:
     /// fresh, resumed (a checkpoint of another configuration is refused) or from a model
-    /// (one for other objects is refused).
+    /// (one for other objects is refused). `params` are checked first
+    /// ([`TrainParams::check`]).
     pub fn start(
         start: Start<'_>,
         cfg: AceNetConfig,
         params: TrainParams,
         device: &Device,
     ) -> Result<(Self, Progress)> {
+        params.check()?;
         let refuse = |name, value: String, expected: String| Err(Error::InvalidParameter { name, value, expected });
         match start {
             Start::Fresh { seed } => Ok((Trainer::new(cfg, params, device, seed)?, Progress::default())),

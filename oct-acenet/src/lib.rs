@@ -82,7 +82,7 @@ pub use learned::AceNetEncoder;
 #[cfg(feature = "nn")]
 pub use model::ModelSpec;
 #[cfg(feature = "nn")]
-pub use net::{AceNet, AceNetConfig};
+pub use net::{Ablation, AceNet, AceNetConfig};
 
 use ndarray::ArrayView2;
 use oct_core::SurfaceSet;

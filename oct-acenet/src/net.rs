@@ -63,6 +63,90 @@ pub struct AceNetConfig {
     pub auxiliary: bool,
 }
 
+/// One network variant of the ablation study (Table 3.4): the full network, or the full
+/// network less one part. The names are those of `train-acenet --ablation` and of the
+/// model folders `acenet-eval --ablation` reads.
+///
+/// ```
+/// use oct_acenet::{Ablation, AceNetConfig};
+/// let a: Ablation = "one-branch".parse().unwrap();
+/// let cfg = a.apply(AceNetConfig::small(&["catheter", "lumen"]));
+/// assert_eq!((cfg.branches, cfg.presence), (1, true));
+/// assert!("no-sheath".parse::<Ablation>().is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Ablation {
+    /// Every part.
+    #[default]
+    Full,
+    /// Without the presence encoder.
+    NoPresence,
+    /// Only the first A-line branch.
+    OneBranch,
+    /// Without the backbone.
+    NoBackbone,
+    /// Without the auxiliary encoder.
+    NoAux,
+}
+
+impl Ablation {
+    /// Every variant, in the table's order.
+    pub const ALL: [Ablation; 5] =
+        [Ablation::Full, Ablation::NoPresence, Ablation::OneBranch, Ablation::NoBackbone, Ablation::NoAux];
+
+    /// The variant's name (`full`, `no-presence`, `one-branch`, `no-backbone`, `no-aux`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Ablation::Full => "full",
+            Ablation::NoPresence => "no-presence",
+            Ablation::OneBranch => "one-branch",
+            Ablation::NoBackbone => "no-backbone",
+            Ablation::NoAux => "no-aux",
+        }
+    }
+
+    /// The row label of the ablation table.
+    pub fn label(self) -> &'static str {
+        match self {
+            Ablation::Full => "ACE-Net (small)",
+            Ablation::NoPresence => "w/o presence encoder",
+            Ablation::OneBranch => "f1 only (one branch)",
+            Ablation::NoBackbone => "w/o backbone",
+            Ablation::NoAux => "w/o auxiliary encoder",
+        }
+    }
+
+    /// `cfg` with the part this variant leaves out switched off.
+    pub fn apply(self, mut cfg: AceNetConfig) -> AceNetConfig {
+        match self {
+            Ablation::Full => {}
+            Ablation::NoPresence => cfg.presence = false,
+            Ablation::OneBranch => cfg.branches = 1,
+            Ablation::NoBackbone => cfg.backbone = false,
+            Ablation::NoAux => cfg.auxiliary = false,
+        }
+        cfg
+    }
+}
+
+impl std::fmt::Display for Ablation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Ablation {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Ablation::ALL.into_iter().find(|a| a.name() == s).ok_or_else(|| Error::InvalidParameter {
+            name: "ablation",
+            value: s.to_string(),
+            expected: "one of full, no-presence, one-branch, no-backbone, no-aux".into(),
+        })
+    }
+}
+
 /// Most A-lines a network's input may have.
 pub const MAX_ALINES: usize = 4096;
 /// Most depth samples a network's input may have.

@@ -414,3 +414,92 @@ fn training_settings_are_checked_and_the_manifest_records_the_run() {
     assert_eq!(json["config"]["alines"], 64);
     assert!(manifest.write(&out.join("missing")).is_err(), "a folder that does not exist is an error");
 }
+
+#[test]
+fn a_run_writes_its_model_folder_and_names_its_data() {
+    use oct_acenet::Ablation;
+    use oct_acenet::data::{Layout, Mixture, Source};
+    use oct_acenet::fit::{DataSource, FitParams, Manifest, Progress, Record, Start, TrainingData, Validation};
+    use oct_acenet::labelme::PolarLabels;
+    // Every ablation round-trips its name and switches off exactly its own part.
+    let full = tiny(Task::Ivus);
+    for a in Ablation::ALL {
+        assert_eq!(a.name().parse::<Ablation>().unwrap(), a);
+        assert_eq!(a.to_string(), a.name());
+        let cfg = a.apply(full.clone());
+        let changed = [cfg.presence != full.presence, cfg.branches != full.branches, cfg.backbone != full.backbone]
+            .into_iter()
+            .chain([cfg.auxiliary != full.auxiliary])
+            .filter(|&c| c)
+            .count();
+        assert_eq!(changed, usize::from(a != Ablation::Full), "{a}");
+        assert!(cfg.check().is_ok(), "{a} is a valid configuration");
+    }
+    assert!(matches!("no-head".parse::<Ablation>(), Err(Error::InvalidParameter { name: "ablation", .. })));
+    // Bad training settings are refused before a network is built.
+    let bad = TrainParams { lr_stage1: -1.0, ..TrainParams::default() };
+    let refused = Trainer::start(Start::Fresh { seed: 1 }, full.clone(), bad, &Device::flex());
+    assert!(matches!(refused, Err(Error::InvalidParameter { name: "lr_stage1", .. })));
+
+    // Generated data: the mixture is checked for the task, the validation set drawn.
+    let phantom = Source::Catheter(oct_core::synth::catheter::Style::Phantom);
+    let mixture = Mixture { sources: vec![Source::Generator, phantom], alines: (64, 64), depth: (128, 128) };
+    let generated = DataSource::Generated { mixture, validation_frames: 2 };
+    let (data, val) = generated.open(Task::Oct, 64, 128).unwrap();
+    assert!(matches!(data, TrainingData::Generated { task: Task::Oct, .. }));
+    assert_eq!(val.len(), 2);
+    assert_eq!(generated.describe("seeds 7.."), "seeds 7.. (generator,phantom)");
+    assert!(matches!(generated.open(Task::Ivus, 64, 128), Err(Error::InvalidParameter { name: "sources", .. })));
+    let (_t, empty) = temp_dir("frames");
+    std::fs::create_dir_all(&empty).unwrap();
+    let folder = DataSource::Folder { dir: empty.clone(), layout: Layout::Auto, labels: PolarLabels::identity() };
+    assert!(folder.open(Task::Oct, 64, 128).is_err(), "a folder without annotated frames is refused");
+    assert!(folder.describe("held out").starts_with("every 10th file of "));
+
+    // The model folder: network, history and manifest, loadable as a model.
+    let cfg = tiny(Task::Oct);
+    let (trainer, _) =
+        Trainer::start(Start::Fresh { seed: 2 }, cfg.clone(), TrainParams::default(), &Device::flex()).unwrap();
+    let record = Record {
+        step: 100,
+        minutes: 1.5,
+        stage: "Early".into(),
+        train_total: 2.0,
+        train_coord_px: 4.0,
+        val_coord_px: 3.25,
+        val_dice: vec![0.9, 0.8, 0.7, 0.6],
+        val_mbd: vec![1.0, 2.0, 3.0, 4.5],
+    };
+    assert_eq!(record.to_string(), "L_c 3.25 px | Dice 0.900 0.800 0.700 0.600 | MBD 1.00 2.00 3.00 4.50");
+    let progress = Progress { step: 100, samples: 800, minutes: 1.5, history: vec![record] };
+    let validation = Validation {
+        frames: 2,
+        source: "test".into(),
+        objects: cfg.objects.clone(),
+        jaccard: vec![0.5; 4],
+        dice: vec![0.6; 4],
+        mbd_px: vec![2.0; 4],
+    };
+    let manifest = Manifest {
+        command: "train-acenet --out x".into(),
+        ..Manifest::of_run(Task::Oct, &FitParams::default(), &trainer, &progress, validation)
+    };
+    assert_eq!((manifest.task.as_str(), manifest.steps, manifest.samples), ("oct", 100, 800));
+    assert_eq!(manifest.config, cfg);
+    assert!(manifest.parameters > 0);
+    let (_u, out) = temp_dir("model");
+    std::fs::create_dir_all(&out).unwrap();
+    trainer.write_model_folder(&out, &progress, &manifest).unwrap();
+    let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert_eq!(history.lines().count(), 2, "{history}");
+    assert!(history.starts_with("step,minutes,stage") && history.contains(",dice_sheath,mbd_sheath"));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(json["command"], "train-acenet --out x");
+    assert_eq!(json["samples"], 800);
+    let loaded = AceNetEncoder::load(&out, &Device::flex()).unwrap();
+    assert_eq!(loaded.config(), &cfg);
+    // A second write replaces the folder's files.
+    trainer.write_model_folder(&out, &Progress::default(), &manifest).unwrap();
+    assert_eq!(std::fs::read_to_string(out.join("history.csv")).unwrap().lines().count(), 1);
+}

@@ -371,6 +371,14 @@ fn branch_names_held_out_styles_lr_scale_and_start_refusals() {
     data.hold_out(Style::Clinical);
     let k = Style::ALL.iter().position(|&s| s == Style::Clinical).unwrap();
     assert!(!data.catheter_styles[k] && data.catheter_styles.iter().filter(|&&on| on).count() == 3);
+    // The small fixed set is needed by any stage named SDS, not only a first one.
+    let mut late_sds = FitParams::new(Branch::A);
+    assert!(late_sds.schedule.has_sds());
+    late_sds.schedule.stages.rotate_left(1);
+    late_sds.sds_clips = 0;
+    assert!(matches!(late_sds.check(), Err(Error::InvalidParameter { name: "sds_clips", .. })));
+    late_sds.schedule.stages.retain(|st| st.name != "SDS");
+    assert!(!late_sds.schedule.has_sds() && late_sds.check().is_ok(), "no SDS stage needs no SDS clips");
     let mut sched = Schedule::table_2_1(Branch::A);
     let lr0: Vec<f64> = sched.stages.iter().map(|st| st.lr).collect();
     sched.scale_lr(0.5).unwrap();

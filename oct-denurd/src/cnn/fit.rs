@@ -142,7 +142,7 @@ impl FitParams {
         if self.val_clips == 0 {
             return Err(Error::param("val_clips", 0, "must be >= 1"));
         }
-        if self.sds_clips == 0 && self.schedule.stages[0].name == "SDS" {
+        if self.sds_clips == 0 && self.schedule.has_sds() {
             return Err(Error::param("sds_clips", 0, "the SDS stage needs at least one clip"));
         }
         match (self.val_every_seconds, self.val_every_steps) {
@@ -414,7 +414,12 @@ impl BranchTrainer {
             return Err(Error::param("schedule", "beta = 0", "branch B needs multi-scale weights in every stage"));
         }
         let val = self.validation_set(plan)?;
-        let sds = self.fixed_set(plan, plan.train_offset(), plan.sds_clips.max(1), false)?;
+        // The small fixed set, drawn only when a stage uses it.
+        let sds = match &self.trainee {
+            _ if plan.schedule.has_sds() => self.fixed_set(plan, plan.train_offset(), plan.sds_clips, false)?,
+            Trainee::A(..) => Samples::A(Vec::new()),
+            Trainee::B(..) => Samples::B(Vec::new()),
+        };
 
         // Online clips on a background thread, one at a time, never reused. The thread reads
         // the budget fraction (for branch B's delta_max) from the training loop.

@@ -413,6 +413,12 @@ pub struct Schedule {
 }
 
 impl Schedule {
+    /// Whether a stage trains on the small fixed data set (a stage named `SDS`), which
+    /// then needs [`crate::cnn::fit::FitParams::sds_clips`] >= 1.
+    pub fn has_sds(&self) -> bool {
+        self.stages.iter().any(|st| st.name == "SDS")
+    }
+
     /// Multiplies every stage's learning rate by `factor` (in (0, 10], e.g. 0.3 when
     /// fine-tuning).
     pub fn scale_lr(&mut self, factor: f64) -> Result<()> {
