@@ -201,37 +201,8 @@ pub fn split_every(samples: Vec<Sample>, every: usize) -> (Vec<Sample>, Vec<Samp
     (val, train)
 }
 
-/// When a run stops: at the first limit reached. Both count the resumed run's earlier part.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Budget {
-    /// Wall-clock minutes of training in total.
-    pub minutes: Option<f64>,
-    /// Optimisation steps in total.
-    pub steps: Option<usize>,
-}
-
-impl Budget {
-    /// A time budget.
-    pub fn minutes(minutes: f64) -> Self {
-        Self { minutes: Some(minutes), steps: None }
-    }
-
-    /// A step budget (reproducible runs, tests).
-    pub fn steps(steps: usize) -> Self {
-        Self { minutes: None, steps: Some(steps) }
-    }
-
-    fn spent(&self, step: usize, minutes: f64) -> bool {
-        self.minutes.is_some_and(|m| minutes >= m) || self.steps.is_some_and(|s| step >= s)
-    }
-
-    /// The fraction of the budget spent, in `[0, 1]` (the larger of the two limits').
-    fn fraction(&self, step: usize, minutes: f64) -> f64 {
-        let t = self.minutes.map_or(0.0, |m| minutes / m);
-        let s = self.steps.map_or(0.0, |n| step as f64 / n as f64);
-        t.max(s).clamp(0.0, 1.0)
-    }
-}
+/// When a run stops (one type for both trainers, from `oct-core`).
+pub use oct_core::budget::Budget;
 
 /// How [`Trainer::fit`] runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -270,14 +241,7 @@ impl FitParams {
     pub fn check(&self) -> Result<()> {
         let bad =
             |name, value: String, reason: &str| Err(Error::InvalidParameter { name, value, expected: reason.into() });
-        match (self.budget.minutes, self.budget.steps) {
-            (None, None) => return bad("budget", "no limit".into(), "give minutes, steps or both"),
-            (Some(m), _) if !(m > 0.0 && m.is_finite()) => {
-                return bad("budget.minutes", m.to_string(), "must be positive and finite");
-            }
-            (_, Some(0)) => return bad("budget.steps", "0".into(), "must be >= 1"),
-            _ => {}
-        }
+        self.budget.check()?;
         if !(0.0..=1.0).contains(&self.stage1_fraction) {
             return bad("stage1_fraction", self.stage1_fraction.to_string(), "must be in [0, 1]");
         }
@@ -569,9 +533,9 @@ impl Trainer {
         let device = self.device().clone();
         let inner = device.clone().inner();
         let (mut last, mut acc) = ((0f32, 0f32), (0f32, 0f32, 0usize));
-        while !plan.budget.spent(progress.step, now()) {
+        while !plan.budget.spent(progress.step as u64, now()) {
             let minutes = now();
-            let fraction = plan.budget.fraction(progress.step, minutes);
+            let fraction = plan.budget.fraction(progress.step as u64, minutes);
             let stage = if fraction < plan.stage1_fraction { Stage::Early } else { Stage::FineTune };
             let first = (plan.seed << 32) + progress.samples;
             let mut rng = Rng::derive(first, 0xA06);

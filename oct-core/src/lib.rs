@@ -22,6 +22,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod budget;
 pub mod conformance;
 pub mod display;
 pub mod enface;

@@ -335,7 +335,7 @@ fn fit_validates_checkpoints_keeps_the_best_and_resumes() {
     let none = FitParams { budget: Budget { minutes: None, steps: None }, ..small_stages.clone() };
     assert!(matches!(
         resumed.fit(&none, &ckpt, &best, Progress::new(&none), |_| {}),
-        Err(Error::InvalidParameter { .. })
+        Err(Error::Core(oct_core::Error::InvalidParameter { name: "budget", .. }))
     ));
     let rot = ModelConfig::Rotation(RotationNetConfig::default());
     assert!(BranchTrainer::from_folder(&best, Some(&rot), &Device::flex()).is_err());

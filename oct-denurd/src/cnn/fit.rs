@@ -59,33 +59,8 @@ pub const OPTIMIZER_FILE: &str = "optim.bpk";
 /// The progress file in a checkpoint folder.
 pub const PROGRESS_FILE: &str = "state.json";
 
-/// When a run stops: at the first limit reached, the resumed run's earlier part included.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Budget {
-    /// Wall-clock minutes in total.
-    pub minutes: Option<f64>,
-    /// Optimisation steps in total.
-    pub steps: Option<u64>,
-}
-
-impl Budget {
-    /// A time budget.
-    pub fn minutes(minutes: f64) -> Self {
-        Self { minutes: Some(minutes), steps: None }
-    }
-
-    /// A step budget (reproducible runs, tests).
-    pub fn steps(steps: u64) -> Self {
-        Self { minutes: None, steps: Some(steps) }
-    }
-
-    /// The fraction spent, the larger of the two limits' (can pass 1).
-    fn fraction(&self, step: u64, seconds: f64) -> f64 {
-        let t = self.minutes.map_or(0.0, |m| seconds / (60.0 * m));
-        let s = self.steps.map_or(0.0, |n| step as f64 / n as f64);
-        t.max(s)
-    }
-}
+/// When a run stops (one type for both trainers, from `oct-core`).
+pub use oct_core::budget::Budget;
 
 /// How [`BranchTrainer::fit`] runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -126,14 +101,7 @@ impl FitParams {
 
     /// Checks the plan.
     pub fn check(&self) -> Result<()> {
-        match (self.budget.minutes, self.budget.steps) {
-            (None, None) => return Err(Error::param("budget", "no limit", "give minutes, steps or both")),
-            (Some(m), _) if !(m > 0.0 && m <= 10_000.0) => {
-                return Err(Error::param("budget.minutes", m, "must be in (0, 10000]"));
-            }
-            (_, Some(0)) => return Err(Error::param("budget.steps", 0, "must be >= 1")),
-            _ => {}
-        }
+        self.budget.check()?;
         if self.schedule.stages.is_empty()
             || self.schedule.stages.iter().any(|s| s.batch == 0 || s.lr.is_nan() || s.lr <= 0.0)
         {
@@ -457,7 +425,7 @@ impl BranchTrainer {
         let (mut last_val, mut data_wait) = (f32::NAN, 0.0f64);
         loop {
             let seconds = start + clock.elapsed().as_secs_f64();
-            let f = plan.budget.fraction(progress.step, seconds);
+            let f = plan.budget.fraction(progress.step, seconds / 60.0);
             fraction.store(f.to_bits(), Ordering::Relaxed);
             let done = f >= 1.0;
             let stage = *plan.schedule.at(f.min(0.999_999));
