@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 use common::plot::{Axes, Canvas, WHITE};
 use oct_core::synth::catheter::Style;
-use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Record, Start};
+use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Manifest, Record, Start};
 use oct_denurd::cnn::train::{Branch, ClipSource};
 
 #[derive(Parser, Debug)]
@@ -147,36 +147,18 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         _ => {}
     })?;
     bar.finish();
-    std::fs::write(args.out.join("history.csv"), progress.to_csv())?;
+    oct_core::io::write_text(args.out.join("history.csv"), &progress.to_csv(), oct_core::io::WriteMode::Overwrite)?;
     plot(&progress.history, branch, &args.out.join("curves.png"))?;
     let best_at = progress.best_at_minutes();
-    let manifest = serde_json::json!({
-        "branch": branch.to_string(),
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
-        "seed": args.seed,
-        "git_revision": common::git_revision(),
-        "rayon_threads": std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
-        "minutes": progress.seconds / 60.0,
-        "steps": progress.step,
-        "samples_seen": progress.samples,
-        "clips_generated": progress.next_clip,
-        "data": plan.data,
-        "held_out_styles": args.hold_out,
-        "init": args.init.as_ref().map(|d| d.display().to_string()),
-        "lr_scale": args.lr_scale,
-        "schedule": plan.schedule,
-        "model": model,
-        "validation": {
-            "clips": args.val_clips,
-            "seed_offset": oct_denurd::cnn::train::VALIDATION_SEED_OFFSET + args.seed * 10_000,
-            "metric": branch.metric(),
-            "best": progress.best_val,
-            "best_at_minutes": best_at,
-            "final": progress.history.last().map(|r| r.val),
-        },
-        "shipped_file": "model.bpk = the best validation checkpoint",
-    });
-    std::fs::write(args.out.join("manifest.json"), serde_json::to_string_pretty(&manifest)?)?;
+    let manifest = Manifest {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        git_revision: common::git_revision(),
+        held_out_styles: args.hold_out.clone(),
+        init: args.init.as_ref().map(|d| d.display().to_string()),
+        lr_scale: args.lr_scale,
+        ..Manifest::of_run(&plan, &model, &progress)
+    };
+    manifest.write(&args.out)?;
     println!(
         "best validation {:.4} at {:.1} min; model in {}",
         progress.best_val,

@@ -321,6 +321,25 @@ fn fit_validates_checkpoints_keeps_the_best_and_resumes() {
     assert!(p.to_csv().lines().count() == 3);
     // The best folder is a model the estimator loads.
     assert!(CnnWarpEstimator::load(&best, &Device::flex()).is_ok());
+    // The run's manifest: what the plan and the progress know, and the caller's provenance.
+    let manifest = oct_denurd::cnn::fit::Manifest {
+        command: "train-denurd --branch a".into(),
+        ..oct_denurd::cnn::fit::Manifest::of_run(&small_stages, &ModelConfig::Warp(wcfg), &p)
+    };
+    manifest.write(&best).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(best.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        (json["branch"].as_str(), json["steps"].as_u64(), json["samples_seen"].as_u64()),
+        (Some("a"), Some(6), Some(12))
+    );
+    assert_eq!(json["command"], "train-denurd --branch a");
+    assert_eq!(json["validation"]["clips"], 1);
+    let last = p.history.last().unwrap().val as f64;
+    assert!((json["validation"]["final"].as_f64().unwrap() - last).abs() <= 1e-6 * last.abs());
+    let at = p.best_at_minutes().unwrap();
+    assert!((json["validation"]["best_at_minutes"].as_f64().unwrap() - at).abs() <= 1e-9 * at.abs().max(1e-9));
+    assert!(manifest.write(&t.path().join("missing")).is_err(), "a folder that does not exist is an error");
     // Resume: the same progress, and a longer budget continues from it.
     let (mut resumed, q) = BranchTrainer::resume(&ckpt, &Device::flex()).unwrap();
     // (Times and scores pass through JSON, whose float parsing may be one digit off.)

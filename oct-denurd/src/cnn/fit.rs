@@ -52,6 +52,7 @@ use super::train::{
     generate_clip, optimizer, rotation_samples, rotation_set, warp_samples, warp_set,
 };
 use crate::{Error, Result};
+use oct_core::io::{WriteMode, write_text};
 use oct_core::synth::Rng;
 
 /// The Adam state's file in a checkpoint folder.
@@ -190,6 +191,111 @@ impl Progress {
     /// Minutes at which the best validation was reached.
     pub fn best_at_minutes(&self) -> Option<f64> {
         self.history.iter().find(|r| r.val == self.best_val).map(|r| r.minutes)
+    }
+}
+
+/// What a branch run's `manifest.json` records: how the network was trained and what it
+/// scored on its validation clips. [`Manifest::of_run`] fills in what the plan and the
+/// progress know; the caller adds the provenance (command line, revision, held-out styles,
+/// start, learning-rate scale) and [`Manifest::write`]s it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Manifest {
+    /// `a` or `b`.
+    pub branch: String,
+    /// The command line that trained it.
+    pub command: String,
+    /// Seed of the clip streams.
+    pub seed: u64,
+    /// The source revision.
+    pub git_revision: String,
+    /// `RAYON_NUM_THREADS` of the run (`default` when unset).
+    pub rayon_threads: String,
+    /// Minutes trained (a resumed run's time included).
+    pub minutes: f64,
+    /// Optimisation steps.
+    pub steps: u64,
+    /// Training samples seen.
+    pub samples_seen: u64,
+    /// Clips generated (the small fixed set's included).
+    pub clips_generated: u64,
+    /// Frame size, clip length and source.
+    pub data: DataParams,
+    /// Catheter styles left out of training (comma-separated, empty for none).
+    pub held_out_styles: String,
+    /// The model folder it started from, if any.
+    pub init: Option<String>,
+    /// The factor on every stage's learning rate.
+    pub lr_scale: f64,
+    /// The staged schedule.
+    pub schedule: Schedule,
+    /// The network's configuration.
+    pub model: ModelConfig,
+    /// The validation.
+    pub validation: ManifestValidation,
+    /// Which network the model folder holds.
+    pub shipped_file: String,
+}
+
+/// The validation part of a [`Manifest`].
+#[derive(Debug, Clone, Serialize)]
+pub struct ManifestValidation {
+    /// Validation clips.
+    pub clips: u64,
+    /// The first validation scene seed.
+    pub seed_offset: u64,
+    /// What the numbers are ([`Branch::metric`]).
+    pub metric: String,
+    /// The lowest validation error.
+    pub best: f32,
+    /// When it was reached.
+    pub best_at_minutes: Option<f64>,
+    /// The last validation error.
+    #[serde(rename = "final")]
+    pub last: Option<f32>,
+}
+
+impl Manifest {
+    /// The manifest of a finished run of `plan` on `model`: the plan, the network's
+    /// configuration and what `progress` counted. The provenance fields are left empty
+    /// (`lr_scale` 1), for the caller to fill in with struct update syntax.
+    pub fn of_run(plan: &FitParams, model: &ModelConfig, progress: &Progress) -> Self {
+        let branch = match model {
+            ModelConfig::Warp(_) => Branch::A,
+            ModelConfig::Rotation(_) => Branch::B,
+        };
+        Manifest {
+            branch: branch.to_string(),
+            command: String::new(),
+            seed: plan.seed,
+            git_revision: String::new(),
+            rayon_threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
+            minutes: progress.seconds / 60.0,
+            steps: progress.step,
+            samples_seen: progress.samples,
+            clips_generated: progress.next_clip,
+            data: plan.data,
+            held_out_styles: String::new(),
+            init: None,
+            lr_scale: 1.0,
+            schedule: plan.schedule.clone(),
+            model: model.clone(),
+            validation: ManifestValidation {
+                clips: plan.val_clips,
+                seed_offset: plan.val_offset(),
+                metric: branch.metric().into(),
+                best: progress.best_val,
+                best_at_minutes: progress.best_at_minutes(),
+                last: progress.history.last().map(|r| r.val),
+            },
+            shipped_file: "model.bpk = the best validation checkpoint".into(),
+        }
+    }
+
+    /// Writes `manifest.json` (pretty JSON) into `dir`, replacing one that is there.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let path = dir.join("manifest.json");
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::model(path.display(), e.to_string()))?;
+        Ok(write_text(&path, &text, WriteMode::Overwrite)?)
     }
 }
 
