@@ -4,7 +4,10 @@
 //! frame streams over `ndarray`, polar <-> Cartesian scan conversion, A-line warping in one
 //! sign convention, en-face projection, file I/O (NPY, TIFF stacks, raw, PNG), credible
 //! synthetic OCT and IVUS scenes with ground-truth surfaces, a NURD generator with known
-//! warps, and evaluation metrics.
+//! warps, evaluation metrics, and the trainers' shared [`budget::Budget`].
+//!
+//! Features: `dicom` (default) reads DICOM IVOCT / IVUS input; `serde` derives
+//! `Serialize` / `Deserialize` for [`budget::Budget`].
 //!
 //! Conventions (one meaning everywhere; see `docs/architecture.md`):
 //! - a polar frame is `(n_alines, depth)`, axis 0 circular, depth sample 0 at the probe;

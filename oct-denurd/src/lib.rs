@@ -13,7 +13,7 @@
 //! - [`consensus`]: group rotation from a consensus of depth bands, with a confidence that
 //!   drops when the bands disagree;
 //! - [`fusion`]: dead reckoning `Φ` and the PI complementary filter (eq. 2.10 - 2.11);
-//! - [`reference`]: reference sheath stacks for internal pullbacks, calibrated against a
+//! - [`reference`](mod@reference): reference sheath stacks for internal pullbacks, calibrated against a
 //!   ruler (sec. 2.5), looked up by lens position;
 //! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`];
 //! - [`cnn`]: the learned branches A (warp vector) and B (group rotation) in Burn, with

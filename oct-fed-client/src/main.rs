@@ -34,7 +34,7 @@ use oct_acenet::train::Stage;
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
-    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// Where the networks run: `cpu`, `cuda[:N]` or `wgpu[:N]` (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, global = true, default_value = "cpu")]
     device: oct_acenet::device::DeviceChoice,

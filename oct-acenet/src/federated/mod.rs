@@ -5,7 +5,7 @@
 //! the `fed-client` binary of the `oct-fed-client` crate).
 //!
 //! - [`Weights`]: a model's parameters as named `f32` tensors, in module order, read from
-//!   and written into an [`AceNet`] ([`Weights::from_model`], [`Weights::apply_to`]) and
+//!   and written into an [`AceNet`](crate::AceNet) ([`Weights::from_model`], [`Weights::apply_to`]) and
 //!   to / from a folder of NPY files ([`Weights::save_dir`], [`Weights::load_dir`]).
 //! - [`Partition`]: which tensors stay at a site (PartialFed-fix: the backbone, the "top
 //!   model") and which are shared (the A-line branches, fusion, encoders: the "bottom

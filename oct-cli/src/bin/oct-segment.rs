@@ -50,7 +50,7 @@ enum Layout {
 #[derive(Parser, Debug)]
 #[command(about = "Segment polar OCT / IVUS frames with ACE-Net or a classical encoder")]
 struct Args {
-    /// Where the networks run: cpu, cuda[:N] or wgpu[:N] (the GPU backends need the `cuda` /
+    /// Where the networks run: `cpu`, `cuda[:N]` or `wgpu[:N]` (the GPU backends need the `cuda` /
     /// `wgpu` cargo feature).
     #[arg(long, default_value = "cpu")]
     device: oct_acenet::device::DeviceChoice,

@@ -269,7 +269,7 @@ fn per_unit(size: f64) -> Rational {
     Rational { n: (r * d).round().clamp(1.0, u32::MAX as f64) as u32, d: d as u32 }
 }
 
-/// Writes a `(frames, height, width)` stack as [`write`] does, with ImageJ metadata (see
+/// Writes a `(frames, height, width)` stack as [`write()`] does, with ImageJ metadata (see
 /// [`ImageJMeta`]): Fiji opens it as a time series with the pixel size, unit and frame
 /// interval set. Other readers see an ordinary multi-page TIFF.
 pub fn write_imagej<T: Element>(

@@ -10,7 +10,7 @@
 //! 3. log compression to a dynamic range, giving display values in `[0, 1]`.
 //!
 //! [`SceneImage`] returns the final image, the linear speckled intensity (for physics
-//! checks) and the [`SurfaceSet`](crate::SurfaceSet) that was drawn.
+//! checks) and the [`SurfaceSet`] that was drawn.
 
 pub mod catheter;
 pub mod ivus;

@@ -141,7 +141,7 @@ impl CnnWarpEstimator {
         Self::from_record(cfg, record, device, name)
     }
 
-    /// Loads a model folder (`config.json` + `model.bpk`) written by [`CnnWarpEstimator::save`]
+    /// Loads a model folder (`config.json` + `model.bpk`) written by [`save_model`]
     /// or `train-denurd --branch a`. A missing or malformed file, a rotation model, or
     /// weights of other shapes give [`Error::Model`] naming the file and what did not match.
     pub fn load(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
@@ -261,7 +261,7 @@ pub const RESEED_BELOW: f32 = 0.5;
 /// thesis' `r̄_k = r̄_{k-1} + Δr̄_k`, sec. 2.4.2); the residual is measured against the
 /// reference itself, so errors do not accumulate. The first call seeds the prior with a
 /// coarse whole-circle search of the crops, and so does any frame whose match score falls
-/// below [`RESEED_BELOW`] when the whole-circle search matches better (a jump beyond the
+/// below `RESEED_BELOW` (0.5) when the whole-circle search matches better (a jump beyond the
 /// network's radius). Any number of A-lines (circular padding).
 pub struct CnnRotationEstimator {
     cfg: RotationNetConfig,

@@ -5,7 +5,7 @@
 //! evaluation scene), a random condition (static + noise, decorrelating speckle with bright
 //! A-lines, evolving pullback) and random NURD strength. Consecutive frames give branch-A
 //! pairs ([`warp_samples`]: correlation matrix rows and the true relative warp
-//! `P̄ = P_{k-1}^{-1} ∘ P_k`) and branch-B arrays ([`rotation_sample`]). Every clip is new,
+//! `P̄ = P_{k-1}^{-1} ∘ P_k`) and branch-B arrays ([`rotation_samples`]). Every clip is new,
 //! so no sample is seen twice.
 //!
 //! **Augmentation** (sec. 2.6.3): a depth shift and a depth scaling, and for branch B an
