@@ -237,17 +237,19 @@ impl Mixture {
     /// Checks the mixture for `task`: at least one source, ordered size ranges, and for
     /// IVUS only the [`Source::Generator`] (the catheter styles are OCT scenes).
     pub fn check(&self, task: Task) -> Result<()> {
+        let names = self.sources.iter().map(|s| s.name()).collect::<Vec<_>>().join(",");
         if self.sources.is_empty() || self.alines.0 > self.alines.1 || self.depth.0 > self.depth.1 {
+            let ((a0, a1), (d0, d1)) = (self.alines, self.depth);
             return Err(Error::InvalidParameter {
                 name: "mixture",
-                value: format!("{self:?}"),
+                value: format!("sources `{names}`, A-lines {a0}:{a1}, depth {d0}:{d1}"),
                 expected: "needs at least one source and ordered size ranges".into(),
             });
         }
         if task == Task::Ivus && self.sources.iter().any(|s| *s != Source::Generator) {
             return Err(Error::InvalidParameter {
                 name: "sources",
-                value: format!("{:?}", self.sources),
+                value: names,
                 expected: "only `generator` for IVUS (the catheter styles are OCT scenes)".into(),
             });
         }
