@@ -9,6 +9,7 @@ use burn::prelude::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
 use oct_acenet::data::Task;
 use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_core::FrameView;
 use std::hint::black_box;
 
 fn acenet(c: &mut Criterion) {
@@ -18,23 +19,27 @@ fn acenet(c: &mut Criterion) {
         let frames = task.generate_many(256, 256, 5, 4).unwrap();
         let name = task.name();
         c.bench_function(&format!("acenet_{name}/256x256"), |b| {
-            b.iter(|| net.encode(black_box(frames[0].image.view())).unwrap())
+            b.iter(|| net.encode(black_box(FrameView::new(frames[0].image.view()).unwrap())).unwrap())
         });
-        let views: Vec<_> = frames.iter().map(|f| f.image.view()).collect();
+        let views: Vec<_> = frames.iter().map(|f| FrameView::try_from(&f.image).unwrap()).collect();
         c.bench_function(&format!("acenet_{name}/256x256_batch4_per_call"), |b| {
             b.iter(|| net.encode_batch(black_box(&views)).unwrap())
         });
         let big = task.generate(832, 512, 6).unwrap();
         c.bench_function(&format!("acenet_{name}/832x512"), |b| {
-            b.iter(|| net.encode(black_box(big.image.view())).unwrap())
+            b.iter(|| net.encode(black_box(FrameView::new(big.image.view()).unwrap())).unwrap())
         });
     }
     let oct = Task::Oct.generate(256, 256, 7).unwrap();
     let mut ps = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    c.bench_function("classical_oct/256x256", |b| b.iter(|| ps.encode(black_box(oct.image.view())).unwrap()));
+    c.bench_function("classical_oct/256x256", |b| {
+        b.iter(|| ps.encode(black_box(FrameView::new(oct.image.view()).unwrap())).unwrap())
+    });
     let ivus = Task::Ivus.generate(256, 256, 7).unwrap();
     let mut iv = IvusPathSearchEncoder::default();
-    c.bench_function("classical_ivus/256x256", |b| b.iter(|| iv.encode(black_box(ivus.image.view())).unwrap()));
+    c.bench_function("classical_ivus/256x256", |b| {
+        b.iter(|| iv.encode(black_box(FrameView::new(ivus.image.view()).unwrap())).unwrap())
+    });
 }
 
 criterion_group! {

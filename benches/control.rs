@@ -9,6 +9,7 @@ use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder};
 use oct_control::controller::{AdaptiveContact, AdaptiveParams, SafetyLimits, TrackingParams};
 use oct_control::sim::{Motion, PhantomParams, SimParams, Simulator};
 use oct_control::tactile::{TactileFilter, TactileParams, TactileState};
+use oct_core::FrameView;
 use oct_core::synth::{OctParams, OctScene};
 use oct_robot_kinematics::contact::SOFT_PHANTOM_MODULUS;
 use std::hint::black_box;
@@ -46,7 +47,7 @@ fn step(c: &mut Criterion) {
         .render()
         .unwrap();
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    let surfaces = enc.encode(scene.image.view()).unwrap();
+    let surfaces = enc.encode(FrameView::new(scene.image.view()).unwrap()).unwrap();
     let p = TactileParams::stras(scene_pixel());
     let mut filter = TactileFilter::new(0.3, 0.15, &p).unwrap();
     c.bench_function("tactile_state+filter/256_alines", |b| {
@@ -60,7 +61,9 @@ fn step(c: &mut Criterion) {
         b.iter(|| sim.step(&mut ctrl, Some(&mut enc)).unwrap())
     });
     let frame = scene.image.clone();
-    c.bench_function("path_search_encoder/256x256", |b| b.iter(|| enc.encode(black_box(frame.view())).unwrap()));
+    c.bench_function("path_search_encoder/256x256", |b| {
+        b.iter(|| enc.encode(black_box(FrameView::new(frame.view()).unwrap())).unwrap())
+    });
 }
 
 fn scene_pixel() -> f64 {

@@ -13,10 +13,10 @@ mod common;
 
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
 use oct_acenet::{ModelSpec, encode_all};
-use oct_core::SurfaceSet;
 use oct_core::display::{PALETTE, surface_overlay};
 use oct_core::io::frames::{FrameParams, read_frames};
 use oct_core::io::{WriteMode, npy, png};
+use oct_core::{FrameView, SurfaceSet};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model: ModelSpec = std::env::args().nth(1).as_deref().unwrap_or("oct").parse()?;
@@ -24,7 +24,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let input = read_frames(data.join("sample_oct.npy"), &FrameParams::default())?;
     let mut encoder = model.open(&burn::prelude::Device::flex(), 16)?;
     let objects = encoder.objects();
-    let views: Vec<_> = input.frames.iter().map(|f| f.view()).collect();
+    let views = input.frames.iter().map(FrameView::try_from).collect::<Result<Vec<_>, _>>()?;
     let (na, nd) = input.frame_size();
     println!("segmenting {} frames ({na} A-lines x {nd} depth) with {model}: {}", views.len(), objects.join(", "));
 
@@ -49,7 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = oct_core::io::fresh_dir("acenet-out")?;
     npy::write(dir.join("surfaces.npy"), SurfaceSet::stack(&sets)?.view().into_dyn(), WriteMode::CreateNew)?;
     for k in 0..2.min(sets.len()) {
-        let pic = surface_overlay(views[k], &sets[k], 512, 30, PRESENCE_THRESHOLD)?;
+        let pic = surface_overlay(views[k].array(), &sets[k], 512, 30, PRESENCE_THRESHOLD)?;
         png::write_rgb(dir.join(format!("overlay_{k:03}.png")), pic.view(), WriteMode::CreateNew)?;
     }
     let legend: Vec<String> = objects.iter().zip(PALETTE.iter().cycle()).map(|(o, c)| format!("{o} {c:?}")).collect();

@@ -14,10 +14,10 @@ use std::path::PathBuf;
 use ndarray::{Array1, Array2, Array3, Array4, ArrayD, Axis};
 use oct_acenet::data::Task;
 use oct_acenet::{AceNetEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
-use oct_core::SurfaceSet;
 use oct_core::io::{WriteMode, npy};
 use oct_core::synth::nurd::NurdGenerator;
 use oct_core::synth::{NurdParams, OctScene, VideoMode};
+use oct_core::{FrameView, SurfaceSet};
 use oct_denurd::{CorrelationParams, FusionParams, GraphSearch, SheathRotation, Stabilizer};
 use oct_robot_kinematics::{ArmParams, ContinuumModel};
 
@@ -65,9 +65,10 @@ fn compute() -> Vec<(&'static str, ArrayD<f32>)> {
         warps.row_mut(k).assign(&Array1::from(c.warp.into_vec()));
     }
     let mut classical = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    let classical: Vec<SurfaceSet> = raw.outer_iter().map(|f| classical.encode(f).unwrap()).collect();
+    let classical: Vec<SurfaceSet> =
+        raw.outer_iter().map(|f| classical.encode(FrameView::new(f).unwrap()).unwrap()).collect();
     let mut net = AceNetEncoder::shipped(Task::Oct).unwrap();
-    let views: Vec<_> = raw.outer_iter().collect();
+    let views: Vec<_> = raw.outer_iter().map(|f| FrameView::new(f).unwrap()).collect();
     let learned = net.encode_batch(&views).unwrap();
     let arm = ArmParams::stras().build().unwrap();
     let h = arm.forward(&ARM_Q).unwrap().to_homogeneous();

@@ -31,7 +31,7 @@
 
 use ndarray::{Array2, ArrayView2};
 use oct_core::path::CircularPathSearch;
-use oct_core::{Surface, SurfaceSet};
+use oct_core::{FrameView, Surface, SurfaceSet};
 
 use crate::metrics::SheathTissue;
 use crate::{Error, Result, SurfaceEncoder};
@@ -118,7 +118,7 @@ impl PathSearchParams {
 /// use oct_core::synth::OctScene;
 /// let scene = OctScene::builder(256, 256).seed(4).build()?.render()?;
 /// let mut enc = PathSearchEncoder::new(PathSearchParams::default())?;
-/// let found = enc.encode(scene.image.view())?;
+/// let found = enc.encode(oct_core::FrameView::try_from(&scene.image)?)?;
 /// assert_eq!(found.surfaces()[1].name(), "tissue");
 /// # Ok::<(), oct_acenet::Error>(())
 /// ```
@@ -303,8 +303,8 @@ impl SurfaceEncoder for PathSearchEncoder {
         vec!["sheath".into(), "tissue".into()]
     }
 
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
-        self.search(frame, None)
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
+        self.search(frame.array(), None)
     }
 }
 
@@ -315,12 +315,8 @@ impl PathSearchEncoder {
     /// where the prior sees tissue (contact only where the prior's surface is near the
     /// sheath; absent stays possible), free where the prior sees none. The learned model
     /// says roughly where, the image says exactly where ([`GuidedEncoder`]).
-    pub fn encode_guided(
-        &mut self,
-        frame: ArrayView2<'_, f32>,
-        prior: &SheathTissue,
-        corridor: usize,
-    ) -> Result<SurfaceSet> {
+    pub fn encode_guided(&mut self, frame: FrameView<'_>, prior: &SheathTissue, corridor: usize) -> Result<SurfaceSet> {
+        let frame = frame.array();
         if prior.sheath.len() != frame.nrows()
             || prior.tissue.len() != frame.nrows()
             || prior.presence.len() != frame.nrows()
@@ -366,7 +362,6 @@ impl PathSearchEncoder {
                 reason: format!("sheath band ends at {b}, past the depth {depth}"),
             });
         }
-        crate::check_finite(&frame)?;
         if self.smooth.dim() != (n, depth) {
             self.smooth = Array2::zeros((n, depth));
         }
@@ -555,7 +550,7 @@ impl PathSearchEncoder {
 /// use oct_acenet::{AceNetEncoder, GuidedEncoder, PathSearchParams, SurfaceEncoder};
 /// let mut enc = GuidedEncoder::new(AceNetEncoder::shipped_catheter()?, PathSearchParams::default(), 16)?;
 /// # let frame = ndarray::Array2::<f32>::zeros((512, 512));
-/// let s = enc.encode(frame.view())?;
+/// let s = enc.encode(oct_core::FrameView::try_from(&frame)?)?;
 /// # }
 /// # Ok::<(), oct_acenet::Error>(())
 /// ```
@@ -590,7 +585,7 @@ impl<E: SurfaceEncoder> SurfaceEncoder for GuidedEncoder<E> {
         vec!["sheath".into(), "tissue".into()]
     }
 
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
         let prior = self.prior.encode(frame)?;
         let st = SheathTissue::from_set(&prior).ok_or(Error::InvalidParameter {
             name: "prior",

@@ -19,8 +19,8 @@
 //!
 //! A baseline, not a product: it has no notion of anatomy beyond these rules.
 
-use ndarray::{Array2, ArrayView2};
-use oct_core::{Surface, SurfaceSet};
+use ndarray::Array2;
+use oct_core::{FrameView, Surface, SurfaceSet};
 
 use crate::classical::circular_path;
 use crate::{Error, Result, SurfaceEncoder};
@@ -134,7 +134,8 @@ impl SurfaceEncoder for IvusPathSearchEncoder {
         ["catheter", "lumen", "wall", "plaque", "calcium"].iter().map(|s| s.to_string()).collect()
     }
 
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
+        let frame = frame.array();
         let (n, depth) = frame.dim();
         let p = self.params.clone();
         if n < 8 || depth < 64 {
@@ -143,7 +144,6 @@ impl SurfaceEncoder for IvusPathSearchEncoder {
                 reason: "needs at least 8 A-lines and 64 depth samples".into(),
             });
         }
-        crate::check_finite(&frame)?;
         if self.smooth.dim() != (n, depth) {
             self.smooth = Array2::zeros((n, depth));
         }

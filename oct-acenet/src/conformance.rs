@@ -6,14 +6,14 @@
 //!   value per A-line, for any frame size (odd sizes included);
 //! - **values**: finite boundaries, presence in `[0, 1]`, and where an object is present
 //!   `0 <= upper <= lower <= depth` (within half a pixel);
-//! - **refusals**: a frame with a NaN or an infinite pixel is refused with an error, and no
-//!   input makes the encoder panic;
+//! - **no panic**: tiny and thin frames (1 x 1, 3 x 200, 200 x 3) give an error or a
+//!   result, never a panic (non-finite pixels cannot reach an encoder: frames come as
+//!   checked [`oct_core::FrameView`]s);
 //! - **seam continuity**: the frame rotated by a third of a turn gives the same surfaces
 //!   rotated, so the seam at A-line 0 is not special (median difference within a tolerance);
 //! - **repeatability**: the same frame twice gives the same result;
 //! - **batches**: [`SurfaceEncoder::encode_batch`] on a frame and its rotation gives what
-//!   [`SurfaceEncoder::encode`] gives on each (within [`BATCH_TOLERANCE`] px), and a batch
-//!   with a non-finite frame is refused.
+//!   [`SurfaceEncoder::encode`] gives on each (within [`BATCH_TOLERANCE`] px).
 //!
 //! It returns the worst numbers it saw, or the first failure.
 //!
@@ -28,8 +28,8 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use ndarray::{Array2, ArrayView2, s};
-use oct_core::SurfaceSet;
+use ndarray::Array2;
+use oct_core::{FrameView, SurfaceSet};
 
 use crate::SurfaceEncoder;
 use crate::data::Task;
@@ -76,7 +76,7 @@ pub const BATCH_TOLERANCE: f32 = 1e-3;
 /// Runs `encode_batch`, turning a panic into a failure.
 fn encode_batch<E: SurfaceEncoder + ?Sized>(
     e: &mut E,
-    frames: &[ArrayView2<'_, f32>],
+    frames: &[FrameView<'_>],
 ) -> Result<crate::Result<Vec<SurfaceSet>>, ConformanceFailure> {
     catch_unwind(AssertUnwindSafe(|| e.encode_batch(frames)))
         .or_else(|_| fail("no panic", format!("the encoder panicked on a batch of {}", frames.len())))
@@ -102,11 +102,16 @@ fn fail<T>(check: &'static str, detail: String) -> Result<T, ConformanceFailure>
 /// Runs `encode`, turning a panic into a failure.
 fn encode<E: SurfaceEncoder + ?Sized>(
     e: &mut E,
-    frame: ArrayView2<'_, f32>,
+    frame: FrameView<'_>,
     what: &str,
 ) -> Result<crate::Result<SurfaceSet>, ConformanceFailure> {
     catch_unwind(AssertUnwindSafe(|| e.encode(frame)))
         .or_else(|_| fail("no panic", format!("the encoder panicked on {what} {:?}", frame.dim())))
+}
+
+/// A test frame as the trait takes it.
+fn fv(a: &Array2<f32>) -> Result<FrameView<'_>, ConformanceFailure> {
+    FrameView::new(a.view()).or_else(|e| fail("frames", format!("the test frame is not a valid frame: {e}")))
 }
 
 fn check_set(set: &SurfaceSet, names: &[String], n: usize, depth: usize) -> Result<(), ConformanceFailure> {
@@ -155,11 +160,11 @@ pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Params) -> Result<Report
             .generate(n, depth, o.seed + k as u64)
             .or_else(|err| fail("frames", format!("the test frame could not be made: {err}")))?
             .image;
-        let set = encode(e, frame.view(), "a generated frame")?
+        let set = encode(e, fv(&frame)?, "a generated frame")?
             .or_else(|err| fail("encode", format!("{n} x {depth}: {err}")))?;
         check_set(&set, &names, n, depth)?;
         report.frames += 1;
-        let again = encode(e, frame.view(), "the same frame")?.or_else(|err| fail("encode", err.to_string()))?;
+        let again = encode(e, fv(&frame)?, "the same frame")?.or_else(|err| fail("encode", err.to_string()))?;
         if again.surfaces() != set.surfaces() {
             return fail("repeatable", format!("{n} x {depth}: the same frame gave a different result"));
         }
@@ -169,7 +174,7 @@ pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Params) -> Result<Report
         for i in 0..n {
             rotated.row_mut(i).assign(&frame.row((i + r) % n));
         }
-        let rset = encode(e, rotated.view(), "a rotated frame")?.or_else(|err| fail("encode", err.to_string()))?;
+        let rset = encode(e, fv(&rotated)?, "a rotated frame")?.or_else(|err| fail("encode", err.to_string()))?;
         check_set(&rset, &names, n, depth)?;
         report.frames += 1;
         for (a, b) in set.surfaces().iter().zip(rset.surfaces()) {
@@ -191,7 +196,7 @@ pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Params) -> Result<Report
             report.max_seam_error = report.max_seam_error.max(m);
         }
         // Batches agree with single frames.
-        let batch = encode_batch(e, &[frame.view(), rotated.view()])?
+        let batch = encode_batch(e, &[fv(&frame)?, fv(&rotated)?])?
             .or_else(|err| fail("encode_batch", format!("{n} x {depth}: {err}")))?;
         if batch.len() != 2 {
             return fail("encode_batch", format!("{n} x {depth}: {} results for a batch of 2", batch.len()));
@@ -208,22 +213,11 @@ pub fn check<E: SurfaceEncoder + ?Sized>(e: &mut E, o: &Params) -> Result<Report
                 );
             }
         }
-        // Non-finite pixels are refused, alone and in a batch.
-        for bad in [f32::NAN, f32::INFINITY] {
-            let mut f = frame.clone();
-            f[[n / 2, depth / 2]] = bad;
-            if encode(e, f.view(), "a frame with a non-finite pixel")?.is_ok() {
-                return fail("refusal", format!("a frame with a {bad} pixel was accepted"));
-            }
-            if encode_batch(e, &[frame.view(), f.view()])?.is_ok() {
-                return fail("refusal", format!("a batch with a {bad} pixel in its second frame was accepted"));
-            }
-        }
     }
     // Degenerate frames: an error or a result, never a panic.
-    for (n, depth) in [(0usize, 16usize), (16, 0), (1, 1), (3, 200)] {
+    for (n, depth) in [(1usize, 1usize), (3, 200), (200, 3), (8, 16)] {
         let f = Array2::<f32>::zeros((n, depth));
-        let _ = encode(e, f.slice(s![.., ..]), "a degenerate frame")?;
+        let _ = encode(e, fv(&f)?, "a degenerate frame")?;
     }
     Ok(report)
 }

@@ -20,7 +20,7 @@
 use std::fmt::Write as _;
 use std::time::Instant;
 
-use oct_core::{Surface, SurfaceSet};
+use oct_core::{FrameView, Surface, SurfaceSet};
 
 use crate::data::{Sample, Task};
 use crate::metrics::{PRESENCE_THRESHOLD, score};
@@ -98,10 +98,10 @@ pub fn evaluate_encoder(
     let names = columns.names();
     let mut sums = vec![(0.0, 0.0, 0.0, 0usize); names.len()];
     let mut secs = 0.0;
-    enc.encode(first.image.view())?; // warm-up
+    enc.encode(FrameView::try_from(&first.image)?)?; // warm-up
     for s in samples {
         let t0 = Instant::now();
-        let pred = enc.encode(s.image.view())?;
+        let pred = enc.encode(FrameView::try_from(&s.image)?)?;
         secs += t0.elapsed().as_secs_f64();
         let mut pred_s: Vec<Surface> = pred
             .surfaces()
@@ -209,7 +209,7 @@ pub fn sheath_tissue_agreement(enc: &mut dyn SurfaceEncoder, samples: &[Sample])
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            let scored = enc.encode_scored(s.image.view())?;
+            let scored = enc.encode_scored(FrameView::try_from(&s.image)?)?;
             let truth = SheathTissue::from_set(&s.surfaces).ok_or_else(|| missing(k, "a truth"))?;
             let pred = SheathTissue::from_set(&scored.surfaces).ok_or_else(|| missing(k, "an encoder result"))?;
             let agreement = agreement(&pred, &truth, PRESENCE_THRESHOLD)?;

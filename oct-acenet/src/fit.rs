@@ -51,6 +51,7 @@ use crate::learned::{AceNetEncoder, save_model};
 use crate::net::{AceNet, AceNetConfig};
 use crate::train::{Batch, Stage, TrainParams, Trainer};
 use crate::{Error, Result, SurfaceEncoder};
+use oct_core::FrameView;
 use oct_core::io::{WriteMode, write_text};
 use oct_core::synth::Rng;
 
@@ -447,7 +448,7 @@ pub fn validate(
     if val.iter().any(|s| s.supervision != Supervision::Full) {
         let mut err = vec![(0.0f64, 0usize); cfg.n_objects()];
         for s in val {
-            let pred = enc.encode(s.image.view())?;
+            let pred = enc.encode(FrameView::try_from(&s.image)?)?;
             for (j, (p, t)) in pred.surfaces().iter().zip(s.surfaces.surfaces()).enumerate() {
                 let k = s.supervision.known(j);
                 for i in (0..t.n_alines()).filter(|&i| t.is_present(i)) {

@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use burn::prelude::*;
 use burn::store::ModuleRecord;
-use ndarray::ArrayView2;
-use oct_core::{Surface, SurfaceSet};
+use oct_core::{FrameView, Surface, SurfaceSet};
 
 use crate::data::{Task, resample, resample_line};
 use crate::net::{AceNet, AceNetConfig};
@@ -35,7 +34,7 @@ const IVUS_WEIGHTS: &[u8] = include_bytes!("../models/ivus/model.bpk");
 /// use oct_acenet::{AceNetEncoder, SurfaceEncoder, data::Task};
 /// let mut net = AceNetEncoder::shipped(Task::Oct)?;
 /// let frame = ndarray::Array2::<f32>::zeros((832, 512));
-/// let surfaces = net.encode(frame.view())?;
+/// let surfaces = net.encode(oct_core::FrameView::try_from(&frame)?)?;
 /// assert_eq!(surfaces.len(), 4);
 /// # Ok::<(), oct_acenet::Error>(())
 /// ```
@@ -154,7 +153,7 @@ impl AceNetEncoder {
     }
 
     /// Segments several frames of one size in one forward pass.
-    pub fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+    pub fn encode_batch(&mut self, frames: &[FrameView<'_>]) -> Result<Vec<SurfaceSet>> {
         let Some(first) = frames.first() else { return Ok(Vec::new()) };
         let (na, nd) = first.dim();
         if na < 8 || nd < 8 {
@@ -169,8 +168,7 @@ impl AceNetEncoder {
                     reason: format!("frames of one batch must share a size ({na}, {nd})"),
                 });
             }
-            crate::check_finite(f)?;
-            let r = resample(f.view(), a, d);
+            let r = resample(f.array(), a, d);
             x.extend(r.iter().copied());
         }
         let b = frames.len();
@@ -237,7 +235,7 @@ impl AceNetEncoder {
             }
         }
         for chunk in chunks {
-            let frames: Vec<_> = chunk.iter().map(|s| s.image.view()).collect();
+            let frames = chunk.iter().map(|s| FrameView::try_from(&s.image)).collect::<oct_core::Result<Vec<_>>>()?;
             let preds = self.encode_batch(&frames)?;
             for (p, s) in preds.iter().zip(chunk) {
                 let sc = score(p, &s.surfaces, s.image.ncols(), PRESENCE_THRESHOLD)?;
@@ -269,11 +267,11 @@ impl SurfaceEncoder for AceNetEncoder {
         self.cfg.objects.clone()
     }
 
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
         Ok(AceNetEncoder::encode_batch(self, &[frame])?.pop().expect("one frame in, one out"))
     }
 
-    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+    fn encode_batch(&mut self, frames: &[FrameView<'_>]) -> Result<Vec<SurfaceSet>> {
         AceNetEncoder::encode_batch(self, frames)
     }
 }

@@ -40,7 +40,7 @@
 //! use oct_acenet::{AceNetEncoder, SurfaceEncoder, data::Task};
 //! let mut net = AceNetEncoder::shipped(Task::Ivus)?;
 //! let frame = Task::Ivus.generate(512, 256, 1)?.image;   // any polar frame in [0, 1]
-//! let surfaces = net.encode(frame.view())?;
+//! let surfaces = net.encode(oct_core::FrameView::try_from(&frame)?)?;
 //! let lumen = surfaces.get("lumen").unwrap();
 //! println!("lumen border at A-line 0: {:.1} px", lumen.lower()[0]);
 //! # }
@@ -84,14 +84,14 @@ pub use model::ModelSpec;
 #[cfg(feature = "nn")]
 pub use net::{Ablation, AceNet, AceNetConfig};
 
-use ndarray::ArrayView2;
-use oct_core::SurfaceSet;
+use oct_core::{FrameView, SurfaceSet};
 
 /// Polar frame `(n_alines, depth)` -> per-A-line surfaces of the objects it knows.
 ///
 /// Frames are display-scaled intensities (log-compressed, roughly in `[0, 1]`), in the
-/// axis order of `docs/architecture.md`. Implementations refuse non-finite pixels and frames they cannot
-/// handle with an [`Error`].
+/// axis order of `docs/architecture.md`. They come as [`FrameView`], checked once where they
+/// entered (non-empty, finite, bounded pixels), so no encoder rescans them; implementations
+/// refuse frames they cannot handle (too small, say) with an [`Error`].
 ///
 /// Receiver rule (the workspace's, `docs/architecture.md`): [`SurfaceEncoder::encode`] is
 /// called once per frame and takes `&mut self`, so an encoder keeps buffers or tracking
@@ -102,13 +102,13 @@ pub trait SurfaceEncoder: Send {
     fn objects(&self) -> Vec<String>;
 
     /// Segments one frame.
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet>;
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet>;
 
     /// Segments one frame and scores the result against the image
     /// ([`quality::assess`]); the quality is `None` when the result has no sheath and
     /// tissue surface to check (an IVUS model, say). A low score says: do not act on this
     /// frame.
-    fn encode_scored(&mut self, frame: ArrayView2<'_, f32>) -> Result<Scored> {
+    fn encode_scored(&mut self, frame: FrameView<'_>) -> Result<Scored> {
         let surfaces = self.encode(frame)?;
         let quality = match metrics::SheathTissue::from_set(&surfaces) {
             Some(st) => Some(quality::assess(frame, &st)?),
@@ -122,7 +122,7 @@ pub trait SurfaceEncoder: Send {
     /// ([`AceNetEncoder`] runs one forward pass, so its frames must share one size). The
     /// results equal those of [`SurfaceEncoder::encode`] frame by frame (the conformance
     /// suite checks it).
-    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+    fn encode_batch(&mut self, frames: &[FrameView<'_>]) -> Result<Vec<SurfaceSet>> {
         frames.iter().map(|f| self.encode(*f)).collect()
     }
 }
@@ -136,14 +136,14 @@ pub trait SurfaceEncoder: Send {
 /// use oct_acenet::{encode_all, PathSearchEncoder, PathSearchParams, data::Task};
 /// let mut enc = PathSearchEncoder::new(PathSearchParams::default())?;
 /// let frames: Vec<_> = (0..3).map(|s| Task::Oct.generate(128, 96, s).map(|g| g.image)).collect::<Result<_, _>>()?;
-/// let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+/// let views: Vec<_> = frames.iter().map(oct_core::FrameView::try_from).collect::<Result<_, _>>()?;
 /// let sets = encode_all(&mut enc, &views, 2).map_err(|(_, e)| e)?;
 /// assert_eq!(sets.len(), 3);
 /// # Ok::<(), oct_acenet::Error>(())
 /// ```
 pub fn encode_all<E: SurfaceEncoder + ?Sized>(
     encoder: &mut E,
-    frames: &[ArrayView2<'_, f32>],
+    frames: &[FrameView<'_>],
     batch: usize,
 ) -> std::result::Result<Vec<SurfaceSet>, (usize, Error)> {
     let batch = batch.max(1);
@@ -167,27 +167,13 @@ impl<E: SurfaceEncoder + ?Sized> SurfaceEncoder for Box<E> {
     fn objects(&self) -> Vec<String> {
         (**self).objects()
     }
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
         (**self).encode(frame)
     }
-    fn encode_scored(&mut self, frame: ArrayView2<'_, f32>) -> Result<Scored> {
+    fn encode_scored(&mut self, frame: FrameView<'_>) -> Result<Scored> {
         (**self).encode_scored(frame)
     }
-    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+    fn encode_batch(&mut self, frames: &[FrameView<'_>]) -> Result<Vec<SurfaceSet>> {
         (**self).encode_batch(frames)
-    }
-}
-
-/// Refuses a frame with a NaN or infinite pixel, naming the first one (the check every
-/// encoder runs before touching the data); a fast all-finite pass first.
-pub(crate) fn check_finite(frame: &ArrayView2<'_, f32>) -> Result<()> {
-    if frame.iter().all(|v| v.is_finite()) {
-        return Ok(());
-    }
-    match frame.indexed_iter().find(|(_, v)| !v.is_finite()) {
-        Some(((aline, depth), &value)) => {
-            Err(Error::NonFinite { what: "frame", index: vec![aline, depth], value: f64::from(value) })
-        }
-        None => Ok(()),
     }
 }

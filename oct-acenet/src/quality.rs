@@ -9,7 +9,8 @@
 //!
 //! [`SurfaceEncoder::encode_scored`]: crate::SurfaceEncoder::encode_scored
 
-use ndarray::{Array2, ArrayView2};
+use ndarray::Array2;
+use oct_core::FrameView;
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::SheathTissue;
@@ -38,14 +39,16 @@ pub const EDGE_Z: f32 = 3.0;
 /// use oct_acenet::{PathSearchEncoder, PathSearchParams, SurfaceEncoder, metrics::SheathTissue, quality};
 /// use oct_core::synth::OctScene;
 /// let scene = OctScene::builder(256, 256).seed(3).build()?.render()?;
-/// let found = PathSearchEncoder::new(PathSearchParams::default())?.encode(scene.image.view())?;
+/// let frame = oct_core::FrameView::try_from(&scene.image)?;
+/// let found = PathSearchEncoder::new(PathSearchParams::default())?.encode(frame)?;
 /// let mut st = SheathTissue::from_set(&found).unwrap();
-/// let good = quality::assess(scene.image.view(), &st)?.score;
+/// let good = quality::assess(frame, &st)?.score;
 /// st.tissue.iter_mut().for_each(|t| *t = (*t + 25.0).min(255.0)); // a wrong surface
-/// assert!(quality::assess(scene.image.view(), &st)?.score < good);
+/// assert!(quality::assess(frame, &st)?.score < good);
 /// # Ok::<(), oct_acenet::Error>(())
 /// ```
-pub fn assess(frame: ArrayView2<'_, f32>, result: &SheathTissue) -> Result<FrameQuality> {
+pub fn assess(frame: FrameView<'_>, result: &SheathTissue) -> Result<FrameQuality> {
+    let frame = frame.array();
     let (n, depth) = frame.dim();
     if [result.sheath.len(), result.tissue.len(), result.presence.len()].iter().any(|&l| l != n) || n < 8 || depth < 32
     {
@@ -57,7 +60,6 @@ pub fn assess(frame: ArrayView2<'_, f32>, result: &SheathTissue) -> Result<Frame
             ),
         });
     }
-    crate::check_finite(&frame)?;
     // A-line average over 5 (circular), as the classical encoder sees it.
     let mut img = Array2::<f32>::zeros((n, depth));
     for i in 0..n {

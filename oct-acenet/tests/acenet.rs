@@ -1,5 +1,6 @@
 //! ACE-Net: shapes, training, save / load, and the typed errors for bad input and weights.
 
+use oct_core::FrameView;
 use std::path::PathBuf;
 
 use burn::prelude::*;
@@ -31,7 +32,7 @@ fn output_matches_the_native_size_for_any_frame_size() {
     let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
     for (na, nd) in [(64, 128), (100, 77), (832, 512), (13, 300)] {
         let frame = Array2::from_shape_fn((na, nd), |(i, d)| ((i * 7 + d * 3) % 11) as f32 / 11.0);
-        let set = net.encode(frame.view()).unwrap();
+        let set = net.encode(FrameView::new(frame.view()).unwrap()).unwrap();
         assert_eq!(set.len(), cfg.n_objects());
         assert_eq!(set.n_alines(), na);
         for s in set.surfaces() {
@@ -49,10 +50,10 @@ fn a_batch_gives_the_same_result_as_single_frames() {
     let cfg = tiny(Task::Ivus);
     let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
     let s = samples(Task::Ivus, &cfg, 5, 3);
-    let views: Vec<_> = s.iter().map(|x| x.image.view()).collect();
+    let views: Vec<_> = s.iter().map(|x| FrameView::try_from(&x.image).unwrap()).collect();
     let batch = net.encode_batch(&views).unwrap();
     for (x, b) in s.iter().zip(&batch) {
-        let one = net.encode(x.image.view()).unwrap();
+        let one = net.encode(FrameView::new(x.image.view()).unwrap()).unwrap();
         for (p, q) in one.surfaces().iter().zip(b.surfaces()) {
             for i in 0..cfg.alines {
                 assert!((p.upper()[i] - q.upper()[i]).abs() < 1e-3);
@@ -121,7 +122,10 @@ fn save_then_load_gives_identical_outputs() {
     assert_eq!(std::fs::read(dir.join(WEIGHTS_FILE)).unwrap(), before);
     let mut b = AceNetEncoder::load(&dir, &Device::flex()).unwrap();
     let frame = samples(Task::Ivus, &cfg, 77, 1).remove(0).image;
-    let (p, q) = (a.encode(frame.view()).unwrap(), b.encode(frame.view()).unwrap());
+    let (p, q) = (
+        a.encode(FrameView::new(frame.view()).unwrap()).unwrap(),
+        b.encode(FrameView::new(frame.view()).unwrap()).unwrap(),
+    );
     for (s, t) in p.surfaces().iter().zip(q.surfaces()) {
         assert_eq!(s.upper(), t.upper());
         assert_eq!(s.lower(), t.lower());
@@ -173,14 +177,16 @@ fn bad_model_folders_give_typed_errors() {
 fn bad_frames_and_configurations_are_refused() {
     let cfg = tiny(Task::Oct);
     let mut net = AceNetEncoder::untrained(cfg.clone(), &Device::flex()).unwrap();
-    let mut f = Array2::<f32>::zeros((64, 128));
-    f[[3, 40]] = f32::NAN;
-    assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { index, .. }) if index == vec![3, 40]));
-    f[[3, 40]] = f32::INFINITY;
-    assert!(matches!(net.encode(f.view()), Err(Error::NonFinite { .. })));
-    assert!(matches!(net.encode(Array2::<f32>::zeros((4, 128)).view()), Err(Error::FrameShape { .. })));
+    // Non-finite pixels cannot reach an encoder (FrameView refuses them, oct-core's tests).
+    assert!(matches!(
+        net.encode(FrameView::new(Array2::<f32>::zeros((4, 128)).view()).unwrap()),
+        Err(Error::FrameShape { .. })
+    ));
     let (a, b) = (Array2::<f32>::zeros((64, 128)), Array2::<f32>::zeros((64, 100)));
-    assert!(matches!(net.encode_batch(&[a.view(), b.view()]), Err(Error::FrameShape { .. })));
+    assert!(matches!(
+        net.encode_batch(&[FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()]),
+        Err(Error::FrameShape { .. })
+    ));
     assert!(net.encode_batch(&[]).unwrap().is_empty());
     for bad in [
         AceNetConfig { branches: 0, ..cfg.clone() },
@@ -217,7 +223,7 @@ fn ablation_variants_build_and_run() {
         assert_eq!(parts.pixel == 0.0, !cfg.backbone);
         assert_eq!(parts.aux_px == 0.0, !cfg.auxiliary);
         let mut enc = AceNetEncoder::new(cfg.clone(), tr.inference_model(), &Device::flex()).unwrap();
-        let set = enc.encode(samples(Task::Ivus, &cfg, 42, 1)[0].image.view()).unwrap();
+        let set = enc.encode(FrameView::new(samples(Task::Ivus, &cfg, 42, 1)[0].image.view()).unwrap()).unwrap();
         if !cfg.presence {
             assert!(set.surfaces().iter().all(|s| s.presence().iter().all(|&p| p == 1.0)));
         }

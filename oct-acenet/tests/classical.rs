@@ -2,6 +2,7 @@
 
 use ndarray::{Array2, s};
 use oct_acenet::{Error, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
+use oct_core::FrameView;
 use oct_core::SurfaceSet;
 use oct_core::synth::{OctParams, OctScene, ScattererField};
 
@@ -30,7 +31,7 @@ fn finds_sheath_and_tissue_on_generated_scenes() {
     let mut worst_tissue: f64 = 0.0;
     for (seed, (n, d)) in [(1u64, (256, 256)), (2, (256, 256)), (3, (832, 512)), (4, (512, 256)), (5, (256, 256))] {
         let scene = OctScene::builder(n, d).seed(seed).build().unwrap().render().unwrap();
-        let found = enc.encode(scene.image.view()).unwrap();
+        let found = enc.encode(FrameView::new(scene.image.view()).unwrap()).unwrap();
         let sc = score(&found, &scene.surfaces);
         eprintln!(
             "seed {seed} {n}x{d}: sheath {:.2} px, tissue {:.2} px on {} A-lines, presence {:.3}",
@@ -75,7 +76,7 @@ fn contact_arcs_and_gaps_on_a_flat_phantom() {
         let (scene, surface) = flat_scene(n, d, h, 10 + k as u64);
         let speckle = ScattererField::new(n, d, 20 + k as u64).intensity(0.8, 1.0);
         let img = scene.render_surface(&surface, &speckle, &speckle, 30 + k as u64).unwrap();
-        let found = enc.encode(img.image.view()).unwrap();
+        let found = enc.encode(FrameView::new(img.image.view()).unwrap()).unwrap();
         let sc = score(&found, &img.surfaces);
         // Contact A-lines: truth at the sheath; found within the guard of the sheath.
         let truth = img.surfaces.get("mucosa").unwrap();
@@ -120,11 +121,11 @@ fn contact_arcs_and_gaps_on_a_flat_phantom() {
 fn the_path_is_continuous_across_the_seam_and_rotates_with_the_image() {
     let scene = OctScene::builder(256, 256).seed(8).build().unwrap().render().unwrap();
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    let a = enc.encode(scene.image.view()).unwrap();
+    let a = enc.encode(FrameView::new(scene.image.view()).unwrap()).unwrap();
     let mut rolled = Array2::zeros((256, 256));
     rolled.slice_mut(s![..128, ..]).assign(&scene.image.slice(s![128.., ..]));
     rolled.slice_mut(s![128.., ..]).assign(&scene.image.slice(s![..128, ..]));
-    let b = enc.encode(rolled.view()).unwrap();
+    let b = enc.encode(FrameView::new(rolled.view()).unwrap()).unwrap();
     let (ta, tb) = (a.get("tissue").unwrap(), b.get("tissue").unwrap());
     let same = (0..256).filter(|&i| (ta.upper()[(i + 128) % 256] - tb.upper()[i]).abs() <= 1.0).count();
     assert!(same >= 250, "only {same} of 256 A-lines agree after rolling the image");
@@ -135,14 +136,17 @@ fn the_path_is_continuous_across_the_seam_and_rotates_with_the_image() {
 #[test]
 fn refuses_bad_frames_and_parameters() {
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    let mut img = Array2::<f32>::from_elem((64, 64), 0.1);
-    img[[3, 7]] = f32::NAN;
-    assert!(matches!(enc.encode(img.view()), Err(Error::NonFinite { index, .. }) if index == vec![3, 7]));
-    assert!(matches!(enc.encode(Array2::<f32>::zeros((4, 64)).view()), Err(Error::FrameShape { .. })));
+    assert!(matches!(
+        enc.encode(FrameView::new(Array2::<f32>::zeros((4, 64)).view()).unwrap()),
+        Err(Error::FrameShape { .. })
+    ));
     let mut banded =
         PathSearchEncoder::new(PathSearchParams { sheath_band: Some((50, 90)), ..PathSearchParams::default() })
             .unwrap();
-    assert!(matches!(banded.encode(Array2::<f32>::zeros((64, 64)).view()), Err(Error::FrameShape { .. })));
+    assert!(matches!(
+        banded.encode(FrameView::new(Array2::<f32>::zeros((64, 64)).view()).unwrap()),
+        Err(Error::FrameShape { .. })
+    ));
     for bad in [
         PathSearchParams { sheath_band: Some((10, 10)), ..PathSearchParams::default() },
         PathSearchParams { aline_smoothing: 2, ..PathSearchParams::default() },
@@ -153,7 +157,7 @@ fn refuses_bad_frames_and_parameters() {
         assert!(matches!(PathSearchEncoder::new(bad), Err(Error::InvalidParameter { .. })));
     }
     // A featureless frame: no tissue anywhere.
-    let flat = enc.encode(Array2::<f32>::from_elem((64, 64), 0.2).view()).unwrap();
+    let flat = enc.encode(FrameView::new(Array2::<f32>::from_elem((64, 64), 0.2).view()).unwrap()).unwrap();
     assert!((0..64).all(|i| !flat.get("tissue").unwrap().is_present(i)));
 }
 
@@ -162,7 +166,7 @@ fn metrics_score_the_baseline_sheath_and_penalise_false_presence() {
     use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
     let scene = OctScene::builder(256, 256).seed(6).build().unwrap().render().unwrap();
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    let found = enc.encode(scene.image.view()).unwrap();
+    let found = enc.encode(FrameView::new(scene.image.view()).unwrap()).unwrap();
     let truth = SurfaceSet::new(vec![scene.surfaces.get("sheath").unwrap().clone()]).unwrap();
     let s = &score(&found, &truth, 256, PRESENCE_THRESHOLD).unwrap()[0];
     eprintln!("sheath: JI {:.3}, DSC {:.3}, MBD {:.2} px", s.jaccard, s.dice, s.mbd);

@@ -1,12 +1,11 @@
 //! Every SurfaceEncoder of ours passes the conformance suite, and broken ones fail it.
 
-use ndarray::ArrayView2;
 use oct_acenet::conformance::{Params, check};
 use oct_acenet::data::Task;
 use oct_acenet::{
     AceNetEncoder, GuidedEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, Result, SurfaceEncoder,
 };
-use oct_core::{Surface, SurfaceSet};
+use oct_core::{FrameView, Surface, SurfaceSet};
 
 #[test]
 fn classical_encoders_conform() {
@@ -30,16 +29,17 @@ fn learned_encoders_conform() {
     check(&mut guided.unwrap(), &oct).unwrap();
 }
 
-/// Segments fine but never checks its input.
-struct NoRefusal(PathSearchEncoder);
+/// Segments fine but reads a fixed pixel without checking the size: it panics on a thin
+/// frame instead of refusing it.
+struct PanicsOnThin(PathSearchEncoder);
 
-impl SurfaceEncoder for NoRefusal {
+impl SurfaceEncoder for PanicsOnThin {
     fn objects(&self) -> Vec<String> {
         self.0.objects()
     }
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
-        let clean = frame.mapv(|v| if v.is_finite() { v } else { 0.0 });
-        self.0.encode(clean.view())
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
+        let _probe = frame.array()[[4, 12]];
+        self.0.encode(frame)
     }
 }
 
@@ -51,7 +51,7 @@ impl SurfaceEncoder for SeamBound {
     fn objects(&self) -> Vec<String> {
         self.0.objects()
     }
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
         let set = self.0.encode(frame)?;
         let (n, depth) = frame.dim();
         let ramp = |i: usize| 20.0 * i as f32 / n as f32;
@@ -77,10 +77,10 @@ impl SurfaceEncoder for BatchRepeatsFirst {
     fn objects(&self) -> Vec<String> {
         self.0.objects()
     }
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> Result<SurfaceSet> {
+    fn encode(&mut self, frame: FrameView<'_>) -> Result<SurfaceSet> {
         self.0.encode(frame)
     }
-    fn encode_batch(&mut self, frames: &[ArrayView2<'_, f32>]) -> Result<Vec<SurfaceSet>> {
+    fn encode_batch(&mut self, frames: &[FrameView<'_>]) -> Result<Vec<SurfaceSet>> {
         let Some(first) = frames.first() else { return Ok(Vec::new()) };
         let set = self.0.encode(*first)?;
         Ok(vec![set; frames.len()])
@@ -93,9 +93,9 @@ fn broken_encoders_fail() {
         check(&mut BatchRepeatsFirst(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
             .unwrap_err();
     assert_eq!(e.check, "encode_batch", "{e}");
-    let e = check(&mut NoRefusal(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
+    let e = check(&mut PanicsOnThin(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
         .unwrap_err();
-    assert_eq!(e.check, "refusal");
+    assert_eq!(e.check, "no panic", "{e}");
     let e = check(&mut SeamBound(PathSearchEncoder::new(PathSearchParams::default()).unwrap()), &Params::default())
         .unwrap_err();
     assert_eq!(e.check, "seam continuity", "{e}");

@@ -1,11 +1,10 @@
 //! `eval::evaluate_encoder`: a perfect encoder scores perfectly, renames and surface
 //! columns are applied, missing objects are `n/a`, and bad input is refused.
 
-use ndarray::ArrayView2;
 use oct_acenet::data::{Sample, Task};
 use oct_acenet::eval::{EvalColumns, evaluate_encoder, markdown_table};
 use oct_acenet::{Error, SurfaceEncoder};
-use oct_core::{Surface, SurfaceSet};
+use oct_core::{FrameView, Surface, SurfaceSet};
 
 /// Returns the truth of the frame it is shown (looked up by its pixels), with its objects
 /// renamed and, optionally, one dropped and every depth shifted.
@@ -20,9 +19,9 @@ impl SurfaceEncoder for Oracle {
     fn objects(&self) -> Vec<String> {
         self.samples[0].surfaces.surfaces().iter().map(|s| s.name().to_string()).collect()
     }
-    fn encode(&mut self, frame: ArrayView2<'_, f32>) -> oct_acenet::Result<SurfaceSet> {
-        let s = self.samples.iter().find(|s| s.image.view() == frame).expect("a test frame");
-        let d = (frame.ncols() - 1) as f32;
+    fn encode(&mut self, frame: FrameView<'_>) -> oct_acenet::Result<SurfaceSet> {
+        let s = self.samples.iter().find(|s| s.image.view() == frame.array()).expect("a test frame");
+        let d = (frame.depth() - 1) as f32;
         let out = s
             .surfaces
             .surfaces()

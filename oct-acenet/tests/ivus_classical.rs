@@ -4,6 +4,7 @@ use ndarray::Array2;
 use oct_acenet::data::Task;
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
 use oct_acenet::{Error, IvusPathSearchEncoder, IvusPathSearchParams, SurfaceEncoder};
+use oct_core::FrameView;
 
 #[test]
 fn the_baseline_finds_lumen_and_wall_on_generated_frames() {
@@ -11,7 +12,7 @@ fn the_baseline_finds_lumen_and_wall_on_generated_frames() {
     let frames = Task::Ivus.generate_many(256, 256, 300, 12).unwrap();
     let (mut lumen, mut wall, mut cath) = (0.0, 0.0, 0.0);
     for f in &frames {
-        let p = enc.encode(f.image.view()).unwrap();
+        let p = enc.encode(FrameView::new(f.image.view()).unwrap()).unwrap();
         assert_eq!(p.len(), 5);
         let sc = score(&p, &f.surfaces, 256, PRESENCE_THRESHOLD).unwrap();
         cath += sc[0].mbd / 12.0;
@@ -27,10 +28,10 @@ fn the_baseline_finds_lumen_and_wall_on_generated_frames() {
 #[test]
 fn bad_input_and_parameters_are_refused() {
     let mut enc = IvusPathSearchEncoder::default();
-    let mut f = Array2::<f32>::zeros((64, 128));
-    f[[5, 6]] = f32::NAN;
-    assert!(matches!(enc.encode(f.view()), Err(Error::NonFinite { index, .. }) if index == vec![5, 6]));
-    assert!(matches!(enc.encode(Array2::<f32>::zeros((64, 32)).view()), Err(Error::FrameShape { .. })));
+    assert!(matches!(
+        enc.encode(FrameView::new(Array2::<f32>::zeros((64, 32)).view()).unwrap()),
+        Err(Error::FrameShape { .. })
+    ));
     for p in [
         IvusPathSearchParams { catheter_band: 0.0, ..Default::default() },
         IvusPathSearchParams { catheter_band: f32::NAN, ..Default::default() },
@@ -41,6 +42,6 @@ fn bad_input_and_parameters_are_refused() {
         assert!(matches!(IvusPathSearchEncoder::new(p), Err(Error::InvalidParameter { .. })));
     }
     // A blank frame is answered, not a panic.
-    let s = enc.encode(Array2::<f32>::zeros((64, 128)).view()).unwrap();
+    let s = enc.encode(FrameView::new(Array2::<f32>::zeros((64, 128)).view()).unwrap()).unwrap();
     assert_eq!(s.n_alines(), 64);
 }

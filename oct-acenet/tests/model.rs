@@ -4,6 +4,7 @@
 use burn::prelude::Device;
 use oct_acenet::data::Task;
 use oct_acenet::{Error, ModelSpec, SurfaceEncoder, encode_all};
+use oct_core::FrameView;
 
 #[test]
 fn names_parse_and_print_back() {
@@ -57,7 +58,7 @@ fn opened_encoders_are_the_named_ones() {
 fn encode_all_batches_and_names_the_failed_batch() {
     let mut enc = "oct".parse::<ModelSpec>().unwrap().open(&Device::flex(), 16).unwrap();
     let frames: Vec<_> = (0..5).map(|s| Task::Oct.generate(96, 64, s).unwrap().image).collect();
-    let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+    let views: Vec<_> = frames.iter().map(|f| FrameView::try_from(f).unwrap()).collect();
     let batched = encode_all(&mut enc, &views, 2).unwrap();
     assert_eq!(batched.len(), 5);
     for (b, f) in batched.iter().zip(&views) {
@@ -67,12 +68,13 @@ fn encode_all_batches_and_names_the_failed_batch() {
             assert!(d < 1e-3, "{}: batched differs by {d}", x.name());
         }
     }
+    // Frame 3 of another size: its batch (frames 2 and 3) is refused.
     let mut bad = frames.clone();
-    bad[3][[10, 10]] = f32::NAN;
-    let views: Vec<_> = bad.iter().map(|f| f.view()).collect();
+    bad[3] = Task::Oct.generate(96, 48, 3).unwrap().image;
+    let views: Vec<_> = bad.iter().map(|f| FrameView::try_from(f).unwrap()).collect();
     let (first, err) = encode_all(&mut enc, &views, 2).unwrap_err();
     assert_eq!(first, 2, "the batch of frames 2 and 3 failed");
-    assert!(matches!(err, Error::NonFinite { .. }), "{err}");
+    assert!(matches!(err, Error::FrameShape { .. }), "{err}");
 }
 
 /// `open_acenet` gives the network of a learned name, and refuses the others by name.

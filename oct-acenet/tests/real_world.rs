@@ -5,6 +5,7 @@
 //! Frames here use seeds `3 << 40 ..`, apart from the seeds the encoder's defaults were
 //! chosen on (`acenet-eval --styles --first-seed 12345`) and from the evaluation's.
 
+use oct_core::FrameView;
 use std::path::PathBuf;
 
 use ndarray::Array2;
@@ -44,7 +45,7 @@ fn classical_encoder_holds_on_every_style() {
         let fs = frames(source, 4);
         let (mut sh, mut ti, mut pr) = (0.0, 0.0, 0.0);
         for f in &fs {
-            let found = enc.encode(f.image.view()).unwrap();
+            let found = enc.encode(FrameView::new(f.image.view()).unwrap()).unwrap();
             let a =
                 agreement(&SheathTissue::from_set(&found).unwrap(), &SheathTissue::from_set(&f.surfaces).unwrap(), 0.5)
                     .unwrap();
@@ -63,9 +64,9 @@ fn classical_encoder_holds_on_every_style() {
 fn quality_falls_on_injected_failures() {
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
     for f in frames(Source::Catheter(Style::Clinical), 2).iter().chain(&frames(Source::Catheter(Style::Random), 2)) {
-        let found = enc.encode(f.image.view()).unwrap();
+        let found = enc.encode(FrameView::new(f.image.view()).unwrap()).unwrap();
         let good = SheathTissue::from_set(&found).unwrap();
-        let q0 = quality::assess(f.image.view(), &good).unwrap();
+        let q0 = quality::assess(FrameView::new(f.image.view()).unwrap(), &good).unwrap();
         let depth = f.image.ncols() as f32;
         let mut shifted = good.clone();
         shifted.tissue.iter_mut().for_each(|t| *t = (*t + 30.0).min(depth - 1.0));
@@ -74,7 +75,7 @@ fn quality_falls_on_injected_failures() {
         let mut sheath = good.clone();
         sheath.sheath.iter_mut().for_each(|s| *s = (*s - 12.0).max(0.0));
         for (what, bad) in [("tissue +30 px", shifted), ("presence flipped", flipped), ("sheath -12 px", sheath)] {
-            let q = quality::assess(f.image.view(), &bad).unwrap();
+            let q = quality::assess(FrameView::new(f.image.view()).unwrap(), &bad).unwrap();
             eprintln!("{what}: {:.2} -> {:.2}", q0.score, q.score);
             assert!(q.score < q0.score - 0.15, "{what}: quality {:.2} vs {:.2} of the good result", q.score, q0.score);
         }
@@ -83,7 +84,7 @@ fn quality_falls_on_injected_failures() {
     // Shape errors are typed.
     let f = Array2::<f32>::zeros((64, 64));
     let st = SheathTissue { sheath: vec![5.0; 32], tissue: vec![9.0; 32], presence: vec![1.0; 32] };
-    assert!(matches!(quality::assess(f.view(), &st), Err(Error::FrameShape { .. })));
+    assert!(matches!(quality::assess(FrameView::new(f.view()).unwrap(), &st), Err(Error::FrameShape { .. })));
 }
 
 /// A polar annotation folder of `n` clinical-style frames, labels `1` / `2`.
@@ -261,7 +262,7 @@ fn fine_tuning_on_a_few_annotated_frames_lowers_the_error_on_unannotated_ones() 
         unseen
             .iter()
             .map(|f| {
-                let p = SheathTissue::from_set(&enc.encode(f.image.view()).unwrap()).unwrap();
+                let p = SheathTissue::from_set(&enc.encode(FrameView::new(f.image.view()).unwrap()).unwrap()).unwrap();
                 let a = agreement(&p, &SheathTissue::from_set(&f.surfaces).unwrap(), 0.6).unwrap();
                 a.sheath_px + a.tissue_px
             })
@@ -297,19 +298,20 @@ fn the_guided_search_follows_a_good_prior_and_refuses_bad_ones() {
     )
     .unwrap();
     for f in frames(Source::Catheter(Style::Clinical), 2) {
-        let a = SheathTissue::from_set(&free.encode(f.image.view()).unwrap()).unwrap();
-        let b = SheathTissue::from_set(&guided.encode(f.image.view()).unwrap()).unwrap();
+        let a = SheathTissue::from_set(&free.encode(FrameView::new(f.image.view()).unwrap()).unwrap()).unwrap();
+        let b = SheathTissue::from_set(&guided.encode(FrameView::new(f.image.view()).unwrap()).unwrap()).unwrap();
         let d = agreement(&b, &a, 0.5).unwrap();
         assert!(d.sheath_px < 0.5 && d.tissue_px < 1.0 && d.presence > 0.98, "{d:?}");
     }
     // A prior shifted 40 px off the sheath: the corridor keeps the search away from the
     // true boundary, which the quality score then reports.
     let f = frames(Source::Catheter(Style::Clinical), 1).pop().unwrap();
-    let mut prior = SheathTissue::from_set(&free.encode(f.image.view()).unwrap()).unwrap();
-    let q_good = quality::assess(f.image.view(), &prior).unwrap().score;
+    let mut prior = SheathTissue::from_set(&free.encode(FrameView::new(f.image.view()).unwrap()).unwrap()).unwrap();
+    let q_good = quality::assess(FrameView::new(f.image.view()).unwrap(), &prior).unwrap().score;
     prior.sheath.iter_mut().for_each(|s| *s += 40.0);
-    let off = free.encode_guided(f.image.view(), &prior, 8).unwrap();
-    let q_off = quality::assess(f.image.view(), &SheathTissue::from_set(&off).unwrap()).unwrap().score;
+    let off = free.encode_guided(FrameView::new(f.image.view()).unwrap(), &prior, 8).unwrap();
+    let q_off =
+        quality::assess(FrameView::new(f.image.view()).unwrap(), &SheathTissue::from_set(&off).unwrap()).unwrap().score;
     assert!(q_off < q_good - 0.15, "quality {q_off:.2} against {q_good:.2}");
     // Typed errors.
     assert!(matches!(
@@ -317,5 +319,8 @@ fn the_guided_search_follows_a_good_prior_and_refuses_bad_ones() {
         Err(Error::InvalidParameter { .. })
     ));
     let short = SheathTissue { sheath: vec![10.0; 3], tissue: vec![20.0; 3], presence: vec![1.0; 3] };
-    assert!(matches!(free.encode_guided(f.image.view(), &short, 8), Err(Error::FrameShape { .. })));
+    assert!(matches!(
+        free.encode_guided(FrameView::new(f.image.view()).unwrap(), &short, 8),
+        Err(Error::FrameShape { .. })
+    ));
 }

@@ -8,6 +8,7 @@ use burn::prelude::Device;
 use oct_acenet::data::Task;
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, score};
 use oct_acenet::{AceNetEncoder, SurfaceEncoder};
+use oct_core::FrameView;
 
 const SEED: u64 = 5 << 56;
 
@@ -27,7 +28,7 @@ fn scores(net: &mut AceNetEncoder, task: Task, alines: usize, depth: usize, n: u
     eprintln!("{} at {alines} x {depth}, {n} frames:", task.name());
     let mut acc = vec![(0.0, 0.0); task.objects().len()];
     for f in &frames {
-        let p = net.encode(f.image.view()).unwrap();
+        let p = net.encode(FrameView::new(f.image.view()).unwrap()).unwrap();
         assert_eq!(p.n_alines(), alines);
         for (j, s) in score(&p, &f.surfaces, depth, PRESENCE_THRESHOLD).unwrap().iter().enumerate() {
             acc[j].0 += s.dice / n as f64;
@@ -95,7 +96,8 @@ fn the_catheter_model_beats_the_generator_model_on_catheter_frames() {
             frames
                 .iter()
                 .map(|f| {
-                    let p = SheathTissue::from_set(&enc.encode(f.image.view()).unwrap()).unwrap();
+                    let p =
+                        SheathTissue::from_set(&enc.encode(FrameView::new(f.image.view()).unwrap()).unwrap()).unwrap();
                     let a = agreement(&p, &SheathTissue::from_set(&f.surfaces).unwrap(), PRESENCE_THRESHOLD).unwrap();
                     a.sheath_px + a.tissue_px
                 })

@@ -21,7 +21,7 @@ use std::time::Instant;
 use ndarray::Array2;
 use oct_acenet::SurfaceEncoder;
 use oct_core::synth::{OctParams, OctScene, ScattererField};
-use oct_core::{Surface, SurfaceSet};
+use oct_core::{FrameView, Surface, SurfaceSet};
 use oct_robot_kinematics::contact::{ContactModel, ContactParams, SHEATH_FIELD_OF_VIEW, SHEATH_RADIUS};
 use oct_robot_kinematics::serial::joint;
 use oct_robot_kinematics::{ArmMount, ArmParams, ContinuumModel, EndoscopeParams, EndoscopeWithArm};
@@ -789,7 +789,10 @@ impl Simulator {
                 for (i, row) in img.image.rows().into_iter().enumerate() {
                     enface_row[i] = row.iter().skip(start).fold(0.0f32, |m, &v| m.max(v));
                 }
-                match enc.encode_scored(img.image.view()) {
+                match FrameView::try_from(&img.image)
+                    .map_err(oct_acenet::Error::from)
+                    .and_then(|f| enc.encode_scored(f))
+                {
                     Ok(scored) => {
                         let s = scored.surfaces;
                         quality = scored.quality.map(|q| q.score);

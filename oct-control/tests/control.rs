@@ -412,8 +412,8 @@ impl oct_acenet::SurfaceEncoder for ContactEverywhere {
     fn objects(&self) -> Vec<String> {
         vec!["sheath".into(), self.tissue.into()]
     }
-    fn encode(&mut self, frame: ndarray::ArrayView2<'_, f32>) -> oct_acenet::Result<SurfaceSet> {
-        let n = frame.nrows();
+    fn encode(&mut self, frame: oct_core::FrameView<'_>) -> oct_acenet::Result<SurfaceSet> {
+        let n = frame.n_alines();
         Ok(SurfaceSet::new(vec![
             Surface::new("sheath", vec![20.0; n], vec![30.0; n], vec![1.0; n])?,
             Surface::new(self.tissue, vec![30.0; n], vec![30.0; n], vec![1.0; n])?,

@@ -5,7 +5,7 @@
 //! A stream is `(n_frames, n_alines, depth)`. Both wrap `ndarray` arrays and guarantee
 //! non-empty axes and finite pixels.
 
-use ndarray::{Array2, Array3, ArrayView2, ArrayView3, ArrayViewMut2, Axis, Dimension};
+use ndarray::{Array2, Array3, ArrayView2, ArrayView3, Axis, Dimension};
 
 use crate::{Error, Result};
 
@@ -64,10 +64,23 @@ fn apply_finite_policy<D: Dimension>(
     Ok(())
 }
 
-/// Checks a borrowed frame without copying it: non-empty axes and finite pixels, with the
-/// same errors as [`PolarFrame::new`].
+/// Checks a borrowed frame without copying it: non-empty axes and finite pixels within
+/// [`MAX_PIXEL_MAGNITUDE`], with the same errors as [`PolarFrame::new`] (a non-finite pixel
+/// anywhere is reported before an out-of-range one).
 pub(crate) fn check_frame_view(view: ArrayView2<'_, f32>, what: &'static str) -> Result<()> {
     check_non_empty(view.shape(), what)?;
+    // The common case in one branch-free pass the compiler vectorises (NaN fails `<=`).
+    let in_range = |c: &[f32]| c.iter().fold(true, |ok, v| ok & (v.abs() <= MAX_PIXEL_MAGNITUDE));
+    let fine = match view.as_slice() {
+        Some(all) => all.chunks(4096).all(in_range),
+        None => view.rows().into_iter().all(|r| match r.as_slice() {
+            Some(row) => in_range(row),
+            None => r.iter().all(|v| v.abs() <= MAX_PIXEL_MAGNITUDE),
+        }),
+    };
+    if fine {
+        return Ok(());
+    }
     if let Some((flat, v)) = view.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(Error::NonFinite { what, index: unravel(flat, view.shape()), value: f64::from(*v) });
     }
@@ -142,9 +155,10 @@ impl PolarFrame {
         self.data.view()
     }
 
-    /// Mutable view of the pixels. The caller keeps them finite.
-    pub fn view_mut(&mut self) -> ArrayViewMut2<'_, f32> {
-        self.data.view_mut()
+    /// The pixels as a checked view, for the per-frame traits (no scan: the frame was
+    /// checked when it was made).
+    pub fn checked(&self) -> FrameView<'_> {
+        FrameView { view: self.data.view() }
     }
 
     /// The pixels as a contiguous row-major slice (A-line after A-line).
@@ -161,6 +175,91 @@ impl PolarFrame {
     pub fn crop_depth(&self, start: usize, end: usize) -> Result<PolarFrame> {
         check_depth_range(start, end, self.depth())?;
         Ok(PolarFrame { data: self.data.slice(ndarray::s![.., start..end]).to_owned() })
+    }
+}
+
+/// A borrowed polar frame, `(n_alines, depth)`, that has passed [`PolarFrame`]'s checks:
+/// non-empty axes, finite pixels, none above [`MAX_PIXEL_MAGNITUDE`].
+///
+/// The per-frame traits of the workspace (`Correlator`, `RotationEstimator`,
+/// `SurfaceEncoder`) take frames as `FrameView`, so a frame is checked once, where it
+/// enters (here, or when a [`PolarFrame`] or [`FrameStream`] is made), and an
+/// implementation never rescans it for NaN. Making one costs a pass over the pixels;
+/// [`PolarFrame::checked`] and [`FrameStream::checked_frame`] cost nothing.
+///
+/// ```
+/// use ndarray::Array2;
+/// use oct_core::{Error, FrameView};
+/// let pixels = Array2::<f32>::zeros((832, 512));
+/// let frame = FrameView::new(pixels.view())?;
+/// assert_eq!((frame.n_alines(), frame.depth()), (832, 512));
+///
+/// let mut bad = Array2::<f32>::zeros((4, 3));
+/// bad[[2, 1]] = f32::NAN;
+/// let err = FrameView::named(bad.view(), "newest frame").unwrap_err();
+/// assert!(matches!(err, Error::NonFinite { what: "newest frame", ref index, .. } if *index == vec![2, 1]));
+/// # Ok::<(), oct_core::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy)]
+pub struct FrameView<'a> {
+    view: ArrayView2<'a, f32>,
+}
+
+impl<'a> FrameView<'a> {
+    /// Checks `view` (the errors of [`PolarFrame::new`], naming it "frame").
+    pub fn new(view: ArrayView2<'a, f32>) -> Result<Self> {
+        Self::named(view, "frame")
+    }
+
+    /// Checks `view`; an error names it `what` ("newest frame", "reference frame", ...).
+    pub fn named(view: ArrayView2<'a, f32>, what: &'static str) -> Result<Self> {
+        check_frame_view(view, what)?;
+        Ok(Self { view })
+    }
+
+    /// The pixels.
+    pub fn array(&self) -> ArrayView2<'a, f32> {
+        self.view
+    }
+
+    /// Number of A-lines (angular samples), axis 0.
+    pub fn n_alines(&self) -> usize {
+        self.view.nrows()
+    }
+
+    /// Number of depth samples, axis 1.
+    pub fn depth(&self) -> usize {
+        self.view.ncols()
+    }
+
+    /// `(n_alines, depth)`.
+    pub fn dim(&self) -> (usize, usize) {
+        self.view.dim()
+    }
+
+    /// Copies the pixels into a [`PolarFrame`] (no second check).
+    pub fn to_polar(&self) -> PolarFrame {
+        PolarFrame { data: self.view.as_standard_layout().into_owned() }
+    }
+}
+
+impl<'a> TryFrom<ArrayView2<'a, f32>> for FrameView<'a> {
+    type Error = Error;
+    fn try_from(view: ArrayView2<'a, f32>) -> Result<Self> {
+        Self::new(view)
+    }
+}
+
+impl<'a> TryFrom<&'a Array2<f32>> for FrameView<'a> {
+    type Error = Error;
+    fn try_from(array: &'a Array2<f32>) -> Result<Self> {
+        Self::new(array.view())
+    }
+}
+
+impl<'a> From<&'a PolarFrame> for FrameView<'a> {
+    fn from(frame: &'a PolarFrame) -> Self {
+        frame.checked()
     }
 }
 
@@ -235,9 +334,20 @@ impl FrameStream {
         (k < self.n_frames()).then(|| self.data.index_axis(Axis(0), k))
     }
 
+    /// Frame `k` as a checked view, for the per-frame traits (no scan: the stream was
+    /// checked when it was made), or `None` past the end.
+    pub fn checked_frame(&self, k: usize) -> Option<FrameView<'_>> {
+        self.frame(k).map(|view| FrameView { view })
+    }
+
     /// Iterates over the frames in order.
     pub fn frames(&self) -> impl ExactSizeIterator<Item = ArrayView2<'_, f32>> {
         self.data.outer_iter()
+    }
+
+    /// Iterates over the frames in order, as checked views.
+    pub fn checked_frames(&self) -> impl ExactSizeIterator<Item = FrameView<'_>> {
+        self.data.outer_iter().map(|view| FrameView { view })
     }
 
     /// Read-only view of the whole stream.

@@ -40,7 +40,7 @@ pub mod synth;
 pub mod warp;
 
 pub use error::{Error, Result};
-pub use frame::{FrameStream, MAX_PIXEL_MAGNITUDE, NonFinitePolicy, PolarFrame};
+pub use frame::{FrameStream, FrameView, MAX_PIXEL_MAGNITUDE, NonFinitePolicy, PolarFrame};
 pub use geometry::{PolarSampler, ScanConverter, ScanGeometry};
 pub use surface::{Surface, SurfaceSet};
 pub use warp::WarpVector;

@@ -25,6 +25,7 @@
 //! ```
 
 use ndarray::Array2;
+use oct_core::FrameView;
 use oct_core::synth::OctScene;
 use oct_core::warp as core_warp;
 
@@ -44,6 +45,11 @@ fn scene(n_alines: usize, depth: usize, seed: u64) -> Result<Array2<f32>, Confor
         .and_then(|s| s.render())
         .map(|s| s.image)
         .or_else(|e| fail("scene", format!("the test scene could not be made: {e}")))
+}
+
+/// A test frame as the traits take it.
+fn fv(a: &Array2<f32>) -> Result<FrameView<'_>, ConformanceFailure> {
+    FrameView::new(a.view()).or_else(|e| fail("scene", format!("the test frame is not a valid frame: {e}")))
 }
 
 /// Circular distance between two shifts on a circle of `n` A-lines.
@@ -97,14 +103,14 @@ pub mod correlator {
         let a = scene(o.n_alines, o.depth, o.seed)?;
         let b = scene(o.n_alines, o.depth, o.seed + 1)?;
         let mut reference = ReferenceCorrelator { params: p };
-        let got = c.correlate(a.view(), b.view()).or_else(|e| fail("correlate", e.to_string()))?;
+        let got = c.correlate(fv(&a)?, fv(&b)?).or_else(|e| fail("correlate", e.to_string()))?;
         if got.values.dim() != (o.n_alines, p.window) {
             return fail("shape", format!("{:?}, expected ({}, {})", got.values.dim(), o.n_alines, p.window));
         }
         if let Some(v) = got.values.iter().find(|v| !(v.is_finite() && (-1.0 - 1e-4..=1.0 + 1e-4).contains(*v))) {
             return fail("range", format!("value {v} outside [-1, 1]"));
         }
-        let want = reference.correlate(a.view(), b.view()).or_else(|e| fail("reference", e.to_string()))?;
+        let want = reference.correlate(fv(&a)?, fv(&b)?).or_else(|e| fail("reference", e.to_string()))?;
         let mut worst = 0.0f32;
         for (x, y) in got.values.iter().zip(want.values.iter()) {
             worst = worst.max((x - y).abs());
@@ -120,7 +126,7 @@ pub mod correlator {
             .collect();
         for &s in &shifts {
             let newest = core_warp::rotate(a.view(), s as f32).or_else(|e| fail("rotate", e.to_string()))?;
-            let m = c.correlate(newest.view(), a.view()).or_else(|e| fail("correlate", e.to_string()))?;
+            let m = c.correlate(fv(&newest)?, fv(&a)?).or_else(|e| fail("correlate", e.to_string()))?;
             for (i, row) in m.values.outer_iter().enumerate() {
                 let (j, _) = row.iter().enumerate().fold((0, f32::MIN), |b, (j, &v)| if v > b.1 { (j, v) } else { b });
                 if j as i64 != half + s {
@@ -137,7 +143,7 @@ pub mod correlator {
             (Ok(x), Ok(y)) => (x, y),
             _ => return fail("rotate", "rotation of the test frames failed".into()),
         };
-        let rotated = c.correlate(ra.view(), rb.view()).or_else(|e| fail("correlate", e.to_string()))?;
+        let rotated = c.correlate(fv(&ra)?, fv(&rb)?).or_else(|e| fail("correlate", e.to_string()))?;
         let n = o.n_alines;
         for i in 0..n {
             let src = (i + r as usize) % n;
@@ -150,29 +156,30 @@ pub mod correlator {
         }
         // Zero-variance patches correlate to 0.
         let flat = Array2::<f32>::from_elem((o.n_alines, o.depth), 0.5);
-        let m = c.correlate(flat.view(), a.view()).or_else(|e| fail("zero variance", e.to_string()))?;
+        let m = c.correlate(fv(&flat)?, fv(&a)?).or_else(|e| fail("zero variance", e.to_string()))?;
         if let Some(v) = m.values.iter().find(|v| **v != 0.0) {
             return fail("zero variance", format!("a constant frame correlated to {v}, expected 0"));
         }
         // Frames of different shapes are refused.
         let small = Array2::<f32>::zeros((o.n_alines, o.depth - 1));
-        if c.correlate(small.view(), a.view()).is_ok() {
+        if c.correlate(fv(&small)?, fv(&a)?).is_ok() {
             return fail("shape mismatch", "frames of different shapes were accepted".into());
         }
         // The stream form (prepare, refill, correlate_into, as a stabiliser calls it) gives
         // the matrices of `correlate`, including after a preparation is refilled.
+        let (fa, fb, fra) = (fv(&a)?, fv(&b)?, fv(&ra)?);
         let stream = |c: &mut C| -> crate::Result<(CorrelationMatrix, CorrelationMatrix)> {
-            let mut pa = c.prepare(a.view())?;
-            let pb = c.prepare(b.view())?;
+            let mut pa = c.prepare(fa)?;
+            let pb = c.prepare(fb)?;
             let mut out = CorrelationMatrix { values: Array2::zeros((0, 0)), params: p };
             c.correlate_into(&pa, &pb, &mut out)?;
             let first = out.clone();
-            c.refill(&mut pa, ra.view())?;
+            c.refill(&mut pa, fra)?;
             c.correlate_into(&pa, &pb, &mut out)?;
             Ok((first, out))
         };
         let (first, refilled) = stream(c).or_else(|e| fail("stream form", e.to_string()))?;
-        let direct = c.correlate(ra.view(), b.view()).or_else(|e| fail("correlate", e.to_string()))?;
+        let direct = c.correlate(fv(&ra)?, fv(&b)?).or_else(|e| fail("correlate", e.to_string()))?;
         for (name, got_s, want_s) in [("prepared", &first, &got), ("refilled", &refilled, &direct)] {
             if got_s.values.dim() != want_s.values.dim() {
                 return fail(
@@ -249,7 +256,7 @@ pub mod warp {
         for (amp, k, phase) in cases {
             let truth = known(o.n_alines, amp, k, phase)?;
             let newest = core_warp::apply(image.view(), &truth).or_else(|e| fail("warp", e.to_string()))?;
-            let m = corr.correlate_frames(newest.view(), image.view()).or_else(|e| fail("correlate", e.to_string()))?;
+            let m = corr.correlate_frames(fv(&newest)?, fv(&image)?).or_else(|e| fail("correlate", e.to_string()))?;
             let est = w.estimate(&m).or_else(|e| fail("estimate", e.to_string()))?;
             if est.warp.len() != o.n_alines {
                 return fail("length", format!("{} values for {} A-lines", est.warp.len(), o.n_alines));
@@ -273,7 +280,7 @@ pub mod warp {
             }
             report.seam_error = report.seam_error.max(seam);
         }
-        let m = corr.correlate_frames(image.view(), image.view()).or_else(|e| fail("correlate", e.to_string()))?;
+        let m = corr.correlate_frames(fv(&image)?, fv(&image)?).or_else(|e| fail("correlate", e.to_string()))?;
         let est = w.estimate(&m).or_else(|e| fail("estimate", e.to_string()))?;
         let worst = est.warp.as_slice().iter().fold(0.0f32, |a, v| a.max(v.abs()));
         if worst > o.identity_tolerance {
@@ -360,7 +367,7 @@ pub mod rotation {
                 truth
             };
             let newest = core_warp::rotate(reference.view(), truth).or_else(|e| fail("rotate", e.to_string()))?;
-            let input = RotationInput { newest: newest.view(), previous_corrected: None, reference: reference.view() };
+            let input = RotationInput { newest: fv(&newest)?, previous_corrected: None, reference: fv(&reference)? };
             let est = r.estimate(&input).or_else(|e| fail("estimate", e.to_string()))?;
             if !(est.confidence.is_finite() && (-1.0 - 1e-4..=1.0 + 1e-4).contains(&est.confidence)) {
                 return fail("confidence", format!("confidence {} outside [-1, 1]", est.confidence));

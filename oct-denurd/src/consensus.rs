@@ -393,7 +393,7 @@ impl RotationEstimator for ConsensusRotation {
             return Err(Error::ShapeMismatch {
                 what: "reference frame",
                 expected: vec![n, depth],
-                got: input.reference.shape().to_vec(),
+                got: input.reference.array().shape().to_vec(),
             });
         }
         if n < 3 || depth < 2 {
@@ -404,26 +404,27 @@ impl RotationEstimator for ConsensusRotation {
         let start = 0usize;
         let (fft, inv) = self.plans(n);
         let key = RefKey {
-            ptr: input.reference.as_ptr() as usize,
+            ptr: input.reference.array().as_ptr() as usize,
             dim: (n, depth),
-            checksum: checksum(input.reference),
+            checksum: checksum(input.reference.array()),
             region: (start, end),
         };
         if self.cache.as_ref().is_none_or(|c| c.key != key) {
-            let spectra = SheathRotation::spectra(&fft, input.reference, start, end, p.angular_sigma)?;
-            let sheath = find_sheath(input.reference, start, end);
-            self.cache = Some(CachedReference { key, spectra, sheath, profile: profile(input.reference) });
+            let spectra = SheathRotation::spectra(&fft, input.reference.array(), start, end, p.angular_sigma)?;
+            let sheath = find_sheath(input.reference.array(), start, end);
+            self.cache = Some(CachedReference { key, spectra, sheath, profile: profile(input.reference.array()) });
             self.record.clear();
         }
-        crate::error::check_finite("frame for rotation estimation", &input.newest)?;
         let cache = self.cache.as_ref().expect("filled above");
         // 1. Depth tracking.
         let width = end - start;
         let reach = ((width as f32 * p.depth_track) as usize).min(depth - width);
-        let dz = if reach > 0 { depth_offset(&cache.profile, &profile(input.newest), start, end, reach) } else { 0 };
+        let dz =
+            if reach > 0 { depth_offset(&cache.profile, &profile(input.newest.array()), start, end, reach) } else { 0 };
         let new_start = (start as i64 + dz).clamp(0, (depth - width) as i64) as usize;
         self.depth_offset = new_start as i64 - start as i64;
-        let newest = SheathRotation::spectra(&fft, input.newest, new_start, new_start + width, p.angular_sigma)?;
+        let newest =
+            SheathRotation::spectra(&fft, input.newest.array(), new_start, new_start + width, p.angular_sigma)?;
         // 2. Bands: tiles (in spectrum columns, two depth samples each) and the sheath.
         let cols = cache.spectra.spec.len();
         let rows = p.band_rows.unwrap_or((width / 16).max(6));

@@ -9,6 +9,7 @@
 //! `j = w/2 + P̄[i]`: see [`CorrelationMatrix::shift_of_column`].
 
 use ndarray::{Array2, ArrayView2};
+use oct_core::FrameView;
 use rayon::prelude::*;
 
 use crate::simd::{centre_row, gram_band};
@@ -148,11 +149,10 @@ impl Correlator for ReferenceCorrelator {
         self.params
     }
 
-    fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+    fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix> {
         let p = self.params;
+        let (newest, previous) = (newest.array(), previous.array());
         check_inputs(&newest, &previous, &p)?;
-        crate::error::check_finite("newest frame to correlate", &newest)?;
-        crate::error::check_finite("previous frame to correlate", &previous)?;
         let (newest, previous) = if p.normalize_rows {
             (standardize_rows(newest), standardize_rows(previous))
         } else {
@@ -238,14 +238,19 @@ pub struct PreparedFrame {
 }
 
 impl PreparedFrame {
-    /// Centres the rows of `frame` `(n_alines, depth)`; refuses non-finite pixels.
-    pub fn new(frame: ArrayView2<'_, f32>) -> Result<Self> {
+    /// Centres the rows of `frame` `(n_alines, depth)` (a checked frame: finite pixels).
+    pub fn new(frame: FrameView<'_>) -> Result<Self> {
         Self::with_normalization(frame, false)
     }
 
     /// As [`PreparedFrame::new`], standardising every A-line when `normalize_rows` (see
     /// [`CorrelationParams::normalize_rows`]); [`PreparedFrame::refill`] keeps the choice.
-    pub fn with_normalization(frame: ArrayView2<'_, f32>, normalize_rows: bool) -> Result<Self> {
+    pub fn with_normalization(frame: FrameView<'_>, normalize_rows: bool) -> Result<Self> {
+        Ok(Self::from_array(frame.array(), normalize_rows))
+    }
+
+    /// [`PreparedFrame::with_normalization`] of pixels the crate knows are finite.
+    pub(crate) fn from_array(frame: ArrayView2<'_, f32>, normalize_rows: bool) -> Self {
         let mut p = Self {
             normalized: normalize_rows,
             data: Vec::new(),
@@ -255,8 +260,8 @@ impl PreparedFrame {
             mean: Vec::new(),
             ss: Vec::new(),
         };
-        p.refill(frame)?;
-        Ok(p)
+        p.refill_array(frame);
+        p
     }
 
     /// Whether the A-lines were standardised.
@@ -266,15 +271,13 @@ impl PreparedFrame {
 
     /// Prepares `frame` in place, reusing this buffer (no allocation when the shape is
     /// unchanged). On error the contents are unspecified but the buffer stays usable.
-    pub fn refill(&mut self, frame: ArrayView2<'_, f32>) -> Result<()> {
+    pub fn refill(&mut self, frame: FrameView<'_>) -> Result<()> {
+        self.refill_array(frame.array());
+        Ok(())
+    }
+
+    fn refill_array(&mut self, frame: ArrayView2<'_, f32>) {
         let (n, depth) = frame.dim();
-        if n == 0 || depth == 0 {
-            return Err(Error::ShapeMismatch {
-                what: "frame to correlate (empty)",
-                expected: vec![],
-                got: vec![n, depth],
-            });
-        }
         // Pad rows to a multiple of 16 floats, and away from multiples of 4 KiB (cache aliasing).
         let mut stride = depth.div_ceil(16) * 16;
         if (stride * 4) % 4096 == 0 {
@@ -290,7 +293,6 @@ impl PreparedFrame {
         mean.resize(n, 0.0);
         ss.resize(n, 0.0);
         let normalized = self.normalized;
-        let bad = std::sync::atomic::AtomicBool::new(false);
         data.par_chunks_mut(stride * 32).zip(mean.par_chunks_mut(32)).zip(ss.par_chunks_mut(32)).enumerate().for_each(
             |(blk, ((rows, ms), qs))| {
                 for (k, ((dst, m), q)) in rows.chunks_mut(stride).zip(ms.iter_mut()).zip(qs.iter_mut()).enumerate() {
@@ -299,9 +301,6 @@ impl PreparedFrame {
                         Some(s) => centre_row(s, dst),
                         None => centre_row(&row.to_vec(), dst),
                     };
-                    if !(mu.is_finite() && sq.is_finite()) {
-                        bad.store(true, std::sync::atomic::Ordering::Relaxed);
-                    }
                     if normalized {
                         // Unit variance per A-line; the patch statistics below then see
                         // mean 0 and sum of squares `depth` (0 for a flat A-line).
@@ -320,10 +319,6 @@ impl PreparedFrame {
             },
         );
         *self = Self { normalized, data, stride, n, depth, mean, ss };
-        if bad.into_inner() {
-            crate::error::check_finite("frame to correlate", &frame)?;
-        }
-        Ok(())
     }
 
     /// `(n_alines, depth)`.
@@ -448,17 +443,19 @@ impl FastCorrelator {
 impl FastCorrelator {
     /// [`Correlator::correlate`] without `&mut self` (the fast correlator keeps no state
     /// between calls), for callers that hold it shared.
-    pub fn correlate_frames(
+    pub fn correlate_frames(&self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix> {
+        self.correlate_arrays(newest.array(), previous.array())
+    }
+
+    /// [`FastCorrelator::correlate_frames`] of pixels the crate knows are finite.
+    pub(crate) fn correlate_arrays(
         &self,
         newest: ArrayView2<'_, f32>,
         previous: ArrayView2<'_, f32>,
     ) -> Result<CorrelationMatrix> {
         check_inputs(&newest, &previous, &self.params)?;
         let norm = self.params.normalize_rows;
-        self.correlate_prepared(
-            &PreparedFrame::with_normalization(newest, norm)?,
-            &PreparedFrame::with_normalization(previous, norm)?,
-        )
+        self.correlate_prepared(&PreparedFrame::from_array(newest, norm), &PreparedFrame::from_array(previous, norm))
     }
 }
 
@@ -467,17 +464,17 @@ impl Correlator for FastCorrelator {
         self.params
     }
 
-    fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+    fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix> {
         self.correlate_frames(newest, previous)
     }
 
     /// A [`PreparedFrame`] with this correlator's row normalisation.
-    fn prepare(&mut self, frame: ArrayView2<'_, f32>) -> Result<Prepared> {
+    fn prepare(&mut self, frame: FrameView<'_>) -> Result<Prepared> {
         Ok(Prepared::custom(PreparedFrame::with_normalization(frame, self.params.normalize_rows)?))
     }
 
     /// Refills the [`PreparedFrame`] in place (no allocation for an unchanged shape).
-    fn refill(&mut self, prepared: &mut Prepared, frame: ArrayView2<'_, f32>) -> Result<()> {
+    fn refill(&mut self, prepared: &mut Prepared, frame: FrameView<'_>) -> Result<()> {
         match prepared.downcast_mut::<PreparedFrame>() {
             Some(p) if p.is_normalized() == self.params.normalize_rows => p.refill(frame),
             _ => {

@@ -234,7 +234,6 @@ impl SheathRotation {
         sigma: f32,
     ) -> Result<Spectra> {
         let region = img.slice(ndarray::s![.., start..end]);
-        crate::error::check_finite("frame for rotation estimation", &region)?;
         let img = clean_outlier_alines(region);
         let nn = img.nrows();
         let blur: Vec<f32> = (0..nn)
@@ -391,10 +390,10 @@ impl RotationEstimator for SheathRotation {
             return Err(Error::ShapeMismatch {
                 what: "reference frame",
                 expected: vec![n, depth],
-                got: input.reference.shape().to_vec(),
+                got: input.reference.array().shape().to_vec(),
             });
         }
-        if let Some(p) = input.previous_corrected
+        if let Some(p) = input.previous_corrected.map(|f| f.array())
             && p.dim() != (n, depth)
         {
             return Err(Error::ShapeMismatch {
@@ -409,21 +408,22 @@ impl RotationEstimator for SheathRotation {
         let (start, end) = self.region(depth)?;
         let (fft, inv) = self.plans(n);
         let key = RefKey {
-            ptr: input.reference.as_ptr() as usize,
+            ptr: input.reference.array().as_ptr() as usize,
             dim: (n, depth),
-            checksum: checksum(input.reference),
+            checksum: checksum(input.reference.array()),
             region: (start, end),
         };
         if self.cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
-            let sheath = if self.band.is_none() { find_sheath(input.reference, start, end) } else { None };
-            self.cache = Some((key, Self::spectra(&fft, input.reference, start, end, self.angular_sigma)?, sheath));
+            let sheath = if self.band.is_none() { find_sheath(input.reference.array(), start, end) } else { None };
+            self.cache =
+                Some((key, Self::spectra(&fft, input.reference.array(), start, end, self.angular_sigma)?, sheath));
         }
         let (_, reference, sheath) = self.cache.as_ref().expect("filled above");
         let sheath = *sheath;
-        let newest = Self::spectra(&fft, input.newest, start, end, self.angular_sigma)?;
+        let newest = Self::spectra(&fft, input.newest.array(), start, end, self.angular_sigma)?;
         let mut est = self.best(&inv, &newest, reference, end - start, sheath);
         if est.confidence < self.fallback_below
-            && let Some(prev) = input.previous_corrected
+            && let Some(prev) = input.previous_corrected.map(|f| f.array())
         {
             let ps = Self::spectra(&fft, prev, start, end, self.angular_sigma)?;
             let alt = self.best(&inv, &newest, &ps, end - start, sheath);

@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use ndarray::{Array2, ArrayView2, s};
-use oct_core::{WarpVector, warp};
+use oct_core::{FrameView, WarpVector, warp};
 
 use crate::correlation::{CorrelationMatrix, CorrelationParams, FastCorrelator};
 use crate::fusion::{FusionParams, GateMode, Observation, PiFusion};
@@ -202,7 +202,7 @@ fn absolute_warp(
         let src = (j as i64 + shift).rem_euclid(n as i64) as usize;
         row.assign(&reference.slice(s![src, lo..hi]));
     }
-    let m = correlator.correlate_frames(newest.slice(s![.., start..start + (hi - lo)]), rotated.view())?;
+    let m = correlator.correlate_arrays(newest.slice(s![.., start..start + (hi - lo)]), rotated.view())?;
     let est = GraphSearch::default().estimate(&m)?;
     let warp = WarpVector::new(est.warp.as_slice().iter().map(|&v| v + shift as f32).collect())?;
     Ok(Some(WarpEstimate { warp, quality: est.quality }))
@@ -477,26 +477,13 @@ impl Stabilizer {
                 min: [MIN_FRAME_ALINES, MIN_FRAME_DEPTH],
             });
         }
-        // One pass over the frame on the hot path for both checks. A non-finite pixel
-        // anywhere takes precedence over an out-of-range one.
-        if let Some((flat, v)) =
-            frame.iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > oct_core::MAX_PIXEL_MAGNITUDE)
-        {
-            if !v.is_finite() || frame.iter().skip(flat + 1).any(|x| !x.is_finite()) {
-                crate::error::check_finite("pushed frame", &frame)?;
-            }
-            return Err(Error::Core(oct_core::Error::OutOfRange {
-                what: "pushed frame",
-                index: vec![flat / dim.1, flat % dim.1],
-                value: *v,
-                limit: oct_core::MAX_PIXEL_MAGNITUDE,
-            }));
-        }
-        let raw = frame.to_owned();
+        // One check where the frame enters; the estimators take the checked view.
+        let frame = FrameView::named(frame, "pushed frame")?;
+        let raw = frame.to_polar();
         let mut t = StepTimings::default();
         // Reference for this frame.
         if self.k == 0 && matches!(self.reference, Reference::FirstFrame) {
-            self.first = Some(raw.clone());
+            self.first = Some(raw.view().to_owned());
         }
         let reference: std::borrow::Cow<'_, Array2<f32>> =
             match &self.reference {
@@ -525,6 +512,13 @@ impl Stabilizer {
                 got: vec![dim.0, dim.1],
             });
         }
+        // The reference and the previous corrected frame were made here from checked
+        // frames; checking them again costs a vectorised pass each.
+        let reference_view = FrameView::named(reference.view(), "reference frame")?;
+        let previous_view = match &self.prev_corrected {
+            Some(a) => Some(FrameView::named(a.view(), "previous corrected frame")?),
+            None => None,
+        };
         let t_step = Instant::now();
         // The rotation (branch B) does not depend on the correlation and the warp estimate
         // (branch A): with `parallel` both run at once, as in the thesis (sec. 2.7).
@@ -536,7 +530,6 @@ impl Stabilizer {
             loop_period,
             loop_matrix,
             prev_relative,
-            prev_corrected,
             matrix,
             k,
             diagnostics,
@@ -549,9 +542,9 @@ impl Stabilizer {
         let mut rotation_job = || -> Result<(RotationEstimate, Option<WarpEstimate>, f64)> {
             let t0 = Instant::now();
             let r = rot_est.estimate(&RotationInput {
-                newest: raw.view(),
-                previous_corrected: prev_corrected.as_ref().map(|a| a.view()),
-                reference: reference.view(),
+                newest: raw.checked(),
+                previous_corrected: previous_view,
+                reference: reference_view,
             })?;
             let abs = match absolute {
                 Some(c) if k > 0 => absolute_warp(raw.view(), reference.view(), &r, c)?,
@@ -566,8 +559,8 @@ impl Stabilizer {
             // Every correlator through the trait: each frame is prepared once, into the
             // ring slot it keeps for the next two pairs (the next frame's and the loop check's).
             match &mut ring[slot] {
-                Some(p) => correlator.refill(p, raw.view())?,
-                None => ring[slot] = Some(correlator.prepare(raw.view())?),
+                Some(p) => correlator.refill(p, raw.checked())?,
+                None => ring[slot] = Some(correlator.prepare(raw.checked())?),
             }
             if k == 0 {
                 return Ok((None, None, t1.elapsed().as_secs_f64() * 1e3, 0.0));

@@ -15,11 +15,16 @@
 //! worker thread. None requires `Sync`: sharing one estimator between threads means
 //! sharing its state, which the caller makes explicit with a `Mutex`. Queries of settings
 //! (`params`) take `&self`.
+//!
+//! **Input rule**: frames come as [`oct_core::FrameView`], a view that has passed
+//! `PolarFrame`'s checks (non-empty, finite, bounded pixels). A frame is checked once where
+//! it enters (`FrameView::new`, or free from a `PolarFrame` / `FrameStream`), and no
+//! implementation rescans it for NaN; shape requirements (at least a patch of A-lines, two
+//! frames of one size) stay each implementation's to check.
 
 use std::any::Any;
 
-use ndarray::{Array2, ArrayView2};
-use oct_core::WarpVector;
+use oct_core::{FrameView, PolarFrame, WarpVector};
 
 use crate::{CorrelationMatrix, CorrelationParams, Error, Result};
 
@@ -36,17 +41,17 @@ pub trait Correlator: Send {
     fn params(&self) -> CorrelationParams;
 
     /// Correlates `newest` against `previous` (both `(n_alines, depth)`).
-    fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix>;
+    fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix>;
 
     /// Prepares one frame of a stream for [`Correlator::correlate_into`]. The default
     /// keeps a copy.
-    fn prepare(&mut self, frame: ArrayView2<'_, f32>) -> Result<Prepared> {
-        Ok(Prepared::frame(frame.to_owned()))
+    fn prepare(&mut self, frame: FrameView<'_>) -> Result<Prepared> {
+        Ok(Prepared::frame(frame.to_polar()))
     }
 
     /// Prepares `frame` into an earlier preparation, reusing its buffers where the
     /// implementation can (the default prepares afresh).
-    fn refill(&mut self, prepared: &mut Prepared, frame: ArrayView2<'_, f32>) -> Result<()> {
+    fn refill(&mut self, prepared: &mut Prepared, frame: FrameView<'_>) -> Result<()> {
         *prepared = self.prepare(frame)?;
         Ok(())
     }
@@ -75,13 +80,13 @@ pub struct Prepared {
 }
 
 enum PreparedInner {
-    Frame(Array2<f32>),
+    Frame(PolarFrame),
     Custom(Box<dyn Any + Send>),
 }
 
 impl Prepared {
     /// A preparation that is the frame itself.
-    pub fn frame(frame: Array2<f32>) -> Self {
+    pub fn frame(frame: PolarFrame) -> Self {
         Self { inner: PreparedInner::Frame(frame) }
     }
 
@@ -91,9 +96,9 @@ impl Prepared {
     }
 
     /// The frame, for a preparation made by [`Prepared::frame`].
-    pub fn as_frame(&self) -> Option<ArrayView2<'_, f32>> {
+    pub fn as_frame(&self) -> Option<FrameView<'_>> {
         match &self.inner {
-            PreparedInner::Frame(f) => Some(f.view()),
+            PreparedInner::Frame(f) => Some(f.checked()),
             PreparedInner::Custom(_) => None,
         }
     }
@@ -118,7 +123,7 @@ impl Prepared {
 impl std::fmt::Debug for Prepared {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match &self.inner {
-            PreparedInner::Frame(a) => f.debug_struct("Prepared").field("frame", &a.dim()).finish(),
+            PreparedInner::Frame(a) => f.debug_struct("Prepared").field("frame", &a.view().dim()).finish(),
             PreparedInner::Custom(_) => f.debug_struct("Prepared").finish_non_exhaustive(),
         }
     }
@@ -159,11 +164,11 @@ pub struct RotationEstimate {
 #[derive(Debug, Clone, Copy)]
 pub struct RotationInput<'a> {
     /// Newest raw frame `F̃_k`.
-    pub newest: ArrayView2<'a, f32>,
+    pub newest: FrameView<'a>,
     /// Previous corrected frame `F̂_{k-1}`, if there is one.
-    pub previous_corrected: Option<ArrayView2<'a, f32>>,
+    pub previous_corrected: Option<FrameView<'a>>,
     /// Reference frame `F_0` (or the reference-stack frame for this position).
-    pub reference: ArrayView2<'a, f32>,
+    pub reference: FrameView<'a>,
 }
 
 /// Estimates the group rotation of the newest frame against the reference.
@@ -176,13 +181,13 @@ impl<C: Correlator + ?Sized> Correlator for Box<C> {
     fn params(&self) -> CorrelationParams {
         (**self).params()
     }
-    fn correlate(&mut self, newest: ArrayView2<'_, f32>, previous: ArrayView2<'_, f32>) -> Result<CorrelationMatrix> {
+    fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix> {
         (**self).correlate(newest, previous)
     }
-    fn prepare(&mut self, frame: ArrayView2<'_, f32>) -> Result<Prepared> {
+    fn prepare(&mut self, frame: FrameView<'_>) -> Result<Prepared> {
         (**self).prepare(frame)
     }
-    fn refill(&mut self, prepared: &mut Prepared, frame: ArrayView2<'_, f32>) -> Result<()> {
+    fn refill(&mut self, prepared: &mut Prepared, frame: FrameView<'_>) -> Result<()> {
         (**self).refill(prepared, frame)
     }
     fn correlate_into(&mut self, newest: &Prepared, previous: &Prepared, out: &mut CorrelationMatrix) -> Result<()> {

@@ -2,6 +2,7 @@
 
 use burn::prelude::*;
 use ndarray::Array2;
+use oct_core::FrameView;
 use oct_core::synth::nurd::{NurdGenerator, VideoMode, warp_pair};
 use oct_core::synth::{NurdParams, OctParams, OctScene, Rng};
 use oct_core::{WarpVector, metrics::warp_mse};
@@ -56,7 +57,11 @@ fn rotation_shapes_for_any_number_of_alines() {
         let rendered = scene.render().unwrap();
         let img = &rendered.image;
         let r = est
-            .estimate(&RotationInput { newest: img.view(), previous_corrected: None, reference: img.view() })
+            .estimate(&RotationInput {
+                newest: FrameView::new(img.view()).unwrap(),
+                previous_corrected: None,
+                reference: FrameView::new(img.view()).unwrap(),
+            })
             .unwrap();
         assert!(r.rotation.is_finite() && r.rotation.abs() <= n as f32 / 2.0, "n = {n}: {r:?}");
         assert!(r.band.1 <= d);
@@ -134,7 +139,11 @@ fn save_then_load_gives_identical_outputs() {
     let scene = OctScene::builder(200, 128).seed(2).build().unwrap();
     let image = scene.render().unwrap().image;
     let moved = oct_core::warp::rotate(image.view(), 3.0).unwrap();
-    let input = RotationInput { newest: moved.view(), previous_corrected: None, reference: image.view() };
+    let input = RotationInput {
+        newest: FrameView::new(moved.view()).unwrap(),
+        previous_corrected: None,
+        reference: FrameView::new(image.view()).unwrap(),
+    };
     let ra = CnnRotationEstimator::new(rcfg, rnet).unwrap().estimate(&input).unwrap();
     let rb = CnnRotationEstimator::load(dir.join("rotation"), &dev).unwrap().estimate(&input).unwrap();
     assert_eq!(ra, rb);
@@ -191,12 +200,12 @@ fn bad_input_is_refused() {
     let mut rot = CnnRotationEstimator::new(cfg, cfg.init(&Device::flex()).unwrap()).unwrap();
     let a = Array2::<f32>::zeros((64, 32));
     let b = Array2::<f32>::zeros((64, 40));
-    let input = RotationInput { newest: a.view(), previous_corrected: None, reference: b.view() };
+    let input = RotationInput {
+        newest: FrameView::new(a.view()).unwrap(),
+        previous_corrected: None,
+        reference: FrameView::new(b.view()).unwrap(),
+    };
     assert!(matches!(rot.estimate(&input), Err(Error::ShapeMismatch { .. })));
-    let mut c = a.clone();
-    c[[1, 1]] = f32::INFINITY;
-    let input = RotationInput { newest: c.view(), previous_corrected: None, reference: a.view() };
-    assert!(matches!(rot.estimate(&input), Err(Error::NonFinite { .. })));
     assert!(WarpNetConfig { seam_pad: 6, ..Default::default() }.check().is_err());
     assert!(RotationNetConfig { radius: 0, ..Default::default() }.check().is_err());
 }
@@ -213,7 +222,9 @@ fn the_shipped_branch_a_recovers_a_generated_warp_far_better_than_chance() {
             .unwrap();
         let pair =
             warp_pair(&scene.render().unwrap().image, &NurdParams::default(), &mut Rng::new(31 + k as u64)).unwrap();
-        let m = correlator().correlate(pair.distorted.view(), pair.reference.view()).unwrap();
+        let m = correlator()
+            .correlate(FrameView::new(pair.distorted.view()).unwrap(), FrameView::new(pair.reference.view()).unwrap())
+            .unwrap();
         let e = est.estimate(&m).unwrap();
         total.0 += warp_mse(&e.warp, &pair.warp).unwrap();
         total.1 += warp_mse(&WarpVector::zeros(832).unwrap(), &pair.warp).unwrap();
@@ -259,7 +270,7 @@ proptest! {
         let image = scene.render().unwrap().image;
         let moved = oct_core::warp::rotate(image.view(), r).unwrap();
         let mut est = CnnRotationEstimator::shipped().unwrap();
-        let e = est.estimate(&RotationInput { newest: moved.view(), previous_corrected: None, reference: image.view() }).unwrap();
+        let e = est.estimate(&RotationInput { newest: FrameView::new(moved.view()).unwrap(), previous_corrected: None, reference: FrameView::new(image.view()).unwrap() }).unwrap();
         let err = oct_core::warp::circular_diff(e.rotation, r, 832).abs();
         prop_assert!(err < 1.0, "rotation {r}: estimated {}", e.rotation);
     }
@@ -275,7 +286,11 @@ fn shipped_branch_b_beats_zero_rotation_on_the_held_out_style() {
     let mut b = CnnRotationEstimator::shipped().unwrap();
     let (mut eb, mut z) = (0.0f32, 0.0f32);
     for s in training::rotation_samples(&p, 832, 512, 32, 4, 0.0).unwrap() {
-        let input = RotationInput { newest: s.newest.view(), previous_corrected: None, reference: s.reference.view() };
+        let input = RotationInput {
+            newest: FrameView::new(s.newest.view()).unwrap(),
+            previous_corrected: None,
+            reference: FrameView::new(s.reference.view()).unwrap(),
+        };
         eb += (b.estimate(&input).unwrap().rotation - s.rotation).abs();
         z += s.rotation.abs();
     }

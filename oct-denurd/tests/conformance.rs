@@ -43,11 +43,7 @@ impl Correlator for ShiftedCorrelator {
     fn params(&self) -> CorrelationParams {
         self.0.params()
     }
-    fn correlate(
-        &mut self,
-        a: ndarray::ArrayView2<'_, f32>,
-        b: ndarray::ArrayView2<'_, f32>,
-    ) -> Result<CorrelationMatrix> {
+    fn correlate(&mut self, a: oct_core::FrameView<'_>, b: oct_core::FrameView<'_>) -> Result<CorrelationMatrix> {
         let mut m = self.0.correlate(a, b)?;
         let w = m.params.window;
         let copy = m.values.clone();
@@ -67,14 +63,10 @@ impl Correlator for Unguarded {
     fn params(&self) -> CorrelationParams {
         self.0.params()
     }
-    fn correlate(
-        &mut self,
-        a: ndarray::ArrayView2<'_, f32>,
-        b: ndarray::ArrayView2<'_, f32>,
-    ) -> Result<CorrelationMatrix> {
+    fn correlate(&mut self, a: oct_core::FrameView<'_>, b: oct_core::FrameView<'_>) -> Result<CorrelationMatrix> {
         let mut m = self.0.correlate(a, b)?;
-        let first = a[[0, 0]];
-        if a.iter().all(|v| *v == first) {
+        let first = a.array()[[0, 0]];
+        if a.array().iter().all(|v| *v == first) {
             m.values.fill(f32::NAN);
         }
         Ok(m)

@@ -1,6 +1,7 @@
 //! The fast kernel against the direct formula, and the meaning of the matrix.
 
 use ndarray::Array2;
+use oct_core::FrameView;
 use oct_core::synth::{OctScene, Rng};
 use oct_core::{WarpVector, warp};
 use oct_denurd::{CorrelationParams, Correlator, Error, FastCorrelator, ReferenceCorrelator};
@@ -25,8 +26,8 @@ proptest! {
         let mut b = random_frame(n, depth, seed ^ 1, offset);
         // Make some patches flat and some rows correlated.
         if n > 4 { b.row_mut(2).fill(offset); b.row_mut(3).assign(&a.row(1)); }
-        let r = ReferenceCorrelator { params }.correlate(a.view(), b.view()).unwrap();
-        let f = FastCorrelator { params }.correlate(a.view(), b.view()).unwrap();
+        let r = ReferenceCorrelator { params }.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
+        let f = FastCorrelator { params }.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
         let err = r.values.iter().zip(f.values.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
         prop_assert!(err < 1e-4, "max error {err} for n {n} depth {depth} w {w} h {h}");
     }
@@ -37,8 +38,12 @@ fn flat_patches_give_zero_not_nan() {
     let a = Array2::from_elem((10, 8), 0.5f32);
     let b = random_frame(10, 8, 1, 0.0);
     let params = CorrelationParams { window: 5, patch: 3, normalize_rows: false };
-    let fast = FastCorrelator { params }.correlate(a.view(), b.view()).unwrap();
-    let reference = ReferenceCorrelator { params }.correlate(a.view(), b.view()).unwrap();
+    let fast = FastCorrelator { params }
+        .correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap())
+        .unwrap();
+    let reference = ReferenceCorrelator { params }
+        .correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap())
+        .unwrap();
     assert!(fast.values.iter().chain(reference.values.iter()).all(|&v| v == 0.0));
 }
 
@@ -49,7 +54,7 @@ fn the_peak_column_is_w_half_plus_the_shift() {
     for s in [-7i32, 0, 5] {
         let newest = warp::apply(prev.view(), &WarpVector::constant(256, s as f32).unwrap()).unwrap();
         let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3, normalize_rows: false } }
-            .correlate(newest.view(), prev.view())
+            .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
             .unwrap();
         let hits = m
             .values
@@ -67,19 +72,17 @@ fn the_peak_column_is_w_half_plus_the_shift() {
 fn bad_inputs_are_refused() {
     let a = Array2::<f32>::zeros((16, 8));
     let mut c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3, normalize_rows: false } };
-    assert!(matches!(c.correlate(a.view(), a.view()), Err(Error::InvalidParameter { name: "window", .. })));
+    assert!(matches!(
+        c.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(a.view()).unwrap()),
+        Err(Error::InvalidParameter { name: "window", .. })
+    ));
     let mut c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0, normalize_rows: false } };
-    assert!(c.correlate(a.view(), a.view()).is_err());
+    assert!(c.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(a.view()).unwrap()).is_err());
     let mut c = FastCorrelator::default();
     let b = Array2::<f32>::zeros((16, 9));
-    assert!(matches!(c.correlate(a.view(), b.view()), Err(Error::ShapeMismatch { .. })));
-    let mut c = FastCorrelator { params: CorrelationParams { window: 8, patch: 3, normalize_rows: false } };
-    let mut nan = a.clone();
-    nan[[3, 3]] = f32::NAN;
-    assert!(matches!(c.correlate(nan.view(), a.view()), Err(Error::NonFinite { .. })));
     assert!(matches!(
-        ReferenceCorrelator { params: c.params }.correlate(a.view(), nan.view()),
-        Err(Error::NonFinite { .. })
+        c.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()),
+        Err(Error::ShapeMismatch { .. })
     ));
 }
 
@@ -88,7 +91,7 @@ fn the_picture_draws_the_path_where_the_peak_is() {
     let prev = OctScene::builder(128, 96).seed(5).build().unwrap().render().unwrap().image;
     let newest = warp::apply(prev.view(), &WarpVector::constant(128, 4.0).unwrap()).unwrap();
     let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3, normalize_rows: false } }
-        .correlate(newest.view(), prev.view())
+        .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
         .unwrap();
     let path = WarpVector::constant(128, 4.0).unwrap();
     let pic = m.picture(&path, 3).unwrap();

@@ -2,6 +2,7 @@
 //! the innovation gate notices a failed source and falls back to the other.
 
 use ndarray::{Array2, s};
+use oct_core::FrameView;
 use oct_core::metrics::warp_mse;
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{NurdParams, OctScene};
@@ -16,7 +17,12 @@ fn frame(n: usize, d: usize, seed: u64) -> Array2<f32> {
 }
 
 fn estimate(e: &mut dyn RotationEstimator, newest: &Array2<f32>, reference: &Array2<f32>) -> RotationEstimate {
-    e.estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: reference.view() }).unwrap()
+    e.estimate(&RotationInput {
+        newest: FrameView::new(newest.view()).unwrap(),
+        previous_corrected: None,
+        reference: FrameView::new(reference.view()).unwrap(),
+    })
+    .unwrap()
 }
 
 #[test]

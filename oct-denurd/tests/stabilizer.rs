@@ -2,6 +2,7 @@
 //! corrects synthetic NURD and refuses bad input.
 
 use ndarray::Array2;
+use oct_core::FrameView;
 use oct_core::metrics::warp_mse;
 use oct_core::synth::nurd::{NoiseParams, NurdGenerator, VideoMode, random_warp};
 use oct_core::synth::{NurdParams, OctScene, Rng, WarpShape};
@@ -21,7 +22,7 @@ fn quiet() -> NurdParams {
 
 fn correlate(newest: &Array2<f32>, prev: &Array2<f32>, w: usize) -> CorrelationMatrix {
     FastCorrelator { params: CorrelationParams { window: w, patch: 3, normalize_rows: true } }
-        .correlate(newest.view(), prev.view())
+        .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
         .unwrap()
 }
 
@@ -71,7 +72,11 @@ fn sheath_rotation_recovers_rotations_in_static_and_evolving_scenes() {
     for (k, r) in [(0usize, 7.3f32), (0, -15.6), (11, 4.4), (11, -20.2)] {
         let newest = warp::rotate(frames[k].clean.view(), r).unwrap();
         let e = est
-            .estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: reference.view() })
+            .estimate(&RotationInput {
+                newest: FrameView::new(newest.view()).unwrap(),
+                previous_corrected: None,
+                reference: FrameView::new(reference.view()).unwrap(),
+            })
             .unwrap();
         assert!((e.rotation - r).abs() < 0.3, "frame {k}: estimated {} for {r}", e.rotation);
         assert!(e.confidence > 0.5, "confidence {}", e.confidence);
@@ -84,15 +89,19 @@ fn sheath_rotation_recovers_rotations_in_static_and_evolving_scenes() {
     mixed.slice_mut(ndarray::s![.., sheath_end..]).assign(&other.slice(ndarray::s![.., sheath_end..]));
     let newest = warp::rotate(mixed.view(), -9.7).unwrap();
     let e = est
-        .estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: reference.view() })
+        .estimate(&RotationInput {
+            newest: FrameView::new(newest.view()).unwrap(),
+            previous_corrected: None,
+            reference: FrameView::new(reference.view()).unwrap(),
+        })
         .unwrap();
     assert!((e.rotation + 9.7).abs() < 0.3, "estimated {}", e.rotation);
     assert!(e.band.0 < sheath_end, "band {:?} should cover the sheath (ends at {sheath_end})", e.band);
     let mut fixed = SheathRotation::with_band(300, 200);
     let r = fixed.estimate(&RotationInput {
-        newest: reference.view(),
+        newest: FrameView::new(reference.view()).unwrap(),
         previous_corrected: None,
-        reference: reference.view(),
+        reference: FrameView::new(reference.view()).unwrap(),
     });
     assert!(matches!(r, Err(Error::InvalidParameter { name: "band", .. })));
 }
@@ -188,7 +197,10 @@ fn stabilizer_refuses_bad_input() {
     }
     let mut nan = a.clone();
     nan[[5, 5]] = f32::INFINITY;
-    assert!(matches!(s.push(nan.view()), Err(Error::NonFinite { .. })));
+    assert!(matches!(
+        s.push(nan.view()),
+        Err(Error::Core(oct_core::Error::NonFinite { what: "pushed frame", ref index, .. })) if *index == vec![5, 5]
+    ));
     // A window as wide as the frame is refused when the first pair is correlated.
     let mut wide = Stabilizer::builder()
         .correlation(CorrelationParams { window: 64, patch: 3, normalize_rows: true })
@@ -213,7 +225,11 @@ fn sheath_rotation_ignores_bright_alines_and_twin_peaks() {
     let mut newest = warp::rotate(reference.view(), 12.5).unwrap();
     oct_core::synth::nurd::add_bright_alines(&mut newest, 6, 0.9, &mut Rng::new(2));
     let e = est
-        .estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: r_img.view() })
+        .estimate(&RotationInput {
+            newest: FrameView::new(newest.view()).unwrap(),
+            previous_corrected: None,
+            reference: FrameView::new(r_img.view()).unwrap(),
+        })
         .unwrap();
     assert!((e.rotation - 12.5).abs() < 0.3, "{}", e.rotation);
     // A pattern with 180-degree symmetry: after the first estimate the peak is tracked
@@ -226,7 +242,11 @@ fn sheath_rotation_ignores_bright_alines_and_twin_peaks() {
         let r = 10.0 * k as f32;
         let newest = warp::rotate(sym.view(), r).unwrap();
         let e = est
-            .estimate(&RotationInput { newest: newest.view(), previous_corrected: None, reference: sym.view() })
+            .estimate(&RotationInput {
+                newest: FrameView::new(newest.view()).unwrap(),
+                previous_corrected: None,
+                reference: FrameView::new(sym.view()).unwrap(),
+            })
             .unwrap();
         let d = (e.rotation - r + 208.0).rem_euclid(416.0) - 208.0;
         assert!(d.abs() < 0.5, "step {k}: {} for {r}", e.rotation);

@@ -2,10 +2,10 @@
 
 use std::sync::Mutex;
 
-use ndarray::{Array1, Array4, ArrayView2, ArrayView3};
+use ndarray::{Array1, Array4, ArrayView3};
 use numpy::IntoPyArray;
 use oct_acenet::{ModelSpec, SurfaceEncoder};
-use oct_core::SurfaceSet;
+use oct_core::{FrameView, SurfaceSet};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -31,9 +31,8 @@ impl Encoder {
         self.0.objects()
     }
 
-    fn encode_all(&mut self, frames: ArrayView3<'_, f32>) -> Result<Vec<SurfaceSet>, (usize, oct_acenet::Error)> {
-        let views: Vec<ArrayView2<'_, f32>> = frames.outer_iter().collect();
-        oct_acenet::encode_all(&mut self.0, &views, BATCH)
+    fn encode_all(&mut self, frames: &[FrameView<'_>]) -> Result<Vec<SurfaceSet>, (usize, oct_acenet::Error)> {
+        oct_acenet::encode_all(&mut self.0, frames, BATCH)
     }
 }
 
@@ -78,13 +77,18 @@ impl Segmenter {
         let (sets, scores) = py.detach(|| -> PyResult<_> {
             let mut enc =
                 self.encoder.lock().map_err(|_| OctError::new_err("the encoder was left inconsistent by a panic"))?;
-            let sets = enc.encode_all(stream.view()).map_err(|(k, e)| e.to_py_in(&format!("frame {k}")))?;
+            let views = stream
+                .outer_iter()
+                .enumerate()
+                .map(|(k, f)| FrameView::new(f).map_err(|e| e.to_py_in(&format!("frame {k}"))))
+                .collect::<PyResult<Vec<_>>>()?;
+            let sets = enc.encode_all(&views).map_err(|(k, e)| e.to_py_in(&format!("frame {k}")))?;
             let scores = if quality {
                 let mut q = Array1::<f32>::from_elem(sets.len(), f32::NAN);
-                for (k, (set, f)) in sets.iter().zip(stream.outer_iter()).enumerate() {
+                for (k, (set, f)) in sets.iter().zip(&views).enumerate() {
                     if let Some(st) = oct_acenet::metrics::SheathTissue::from_set(set) {
                         q[k] =
-                            oct_acenet::quality::assess(f, &st).map_err(|e| e.to_py_in(&format!("frame {k}")))?.score;
+                            oct_acenet::quality::assess(*f, &st).map_err(|e| e.to_py_in(&format!("frame {k}")))?.score;
                     }
                 }
                 Some(q)

@@ -34,7 +34,7 @@ use oct_acenet::{ModelSpec, encode_all};
 use oct_core::display::{PALETTE, surface_overlay};
 use oct_core::io::frames::{FrameParams, PngLayout, read_frames};
 use oct_core::io::{WriteMode, npy, png};
-use oct_core::{NonFinitePolicy, SurfaceSet};
+use oct_core::{FrameView, NonFinitePolicy, SurfaceSet};
 
 /// How PNG inputs are read (`--layout`).
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -155,7 +155,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
 
     // Warm-up, then timed segmentation; the quality check is timed apart.
-    let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+    let views = frames
+        .iter()
+        .zip(names)
+        .map(|(f, name)| FrameView::new(f.view()).map_err(|e| format!("{name}: {e}")))
+        .collect::<Result<Vec<_>, _>>()?;
     enc.encode(views[0]).map_err(|e| format!("{}: {e}", names[0]))?;
     let started = Instant::now();
     let results = encode_all(&mut enc, &views, args.batch).map_err(|(k, e)| format!("{}: {e}", names[k]))?;
@@ -222,7 +226,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         std::fs::create_dir_all(dir).map_err(|e| format!("--overlay {}: {e}", dir.display()))?;
         for (k, (f, set)) in views.iter().zip(&results).enumerate().take(args.max_overlays) {
             let p = dir.join(format!("overlay_{k:03}.png"));
-            let pic = surface_overlay(*f, set, 512, 30, PRESENCE_THRESHOLD)?;
+            let pic = surface_overlay(f.array(), set, 512, 30, PRESENCE_THRESHOLD)?;
             png::write_rgb(&p, pic.view(), mode)?;
         }
         let legend: Vec<String> =

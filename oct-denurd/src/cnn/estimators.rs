@@ -92,11 +92,13 @@ fn tensor_to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
 /// ```
 /// use oct_denurd::cnn::CnnWarpEstimator;
 /// use oct_denurd::{CorrelationParams, Correlator, FastCorrelator, WarpEstimator};
+/// use oct_core::FrameView;
 /// use oct_core::synth::{nurd::warp_pair, NurdParams, OctScene, Rng};
 /// let scene = OctScene::builder(200, 128).seed(3).build()?;
 /// let pair = warp_pair(&scene.render()?.image, &NurdParams::default(), &mut Rng::new(1))?;
 /// let mut corr = FastCorrelator { params: CorrelationParams { normalize_rows: true, ..Default::default() } };
-/// let m = corr.correlate(pair.distorted.view(), pair.reference.view())?;
+/// let (a, b) = (FrameView::try_from(&pair.distorted)?, FrameView::try_from(&pair.reference)?);
+/// let m = corr.correlate(a, b)?;
 /// let est = CnnWarpEstimator::shipped()?.estimate(&m)?;
 /// assert_eq!(est.warp.len(), 200);
 /// # Ok::<(), Box<dyn std::error::Error>>(())
@@ -361,9 +363,10 @@ impl CnnRotationEstimator {
 impl RotationEstimator for CnnRotationEstimator {
     fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
         let dim = input.newest.dim();
-        for (what, img) in
-            [("reference", Some(input.reference)), ("previous corrected frame", input.previous_corrected)]
-        {
+        for (what, img) in [
+            ("reference", Some(input.reference.array())),
+            ("previous corrected frame", input.previous_corrected.map(|f| f.array())),
+        ] {
             if let Some(img) = img
                 && img.dim() != dim
             {
@@ -373,21 +376,18 @@ impl RotationEstimator for CnnRotationEstimator {
         if dim.0 < 4 || dim.1 == 0 {
             return Err(Error::param("frame", format!("{}x{}", dim.0, dim.1), "needs at least 4 A-lines"));
         }
-        for img in [Some(input.newest), Some(input.reference), input.previous_corrected].into_iter().flatten() {
-            crate::error::check_finite("rotation input", &img)?;
-        }
         let (frac, rows) = (self.cfg.crop_fraction, self.cfg.crop_rows);
-        let key = checksum(input.reference);
+        let key = checksum(input.reference.array());
         let reference = match &self.reference_cache {
             Some((k, c)) if *k == key && c.nrows() == dim.0 => c.clone(),
             _ => {
-                let c = sheath_crop(input.reference, frac, rows);
+                let c = sheath_crop(input.reference.array(), frac, rows);
                 self.reference_cache = Some((key, c.clone()));
                 c
             }
         };
-        let newest = sheath_crop(input.newest, frac, rows);
-        let previous = match input.previous_corrected {
+        let newest = sheath_crop(input.newest.array(), frac, rows);
+        let previous = match input.previous_corrected.map(|f| f.array()) {
             Some(p) => sheath_crop(p, frac, rows),
             None => reference.clone(),
         };

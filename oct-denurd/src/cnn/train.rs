@@ -319,7 +319,7 @@ pub fn warp_samples(
         let mut b = g.apply(next.raw.view());
         photometric(&mut a, rng);
         photometric(&mut b, rng);
-        let m = corr.correlate_frames(b.view(), a.view())?;
+        let m = corr.correlate_arrays(b.view(), a.view())?;
         let truth = relative_warp(&prev.warp, &next.warp)?;
         let n = m.values.nrows();
         for _ in 0..crops {
