@@ -17,7 +17,7 @@ fn correlation(c: &mut Criterion) {
         let newest = warp::apply(prev.view(), &p).unwrap();
         let id = format!("832x{depth}");
         // Checked once, as a stabiliser checks each pushed frame once.
-        let (fnew, fprev) = (fnew, fprev);
+        let (fnew, fprev) = (FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap());
         g.bench_with_input(BenchmarkId::new("fast", &id), &(), |b, _| {
             b.iter(|| FastCorrelator { params }.correlate(black_box(fnew), fprev).unwrap())
         });
