@@ -30,6 +30,7 @@
 //!    (`acenet-eval --styles`, `docs/acenet.md`).
 
 use ndarray::{Array2, ArrayView2};
+use oct_core::params::{Check, Checked};
 use oct_core::path::CircularPathSearch;
 use oct_core::{FrameView, Surface, SurfaceSet};
 
@@ -79,7 +80,17 @@ impl Default for PathSearchParams {
 }
 
 impl PathSearchParams {
-    fn check(&self) -> Result<()> {
+    /// Checks the values (the rules are its [`Check`] implementation), naming the first
+    /// one out of range.
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for PathSearchParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let bad =
             |name, value: String, reason: &str| Err(Error::InvalidParameter { name, value, expected: reason.into() });
         if let Some((a, b)) = self.sheath_band
@@ -124,7 +135,7 @@ impl PathSearchParams {
 /// ```
 #[derive(Debug, Clone)]
 pub struct PathSearchEncoder {
-    params: PathSearchParams,
+    params: Checked<PathSearchParams>,
     smooth: Array2<f32>,
     noise: Option<(f32, f32)>,
 }
@@ -141,7 +152,7 @@ pub struct NoiseFloor {
 impl PathSearchEncoder {
     /// An encoder with checked parameters.
     pub fn new(params: PathSearchParams) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         Ok(Self { params, smooth: Array2::zeros((0, 0)), noise: None })
     }
 

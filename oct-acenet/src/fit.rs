@@ -39,6 +39,7 @@
 //! # Ok(()) }
 //! ```
 
+use oct_core::params::{Check, Checked};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -239,7 +240,15 @@ impl Default for FitParams {
 
 impl FitParams {
     /// Checks the plan.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for FitParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let bad =
             |name, value: String, reason: &str| Err(Error::InvalidParameter { name, value, expected: reason.into() });
         self.budget.check()?;

@@ -27,6 +27,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfi
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::{leaky_relu, sigmoid};
+use oct_core::params::{Check, Checked};
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
@@ -203,60 +204,14 @@ impl AceNetConfig {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks that the sizes fit together and stay within [`MAX_ALINES`], [`MAX_DEPTH`] and
     /// [`MAX_INPUT_PIXELS`] (so a hostile `config.json` cannot make a loader allocate or
     /// compute without bound).
-    pub fn check(&self) -> Result<()> {
-        let bad = |name: &'static str, value: usize, why: String| Err(Error::config(name, value, why));
-        if self.objects.is_empty() || self.objects.len() > 16 {
-            return bad("objects", self.objects.len(), "1 to 16 objects".into());
-        }
-        if self.branches == 0 || self.branches > 4 {
-            return bad("branches", self.branches, "1 to 4 branches".into());
-        }
-        if self.alines > MAX_ALINES {
-            return bad("alines", self.alines, format!("at most {MAX_ALINES} (`MAX_ALINES`)"));
-        }
-        if self.depth > MAX_DEPTH {
-            return bad("depth", self.depth, format!("at most {MAX_DEPTH} (`MAX_DEPTH`)"));
-        }
-        if self.alines * self.depth > MAX_INPUT_PIXELS {
-            return bad(
-                "alines",
-                self.alines,
-                format!("with depth {}: at most {MAX_INPUT_PIXELS} input pixels (`MAX_INPUT_PIXELS`)", self.depth),
-            );
-        }
-        let coarsest = self.factors().last().copied().unwrap_or(1);
-        if self.alines < 32 || !self.alines.is_multiple_of(coarsest.max(8)) {
-            return bad("alines", self.alines, format!("at least 32 and a multiple of {}", coarsest.max(8)));
-        }
-        if self.seam_pad > self.alines / 2 || !self.seam_pad.is_multiple_of(coarsest.max(8)) {
-            return bad(
-                "seam_pad",
-                self.seam_pad,
-                format!("at most half the A-lines and a multiple of {}", coarsest.max(8)),
-            );
-        }
-        if self.depth < 32 || !self.depth.is_power_of_two() {
-            return bad("depth", self.depth, "a power of two >= 32".into());
-        }
-        if self.depth_layers() < self.branches {
-            return bad(
-                "depth",
-                self.depth,
-                format!("too shallow for {} branches: each needs a depth-halving layer", self.branches),
-            );
-        }
-        for (name, v) in [("backbone_width", self.backbone_width), ("n0", self.n0), ("nx", self.nx)] {
-            if v == 0 || v > 256 {
-                return bad(name, v, "1 to 256 channels".into());
-            }
-        }
-        Ok(())
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
     }
 
     /// Builds a freshly initialised network (He initialisation) on `device`.
@@ -327,6 +282,60 @@ impl AceNetConfig {
             coords: line_conv(self.nx, 2 * n, device),
             presence: self.presence.then(|| line_conv(self.nx, n, device)),
         })
+    }
+}
+
+impl Check for AceNetConfig {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
+        let bad = |name: &'static str, value: usize, why: String| Err(Error::config(name, value, why));
+        if self.objects.is_empty() || self.objects.len() > 16 {
+            return bad("objects", self.objects.len(), "1 to 16 objects".into());
+        }
+        if self.branches == 0 || self.branches > 4 {
+            return bad("branches", self.branches, "1 to 4 branches".into());
+        }
+        if self.alines > MAX_ALINES {
+            return bad("alines", self.alines, format!("at most {MAX_ALINES} (`MAX_ALINES`)"));
+        }
+        if self.depth > MAX_DEPTH {
+            return bad("depth", self.depth, format!("at most {MAX_DEPTH} (`MAX_DEPTH`)"));
+        }
+        if self.alines * self.depth > MAX_INPUT_PIXELS {
+            return bad(
+                "alines",
+                self.alines,
+                format!("with depth {}: at most {MAX_INPUT_PIXELS} input pixels (`MAX_INPUT_PIXELS`)", self.depth),
+            );
+        }
+        let coarsest = self.factors().last().copied().unwrap_or(1);
+        if self.alines < 32 || !self.alines.is_multiple_of(coarsest.max(8)) {
+            return bad("alines", self.alines, format!("at least 32 and a multiple of {}", coarsest.max(8)));
+        }
+        if self.seam_pad > self.alines / 2 || !self.seam_pad.is_multiple_of(coarsest.max(8)) {
+            return bad(
+                "seam_pad",
+                self.seam_pad,
+                format!("at most half the A-lines and a multiple of {}", coarsest.max(8)),
+            );
+        }
+        if self.depth < 32 || !self.depth.is_power_of_two() {
+            return bad("depth", self.depth, "a power of two >= 32".into());
+        }
+        if self.depth_layers() < self.branches {
+            return bad(
+                "depth",
+                self.depth,
+                format!("too shallow for {} branches: each needs a depth-halving layer", self.branches),
+            );
+        }
+        for (name, v) in [("backbone_width", self.backbone_width), ("n0", self.n0), ("nx", self.nx)] {
+            if v == 0 || v > 256 {
+                return bad(name, v, "1 to 256 channels".into());
+            }
+        }
+        Ok(())
     }
 }
 

@@ -12,6 +12,7 @@
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
+use oct_core::params::{Check, Checked};
 use serde::{Deserialize, Serialize};
 
 use crate::data::{Sample, resample, resample_surfaces};
@@ -41,7 +42,15 @@ impl Default for TrainParams {
 
 impl TrainParams {
     /// Checks the learning rates (each in (0, 1)) and the loss weights (finite, >= 0).
-    pub fn check(&self) -> crate::Result<()> {
+    pub fn check(&self) -> crate::Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for TrainParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> crate::Result<()> {
         for (name, lr) in [("lr_stage1", self.lr_stage1), ("lr_stage2", self.lr_stage2)] {
             if !(lr > 0.0 && lr < 1.0) {
                 let expected = "a learning rate in (0, 1)".into();

@@ -7,6 +7,7 @@
 //! Bending is signed so that a positive change moves the probe towards the tissue (the
 //! `+x` / `T[0]` direction of the kinematic models).
 
+use oct_core::params::{Check, Checked};
 use std::f64::consts::PI;
 
 use crate::error::{Error, Result, finite, param};
@@ -131,7 +132,22 @@ impl SafetyLimits {
     }
 
     /// Checks the limits.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+
+    /// Clamps a desired speed into a command that respects every limit.
+    pub fn command(&self, bending: f64, speed: f64, dt: f64, mode: ControlMode) -> Command {
+        let target = (bending + speed * dt).clamp(self.min_bending, self.max_bending);
+        let speed = ((target - bending) / dt).clamp(-self.max_speed, self.max_speed);
+        Command { bending: target, speed, mode }
+    }
+}
+
+impl Check for SafetyLimits {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         param("min_bending", self.min_bending, self.min_bending < self.max_bending, "must be below max_bending")?;
         param("max_bending", self.max_bending, true, "must be finite")?;
         param("max_speed", self.max_speed, self.max_speed > 0.0, "must be positive (rad/s)")?;
@@ -157,13 +173,6 @@ impl SafetyLimits {
             param("out_of_view seek speed", v, v > 0.0 && v <= self.max_speed, "must be in (0, max_speed]")?;
         }
         Ok(())
-    }
-
-    /// Clamps a desired speed into a command that respects every limit.
-    pub fn command(&self, bending: f64, speed: f64, dt: f64, mode: ControlMode) -> Command {
-        let target = (bending + speed * dt).clamp(self.min_bending, self.max_bending);
-        let speed = ((target - bending) / dt).clamp(-self.max_speed, self.max_speed);
-        Command { bending: target, speed, mode }
     }
 }
 
@@ -348,7 +357,15 @@ impl AdaptiveParams {
     }
 
     /// Checks the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for AdaptiveParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         param("kp", self.kp, self.kp >= 0.0, "must be >= 0")?;
         param("kd", self.kd, self.kd >= 0.0, "must be >= 0")?;
         param("mu", self.mu, self.mu >= 0.0, "must be >= 0")?;
@@ -451,7 +468,15 @@ impl TrackingParams {
     }
 
     /// Checks the settings.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for TrackingParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         self.estimator.check()?;
         param(
             "target_ratio",

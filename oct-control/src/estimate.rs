@@ -32,6 +32,7 @@
 //! variance is raised before the update, so the filter follows within two or three frames
 //! instead of the many a constant-velocity model needs.
 
+use oct_core::params::{Check, Checked};
 use std::f64::consts::PI;
 
 use crate::controller::{RobotState, tissue_offset};
@@ -93,7 +94,15 @@ impl EstimatorParams {
     }
 
     /// Checks the settings.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for EstimatorParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         param("sheath_radius", self.sheath_radius, self.sheath_radius > 0.0, "must be positive (m)")?;
         param("field_of_view", self.field_of_view, self.field_of_view > 0.0, "must be positive (m)")?;
         param("accel_noise", self.accel_noise, self.accel_noise > 0.0, "must be positive (m^2/s^3)")?;
@@ -137,7 +146,7 @@ pub struct TissueEstimate {
 /// The Kalman filter on `[x_t, v_t, kappa]` (module docs).
 #[derive(Debug, Clone)]
 pub struct TissueEstimator {
-    params: EstimatorParams,
+    params: Checked<EstimatorParams>,
     x: [f64; 3],
     p: [[f64; 3]; 3],
     initialised: bool,
@@ -150,7 +159,7 @@ pub struct TissueEstimator {
 impl TissueEstimator {
     /// An estimator with checked settings.
     pub fn new(params: EstimatorParams) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         Ok(Self {
             params,
             x: [0.0, 0.0, params.initial_scale],
@@ -175,7 +184,7 @@ impl TissueEstimator {
 
     /// Forgets everything.
     pub fn reset(&mut self) {
-        *self = Self::new(self.params).expect("checked at construction");
+        *self = Self::new(self.params.into_inner()).expect("checked at construction");
     }
 
     /// Probe axis position at time `t` from the history (linear between calls).

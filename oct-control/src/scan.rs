@@ -4,6 +4,7 @@
 use crate::controller::{Command, ContactController, RobotState};
 use crate::error::{Result, finite, param};
 use crate::tactile::TactileEstimate;
+use oct_core::params::{Check, Checked};
 
 /// Translation limits and speed (sec. 4.5: 13 mm at 1.13 mm/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,7 +24,15 @@ impl ScanParams {
     }
 
     /// Checks the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for ScanParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         param("proximal", self.proximal, true, "must be finite")?;
         param("distal", self.distal, self.distal > self.proximal, "must lie beyond the proximal limit")?;
         param("speed", self.speed, self.speed > 0.0, "must be positive (m/s)")?;
@@ -57,7 +66,7 @@ pub struct ScanCommand {
 /// and turns around at the limits. [`ScanLoop`] pairs it with a contact controller.
 #[derive(Debug, Clone)]
 pub struct ScanTranslation {
-    params: ScanParams,
+    params: Checked<ScanParams>,
     phase: ScanPhase,
     passes: usize,
 }
@@ -65,7 +74,7 @@ pub struct ScanTranslation {
 impl ScanTranslation {
     /// Starts towards the distal limit.
     pub fn new(params: ScanParams) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         Ok(Self { params, phase: ScanPhase::ToDistal, passes: 0 })
     }
 

@@ -15,6 +15,7 @@
 //! contact arc. The B-scan is taken as the cross-section normal to the probe with the
 //! probe parallel to the tissue (the probe's tilt is not drawn).
 
+use oct_core::params::{Check, Checked};
 use std::f64::consts::{PI, TAU};
 use std::time::Instant;
 
@@ -56,21 +57,10 @@ pub enum Motion {
 }
 
 impl Motion {
-    fn check(&self) -> Result<()> {
-        match *self {
-            Motion::Static => Ok(()),
-            Motion::Trapezoid { range, speed, dwell } => {
-                param("motion range", range, range > 0.0, "must be positive (m)")?;
-                param("motion speed", speed, speed > 0.0, "must be positive (m/s)")?;
-                param("motion dwell", dwell, dwell >= 0.0, "must be >= 0 (s)")?;
-                Ok(())
-            }
-            Motion::Sinusoid { range, speed } => {
-                param("motion range", range, range > 0.0, "must be positive (m)")?;
-                param("motion speed", speed, speed > 0.0, "must be positive (m/s)")?;
-                Ok(())
-            }
-        }
+    /// Checks the values (the rules are its [`Check`] implementation), naming the first
+    /// one out of range.
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
     }
 
     /// Displacement at time `t` (s), starting at 0 and moving away from the probe.
@@ -103,6 +93,27 @@ impl Motion {
             Motion::Static => 0.0,
             Motion::Sinusoid { range, speed } => 60.0 * (2.0 * speed / range) / TAU,
             Motion::Trapezoid { range, speed, dwell } => 60.0 / (2.0 * (range / speed + dwell)),
+        }
+    }
+}
+
+impl Check for Motion {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
+        match *self {
+            Motion::Static => Ok(()),
+            Motion::Trapezoid { range, speed, dwell } => {
+                param("motion range", range, range > 0.0, "must be positive (m)")?;
+                param("motion speed", speed, speed > 0.0, "must be positive (m/s)")?;
+                param("motion dwell", dwell, dwell >= 0.0, "must be >= 0 (s)")?;
+                Ok(())
+            }
+            Motion::Sinusoid { range, speed } => {
+                param("motion range", range, range > 0.0, "must be positive (m)")?;
+                param("motion speed", speed, speed > 0.0, "must be positive (m/s)")?;
+                Ok(())
+            }
         }
     }
 }
@@ -261,7 +272,17 @@ impl SimParams {
         self.tactile.clone().unwrap_or_else(|| self.default_tactile())
     }
 
-    fn check(&self) -> Result<()> {
+    /// Checks the values (the rules are its [`Check`] implementation), naming the first
+    /// one out of range.
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for SimParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         if self.frames == 0 || self.frames > MAX_FRAMES {
             return Err(Error::InvalidParameter {
                 name: "frames",

@@ -8,6 +8,7 @@
 //! `d_m`, `c` the controller uses, robust to single-frame segmentation outliers and
 //! consistent with eq. 4.5 (`d_m > 0` exactly when `c = 0`).
 
+use oct_core::params::{Check, Checked};
 use std::f64::consts::PI;
 
 use oct_core::SurfaceSet;
@@ -62,7 +63,15 @@ impl TactileParams {
     }
 
     /// Checks the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for TactileParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         param("pixel_size", self.pixel_size, self.pixel_size > 0.0, "must be positive (m)")?;
         param("field_of_view", self.field_of_view, self.field_of_view > 0.0, "must be positive (m)")?;
         param("sheath_radius", self.sheath_radius, self.sheath_radius > 0.0, "must be positive (m)")?;

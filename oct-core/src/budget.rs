@@ -1,6 +1,7 @@
 //! When a training run stops: [`Budget`], shared by the ACE-Net trainer
 //! (`oct_acenet::fit`) and the De-NURD branch trainer (`oct_denurd::cnn::fit`).
 
+use crate::params::{Check, Checked};
 use crate::{Error, Result};
 
 /// Longest time budget accepted: 10 000 minutes (about a week).
@@ -37,15 +38,8 @@ impl Budget {
     }
 
     /// At least one limit; minutes in `(0, MAX_MINUTES]`; steps at least 1.
-    pub fn check(&self) -> Result<()> {
-        match (self.minutes, self.steps) {
-            (None, None) => Err(Error::param("budget", "no limit", "give minutes, steps or both")),
-            (Some(m), _) if !(m > 0.0 && m <= MAX_MINUTES) => {
-                Err(Error::param("budget.minutes", m, format!("must be in (0, {MAX_MINUTES}]")))
-            }
-            (_, Some(0)) => Err(Error::param("budget.steps", 0, "must be >= 1")),
-            _ => Ok(()),
-        }
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
     }
 
     /// The fraction spent after `step` steps and `minutes` minutes: the larger of the two
@@ -59,6 +53,21 @@ impl Budget {
     /// Whether a limit is reached.
     pub fn spent(&self, step: u64, minutes: f64) -> bool {
         self.minutes.is_some_and(|m| minutes >= m) || self.steps.is_some_and(|s| step >= s)
+    }
+}
+
+impl Check for Budget {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
+        match (self.minutes, self.steps) {
+            (None, None) => Err(Error::param("budget", "no limit", "give minutes, steps or both")),
+            (Some(m), _) if !(m > 0.0 && m <= MAX_MINUTES) => {
+                Err(Error::param("budget.minutes", m, format!("must be in (0, {MAX_MINUTES}]")))
+            }
+            (_, Some(0)) => Err(Error::param("budget.steps", 0, "must be >= 1")),
+            _ => Ok(()),
+        }
     }
 }
 

@@ -34,6 +34,7 @@ mod frame;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+pub mod params;
 pub mod path;
 mod surface;
 pub mod synth;

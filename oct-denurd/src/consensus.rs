@@ -34,6 +34,7 @@
 //! anchor: the sheath band if it matches, else the shallowest agreeing tiles (up to
 //! [`ANCHOR_TILES`]); the stabiliser measures its absolute warp there.
 
+use oct_core::params::{Check, Checked};
 use std::sync::Arc;
 
 use ndarray::ArrayView2;
@@ -87,7 +88,15 @@ impl Default for ConsensusParams {
 
 impl ConsensusParams {
     /// Checks the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for ConsensusParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         if !(self.search_fraction > 0.0 && self.search_fraction <= 1.0) {
             return Err(Error::param("search_fraction", self.search_fraction, "must be in (0, 1]"));
         }
@@ -153,7 +162,7 @@ struct CachedReference {
 
 /// Consensus of depth bands (see the module docs).
 pub struct ConsensusRotation {
-    params: ConsensusParams,
+    params: Checked<ConsensusParams>,
     planner: FftPlanner<f32>,
     plans: Option<Plans>,
     cache: Option<CachedReference>,
@@ -183,7 +192,7 @@ impl Default for ConsensusRotation {
 impl ConsensusRotation {
     /// An estimator with checked parameters.
     pub fn new(params: ConsensusParams) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         Ok(Self {
             params,
             planner: FftPlanner::new(),

@@ -64,6 +64,7 @@
 //! last step.
 
 use oct_core::WarpVector;
+use oct_core::params::{Check, Checked};
 
 use crate::{Error, Result};
 
@@ -100,7 +101,17 @@ impl Default for GateParams {
 }
 
 impl GateParams {
-    fn check(&self) -> Result<()> {
+    /// Checks the values (the rules are its [`Check`] implementation), naming the first
+    /// one out of range.
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for GateParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let (lo, hi) = self.confidence;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return Err(Error::param("gate.confidence", format!("{lo}..{hi}"), "needs finite c_low < c_high"));
@@ -195,7 +206,23 @@ impl Default for FusionParams {
 
 impl FusionParams {
     /// Validates the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+
+    fn gain_factor(&self, quality: f32) -> f32 {
+        match self.adapt {
+            Some((lo, hi)) if quality.is_finite() => ((quality - lo) / (hi - lo)).clamp(0.0, 1.0),
+            Some(_) => 0.0,
+            None => 1.0,
+        }
+    }
+}
+
+impl Check for FusionParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         if !(0.0..=1.0).contains(&self.kp) {
             return Err(Error::param("kp", self.kp, "must be in [0, 1]"));
         }
@@ -217,14 +244,6 @@ impl FusionParams {
         }
         Ok(())
     }
-
-    fn gain_factor(&self, quality: f32) -> f32 {
-        match self.adapt {
-            Some((lo, hi)) if quality.is_finite() => ((quality - lo) / (hi - lo)).clamp(0.0, 1.0),
-            Some(_) => 0.0,
-            None => 1.0,
-        }
-    }
 }
 
 /// The innovation gate's state.
@@ -244,7 +263,7 @@ struct GateState {
 /// The PI complementary filter's state.
 #[derive(Debug, Clone)]
 pub struct PiFusion {
-    params: FusionParams,
+    params: Checked<FusionParams>,
     integral: Vec<f32>,
     previous: Option<WarpVector>,
     prev_absolute: Option<WarpVector>,
@@ -254,7 +273,7 @@ pub struct PiFusion {
 impl PiFusion {
     /// A filter with validated parameters.
     pub fn new(params: FusionParams) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         Ok(Self { params, integral: Vec::new(), previous: None, prev_absolute: None, gate: GateState::default() })
     }
 

@@ -40,6 +40,7 @@
 //! # Ok::<(), oct_denurd::Error>(())
 //! ```
 
+use oct_core::params::{Check, Checked};
 use std::borrow::Cow;
 use std::f64::consts::TAU;
 use std::path::Path;
@@ -113,11 +114,19 @@ impl RulerModel {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for RulerModel {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let finite_pos = |name: &'static str, v: f64, hi: f64| {
             if v.is_finite() && v > 0.0 && v <= hi {
                 Ok(())

@@ -7,6 +7,7 @@
 //!         F̂_k = correct(F_k, P̂_k)
 //! ```
 
+use oct_core::params::{Check, Checked};
 use std::time::Instant;
 
 use ndarray::{Array2, ArrayView2, s};
@@ -86,7 +87,20 @@ impl Pullback {
     }
 
     /// Checks that the start and speed are finite and the frame period positive.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+
+    /// Lens position of frame `k` (m).
+    pub fn position(&self, k: usize) -> f64 {
+        self.start_m + k as f64 * self.speed_m_s * self.frame_period_s
+    }
+}
+
+impl Check for Pullback {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         if !(self.start_m.is_finite()
             && self.speed_m_s.is_finite()
             && self.frame_period_s.is_finite()
@@ -99,11 +113,6 @@ impl Pullback {
             ));
         }
         Ok(())
-    }
-
-    /// Lens position of frame `k` (m).
-    pub fn position(&self, k: usize) -> f64 {
-        self.start_m + k as f64 * self.speed_m_s * self.frame_period_s
     }
 }
 

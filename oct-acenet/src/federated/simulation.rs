@@ -19,6 +19,7 @@
 //! the pixel loss only, lr 1e-3), later rounds its fine-tuning (lr 1e-4), in every strategy
 //! alike. The `fed-sim` example is the command line over this module.
 
+use oct_core::params::{Check, Checked};
 use std::path::Path;
 
 use burn::prelude::*;
@@ -67,13 +68,8 @@ impl Default for SimulationParams {
 
 impl SimulationParams {
     /// Refuses zero rounds, local epochs or batch.
-    pub fn check(&self) -> Result<()> {
-        for (name, v) in [("rounds", self.rounds), ("local_epochs", self.local_epochs), ("batch", self.batch)] {
-            if v == 0 {
-                return Err(Error::InvalidParameter { name, value: "0".into(), expected: "at least 1".into() });
-            }
-        }
-        Ok(())
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
     }
 
     /// The name a run of `strategy` is reported under (`partial-bn` for PartialFed with the
@@ -84,6 +80,19 @@ impl SimulationParams {
         } else {
             strategy.name().to_string()
         }
+    }
+}
+
+impl Check for SimulationParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
+        for (name, v) in [("rounds", self.rounds), ("local_epochs", self.local_epochs), ("batch", self.batch)] {
+            if v == 0 {
+                return Err(Error::InvalidParameter { name, value: "0".into(), expected: "at least 1".into() });
+            }
+        }
+        Ok(())
     }
 }
 

@@ -4,6 +4,7 @@
 //! Default lengths (assumptions typical of 40 - 60 MHz coronary IVUS): imaging range 5 mm,
 //! catheter radius 0.45 mm, lumen about 1.6 mm, intima 0.15 mm, media 0.2 mm.
 
+use crate::params::{Check, Checked};
 use std::f64::consts::TAU;
 
 use ndarray::{Array2, Axis};
@@ -73,7 +74,17 @@ impl Default for IvusParams {
 }
 
 impl IvusParams {
-    fn check(&self) -> Result<()> {
+    /// Checks the values (the rules are its [`Check`] implementation), naming the first
+    /// one out of range.
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for IvusParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         positive("range_m", self.range_m)?;
         positive("catheter_radius_m", self.catheter_radius_m)?;
         if self.lumen_radius_m <= self.catheter_radius_m || !self.lumen_radius_m.is_finite() {
@@ -108,7 +119,7 @@ pub struct IvusScene {
     n_alines: usize,
     depth: usize,
     seed: u64,
-    params: IvusParams,
+    params: Checked<IvusParams>,
     shape: Harmonics,
     ecc_theta: f64,
     plaque_theta: f64,
@@ -135,7 +146,7 @@ impl IvusScene {
     /// ```
     pub fn new(n_alines: usize, depth: usize, seed: u64, params: IvusParams) -> Result<Self> {
         check_size(n_alines, depth)?;
-        params.check()?;
+        let params = params.check()?;
         let mut rng = Rng::new(seed);
         let shape = Harmonics::draw(&mut rng, params.lumen_irregularity_m, 2, 6, 0.0);
         let ecc_theta = rng.range(0.0, TAU);

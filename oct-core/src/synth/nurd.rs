@@ -13,6 +13,7 @@
 //! All images here are display images in `[0, 1]`; noise is applied after distortion, as
 //! the acquisition would.
 
+use crate::params::{Check, Checked};
 use ndarray::Array2;
 
 use super::{OctScene, Rng, ScattererField, SceneImage};
@@ -88,11 +89,19 @@ impl NurdParams {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Validates the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for NurdParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let fin = |name: &'static str, v: f32, max: f32| {
             if v.is_finite() && (0.0..=max).contains(&v) {
                 Ok(())

@@ -7,6 +7,7 @@
 //! range 2.5 mm from the probe axis, sheath 0.40 - 0.50 mm, lumen about 0.9 mm, mucosa
 //! 0.30 mm, submucosa 0.35 mm; attenuation 5, 3 and 6 mm^-1.
 
+use crate::params::{Check, Checked};
 use std::f64::consts::TAU;
 
 use ndarray::{Array2, Axis};
@@ -202,7 +203,17 @@ impl OctParams {
         p
     }
 
-    fn check(&self) -> Result<()> {
+    /// Checks the values (the rules are its [`Check`] implementation), naming the first
+    /// one out of range.
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for OctParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         positive("range_m", self.range_m)?;
         non_negative("sheath_inner_m", self.sheath_inner_m)?;
         non_negative("lumen_radius_m", self.lumen_radius_m)?;

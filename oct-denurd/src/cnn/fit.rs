@@ -36,6 +36,7 @@
 //! # Ok(()) }
 //! ```
 
+use oct_core::params::{Check, Checked};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -101,7 +102,23 @@ impl FitParams {
     }
 
     /// Checks the plan.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+
+    fn val_offset(&self) -> u64 {
+        VALIDATION_SEED_OFFSET + self.seed * 10_000
+    }
+
+    fn train_offset(&self) -> u64 {
+        TRAIN_SEED_OFFSET + self.seed * 100_000
+    }
+}
+
+impl Check for FitParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         self.budget.check()?;
         if self.schedule.stages.is_empty()
             || self.schedule.stages.iter().any(|s| s.batch == 0 || s.lr.is_nan() || s.lr <= 0.0)
@@ -122,15 +139,7 @@ impl FitParams {
             (_, Some(0)) => return Err(Error::param("val_every_steps", 0, "must be >= 1")),
             _ => {}
         }
-        self.data.check()
-    }
-
-    fn val_offset(&self) -> u64 {
-        VALIDATION_SEED_OFFSET + self.seed * 10_000
-    }
-
-    fn train_offset(&self) -> u64 {
-        TRAIN_SEED_OFFSET + self.seed * 100_000
+        self.data.check_values()
     }
 }
 

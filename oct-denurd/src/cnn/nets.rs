@@ -29,6 +29,7 @@ use burn::module::Param;
 use burn::nn::conv::Conv2d;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
+use oct_core::params::{Check, Checked};
 use serde::{Deserialize, Serialize};
 
 use super::blocks::{Cbr, linear_conv, local_soft_argmax, soft_argmax, up2_alines};
@@ -60,23 +61,12 @@ impl WarpNetConfig {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks the sizes.
-    pub fn check(&self) -> Result<()> {
-        if !(4..=256).contains(&self.window) {
-            return Err(Error::param("window", self.window, "the network reads windows of 4 to 256 shifts"));
-        }
-        if !self.seam_pad.is_multiple_of(4) || self.seam_pad > 128 {
-            return Err(Error::param("seam_pad", self.seam_pad, "a multiple of 4, at most 128"));
-        }
-        for (n, v) in [("width1", self.width1), ("width2", self.width2)] {
-            if !(1..=128).contains(&v) {
-                return Err(Error::param(n, v, "1 to 128 channels"));
-            }
-        }
-        Ok(())
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
     }
 
     /// A freshly initialised network (He initialisation; the final 3x1 convolution starts
@@ -106,6 +96,25 @@ impl WarpNetConfig {
             fuse,
             window: self.window,
         })
+    }
+}
+
+impl Check for WarpNetConfig {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
+        if !(4..=256).contains(&self.window) {
+            return Err(Error::param("window", self.window, "the network reads windows of 4 to 256 shifts"));
+        }
+        if !self.seam_pad.is_multiple_of(4) || self.seam_pad > 128 {
+            return Err(Error::param("seam_pad", self.seam_pad, "a multiple of 4, at most 128"));
+        }
+        for (n, v) in [("width1", self.width1), ("width2", self.width2)] {
+            if !(1..=128).contains(&v) {
+                return Err(Error::param(n, v, "1 to 128 channels"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -232,29 +241,12 @@ impl RotationNetConfig {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks the sizes.
-    pub fn check(&self) -> Result<()> {
-        if !(self.crop_fraction.is_finite() && self.crop_fraction > 0.0 && self.crop_fraction <= 1.0) {
-            return Err(Error::param("crop_fraction", self.crop_fraction, "in (0, 1]"));
-        }
-        if !(2..=256).contains(&self.crop_rows) {
-            return Err(Error::param("crop_rows", self.crop_rows, "2 to 256 rows"));
-        }
-        if !(1..=64).contains(&self.radius) {
-            return Err(Error::param("radius", self.radius, "1 to 64 A-lines"));
-        }
-        if !self.seam_pad.is_multiple_of(4) || self.seam_pad < self.radius || self.seam_pad > 128 {
-            return Err(Error::param("seam_pad", self.seam_pad, "a multiple of 4 in radius..=128"));
-        }
-        for (n, v) in [("features", self.features), ("width", self.width)] {
-            if !(1..=128).contains(&v) {
-                return Err(Error::param(n, v, "1 to 128 channels"));
-            }
-        }
-        Ok(())
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
     }
 
     /// A freshly initialised network (He initialisation; the fully connected layer starts as
@@ -281,6 +273,31 @@ impl RotationNetConfig {
             fc,
             radius: self.radius,
         })
+    }
+}
+
+impl Check for RotationNetConfig {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
+        if !(self.crop_fraction.is_finite() && self.crop_fraction > 0.0 && self.crop_fraction <= 1.0) {
+            return Err(Error::param("crop_fraction", self.crop_fraction, "in (0, 1]"));
+        }
+        if !(2..=256).contains(&self.crop_rows) {
+            return Err(Error::param("crop_rows", self.crop_rows, "2 to 256 rows"));
+        }
+        if !(1..=64).contains(&self.radius) {
+            return Err(Error::param("radius", self.radius, "1 to 64 A-lines"));
+        }
+        if !self.seam_pad.is_multiple_of(4) || self.seam_pad < self.radius || self.seam_pad > 128 {
+            return Err(Error::param("seam_pad", self.seam_pad, "a multiple of 4 in radius..=128"));
+        }
+        for (n, v) in [("features", self.features), ("width", self.width)] {
+            if !(1..=128).contains(&v) {
+                return Err(Error::param(n, v, "1 to 128 channels"));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -25,6 +25,7 @@ use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use ndarray::{Array2, ArrayView2};
+use oct_core::params::{Check, Checked};
 use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::NoiseParams;
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
@@ -118,11 +119,19 @@ impl DataParams {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks the sizes.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for DataParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         if self.alines < 64 || self.depth < 32 {
             return Err(Error::param("data size", format!("{}x{}", self.alines, self.depth), "at least 64 x 32"));
         }

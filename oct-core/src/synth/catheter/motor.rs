@@ -22,6 +22,7 @@
 //! The distal speed is kept above `0.05 omega0`, so `theta` is strictly increasing, as a
 //! physical rotation is, and every warp it produces is invertible.
 
+use crate::params::{Check, Checked};
 use std::f64::consts::TAU;
 
 use super::super::{Rng, in_range};
@@ -108,11 +109,19 @@ impl MotorNurd {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks the parameters.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for MotorNurd {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let rng = in_range;
         let slope: f64 = self.periodic.iter().map(|&(k, a, _)| k as f64 * a.abs()).sum();
         for &(k, a, p) in &self.periodic {

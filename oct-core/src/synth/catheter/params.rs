@@ -2,6 +2,7 @@
 //! distributions (SI units: m, s, rad; intensities linear, the strongest specular
 //! reflector about 1).
 
+use crate::params::{Check, Checked};
 use std::f64::consts::{PI, TAU};
 
 use super::super::oct::Layer;
@@ -696,12 +697,20 @@ impl CatheterParams {
     /// The old name of [`Self::check`].
     #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
     pub fn validate(&self) -> Result<()> {
-        self.check()
+        self.check_values()
     }
 
     /// Checks every parameter (ranges that keep the simulation physical and its cost
     /// bounded).
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(self.clone())
+    }
+}
+
+impl Check for CatheterParams {
+    type Error = crate::Error;
+
+    fn check_values(&self) -> Result<()> {
         let w = &self.wall;
         let range = in_range;
         range("wall.lumen_radius_m", w.lumen_radius_m, 0.05 * MM, 50.0 * MM)?;
