@@ -53,7 +53,7 @@ use crate::net::{AceNet, AceNetConfig};
 use crate::train::{Batch, Stage, TrainParams, Trainer};
 use crate::{Error, Result, SurfaceEncoder};
 use oct_core::FrameView;
-use oct_core::io::{WriteMode, write_text};
+use oct_core::io::{WriteMode, write_json, write_text};
 use oct_core::synth::Rng;
 
 /// Seeds of the validation set of generated data (training draws from `seed << 32`).
@@ -406,9 +406,7 @@ impl Manifest {
 
     /// Writes `manifest.json` (pretty JSON) into `dir`, replacing one that is there.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let path = dir.join("manifest.json");
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::model(&path, e.to_string()))?;
-        Ok(write_text(&path, &text, WriteMode::Overwrite)?)
+        Ok(write_json(dir.join("manifest.json"), self, WriteMode::Overwrite)?)
     }
 }
 
@@ -508,6 +506,24 @@ pub enum FitEvent<'a> {
         /// The whole run so far.
         progress: &'a Progress,
     },
+}
+
+/// The fields in which the configuration `held` differs from `asked`, in words:
+/// `alines 128 (asked for 256), branches 2 (asked for 1)`.
+fn config_difference(held: &AceNetConfig, asked: &AceNetConfig) -> String {
+    let (Ok(serde_json::Value::Object(h)), Ok(serde_json::Value::Object(a))) =
+        (serde_json::to_value(held), serde_json::to_value(asked))
+    else {
+        return "the configurations differ".into();
+    };
+    let fields: Vec<String> = h
+        .iter()
+        .filter_map(|(k, v)| {
+            let w = a.get(k).unwrap_or(&serde_json::Value::Null);
+            (v != w).then(|| format!("{k} {v} (asked for {w})"))
+        })
+        .collect();
+    if fields.is_empty() { "the configurations differ".into() } else { fields.join(", ") }
 }
 
 impl Trainer {
@@ -613,11 +629,9 @@ impl Trainer {
         std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
         save_model(&self.cfg, model, dir, true)?;
         self.save_optimizer(&dir.join(OPTIMIZER_FILE))?;
-        let path = dir.join(PROGRESS_FILE);
-        let json = serde_json::to_string(progress).map_err(|e| Error::model(&path, e.to_string()))?;
         // An overwrite goes through a temporary file and a rename, so an interrupted write
         // leaves the previous progress.
-        Ok(write_text(&path, &json, WriteMode::Overwrite)?)
+        Ok(write_json(dir.join(PROGRESS_FILE), progress, WriteMode::Overwrite)?)
     }
 
     /// Restores a checkpoint written by [`Trainer::fit`] or [`Trainer::save_checkpoint`]:
@@ -675,15 +689,15 @@ impl Trainer {
             Start::Resume(dir) => {
                 let (t, p) = Trainer::resume(dir, params, device)?;
                 if t.cfg != cfg {
-                    let expected = format!("a checkpoint of the configuration asked for ({cfg:?})");
-                    return refuse("checkpoint", format!("{} holds {:?}", dir.display(), t.cfg), expected);
+                    let held = format!("{}, whose network differs: {}", dir.display(), config_difference(&t.cfg, &cfg));
+                    return refuse("checkpoint", held, "a checkpoint of the network asked for".into());
                 }
                 Ok((t, p))
             }
             Start::From(enc) => {
                 if enc.config().objects != cfg.objects {
-                    let expected = format!("a model of the objects {:?}", cfg.objects);
-                    return refuse("init", format!("a model of {:?}", enc.config().objects), expected);
+                    let expected = format!("a model of the objects {}", cfg.objects.join(", "));
+                    return refuse("init", format!("a model of {}", enc.config().objects.join(", ")), expected);
                 }
                 let t = Trainer::from_model(enc.config().clone(), enc.model().clone(), params, device);
                 Ok((t, Progress::default()))

@@ -318,11 +318,15 @@ fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
         let other = AceNetConfig { presence: false, ..cfg.clone() };
         let e = Trainer::start(Start::Resume(&dir.join("b")), other, params.clone(), &dev).err().expect("refused");
         assert!(matches!(e, Error::InvalidParameter { name: "checkpoint", .. }), "{e}");
+        // The refusal names the field that differs, in words, not the whole configuration.
+        assert!(e.to_string().contains("presence true (asked for false)"), "{e}");
+        assert!(!e.to_string().contains("AceNetConfig"), "{e}");
         let (_, at) = Trainer::start(Start::Resume(&dir.join("b")), cfg.clone(), params.clone(), &dev).unwrap();
         assert_eq!(at.step, 4);
         let ivus = AceNetEncoder::shipped(Task::Ivus).unwrap();
         let e = Trainer::start(Start::From(Box::new(ivus)), cfg.clone(), params, &dev).err().expect("refused");
         assert!(matches!(e, Error::InvalidParameter { name: "init", .. }), "{e}");
+        assert!(e.to_string().contains("a model of catheter, lumen"), "{e}");
     }
     for (a, b) in v.mbd_px.iter().zip(&v4.mbd_px) {
         assert!((a - b).abs() < 1e-3 * b.abs().max(1.0), "resumed {a} vs straight {b}");

@@ -7,7 +7,7 @@
 //! warps, evaluation metrics, and the trainers' shared [`budget::Budget`].
 //!
 //! Features: `dicom` (default) reads DICOM IVOCT / IVUS input; `serde` derives
-//! `Serialize` / `Deserialize` for [`budget::Budget`].
+//! `Serialize` / `Deserialize` for [`budget::Budget`] and adds `io::write_json`.
 //!
 //! Conventions (one meaning everywhere; see `docs/architecture.md`):
 //! - a polar frame is `(n_alines, depth)`, axis 0 circular, depth sample 0 at the probe;

@@ -355,3 +355,22 @@ fn imagej_metadata_round_trips_and_bad_units_are_refused() {
     // The same refusal to overwrite as every writer.
     assert!(matches!(write_imagej(&p, stack.view(), &meta, WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
 }
+
+/// `write_json` writes what serde reads back, refuses to replace a file unless asked, and
+/// replaces it atomically when asked.
+#[cfg(feature = "serde")]
+#[test]
+fn json_is_written_new_or_replaced_on_request() {
+    use oct_core::budget::Budget;
+    use oct_core::io::write_json;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("budget.json");
+    write_json(&path, &Budget::steps(12), WriteMode::CreateNew).unwrap();
+    let back: Budget = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(back, Budget::steps(12));
+    assert!(matches!(write_json(&path, &Budget::steps(3), WriteMode::CreateNew), Err(Error::WouldOverwrite { .. })));
+    write_json(&path, &Budget::minutes(2.0), WriteMode::Overwrite).unwrap();
+    let back: Budget = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(back, Budget::minutes(2.0));
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left");
+}

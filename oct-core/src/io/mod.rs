@@ -431,6 +431,15 @@ pub fn write_text(path: impl AsRef<Path>, text: &str, mode: WriteMode) -> Result
     write_file(path, mode, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(path, e)))
 }
 
+/// Writes `value` as pretty JSON to `path` under `mode` (a new file, or an atomic
+/// replacement); a value serde cannot write is an [`Error::Io`] naming the file.
+/// Feature `serde`.
+#[cfg(feature = "serde")]
+pub fn write_json<T: serde::Serialize + ?Sized>(path: impl AsRef<Path>, value: &T, mode: WriteMode) -> Result<()> {
+    let path = path.as_ref();
+    write_file(path, mode, |w| serde_json::to_writer_pretty(w, value).map_err(|e| Error::io(path, e.into())))
+}
+
 /// Opens `path` for writing under `mode`, runs `body`, and finishes the file: a new file is
 /// removed again if `body` fails; an overwrite goes through a temporary file and a rename.
 pub(crate) fn write_file(

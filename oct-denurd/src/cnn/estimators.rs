@@ -35,6 +35,16 @@ pub enum ModelConfig {
     Rotation(RotationNetConfig),
 }
 
+impl ModelConfig {
+    /// The branch this configuration is a network of.
+    pub fn branch(&self) -> super::train::Branch {
+        match self {
+            ModelConfig::Warp(_) => super::train::Branch::A,
+            ModelConfig::Rotation(_) => super::train::Branch::B,
+        }
+    }
+}
+
 fn parse_config(text: &str, name: &str) -> Result<ModelConfig> {
     serde_json::from_str(text).map_err(|e| Error::model(name, format!("config.json: {e}")))
 }

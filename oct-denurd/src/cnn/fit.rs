@@ -53,7 +53,7 @@ use super::train::{
     generate_clip, optimizer, rotation_samples, rotation_set, warp_samples, warp_set,
 };
 use crate::{Error, Result};
-use oct_core::io::{WriteMode, write_text};
+use oct_core::io::{WriteMode, write_json};
 use oct_core::synth::Rng;
 
 /// The Adam state's file in a checkpoint folder.
@@ -268,10 +268,7 @@ impl Manifest {
     /// configuration and what `progress` counted. The provenance fields are left empty
     /// (`lr_scale` 1), for the caller to fill in with struct update syntax.
     pub fn of_run(plan: &FitParams, model: &ModelConfig, progress: &Progress) -> Self {
-        let branch = match model {
-            ModelConfig::Warp(_) => Branch::A,
-            ModelConfig::Rotation(_) => Branch::B,
-        };
+        let branch = model.branch();
         Manifest {
             branch: branch.to_string(),
             command: String::new(),
@@ -302,9 +299,7 @@ impl Manifest {
 
     /// Writes `manifest.json` (pretty JSON) into `dir`, replacing one that is there.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let path = dir.join("manifest.json");
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::model(path.display(), e.to_string()))?;
-        Ok(write_text(&path, &text, WriteMode::Overwrite)?)
+        Ok(write_json(dir.join("manifest.json"), self, WriteMode::Overwrite)?)
     }
 }
 
@@ -433,10 +428,7 @@ impl BranchTrainer {
 
     /// The branch trained.
     pub fn branch(&self) -> Branch {
-        match self.model {
-            ModelConfig::Warp(_) => Branch::A,
-            ModelConfig::Rotation(_) => Branch::B,
-        }
+        self.model.branch()
     }
 
     /// The network and its configuration.
@@ -458,11 +450,7 @@ impl BranchTrainer {
         self.save_model(dir)?;
         let opt = dir.join(OPTIMIZER_FILE);
         self.optim.to_record().save(&opt).map_err(|e| Error::model(opt.display(), e.to_string()))?;
-        let json = serde_json::to_string(progress).map_err(|e| Error::model(dir.display(), e.to_string()))?;
-        let tmp = dir.join(format!("{PROGRESS_FILE}.tmp"));
-        std::fs::write(&tmp, json).map_err(|source| Error::Io { path: tmp.to_path_buf(), source })?;
-        let path = dir.join(PROGRESS_FILE);
-        std::fs::rename(&tmp, &path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
+        Ok(write_json(dir.join(PROGRESS_FILE), progress, WriteMode::Overwrite)?)
     }
 
     /// The fixed validation set of `plan`.
