@@ -208,13 +208,13 @@ fn check_inputs(tactile: &TactileEstimate, robot: &RobotState, dt: f64) -> Resul
 #[derive(Debug, Clone)]
 pub struct FixedBending {
     bending: f64,
-    limits: SafetyLimits,
+    limits: Checked<SafetyLimits>,
 }
 
 impl FixedBending {
     /// Holds `bending` (rad), which must lie within the limits.
     pub fn new(bending: f64, limits: SafetyLimits) -> Result<Self> {
-        limits.check()?;
+        let limits = limits.check()?;
         param(
             "bending",
             bending,
@@ -526,14 +526,14 @@ pub enum AdaptiveLaw {
 #[derive(Debug, Clone)]
 enum LawState {
     Thesis {
-        params: AdaptiveParams,
+        params: Checked<AdaptiveParams>,
         target: f64,
         previous_error: Option<f64>,
         tissue_position: Option<f64>,
         tissue_velocity: f64,
     },
     Tracking {
-        params: TrackingParams,
+        params: Checked<TrackingParams>,
         estimator: Box<TissueEstimator>,
         integral: f64,
         last_tip: f64,
@@ -559,7 +559,7 @@ enum LawState {
 /// proxy, and hold-then-back-off (or seek) when the tissue is lost or perception fails.
 #[derive(Debug, Clone)]
 pub struct AdaptiveContact {
-    limits: SafetyLimits,
+    limits: Checked<SafetyLimits>,
     lost: usize,
     law: LawState,
 }
@@ -574,8 +574,7 @@ impl Default for AdaptiveContact {
 impl AdaptiveContact {
     /// The thesis' law (eq. 4.6 - 4.9) with checked parameters and limits.
     pub fn new(params: AdaptiveParams, limits: SafetyLimits) -> Result<Self> {
-        params.check()?;
-        limits.check()?;
+        let (params, limits) = (params.check()?, limits.check()?);
         Ok(Self {
             limits,
             lost: 0,
@@ -591,8 +590,7 @@ impl AdaptiveContact {
 
     /// The tracking law with checked parameters and limits.
     pub fn tracking(params: TrackingParams, limits: SafetyLimits) -> Result<Self> {
-        params.check()?;
-        limits.check()?;
+        let (params, limits) = (params.check()?, limits.check()?);
         let estimator = Box::new(TissueEstimator::new(params.estimator)?);
         Ok(Self { limits, lost: 0, law: LawState::Tracking { params, estimator, integral: 0.0, last_tip: 0.0 } })
     }
@@ -608,8 +606,8 @@ impl AdaptiveContact {
     /// The law and its parameters.
     pub fn law(&self) -> AdaptiveLaw {
         match &self.law {
-            LawState::Thesis { params, .. } => AdaptiveLaw::Thesis(*params),
-            LawState::Tracking { params, .. } => AdaptiveLaw::Tracking(*params),
+            LawState::Thesis { params, .. } => AdaptiveLaw::Thesis(*params.get()),
+            LawState::Tracking { params, .. } => AdaptiveLaw::Tracking(*params.get()),
         }
     }
 

@@ -528,7 +528,7 @@ struct Pending {
 /// The simulator; [`Simulator::run`] is the usual entry point, [`Simulator::step`] advances
 /// one frame for programs that drive the loop themselves.
 pub struct Simulator {
-    config: SimParams,
+    config: Checked<SimParams>,
     robot: EndoscopeWithArm,
     contact: ContactModel,
     scene: OctScene,
@@ -550,7 +550,7 @@ pub struct Simulator {
 impl Simulator {
     /// Sets up the robot, the phantom and the imaging for `config`.
     pub fn new(config: SimParams) -> Result<Self> {
-        config.check()?;
+        let config = config.check()?;
         let robot = EndoscopeWithArm::endoscope_with_arm(
             EndoscopeParams::stras().build()?,
             ArmParams::stras().build()?,

@@ -306,7 +306,7 @@ enum Source {
 /// Generates a distorted video frame by frame; an `Iterator` of `Result<VideoFrame>`.
 pub struct NurdGenerator {
     source: Source,
-    params: NurdParams,
+    params: Checked<NurdParams>,
     mode: VideoMode,
     rng: Rng,
     seed: u64,
@@ -330,7 +330,7 @@ impl NurdGenerator {
         pb: PullbackParams,
         seed: u64,
     ) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         if frames == 0 {
             return Err(Error::param("frames", 0, "must be at least 1"));
         }
@@ -362,7 +362,7 @@ impl NurdGenerator {
         params: NurdParams,
         seed: u64,
     ) -> Result<Self> {
-        params.check()?;
+        let params = params.check()?;
         if mode != VideoMode::Noise {
             return Err(Error::param("mode", format!("{mode:?}"), "a fixed image supports only VideoMode::Noise"));
         }

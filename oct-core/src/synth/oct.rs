@@ -282,7 +282,7 @@ pub struct OctScene {
     n_alines: usize,
     depth: usize,
     seed: u64,
-    params: OctParams,
+    params: Checked<OctParams>,
     folds: Harmonics,
     thick: [Harmonics; 3],
     polyps: Vec<Polyp>,
@@ -314,8 +314,8 @@ impl OctSceneBuilder {
     /// Validates the parameters and draws the geometry.
     pub fn build(self) -> Result<OctScene> {
         check_size(self.n_alines, self.depth)?;
-        self.params.check()?;
-        let p = &self.params;
+        let params = self.params.check()?;
+        let p = &params;
         let mut rng = Rng::new(self.seed);
         let folds = Harmonics::draw(&mut rng, p.fold_amplitude_m, 3, 9, 600.0);
         let thick = [0, 1, 2].map(|_| Harmonics::draw(&mut rng, p.thickness_variation, 1, 4, 300.0));
@@ -334,7 +334,7 @@ impl OctSceneBuilder {
             n_alines: self.n_alines,
             depth: self.depth,
             seed: self.seed,
-            params: self.params,
+            params,
             folds,
             thick,
             polyps,

@@ -42,6 +42,7 @@ mod params;
 mod scene;
 pub mod training;
 
+use crate::params::Checked;
 use std::f64::consts::TAU;
 
 use ndarray::{Array2, Axis, Zip};
@@ -128,7 +129,7 @@ struct ALineTruth {
 /// [`CatheterSim::next_frame`] (or the iterator, which never ends: use `take`).
 #[derive(Debug, Clone)]
 pub struct CatheterSim {
-    params: CatheterParams,
+    params: Checked<CatheterParams>,
     n: usize,
     depth: usize,
     scene: Scene,
@@ -153,7 +154,7 @@ impl CatheterSim {
     /// scatterers, the motor's randomness and the noise (each from its own stream).
     pub fn new(params: CatheterParams, n_alines: usize, depth: usize, seed: u64) -> Result<Self> {
         check_size(n_alines, depth)?;
-        params.check()?;
+        let params = params.check()?;
         let o = &params.optics;
         let dr = o.range_m / depth as f64;
         let r0 = o.start_radius_m;
