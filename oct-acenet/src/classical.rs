@@ -31,7 +31,7 @@
 
 use ndarray::{Array2, ArrayView2};
 use oct_core::params::{Check, Checked};
-use oct_core::path::CircularPathSearch;
+use oct_core::path::{CircularPathSearch, parabolic_offset};
 use oct_core::{FrameView, Surface, SurfaceSet};
 
 use crate::metrics::SheathTissue;
@@ -263,7 +263,7 @@ fn outer_boundary(frame: &ArrayView2<'_, f32>, step: &[usize], w: usize, na: usi
             let dip = m3[lo..k.saturating_sub(1).max(lo + 1)].iter().copied().fold(f32::INFINITY, f32::min);
             let line = top - inside > 0.5 * (top - outside) || m3[k] - dip > 0.4 * (m3[k] - outside);
             if line && k > lo && k + 1 < hi {
-                return k as f32 + parabola(m[k - 1], m[k], m[k + 1]);
+                return k as f32 + parabolic_offset(m[k - 1], m[k], m[k + 1]);
             }
             let level = 0.5 * (inside.max(top.min(inside + (top - inside) * 0.5)) + outside);
             for j in k..hi.saturating_sub(1) {
@@ -274,12 +274,6 @@ fn outer_boundary(frame: &ArrayView2<'_, f32>, step: &[usize], w: usize, na: usi
             d as f32 - 0.5
         })
         .collect()
-}
-
-/// Parabolic sub-pixel offset of a maximum at `k` of `v` (in [-0.5, 0.5]).
-fn parabola(vm: f32, v0: f32, vp: f32) -> f32 {
-    let den = vm - 2.0 * v0 + vp;
-    if den < 0.0 { (0.5 * (vm - vp) / den).clamp(-0.5, 0.5) } else { 0.0 }
 }
 
 /// Circular least-cost path over `depth` position states (`oct_core::path`): moves of up

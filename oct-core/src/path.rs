@@ -84,6 +84,24 @@ impl CircularPath {
     }
 }
 
+/// Sub-pixel offset of a discrete maximum: the vertex of the parabola through the samples
+/// `left`, `centre`, `right` at -1, 0 and +1, in `[-0.5, 0.5]`; 0 when they do not bend
+/// down (a flat or rising triple has no maximum between them). The refinement behind the
+/// sub-pixel paths and correlation peaks of `oct-denurd` and `oct-acenet`.
+///
+/// ```
+/// use oct_core::path::parabolic_offset;
+/// // Samples of -(x - 0.25)^2 at -1, 0, 1: the vertex is at 0.25.
+/// let f = |x: f32| -(x - 0.25) * (x - 0.25);
+/// assert!((parabolic_offset(f(-1.0), f(0.0), f(1.0)) - 0.25).abs() < 1e-6);
+/// assert_eq!(parabolic_offset(1.0, 1.0, 1.0), 0.0);
+/// ```
+#[inline]
+pub fn parabolic_offset(left: f32, centre: f32, right: f32) -> f32 {
+    let den = left - 2.0 * centre + right;
+    if den < 0.0 { (0.5 * (left - right) / den).clamp(-0.5, 0.5) } else { 0.0 }
+}
+
 impl CircularPathSearch {
     /// Finds the least-cost path through `cost` (`(n_rows, n_states)`). Cells may be
     /// `+inf` (a forbidden state); NaN and `-inf` are refused, as are an empty table and

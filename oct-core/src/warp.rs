@@ -152,6 +152,13 @@ pub(crate) fn circular_taps(position: f64, n: usize) -> (usize, usize, f32) {
 }
 
 /// Shortest signed circular difference `a - b` on a circle of `n` A-lines, in `[-n/2, n/2)`.
+///
+/// ```
+/// use oct_core::warp::circular_diff;
+/// assert_eq!(circular_diff(1.0, 99.0, 100), 2.0);
+/// assert_eq!(circular_diff(99.0, 1.0, 100), -2.0);
+/// assert_eq!(circular_diff(50.0, 0.0, 100), -50.0);
+/// ```
 pub fn circular_diff(a: f32, b: f32, n: usize) -> f32 {
     let nf = n as f32;
     (a - b + nf / 2.0).rem_euclid(nf) - nf / 2.0

@@ -34,14 +34,16 @@
 //! anchor: the sheath band if it matches, else the shallowest agreeing tiles (up to
 //! [`ANCHOR_TILES`]); the stabiliser measures its absolute warp there.
 
-use oct_core::params::{Check, Checked};
 use std::sync::Arc;
 
 use ndarray::ArrayView2;
-use rustfft::num_complex::Complex32;
-use rustfft::{Fft, FftPlanner};
+use oct_core::params::{Check, Checked};
+use oct_core::path::parabolic_offset;
+use oct_core::warp::circular_diff;
+use rustfft::Fft;
 
-use crate::rotation::{RefKey, SheathRotation, Spectra, checksum, find_sheath};
+use crate::rotation::find_sheath;
+use crate::spectral::{FftPlans, RefKey, Spectra, band_xcorr, spectra};
 use crate::{Error, Result, RotationEstimate, RotationEstimator, RotationInput};
 
 /// Peaks closer than this (A-lines) to the main peak are part of it, not rivals.
@@ -149,9 +151,6 @@ pub struct BandReport {
     pub inlier: bool,
 }
 
-/// Forward and inverse FFT plans for one length.
-type Plans = (usize, Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>);
-
 /// The reference's key, spectra, sheath band and depth profile.
 struct CachedReference {
     key: RefKey,
@@ -163,8 +162,7 @@ struct CachedReference {
 /// Consensus of depth bands (see the module docs).
 pub struct ConsensusRotation {
     params: Checked<ConsensusParams>,
-    planner: FftPlanner<f32>,
-    plans: Option<Plans>,
+    plans: FftPlans,
     cache: Option<CachedReference>,
     /// Running mean squared distance of each band to the consensus.
     record: Vec<f32>,
@@ -195,8 +193,7 @@ impl ConsensusRotation {
         let params = params.check()?;
         Ok(Self {
             params,
-            planner: FftPlanner::new(),
-            plans: None,
+            plans: FftPlans::new(),
             cache: None,
             record: Vec::new(),
             last: None,
@@ -226,18 +223,6 @@ impl ConsensusRotation {
         self.last = None;
         self.depth_offset = 0;
         self.report.clear();
-    }
-
-    fn plans(&mut self, n: usize) -> (Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>) {
-        match &self.plans {
-            Some((m, f, i)) if *m == n => (f.clone(), i.clone()),
-            _ => {
-                let f = self.planner.plan_fft_forward(n);
-                let i = self.planner.plan_fft_inverse(n);
-                self.plans = Some((n, f.clone(), i.clone()));
-                (f, i)
-            }
-        }
     }
 }
 
@@ -291,11 +276,6 @@ fn depth_offset(reference: &[f32], newest: &[f32], start: usize, end: usize, rea
     if best.0.is_finite() { best.1 } else { 0 }
 }
 
-/// Circular signed difference `a - b` in `(-n/2, n/2]`.
-fn circ(a: f32, b: f32, n: f32) -> f32 {
-    (a - b + n / 2.0).rem_euclid(n) - n / 2.0
-}
-
 /// The normalised circular cross-correlation of columns `c0..c1` and its sub-pixel peak
 /// within `window` (centre, half-width), with the ambiguity: `(shift, peak, ambiguity)`.
 fn band_peak(
@@ -306,26 +286,11 @@ fn band_peak(
     c1: usize,
     window: Option<(f32, f32)>,
 ) -> (f32, f32, f32) {
-    let n = a.spec[0].len();
-    let mut acc = vec![Complex32::new(0.0, 0.0); n];
-    let (mut ea, mut eb) = (0.0f32, 0.0f32);
-    for c in c0..c1 {
-        for ((z, x), y) in acc.iter_mut().zip(&a.spec[c]).zip(&b.spec[c]) {
-            *z += x.conj() * y;
-        }
-        ea += a.energy[c];
-        eb += b.energy[c];
-    }
-    let norm = (ea * eb).sqrt() * n as f32;
-    if norm.is_nan() || norm <= f32::MIN_POSITIVE {
-        return (0.0, 0.0, 1.0);
-    }
-    inv.process(&mut acc);
-    let xc: Vec<f32> = acc.iter().map(|z| z.re / norm).collect();
-    let nf = n as f32;
-    let shift_of = |i: usize| (i as f32 + nf / 2.0).rem_euclid(nf) - nf / 2.0;
+    let Some(xc) = band_xcorr(inv, a, b, c0, c1) else { return (0.0, 0.0, 1.0) };
+    let n = xc.len();
+    let shift_of = |i: usize| circular_diff(i as f32, 0.0, n);
     let allowed = |i: usize| match window {
-        Some((centre, half)) => circ(i as f32, centre, nf).abs() <= half,
+        Some((centre, half)) => circular_diff(i as f32, centre, n).abs() <= half,
         None => true,
     };
     let mut best: Option<usize> = None;
@@ -352,7 +317,7 @@ fn band_peak(
     let (left, right) = (left.max(AMBIGUITY_GAP), right.max(AMBIGUITY_GAP));
     let rival = (0..n)
         .filter(|&i| {
-            let d = circ(i as f32, best as f32, nf);
+            let d = circular_diff(i as f32, best as f32, n);
             allowed(i) && (d > right as f32 || d < -(left as f32))
         })
         .filter(|&i| xc[i] >= xc[(i + n - 1) % n] && xc[i] >= xc[(i + 1) % n])
@@ -360,9 +325,7 @@ fn band_peak(
         .fold(f32::NEG_INFINITY, f32::max);
     let ambiguity = if peak > 0.0 { (rival.max(0.0) / peak).clamp(0.0, 1.0) } else { 1.0 };
     let (l, c, r) = (xc[(best + n - 1) % n], peak, xc[(best + 1) % n]);
-    let den = l - 2.0 * c + r;
-    let frac = if den < 0.0 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 };
-    (shift_of(best) + frac, peak, ambiguity)
+    (shift_of(best) + parabolic_offset(l, c, r), peak, ambiguity)
 }
 
 /// The band reported with the estimate: where the reference matches most surely. The sheath
@@ -370,11 +333,10 @@ fn band_peak(
 /// of the consensus); otherwise the shallowest agreeing tile, extended over up to
 /// [`ANCHOR_TILES`] - 1 following agreeing tiles (the sheath lies nearest the probe and
 /// moves with the catheter; deeper tissue can move by itself).
-fn anchor_band(report: &[BandReport], consensus: f32, n: f32) -> (usize, usize) {
-    if let Some(b) = report
-        .iter()
-        .find(|b| b.sheath && b.peak >= ANCHOR_SHEATH_PEAK && circ(b.shift, consensus, n).abs() <= ANCHOR_SHEATH_PX)
-    {
+fn anchor_band(report: &[BandReport], consensus: f32, n: usize) -> (usize, usize) {
+    if let Some(b) = report.iter().find(|b| {
+        b.sheath && b.peak >= ANCHOR_SHEATH_PEAK && circular_diff(b.shift, consensus, n).abs() <= ANCHOR_SHEATH_PX
+    }) {
         return b.band;
     }
     let tiles: Vec<&BandReport> = report.iter().filter(|b| !b.sheath).collect();
@@ -411,15 +373,10 @@ impl RotationEstimator for ConsensusRotation {
         let p = self.params;
         let end = ((depth as f32 * p.search_fraction) as usize).clamp(2, depth);
         let start = 0usize;
-        let (fft, inv) = self.plans(n);
-        let key = RefKey {
-            ptr: input.reference.array().as_ptr() as usize,
-            dim: (n, depth),
-            checksum: checksum(input.reference.array()),
-            region: (start, end),
-        };
+        let (fft, inv) = self.plans.get(n);
+        let key = RefKey::new(input.reference.array(), (start, end));
         if self.cache.as_ref().is_none_or(|c| c.key != key) {
-            let spectra = SheathRotation::spectra(&fft, input.reference.array(), start, end, p.angular_sigma)?;
+            let spectra = spectra(&fft, input.reference.array(), start, end, p.angular_sigma)?;
             let sheath = find_sheath(input.reference.array(), start, end);
             self.cache = Some(CachedReference { key, spectra, sheath, profile: profile(input.reference.array()) });
             self.record.clear();
@@ -432,8 +389,7 @@ impl RotationEstimator for ConsensusRotation {
             if reach > 0 { depth_offset(&cache.profile, &profile(input.newest.array()), start, end, reach) } else { 0 };
         let new_start = (start as i64 + dz).clamp(0, (depth - width) as i64) as usize;
         self.depth_offset = new_start as i64 - start as i64;
-        let newest =
-            SheathRotation::spectra(&fft, input.newest.array(), new_start, new_start + width, p.angular_sigma)?;
+        let newest = spectra(&fft, input.newest.array(), new_start, new_start + width, p.angular_sigma)?;
         // 2. Bands: tiles (in spectrum columns, two depth samples each) and the sheath.
         let cols = cache.spectra.spec.len();
         let rows = p.band_rows.unwrap_or((width / 16).max(6));
@@ -482,12 +438,11 @@ impl RotationEstimator for ConsensusRotation {
             })
             .collect();
         // 4. Consensus.
-        let nf = n as f32;
         let total: f32 = report.iter().map(|b| b.weight).sum();
         let support = |c: f32| -> f32 {
             report
                 .iter()
-                .filter(|b| b.weight > 0.0 && circ(b.shift, c, nf).abs() <= p.inlier_px)
+                .filter(|b| b.weight > 0.0 && circular_diff(b.shift, c, n).abs() <= p.inlier_px)
                 .map(|b| b.weight)
                 .sum()
         };
@@ -500,7 +455,8 @@ impl RotationEstimator for ConsensusRotation {
                 Some((_, s)) if sup > s * (1.0 + 1e-6) => Some((b.shift, sup)),
                 Some((c, s))
                     if sup >= s * (1.0 - 1e-6)
-                        && circ(b.shift, reference_shift, nf).abs() < circ(c, reference_shift, nf).abs() =>
+                        && circular_diff(b.shift, reference_shift, n).abs()
+                            < circular_diff(c, reference_shift, n).abs() =>
                 {
                     Some((b.shift, sup))
                 }
@@ -511,7 +467,7 @@ impl RotationEstimator for ConsensusRotation {
             Some((c, _)) if total > 0.0 => {
                 let (mut sw, mut sws, mut swp, mut swa) = (0f32, 0f32, 0f32, 0f32);
                 for b in report.iter_mut().filter(|b| b.weight > 0.0) {
-                    let d = circ(b.shift, c, nf);
+                    let d = circular_diff(b.shift, c, n);
                     if d.abs() <= p.inlier_px {
                         b.inlier = true;
                         sw += b.weight;
@@ -520,8 +476,8 @@ impl RotationEstimator for ConsensusRotation {
                         swa += b.weight * b.ambiguity;
                     }
                 }
-                let rotation = circ(c + sws / sw, 0.0, nf);
-                let (lo, hi) = anchor_band(&report, rotation, nf);
+                let rotation = circular_diff(c + sws / sw, 0.0, n);
+                let (lo, hi) = anchor_band(&report, rotation, n);
                 let confidence = ((sw / total) * (swp / sw) * (1.0 - swa / sw)).clamp(0.0, 1.0);
                 RotationEstimate { rotation, confidence, band: (lo, hi), depth_offset: self.depth_offset }
             }
@@ -533,7 +489,8 @@ impl RotationEstimator for ConsensusRotation {
         let cap = 16.0 * tau2;
         if estimate.confidence > 0.0 {
             for (rho, b) in self.record.iter_mut().zip(&report) {
-                let d2 = if b.weight > 0.0 { circ(b.shift, estimate.rotation, nf).powi(2).min(cap) } else { cap };
+                let d2 =
+                    if b.weight > 0.0 { circular_diff(b.shift, estimate.rotation, n).powi(2).min(cap) } else { cap };
                 *rho = p.memory * *rho + (1.0 - p.memory) * d2;
             }
             self.last = Some(estimate.rotation);
@@ -555,12 +512,6 @@ mod tests {
         assert_eq!(depth_offset(&reference, &newest, 0, 100, 12), 7);
         assert_eq!(depth_offset(&reference, &reference, 0, 100, 12), 0);
         assert_eq!(depth_offset(&[1.0; 50], &[1.0; 50], 0, 50, 5), 0);
-    }
-
-    #[test]
-    fn circular_difference_wraps() {
-        assert_eq!(circ(1.0, 99.0, 100.0), 2.0);
-        assert_eq!(circ(99.0, 1.0, 100.0), -2.0);
     }
 
     #[test]

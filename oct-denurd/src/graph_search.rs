@@ -6,7 +6,7 @@
 //! with sub-pixel refinement of the path column.
 
 use oct_core::WarpVector;
-use oct_core::path::CircularPathSearch;
+use oct_core::path::{CircularPathSearch, parabolic_offset};
 
 use crate::{CorrelationMatrix, Error, Result, WarpEstimate, WarpEstimator};
 
@@ -58,11 +58,7 @@ impl WarpEstimator for GraphSearch {
             let rowv = &v[r * w..(r + 1) * w];
             let mut col = j as f32;
             if self.subpixel && j > 0 && j + 1 < w {
-                let (l, c, rr) = (rowv[j - 1], rowv[j], rowv[j + 1]);
-                let den = l - 2.0 * c + rr;
-                if den < 0.0 {
-                    col += (0.5 * (l - rr) / den).clamp(-0.5, 0.5);
-                }
+                col += parabolic_offset(rowv[j - 1], rowv[j], rowv[j + 1]);
             }
             warp[r] = m.shift_of_column(col);
             quality += rowv[j] as f64;

@@ -33,6 +33,7 @@ pub mod graph_search;
 pub mod reference;
 pub mod rotation;
 mod simd;
+mod spectral;
 pub mod stabilizer;
 pub mod traits;
 

@@ -40,7 +40,6 @@
 //! # Ok::<(), oct_denurd::Error>(())
 //! ```
 
-use oct_core::params::{Check, Checked};
 use std::borrow::Cow;
 use std::f64::consts::TAU;
 use std::path::Path;
@@ -51,6 +50,8 @@ use faer::{Mat, Side};
 use ndarray::{Array2, ArrayView2, Axis};
 use oct_core::NonFinitePolicy;
 use oct_core::io::{self, ReadLimits, WriteMode, npy};
+use oct_core::params::{Check, Checked};
+use oct_core::path::parabolic_offset;
 use oct_core::{WarpVector, warp};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -250,13 +251,8 @@ pub fn ruler_contour(frame: ArrayView2<'_, f32>, min_depth: usize) -> RulerConto
                 bv = v;
             }
         }
-        let sub = if best > 0 && best + 1 < e.len() {
-            let (l, c, r) = (e[best - 1], e[best], e[best + 1]);
-            let den = l - 2.0 * c + r;
-            if den < 0.0 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 }
-        } else {
-            0.0
-        };
+        let sub =
+            if best > 0 && best + 1 < e.len() { parabolic_offset(e[best - 1], e[best], e[best + 1]) } else { 0.0 };
         out.depth[i] = (start + best) as f32 + sub;
         out.strength[i] = bv / thr;
     }

@@ -23,9 +23,11 @@
 use std::sync::Arc;
 
 use ndarray::ArrayView2;
-use rustfft::num_complex::Complex32;
-use rustfft::{Fft, FftPlanner};
+use oct_core::path::parabolic_offset;
+use oct_core::warp::circular_diff;
+use rustfft::Fft;
 
+use crate::spectral::{FftPlans, RefKey, Spectra, band_xcorr, clean_outlier_alines, spectra};
 use crate::{Error, Result, RotationEstimate, RotationEstimator, RotationInput};
 
 /// FFT cross-correlation of sheath bands (see the module docs).
@@ -48,8 +50,7 @@ pub struct SheathRotation {
     /// few pixels); blurred, it keeps matching while the peak still gives the mean shift.
     pub angular_sigma: f32,
     last: Option<f32>,
-    planner: FftPlanner<f32>,
-    plans: Option<Plans>,
+    plans: FftPlans,
     /// Cached spectra of the reference, identified by address, shape and a checksum of
     /// strided samples (so a reused buffer with new contents is not mistaken for it).
     cache: Option<CachedReference>,
@@ -77,8 +78,7 @@ impl Default for SheathRotation {
             max_step: Some(32.0),
             angular_sigma: 4.0,
             last: None,
-            planner: FftPlanner::new(),
-            plans: None,
+            plans: FftPlans::new(),
             cache: None,
         }
     }
@@ -86,22 +86,6 @@ impl Default for SheathRotation {
 
 /// The reference's key, spectra and detected sheath band.
 type CachedReference = (RefKey, Spectra, Option<(usize, usize)>);
-
-/// Forward and inverse FFT plans for one length.
-type Plans = (usize, Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>);
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct RefKey {
-    pub(crate) ptr: usize,
-    pub(crate) dim: (usize, usize),
-    pub(crate) checksum: f64,
-    pub(crate) region: (usize, usize),
-}
-
-pub(crate) fn checksum(img: ArrayView2<'_, f32>) -> f64 {
-    let step = (img.len() / 512).max(1);
-    img.iter().step_by(step).enumerate().map(|(k, &v)| v as f64 * (1.0 + (k % 7) as f64)).sum()
-}
 
 /// Confidence the detected sheath band must keep to be used (else the band search runs).
 const SHEATH_MIN_CONFIDENCE: f32 = 0.3;
@@ -134,59 +118,6 @@ pub(crate) fn find_sheath(reference: ArrayView2<'_, f32>, start: usize, end: usi
     Some((start + first.saturating_sub(2), (start + last + 3).min(end)))
 }
 
-/// Replaces A-lines whose mean over the region is an outlier against their neighbours
-/// (bright or dark A-line artefacts) by the mean of the nearest regular A-lines on both
-/// sides. Outliers: more than 5 robust standard deviations (1.4826 MAD) from the running
-/// median of 9 A-lines; if more than a quarter of the A-lines qualify, nothing is changed.
-fn clean_outlier_alines(region: ArrayView2<'_, f32>) -> ndarray::Array2<f32> {
-    let mut out = region.to_owned();
-    let n = out.nrows();
-    if n < 9 || out.ncols() == 0 {
-        return out;
-    }
-    let means: Vec<f32> = out.outer_iter().map(|r| r.mean().unwrap_or(0.0)).collect();
-    let resid: Vec<f32> = (0..n)
-        .map(|i| {
-            let mut w: Vec<f32> = (0..9).map(|t| means[(i + n + t - 4) % n]).collect();
-            w.sort_by(f32::total_cmp);
-            means[i] - w[4]
-        })
-        .collect();
-    let mut abs: Vec<f32> = resid.iter().map(|r| r.abs()).collect();
-    abs.sort_by(f32::total_cmp);
-    let scale = 1.4826 * abs[n / 2];
-    if scale <= 0.0 {
-        return out;
-    }
-    let bad: Vec<bool> = resid.iter().map(|r| r.abs() > 5.0 * scale).collect();
-    if bad.iter().filter(|&&b| b).count() * 4 > n {
-        return out;
-    }
-    for i in (0..n).filter(|&i| bad[i]) {
-        let prev = (1..n).map(|k| (i + n - k) % n).find(|&j| !bad[j]);
-        let next = (1..n).map(|k| (i + k) % n).find(|&j| !bad[j]);
-        if let (Some(p), Some(q)) = (prev, next) {
-            let fill = (&out.row(p) + &out.row(q)) * 0.5;
-            out.row_mut(i).assign(&fill);
-        }
-    }
-    out
-}
-
-/// Per-column spectra of a frame's search region, columns paired two by two
-/// (depth samples 2c and 2c + 1 averaged) to halve the FFT count.
-#[derive(Debug, Clone)]
-pub(crate) struct Spectra {
-    /// `cols x n` spectra of the mean-removed, pair-averaged columns.
-    pub(crate) spec: Vec<Vec<Complex32>>,
-    /// Energy of each mean-removed column.
-    pub(crate) energy: Vec<f32>,
-    /// First depth sample covered.
-    pub(crate) start: usize,
-    /// One past the last depth sample covered.
-    pub(crate) end: usize,
-}
-
 impl SheathRotation {
     /// A fixed band `start..end`.
     pub fn with_band(start: usize, end: usize) -> Self {
@@ -214,70 +145,6 @@ impl SheathRotation {
         }
     }
 
-    fn plans(&mut self, n: usize) -> (Arc<dyn Fft<f32>>, Arc<dyn Fft<f32>>) {
-        match &self.plans {
-            Some((m, f, i)) if *m == n => (f.clone(), i.clone()),
-            _ => {
-                let f = self.planner.plan_fft_forward(n);
-                let i = self.planner.plan_fft_inverse(n);
-                self.plans = Some((n, f.clone(), i.clone()));
-                (f, i)
-            }
-        }
-    }
-
-    pub(crate) fn spectra(
-        fft: &Arc<dyn Fft<f32>>,
-        img: ArrayView2<'_, f32>,
-        start: usize,
-        end: usize,
-        sigma: f32,
-    ) -> Result<Spectra> {
-        let region = img.slice(ndarray::s![.., start..end]);
-        let img = clean_outlier_alines(region);
-        let nn = img.nrows();
-        let blur: Vec<f32> = (0..nn)
-            .map(|f| {
-                let fs = if f <= nn / 2 { f as f32 } else { f as f32 - nn as f32 };
-                let x = std::f32::consts::TAU * fs * sigma / nn as f32;
-                (-0.5 * x * x).exp()
-            })
-            .collect();
-        let blur = &blur;
-        let (offset, width) = (start, end - start);
-        let (start, end) = (0usize, width);
-        let n = img.nrows();
-        let mut spec = Vec::new();
-        let mut energy = Vec::new();
-        let mut buf = vec![Complex32::new(0.0, 0.0); n];
-        let mut c = start;
-        while c < end {
-            let c2 = (c + 1).min(end - 1);
-            let mut mean = 0.0f64;
-            for i in 0..n {
-                let v = 0.5 * (img[[i, c]] + img[[i, c2]]);
-                buf[i] = Complex32::new(v, 0.0);
-                mean += v as f64;
-            }
-            let mean = (mean / n as f64) as f32;
-            for z in buf.iter_mut() {
-                z.re -= mean;
-            }
-            fft.process(&mut buf);
-            // Angular Gaussian blur in the frequency domain; energy by Parseval.
-            let mut e = 0.0f32;
-            for (z, &g) in buf.iter_mut().zip(blur) {
-                *z *= g;
-                e += z.norm_sqr();
-            }
-            let e = e / n as f32;
-            spec.push(buf.clone());
-            energy.push(e);
-            c += 2;
-        }
-        Ok(Spectra { spec, energy, start: offset, end: offset + width })
-    }
-
     /// Sub-pixel circular peak of the band-summed cross-correlation of columns `c0..c1`.
     fn peak(
         inv: &Arc<dyn Fft<f32>>,
@@ -287,40 +154,23 @@ impl SheathRotation {
         c1: usize,
         window: Option<(f32, f32)>,
     ) -> (f32, f32) {
-        let n = a.spec[0].len();
-        let mut acc = vec![Complex32::new(0.0, 0.0); n];
-        let (mut ea, mut eb) = (0.0f32, 0.0f32);
-        for c in c0..c1 {
-            for ((z, x), y) in acc.iter_mut().zip(&a.spec[c]).zip(&b.spec[c]) {
-                *z += x.conj() * y;
-            }
-            ea += a.energy[c];
-            eb += b.energy[c];
-        }
-        inv.process(&mut acc);
-        let norm = (ea * eb).sqrt() * n as f32;
-        if norm <= f32::MIN_POSITIVE {
-            return (0.0, 0.0);
-        }
-        let xc: Vec<f32> = acc.iter().map(|z| z.re / norm).collect();
-        let nf = n as f32;
+        let Some(xc) = band_xcorr(inv, a, b, c0, c1) else { return (0.0, 0.0) };
+        let n = xc.len();
         // With a prior (previous estimate, largest step), only shifts near it compete:
         // symmetric scenes (a rectangular tube: 180-degree twin peaks) cannot flip.
         let allowed = |i: usize| match window {
-            Some((centre, half)) => ((i as f32 - centre + nf / 2.0).rem_euclid(nf) - nf / 2.0).abs() <= half,
+            Some((centre, half)) => circular_diff(i as f32, centre, n).abs() <= half,
             None => true,
         };
         // Ties (exactly symmetric scenes) go to the smallest rotation.
-        let dist = |i: usize| ((i as f32 + nf / 2.0).rem_euclid(nf) - nf / 2.0).abs();
+        let dist = |i: usize| circular_diff(i as f32, 0.0, n).abs();
         let top = (0..n).filter(|&i| allowed(i)).map(|i| xc[i]).fold(f32::NEG_INFINITY, f32::max);
         let best = (0..n)
             .filter(|&i| allowed(i) && xc[i] >= top - 1e-5)
             .min_by(|&i, &j| dist(i).total_cmp(&dist(j)))
             .unwrap_or(0);
         let (l, c, r) = (xc[(best + n - 1) % n], xc[best], xc[(best + 1) % n]);
-        let den = l - 2.0 * c + r;
-        let frac = if den < 0.0 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 };
-        let shift = (best as f32 + frac + nf / 2.0).rem_euclid(nf) - nf / 2.0;
+        let shift = circular_diff(best as f32 + parabolic_offset(l, c, r), 0.0, n);
         (shift, c)
     }
 
@@ -406,26 +256,20 @@ impl RotationEstimator for SheathRotation {
             return Err(Error::param("frame", format!("{n}x{depth}"), "needs at least 3 A-lines and 1 depth sample"));
         }
         let (start, end) = self.region(depth)?;
-        let (fft, inv) = self.plans(n);
-        let key = RefKey {
-            ptr: input.reference.array().as_ptr() as usize,
-            dim: (n, depth),
-            checksum: checksum(input.reference.array()),
-            region: (start, end),
-        };
+        let (fft, inv) = self.plans.get(n);
+        let key = RefKey::new(input.reference.array(), (start, end));
         if self.cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
             let sheath = if self.band.is_none() { find_sheath(input.reference.array(), start, end) } else { None };
-            self.cache =
-                Some((key, Self::spectra(&fft, input.reference.array(), start, end, self.angular_sigma)?, sheath));
+            self.cache = Some((key, spectra(&fft, input.reference.array(), start, end, self.angular_sigma)?, sheath));
         }
         let (_, reference, sheath) = self.cache.as_ref().expect("filled above");
         let sheath = *sheath;
-        let newest = Self::spectra(&fft, input.newest.array(), start, end, self.angular_sigma)?;
+        let newest = spectra(&fft, input.newest.array(), start, end, self.angular_sigma)?;
         let mut est = self.best(&inv, &newest, reference, end - start, sheath);
         if est.confidence < self.fallback_below
             && let Some(prev) = input.previous_corrected.map(|f| f.array())
         {
-            let ps = Self::spectra(&fft, prev, start, end, self.angular_sigma)?;
+            let ps = spectra(&fft, prev, start, end, self.angular_sigma)?;
             let alt = self.best(&inv, &newest, &ps, end - start, sheath);
             if alt.confidence > est.confidence {
                 est = alt;
