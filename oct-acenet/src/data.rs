@@ -4,6 +4,7 @@
 use ndarray::{Array2, ArrayView2};
 use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::{IvusParams, IvusScene, OctParams, OctScene, Rng};
+use oct_core::text::List;
 use oct_core::{Surface, SurfaceSet};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -715,7 +716,7 @@ fn polar_sample(
     for b in &bounds {
         let j = resolve(&b.name).ok_or_else(|| Error::Annotation {
             file: file.clone(),
-            reason: format!("contour `{}` is none of the objects {objects:?}", b.name),
+            reason: format!("contour `{}` is none of the objects {}", b.name, List(objects)),
         })?;
         match b.side {
             Side::Upper => upper[j] = Some(b),

@@ -196,7 +196,7 @@ fn check_points(points: &[[f64; 2]], min: usize, size: usize) -> Result<()> {
     if let Some((k, p)) = points.iter().enumerate().find(|(_, p)| !(p[0].is_finite() && p[1].is_finite())) {
         return Err(Error::InvalidParameter {
             name: "contour point",
-            value: format!("{k}: {p:?}"),
+            value: format!("point {k} ({}, {})", p[0], p[1]),
             expected: "must be finite".into(),
         });
     }
@@ -205,7 +205,7 @@ fn check_points(points: &[[f64; 2]], min: usize, size: usize) -> Result<()> {
     {
         return Err(Error::InvalidParameter {
             name: "contour point",
-            value: format!("{k}: {p:?}"),
+            value: format!("point {k} ({}, {})", p[0], p[1]),
             expected: "lies outside the Cartesian image".into(),
         });
     }

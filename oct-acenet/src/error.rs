@@ -1,5 +1,7 @@
 //! The crate's error type.
 
+use oct_core::text::{At, Shape};
+
 /// Everything that can go wrong in surface encoding.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -18,7 +20,7 @@ pub enum Error {
         expected: String,
     },
     /// The frame does not fit the encoder (too small, band outside the frame, ...).
-    #[error("frame {got:?} does not fit: {reason}")]
+    #[error("frame {} does not fit: {reason}", Shape(&[.got.0, .got.1]))]
     FrameShape {
         /// `(n_alines, depth)` given.
         got: (usize, usize),
@@ -34,7 +36,7 @@ pub enum Error {
         reason: String,
     },
     /// A NaN or infinite value where a finite one is needed.
-    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
+    #[error("{what} holds a non-finite value ({value}){}", At(.index))]
     NonFinite {
         /// What held the value.
         what: &'static str,

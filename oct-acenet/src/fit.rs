@@ -508,24 +508,6 @@ pub enum FitEvent<'a> {
     },
 }
 
-/// The fields in which the configuration `held` differs from `asked`, in words:
-/// `alines 128 (asked for 256), branches 2 (asked for 1)`.
-fn config_difference(held: &AceNetConfig, asked: &AceNetConfig) -> String {
-    let (Ok(serde_json::Value::Object(h)), Ok(serde_json::Value::Object(a))) =
-        (serde_json::to_value(held), serde_json::to_value(asked))
-    else {
-        return "the configurations differ".into();
-    };
-    let fields: Vec<String> = h
-        .iter()
-        .filter_map(|(k, v)| {
-            let w = a.get(k).unwrap_or(&serde_json::Value::Null);
-            (v != w).then(|| format!("{k} {v} (asked for {w})"))
-        })
-        .collect();
-    if fields.is_empty() { "the configurations differ".into() } else { fields.join(", ") }
-}
-
 impl Trainer {
     /// Trains until `plan.budget` is spent, starting from `progress` (the default for a new
     /// run, or what [`Trainer::resume`] returned). Every `plan.val_every` steps it validates
@@ -689,7 +671,11 @@ impl Trainer {
             Start::Resume(dir) => {
                 let (t, p) = Trainer::resume(dir, params, device)?;
                 if t.cfg != cfg {
-                    let held = format!("{}, whose network differs: {}", dir.display(), config_difference(&t.cfg, &cfg));
+                    let held = format!(
+                        "{}, whose network differs: {}",
+                        dir.display(),
+                        oct_core::text::field_differences(&t.cfg, &cfg)
+                    );
                     return refuse("checkpoint", held, "a checkpoint of the network asked for".into());
                 }
                 Ok((t, p))

@@ -17,6 +17,7 @@
 use std::path::Path;
 
 use ndarray::Array2;
+use oct_core::text::OneOf;
 use oct_core::{ScanGeometry, Surface, SurfaceSet};
 use serde::Deserialize;
 
@@ -145,7 +146,10 @@ impl Annotation {
                     || p[0] > w - 0.5
                     || p[1] > h - 0.5
             }) {
-                return Err(bad(format!("shape {k} (`{}`): point {p:?} lies outside the {w} x {h} image", s.label)));
+                return Err(bad(format!(
+                    "shape {k} (`{}`): point ({}, {}) lies outside the {w} x {h} image",
+                    s.label, p[0], p[1]
+                )));
             }
             shapes.push(Shape { label: s.label, kind, points: s.points });
         }
@@ -196,7 +200,7 @@ impl Annotation {
         if let Some(s) = self.shapes.iter().find(|s| !labels.contains(&s.label.as_str())) {
             return Err(Error::Annotation {
                 file: self.origin.clone(),
-                reason: format!("unknown label `{}` (expected one of {labels:?})", s.label),
+                reason: format!("unknown label `{}` (expected {})", s.label, OneOf(labels)),
             });
         }
         let (n, depth) = (geometry.n_alines(), geometry.depth());

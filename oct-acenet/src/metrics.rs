@@ -5,6 +5,7 @@
 //! Presence is binarised at a threshold (0.6 in the thesis).
 
 use oct_core::metrics::{dice, jaccard};
+use oct_core::text::List;
 use oct_core::{Surface, SurfaceSet};
 
 use crate::{Error, Result};
@@ -166,7 +167,7 @@ pub fn agreement(predicted: &SheathTissue, truth: &SheathTissue, threshold: f32)
     if n == 0 || lens.iter().any(|&l| l != n) {
         return Err(Error::InvalidParameter {
             name: "agreement",
-            value: format!("{n} vs {lens:?}"),
+            value: format!("{n} vs {}", List(&lens)),
             expected: "every vector must have the truth's (non-zero) A-line count".into(),
         });
     }

@@ -26,6 +26,8 @@ use std::str::FromStr;
 
 use burn::prelude::Device;
 
+use oct_core::text::List;
+
 use crate::data::Task;
 use crate::metrics::SheathTissue;
 use crate::{
@@ -120,7 +122,8 @@ impl ModelSpec {
                         name: "model",
                         value: self.to_string(),
                         expected: format!(
-                            "a guided model needs a sheath and a tissue (or mucosa) surface; {inner} gives {objects:?}"
+                            "a guided model needs a sheath and a tissue (or mucosa) surface; {inner} gives {}",
+                            List(&objects)
                         ),
                     });
                 }

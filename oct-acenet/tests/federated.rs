@@ -135,7 +135,7 @@ fn a_bad_update_is_refused_by_name_and_the_others_still_count() {
     let cases = [
         (upd("nan", 10, w("fuse.weight", &[f32::NAN, 1.0])), "value 0 is NaN"),
         (upd("inf", 10, w("fuse.weight", &[1.0, f32::INFINITY])), "value 1 is inf"),
-        (upd("shape", 10, w("fuse.weight", &[1.0, 2.0, 3.0])), "shape [3]"),
+        (upd("shape", 10, w("fuse.weight", &[1.0, 2.0, 3.0])), "shape 3, expected 2"),
         (upd("missing", 10, w("other.weight", &[1.0, 2.0])), "missing"),
         (upd("zero", 0, w("fuse.weight", &[1.0, 2.0])), "0 training samples"),
         (upd("oct", 10, w("fuse.weight", &[7.0, 7.0])), "second update"),

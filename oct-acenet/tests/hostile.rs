@@ -209,7 +209,7 @@ fn an_update_folder_is_checked_against_the_servers_schema_before_its_data() {
         .save_dir(&wrong, false)
         .unwrap();
     let e = Weights::load_dir_expecting(&wrong, &expected).unwrap_err().to_string();
-    assert!(e.contains("shape [3]") && e.contains("server"), "{e}");
+    assert!(e.contains("shape 3,") && e.contains("server"), "{e}");
     let extra = d.path().join("extra");
     Weights::new(vec![
         NamedTensor::new("fuse.weight", vec![2], vec![1.0; 2]).unwrap(),

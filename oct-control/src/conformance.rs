@@ -91,7 +91,7 @@ fn step<C: ContactController + ?Sized>(
     dt: f64,
 ) -> Result<crate::Result<Command>, ConformanceFailure> {
     catch_unwind(AssertUnwindSafe(|| c.command(t, r, dt)))
-        .or_else(|_| fail("no panic", format!("the controller panicked on {t:?}, {r:?}, dt {dt}")))
+        .or_else(|_| fail("no panic", format!("the controller panicked on {t}; {r}; dt {dt} s")))
 }
 
 fn within<C: ContactController + ?Sized>(c: &C, cmd: &Command, what: &str) -> Result<(), ConformanceFailure> {
@@ -106,7 +106,7 @@ fn within<C: ContactController + ?Sized>(c: &C, cmd: &Command, what: &str) -> Re
         fail(
             "limits",
             format!(
-                "{what}: command {cmd:?} outside bending [{}, {}], speed +-{}",
+                "{what}: command {cmd} outside bending [{}, {}] rad, speed +-{} rad/s",
                 l.min_bending, l.max_bending, l.max_speed
             ),
         )
@@ -140,7 +140,13 @@ fn random_input(rng: &mut Inputs, lo: f64, hi: f64) -> (TactileEstimate, RobotSt
 pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Params) -> Result<Report, ConformanceFailure> {
     let l = *c.limits();
     if !(l.min_bending.is_finite() && l.max_bending.is_finite() && l.min_bending < l.max_bending && l.max_speed > 0.0) {
-        return fail("limits", format!("the controller's own limits are not a range: {l:?}"));
+        return fail(
+            "limits",
+            format!(
+                "the controller's own limits are not a range: bending [{}, {}] rad, speed +-{} rad/s",
+                l.min_bending, l.max_bending, l.max_speed
+            ),
+        );
     }
     let mut report = Report::default();
     let mut rng = Inputs(Rng::new(o.seed));
@@ -148,8 +154,7 @@ pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Params) -> Result<Rep
     let mut history = Vec::with_capacity(64);
     for k in 0..o.steps {
         let (t, r, dt) = random_input(&mut rng, l.min_bending, l.max_bending);
-        let cmd =
-            step(c, &t, &r, dt)?.or_else(|e| fail("valid input", format!("step {k}: refused {t:?}, {r:?}: {e}")))?;
+        let cmd = step(c, &t, &r, dt)?.or_else(|e| fail("valid input", format!("step {k}: refused {t}; {r}: {e}")))?;
         within(c, &cmd, &format!("step {k}"))?;
         report.commands += 1;
         report.modes[mode_index(cmd.mode)] += 1;
@@ -162,7 +167,7 @@ pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Params) -> Result<Rep
     for (k, (t, r, dt, cmd)) in history.iter().enumerate() {
         let again = step(c, t, r, *dt)?.or_else(|e| fail("reset", e.to_string()))?;
         if again != *cmd {
-            return fail("reset", format!("step {k} after reset gave {again:?}, first {cmd:?}"));
+            return fail("reset", format!("step {k} after reset gave {again}, first {cmd}"));
         }
     }
     // Invalid input is refused.
@@ -176,7 +181,7 @@ pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Params) -> Result<Rep
     ];
     for (what, t, r, dt) in bad {
         if let Ok(cmd) = step(c, &t, &r, dt)? {
-            return fail("refusal", format!("{what}: accepted, gave {cmd:?}"));
+            return fail("refusal", format!("{what}: accepted, gave {cmd}"));
         }
     }
     // Lost tissue: perception fails from mid-range.
@@ -191,11 +196,11 @@ pub fn check<C: ContactController + ?Sized>(c: &mut C, o: &Params) -> Result<Rep
             if cmd.bending > robot.bending + 1e-9 || cmd.speed > 1e-9 {
                 return fail(
                     "lost tissue",
-                    format!("frame {k}: moved towards the tissue ({cmd:?} from bending {})", robot.bending),
+                    format!("frame {k}: moved towards the tissue ({cmd} from bending {} rad)", robot.bending),
                 );
             }
             if k >= l.hold_frames && !matches!(cmd.mode, ControlMode::BackOff | ControlMode::Hold) {
-                return fail("lost tissue", format!("frame {k}: mode {:?} after the hold", cmd.mode));
+                return fail("lost tissue", format!("frame {k}: mode {} after the hold", cmd.mode));
             }
         }
         robot.bending = cmd.bending;

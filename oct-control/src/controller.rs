@@ -7,8 +7,9 @@
 //! Bending is signed so that a positive change moves the probe towards the tissue (the
 //! `+x` / `T[0]` direction of the kinematic models).
 
-use oct_core::params::{Check, Checked};
 use std::f64::consts::PI;
+
+use oct_core::params::{Check, Checked};
 
 use crate::error::{Error, Result, finite, param};
 use crate::estimate::{EstimatorParams, TissueEstimate, TissueEstimator, contact_phi, ratio_for_force};
@@ -54,6 +55,42 @@ pub struct Command {
     pub speed: f64,
     /// Why.
     pub mode: ControlMode,
+}
+
+impl std::fmt::Display for RobotState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "bending {} rad, axial position {} m, axial sensitivity {} m/rad, compliance {} m/N",
+            self.bending, self.axial_position, self.axial_sensitivity, self.compliance
+        )
+    }
+}
+
+impl ControlMode {
+    /// The mode in words: `fixed`, `track`, `hold`, `back-off` or `force-limit`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fixed => "fixed",
+            Self::Track => "track",
+            Self::Hold => "hold",
+            Self::BackOff => "back-off",
+            Self::ForceLimit => "force-limit",
+        }
+    }
+}
+
+impl std::fmt::Display for ControlMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// `bending 0.12 rad at 0.5 rad/s (track)`.
+impl std::fmt::Display for Command {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "bending {} rad at {} rad/s ({})", self.bending, self.speed, self.mode)
+    }
 }
 
 /// Limits every command respects, and the lost-tissue behaviour.

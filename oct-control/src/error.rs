@@ -1,5 +1,7 @@
 //! The crate's error type.
 
+use oct_core::text::{At, List};
+
 /// Everything that can go wrong in perception, control and simulation.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -24,7 +26,7 @@ pub enum Error {
         expected: String,
     },
     /// A NaN or infinite value where a finite one is needed.
-    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
+    #[error("{what} holds a non-finite value ({value}){}", At(.index))]
     NonFinite {
         /// What held the value.
         what: &'static str,
@@ -38,8 +40,9 @@ pub enum Error {
     MissingObject(String),
     /// The surface encoder does not segment an object the tactile reading needs.
     #[error(
-        "the encoder segments {objects:?}, without `{missing}` that the tactile reading needs \
-         (set SimParams::tactile, or TactileParams' sheath_object / tissue_object, to its names)"
+        "the encoder segments {}, without `{missing}` that the tactile reading needs \
+         (set SimParams::tactile, or TactileParams' sheath_object / tissue_object, to its names)",
+        List(.objects)
     )]
     EncoderObjects {
         /// The object the reading needs.

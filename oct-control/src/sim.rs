@@ -316,7 +316,7 @@ impl Check for SimParams {
         if self.image.0 < 16 || self.image.1 < 64 {
             return Err(Error::InvalidParameter {
                 name: "image",
-                value: format!("{:?}", self.image),
+                value: format!("{} x {}", self.image.0, self.image.1),
                 expected: "needs at least 16 A-lines and 64 depth samples".into(),
             });
         }

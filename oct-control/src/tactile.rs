@@ -268,6 +268,21 @@ pub struct TactileEstimate {
     pub confidence: f64,
 }
 
+impl std::fmt::Display for TactileEstimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "distance ratio {}, contact ratio {}, quality {}, tissue {}, perception {}, confidence {}",
+            self.distance_ratio,
+            self.contact_ratio,
+            if self.quality { "good" } else { "poor" },
+            if self.tissue_found { "found" } else { "not found" },
+            if self.perception_ok { "ok" } else { "failed" },
+            self.confidence
+        )
+    }
+}
+
 impl TactileEstimate {
     /// An estimate for a frame whose segmentation failed.
     pub fn failed() -> Self {

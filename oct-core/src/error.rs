@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use crate::text::{At, Shape};
+
 /// Everything that can go wrong in `oct-core`.
 ///
 /// Library code never panics on user data: every bad shape, non-finite pixel, hostile file
@@ -10,7 +12,7 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// An array had no elements along some axis.
-    #[error("{what} is empty (shape {shape:?})")]
+    #[error("{what} is empty (shape {})", Shape(.shape))]
     Empty {
         /// What was empty.
         what: &'static str,
@@ -18,7 +20,7 @@ pub enum Error {
         shape: Vec<usize>,
     },
     /// Two things that must agree in size did not.
-    #[error("shape mismatch for {what}: expected {expected:?}, got {got:?}")]
+    #[error("shape mismatch for {what}: expected {}, got {}", Shape(.expected), Shape(.got))]
     ShapeMismatch {
         /// What was checked.
         what: &'static str,
@@ -28,7 +30,7 @@ pub enum Error {
         got: Vec<usize>,
     },
     /// A NaN or infinite value where a finite one is needed.
-    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
+    #[error("{what} holds a non-finite value ({value}){}", At(.index))]
     NonFinite {
         /// What held the value.
         what: &'static str,
@@ -39,8 +41,9 @@ pub enum Error {
     },
     /// A finite value too large in magnitude for the computations downstream.
     #[error(
-        "{what} holds {value:e} at index {index:?}: finite, but beyond the supported magnitude {limit:e} \
-         (rescale the data, e.g. to dB or to the detector's counts)"
+        "{what} holds {value:e}{}: finite, but beyond the supported magnitude {limit:e} \
+         (rescale the data, e.g. to dB or to the detector's counts)",
+        At(.index)
     )]
     OutOfRange {
         /// What held the value.

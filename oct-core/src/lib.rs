@@ -38,6 +38,7 @@ pub mod params;
 pub mod path;
 mod surface;
 pub mod synth;
+pub mod text;
 pub mod warp;
 
 pub use error::{Error, Result};

@@ -287,3 +287,16 @@ fn an_empty_array_whose_axes_multiply_beyond_isize_is_refused_not_a_panic() {
     .unwrap();
     assert_eq!(npy::read(d.path().join("ok.npy")).unwrap().shape(), &[0, 5]);
 }
+
+#[test]
+fn messages_name_shapes_and_places_in_words() {
+    let mut a = ndarray::Array2::<f32>::zeros((4, 6));
+    a[[1, 2]] = f32::NAN;
+    let e = oct_core::PolarFrame::new(a).unwrap_err().to_string();
+    assert!(e.contains("at index (1, 2)") && !e.contains('['), "{e}");
+    let e = oct_core::PolarFrame::new(ndarray::Array2::zeros((0, 6))).unwrap_err().to_string();
+    assert!(e.contains("0 x 6") && !e.contains('['), "{e}");
+    let w = oct_core::WarpVector::new(vec![0.0; 4]).unwrap();
+    let e = oct_core::warp::apply(ndarray::Array2::<f32>::zeros((8, 3)).view(), &w).unwrap_err().to_string();
+    assert!(e.contains("expected 4, got 8") && !e.contains('['), "{e}");
+}

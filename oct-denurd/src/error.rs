@@ -1,5 +1,7 @@
 //! The crate's error type.
 
+use oct_core::text::{At, Shape};
+
 /// Everything that can go wrong in `oct-denurd`.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -19,8 +21,10 @@ pub enum Error {
     },
     /// A frame whose shape differs from the stream's.
     #[error(
-        "frame {frame} is {got:?} (A-lines x depth), unlike the stream's first frame, {expected:?}: \
-         every frame of a stream must have the same size"
+        "frame {frame} is {} (A-lines x depth), unlike the stream's first frame, {}: \
+         every frame of a stream must have the same size",
+        Shape(.got),
+        Shape(.expected)
     )]
     FrameShape {
         /// Index of the offending frame in the stream.
@@ -32,8 +36,10 @@ pub enum Error {
     },
     /// A frame too small to be stabilised.
     #[error(
-        "frame {frame} is {got:?} (A-lines x depth): the stabiliser needs at least {min:?} \
-         (A-lines for the correlation patch, depth samples to correlate along); check the axis order"
+        "frame {frame} is {} (A-lines x depth): the stabiliser needs at least {} \
+         (A-lines for the correlation patch, depth samples to correlate along); check the axis order",
+        Shape(.got),
+        Shape(.min)
     )]
     FrameTooSmall {
         /// Index of the frame.
@@ -44,7 +50,7 @@ pub enum Error {
         min: [usize; 2],
     },
     /// Two inputs that must agree in shape did not.
-    #[error("shape mismatch for {what}: expected {expected:?}, got {got:?}")]
+    #[error("shape mismatch for {what}: expected {}, got {}", Shape(.expected), Shape(.got))]
     ShapeMismatch {
         /// What was checked.
         what: &'static str,
@@ -108,7 +114,7 @@ pub enum Error {
         reason: String,
     },
     /// A NaN or infinite value where a finite one is needed.
-    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
+    #[error("{what} holds a non-finite value ({value}){}", At(.index))]
     NonFinite {
         /// What held the value.
         what: &'static str,

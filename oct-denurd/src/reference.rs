@@ -649,11 +649,16 @@ impl ReferenceStack {
             trip.push(Triplet::new(0, 0, h00 * (1.0 + 1e-9) + 1e-9));
             trip.push(Triplet::new(1, 0, h01));
             trip.push(Triplet::new(1, 1, h11 * (1.0 + 1e-9) + 1e-9));
-            let h = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &trip).map_err(|e| {
-                Error::param("calibration", format!("{e:?}"), "normal equations could not be assembled")
+            let system = || format!("{dim} x {dim} normal equations");
+            let h = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &trip).map_err(|_| {
+                Error::param("calibration", system(), "could not be assembled (out of memory or an index overflow)")
             })?;
             let llt = h.sp_cholesky(Side::Lower).map_err(|e| {
-                Error::param("calibration", format!("{e:?}"), "the normal equations are not positive definite")
+                let why = match e {
+                    faer::sparse::linalg::LltError::Numeric(_) => "are not positive definite (a degenerate ruler)",
+                    faer::sparse::linalg::LltError::Generic(_) => "could not be factored (out of memory)",
+                };
+                Error::param("calibration", system(), why)
             })?;
             llt.solve_in_place(rhs.as_mut());
             let step: Vec<f64> = (0..dim).map(|i| rhs[(i, 0)]).collect();

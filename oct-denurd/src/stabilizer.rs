@@ -101,16 +101,15 @@ impl Check for Pullback {
     type Error = crate::Error;
 
     fn check_values(&self) -> Result<()> {
-        if !(self.start_m.is_finite()
-            && self.speed_m_s.is_finite()
-            && self.frame_period_s.is_finite()
-            && self.frame_period_s > 0.0)
-        {
-            return Err(Error::param(
-                "pullback",
-                format!("{self:?}"),
-                "start and speed must be finite and the frame period > 0",
-            ));
+        let t = self.frame_period_s;
+        for (name, value, ok, expected) in [
+            ("pullback.start_m", self.start_m, self.start_m.is_finite(), "must be finite"),
+            ("pullback.speed_m_s", self.speed_m_s, self.speed_m_s.is_finite(), "must be finite"),
+            ("pullback.frame_period_s", t, t.is_finite() && t > 0.0, "must be finite and > 0"),
+        ] {
+            if !ok {
+                return Err(Error::param(name, value, expected));
+            }
         }
         Ok(())
     }
@@ -297,12 +296,11 @@ impl StabilizerBuilder {
         if self.loop_check == Some(0) {
             return Err(Error::param("loop_check", 0, "the period must be >= 1 (or None)"));
         }
-        if self.correlation.window == 0 || self.correlation.patch == 0 {
-            return Err(Error::param(
-                "correlation",
-                format!("{:?}", self.correlation),
-                "window and patch must be >= 1",
-            ));
+        if self.correlation.window == 0 {
+            return Err(Error::param("correlation.window", 0, "must be >= 1"));
+        }
+        if self.correlation.patch == 0 {
+            return Err(Error::param("correlation.patch", 0, "must be >= 1"));
         }
         let check_ref = |a: &Array2<f32>, what: &'static str| -> Result<()> {
             if a.is_empty() {

@@ -372,7 +372,11 @@ fn fit_validates_checkpoints_keeps_the_best_and_resumes() {
         Err(Error::Core(oct_core::Error::InvalidParameter { name: "budget", .. }))
     ));
     let rot = ModelConfig::Rotation(RotationNetConfig::default());
-    assert!(BranchTrainer::from_folder(&best, Some(&rot), &Device::flex()).is_err());
+    let Err(e) = BranchTrainer::from_folder(&best, Some(&rot), &Device::flex()) else {
+        panic!("a folder of the other branch was accepted")
+    };
+    let e = e.to_string();
+    assert!(e.contains(r#"branch "warp" (asked for "rotation")"#) && !e.contains("WarpNetConfig"), "{e}");
     let mut b = BranchTrainer::new(
         ModelConfig::Rotation(RotationNetConfig { features: 4, width: 8, ..Default::default() }),
         &Device::flex(),

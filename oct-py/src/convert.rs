@@ -28,7 +28,8 @@ impl InType {
     }
 }
 
-fn shape_str(shape: &[usize]) -> String {
+/// A shape as NumPy writes it: `(2, 96, 64)`, `(96,)`.
+pub fn shape_str(shape: &[usize]) -> String {
     let parts: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     if parts.len() == 1 { format!("({},)", parts[0]) } else { format!("({})", parts.join(", ")) }
 }

@@ -225,7 +225,8 @@ impl ContactController {
                 let shape = s.shape().to_vec();
                 let s = s.into_dimensionality::<ndarray::Ix3>().map_err(|_| {
                     PyValueError::new_err(format!(
-                        "surfaces: expected one frame's (n_obj, 3, n_alines), got shape {shape:?}"
+                        "surfaces: expected one frame's (n_obj, 3, n_alines), got shape {}",
+                        convert::shape_str(&shape)
                     ))
                 })?;
                 let set = surface_set(ArrayView3::from(&s), &objects)?;

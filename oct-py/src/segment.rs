@@ -46,10 +46,10 @@ pub fn surface_set(surfaces: ArrayView3<'_, f32>, names: &[String]) -> PyResult<
     let (n_obj, rows, _) = surfaces.dim();
     if rows != 3 || n_obj != names.len() {
         return Err(PyValueError::new_err(format!(
-            "surfaces: expected shape ({}, 3, n_alines) for {} object names, got {:?}",
+            "surfaces: expected shape ({}, 3, n_alines) for {} object names, got {}",
             names.len(),
             names.len(),
-            surfaces.shape()
+            convert::shape_str(surfaces.shape())
         )));
     }
     SurfaceSet::from_array(names, surfaces).py()

@@ -30,7 +30,7 @@ pub enum Error {
         got: usize,
     },
     /// A NaN or infinite value where a finite one is needed.
-    #[error("{what} holds a non-finite value ({value}) at index {index:?}")]
+    #[error("{what} holds a non-finite value ({value}){}", at(.index))]
     NonFinite {
         /// What held the value.
         what: &'static str,
@@ -105,4 +105,14 @@ pub(crate) fn check_vector(what: &'static str, values: &[f64], expected: usize) 
         }
     }
     Ok(())
+}
+
+/// ` at index (i, j)`, or nothing for a scalar: the spelling of every crate's `NonFinite`
+/// (written here because this crate does not depend on oct-core).
+fn at(index: &[usize]) -> String {
+    if index.is_empty() {
+        return String::new();
+    }
+    let list: Vec<String> = index.iter().map(usize::to_string).collect();
+    format!(" at index ({})", list.join(", "))
 }

@@ -1,5 +1,7 @@
 //! Validation of site updates and the weighted FedAvg aggregation.
 
+use oct_core::text::Shape;
+
 use crate::{Error, Result};
 use std::collections::BTreeSet;
 
@@ -65,7 +67,7 @@ pub fn validate_update(expected: &[TensorSpec], update: &Update) -> Result<()> {
             return Err(bad(&spec.name, "missing".into()));
         };
         if t.shape != spec.shape {
-            return Err(bad(&spec.name, format!("shape {:?}, expected {:?}", t.shape, spec.shape)));
+            return Err(bad(&spec.name, format!("shape {}, expected {}", Shape(&t.shape), Shape(&spec.shape))));
         }
         if let Some((i, v)) = t.values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(bad(&spec.name, format!("value {i} is {v}")));

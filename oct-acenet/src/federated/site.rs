@@ -7,6 +7,7 @@ use crate::net::{AceNet, AceNetConfig};
 use crate::train::{Batch, LossParts, Stage, TrainParams, Trainer};
 use crate::{Error, Result};
 use oct_core::synth::Rng;
+use oct_core::text::List;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -109,7 +110,7 @@ impl Site {
             return Err(Error::config(
                 "objects",
                 cfg.objects.len(),
-                format!("a federated network segments {SHARED_OBJECTS:?}"),
+                format!("a federated network segments {}", List(&SHARED_OBJECTS)),
             ));
         }
         if batch == 0 {
@@ -126,7 +127,7 @@ impl Site {
             if s.surfaces.surfaces().iter().map(|x| x.name()).ne(SHARED_OBJECTS) {
                 return Err(Error::InvalidParameter {
                     name: "sample",
-                    value: format!("{:?}", s.surfaces.surfaces().iter().map(|x| x.name()).collect::<Vec<_>>()),
+                    value: List(&s.surfaces.surfaces().iter().map(|x| x.name()).collect::<Vec<_>>()).to_string(),
                     expected: "federated samples are labelled catheter, lumen, tissue (in this order)".into(),
                 });
             }

@@ -5,6 +5,7 @@ use crate::{Error, Result};
 use burn::module::Module;
 use burn::store::ModuleRecord;
 use oct_core::io::{DType as NpyDType, WriteMode};
+use oct_core::text::Shape;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -34,7 +35,7 @@ impl NamedTensor {
         if n != values.len() {
             return Err(Error::InvalidParameter {
                 name: "tensor",
-                value: format!("{name}: shape {shape:?} with {} values", values.len()),
+                value: format!("{name}: shape {} with {} values", Shape(&shape), values.len()),
                 expected: "the values must fill the shape".into(),
             });
         }
@@ -131,7 +132,7 @@ impl Weights {
             if src.shape != t.shape {
                 return Err(Error::model(
                     "<weights>",
-                    format!("tensor `{}` has shape {:?}, the model {:?}", t.name, src.shape, t.shape),
+                    format!("tensor `{}` has shape {}, the model {}", t.name, Shape(&src.shape), Shape(&t.shape)),
                 ));
             }
             t.bytes = src.values.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -274,7 +275,7 @@ impl Weights {
             if let Some((name, shape)) = want.iter().find(|(n, s)| got.get(*n) != Some(*s)) {
                 let why = match got.get(name) {
                     None => "is missing".to_string(),
-                    Some(g) => format!("has shape {g:?}, the server's model {shape:?}"),
+                    Some(g) => format!("has shape {}, the server's model {}", Shape(g), Shape(shape)),
                 };
                 return Err(Error::model(&index_path, format!("tensor `{name}` {why}")));
             }
@@ -296,7 +297,7 @@ impl Weights {
                 if data.shape() != spec.shape.as_slice() {
                     return Err(Error::model(
                         &named,
-                        format!("shape {:?}, the index says {:?}", data.shape(), spec.shape),
+                        format!("shape {}, the index says {}", Shape(data.shape()), Shape(&spec.shape)),
                     ));
                 }
                 let values: Vec<f32> = data.into_f32().iter().copied().collect();
@@ -323,7 +324,7 @@ impl Weights {
                 return Err(bad(t.name.clone(), "only in the first set"));
             };
             if o.shape != t.shape {
-                return Err(bad(format!("{}: {:?} vs {:?}", t.name, t.shape, o.shape), "shapes differ"));
+                return Err(bad(format!("{}: {} vs {}", t.name, Shape(&t.shape), Shape(&o.shape)), "shapes differ"));
             }
             if t.values.iter().chain(&o.values).any(|v| !v.is_finite()) {
                 return Err(bad(t.name.clone(), "holds a non-finite value"));

@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 use ndarray::{ArrayD, IxDyn};
 
+use crate::text::Shape;
 use crate::{Error, FrameStream, NonFinitePolicy, Result};
 
 /// Whether a writer may replace an existing file.
@@ -104,7 +105,7 @@ pub(crate) fn check_axes(path: &Path, shape: &[usize]) -> Result<()> {
             format: "array",
             path: path.to_path_buf(),
             offset: 0,
-            reason: format!("shape {shape:?}: its axis lengths multiply beyond what any array can hold"),
+            reason: format!("shape {}: its axis lengths multiply beyond what any array can hold", Shape(shape)),
         });
     }
     Ok(())
@@ -302,7 +303,7 @@ impl ArrayData {
 fn shape_err(got: &[usize]) -> Error {
     Error::param(
         "stream file",
-        format!("{} dimensions {got:?}", got.len()),
+        format!("{} dimensions ({})", got.len(), Shape(got)),
         "a stream file holds a 2-D frame (A-lines x depth) or a 3-D stream (frames x A-lines x depth)",
     )
 }

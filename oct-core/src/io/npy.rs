@@ -15,6 +15,7 @@ use super::{
     ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, open_regular,
     write_file,
 };
+use crate::text::Shape;
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 6] = b"\x93NUMPY";
@@ -67,9 +68,9 @@ pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Ar
         .shape
         .iter()
         .try_fold(1u128, |acc, &d| acc.checked_mul(d as u128))
-        .ok_or_else(|| fmt_err(path, 8, format!("shape {:?}: the element count overflows", h.shape)))?;
+        .ok_or_else(|| fmt_err(path, 8, format!("shape {}: the element count overflows", Shape(&h.shape))))?;
     super::check_axes(path, &h.shape)?;
-    limits.check_array(path, &format!("the {:?} {} array", h.shape, h.dtype), count)?;
+    limits.check_array(path, &format!("the {} {} array", Shape(&h.shape), h.dtype), count)?;
     let bytes = (count * h.dtype.size() as u128) as u64;
     let available = file_len.saturating_sub(h.data_offset);
     if available < bytes {
@@ -298,7 +299,7 @@ impl<T: Element> StreamWriter<T> {
             .iter()
             .try_fold(1usize, |a, &d| a.checked_mul(d))
             .filter(|n| n.checked_mul(T::DTYPE.size()).is_some())
-            .ok_or_else(|| Error::param("NPY shape", format!("{shape:?}"), "element count overflows"))?;
+            .ok_or_else(|| Error::param("NPY shape", Shape(shape), "element count overflows"))?;
         let (write_path, is_temp) = match mode {
             WriteMode::CreateNew => (target.clone(), false),
             WriteMode::Overwrite => {

@@ -11,6 +11,7 @@ use super::{
     ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, open_regular,
     write_file,
 };
+use crate::text::Shape;
 use crate::{Error, Result};
 
 /// What a raw file holds.
@@ -41,9 +42,9 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
         .shape
         .iter()
         .try_fold(1u128, |a, &d| a.checked_mul(d as u128))
-        .ok_or_else(|| Error::param("raw shape", format!("{:?}", spec.shape), "element count overflows"))?;
+        .ok_or_else(|| Error::param("raw shape", Shape(&spec.shape), "element count overflows"))?;
     super::check_axes(path, &spec.shape)?;
-    limits.check_array(path, &format!("the raw {:?} {} array", spec.shape, spec.dtype), count)?;
+    limits.check_array(path, &format!("the raw {} {} array", Shape(&spec.shape), spec.dtype), count)?;
     let bytes = count * spec.dtype.size() as u128;
     let (mut file, len) = open_regular(path)?;
     let available = len.saturating_sub(spec.offset);
@@ -57,9 +58,9 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
             path: path.to_path_buf(),
             offset: spec.offset + bytes,
             reason: format!(
-                "{} bytes beyond shape {:?} of {}: wrong shape, type or offset?",
+                "{} bytes beyond shape {} of {}: wrong shape, type or offset?",
                 available - bytes,
-                spec.shape,
+                Shape(&spec.shape),
                 spec.dtype
             ),
         });

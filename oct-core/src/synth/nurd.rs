@@ -121,10 +121,12 @@ impl Check for NurdParams {
         }
         match &self.shape {
             WarpShape::Smoothed(s) => {
-                if s.is_empty() || s.iter().any(|v| !(v.is_finite() && *v >= 0.0 && *v <= 1e4)) {
+                let bad = s.iter().position(|v| !(v.is_finite() && *v >= 0.0 && *v <= 1e4));
+                if s.is_empty() || bad.is_some() {
+                    let value = bad.map_or_else(|| "no sigma".to_string(), |k| format!("sigma {k} = {}", s[k]));
                     return Err(Error::param(
                         "WarpShape::Smoothed",
-                        format!("{s:?}"),
+                        value,
                         "needs at least one finite sigma in [0, 1e4]",
                     ));
                 }
@@ -259,6 +261,21 @@ impl VideoMode {
             _ => Err(Error::param("mode", s, "expected noise, speckle or pullback")),
         }
     }
+
+    /// The name [`VideoMode::parse`] reads: `noise`, `speckle` or `pullback`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Noise => "noise",
+            Self::Speckle => "speckle",
+            Self::Pullback => "pullback",
+        }
+    }
+}
+
+impl std::fmt::Display for VideoMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// One generated frame.
@@ -334,8 +351,11 @@ impl NurdGenerator {
         if frames == 0 {
             return Err(Error::param("frames", 0, "must be at least 1"));
         }
-        if !(pb.step_m.is_finite() && pb.step_m >= 0.0 && (0.0..=1.0).contains(&pb.speckle_correlation)) {
-            return Err(Error::param("pullback", format!("{pb:?}"), "needs step >= 0 and correlation in [0, 1]"));
+        if !(pb.step_m.is_finite() && pb.step_m >= 0.0) {
+            return Err(Error::param("pullback.step_m", pb.step_m, "must be finite and >= 0"));
+        }
+        if !(0.0..=1.0).contains(&pb.speckle_correlation) {
+            return Err(Error::param("pullback.speckle_correlation", pb.speckle_correlation, "must be in [0, 1]"));
         }
         let (n, d) = scene.shape();
         let acq = scene.params().acquisition;
@@ -364,7 +384,7 @@ impl NurdGenerator {
     ) -> Result<Self> {
         let params = params.check()?;
         if mode != VideoMode::Noise {
-            return Err(Error::param("mode", format!("{mode:?}"), "a fixed image supports only VideoMode::Noise"));
+            return Err(Error::param("mode", mode, "a fixed image supports only the noise mode"));
         }
         check_frame_view(image.view(), "video image")?;
         if frames == 0 {

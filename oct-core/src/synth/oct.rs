@@ -240,7 +240,11 @@ impl Check for OctParams {
             non_negative(n, v)?;
         }
         if self.vessel_radius_m.1 < self.vessel_radius_m.0 {
-            return Err(Error::param("vessel_radius_m", format!("{:?}", self.vessel_radius_m), "needs min <= max"));
+            return Err(Error::param(
+                "vessel_radius_m",
+                format!("{} m .. {} m", self.vessel_radius_m.0, self.vessel_radius_m.1),
+                "needs min <= max",
+            ));
         }
         if self.thickness_variation >= 1.0 {
             return Err(Error::param("thickness_variation", self.thickness_variation, "must be < 1"));

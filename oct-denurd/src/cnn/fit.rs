@@ -367,8 +367,12 @@ impl BranchTrainer {
             Start::Resume(dir) => {
                 let (t, p) = Self::resume(dir, device)?;
                 if t.model_config() != model {
-                    let got = format!("{} holds {:?}", dir.display(), t.model_config());
-                    return Err(Error::param("checkpoint", got, format!("a checkpoint of {model:?}")));
+                    let got = format!(
+                        "{}, whose network differs: {}",
+                        dir.display(),
+                        oct_core::text::field_differences(t.model_config(), model)
+                    );
+                    return Err(Error::param("checkpoint", got, "a checkpoint of the network asked for"));
                 }
                 Ok((t, p))
             }
@@ -391,7 +395,8 @@ impl BranchTrainer {
     pub fn from_folder(dir: &Path, expected: Option<&ModelConfig>, device: &Device) -> Result<Self> {
         let (cfg, record, name) = read_folder(dir)?;
         if let Some(e) = expected.filter(|e| **e != cfg) {
-            return Err(Error::model(&name, format!("holds {cfg:?}, the run trains {e:?}")));
+            let differs = oct_core::text::field_differences(&cfg, e);
+            return Err(Error::model(&name, format!("holds another network than the run trains: {differs}")));
         }
         let mut t = Self::new(cfg, device, 0)?;
         t.trainee = match t.trainee {
