@@ -16,6 +16,8 @@
 //! `--ablation DIR` expects model folders `DIR/{full,no-presence,one-branch,no-backbone,no-aux}`
 //! trained with the same `train-acenet --task ivus` budget (the flags of the same names).
 
+mod common;
+
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -128,10 +130,7 @@ fn styles(args: &Args, dev: &Device) -> Result<String, Box<dyn std::error::Error
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(real_main());
 }
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {

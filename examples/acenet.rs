@@ -18,7 +18,11 @@ use oct_core::io::frames::{FrameParams, read_frames};
 use oct_core::io::{WriteMode, npy, png};
 use oct_core::{FrameView, SurfaceSet};
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    common::exit_on_error(run());
+}
+
+fn run() -> common::AnyResult {
     let model: ModelSpec = std::env::args().nth(1).as_deref().unwrap_or("oct").parse()?;
     let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data");
     let input = read_frames(data.join("sample_oct.npy"), &FrameParams::default())?;

@@ -117,10 +117,7 @@ fn videos(args: &Args) -> Result<Vec<EvalVideo>, Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    if let Err(e) = run(Args::parse()) {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(run(Args::parse()));
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {

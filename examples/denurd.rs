@@ -20,7 +20,11 @@ use oct_core::metrics::{frame_to_frame_change, warp_mse};
 use oct_core::{NonFinitePolicy, WarpVector};
 use oct_denurd::Stabilizer;
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+fn main() {
+    common::exit_on_error(run());
+}
+
+fn run() -> common::AnyResult {
     let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data");
     let raw = oct_core::io::read_stream(data.join("sample_oct.npy"), NonFinitePolicy::Reject)?.into_inner();
     let truth = npy::read_f32(data.join("sample_oct_warp.npy"), 2)?.into_dimensionality::<ndarray::Ix2>()?;

@@ -117,10 +117,7 @@ fn plot(results: &[RunResult], specs: &[SiteSpec], path: &std::path::Path) -> Re
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(real_main());
 }
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {

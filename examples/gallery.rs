@@ -120,10 +120,7 @@ fn encoding_figure(out: &str) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(real_main());
 }
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {

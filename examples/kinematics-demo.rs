@@ -54,10 +54,7 @@ fn robot(mount: ArmMount, force: f64) -> Result<EndoscopeWithArm, oct_robot_kine
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(real_main());
 }
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {

@@ -61,10 +61,7 @@ struct Args {
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(real_main());
 }
 
 /// `--out`, which must not exist yet, or a fresh folder named after `default`.

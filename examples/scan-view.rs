@@ -49,10 +49,7 @@ const SAMPLE: &str = "examples/data/sample_oct.npy";
 const SAMPLE_TRUTH: &str = "examples/data/sample_oct_warp.npy";
 
 fn main() {
-    if let Err(e) = run(Args::parse()) {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(run(Args::parse()));
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {

@@ -123,10 +123,7 @@ fn plot(history: &[Record], objects: &[String], path: &Path) -> Result<(), Box<d
 }
 
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(real_main());
 }
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {

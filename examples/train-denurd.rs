@@ -91,10 +91,7 @@ fn plot(history: &[Record], branch: Branch, path: &Path) -> Result<(), Box<dyn s
 }
 
 fn main() {
-    if let Err(e) = run(Args::parse()) {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::exit_on_error(run(Args::parse()));
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {

@@ -3,6 +3,19 @@
 
 pub mod plot;
 
+/// What an example's body returns.
+pub type AnyResult = Result<(), Box<dyn std::error::Error>>;
+
+/// The end of every example's `main`: on failure prints `error: ...` with the message in
+/// words (a `main` that returned the error would print its `Debug` form) and exits with
+/// status 1.
+pub fn exit_on_error(result: AnyResult) {
+    if let Err(e) = result {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
 /// Display value in [0, 1] to u8.
 pub fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8

@@ -373,7 +373,7 @@ pub mod rotation {
                 return fail("confidence", format!("confidence {} outside [-1, 1]", est.confidence));
             }
             if est.band.0 > est.band.1 || est.band.1 > o.depth {
-                return fail("band", format!("band {:?} outside the depth 0..{}", est.band, o.depth));
+                return fail("band", format!("band {}..{} outside the depth 0..{}", est.band.0, est.band.1, o.depth));
             }
             let err = if est.rotation.is_finite() { circular(est.rotation, truth, n) } else { f32::INFINITY };
             if err > o.tolerance {
@@ -387,6 +387,24 @@ pub mod rotation {
             }
             report.max_error = report.max_error.max(err);
             report.rotations += 1;
+        }
+        // A frame of another shape is refused, as `RotationInput::dim` does.
+        let other = scene(n / 2, o.depth, o.seed)?;
+        let mismatched = [
+            ("reference", RotationInput { newest: fv(&reference)?, previous_corrected: None, reference: fv(&other)? }),
+            (
+                "previous corrected frame",
+                RotationInput {
+                    newest: fv(&reference)?,
+                    previous_corrected: Some(fv(&other)?),
+                    reference: fv(&reference)?,
+                },
+            ),
+        ];
+        for (what, input) in mismatched {
+            if r.estimate(&input).is_ok() {
+                return fail("shape mismatch", format!("a {what} of another shape was accepted"));
+            }
         }
         Ok(report)
     }

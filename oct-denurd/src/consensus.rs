@@ -359,14 +359,7 @@ pub const ANCHOR_TILES: usize = 3;
 
 impl RotationEstimator for ConsensusRotation {
     fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
-        let (n, depth) = input.newest.dim();
-        if input.reference.dim() != (n, depth) {
-            return Err(Error::ShapeMismatch {
-                what: "reference frame",
-                expected: vec![n, depth],
-                got: input.reference.array().shape().to_vec(),
-            });
-        }
+        let (n, depth) = input.dim()?;
         if n < 3 || depth < 2 {
             return Err(Error::param("frame", format!("{n}x{depth}"), "needs at least 3 A-lines and 2 depth samples"));
         }

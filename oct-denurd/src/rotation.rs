@@ -235,23 +235,7 @@ impl SheathRotation {
 
 impl RotationEstimator for SheathRotation {
     fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
-        let (n, depth) = input.newest.dim();
-        if input.reference.dim() != (n, depth) {
-            return Err(Error::ShapeMismatch {
-                what: "reference frame",
-                expected: vec![n, depth],
-                got: input.reference.array().shape().to_vec(),
-            });
-        }
-        if let Some(p) = input.previous_corrected.map(|f| f.array())
-            && p.dim() != (n, depth)
-        {
-            return Err(Error::ShapeMismatch {
-                what: "previous corrected frame",
-                expected: vec![n, depth],
-                got: p.shape().to_vec(),
-            });
-        }
+        let (n, depth) = input.dim()?;
         if n < 3 || depth == 0 {
             return Err(Error::param("frame", format!("{n}x{depth}"), "needs at least 3 A-lines and 1 depth sample"));
         }

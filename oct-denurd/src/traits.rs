@@ -171,6 +171,30 @@ pub struct RotationInput<'a> {
     pub reference: FrameView<'a>,
 }
 
+impl RotationInput<'_> {
+    /// The frames' `(n_alines, depth)`, once the reference and the previous corrected frame
+    /// (when given) are known to share the newest frame's shape; a frame of another shape is
+    /// `Error::ShapeMismatch` naming it. Every estimator of this crate starts with it, so
+    /// all refuse a malformed input the same way.
+    pub fn dim(&self) -> Result<(usize, usize)> {
+        let dim = self.newest.dim();
+        for (what, frame) in
+            [("reference frame", Some(self.reference)), ("previous corrected frame", self.previous_corrected)]
+        {
+            if let Some(f) = frame
+                && f.dim() != dim
+            {
+                return Err(Error::ShapeMismatch {
+                    what,
+                    expected: vec![dim.0, dim.1],
+                    got: vec![f.dim().0, f.dim().1],
+                });
+            }
+        }
+        Ok(dim)
+    }
+}
+
 /// Estimates the group rotation of the newest frame against the reference.
 pub trait RotationEstimator: Send {
     /// Estimates `r̄_k`.

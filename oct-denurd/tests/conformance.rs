@@ -116,6 +116,15 @@ impl RotationEstimator for Negated {
     }
 }
 
+/// Never looks at the previous corrected frame, so it cannot see one of the wrong shape.
+struct IgnoresPrevious(SheathRotation);
+
+impl RotationEstimator for IgnoresPrevious {
+    fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
+        self.0.estimate(&RotationInput { previous_corrected: None, ..*input })
+    }
+}
+
 #[test]
 fn broken_implementations_fail() {
     let fast = FastCorrelator { params: CorrelationParams::default() };
@@ -131,4 +140,6 @@ fn broken_implementations_fail() {
     assert_eq!(e.check, "pure rotation");
     let e = rotation::check(&mut Frozen(SheathRotation::default(), None), &Default::default()).unwrap_err();
     assert_eq!(e.check, "pure rotation");
+    let e = rotation::check(&mut IgnoresPrevious(SheathRotation::default()), &Default::default()).unwrap_err();
+    assert_eq!((e.check, e.detail.contains("previous corrected frame")), ("shape mismatch", true), "{e}");
 }

@@ -372,17 +372,7 @@ impl CnnRotationEstimator {
 
 impl RotationEstimator for CnnRotationEstimator {
     fn estimate(&mut self, input: &RotationInput<'_>) -> Result<RotationEstimate> {
-        let dim = input.newest.dim();
-        for (what, img) in [
-            ("reference", Some(input.reference.array())),
-            ("previous corrected frame", input.previous_corrected.map(|f| f.array())),
-        ] {
-            if let Some(img) = img
-                && img.dim() != dim
-            {
-                return Err(Error::ShapeMismatch { what, expected: vec![dim.0, dim.1], got: img.shape().to_vec() });
-            }
-        }
+        let dim = input.dim()?;
         if dim.0 < 4 || dim.1 == 0 {
             return Err(Error::param("frame", format!("{}x{}", dim.0, dim.1), "needs at least 4 A-lines"));
         }
