@@ -188,29 +188,17 @@ impl CircularPathSearch {
                 // The tie rule: the cheapest, then the nearest, then the lower state. The
                 // candidates are visited in that order (distance t = 1, 2, ...; at each
                 // distance the lower state first) and a strict `<` keeps the first of equals.
-                let (below, above) = (d - d.saturating_sub(step), (d + step).min(present - 1) - d);
-                let both = below.min(above);
                 let (mut best, mut arg) = (acc[d], d);
-                for (t, &pen) in penalty.iter().enumerate().take(both + 1).skip(1) {
-                    let (lo, hi) = (acc[d - t] + pen, acc[d + t] + pen);
-                    if lo < best {
-                        (best, arg) = (lo, d - t);
+                if step == 1 {
+                    // The common case (graph search), in the same order: below, then above.
+                    if d > 0 && acc[d - 1] + penalty[1] < best {
+                        (best, arg) = (acc[d - 1] + penalty[1], d - 1);
                     }
-                    if hi < best {
-                        (best, arg) = (hi, d + t);
+                    if d + 1 < present && acc[d + 1] + penalty[1] < best {
+                        (best, arg) = (acc[d + 1] + penalty[1], d + 1);
                     }
-                }
-                for (t, &pen) in penalty.iter().enumerate().take(below + 1).skip(both + 1) {
-                    let v = acc[d - t] + pen;
-                    if v < best {
-                        (best, arg) = (v, d - t);
-                    }
-                }
-                for (t, &pen) in penalty.iter().enumerate().take(above + 1).skip(both + 1) {
-                    let v = acc[d + t] + pen;
-                    if v < best {
-                        (best, arg) = (v, d + t);
-                    }
+                } else {
+                    step_search(&acc, &penalty, d, step, present, &mut best, &mut arg);
                 }
                 if let Some((ab, sw)) = absent {
                     let v = acc[ab] + sw;
@@ -251,6 +239,50 @@ impl CircularPathSearch {
         let states = unrolled[e..e + n].to_vec();
         Ok(CircularPath { states, unrolled, seam_margin: e, total_cost })
     }
+}
+
+/// The predecessor of state `d` among those up to `step` away (`step >= 2`), improving
+/// `best` / `arg` in the tie order: distance 1, 2, ..., the lower state first at each
+/// distance; a strict `<` keeps the first of equals. Slices, zipped, so the loop has no
+/// bounds checks: `lows[below - t] = acc[d - t]`, `highs[t - 1] = acc[d + t]`,
+/// `pens[t - 1] = penalty[t]`.
+#[inline]
+fn step_search<A: Accumulator>(
+    acc: &[A],
+    penalty: &[A],
+    d: usize,
+    step: usize,
+    present: usize,
+    best: &mut A,
+    arg: &mut usize,
+) {
+    let (below, above) = (d - d.saturating_sub(step), (d + step).min(present - 1) - d);
+    let both = below.min(above);
+    let (lows, highs, pens) = (&acc[d - below..d], &acc[d + 1..d + 1 + above], &penalty[1..]);
+    let (mut b, mut a) = (*best, *arg);
+    let pairs = lows[below - both..].iter().rev().zip(&highs[..both]).zip(&pens[..both]);
+    for (i, ((&lo, &hi), &pen)) in pairs.enumerate() {
+        let (lo, hi) = (lo + pen, hi + pen);
+        if lo < b {
+            (b, a) = (lo, d - (i + 1));
+        }
+        if hi < b {
+            (b, a) = (hi, d + (i + 1));
+        }
+    }
+    for (i, (&v, &pen)) in lows[..below - both].iter().rev().zip(&pens[both..below]).enumerate() {
+        let v = v + pen;
+        if v < b {
+            (b, a) = (v, d - (both + 1 + i));
+        }
+    }
+    for (i, (&v, &pen)) in highs[both..].iter().zip(&pens[both..above]).enumerate() {
+        let v = v + pen;
+        if v < b {
+            (b, a) = (v, d + (both + 1 + i));
+        }
+    }
+    (*best, *arg) = (b, a);
 }
 
 /// The number type the search accumulates in (`f32` or `f64`).
