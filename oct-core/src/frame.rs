@@ -125,6 +125,12 @@ impl PolarFrame {
         Self::with_policy(data, NonFinitePolicy::Reject)
     }
 
+    /// As [`PolarFrame::new`], naming the frame `what` in the errors (`reference frame`).
+    pub fn named(data: Array2<f32>, what: &'static str) -> Result<Self> {
+        check_frame_view(data.view(), what)?;
+        Ok(Self { data: if data.is_standard_layout() { data } else { data.as_standard_layout().into_owned() } })
+    }
+
     /// Wraps `data` with an explicit policy for non-finite pixels.
     pub fn with_policy(mut data: Array2<f32>, policy: NonFinitePolicy) -> Result<Self> {
         check_non_empty(data.shape(), "polar frame")?;

@@ -7,11 +7,11 @@
 //!         F̂_k = correct(F_k, P̂_k)
 //! ```
 
-use oct_core::params::{Check, Checked};
 use std::time::Instant;
 
 use ndarray::{Array2, ArrayView2, s};
-use oct_core::{FrameView, WarpVector, warp};
+use oct_core::params::{Check, Checked};
+use oct_core::{FrameView, PolarFrame, WarpVector, warp};
 
 use crate::correlation::{CorrelationMatrix, CorrelationParams, FastCorrelator};
 use crate::fusion::{FusionParams, GateMode, Observation, PiFusion};
@@ -38,6 +38,16 @@ pub enum Reference {
     /// entry at the position given to [`Stabilizer::push_at_position`], or, with a
     /// [`Pullback`], at the position of frame `k` of a constant-speed pullback
     /// ([`Stabilizer::push`]).
+    Calibrated(Box<StackReference>),
+}
+
+/// The reference as a built [`Stabilizer`] keeps it: the given frames checked once.
+#[derive(Debug)]
+enum Held {
+    /// The first pushed frame, once it is pushed.
+    FirstFrame(Option<PolarFrame>),
+    Frame(PolarFrame),
+    Stack(Vec<PolarFrame>),
     Calibrated(Box<StackReference>),
 }
 
@@ -302,37 +312,41 @@ impl StabilizerBuilder {
         if self.correlation.patch == 0 {
             return Err(Error::param("correlation.patch", 0, "must be >= 1"));
         }
-        let check_ref = |a: &Array2<f32>, what: &'static str| -> Result<()> {
+        // The given reference frames are checked here, once, and kept as `PolarFrame`s.
+        let held = |a: Array2<f32>, what: &'static str| -> Result<PolarFrame> {
             if a.is_empty() {
                 return Err(Error::param(what, "empty", "the reference must not be empty"));
             }
-            crate::error::check_finite(what, a)?;
-            Ok(())
+            Ok(PolarFrame::named(a, what)?)
         };
-        match &self.reference {
-            Reference::FirstFrame => {}
-            Reference::Frame(f) => check_ref(f, "reference frame")?,
+        let reference = match self.reference {
+            Reference::FirstFrame => Held::FirstFrame(None),
+            Reference::Frame(f) => Held::Frame(held(f, "reference frame")?),
             Reference::Stack(s) => {
-                if s.is_empty() {
+                let Some(first) = s.first().map(Array2::dim) else {
                     return Err(Error::param("reference stack", 0, "must hold at least one frame"));
-                }
+                };
+                let mut frames = Vec::with_capacity(s.len());
                 for f in s {
-                    check_ref(f, "reference stack frame")?;
-                    if f.dim() != s[0].dim() {
+                    let f = held(f, "reference stack frame")?;
+                    if f.view().dim() != first {
                         return Err(Error::ShapeMismatch {
                             what: "reference stack frames",
-                            expected: s[0].shape().to_vec(),
-                            got: f.shape().to_vec(),
+                            expected: vec![first.0, first.1],
+                            got: f.view().shape().to_vec(),
                         });
                     }
+                    frames.push(f);
                 }
+                Held::Stack(frames)
             }
             Reference::Calibrated(r) => {
                 if let Some(p) = &r.pullback {
                     p.check()?;
                 }
+                Held::Calibrated(r)
             }
-        }
+        };
         let correlator: Box<dyn Correlator> = match self.custom_correlator {
             Some(c) => c,
             None => Box::new(FastCorrelator { params: self.correlation }),
@@ -342,8 +356,7 @@ impl StabilizerBuilder {
             warp: self.warp,
             rotation: self.rotation,
             fusion: PiFusion::new(self.fusion)?,
-            reference: self.reference,
-            first: None,
+            reference,
             diagnostics: self.diagnostics,
             parallel: self.parallel,
             absolute: self.absolute.then_some(FastCorrelator {
@@ -381,8 +394,7 @@ pub struct Stabilizer {
     warp: Box<dyn WarpEstimator>,
     rotation: Box<dyn RotationEstimator>,
     fusion: PiFusion,
-    reference: Reference,
-    first: Option<Array2<f32>>,
+    reference: Held,
     diagnostics: bool,
     parallel: bool,
     absolute: Option<FastCorrelator>,
@@ -393,7 +405,7 @@ pub struct Stabilizer {
     prev_relative: Option<WarpVector>,
     /// Running estimate of the relative warp's error (px², from the loop checks).
     warp_error: Option<f32>,
-    prev_corrected: Option<Array2<f32>>,
+    prev_corrected: Option<PolarFrame>,
     matrix: Option<CorrelationMatrix>,
     k: usize,
     shape: Option<(usize, usize)>,
@@ -426,10 +438,10 @@ impl Stabilizer {
     /// stack with a [`Pullback`], looked up at frame `k`'s position).
     pub fn push(&mut self, frame: ArrayView2<'_, f32>) -> Result<Corrected> {
         match &self.reference {
-            Reference::Stack(_) => {
+            Held::Stack(_) => {
                 return Err(Error::param("reference", "stack", "a reference stack needs push_at(frame, position)"));
             }
-            Reference::Calibrated(r) => match r.pullback {
+            Held::Calibrated(r) => match r.pullback {
                 Some(p) => return self.step(frame, None, Some(p.position(self.k))),
                 None => {
                     return Err(Error::param(
@@ -456,7 +468,7 @@ impl Stabilizer {
     /// Corrects the next frame against `stack[position]` of a [`Reference::Stack`]
     /// (or as [`Stabilizer::push`] for other references, ignoring `position`).
     pub fn push_at(&mut self, frame: ArrayView2<'_, f32>, position: usize) -> Result<Corrected> {
-        if matches!(self.reference, Reference::Calibrated(_)) {
+        if matches!(self.reference, Held::Calibrated(_)) {
             return Err(Error::param(
                 "position",
                 position,
@@ -489,43 +501,40 @@ impl Stabilizer {
         let raw = frame.to_polar();
         let mut t = StepTimings::default();
         // Reference for this frame.
-        if self.k == 0 && matches!(self.reference, Reference::FirstFrame) {
-            self.first = Some(raw.view().to_owned());
+        if self.k == 0
+            && let Held::FirstFrame(first) = &mut self.reference
+        {
+            *first = Some(raw.clone());
         }
-        let reference: std::borrow::Cow<'_, Array2<f32>> =
-            match &self.reference {
-                Reference::FirstFrame => std::borrow::Cow::Borrowed(self.first.as_ref().expect("set at frame 0")),
-                Reference::Frame(f) => std::borrow::Cow::Borrowed(f),
-                Reference::Stack(s) => {
-                    let p = position.ok_or(Error::param("position", "none", "a reference stack needs push_at"))?;
-                    std::borrow::Cow::Borrowed(s.get(p).ok_or_else(|| {
-                        Error::param("position", p, format!("reference stack has {} frames", s.len()))
-                    })?)
-                }
-                Reference::Calibrated(r) => {
-                    let p = position_m.ok_or(Error::param(
-                        "position",
-                        "none",
-                        "a calibrated stack needs push_at_position (or a Pullback)",
-                    ))?;
-                    r.stack.frame_at(p, r.lookup)?
-                }
-            };
-        let reference: &Array2<f32> = &reference;
-        if reference.dim() != dim {
+        // Given frames were checked at build; only a blend of a calibrated stack is new.
+        let blended;
+        let reference_view = match &self.reference {
+            Held::FirstFrame(f) => f.as_ref().expect("set at frame 0").checked(),
+            Held::Frame(f) => f.checked(),
+            Held::Stack(s) => {
+                let p = position.ok_or(Error::param("position", "none", "a reference stack needs push_at"))?;
+                s.get(p)
+                    .ok_or_else(|| Error::param("position", p, format!("reference stack has {} frames", s.len())))?
+                    .checked()
+            }
+            Held::Calibrated(r) => {
+                let p = position_m.ok_or(Error::param(
+                    "position",
+                    "none",
+                    "a calibrated stack needs push_at_position (or a Pullback)",
+                ))?;
+                blended = r.stack.frame_at(p, r.lookup)?;
+                FrameView::named(blended.view(), "reference frame")?
+            }
+        };
+        if reference_view.dim() != dim {
             return Err(Error::ShapeMismatch {
                 what: "reference vs frame",
-                expected: reference.shape().to_vec(),
+                expected: vec![reference_view.dim().0, reference_view.dim().1],
                 got: vec![dim.0, dim.1],
             });
         }
-        // The reference and the previous corrected frame were made here from checked
-        // frames; checking them again costs a vectorised pass each.
-        let reference_view = FrameView::named(reference.view(), "reference frame")?;
-        let previous_view = match &self.prev_corrected {
-            Some(a) => Some(FrameView::named(a.view(), "previous corrected frame")?),
-            None => None,
-        };
+        let previous_view = self.prev_corrected.as_ref().map(PolarFrame::checked);
         let t_step = Instant::now();
         // The rotation (branch B) does not depend on the correlation and the warp estimate
         // (branch A): with `parallel` both run at once, as in the thesis (sec. 2.7).
@@ -554,7 +563,7 @@ impl Stabilizer {
                 reference: reference_view,
             })?;
             let abs = match absolute {
-                Some(c) if k > 0 => absolute_warp(raw.view(), reference.view(), &r, c)?,
+                Some(c) if k > 0 => absolute_warp(raw.view(), reference_view.array(), &r, c)?,
                 _ => None,
             };
             Ok((r, abs, t0.elapsed().as_secs_f64() * 1e3))
@@ -654,7 +663,8 @@ impl Stabilizer {
         let corrected = warp::correct(raw.view(), &warp)?;
         t.fusion_warp_ms += t4.elapsed().as_secs_f64() * 1e3;
         t.wall_ms = t_step.elapsed().as_secs_f64() * 1e3;
-        self.prev_corrected = Some(corrected.clone());
+        // The next frame's previous corrected frame: checked once, here.
+        self.prev_corrected = Some(PolarFrame::named(corrected.clone(), "corrected frame")?);
         self.prev_relative = relative.clone();
         let index = self.k;
         self.k += 1;
