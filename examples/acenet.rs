@@ -28,7 +28,7 @@ fn run() -> common::AnyResult {
     let input = read_frames(data.join("sample_oct.npy"), &FrameParams::default())?;
     let mut encoder = model.open(&burn::prelude::Device::flex(), 16)?;
     let objects = encoder.objects();
-    let views = input.frames.iter().map(FrameView::try_from).collect::<Result<Vec<_>, _>>()?;
+    let views: Vec<FrameView<'_>> = input.frames.iter().map(|f| f.checked()).collect();
     let (na, nd) = input.frame_size();
     println!("segmenting {} frames ({na} A-lines x {nd} depth) with {model}: {}", views.len(), objects.join(", "));
 

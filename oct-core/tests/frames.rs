@@ -20,19 +20,19 @@ fn stacks_are_scaled_and_named_per_frame() {
     assert_eq!(f.frames.len(), 3);
     assert_eq!(f.frame_size(), (20, 12));
     assert_eq!(f.names[2], format!("{}[2]", p.display()));
-    assert!((f.frames[1][[4, 5]] - f32::from(a[[1, 4, 5]]) / 255.0).abs() < 1e-7);
+    assert!((f.frames[1].view()[[4, 5]] - f32::from(a[[1, 4, 5]]) / 255.0).abs() < 1e-7);
     // u16 TIFF: divided by 65535.
     let t = d.path().join("s.tif");
     let a16 = a.mapv(|v| u16::from(v) * 200);
     tiff::write(&t, a16.view(), WriteMode::CreateNew).unwrap();
     let f = read_frames(&t, &FrameParams::default()).unwrap();
-    assert!((f.frames[2][[3, 3]] - f32::from(a16[[2, 3, 3]]) / 65535.0).abs() < 1e-7);
+    assert!((f.frames[2].view()[[3, 3]] - f32::from(a16[[2, 3, 3]]) / 65535.0).abs() < 1e-7);
     // A single 2-D f32 frame is one frame, unscaled.
     let one = d.path().join("one.npy");
     let f32frame = Array2::from_shape_fn((16, 9), |(i, j)| (i + j) as f32 * 0.5);
     npy::write(&one, f32frame.view().into_dyn(), WriteMode::CreateNew).unwrap();
     let f = read_frames(&one, &FrameParams::default()).unwrap();
-    assert_eq!(f.frames, vec![f32frame]);
+    assert_eq!(f.frames.iter().map(|p| p.view().to_owned()).collect::<Vec<_>>(), vec![f32frame]);
 }
 
 #[test]
@@ -44,7 +44,7 @@ fn pngs_are_polar_or_cartesian_and_folders_are_sorted() {
     png::write_gray(&p, img.view(), WriteMode::CreateNew).unwrap();
     let f = read_frames(&p, &FrameParams::default()).unwrap();
     assert_eq!(f.frame_size(), (24, 10));
-    assert_eq!(f.frames[0][[5, 3]], f32::from(img[[3, 5]]) / 255.0);
+    assert_eq!(f.frames[0].view()[[5, 3]], f32::from(img[[3, 5]]) / 255.0);
     // A square picture is Cartesian by default: cartesian_alines x side / 2.
     let sq = Array2::from_elem((64, 64), 128u8);
     let q = d.path().join("a.png");
@@ -87,8 +87,19 @@ fn what_cannot_be_segmented_is_refused_naming_the_file() {
         }
         other => panic!("{other:?}"),
     }
+    // Finite but beyond the supported magnitude: refused by the reader, with the stack index.
+    let huge = d.path().join("huge.npy");
+    let mut h = Array3::<f32>::zeros((3, 8, 8));
+    h[[2, 4, 5]] = 1e20;
+    npy::write(&huge, h.view().into_dyn(), WriteMode::CreateNew).unwrap();
+    match read_frames(&huge, &FrameParams::default()) {
+        Err(Error::InFile { source, .. }) => {
+            assert!(matches!(*source, Error::OutOfRange { ref index, .. } if index == &[2, 4, 5]), "{source}");
+        }
+        other => panic!("{other:?}"),
+    }
     let keep = FrameParams { policy: NonFinitePolicy::Replace(0.25), ..FrameParams::default() };
-    assert_eq!(read_frames(&nan, &keep).unwrap().frames[1][[2, 3]], 0.25);
+    assert_eq!(read_frames(&nan, &keep).unwrap().frames[1].view()[[2, 3]], 0.25);
     let tiny = d.path().join("tiny.png");
     png::write_gray(&tiny, Array2::<u8>::zeros((4, 30)).view(), WriteMode::CreateNew).unwrap();
     assert!(read_frames(&tiny, &FrameParams::default()).unwrap_err().to_string().contains("8 x 8"));

@@ -34,7 +34,7 @@ use oct_acenet::{ModelSpec, encode_all};
 use oct_core::display::{PALETTE, surface_overlay};
 use oct_core::io::frames::{FrameParams, PngLayout, read_frames};
 use oct_core::io::{WriteMode, npy, png};
-use oct_core::{FrameView, NonFinitePolicy, SurfaceSet};
+use oct_core::{FrameView, NonFinitePolicy, PolarFrame, SurfaceSet};
 
 /// How PNG inputs are read (`--layout`).
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -155,11 +155,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
 
     // Warm-up, then timed segmentation; the quality check is timed apart.
-    let views = frames
-        .iter()
-        .zip(names)
-        .map(|(f, name)| FrameView::new(f.view()).map_err(|e| format!("{name}: {e}")))
-        .collect::<Result<Vec<_>, _>>()?;
+    // The reader checked every frame.
+    let views: Vec<FrameView<'_>> = frames.iter().map(PolarFrame::checked).collect();
     enc.encode(views[0]).map_err(|e| format!("{}: {e}", names[0]))?;
     let started = Instant::now();
     let results = encode_all(&mut enc, &views, args.batch).map_err(|(k, e)| format!("{}: {e}", names[k]))?;

@@ -12,7 +12,7 @@
 //! use oct_core::io::frames::{read_frames, FrameParams};
 //! let frames = read_frames("scan.npy", &FrameParams::default())?;
 //! for (name, f) in frames.names.iter().zip(&frames.frames) {
-//!     println!("{name}: {:?}", f.dim());
+//!     println!("{name}: {} A-lines x {} depth", f.n_alines(), f.depth());
 //! }
 //! # Ok::<(), oct_core::Error>(())
 //! ```
@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use ndarray::{Array2, Axis, Ix3};
 
 use super::{ArrayData, npy, png, tiff};
-use crate::{Error, NonFinitePolicy, PolarSampler, Result, ScanGeometry};
+use crate::{Error, NonFinitePolicy, PolarFrame, PolarSampler, Result, ScanGeometry};
 
 /// How a PNG is read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -63,8 +63,10 @@ impl Default for FrameParams {
 pub struct Frames {
     /// One name per frame: `PATH[k]` for a stack, the file for a PNG.
     pub names: Vec<String>,
-    /// Polar frames `(n_alines, depth)` on `0..=1`; all of one size.
-    pub frames: Vec<Array2<f32>>,
+    /// Polar frames `(n_alines, depth)` on `0..=1`, all of one size, checked as every
+    /// [`PolarFrame`] is (finite, within [`crate::MAX_PIXEL_MAGNITUDE`]): hand them to an
+    /// encoder with [`PolarFrame::checked`].
+    pub frames: Vec<PolarFrame>,
     /// For DICOM input, what the file said and the catheter centre, if one was looked for.
     #[cfg(feature = "dicom")]
     pub dicom: Option<(super::dicom::DicomMeta, Option<super::dicom::CatheterCentre>)>,
@@ -73,7 +75,7 @@ pub struct Frames {
 impl Frames {
     /// The size `(n_alines, depth)` every frame has.
     pub fn frame_size(&self) -> (usize, usize) {
-        self.frames[0].dim()
+        self.frames[0].view().dim()
     }
 }
 
@@ -117,16 +119,16 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames>
             return Err(refuse(path, "a folder with .png files; this one has none"));
         }
         let mut names = Vec::with_capacity(pngs.len());
-        let mut out: Vec<Array2<f32>> = Vec::with_capacity(pngs.len());
+        let mut out: Vec<PolarFrame> = Vec::with_capacity(pngs.len());
         for p in &pngs {
             let f = read_png(p, opts)?;
             if let Some(first) = out.first()
-                && first.dim() != f.dim()
+                && first.view().dim() != f.view().dim()
             {
                 let mismatch = Error::ShapeMismatch {
                     what: "frame (A-lines x depth) against the folder's first picture",
-                    expected: vec![first.nrows(), first.ncols()],
-                    got: vec![f.nrows(), f.ncols()],
+                    expected: vec![first.n_alines(), first.depth()],
+                    got: vec![f.n_alines(), f.depth()],
                 };
                 return Err(in_file(p, mismatch));
             }
@@ -146,7 +148,7 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames>
             let (stream, meta, centre) =
                 dicom::read_stream(path, NonFinitePolicy::Reject, &dicom::DicomParams::default())?;
             let scale = 1.0 / meta.full_scale();
-            let (names, out) = stacked(path, stream.view().outer_iter().map(|f| f.mapv(|v| v * scale)));
+            let (names, out) = stacked(path, stream.view().outer_iter().map(|f| f.mapv(|v| v * scale)))?;
             return Ok(Frames { names, frames: out, dicom: Some((meta, centre)) });
         }
         _ => {
@@ -183,18 +185,45 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames>
         NonFinitePolicy::Replace(r) => a.mapv_into(|v| if v.is_finite() { v } else { r }),
     };
     let (names, out) =
-        stacked(path, a.outer_iter().map(|f| if scale == 1.0 { f.to_owned() } else { f.mapv(|v| v * scale) }));
+        stacked(path, a.outer_iter().map(|f| if scale == 1.0 { f.to_owned() } else { f.mapv(|v| v * scale) }))?;
     Ok(frames(names, out))
 }
 
-/// Names `PATH[k]` for the frames of one stack.
-fn stacked(path: &Path, frames: impl Iterator<Item = Array2<f32>>) -> (Vec<String>, Vec<Array2<f32>>) {
+/// The frames of one stack, checked, and their names `PATH[k]`.
+fn stacked(path: &Path, frames: impl Iterator<Item = Array2<f32>>) -> Result<(Vec<String>, Vec<PolarFrame>)> {
     let name = path.display().to_string();
-    frames.enumerate().map(|(k, f)| (format!("{name}[{k}]"), f)).unzip()
+    let mut names = Vec::new();
+    let mut out = Vec::new();
+    for (k, f) in frames.enumerate() {
+        let f = PolarFrame::named(f, "stack").map_err(|e| in_file(path, in_stack(e, k)))?;
+        names.push(format!("{name}[{k}]"));
+        out.push(f);
+    }
+    Ok((names, out))
 }
 
-/// One PNG as a polar frame `(n_alines, depth)`.
-fn read_png(path: &Path, opts: &FrameParams) -> Result<Array2<f32>> {
+/// A frame's refusal as the stack's: the frame index leads the pixel's.
+fn in_stack(e: Error, k: usize) -> Error {
+    match e {
+        Error::NonFinite { what, mut index, value } => {
+            index.insert(0, k);
+            Error::NonFinite { what, index, value }
+        }
+        Error::OutOfRange { what, mut index, value, limit } => {
+            index.insert(0, k);
+            Error::OutOfRange { what, index, value, limit }
+        }
+        e => e,
+    }
+}
+
+/// One PNG as a checked polar frame `(n_alines, depth)`.
+fn read_png(path: &Path, opts: &FrameParams) -> Result<PolarFrame> {
+    let polar = read_png_array(path, opts)?;
+    PolarFrame::named(polar, "frame").map_err(|e| in_file(path, e))
+}
+
+fn read_png_array(path: &Path, opts: &FrameParams) -> Result<Array2<f32>> {
     let img = png::read_gray(path)?;
     let (h, w) = img.dim();
     let cartesian = match opts.png_layout {
