@@ -175,11 +175,9 @@ impl AceNetEncoder {
         let input = Tensor::<4>::from_data(TensorData::new(x, [b, 1, a, d]), &self.device);
         let out = self.folded.forward(&self.cfg, input, false, false);
         let coords: Vec<f32> =
-            out.coords.into_data().try_to_vec::<f32>().map_err(|e| Error::model("<inference>", format!("{e:?}")))?;
+            out.coords.into_data().try_to_vec::<f32>().map_err(|e| Error::model("<inference>", e.to_string()))?;
         let presence: Option<Vec<f32>> = match out.presence {
-            Some(p) => {
-                Some(p.into_data().try_to_vec::<f32>().map_err(|e| Error::model("<inference>", format!("{e:?}")))?)
-            }
+            Some(p) => Some(p.into_data().try_to_vec::<f32>().map_err(|e| Error::model("<inference>", e.to_string()))?),
             None => None,
         };
         let scale = nd as f32; // fraction of depth -> native pixels

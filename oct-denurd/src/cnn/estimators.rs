@@ -88,7 +88,7 @@ pub fn save_model<M: Module>(cfg: &ModelConfig, module: &M, dir: &Path, overwrit
 }
 
 fn tensor_to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| Error::model("<inference>", format!("{e:?}")))
+    t.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| Error::model("<inference>", e.to_string()))
 }
 
 /// Branch A: the relative warp `P̄_k` from the correlation matrix `M_k` by [`WarpNet`].

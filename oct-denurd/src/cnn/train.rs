@@ -710,11 +710,8 @@ fn real_alines(s: &[RotationSample], cfg: &RotationNetConfig) -> usize {
 }
 
 fn scalar(t: Tensor<1>) -> Result<f32> {
-    let v = t
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .map_err(|e| Error::model("<training>", format!("{e:?}")))?;
+    let v =
+        t.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| Error::model("<training>", e.to_string()))?;
     v.first().copied().ok_or_else(|| Error::model("<training>", "empty loss"))
 }
 
