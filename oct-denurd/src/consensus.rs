@@ -1,5 +1,5 @@
 //! Group rotation from a consensus of depth bands, with a confidence that says when it is
-//! wrong (the robust counterpart of [`SheathRotation`]).
+//! wrong (the robust counterpart of [`SheathRotation`](crate::rotation::SheathRotation)).
 //!
 //! [`ConsensusRotation`] cross-correlates, circularly in angle and by FFT, many depth bands
 //! of the newest frame with the same bands of the reference: half-overlapping tiles of the
