@@ -173,15 +173,9 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames>
     if a.is_empty() {
         return Err(in_file(path, Error::Empty { what: "stack", shape: a.shape().to_vec() }));
     }
+    // `Reject` needs no scan here: `stacked` checks every frame and names the stack index.
     let a = match opts.policy {
-        NonFinitePolicy::Reject => {
-            if let Some((index, &value)) = a.indexed_iter().find(|(_, v)| !v.is_finite()) {
-                let e =
-                    Error::NonFinite { what: "stack", index: vec![index.0, index.1, index.2], value: f64::from(value) };
-                return Err(in_file(path, e));
-            }
-            a
-        }
+        NonFinitePolicy::Reject => a,
         NonFinitePolicy::Replace(r) => a.mapv_into(|v| if v.is_finite() { v } else { r }),
     };
     let (names, out) =
