@@ -151,8 +151,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let cfg = if args.tiny { AceNetConfig::tiny(&SHARED_OBJECTS) } else { AceNetConfig::small(&SHARED_OBJECTS) };
     // The broadcast initial model, one for every strategy.
     let dev = Device::flex();
-    dev.seed(args.seed);
-    let init = Weights::from_model(&cfg.init(&dev)?)?;
+    let init = Weights::from_model(&cfg.init_seeded(&dev, args.seed)?)?;
     println!(
         "sites {} | {} train / {} test samples each | {} rounds x {} local epochs, batch {} | network {}x{} ({} values)",
         specs.iter().map(|s| format!("{} ({})", s.name, s.task.name())).collect::<Vec<_>>().join(", "),

@@ -214,9 +214,33 @@ impl AceNetConfig {
         Checked::new(self.clone())
     }
 
-    /// Builds a freshly initialised network (He initialisation) on `device`.
+    /// Builds a freshly initialised network (He initialisation) on `device`, drawn from the
+    /// device's generator inside [`oct_rng::global_section`].
     pub fn init(&self, device: &Device) -> Result<AceNet> {
         self.check()?;
+        Ok(oct_rng::global_section(|| self.build(device)))
+    }
+
+    /// The network of seed `seed`: the same weights for the same seed and device kind,
+    /// whatever other threads initialise meanwhile (seeding and drawing share one
+    /// [`oct_rng::global_section`]). The device's generator is left seeded.
+    pub fn init_seeded(&self, device: &Device, seed: u64) -> Result<AceNet> {
+        self.check()?;
+        Ok(oct_rng::global_section(|| {
+            device.seed(seed);
+            self.build(device)
+        }))
+    }
+
+    /// The network with every parameter drawn: Burn defers a layer's random initialisation
+    /// to the parameter's first use, and a seeded network must draw inside its section.
+    fn build(&self, device: &Device) -> AceNet {
+        let net = self.layers(device);
+        net.visit(&mut Materialise);
+        net
+    }
+
+    fn layers(&self, device: &Device) -> AceNet {
         let n = self.n_objects();
         let w = self.backbone_width;
         let backbone = self.backbone.then(|| Backbone {
@@ -269,7 +293,7 @@ impl AceNetConfig {
             })
             .collect();
         let fuse_in = self.nx * self.branches;
-        Ok(AceNet {
+        AceNet {
             backbone,
             branches,
             expand,
@@ -281,7 +305,22 @@ impl AceNetConfig {
             auxiliary: self.auxiliary.then(|| line_conv(self.nx, 2 * n, device)),
             coords: line_conv(self.nx, 2 * n, device),
             presence: self.presence.then(|| line_conv(self.nx, n, device)),
-        })
+        }
+    }
+}
+
+/// Draws each parameter it visits ([`AceNetConfig::init`]).
+struct Materialise;
+
+impl burn::module::ModuleVisitor for Materialise {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+    fn visit_int<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D, Int>>) {
+        let _ = param.val();
+    }
+    fn visit_bool<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D, Bool>>) {
+        let _ = param.val();
     }
 }
 

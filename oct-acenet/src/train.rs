@@ -271,8 +271,7 @@ impl Trainer {
     /// A fresh network on `device` (made autodiff if it is not), seeded.
     pub fn new(cfg: AceNetConfig, params: TrainParams, device: &Device, seed: u64) -> Result<Self> {
         let device = if device.is_autodiff() { device.clone() } else { device.clone().autodiff() };
-        device.seed(seed);
-        let model = cfg.init(&device)?;
+        let model = cfg.init_seeded(&device, seed)?;
         Ok(Self { cfg, model, params, optim: AdamConfig::new().init(), device })
     }
 

@@ -13,13 +13,9 @@ fn tiny() -> AceNetConfig {
     AceNetConfig::tiny(&SHARED_OBJECTS)
 }
 
-/// A freshly initialised tiny network. The device's seed is global and tests run in
-/// parallel, so two calls with one seed need not give equal weights: a test that needs the
-/// same network twice clones one.
+/// The tiny network of seed `seed`.
 fn model(seed: u64) -> oct_acenet::AceNet {
-    let dev = Device::flex();
-    dev.seed(seed);
-    tiny().init(&dev).unwrap()
+    tiny().init_seeded(&Device::flex(), seed).unwrap()
 }
 
 fn w(name: &str, v: &[f32]) -> Weights {

@@ -97,7 +97,9 @@ fn a_training_step_lowers_the_loss_on_a_fixed_batch() {
     let wcfg = WarpNetConfig { width1: 4, width2: 2, ..Default::default() };
     let samples = Samples::A(train::warp_set(&spec, &wcfg, 77, 0, 2, 2).unwrap());
     let stage = Schedule::table_2_1(Branch::A).stages[0];
-    let mut t = Trainee::A(wcfg, wcfg.init(&device).unwrap());
+    // Seeded, so the run is the same on every machine (initialisations 0 to 15 all reach
+    // below 0.56 of the first loss on both branches; a random one once stopped at 0.88).
+    let mut t = Trainee::A(wcfg, wcfg.init_seeded(&device, 0).unwrap());
     let mut opt = train::optimizer();
     let first = t.step(&mut opt, &samples, &stage, &device).unwrap();
     let mut last = first;
@@ -109,7 +111,7 @@ fn a_training_step_lowers_the_loss_on_a_fixed_batch() {
     let rcfg = RotationNetConfig { features: 4, width: 8, ..Default::default() };
     let samples = Samples::B(train::rotation_set(&spec, &rcfg, 78, 0, 3, 0.0).unwrap());
     let stage = Schedule::table_2_1(Branch::B).stages[0];
-    let mut t = Trainee::B(rcfg, rcfg.init(&device).unwrap());
+    let mut t = Trainee::B(rcfg, rcfg.init_seeded(&device, 0).unwrap());
     let mut opt = train::optimizer();
     let first = t.step(&mut opt, &samples, &stage, &device).unwrap();
     let mut last = first;
@@ -117,6 +119,42 @@ fn a_training_step_lowers_the_loss_on_a_fixed_batch() {
         last = t.step(&mut opt, &samples, &stage, &device).unwrap();
     }
     assert!(last.total < 0.7 * first.total, "B: {first:?} -> {last:?}");
+}
+
+#[test]
+fn a_seed_gives_one_network_while_other_threads_initialise() {
+    // Burn's generator is global and layers draw on first use: without the shared section
+    // and the drawing of every parameter inside it, the other thread's networks would draw
+    // between `seed` and the seeded network's draws.
+    let cfg = WarpNetConfig { width1: 4, width2: 2, ..Default::default() };
+    let rcfg = RotationNetConfig { features: 4, width: 8, ..Default::default() };
+    let m = random_matrix(64, 64, 3);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let busy = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut n = 0;
+            let m = random_matrix(64, 64, 4);
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let net = cfg.init(&Device::flex()).unwrap();
+                CnnWarpEstimator::new(cfg, net).unwrap().estimate(&m).unwrap();
+                rcfg.init(&Device::flex()).unwrap();
+                n += 1;
+            }
+            n
+        })
+    };
+    let warp = |seed| {
+        let net = cfg.init_seeded(&Device::flex(), seed).unwrap();
+        CnnWarpEstimator::new(cfg, net).unwrap().estimate(&m).unwrap().warp
+    };
+    let runs: Vec<_> = (0..6).map(|k| warp(10 + k % 2)).collect();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    assert!(busy.join().unwrap() > 0, "the other thread never initialised");
+    for (k, w) in runs.iter().enumerate() {
+        assert_eq!(w, &runs[k % 2], "seed {}, run {k}", 10 + k % 2);
+    }
+    assert_ne!(runs[0], runs[1], "two seeds gave one network");
 }
 
 #[test]

@@ -176,8 +176,7 @@ fn real_main() -> Res<()> {
         Cmd::Init { out, tiny, seed } => {
             let cfg = if tiny { AceNetConfig::tiny(&SHARED_OBJECTS) } else { AceNetConfig::small(&SHARED_OBJECTS) };
             let dev = device();
-            dev.seed(seed);
-            let w = Weights::from_model(&cfg.init(&dev)?)?;
+            let w = Weights::from_model(&cfg.init_seeded(&dev, seed)?)?;
             w.save_dir(&out, false)?;
             println!("{}: {} tensors, {} values", out.display(), w.len(), w.num_values());
         }

@@ -16,6 +16,25 @@ pub(crate) fn he() -> Initializer {
     Initializer::KaimingNormal { gain: 2f64.sqrt(), fan_out_only: false }
 }
 
+/// Draws every lazily initialised parameter of `module` now. Burn defers a layer's random
+/// initialisation to the parameter's first use; a seeded initialisation materialises inside
+/// its [`oct_rng::global_section`] so that no later draw of another thread reaches it.
+pub(crate) fn materialise<M: Module>(module: &M) {
+    struct Touch;
+    impl burn::module::ModuleVisitor for Touch {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+        fn visit_int<const D: usize>(&mut self, param: &Param<Tensor<D, Int>>) {
+            let _ = param.val();
+        }
+        fn visit_bool<const D: usize>(&mut self, param: &Param<Tensor<D, Bool>>) {
+            let _ = param.val();
+        }
+    }
+    module.visit(&mut Touch);
+}
+
 /// A linear convolution (no BatchNorm, no activation), "same" zero padding.
 pub(crate) fn linear_conv(cin: usize, cout: usize, kernel: [usize; 2], device: &Device) -> Conv2d {
     Conv2dConfig::new([cin, cout], kernel)

@@ -382,10 +382,9 @@ impl BranchTrainer {
     /// A fresh network of `model` on `device` (made autodiff), initialised from `seed`.
     pub fn new(model: ModelConfig, device: &Device, seed: u64) -> Result<Self> {
         let device = autodiff(device);
-        device.seed(seed);
         let trainee = match &model {
-            ModelConfig::Warp(c) => Trainee::A(*c, c.init(&device)?),
-            ModelConfig::Rotation(c) => Trainee::B(*c, c.init(&device)?),
+            ModelConfig::Warp(c) => Trainee::A(*c, c.init_seeded(&device, seed)?),
+            ModelConfig::Rotation(c) => Trainee::B(*c, c.init_seeded(&device, seed)?),
         };
         Ok(Self { trainee, optim: optimizer(), model, device })
     }

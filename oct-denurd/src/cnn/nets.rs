@@ -32,7 +32,7 @@ use burn::prelude::*;
 use oct_core::params::{Check, Checked};
 use serde::{Deserialize, Serialize};
 
-use super::blocks::{Cbr, linear_conv, local_soft_argmax, soft_argmax, up2_alines};
+use super::blocks::{Cbr, linear_conv, local_soft_argmax, materialise, soft_argmax, up2_alines};
 
 /// Half-width (entries) of the local soft-argmax of every head.
 pub const LOCAL_RADIUS: f32 = 3.0;
@@ -70,9 +70,32 @@ impl WarpNetConfig {
     }
 
     /// A freshly initialised network (He initialisation; the final 3x1 convolution starts
-    /// as the mean of the two sub-branches).
+    /// as the mean of the two sub-branches), drawn from the device's generator inside
+    /// [`oct_rng::global_section`].
     pub fn init(&self, device: &Device) -> Result<WarpNet> {
         self.check()?;
+        Ok(oct_rng::global_section(|| self.build(device)))
+    }
+
+    /// The network of seed `seed`: the same weights for the same seed and device kind,
+    /// whatever other threads initialise meanwhile (seeding and drawing share one
+    /// [`oct_rng::global_section`]). The device's generator is left seeded.
+    pub fn init_seeded(&self, device: &Device, seed: u64) -> Result<WarpNet> {
+        self.check()?;
+        Ok(oct_rng::global_section(|| {
+            device.seed(seed);
+            self.build(device)
+        }))
+    }
+
+    /// The network with every parameter drawn (see [`materialise`]).
+    fn build(&self, device: &Device) -> WarpNet {
+        let net = self.layers(device);
+        materialise(&net);
+        net
+    }
+
+    fn layers(&self, device: &Device) -> WarpNet {
         let (c1, c2) = (self.width1, self.width2);
         let mut fuse = linear_conv(2, 1, [3, 1], device);
         let mut w = vec![0.0f32; 6];
@@ -80,7 +103,7 @@ impl WarpNetConfig {
         w[4] = 0.5;
         fuse.weight = Param::from_tensor(Tensor::<4>::from_data(TensorData::new(w, [1, 2, 3, 1]), device));
         fuse.bias = Some(Param::from_tensor(Tensor::zeros([1], device)));
-        Ok(WarpNet {
+        WarpNet {
             s1: vec![
                 Cbr::new(1, c1, [5, 3], [1, 1], false, device),
                 Cbr::new(c1, c1, [5, 3], [1, 1], false, device),
@@ -95,7 +118,7 @@ impl WarpNetConfig {
             head2: linear_conv(3 * c2, 4, [1, 1], device),
             fuse,
             window: self.window,
-        })
+        }
     }
 }
 
@@ -250,16 +273,37 @@ impl RotationNetConfig {
     }
 
     /// A freshly initialised network (He initialisation; the fully connected layer starts as
-    /// the mean of the three scales).
+    /// the mean of the three scales), drawn from the device's generator inside
+    /// [`oct_rng::global_section`].
     pub fn init(&self, device: &Device) -> Result<RotationNet> {
         self.check()?;
+        Ok(oct_rng::global_section(|| self.build(device)))
+    }
+
+    /// The network of seed `seed`, as [`WarpNetConfig::init_seeded`].
+    pub fn init_seeded(&self, device: &Device, seed: u64) -> Result<RotationNet> {
+        self.check()?;
+        Ok(oct_rng::global_section(|| {
+            device.seed(seed);
+            self.build(device)
+        }))
+    }
+
+    /// The network with every parameter drawn (see [`materialise`]).
+    fn build(&self, device: &Device) -> RotationNet {
+        let net = self.layers(device);
+        materialise(&net);
+        net
+    }
+
+    fn layers(&self, device: &Device) -> RotationNet {
         let (f, w1) = (self.features, self.width);
         let (w2, w3) = (w1 * 4 / 3, w1 * 2);
         let h = self.hypotheses();
         let mut fc = LinearConfig::new(3, 1).init(device);
         fc.weight = Param::from_tensor(Tensor::<2>::from_data(TensorData::new(vec![1.0f32 / 3.0; 3], [3, 1]), device));
         fc.bias = Some(Param::from_tensor(Tensor::zeros([1], device)));
-        Ok(RotationNet {
+        RotationNet {
             feat: vec![Cbr::new(1, f, [3, 3], [1, 1], false, device), Cbr::new(f, f, [3, 3], [1, 1], false, device)],
             collapse: Cbr::new(2 * h, w1, [1, self.crop_rows], [1, 1], true, device),
             e1: Cbr::new(w1, w1, [5, 1], [1, 1], false, device),
@@ -272,7 +316,7 @@ impl RotationNetConfig {
             head1: linear_conv(w1, h, [1, 1], device),
             fc,
             radius: self.radius,
-        })
+        }
     }
 }
 
