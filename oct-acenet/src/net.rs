@@ -214,30 +214,19 @@ impl AceNetConfig {
         Checked::new(self.clone())
     }
 
-    /// Builds a freshly initialised network (He initialisation) on `device`, drawn from the
-    /// device's generator inside [`oct_rng::global_section`].
+    /// Builds a freshly initialised network (He initialisation) on `device`, every
+    /// parameter drawn at once ([`oct_nn::initialise`]).
     pub fn init(&self, device: &Device) -> Result<AceNet> {
         self.check()?;
-        Ok(oct_rng::global_section(|| self.build(device)))
+        Ok(oct_nn::initialise(device, None, || self.layers(device)))
     }
 
     /// The network of seed `seed`: the same weights for the same seed and device kind,
-    /// whatever other threads initialise meanwhile (seeding and drawing share one
-    /// [`oct_rng::global_section`]). The device's generator is left seeded.
+    /// whatever other threads initialise meanwhile ([`oct_nn::initialise`]). The device's
+    /// generator is left seeded.
     pub fn init_seeded(&self, device: &Device, seed: u64) -> Result<AceNet> {
         self.check()?;
-        Ok(oct_rng::global_section(|| {
-            device.seed(seed);
-            self.build(device)
-        }))
-    }
-
-    /// The network with every parameter drawn: Burn defers a layer's random initialisation
-    /// to the parameter's first use, and a seeded network must draw inside its section.
-    fn build(&self, device: &Device) -> AceNet {
-        let net = self.layers(device);
-        net.visit(&mut Materialise);
-        net
+        Ok(oct_nn::initialise(device, Some(seed), || self.layers(device)))
     }
 
     fn layers(&self, device: &Device) -> AceNet {
@@ -306,21 +295,6 @@ impl AceNetConfig {
             coords: line_conv(self.nx, 2 * n, device),
             presence: self.presence.then(|| line_conv(self.nx, n, device)),
         }
-    }
-}
-
-/// Draws each parameter it visits ([`AceNetConfig::init`]).
-struct Materialise;
-
-impl burn::module::ModuleVisitor for Materialise {
-    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
-        let _ = param.val();
-    }
-    fn visit_int<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D, Int>>) {
-        let _ = param.val();
-    }
-    fn visit_bool<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D, Bool>>) {
-        let _ = param.val();
     }
 }
 
@@ -443,21 +417,13 @@ fn norm(bn: &Option<BatchNorm>, x: Tensor<4>) -> Tensor<4> {
     }
 }
 
-/// Folds an inference-mode BatchNorm into the preceding convolution:
-/// `w' = w g / sqrt(v + eps)`, `b' = (b - m) g / sqrt(v + eps) + beta`.
+/// Folds an inference-mode BatchNorm into the preceding convolution
+/// ([`oct_nn::fold_batchnorm`]).
 fn fold(conv: &Conv2d, bn: &Option<BatchNorm>) -> (Conv2d, Option<BatchNorm>) {
-    let Some(bn) = bn else { return (conv.clone(), None) };
-    let w = conv.weight.val();
-    let [co, _, _, _] = w.dims();
-    let device = w.device();
-    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
-    let w = w * scale.clone().reshape([co, 1, 1, 1]);
-    let b0 = conv.bias.as_ref().map_or_else(|| Tensor::zeros([co], &device), |b| b.val());
-    let b = (b0 - bn.running_mean.value()) * scale + bn.beta.val();
-    let mut c = conv.clone();
-    c.weight = burn::module::Param::from_tensor(w);
-    c.bias = Some(burn::module::Param::from_tensor(b));
-    (c, None)
+    match bn {
+        Some(bn) => (oct_nn::fold_batchnorm(conv, bn), None),
+        None => (conv.clone(), None),
+    }
 }
 
 /// Down- and up-sampling backbone with lateral shortcuts (sec. 3.3.2).

@@ -126,31 +126,36 @@ fn a_seed_gives_one_network_while_other_threads_initialise() {
     // Burn's generator is global and layers draw on first use: without the shared section
     // and the drawing of every parameter inside it, the other thread's networks would draw
     // between `seed` and the seeded network's draws.
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let cfg = WarpNetConfig { width1: 4, width2: 2, ..Default::default() };
     let rcfg = RotationNetConfig { features: 4, width: 8, ..Default::default() };
     let m = random_matrix(64, 64, 3);
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (stop, drawn) = (std::sync::Arc::new(AtomicBool::new(false)), std::sync::Arc::new(AtomicUsize::new(0)));
     let busy = {
-        let stop = stop.clone();
+        let (stop, drawn) = (stop.clone(), drawn.clone());
         std::thread::spawn(move || {
-            let mut n = 0;
             let m = random_matrix(64, 64, 4);
-            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            while !stop.load(Ordering::Relaxed) {
                 let net = cfg.init(&Device::flex()).unwrap();
                 CnnWarpEstimator::new(cfg, net).unwrap().estimate(&m).unwrap();
                 rcfg.init(&Device::flex()).unwrap();
-                n += 1;
+                drawn.fetch_add(1, Ordering::Relaxed);
             }
-            n
         })
     };
-    let warp = |seed| {
-        let net = cfg.init_seeded(&Device::flex(), seed).unwrap();
+    let warp = |k: usize| {
+        let net = cfg.init_seeded(&Device::flex(), 10 + k as u64 % 2).unwrap();
         CnnWarpEstimator::new(cfg, net).unwrap().estimate(&m).unwrap().warp
     };
-    let runs: Vec<_> = (0..6).map(|k| warp(10 + k % 2)).collect();
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    assert!(busy.join().unwrap() > 0, "the other thread never initialised");
+    // Seeded networks until the other thread has built a few meanwhile.
+    let mut runs = vec![warp(0)];
+    let before = drawn.load(Ordering::Relaxed);
+    while runs.len() < 6 || drawn.load(Ordering::Relaxed) < before + 4 {
+        runs.push(warp(runs.len()));
+        assert!(runs.len() < 10_000, "the other thread never initialised");
+    }
+    stop.store(true, Ordering::Relaxed);
+    busy.join().unwrap();
     for (k, w) in runs.iter().enumerate() {
         assert_eq!(w, &runs[k % 2], "seed {}, run {k}", 10 + k % 2);
     }

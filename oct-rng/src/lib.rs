@@ -146,30 +146,6 @@ impl Rng {
     }
 }
 
-/// Runs `f` while holding the one process-wide lock of code that seeds a process-global
-/// generator and then draws from it.
-///
-/// Burn's backends keep their random generator in a global: `device.seed(s)` followed by a
-/// network's initialisation gives the weights of seed `s` only if no other thread draws in
-/// between. The crates' seeded initialisations (`init_seeded` of the De-NURD branches and
-/// of ACE-Net, the trainers built from a seed) seed and draw inside this section, and their
-/// unseeded initialisations draw inside it too, so a seed gives the same network however
-/// many threads build networks at once. Code of your own that draws from Burn's generator
-/// while a seeded initialisation runs should take the section as well.
-///
-/// The section is not reentrant: `f` must not call it again. A panic inside `f` does not
-/// poison it for later callers.
-///
-/// ```
-/// let x = oct_rng::global_section(|| 6 * 7);
-/// assert_eq!(x, 42);
-/// ```
-pub fn global_section<T>(f: impl FnOnce() -> T) -> T {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _held = LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    f()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,32 +183,5 @@ mod tests {
     fn below_stays_in_range() {
         let mut r = Rng::new(9);
         assert!((0..10_000).all(|_| r.below(7) < 7));
-    }
-
-    #[test]
-    fn the_global_section_survives_a_panic_and_excludes_other_threads() {
-        assert!(std::panic::catch_unwind(|| global_section(|| panic!("inside"))).is_err());
-        assert_eq!(global_section(|| 1), 1);
-        // Four threads each add to a shared counter with a read, a pause and a write; inside
-        // the section no update is lost.
-        let counter = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let threads: Vec<_> = (0..4)
-            .map(|_| {
-                let c = counter.clone();
-                std::thread::spawn(move || {
-                    for _ in 0..50 {
-                        global_section(|| {
-                            let v = c.load(std::sync::atomic::Ordering::Relaxed);
-                            std::thread::yield_now();
-                            c.store(v + 1, std::sync::atomic::Ordering::Relaxed);
-                        });
-                    }
-                })
-            })
-            .collect();
-        for t in threads {
-            t.join().unwrap();
-        }
-        assert_eq!(counter.load(std::sync::atomic::Ordering::Relaxed), 200);
     }
 }

@@ -2,7 +2,6 @@
 //! inference-time folding, and the soft-argmax that turns logits over shifts into a
 //! sub-pixel shift.
 
-use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
 use burn::prelude::*;
@@ -14,25 +13,6 @@ pub(crate) const SLOPE: f64 = 0.1;
 /// He (Kaiming) normal initialisation for LeakyReLU layers.
 pub(crate) fn he() -> Initializer {
     Initializer::KaimingNormal { gain: 2f64.sqrt(), fan_out_only: false }
-}
-
-/// Draws every lazily initialised parameter of `module` now. Burn defers a layer's random
-/// initialisation to the parameter's first use; a seeded initialisation materialises inside
-/// its [`oct_rng::global_section`] so that no later draw of another thread reaches it.
-pub(crate) fn materialise<M: Module>(module: &M) {
-    struct Touch;
-    impl burn::module::ModuleVisitor for Touch {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            let _ = param.val();
-        }
-        fn visit_int<const D: usize>(&mut self, param: &Param<Tensor<D, Int>>) {
-            let _ = param.val();
-        }
-        fn visit_bool<const D: usize>(&mut self, param: &Param<Tensor<D, Bool>>) {
-            let _ = param.val();
-        }
-    }
-    module.visit(&mut Touch);
 }
 
 /// A linear convolution (no BatchNorm, no activation), "same" zero padding.
@@ -88,21 +68,13 @@ impl Cbr {
         leaky_relu(y, SLOPE)
     }
 
-    /// The block with its BatchNorm folded into the convolution (inference only):
-    /// `w' = w g / sqrt(v + eps)`, `b' = (b - m) g / sqrt(v + eps) + beta`.
+    /// The block with its BatchNorm folded into the convolution (inference only; see
+    /// [`oct_nn::fold_batchnorm`]).
     pub(crate) fn folded(&self) -> Self {
-        let Some(bn) = &self.norm else { return self.clone() };
-        let w = self.conv.weight.val();
-        let [co, _, _, _] = w.dims();
-        let device = w.device();
-        let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
-        let w = w * scale.clone().reshape([co, 1, 1, 1]);
-        let b0 = self.conv.bias.as_ref().map_or_else(|| Tensor::zeros([co], &device), |b| b.val());
-        let b = (b0 - bn.running_mean.value()) * scale + bn.beta.val();
-        let mut conv = self.conv.clone();
-        conv.weight = Param::from_tensor(w);
-        conv.bias = Some(Param::from_tensor(b));
-        Self { conv, norm: None }
+        match &self.norm {
+            Some(bn) => Self { conv: oct_nn::fold_batchnorm(&self.conv, bn), norm: None },
+            None => self.clone(),
+        }
     }
 }
 

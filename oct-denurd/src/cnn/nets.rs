@@ -32,7 +32,7 @@ use burn::prelude::*;
 use oct_core::params::{Check, Checked};
 use serde::{Deserialize, Serialize};
 
-use super::blocks::{Cbr, linear_conv, local_soft_argmax, materialise, soft_argmax, up2_alines};
+use super::blocks::{Cbr, linear_conv, local_soft_argmax, soft_argmax, up2_alines};
 
 /// Half-width (entries) of the local soft-argmax of every head.
 pub const LOCAL_RADIUS: f32 = 3.0;
@@ -70,29 +70,19 @@ impl WarpNetConfig {
     }
 
     /// A freshly initialised network (He initialisation; the final 3x1 convolution starts
-    /// as the mean of the two sub-branches), drawn from the device's generator inside
-    /// [`oct_rng::global_section`].
+    /// as the mean of the two sub-branches), every parameter drawn at once
+    /// ([`oct_nn::initialise`]).
     pub fn init(&self, device: &Device) -> Result<WarpNet> {
         self.check()?;
-        Ok(oct_rng::global_section(|| self.build(device)))
+        Ok(oct_nn::initialise(device, None, || self.layers(device)))
     }
 
     /// The network of seed `seed`: the same weights for the same seed and device kind,
-    /// whatever other threads initialise meanwhile (seeding and drawing share one
-    /// [`oct_rng::global_section`]). The device's generator is left seeded.
+    /// whatever other threads initialise meanwhile ([`oct_nn::initialise`]). The device's
+    /// generator is left seeded.
     pub fn init_seeded(&self, device: &Device, seed: u64) -> Result<WarpNet> {
         self.check()?;
-        Ok(oct_rng::global_section(|| {
-            device.seed(seed);
-            self.build(device)
-        }))
-    }
-
-    /// The network with every parameter drawn (see [`materialise`]).
-    fn build(&self, device: &Device) -> WarpNet {
-        let net = self.layers(device);
-        materialise(&net);
-        net
+        Ok(oct_nn::initialise(device, Some(seed), || self.layers(device)))
     }
 
     fn layers(&self, device: &Device) -> WarpNet {
@@ -273,27 +263,17 @@ impl RotationNetConfig {
     }
 
     /// A freshly initialised network (He initialisation; the fully connected layer starts as
-    /// the mean of the three scales), drawn from the device's generator inside
-    /// [`oct_rng::global_section`].
+    /// the mean of the three scales), every parameter drawn at once
+    /// ([`oct_nn::initialise`]).
     pub fn init(&self, device: &Device) -> Result<RotationNet> {
         self.check()?;
-        Ok(oct_rng::global_section(|| self.build(device)))
+        Ok(oct_nn::initialise(device, None, || self.layers(device)))
     }
 
     /// The network of seed `seed`, as [`WarpNetConfig::init_seeded`].
     pub fn init_seeded(&self, device: &Device, seed: u64) -> Result<RotationNet> {
         self.check()?;
-        Ok(oct_rng::global_section(|| {
-            device.seed(seed);
-            self.build(device)
-        }))
-    }
-
-    /// The network with every parameter drawn (see [`materialise`]).
-    fn build(&self, device: &Device) -> RotationNet {
-        let net = self.layers(device);
-        materialise(&net);
-        net
+        Ok(oct_nn::initialise(device, Some(seed), || self.layers(device)))
     }
 
     fn layers(&self, device: &Device) -> RotationNet {
