@@ -125,7 +125,7 @@ impl AceNetEncoder {
 
     fn from_record(cfg: AceNetConfig, record: ModuleRecord, device: &Device, name: &str) -> Result<Self> {
         let device = device.clone().inner();
-        let model = cfg.init(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        let model = cfg.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
         Self::new(cfg, model, &device)
     }
 

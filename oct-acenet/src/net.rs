@@ -28,12 +28,10 @@ use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::{leaky_relu, sigmoid};
 use oct_core::params::{Check, Checked};
+use oct_nn::{Cbr, LEAKY_SLOPE as SLOPE, he};
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
-
-/// Negative slope of every LeakyReLU.
-const SLOPE: f64 = 0.1;
 
 /// Size and variant of an ACE-Net.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -229,14 +227,21 @@ impl AceNetConfig {
         Ok(oct_nn::initialise(device, Some(seed), || self.layers(device)))
     }
 
+    /// The layers with their parameters not yet drawn, for a record to fill (loading a
+    /// model folder draws nothing from the device's generator).
+    pub(crate) fn skeleton(&self, device: &Device) -> Result<AceNet> {
+        self.check()?;
+        Ok(self.layers(device))
+    }
+
     fn layers(&self, device: &Device) -> AceNet {
         let n = self.n_objects();
         let w = self.backbone_width;
         let backbone = self.backbone.then(|| Backbone {
-            c0: Cbr::new(1, w, [1, 2], device),
-            c1: Cbr::new(w, 2 * w, [2, 2], device),
-            c2: Cbr::new(2 * w, 4 * w, [2, 2], device),
-            c3: Cbr::new(4 * w, 4 * w, [2, 2], device),
+            c0: cbr(1, w, [1, 2], device),
+            c1: cbr(w, 2 * w, [2, 2], device),
+            c2: cbr(2 * w, 4 * w, [2, 2], device),
+            c3: cbr(4 * w, 4 * w, [2, 2], device),
             l0: conv(w, self.n0, [1, 1], [1, 1], device),
             l1: conv(2 * w, self.n0, [1, 1], [1, 1], device),
             l2: conv(4 * w, self.n0, [1, 1], [1, 1], device),
@@ -260,7 +265,7 @@ impl AceNetConfig {
                     // The first layer brings the depth to a quarter of the frame's (f0 is
                     // already at half depth); it is the most expensive layer.
                     let sd = if i == 0 && !self.backbone { 4 } else { 2 };
-                    convs.push(Cbr::new(c, wi, [sa, sd], device));
+                    convs.push(cbr(c, wi, [sa, sd], device));
                     c = wi;
                 }
                 Branch {
@@ -352,10 +357,6 @@ impl Check for AceNetConfig {
     }
 }
 
-fn he() -> Initializer {
-    Initializer::KaimingNormal { gain: 2f64.sqrt(), fan_out_only: false }
-}
-
 fn conv(cin: usize, cout: usize, kernel: [usize; 2], stride: [usize; 2], device: &Device) -> Conv2d {
     let pad = [kernel[0] / 2, kernel[1] / 2];
     Conv2dConfig::new([cin, cout], kernel)
@@ -379,35 +380,11 @@ fn line_conv(cin: usize, cout: usize, device: &Device) -> Conv2d {
         .init(device)
 }
 
-/// 3 x 3 convolution, BatchNorm, LeakyReLU.
-#[derive(Module, Debug)]
-pub struct Cbr {
-    conv: Conv2d,
-    /// `None` once folded into `conv` for inference ([`AceNet::fold_batchnorm`]).
-    norm: Option<BatchNorm>,
-}
-
-impl Cbr {
-    fn new(cin: usize, cout: usize, stride: [usize; 2], device: &Device) -> Self {
-        Self {
-            conv: Conv2dConfig::new([cin, cout], [3, 3])
-                .with_stride(stride)
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                .with_bias(false)
-                .with_initializer(he())
-                .init(device),
-            norm: Some(BatchNormConfig::new(cout).init(device)),
-        }
-    }
-
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        leaky_relu(norm(&self.norm, self.conv.forward(x)), SLOPE)
-    }
-
-    fn folded(&self) -> Self {
-        let (conv, norm) = fold(&self.conv, &self.norm);
-        Self { conv, norm }
-    }
+/// 3 x 3 convolution ("same" padding, `stride`), BatchNorm, LeakyReLU ([`Cbr`]).
+fn cbr(cin: usize, cout: usize, stride: [usize; 2], device: &Device) -> Cbr {
+    let conv =
+        Conv2dConfig::new([cin, cout], [3, 3]).with_stride(stride).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1));
+    Cbr::new(conv, device)
 }
 
 fn norm(bn: &Option<BatchNorm>, x: Tensor<4>) -> Tensor<4> {

@@ -107,7 +107,8 @@ pub mod correlator {
         if got.values.dim() != (o.n_alines, p.window) {
             return fail("shape", format!("{:?}, expected ({}, {})", got.values.dim(), o.n_alines, p.window));
         }
-        if let Some(v) = got.values.iter().find(|v| !(v.is_finite() && (-1.0 - 1e-4..=1.0 + 1e-4).contains(*v))) {
+        let limit = 1.0 + CorrelationMatrix::TOLERANCE;
+        if let Some(v) = got.values.iter().find(|v| !(v.is_finite() && (-limit..=limit).contains(*v))) {
             return fail("range", format!("value {v} outside [-1, 1]"));
         }
         let want = reference.correlate(fv(&a)?, fv(&b)?).or_else(|e| fail("reference", e.to_string()))?;
@@ -171,7 +172,7 @@ pub mod correlator {
         let stream = |c: &mut C| -> crate::Result<(CorrelationMatrix, CorrelationMatrix)> {
             let mut pa = c.prepare(fa)?;
             let pb = c.prepare(fb)?;
-            let mut out = CorrelationMatrix { values: Array2::zeros((0, 0)), params: p };
+            let mut out = CorrelationMatrix::empty(p);
             c.correlate_into(&pa, &pb, &mut out)?;
             let first = out.clone();
             c.refill(&mut pa, fra)?;

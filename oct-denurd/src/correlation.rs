@@ -53,16 +53,88 @@ impl CorrelationParams {
     }
 }
 
-/// A correlation matrix `(n_alines, w)` with the parameters that made it.
+/// A correlation matrix `(n_alines, w)` with the parameters that made it: Pearson
+/// coefficients, finite and within `[-1, 1]` (up to [`CorrelationMatrix::TOLERANCE`]),
+/// `w` columns. The check is made once, where the matrix is made
+/// ([`CorrelationMatrix::new`]; the crate's correlators hold it by construction), so a
+/// [`crate::WarpEstimator`] reads it without scanning for NaN.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CorrelationMatrix {
-    /// Pearson coefficients in `[-1, 1]`.
-    pub values: Array2<f32>,
-    /// The parameters.
-    pub params: CorrelationParams,
+    pub(crate) values: Array2<f32>,
+    pub(crate) params: CorrelationParams,
 }
 
 impl CorrelationMatrix {
+    /// How far outside `[-1, 1]` a coefficient may lie (rounding of another correlator).
+    pub const TOLERANCE: f32 = 1e-4;
+
+    /// The matrix of `values` `(n_alines, params.window)` made with `params`.
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] when the columns are not `params.window`;
+    /// [`Error::NonFinite`] for a NaN or infinite coefficient, and
+    /// [`Error::Core`] (`OutOfRange`) for one outside `[-1, 1]` by more than
+    /// [`CorrelationMatrix::TOLERANCE`], each with its `(row, column)`.
+    ///
+    /// ```
+    /// use ndarray::Array2;
+    /// use oct_denurd::{CorrelationMatrix, CorrelationParams};
+    ///
+    /// let p = CorrelationParams { window: 8, ..Default::default() };
+    /// let m = CorrelationMatrix::new(Array2::zeros((16, 8)), p)?;
+    /// assert_eq!(m.values().dim(), (16, 8));
+    /// let mut bad = Array2::zeros((16, 8));
+    /// bad[[3, 4]] = f32::NAN;
+    /// assert!(CorrelationMatrix::new(bad, p).is_err());
+    /// # Ok::<(), oct_denurd::Error>(())
+    /// ```
+    pub fn new(values: Array2<f32>, params: CorrelationParams) -> Result<Self> {
+        let (n, w) = values.dim();
+        if w != params.window {
+            return Err(Error::ShapeMismatch {
+                what: "correlation matrix (columns = window)",
+                expected: vec![n, params.window],
+                got: vec![n, w],
+            });
+        }
+        let limit = 1.0 + Self::TOLERANCE;
+        if let Some((flat, &v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > limit) {
+            let index = vec![flat / w.max(1), flat % w.max(1)];
+            if !v.is_finite() {
+                return Err(Error::NonFinite { what: "correlation matrix", index, value: f64::from(v) });
+            }
+            return Err(Error::Core(oct_core::Error::OutOfRange {
+                what: "correlation matrix",
+                index,
+                value: v,
+                limit,
+            }));
+        }
+        Ok(Self { values, params })
+    }
+
+    /// A matrix of no rows, for [`crate::Correlator::correlate_into`] to fill.
+    pub fn empty(params: CorrelationParams) -> Self {
+        Self { values: Array2::zeros((0, params.window)), params }
+    }
+
+    /// The coefficients `(n_alines, window)`.
+    pub fn values(&self) -> &Array2<f32> {
+        &self.values
+    }
+
+    /// The parameters that made the matrix.
+    pub fn params(&self) -> CorrelationParams {
+        self.params
+    }
+
+    /// The coefficients, to reuse their buffer (a correlator's `correlate_into` takes them
+    /// out of its `out` matrix, fills them and makes the matrix again with
+    /// [`CorrelationMatrix::new`]).
+    pub fn into_values(self) -> Array2<f32> {
+        self.values
+    }
+
     /// The relative shift (A-line pixels) that column `j` stands for: `j - w/2`.
     pub fn shift_of_column(&self, j: f32) -> f32 {
         j - (self.params.window / 2) as f32
@@ -335,7 +407,7 @@ impl FastCorrelator {
     /// Correlates two prepared frames (see [`PreparedFrame`]); same result as
     /// [`Correlator::correlate`] on the original frames.
     pub fn correlate_prepared(&self, a: &PreparedFrame, b: &PreparedFrame) -> Result<CorrelationMatrix> {
-        let mut out = CorrelationMatrix { values: Array2::zeros((0, 0)), params: self.params };
+        let mut out = CorrelationMatrix::empty(self.params);
         self.correlate_prepared_into(a, b, &mut out)?;
         Ok(out)
     }

@@ -37,11 +37,9 @@ impl WarpEstimator for GraphSearch {
         if self.max_step == 0 || self.max_step >= w.max(2) {
             return Err(Error::param("max_step", self.max_step, format!("must be in 1..{}", w.max(2))));
         }
+        // Finite by construction (`CorrelationMatrix::new`): no scan here.
         let vals = m.values.as_standard_layout();
         let v = vals.as_slice().expect("standard layout");
-        if v.iter().any(|x| !x.is_finite()) {
-            crate::error::check_finite("correlation matrix", &m.values)?;
-        }
         // The path of highest total correlation, by the workspace's one circular path
         // search (oct_core::path), unrolled by `seam_margin` rows (at most half the rows) on
         // each side so it closes across the seam.

@@ -585,7 +585,7 @@ impl Stabilizer {
                 return Err(Error::param("stabilizer", "state", "prepared frames missing"));
             };
             let params = correlator.params();
-            let m = matrix.get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params });
+            let m = matrix.get_or_insert_with(|| CorrelationMatrix::empty(params));
             correlator.correlate_into(next, prev, m)?;
             let m = matrix.as_ref().expect("set just above");
             let corr_ms = t1.elapsed().as_secs_f64() * 1e3;
@@ -599,7 +599,7 @@ impl Stabilizer {
                 && let (Some(next), Some(older)) = (&ring[slot], &ring[(k - 2) % 3])
                 && est.warp.len() == prev_rel.len()
             {
-                let m2 = loop_matrix.get_or_insert_with(|| CorrelationMatrix { values: Array2::zeros((0, 0)), params });
+                let m2 = loop_matrix.get_or_insert_with(|| CorrelationMatrix::empty(params));
                 correlator.correlate_into(next, older, m2)?;
                 let direct = GraphSearch::default().estimate(m2)?;
                 let composed = prev_rel.compose(&est.warp)?;

@@ -40,7 +40,9 @@ pub trait Correlator: Send {
     /// The window and patch used.
     fn params(&self) -> CorrelationParams;
 
-    /// Correlates `newest` against `previous` (both `(n_alines, depth)`).
+    /// Correlates `newest` against `previous` (both `(n_alines, depth)`). An
+    /// implementation makes its matrix with [`CorrelationMatrix::new`], which checks the
+    /// coefficients once.
     fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix>;
 
     /// Prepares one frame of a stream for [`Correlator::correlate_into`]. The default
@@ -59,7 +61,9 @@ pub trait Correlator: Send {
     /// Correlates two prepared frames into `out`, reusing its buffer where the
     /// implementation can; the same matrix as [`Correlator::correlate`] on the frames.
     /// The default correlates the frames a default [`Correlator::prepare`] kept, and
-    /// refuses preparations it cannot read.
+    /// refuses preparations it cannot read. To reuse the buffer, take it out with
+    /// `std::mem::replace(out, CorrelationMatrix::empty(p)).into_values()`, fill it and
+    /// put back `CorrelationMatrix::new(values, p)?`.
     fn correlate_into(&mut self, newest: &Prepared, previous: &Prepared, out: &mut CorrelationMatrix) -> Result<()> {
         let (Some(a), Some(b)) = (newest.as_frame(), previous.as_frame()) else {
             return Err(Error::param(
@@ -142,7 +146,7 @@ pub struct WarpEstimate {
 
 /// Estimates the relative warp between consecutive raw frames from their correlation matrix.
 pub trait WarpEstimator: Send {
-    /// Estimates `P̄_k` from `M_k`.
+    /// Estimates `P̄_k` from `M_k` (finite, within `[-1, 1]`: checked where it was made).
     fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate>;
 }
 

@@ -25,7 +25,7 @@ fn tmp(name: &str) -> (tempfile::TempDir, std::path::PathBuf) {
 fn random_matrix(n: usize, w: usize, seed: u64) -> CorrelationMatrix {
     let mut rng = Rng::new(seed);
     let values = Array2::from_shape_fn((n, w), |_| rng.range(-1.0, 1.0) as f32);
-    CorrelationMatrix { values, params: CorrelationParams { window: w, ..Default::default() } }
+    CorrelationMatrix::new(values, CorrelationParams { window: w, ..Default::default() }).unwrap()
 }
 
 fn untrained_warp() -> CnnWarpEstimator {
@@ -74,10 +74,8 @@ fn the_warp_network_is_equivariant_to_circular_shifts_by_four() {
     let m = random_matrix(128, 64, 9);
     let base = est.estimate(&m).unwrap();
     for s in [4usize, 20, 64] {
-        let mut rolled = m.clone();
-        for i in 0..128 {
-            rolled.values.row_mut(i).assign(&m.values.row((i + s) % 128));
-        }
+        let rolled = Array2::from_shape_fn((128, 64), |(i, j)| m.values()[[(i + s) % 128, j]]);
+        let rolled = CorrelationMatrix::new(rolled, m.params()).unwrap();
         let e = est.estimate(&rolled).unwrap();
         for i in 0..128 {
             let (a, b) = (e.warp.as_slice()[i], base.warp.as_slice()[(i + s) % 128]);
@@ -236,9 +234,11 @@ fn bad_weights_give_typed_errors_naming_the_problem() {
 fn bad_input_is_refused() {
     let mut est = untrained_warp();
     assert!(matches!(est.estimate(&random_matrix(100, 32, 1)), Err(Error::ShapeMismatch { .. })));
-    let mut m = random_matrix(100, 64, 1);
-    m.values[[3, 3]] = f32::NAN;
-    assert!(matches!(est.estimate(&m), Err(Error::NonFinite { .. })));
+    // A NaN cannot reach the estimator: the matrix refuses it where it is made.
+    let mut v = random_matrix(100, 64, 1).into_values();
+    v[[3, 3]] = f32::NAN;
+    let p = CorrelationParams { window: 64, ..Default::default() };
+    assert!(matches!(CorrelationMatrix::new(v, p), Err(Error::NonFinite { ref index, .. }) if index == &[3, 3]));
     let cfg = RotationNetConfig::default();
     let mut rot = CnnRotationEstimator::new(cfg, cfg.init(&Device::flex()).unwrap()).unwrap();
     let a = Array2::<f32>::zeros((64, 32));

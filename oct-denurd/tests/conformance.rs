@@ -44,15 +44,10 @@ impl Correlator for ShiftedCorrelator {
         self.0.params()
     }
     fn correlate(&mut self, a: oct_core::FrameView<'_>, b: oct_core::FrameView<'_>) -> Result<CorrelationMatrix> {
-        let mut m = self.0.correlate(a, b)?;
-        let w = m.params.window;
-        let copy = m.values.clone();
-        for i in 0..m.values.nrows() {
-            for j in 0..w {
-                m.values[[i, j]] = copy[[i, (j + 1) % w]];
-            }
-        }
-        Ok(m)
+        let m = self.0.correlate(a, b)?;
+        let (p, v) = (m.params(), m.values());
+        let w = p.window;
+        CorrelationMatrix::new(ndarray::Array2::from_shape_fn(v.dim(), |(i, j)| v[[i, (j + 1) % w]]), p)
     }
 }
 
@@ -64,10 +59,12 @@ impl Correlator for Unguarded {
         self.0.params()
     }
     fn correlate(&mut self, a: oct_core::FrameView<'_>, b: oct_core::FrameView<'_>) -> Result<CorrelationMatrix> {
-        let mut m = self.0.correlate(a, b)?;
+        let m = self.0.correlate(a, b)?;
         let first = a.array()[[0, 0]];
         if a.array().iter().all(|v| *v == first) {
-            m.values.fill(f32::NAN);
+            // Its NaN is refused where the matrix is made: the suite sees the error.
+            let p = m.params();
+            return CorrelationMatrix::new(m.into_values().mapv(|_| f32::NAN), p);
         }
         Ok(m)
     }
@@ -79,7 +76,7 @@ struct ColumnNotShift;
 impl WarpEstimator for ColumnNotShift {
     fn estimate(&mut self, m: &CorrelationMatrix) -> Result<WarpEstimate> {
         let e = GraphSearch::default().estimate(m)?;
-        let half = (m.params.window / 2) as f32;
+        let half = (m.params().window / 2) as f32;
         let warp = oct_core::WarpVector::new(e.warp.as_slice().iter().map(|v| v + half).collect())?;
         Ok(WarpEstimate { warp, quality: e.quality })
     }

@@ -28,7 +28,7 @@ proptest! {
         if n > 4 { b.row_mut(2).fill(offset); b.row_mut(3).assign(&a.row(1)); }
         let r = ReferenceCorrelator { params }.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
         let f = FastCorrelator { params }.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
-        let err = r.values.iter().zip(f.values.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let err = r.values().iter().zip(f.values().iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
         prop_assert!(err < 1e-4, "max error {err} for n {n} depth {depth} w {w} h {h}");
     }
 }
@@ -44,7 +44,7 @@ fn flat_patches_give_zero_not_nan() {
     let reference = ReferenceCorrelator { params }
         .correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap())
         .unwrap();
-    assert!(fast.values.iter().chain(reference.values.iter()).all(|&v| v == 0.0));
+    assert!(fast.values().iter().chain(reference.values().iter()).all(|&v| v == 0.0));
 }
 
 #[test]
@@ -57,7 +57,7 @@ fn the_peak_column_is_w_half_plus_the_shift() {
             .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
             .unwrap();
         let hits = m
-            .values
+            .values()
             .outer_iter()
             .filter(|row| {
                 let best = row.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;

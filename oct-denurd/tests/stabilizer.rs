@@ -57,9 +57,9 @@ fn graph_search_closes_the_path_across_the_seam_and_checks_input() {
     assert!(v.iter().all(|x| (x + 6.0).abs() < 1.0));
     let m = correlate(&newest, &prev, 24);
     assert!(GraphSearch { max_step: 0, ..GraphSearch::default() }.estimate(&m).is_err());
-    let mut bad = m.clone();
-    bad.values[[3, 3]] = f32::NAN;
-    assert!(matches!(GraphSearch::default().estimate(&bad), Err(Error::NonFinite { .. })));
+    let (params, mut bad) = (m.params(), m.into_values());
+    bad[[3, 3]] = 1.5;
+    assert!(matches!(CorrelationMatrix::new(bad, params), Err(Error::Core(oct_core::Error::OutOfRange { .. }))));
 }
 
 #[test]

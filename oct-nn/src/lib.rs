@@ -1,6 +1,8 @@
 //! Burn building blocks shared by the networks of the endoscopic-oct crates (the De-NURD
 //! branches in `oct-denurd`, ACE-Net in `oct-acenet`): a seeded initialisation that gives
-//! the same network whatever other threads do, and BatchNorm folding for inference.
+//! the same network whatever other threads do, the convolution-BatchNorm-LeakyReLU block
+//! both are made of ([`Cbr`], with [`he`] and [`LEAKY_SLOPE`]), and BatchNorm folding for
+//! inference.
 //!
 //! ```
 //! use burn::nn::{Linear, LinearConfig};
@@ -16,9 +18,59 @@
 #![deny(missing_docs)]
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::nn::BatchNorm;
-use burn::nn::conv::Conv2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Initializer};
 use burn::prelude::*;
+use burn::tensor::activation::leaky_relu;
+
+/// Negative slope of every LeakyReLU of the networks (the thesis' public code: 0.1).
+pub const LEAKY_SLOPE: f64 = 0.1;
+
+/// He (Kaiming) normal initialisation for layers followed by a LeakyReLU (gain `sqrt 2`).
+pub fn he() -> Initializer {
+    Initializer::KaimingNormal { gain: 2f64.sqrt(), fan_out_only: false }
+}
+
+/// Convolution (no bias, [`he`] initialised), BatchNorm before the activation, LeakyReLU
+/// of slope [`LEAKY_SLOPE`]: the block of both crates' networks. Its record holds `conv`
+/// and `norm`, the names the shipped weights use.
+#[derive(Module, Debug)]
+pub struct Cbr {
+    conv: Conv2d,
+    /// `None` once folded into `conv` for inference ([`Cbr::folded`]).
+    norm: Option<BatchNorm>,
+}
+
+impl Cbr {
+    /// The block of the convolution `config` (its kernel, stride and padding; the bias and
+    /// initialiser are set here) with a BatchNorm of its output channels.
+    pub fn new(config: Conv2dConfig, device: &Device) -> Self {
+        let channels = config.channels[1];
+        Self {
+            conv: config.with_bias(false).with_initializer(he()).init(device),
+            norm: Some(BatchNormConfig::new(channels).init(device)),
+        }
+    }
+
+    /// `leaky_relu(norm(conv(x)))`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let y = self.conv.forward(x);
+        let y = match &self.norm {
+            Some(bn) => bn.forward(y),
+            None => y,
+        };
+        leaky_relu(y, LEAKY_SLOPE)
+    }
+
+    /// The block with its BatchNorm folded into the convolution ([`fold_batchnorm`]); for
+    /// inference only.
+    pub fn folded(&self) -> Self {
+        match &self.norm {
+            Some(bn) => Self { conv: fold_batchnorm(&self.conv, bn), norm: None },
+            None => self.clone(),
+        }
+    }
+}
 
 /// Runs `f` while holding the one process-wide lock of code that seeds Burn's generator
 /// and then draws from it.
@@ -96,8 +148,6 @@ pub fn fold_batchnorm(conv: &Conv2d, norm: &BatchNorm) -> Conv2d {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::nn::BatchNormConfig;
-    use burn::nn::conv::Conv2dConfig;
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         t.into_data().try_to_vec::<f32>().unwrap()
@@ -163,6 +213,20 @@ mod tests {
             assert_eq!(w, &runs[k % 2], "seed {}, run {k}", 20 + k % 2);
         }
         assert_ne!(runs[0], runs[1], "two seeds gave one module");
+    }
+
+    #[test]
+    fn a_folded_block_gives_the_block_of_inference() {
+        let device = Device::flex();
+        let block = initialise(&device, Some(5), || Cbr::new(Conv2dConfig::new([2, 3], [3, 3]), &device));
+        let x: Vec<f32> = (0..96).map(|i| ((i * 17 % 13) as f32 - 6.0) / 3.0).collect();
+        let x = Tensor::<4>::from_data(TensorData::new(x, [2, 2, 6, 4]), &device);
+        let (a, b) = (values(block.forward(x.clone())), values(block.folded().forward(x)));
+        assert!(a.iter().any(|v| *v < 0.0) && a.iter().any(|v| *v > 0.0), "both sides of the LeakyReLU");
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-5 * (1.0 + p.abs()), "{p} vs {q}");
+        }
+        assert!(block.folded().norm.is_none() && block.norm.is_some());
     }
 
     #[test]

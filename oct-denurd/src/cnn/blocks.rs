@@ -1,19 +1,12 @@
-//! Building blocks shared by both branches: convolution + BatchNorm + LeakyReLU with
-//! inference-time folding, and the soft-argmax that turns logits over shifts into a
-//! sub-pixel shift.
+//! Building blocks shared by both branches: convolution + BatchNorm + LeakyReLU
+//! ([`oct_nn::Cbr`] with this crate's padding rule), and the soft-argmax that turns logits
+//! over shifts into a sub-pixel shift.
 
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
+use burn::nn::{Initializer, PaddingConfig2d};
 use burn::prelude::*;
-use burn::tensor::activation::{leaky_relu, softmax};
-
-/// Negative slope of every LeakyReLU (the thesis' public code: 0.1).
-pub(crate) const SLOPE: f64 = 0.1;
-
-/// He (Kaiming) normal initialisation for LeakyReLU layers.
-pub(crate) fn he() -> Initializer {
-    Initializer::KaimingNormal { gain: 2f64.sqrt(), fan_out_only: false }
-}
+use burn::tensor::activation::softmax;
+use oct_nn::Cbr;
 
 /// A linear convolution (no BatchNorm, no activation), "same" zero padding.
 pub(crate) fn linear_conv(cin: usize, cout: usize, kernel: [usize; 2], device: &Device) -> Conv2d {
@@ -23,59 +16,26 @@ pub(crate) fn linear_conv(cin: usize, cout: usize, kernel: [usize; 2], device: &
         .init(device)
 }
 
-/// Convolution, BatchNorm (before the activation, sec. 2.6.3), LeakyReLU.
-#[derive(Module, Debug)]
-pub struct Cbr {
-    conv: Conv2d,
-    /// `None` once folded into `conv` for inference.
-    norm: Option<BatchNorm>,
-}
-
-impl Cbr {
-    /// `kernel` `(a_line, second axis)`, `stride` likewise; padding keeps `size / stride`
-    /// (`valid_second` drops the padding along the second axis, to collapse it).
-    pub(crate) fn new(
-        cin: usize,
-        cout: usize,
-        kernel: [usize; 2],
-        stride: [usize; 2],
-        valid_second: bool,
-        device: &Device,
-    ) -> Self {
-        let (pa, pb) = (kernel[0] / 2, if valid_second { 0 } else { kernel[1] / 2 });
-        // Even kernels with stride 2 need asymmetric padding to keep size / stride.
-        let (pa_hi, pb_hi) = (
-            pa - usize::from(kernel[0].is_multiple_of(2)),
-            pb.saturating_sub(usize::from(kernel[1].is_multiple_of(2))),
-        );
-        Self {
-            conv: Conv2dConfig::new([cin, cout], kernel)
-                .with_stride(stride)
-                .with_padding(PaddingConfig2d::Explicit(pa, pb, pa_hi, pb_hi))
-                .with_bias(false)
-                .with_initializer(he())
-                .init(device),
-            norm: Some(BatchNormConfig::new(cout).init(device)),
-        }
-    }
-
-    pub(crate) fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.conv.forward(x);
-        let y = match &self.norm {
-            Some(bn) => bn.forward(y),
-            None => y,
-        };
-        leaky_relu(y, SLOPE)
-    }
-
-    /// The block with its BatchNorm folded into the convolution (inference only; see
-    /// [`oct_nn::fold_batchnorm`]).
-    pub(crate) fn folded(&self) -> Self {
-        match &self.norm {
-            Some(bn) => Self { conv: oct_nn::fold_batchnorm(&self.conv, bn), norm: None },
-            None => self.clone(),
-        }
-    }
+/// Convolution, BatchNorm (before the activation, sec. 2.6.3), LeakyReLU
+/// ([`oct_nn::Cbr`]), with `kernel` `(a_line, second axis)` and `stride` likewise; padding
+/// keeps `size / stride` (`valid_second` drops the padding along the second axis, to
+/// collapse it).
+pub(crate) fn cbr(
+    cin: usize,
+    cout: usize,
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    valid_second: bool,
+    device: &Device,
+) -> Cbr {
+    let (pa, pb) = (kernel[0] / 2, if valid_second { 0 } else { kernel[1] / 2 });
+    // Even kernels with stride 2 need asymmetric padding to keep size / stride.
+    let (pa_hi, pb_hi) =
+        (pa - usize::from(kernel[0].is_multiple_of(2)), pb.saturating_sub(usize::from(kernel[1].is_multiple_of(2))));
+    let conv = Conv2dConfig::new([cin, cout], kernel)
+        .with_stride(stride)
+        .with_padding(PaddingConfig2d::Explicit(pa, pb, pa_hi, pb_hi));
+    Cbr::new(conv, device)
 }
 
 /// Expected shift under the softmax of `logits` along `axis`, whose entry `j` stands for

@@ -166,7 +166,7 @@ impl CnnWarpEstimator {
             return Err(Error::model(name, "holds a branch-B (rotation) model, not a warp model"));
         };
         let device = device.clone().inner();
-        let net = cfg.init(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        let net = cfg.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
         Self::new(cfg, net)
     }
 
@@ -210,7 +210,6 @@ impl CnnWarpEstimator {
                     got: m.values.shape().to_vec(),
                 });
             }
-            crate::error::check_finite("correlation matrix", &m.values)?;
             push_padded_rows(m.values.view(), lo, hi, &mut buf);
         }
         let b = ms.len();
@@ -223,8 +222,8 @@ impl CnnWarpEstimator {
                 let start = (k * l + lo) * w;
                 let probs = ndarray::Array2::from_shape_vec((n, w), scores[start..start + n * w].to_vec())
                     .map_err(|e| Error::model("<network>", e.to_string()))?;
-                let est =
-                    crate::GraphSearch::default().estimate(&CorrelationMatrix { values: probs, params: m.params })?;
+                // The network's output is a new matrix: checked like any other.
+                let est = crate::GraphSearch::default().estimate(&CorrelationMatrix::new(probs, m.params)?)?;
                 let quality = path_quality(m.values.view(), est.warp.as_slice());
                 res.push(WarpEstimate { warp: est.warp, quality });
             }
@@ -340,7 +339,7 @@ impl CnnRotationEstimator {
             return Err(Error::model(name, "holds a branch-A (warp) model, not a rotation model"));
         };
         let device = device.clone().inner();
-        let net = cfg.init(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        let net = cfg.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
         Self::new(cfg, net)
     }
 

@@ -397,16 +397,18 @@ impl BranchTrainer {
             let differs = oct_core::text::field_differences(&cfg, e);
             return Err(Error::model(&name, format!("holds another network than the run trains: {differs}")));
         }
-        let mut t = Self::new(cfg, device, 0)?;
-        t.trainee = match t.trainee {
-            Trainee::A(c, n) => {
-                Trainee::A(c, n.try_load_record(record).map_err(|e| Error::model(&name, e.to_string()))?)
-            }
-            Trainee::B(c, n) => {
-                Trainee::B(c, n.try_load_record(record).map_err(|e| Error::model(&name, e.to_string()))?)
-            }
+        let device = autodiff(device);
+        let trainee = match &cfg {
+            ModelConfig::Warp(c) => Trainee::A(
+                *c,
+                c.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(&name, e.to_string()))?,
+            ),
+            ModelConfig::Rotation(c) => Trainee::B(
+                *c,
+                c.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(&name, e.to_string()))?,
+            ),
         };
-        Ok(t)
+        Ok(Self { trainee, optim: optimizer(), model: cfg, device })
     }
 
     /// Restores a checkpoint folder written by [`BranchTrainer::fit`]: the network, the

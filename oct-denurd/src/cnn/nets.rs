@@ -32,7 +32,8 @@ use burn::prelude::*;
 use oct_core::params::{Check, Checked};
 use serde::{Deserialize, Serialize};
 
-use super::blocks::{Cbr, linear_conv, local_soft_argmax, soft_argmax, up2_alines};
+use super::blocks::{cbr, linear_conv, local_soft_argmax, soft_argmax, up2_alines};
+use oct_nn::Cbr;
 
 /// Half-width (entries) of the local soft-argmax of every head.
 pub const LOCAL_RADIUS: f32 = 3.0;
@@ -85,6 +86,13 @@ impl WarpNetConfig {
         Ok(oct_nn::initialise(device, Some(seed), || self.layers(device)))
     }
 
+    /// The layers with their parameters not yet drawn, for a record to fill (loading a
+    /// model folder draws nothing from the device's generator).
+    pub(crate) fn skeleton(&self, device: &Device) -> Result<WarpNet> {
+        self.check()?;
+        Ok(self.layers(device))
+    }
+
     fn layers(&self, device: &Device) -> WarpNet {
         let (c1, c2) = (self.width1, self.width2);
         let mut fuse = linear_conv(2, 1, [3, 1], device);
@@ -95,15 +103,15 @@ impl WarpNetConfig {
         fuse.bias = Some(Param::from_tensor(Tensor::zeros([1], device)));
         WarpNet {
             s1: vec![
-                Cbr::new(1, c1, [5, 3], [1, 1], false, device),
-                Cbr::new(c1, c1, [5, 3], [1, 1], false, device),
-                Cbr::new(c1, c1, [3, 3], [1, 1], false, device),
+                cbr(1, c1, [5, 3], [1, 1], false, device),
+                cbr(c1, c1, [5, 3], [1, 1], false, device),
+                cbr(c1, c1, [3, 3], [1, 1], false, device),
             ],
             head1: linear_conv(c1, 1, [1, 1], device),
             s2: vec![
-                Cbr::new(1, c2, [4, 3], [2, 1], false, device),
-                Cbr::new(c2, 3 * c2, [4, 3], [2, 1], false, device),
-                Cbr::new(3 * c2, 3 * c2, [3, 3], [1, 1], false, device),
+                cbr(1, c2, [4, 3], [2, 1], false, device),
+                cbr(c2, 3 * c2, [4, 3], [2, 1], false, device),
+                cbr(3 * c2, 3 * c2, [3, 3], [1, 1], false, device),
             ],
             head2: linear_conv(3 * c2, 4, [1, 1], device),
             fuse,
@@ -276,6 +284,13 @@ impl RotationNetConfig {
         Ok(oct_nn::initialise(device, Some(seed), || self.layers(device)))
     }
 
+    /// The layers with their parameters not yet drawn, for a record to fill (loading a
+    /// model folder draws nothing from the device's generator).
+    pub(crate) fn skeleton(&self, device: &Device) -> Result<RotationNet> {
+        self.check()?;
+        Ok(self.layers(device))
+    }
+
     fn layers(&self, device: &Device) -> RotationNet {
         let (f, w1) = (self.features, self.width);
         let (w2, w3) = (w1 * 4 / 3, w1 * 2);
@@ -284,13 +299,13 @@ impl RotationNetConfig {
         fc.weight = Param::from_tensor(Tensor::<2>::from_data(TensorData::new(vec![1.0f32 / 3.0; 3], [3, 1]), device));
         fc.bias = Some(Param::from_tensor(Tensor::zeros([1], device)));
         RotationNet {
-            feat: vec![Cbr::new(1, f, [3, 3], [1, 1], false, device), Cbr::new(f, f, [3, 3], [1, 1], false, device)],
-            collapse: Cbr::new(2 * h, w1, [1, self.crop_rows], [1, 1], true, device),
-            e1: Cbr::new(w1, w1, [5, 1], [1, 1], false, device),
-            e2: Cbr::new(w1, w2, [5, 1], [2, 1], false, device),
-            e3: Cbr::new(w2, w3, [5, 1], [2, 1], false, device),
-            d2: Cbr::new(w3 + w2, w2, [3, 1], [1, 1], false, device),
-            d1: Cbr::new(w2 + w1, w1, [3, 1], [1, 1], false, device),
+            feat: vec![cbr(1, f, [3, 3], [1, 1], false, device), cbr(f, f, [3, 3], [1, 1], false, device)],
+            collapse: cbr(2 * h, w1, [1, self.crop_rows], [1, 1], true, device),
+            e1: cbr(w1, w1, [5, 1], [1, 1], false, device),
+            e2: cbr(w1, w2, [5, 1], [2, 1], false, device),
+            e3: cbr(w2, w3, [5, 1], [2, 1], false, device),
+            d2: cbr(w3 + w2, w2, [3, 1], [1, 1], false, device),
+            d1: cbr(w2 + w1, w1, [3, 1], [1, 1], false, device),
             head3: linear_conv(w3, h, [1, 1], device),
             head2: linear_conv(w2, h, [1, 1], device),
             head1: linear_conv(w1, h, [1, 1], device),
