@@ -19,11 +19,11 @@ fn correlation(c: &mut Criterion) {
         // Checked once, as a stabiliser checks each pushed frame once.
         let (fnew, fprev) = (FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap());
         g.bench_with_input(BenchmarkId::new("fast", &id), &(), |b, _| {
-            b.iter(|| FastCorrelator { params }.correlate(black_box(fnew), fprev).unwrap())
+            b.iter(|| FastCorrelator::new(params).unwrap().correlate(black_box(fnew), fprev).unwrap())
         });
         // The stabiliser's per-frame cost: prepare the newest frame (the previous one is
         // already prepared) and correlate into a reused matrix.
-        let fast = FastCorrelator { params };
+        let fast = FastCorrelator::new(params).unwrap();
         let mut pn = PreparedFrame::new(fnew).unwrap();
         let pp = PreparedFrame::new(fprev).unwrap();
         let mut m = fast.correlate_prepared(&pn, &pp).unwrap();
@@ -36,7 +36,7 @@ fn correlation(c: &mut Criterion) {
         if depth == 512 {
             g.sample_size(10);
             g.bench_with_input(BenchmarkId::new("reference", &id), &(), |b, _| {
-                b.iter(|| ReferenceCorrelator { params }.correlate(black_box(fnew), fprev).unwrap())
+                b.iter(|| ReferenceCorrelator::new(params).unwrap().correlate(black_box(fnew), fprev).unwrap())
             });
             g.sample_size(100);
         }

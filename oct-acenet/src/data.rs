@@ -237,7 +237,7 @@ pub struct Mixture {
 impl Mixture {
     /// Checks the mixture for `task`: at least one source, ordered size ranges, and for
     /// IVUS only the [`Source::Generator`] (the catheter styles are OCT scenes).
-    pub fn check(&self, task: Task) -> Result<()> {
+    pub fn check_for(&self, task: Task) -> Result<()> {
         let names = self.sources.iter().map(|s| s.name()).collect::<Vec<_>>().join(",");
         if self.sources.is_empty() || self.alines.0 > self.alines.1 || self.depth.0 > self.depth.1 {
             let ((a0, a1), (d0, d1)) = (self.alines, self.depth);
@@ -259,7 +259,7 @@ impl Mixture {
 
     /// Draws sample `seed`: a source, a native size, then the scene (same seed, same sample).
     pub fn draw(&self, task: Task, seed: u64) -> Result<(Source, Sample)> {
-        self.check(task)?;
+        self.check_for(task)?;
         let mut rng = Rng::derive(seed, 0x5EC);
         let source = self.sources[rng.below(self.sources.len())];
         let a = self.alines.0 + rng.below(self.alines.1 - self.alines.0 + 1);

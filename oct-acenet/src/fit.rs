@@ -168,7 +168,7 @@ impl DataSource {
     pub fn open(&self, task: Task, alines: usize, depth: usize) -> Result<(TrainingData, Vec<Sample>)> {
         match self {
             DataSource::Generated { mixture, validation_frames } => {
-                mixture.check(task)?;
+                mixture.check_for(task)?;
                 let data = TrainingData::Generated { task, mixture: mixture.clone() };
                 let val = data.validation_set(*validation_frames)?;
                 Ok((data, val))

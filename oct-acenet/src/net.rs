@@ -387,22 +387,6 @@ fn cbr(cin: usize, cout: usize, stride: [usize; 2], device: &Device) -> Cbr {
     Cbr::new(conv, device)
 }
 
-fn norm(bn: &Option<BatchNorm>, x: Tensor<4>) -> Tensor<4> {
-    match bn {
-        Some(bn) => bn.forward(x),
-        None => x,
-    }
-}
-
-/// Folds an inference-mode BatchNorm into the preceding convolution
-/// ([`oct_nn::fold_batchnorm`]).
-fn fold(conv: &Conv2d, bn: &Option<BatchNorm>) -> (Conv2d, Option<BatchNorm>) {
-    match bn {
-        Some(bn) => (oct_nn::fold_batchnorm(conv, bn), None),
-        None => (conv.clone(), None),
-    }
-}
-
 /// Down- and up-sampling backbone with lateral shortcuts (sec. 3.3.2).
 #[derive(Module, Debug)]
 pub struct Backbone {
@@ -448,7 +432,7 @@ impl Branch {
         for c in &self.convs {
             x = c.forward(x);
         }
-        leaky_relu(norm(&self.norm, self.collapse.forward(x)), SLOPE)
+        leaky_relu(oct_nn::normalise(self.norm.as_ref(), self.collapse.forward(x)), SLOPE)
     }
 }
 
@@ -517,11 +501,11 @@ impl AceNet {
             .branches
             .iter()
             .map(|br| {
-                let (collapse, norm) = fold(&br.collapse, &br.norm);
-                Branch { convs: br.convs.iter().map(Cbr::folded).collect(), collapse, norm }
+                let collapse = oct_nn::fold_optional(&br.collapse, br.norm.as_ref());
+                Branch { convs: br.convs.iter().map(Cbr::folded).collect(), collapse, norm: None }
             })
             .collect();
-        let (fuse, fuse_norm) = fold(&self.fuse, &self.fuse_norm);
+        let (fuse, fuse_norm) = (oct_nn::fold_optional(&self.fuse, self.fuse_norm.as_ref()), None);
         Self {
             backbone: bb,
             branches,
@@ -585,7 +569,8 @@ impl AceNet {
             let f = if k == 0 { f } else { self.expand[k - 1].forward(f) };
             feats.push(f);
         }
-        let f4 = leaky_relu(norm(&self.fuse_norm, self.fuse.forward(Tensor::cat(feats, 1))), SLOPE);
+        let f4 =
+            leaky_relu(oct_nn::normalise(self.fuse_norm.as_ref(), self.fuse.forward(Tensor::cat(feats, 1))), SLOPE);
         let coords = crop3(self.coords.forward(f4.clone()).squeeze_dim(3), 1);
         let presence = self.presence.as_ref().map(|p| crop3(sigmoid(p.forward(f4).squeeze_dim(3)), 1));
         let pixel = pixel.map(|p| {

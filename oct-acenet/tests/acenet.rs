@@ -379,12 +379,12 @@ fn training_settings_are_checked_and_the_manifest_records_the_run() {
     assert!(matches!(nan.check(), Err(Error::InvalidParameter { name: "lambda", .. })));
     let phantom = Source::Catheter(oct_core::synth::catheter::Style::Phantom);
     let mixture = Mixture { sources: vec![Source::Generator, phantom], alines: (64, 64), depth: (128, 128) };
-    assert!(mixture.check(Task::Oct).is_ok());
-    assert!(matches!(mixture.check(Task::Ivus), Err(Error::InvalidParameter { name: "sources", .. })));
-    let said = mixture.check(Task::Ivus).unwrap_err().to_string();
+    assert!(mixture.check_for(Task::Oct).is_ok());
+    assert!(matches!(mixture.check_for(Task::Ivus), Err(Error::InvalidParameter { name: "sources", .. })));
+    let said = mixture.check_for(Task::Ivus).unwrap_err().to_string();
     assert!(said.contains("= generator,phantom: "), "names, not Debug: {said}");
     let unordered = Mixture { alines: (90, 80), ..mixture.clone() };
-    let said = unordered.check(Task::Oct).unwrap_err().to_string();
+    let said = unordered.check_for(Task::Oct).unwrap_err().to_string();
     assert!(said.contains("A-lines 90:80") && !said.contains("Catheter("), "in words, not Debug: {said}");
     let (_t, dir) = temp_dir("frames");
     std::fs::create_dir_all(&dir).unwrap();

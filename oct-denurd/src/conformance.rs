@@ -19,9 +19,10 @@
 //! ```
 //! use oct_denurd::conformance::{correlator, rotation, warp};
 //! use oct_denurd::{CorrelationParams, FastCorrelator, GraphSearch, SheathRotation};
-//! correlator::check(&mut FastCorrelator { params: CorrelationParams::default() }, &Default::default()).unwrap();
-//! warp::check(&mut GraphSearch::default(), &Default::default()).unwrap();
-//! rotation::check(&mut SheathRotation::default(), &Default::default()).unwrap();
+//! correlator::check(&mut FastCorrelator::new(CorrelationParams::default())?, &Default::default())?;
+//! warp::check(&mut GraphSearch::default(), &Default::default())?;
+//! rotation::check(&mut SheathRotation::default(), &Default::default())?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 use ndarray::Array2;
@@ -102,7 +103,7 @@ pub mod correlator {
         }
         let a = scene(o.n_alines, o.depth, o.seed)?;
         let b = scene(o.n_alines, o.depth, o.seed + 1)?;
-        let mut reference = ReferenceCorrelator { params: p };
+        let mut reference = ReferenceCorrelator::new(p).or_else(|e| fail("params", e.to_string()))?;
         let got = c.correlate(fv(&a)?, fv(&b)?).or_else(|e| fail("correlate", e.to_string()))?;
         if got.values.dim() != (o.n_alines, p.window) {
             return fail("shape", format!("{:?}, expected ({}, {})", got.values.dim(), o.n_alines, p.window));
@@ -250,7 +251,8 @@ pub mod warp {
     /// Runs the suite on `w`.
     pub fn check<W: WarpEstimator + ?Sized>(w: &mut W, o: &Params) -> Result<Report, ConformanceFailure> {
         let image = scene(o.n_alines, o.depth, o.seed)?;
-        let corr = FastCorrelator { params: CorrelationParams { window: o.window, patch: 3, normalize_rows: true } };
+        let corr = FastCorrelator::new(CorrelationParams { window: o.window, patch: 3, normalize_rows: true })
+            .or_else(|e| fail("options", e.to_string()))?;
         let mut report = Report::default();
         let amp_max = (o.window / 4) as f32;
         let cases = [(amp_max / 2.0, 1.0, 0.3), (amp_max, 2.0, 1.7), (3.0, 3.0, 0.0)];

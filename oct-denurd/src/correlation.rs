@@ -10,6 +10,7 @@
 
 use ndarray::{Array2, ArrayView2};
 use oct_core::FrameView;
+use oct_core::params::{Check, Checked};
 use rayon::prelude::*;
 
 use crate::simd::{centre_row, gram_band};
@@ -37,17 +38,46 @@ impl Default for CorrelationParams {
 }
 
 impl CorrelationParams {
-    /// Checks the parameters against frames of `n_alines` A-lines.
-    pub fn check(&self, n_alines: usize) -> Result<()> {
-        if self.window == 0 || self.window >= n_alines {
+    /// Checks the values that do not depend on the frames: a window and a patch of at
+    /// least 1 (the workspace's parameter pattern, `oct_core::params`).
+    ///
+    /// ```
+    /// use oct_denurd::CorrelationParams;
+    /// assert!(CorrelationParams::default().check().is_ok());
+    /// assert!(CorrelationParams { patch: 0, ..Default::default() }.check().is_err());
+    /// ```
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+
+    /// Checks the parameters against frames of `n_alines` A-lines: the window below the
+    /// A-lines and the patch at most the A-lines (what depends on the input's size is
+    /// checked per call; the rest once, by [`CorrelationParams::check`]).
+    pub fn check_frames(&self, n_alines: usize) -> Result<()> {
+        self.check_values()?;
+        if self.window >= n_alines {
             return Err(Error::param(
                 "window",
                 self.window,
                 format!("must be in 1..{n_alines} (below the number of A-lines)"),
             ));
         }
-        if self.patch == 0 || self.patch > n_alines {
+        if self.patch > n_alines {
             return Err(Error::param("patch", self.patch, format!("must be in 1..={n_alines}")));
+        }
+        Ok(())
+    }
+}
+
+impl Check for CorrelationParams {
+    type Error = Error;
+
+    fn check_values(&self) -> Result<()> {
+        if self.window == 0 {
+            return Err(Error::param("window", self.window, "must be at least 1"));
+        }
+        if self.patch == 0 {
+            return Err(Error::param("patch", self.patch, "must be at least 1"));
         }
         Ok(())
     }
@@ -187,7 +217,7 @@ fn check_inputs(newest: &ArrayView2<'_, f32>, previous: &ArrayView2<'_, f32>, p:
             got: newest.shape().to_vec(),
         });
     }
-    p.check(newest.nrows())
+    p.check_frames(newest.nrows())
 }
 
 /// Each row minus its mean, divided by its standard deviation (flat rows become 0), in f64.
@@ -210,19 +240,31 @@ fn wrap(i: isize, n: usize) -> usize {
 }
 
 /// The direct formula of eq. 2.3 in f64: slow and obviously right; the test oracle.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub struct ReferenceCorrelator {
-    /// Window and patch.
-    pub params: CorrelationParams,
+    params: Checked<CorrelationParams>,
+}
+
+impl ReferenceCorrelator {
+    /// The reference correlator with `params` (checked here; the frame-size rules per call).
+    pub fn new(params: CorrelationParams) -> Result<Self> {
+        Ok(Self { params: params.check()? })
+    }
+}
+
+impl Default for ReferenceCorrelator {
+    fn default() -> Self {
+        Self::new(CorrelationParams::default()).expect("the default parameters pass their check")
+    }
 }
 
 impl Correlator for ReferenceCorrelator {
     fn params(&self) -> CorrelationParams {
-        self.params
+        *self.params
     }
 
     fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix> {
-        let p = self.params;
+        let p = *self.params;
         let (newest, previous) = (newest.array(), previous.array());
         check_inputs(&newest, &previous, &p)?;
         let (newest, previous) = if p.normalize_rows {
@@ -289,10 +331,30 @@ fn pearson(cov: f64, va: f64, vb: f64, ea: f64, eb: f64) -> f32 {
 /// A-line blocks with rayon; the dot products run on the widest kernel the CPU has,
 /// chosen at run time (AVX-512VL / AVX2 intrinsics, or a portable kernel compiled for
 /// AVX-512 / AVX2 / NEON), so a portable build still runs wide vectors.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub struct FastCorrelator {
-    /// Window and patch.
-    pub params: CorrelationParams,
+    params: Checked<CorrelationParams>,
+}
+
+impl FastCorrelator {
+    /// The fast correlator with `params` (checked here; the frame-size rules per call).
+    ///
+    /// ```
+    /// use oct_denurd::{CorrelationParams, FastCorrelator};
+    /// let c = FastCorrelator::new(CorrelationParams { window: 32, ..Default::default() })?;
+    /// assert!(FastCorrelator::new(CorrelationParams { window: 0, ..Default::default() }).is_err());
+    /// # Ok::<(), oct_denurd::Error>(())
+    /// ```
+    pub fn new(params: CorrelationParams) -> Result<Self> {
+        Ok(Self { params: params.check()? })
+    }
+}
+
+impl Default for FastCorrelator {
+    /// The default parameters ([`CorrelationParams::default`]).
+    fn default() -> Self {
+        Self::new(CorrelationParams::default()).expect("the default parameters pass their check")
+    }
 }
 
 /// A frame prepared for [`FastCorrelator`]: centred rows (padded stride), row means and
@@ -407,7 +469,7 @@ impl FastCorrelator {
     /// Correlates two prepared frames (see [`PreparedFrame`]); same result as
     /// [`Correlator::correlate`] on the original frames.
     pub fn correlate_prepared(&self, a: &PreparedFrame, b: &PreparedFrame) -> Result<CorrelationMatrix> {
-        let mut out = CorrelationMatrix::empty(self.params);
+        let mut out = CorrelationMatrix::empty(*self.params);
         self.correlate_prepared_into(a, b, &mut out)?;
         Ok(out)
     }
@@ -420,7 +482,7 @@ impl FastCorrelator {
         b: &PreparedFrame,
         out: &mut CorrelationMatrix,
     ) -> Result<()> {
-        let p = self.params;
+        let p = *self.params;
         if a.dim() != b.dim() {
             return Err(Error::ShapeMismatch {
                 what: "frames to correlate",
@@ -428,7 +490,7 @@ impl FastCorrelator {
                 got: vec![a.n, a.depth],
             });
         }
-        p.check(a.n)?;
+        p.check_frames(a.n)?;
         if a.normalized != p.normalize_rows || b.normalized != p.normalize_rows {
             return Err(Error::param(
                 "normalize_rows",
@@ -440,7 +502,7 @@ impl FastCorrelator {
     }
 
     fn finish(&self, a: &PreparedFrame, b: &PreparedFrame, result: &mut CorrelationMatrix) -> Result<()> {
-        let p = self.params;
+        let p = *self.params;
         let (n, depth) = a.dim();
         let (w, h) = (p.window, p.patch);
         let half = (w / 2) as isize;
@@ -533,7 +595,7 @@ impl FastCorrelator {
 
 impl Correlator for FastCorrelator {
     fn params(&self) -> CorrelationParams {
-        self.params
+        *self.params
     }
 
     fn correlate(&mut self, newest: FrameView<'_>, previous: FrameView<'_>) -> Result<CorrelationMatrix> {

@@ -41,9 +41,9 @@ pub use consensus::{BandReport, ConsensusParams, ConsensusRotation};
 pub use correlation::{CorrelationMatrix, CorrelationParams, FastCorrelator, PreparedFrame, ReferenceCorrelator};
 pub use error::{Error, Result};
 pub use fusion::{FusionMode, FusionParams, GateMode, GateParams, Observation, PiFusion};
-pub use graph_search::GraphSearch;
+pub use graph_search::{GraphSearch, GraphSearchParams};
 pub use reference::{Lookup, ReferenceStack, RulerModel};
-pub use rotation::SheathRotation;
+pub use rotation::{SheathParams, SheathRotation};
 pub use stabilizer::{Corrected, Pullback, Reference, Stabilizer, StabilizerBuilder, StackReference, StepTimings};
 pub use traits::{
     Correlator, Prepared, RotationEstimate, RotationEstimator, RotationInput, WarpEstimate, WarpEstimator,

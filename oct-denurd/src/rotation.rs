@@ -28,27 +28,96 @@ use oct_core::warp::circular_diff;
 use rustfft::Fft;
 
 use crate::spectral::{FftPlans, RefKey, Spectra, band_xcorr, clean_outlier_alines, spectra};
+use oct_core::params::{Check, Checked};
+
 use crate::{Error, Result, RotationEstimate, RotationEstimator, RotationInput};
 
-/// FFT cross-correlation of sheath bands (see the module docs).
-pub struct SheathRotation {
-    /// Fixed band `start..end`; `None` searches candidate bands (default).
+/// The settings of a [`SheathRotation`] (plain data; [`SheathParams::check`] gives the
+/// checked copy a [`SheathRotation`] keeps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SheathParams {
+    /// Fixed band `start..end` (depth samples); `None` searches candidate bands (default).
+    /// A fixed band must be non-empty here, and inside the frame's depth per call.
     pub band: Option<(usize, usize)>,
-    /// Fraction of the depth range searched for bands, from the top (default 0.5).
+    /// Fraction of the depth range searched for bands, from the top (default 0.5; in (0, 1]).
     pub search_fraction: f32,
     /// Below this reference confidence the previous corrected frame may be used (default 0.3).
     pub fallback_below: f32,
     /// Bands scoring at least this fraction of the best confidence compete; the shallowest
-    /// wins (default 0.9; 1.0 = always the most confident).
+    /// wins (default 0.9; in [0, 1], 1.0 = always the most confident).
     pub shallow_tolerance: f32,
     /// Largest change of the rotation between consecutive calls (A-line pixels, default
-    /// `Some(32)`): peaks farther from the previous estimate are ignored. The first call, or
-    /// `None`, searches the whole circle.
+    /// `Some(32)`, > 0): peaks farther from the previous estimate are ignored. The first
+    /// call, or `None`, searches the whole circle.
     pub max_step: Option<f32>,
-    /// Angular Gaussian blur (A-line pixels) applied before correlating (default 4). Fine
-    /// sheath texture decorrelates under the non-uniform part of NURD (local stretches of a
-    /// few pixels); blurred, it keeps matching while the peak still gives the mean shift.
+    /// Angular Gaussian blur (A-line pixels, >= 0) applied before correlating (default 4).
+    /// Fine sheath texture decorrelates under the non-uniform part of NURD (local stretches
+    /// of a few pixels); blurred, it keeps matching while the peak still gives the mean shift.
     pub angular_sigma: f32,
+}
+
+impl Default for SheathParams {
+    fn default() -> Self {
+        Self {
+            band: None,
+            search_fraction: 0.5,
+            fallback_below: 0.3,
+            shallow_tolerance: 0.9,
+            max_step: Some(32.0),
+            angular_sigma: 4.0,
+        }
+    }
+}
+
+impl SheathParams {
+    /// Checks every value that does not depend on the frames, naming the first bad one.
+    ///
+    /// ```
+    /// use oct_denurd::SheathParams;
+    /// assert!(SheathParams::default().check().is_ok());
+    /// assert!(SheathParams { angular_sigma: f32::NAN, ..Default::default() }.check().is_err());
+    /// assert!(SheathParams { band: Some((40, 20)), ..Default::default() }.check().is_err());
+    /// ```
+    pub fn check(&self) -> Result<Checked<Self>> {
+        Checked::new(*self)
+    }
+}
+
+impl Check for SheathParams {
+    type Error = Error;
+
+    fn check_values(&self) -> Result<()> {
+        if let Some((a, b)) = self.band
+            && a >= b
+        {
+            return Err(Error::param("band", format!("{a}..{b}"), "must be a non-empty range start..end"));
+        }
+        let sf = self.search_fraction;
+        if !(sf > 0.0 && sf <= 1.0) {
+            return Err(Error::param("search_fraction", sf, "must be in (0, 1]"));
+        }
+        if !self.fallback_below.is_finite() {
+            return Err(Error::param("fallback_below", self.fallback_below, "must be finite"));
+        }
+        let st = self.shallow_tolerance;
+        if !(0.0..=1.0).contains(&st) {
+            return Err(Error::param("shallow_tolerance", st, "must be in [0, 1]"));
+        }
+        if let Some(step) = self.max_step
+            && !(step.is_finite() && step > 0.0)
+        {
+            return Err(Error::param("max_step", step, "must be finite and > 0 (or None)"));
+        }
+        if !(self.angular_sigma.is_finite() && self.angular_sigma >= 0.0) {
+            return Err(Error::param("angular_sigma", self.angular_sigma, "must be finite and >= 0"));
+        }
+        Ok(())
+    }
+}
+
+/// FFT cross-correlation of sheath bands (see the module docs).
+pub struct SheathRotation {
+    params: Checked<SheathParams>,
     last: Option<f32>,
     plans: FftPlans,
     /// Cached spectra of the reference, identified by address, shape and a checksum of
@@ -58,29 +127,14 @@ pub struct SheathRotation {
 
 impl std::fmt::Debug for SheathRotation {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SheathRotation")
-            .field("band", &self.band)
-            .field("search_fraction", &self.search_fraction)
-            .field("fallback_below", &self.fallback_below)
-            .field("shallow_tolerance", &self.shallow_tolerance)
-            .field("max_step", &self.max_step)
-            .finish_non_exhaustive()
+        f.debug_struct("SheathRotation").field("params", self.params.get()).finish_non_exhaustive()
     }
 }
 
 impl Default for SheathRotation {
+    /// [`SheathParams::default`]: searched bands, sheath first.
     fn default() -> Self {
-        Self {
-            band: None,
-            search_fraction: 0.5,
-            fallback_below: 0.3,
-            shallow_tolerance: 0.9,
-            max_step: Some(32.0),
-            angular_sigma: 4.0,
-            last: None,
-            plans: FftPlans::new(),
-            cache: None,
-        }
+        Self::new(SheathParams::default()).expect("the default parameters pass their check")
     }
 }
 
@@ -119,13 +173,33 @@ pub(crate) fn find_sheath(reference: ArrayView2<'_, f32>, start: usize, end: usi
 }
 
 impl SheathRotation {
-    /// A fixed band `start..end`.
-    pub fn with_band(start: usize, end: usize) -> Self {
-        Self { band: Some((start, end)), ..Self::default() }
+    /// The estimator with `params`, checked here (a fixed band inside the frame per call).
+    ///
+    /// ```
+    /// use oct_denurd::SheathRotation;
+    /// use oct_denurd::SheathParams;
+    /// let r = SheathRotation::new(SheathParams { max_step: None, ..Default::default() })?;
+    /// assert_eq!(r.params().max_step, None);
+    /// assert!(SheathRotation::new(SheathParams { search_fraction: 0.0, ..Default::default() }).is_err());
+    /// # Ok::<(), oct_denurd::Error>(())
+    /// ```
+    pub fn new(params: SheathParams) -> Result<Self> {
+        Ok(Self { params: params.check()?, last: None, plans: FftPlans::new(), cache: None })
+    }
+
+    /// The defaults with a fixed band `start..end` (depth samples); an empty range is
+    /// refused.
+    pub fn with_band(start: usize, end: usize) -> Result<Self> {
+        Self::new(SheathParams { band: Some((start, end)), ..SheathParams::default() })
+    }
+
+    /// The settings.
+    pub fn params(&self) -> SheathParams {
+        *self.params
     }
 
     fn region(&self, depth: usize) -> Result<(usize, usize)> {
-        match self.band {
+        match self.params.band {
             Some((a, b)) => {
                 if a >= b || b > depth {
                     return Err(Error::param(
@@ -136,12 +210,7 @@ impl SheathRotation {
                 }
                 Ok((a, b))
             }
-            None => {
-                if !(self.search_fraction > 0.0 && self.search_fraction <= 1.0) {
-                    return Err(Error::param("search_fraction", self.search_fraction, "must be in (0, 1]"));
-                }
-                Ok((0, ((depth as f32 * self.search_fraction) as usize).clamp(2.min(depth), depth)))
-            }
+            None => Ok((0, ((depth as f32 * self.params.search_fraction) as usize).clamp(2.min(depth), depth))),
         }
     }
 
@@ -184,12 +253,12 @@ impl SheathRotation {
         sheath: Option<(usize, usize)>,
     ) -> RotationEstimate {
         let cols = a.spec.len();
-        let window = match (self.last, self.max_step) {
+        let window = match (self.last, self.params.max_step) {
             (Some(prev), Some(step)) => Some((prev, step)),
             _ => None,
         };
         // The sheath found in the reference wins whenever it still matches.
-        if let (None, Some((d0, d1))) = (self.band, sheath) {
+        if let (None, Some((d0, d1))) = (self.params.band, sheath) {
             let (c0, c1) = ((d0 - a.start) / 2, (d1 - a.start).div_ceil(2).min(cols));
             if c1 > c0 {
                 let (shift, conf) = Self::peak(inv, a, b, c0, c1, window);
@@ -198,7 +267,7 @@ impl SheathRotation {
                 }
             }
         }
-        let candidates: Vec<(usize, usize)> = if self.band.is_some() {
+        let candidates: Vec<(usize, usize)> = if self.params.band.is_some() {
             vec![(0, cols)]
         } else {
             // Bands of about depth/32 samples (>= 6), half-overlapping.
@@ -225,7 +294,7 @@ impl SheathRotation {
             })
             .collect();
         let top = scored.iter().map(|e| e.confidence).fold(f32::NEG_INFINITY, f32::max);
-        let tol = self.shallow_tolerance.clamp(0.0, 1.0);
+        let tol = self.params.shallow_tolerance.clamp(0.0, 1.0);
         scored
             .into_iter()
             .find(|e| (e.confidence > 0.0 && e.confidence >= top * tol) || e.confidence == top)
@@ -243,17 +312,19 @@ impl RotationEstimator for SheathRotation {
         let (fft, inv) = self.plans.get(n);
         let key = RefKey::new(input.reference.array(), (start, end));
         if self.cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
-            let sheath = if self.band.is_none() { find_sheath(input.reference.array(), start, end) } else { None };
-            self.cache = Some((key, spectra(&fft, input.reference.array(), start, end, self.angular_sigma)?, sheath));
+            let sheath =
+                if self.params.band.is_none() { find_sheath(input.reference.array(), start, end) } else { None };
+            self.cache =
+                Some((key, spectra(&fft, input.reference.array(), start, end, self.params.angular_sigma)?, sheath));
         }
         let (_, reference, sheath) = self.cache.as_ref().expect("filled above");
         let sheath = *sheath;
-        let newest = spectra(&fft, input.newest.array(), start, end, self.angular_sigma)?;
+        let newest = spectra(&fft, input.newest.array(), start, end, self.params.angular_sigma)?;
         let mut est = self.best(&inv, &newest, reference, end - start, sheath);
-        if est.confidence < self.fallback_below
+        if est.confidence < self.params.fallback_below
             && let Some(prev) = input.previous_corrected.map(|f| f.array())
         {
-            let ps = spectra(&fft, prev, start, end, self.angular_sigma)?;
+            let ps = spectra(&fft, prev, start, end, self.params.angular_sigma)?;
             let alt = self.best(&inv, &newest, &ps, end - start, sheath);
             if alt.confidence > est.confidence {
                 est = alt;

@@ -349,7 +349,7 @@ impl StabilizerBuilder {
         };
         let correlator: Box<dyn Correlator> = match self.custom_correlator {
             Some(c) => c,
-            None => Box::new(FastCorrelator { params: self.correlation }),
+            None => Box::new(FastCorrelator::new(self.correlation)?),
         };
         Ok(Stabilizer {
             correlator,
@@ -359,9 +359,14 @@ impl StabilizerBuilder {
             reference,
             diagnostics: self.diagnostics,
             parallel: self.parallel,
-            absolute: self.absolute.then_some(FastCorrelator {
-                params: CorrelationParams { window: self.correlation.window, patch: 3, normalize_rows: true },
-            }),
+            absolute: match self.absolute {
+                true => Some(FastCorrelator::new(CorrelationParams {
+                    window: self.correlation.window,
+                    patch: 3,
+                    normalize_rows: true,
+                })?),
+                false => None,
+            },
             ring: [None, None, None],
             loop_period: self.loop_check,
             loop_matrix: None,

@@ -34,7 +34,7 @@ fn untrained_warp() -> CnnWarpEstimator {
 }
 
 fn correlator() -> FastCorrelator {
-    FastCorrelator { params: CorrelationParams { normalize_rows: true, ..Default::default() } }
+    FastCorrelator::new(CorrelationParams { normalize_rows: true, ..Default::default() }).unwrap()
 }
 
 #[test]

@@ -13,12 +13,12 @@ use oct_denurd::{
 fn our_correlators_conform() {
     for normalize_rows in [false, true] {
         let params = CorrelationParams { normalize_rows, ..CorrelationParams::default() };
-        let r = correlator::check(&mut FastCorrelator { params }, &Default::default()).unwrap();
+        let r = correlator::check(&mut FastCorrelator::new(params).unwrap(), &Default::default()).unwrap();
         assert!(r.max_reference_error <= 1e-4 && r.shifts >= 5);
-        correlator::check(&mut ReferenceCorrelator { params }, &Default::default()).unwrap();
+        correlator::check(&mut ReferenceCorrelator::new(params).unwrap(), &Default::default()).unwrap();
     }
     let params = CorrelationParams { window: 31, patch: 5, normalize_rows: true };
-    correlator::check(&mut FastCorrelator { params }, &Default::default()).unwrap();
+    correlator::check(&mut FastCorrelator::new(params).unwrap(), &Default::default()).unwrap();
 }
 
 #[test]
@@ -124,7 +124,7 @@ impl RotationEstimator for IgnoresPrevious {
 
 #[test]
 fn broken_implementations_fail() {
-    let fast = FastCorrelator { params: CorrelationParams::default() };
+    let fast = FastCorrelator::new(CorrelationParams::default()).unwrap();
     let e = correlator::check(&mut ShiftedCorrelator(fast), &Default::default()).unwrap_err();
     assert_eq!(e.check, "reference");
     let e = correlator::check(&mut Unguarded(fast), &Default::default()).unwrap_err();

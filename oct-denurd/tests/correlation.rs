@@ -26,8 +26,8 @@ proptest! {
         let mut b = random_frame(n, depth, seed ^ 1, offset);
         // Make some patches flat and some rows correlated.
         if n > 4 { b.row_mut(2).fill(offset); b.row_mut(3).assign(&a.row(1)); }
-        let r = ReferenceCorrelator { params }.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
-        let f = FastCorrelator { params }.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
+        let r = ReferenceCorrelator::new(params).unwrap().correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
+        let f = FastCorrelator::new(params).unwrap().correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
         let err = r.values().iter().zip(f.values().iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
         prop_assert!(err < 1e-4, "max error {err} for n {n} depth {depth} w {w} h {h}");
     }
@@ -38,10 +38,12 @@ fn flat_patches_give_zero_not_nan() {
     let a = Array2::from_elem((10, 8), 0.5f32);
     let b = random_frame(10, 8, 1, 0.0);
     let params = CorrelationParams { window: 5, patch: 3, normalize_rows: false };
-    let fast = FastCorrelator { params }
+    let fast = FastCorrelator::new(params)
+        .unwrap()
         .correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap())
         .unwrap();
-    let reference = ReferenceCorrelator { params }
+    let reference = ReferenceCorrelator::new(params)
+        .unwrap()
         .correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap())
         .unwrap();
     assert!(fast.values().iter().chain(reference.values().iter()).all(|&v| v == 0.0));
@@ -53,7 +55,8 @@ fn the_peak_column_is_w_half_plus_the_shift() {
     let prev = OctScene::builder(256, 128).seed(4).build().unwrap().render().unwrap().image;
     for s in [-7i32, 0, 5] {
         let newest = warp::apply(prev.view(), &WarpVector::constant(256, s as f32).unwrap()).unwrap();
-        let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3, normalize_rows: false } }
+        let m = FastCorrelator::new(CorrelationParams { window: 32, patch: 3, normalize_rows: false })
+            .unwrap()
             .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
             .unwrap();
         let hits = m
@@ -71,13 +74,26 @@ fn the_peak_column_is_w_half_plus_the_shift() {
 #[test]
 fn bad_inputs_are_refused() {
     let a = Array2::<f32>::zeros((16, 8));
-    let mut c = FastCorrelator { params: CorrelationParams { window: 16, patch: 3, normalize_rows: false } };
+    let mut c = FastCorrelator::new(CorrelationParams { window: 16, patch: 3, normalize_rows: false }).unwrap();
     assert!(matches!(
         c.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(a.view()).unwrap()),
         Err(Error::InvalidParameter { name: "window", .. })
     ));
-    let mut c = FastCorrelator { params: CorrelationParams { window: 8, patch: 0, normalize_rows: false } };
-    assert!(c.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(a.view()).unwrap()).is_err());
+    // A patch of 0 is refused where the correlator is made, whatever the frames.
+    assert!(matches!(
+        FastCorrelator::new(CorrelationParams { window: 8, patch: 0, normalize_rows: false }),
+        Err(Error::InvalidParameter { name: "patch", .. })
+    ));
+    assert!(matches!(
+        ReferenceCorrelator::new(CorrelationParams { window: 0, patch: 3, normalize_rows: false }),
+        Err(Error::InvalidParameter { name: "window", .. })
+    ));
+    // A patch taller than the frame is refused per call.
+    let mut c = FastCorrelator::new(CorrelationParams { window: 8, patch: 17, normalize_rows: false }).unwrap();
+    assert!(matches!(
+        c.correlate(FrameView::new(a.view()).unwrap(), FrameView::new(a.view()).unwrap()),
+        Err(Error::InvalidParameter { name: "patch", .. })
+    ));
     let mut c = FastCorrelator::default();
     let b = Array2::<f32>::zeros((16, 9));
     assert!(matches!(
@@ -90,7 +106,8 @@ fn bad_inputs_are_refused() {
 fn the_picture_draws_the_path_where_the_peak_is() {
     let prev = OctScene::builder(128, 96).seed(5).build().unwrap().render().unwrap().image;
     let newest = warp::apply(prev.view(), &WarpVector::constant(128, 4.0).unwrap()).unwrap();
-    let m = FastCorrelator { params: CorrelationParams { window: 32, patch: 3, normalize_rows: false } }
+    let m = FastCorrelator::new(CorrelationParams { window: 32, patch: 3, normalize_rows: false })
+        .unwrap()
         .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
         .unwrap();
     let path = WarpVector::constant(128, 4.0).unwrap();

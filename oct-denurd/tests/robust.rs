@@ -34,7 +34,7 @@ fn the_consensus_survives_one_corrupted_band() {
     // One band shows the reference turned the other way: a confident, wrong band.
     let wrong = warp::rotate(reference.view(), -20.0).unwrap();
     newest.slice_mut(s![.., 20..32]).assign(&wrong.slice(s![.., 20..32]));
-    let fixed = estimate(&mut SheathRotation::with_band(20, 32), &newest, &reference);
+    let fixed = estimate(&mut SheathRotation::with_band(20, 32).unwrap(), &newest, &reference);
     assert!((fixed.rotation + 20.0).abs() < 1.0, "the corruption is real: {fixed:?}");
     let mut c = ConsensusRotation::default();
     let e = estimate(&mut c, &newest, &reference);

@@ -8,8 +8,9 @@ use oct_core::synth::nurd::{NoiseParams, NurdGenerator, VideoMode, random_warp};
 use oct_core::synth::{NurdParams, OctScene, Rng, WarpShape};
 use oct_core::{WarpVector, warp};
 use oct_denurd::{
-    CorrelationMatrix, CorrelationParams, Correlator, Error, FastCorrelator, FusionParams, GraphSearch, PiFusion,
-    Reference, RotationEstimator, RotationInput, SheathRotation, Stabilizer, WarpEstimator,
+    CorrelationMatrix, CorrelationParams, Correlator, Error, FastCorrelator, FusionParams, GraphSearch,
+    GraphSearchParams, PiFusion, Reference, RotationEstimator, RotationInput, SheathRotation, Stabilizer,
+    WarpEstimator,
 };
 
 fn scene(n: usize, d: usize, seed: u64) -> OctScene {
@@ -21,7 +22,8 @@ fn quiet() -> NurdParams {
 }
 
 fn correlate(newest: &Array2<f32>, prev: &Array2<f32>, w: usize) -> CorrelationMatrix {
-    FastCorrelator { params: CorrelationParams { window: w, patch: 3, normalize_rows: true } }
+    FastCorrelator::new(CorrelationParams { window: w, patch: 3, normalize_rows: true })
+        .unwrap()
         .correlate(FrameView::new(newest.view()).unwrap(), FrameView::new(prev.view()).unwrap())
         .unwrap()
 }
@@ -56,7 +58,13 @@ fn graph_search_closes_the_path_across_the_seam_and_checks_input() {
     assert!(close >= 190, "{close}/200 A-lines within 0.3 px");
     assert!(v.iter().all(|x| (x + 6.0).abs() < 1.0));
     let m = correlate(&newest, &prev, 24);
-    assert!(GraphSearch { max_step: 0, ..GraphSearch::default() }.estimate(&m).is_err());
+    assert!(matches!(
+        GraphSearch::new(GraphSearchParams { max_step: 0, ..Default::default() }),
+        Err(Error::InvalidParameter { name: "max_step", .. })
+    ));
+    // A step as wide as the window is refused per matrix.
+    let mut wide = GraphSearch::new(GraphSearchParams { max_step: 24, ..Default::default() }).unwrap();
+    assert!(matches!(wide.estimate(&m), Err(Error::InvalidParameter { name: "max_step", .. })));
     let (params, mut bad) = (m.params(), m.into_values());
     bad[[3, 3]] = 1.5;
     assert!(matches!(CorrelationMatrix::new(bad, params), Err(Error::Core(oct_core::Error::OutOfRange { .. }))));
@@ -97,7 +105,10 @@ fn sheath_rotation_recovers_rotations_in_static_and_evolving_scenes() {
         .unwrap();
     assert!((e.rotation + 9.7).abs() < 0.3, "estimated {}", e.rotation);
     assert!(e.band.0 < sheath_end, "band {:?} should cover the sheath (ends at {sheath_end})", e.band);
-    let mut fixed = SheathRotation::with_band(300, 200);
+    // An empty band is refused where the estimator is made; one below the frame's depth
+    // (256 here) per call.
+    assert!(matches!(SheathRotation::with_band(300, 200), Err(Error::InvalidParameter { name: "band", .. })));
+    let mut fixed = SheathRotation::with_band(200, 300).unwrap();
     let r = fixed.estimate(&RotationInput {
         newest: FrameView::new(reference.view()).unwrap(),
         previous_corrected: None,

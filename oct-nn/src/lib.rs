@@ -54,21 +54,31 @@ impl Cbr {
 
     /// `leaky_relu(norm(conv(x)))`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.conv.forward(x);
-        let y = match &self.norm {
-            Some(bn) => bn.forward(y),
-            None => y,
-        };
-        leaky_relu(y, LEAKY_SLOPE)
+        leaky_relu(normalise(self.norm.as_ref(), self.conv.forward(x)), LEAKY_SLOPE)
     }
 
     /// The block with its BatchNorm folded into the convolution ([`fold_batchnorm`]); for
     /// inference only.
     pub fn folded(&self) -> Self {
-        match &self.norm {
-            Some(bn) => Self { conv: fold_batchnorm(&self.conv, bn), norm: None },
-            None => self.clone(),
-        }
+        Self { conv: fold_optional(&self.conv, self.norm.as_ref()), norm: None }
+    }
+}
+
+/// `norm(x)` when there is a BatchNorm, `x` when there is none (a layer whose BatchNorm is
+/// optional, or was folded away for inference).
+pub fn normalise(norm: Option<&BatchNorm>, x: Tensor<4>) -> Tensor<4> {
+    match norm {
+        Some(bn) => bn.forward(x),
+        None => x,
+    }
+}
+
+/// [`fold_batchnorm`] when `conv` is followed by a BatchNorm, a copy of `conv` when not: the
+/// convolution of inference either way (the BatchNorm slot becomes `None`).
+pub fn fold_optional(conv: &Conv2d, norm: Option<&BatchNorm>) -> Conv2d {
+    match norm {
+        Some(bn) => fold_batchnorm(conv, bn),
+        None => conv.clone(),
     }
 }
 

@@ -280,7 +280,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         match (&args.band, args.rotation, args.thesis) {
             (Some(b), Rotation::Sheath, _) | (Some(b), _, true) => {
                 let (a, c) = parse_band(b)?;
-                Box::new(SheathRotation::with_band(a, c))
+                Box::new(SheathRotation::with_band(a, c)?)
             }
             (Some(_), _, false) => return Err("--band applies to --rotation sheath".into()),
             (None, Rotation::Sheath, _) | (None, _, true) => Box::new(SheathRotation::default()),

@@ -106,7 +106,7 @@ fn tensor_to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
 /// use oct_core::synth::{nurd::warp_pair, NurdParams, OctScene, Rng};
 /// let scene = OctScene::builder(200, 128).seed(3).build()?;
 /// let pair = warp_pair(&scene.render()?.image, &NurdParams::default(), &mut Rng::new(1))?;
-/// let mut corr = FastCorrelator { params: CorrelationParams { normalize_rows: true, ..Default::default() } };
+/// let mut corr = FastCorrelator::new(CorrelationParams { normalize_rows: true, ..Default::default() })?;
 /// let (a, b) = (FrameView::try_from(&pair.distorted)?, FrameView::try_from(&pair.reference)?);
 /// let m = corr.correlate(a, b)?;
 /// let est = CnnWarpEstimator::shipped()?.estimate(&m)?;

@@ -318,7 +318,7 @@ pub fn warp_samples(
     crops: usize,
     rng: &mut Rng,
 ) -> Result<Vec<WarpSample>> {
-    let corr = FastCorrelator { params: CorrelationParams { window: cfg.window, patch: 3, normalize_rows: true } };
+    let corr = FastCorrelator::new(CorrelationParams { window: cfg.window, patch: 3, normalize_rows: true })?;
     let mut out = Vec::new();
     let first_pair = if clip.gap > 0 { 2 } else { 1 };
     for k in first_pair..clip.frames.len() {
