@@ -252,6 +252,11 @@ impl StabilizerBuilder {
     /// estimate reports (the sheath band [`SheathRotation`] used, or the anchor band of
     /// [`crate::ConsensusRotation`]), and pull the fused warp's non-uniform part towards it
     /// ([`crate::fusion`]; default on).
+    ///
+    /// This measurement has its own [`FastCorrelator`] (the builder's window, patch 3, rows
+    /// standardised) and [`GraphSearch`], whatever correlator and warp estimator the
+    /// stabiliser was given: it runs beside them (with the rotation estimate, see
+    /// [`StabilizerBuilder::parallel`]) on a band of the frame, not on the whole frame.
     pub fn absolute_warp(mut self, on: bool) -> Self {
         self.absolute = on;
         self
