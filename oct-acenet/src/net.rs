@@ -505,13 +505,12 @@ impl AceNet {
                 Branch { convs: br.convs.iter().map(Cbr::folded).collect(), collapse, norm: None }
             })
             .collect();
-        let (fuse, fuse_norm) = (oct_nn::fold_optional(&self.fuse, self.fuse_norm.as_ref()), None);
         Self {
             backbone: bb,
             branches,
             expand: self.expand.clone(),
-            fuse,
-            fuse_norm,
+            fuse: oct_nn::fold_optional(&self.fuse, self.fuse_norm.as_ref()),
+            fuse_norm: None,
             auxiliary: self.auxiliary.clone(),
             coords: self.coords.clone(),
             presence: self.presence.clone(),

@@ -201,7 +201,8 @@ impl SheathRotation {
     fn region(&self, depth: usize) -> Result<(usize, usize)> {
         match self.params.band {
             Some((a, b)) => {
-                if a >= b || b > depth {
+                // Non-empty by its check (`SheathParams`); inside this frame's depth here.
+                if b > depth {
                     return Err(Error::param(
                         "band",
                         format!("{a}..{b}"),
@@ -294,7 +295,7 @@ impl SheathRotation {
             })
             .collect();
         let top = scored.iter().map(|e| e.confidence).fold(f32::NEG_INFINITY, f32::max);
-        let tol = self.params.shallow_tolerance.clamp(0.0, 1.0);
+        let tol = self.params.shallow_tolerance;
         scored
             .into_iter()
             .find(|e| (e.confidence > 0.0 && e.confidence >= top * tol) || e.confidence == top)
