@@ -61,6 +61,27 @@ pub struct PathSearchParams {
     pub switch_cost: f32,
     /// A-lines averaged together before the edge scores (odd, >= 1).
     pub aline_smoothing: usize,
+    /// Edge score (noise units) past which scores grow only logarithmically, so a saturating
+    /// reflector under a faint first surface does not outweigh it on score alone
+    /// (>= `presence_z`). `None` (the default): scores as they are; on held-out seeds of
+    /// the catheter simulator a cap of 6 cost 0.5 px of tissue error on the `clean` style
+    /// and 0.4 px on the 2-D generator, and gained nothing on `lab`.
+    pub score_cap: Option<f32>,
+    /// Cost (noise units) per noise unit of tissue already seen above a candidate surface
+    /// (beyond 2 units over the lumen), so the first surface out of the lumen wins. 0 (the
+    /// default) turns it off: at 1 it doubled the tissue error on held-out `random` seeds
+    /// (speckled lumens read as tissue seen earlier).
+    pub first_surface: f32,
+    /// Choose the sheath among closed rings by geometry ([`choose_ring`]: swinging with an
+    /// off-centre probe, round, closed, then the band's outer edge) instead of the band
+    /// bright all around at constant depth. For systems with bright catheter bands inside
+    /// the sheath and an eccentric thin sheath line (the `lab` style): there it cut the
+    /// sheath error from 45 to 14 px on held-out seeds. Off by default: on the `clinical`
+    /// style and the 2-D generator it is worse (9.7 and 21.3 px against 1.6 and 0.6).
+    pub sheath_by_geometry: bool,
+    /// Cost of a jump of the tissue surface beyond `tissue_step` between neighbouring
+    /// A-lines (noise units): a surface leaving contact on a steep flank. `None`: no jumps.
+    pub jump_cost: Option<f32>,
 }
 
 impl Default for PathSearchParams {
@@ -75,6 +96,10 @@ impl Default for PathSearchParams {
             presence_z: 3.0,
             switch_cost: 20.0,
             aline_smoothing: 3,
+            score_cap: None,
+            first_surface: 0.0,
+            sheath_by_geometry: false,
+            jump_cost: Some(8.0),
         }
     }
 }
@@ -112,6 +137,19 @@ impl Check for PathSearchParams {
         }
         if !(self.switch_cost.is_finite() && self.switch_cost >= 0.0) {
             return bad("switch_cost", self.switch_cost.to_string(), "must be finite and >= 0");
+        }
+        if let Some(c) = self.score_cap
+            && !(c.is_finite() && c >= self.presence_z)
+        {
+            return bad("score_cap", c.to_string(), "must be finite and >= presence_z");
+        }
+        if !(self.first_surface.is_finite() && self.first_surface >= 0.0) {
+            return bad("first_surface", self.first_surface.to_string(), "must be finite and >= 0");
+        }
+        if let Some(j) = self.jump_cost
+            && !(j.is_finite() && j >= 0.0)
+        {
+            return bad("jump_cost", j.to_string(), "must be finite and >= 0");
         }
         if self.aline_smoothing == 0 || self.aline_smoothing.is_multiple_of(2) {
             return bad("aline_smoothing", self.aline_smoothing.to_string(), "must be odd and >= 1");
@@ -280,7 +318,13 @@ fn outer_boundary(frame: &ArrayView2<'_, f32>, step: &[usize], w: usize, na: usi
 /// to `step` px per A-line, each px of change costing `lambda`, unrolled 48 A-lines on
 /// each side to close the seam.
 pub(crate) fn circular_path(cost: &Array2<f32>, step: usize, lambda: f32) -> Result<Vec<usize>> {
-    let search = CircularPathSearch { max_step: step, step_cost: lambda as f64, seam_margin: 48, absent_cost: None };
+    let search = CircularPathSearch {
+        max_step: step,
+        step_cost: lambda as f64,
+        seam_margin: 48,
+        absent_cost: None,
+        jump_cost: None,
+    };
     Ok(search.solve_f32(cost.view())?.states)
 }
 
@@ -293,14 +337,207 @@ pub(crate) fn circular_path_absent(
     step: usize,
     lambda: f32,
     switch: f32,
+    jump: Option<f32>,
 ) -> Result<Vec<Option<usize>>> {
     let search = CircularPathSearch {
         max_step: step,
         step_cost: lambda as f64,
         seam_margin: 64,
         absent_cost: Some(switch as f64),
+        jump_cost: jump.map(f64::from),
     };
     Ok(search.solve_f32(cost.view())?.present(cost.ncols()))
+}
+
+/// A sheath found on one frame: the outer boundary's path (first dark sample per A-line),
+/// the outer and inner boundaries (sub-pixel) and the frame's peak - base spread.
+type SheathFound = (Vec<usize>, Vec<f32>, Vec<f32>, f32);
+
+/// `z` up to `cap`, logarithmic beyond: still monotone (the best edge stays where it is),
+/// but a saturating reflector no longer outweighs a faint first surface on score alone.
+#[inline]
+fn soft_cap(z: f32, cap: f32) -> f32 {
+    if z <= cap { z } else { cap + (1.0 + z - cap).ln() }
+}
+
+/// A closed bright-to-dark path around the circle: a sheath candidate.
+#[derive(Debug, Clone)]
+struct Ring {
+    /// Depth of the first dark sample on every A-line.
+    depths: Vec<usize>,
+    /// Fraction of A-lines with a step of at least 3 noise units on the path.
+    support: f32,
+    /// Median step on the path (noise units).
+    strength: f32,
+    /// RMS distance (px) of the path from its best eccentric ellipse (harmonics 0 - 2).
+    roundness: f32,
+    /// Mean depth (px).
+    mean: f32,
+    /// Peak-to-peak depth change of that ellipse around the turn (px): 0 for a line that
+    /// turns with the optics (a catheter band, a ghost), more for a sheath fixed in space
+    /// and seen from an off-centre probe.
+    swing: f32,
+}
+
+/// Fit of `d` by harmonics 0, 1 and 2 of the turn (a sheath seen from an off-centre
+/// probe, the sheath's own ellipticity included): `(RMS residual, mean, peak-to-peak of
+/// the fit)` in px.
+fn ring_fit(d: &[usize]) -> (f32, f32, f32) {
+    let n = d.len() as f64;
+    let mut c = [0.0f64; 5];
+    let basis = |i: usize| {
+        let th = std::f64::consts::TAU * i as f64 / n;
+        [th.cos(), th.sin(), (2.0 * th).cos(), (2.0 * th).sin()]
+    };
+    for (i, &v) in d.iter().enumerate() {
+        let b = basis(i);
+        c[0] += v as f64;
+        for k in 0..4 {
+            c[k + 1] += v as f64 * b[k];
+        }
+    }
+    let m = c[0] / n;
+    let k = 2.0 / n;
+    let (mut ss, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
+    for (i, &v) in d.iter().enumerate() {
+        let b = basis(i);
+        let fit = m + k * (c[1] * b[0] + c[2] * b[1] + c[3] * b[2] + c[4] * b[3]);
+        ss += (v as f64 - fit).powi(2);
+        lo = lo.min(fit);
+        hi = hi.max(fit);
+    }
+    ((ss / n).sqrt() as f32, m as f32, (hi - lo) as f32)
+}
+
+/// Up to 5 sheath candidates on the step table `fall` (`(n, width)`, noise units; column
+/// `k` is depth `k + offset`): the best closed path, then the best one away from it, and
+/// so on.
+fn find_rings(fall: &Array2<f32>, step: usize, w: usize, offset: usize) -> Result<Vec<Ring>> {
+    let (n, width) = fall.dim();
+    let mut cost = fall.mapv(|f| -f.clamp(0.0, 30.0));
+    let mut rings = Vec::new();
+    for _ in 0..5 {
+        let path = circular_path(&cost, step, 0.3)?;
+        let mut vals = Vec::with_capacity(n);
+        let mut support = 0usize;
+        for (i, &k) in path.iter().enumerate() {
+            let f = (k.saturating_sub(1)..=(k + 1).min(width - 1)).map(|j| fall[[i, j]]).fold(f32::MIN, f32::max);
+            support += usize::from(f >= 3.0);
+            vals.push(f);
+        }
+        let depths: Vec<usize> = path.iter().map(|&k| k + offset).collect();
+        let (roundness, mean, swing) = ring_fit(&depths);
+        rings.push(Ring {
+            depths,
+            support: support as f32 / n as f32,
+            strength: quantile(&mut vals, 0.5),
+            roundness,
+            mean,
+            swing,
+        });
+        for (i, &k) in path.iter().enumerate() {
+            for j in k.saturating_sub(w + 2)..(k + w + 3).min(width) {
+                cost[[i, j]] = 0.0;
+            }
+        }
+    }
+    Ok(rings)
+}
+
+/// The sheath among the candidate rings, by geometry. Candidates: rings closed around the
+/// turn (a step on 60 % of the A-lines) and round (within `depth / 100`, at least 3 px, of
+/// an eccentric ellipse); a layer boundary inside the tissue is not round.
+/// - Where some candidates swing with the turn (their fit changes by 2 px or more), only
+///   those: the sheath is fixed in space while catheter bands, optics reflections and ghost
+///   lines turn with the beam and keep their depth. Of them the innermost with at least
+///   40 % of the strongest one's step: everything else fixed in space (a tube phantom's
+///   far wall) lies beyond the sheath.
+/// - Where none swings, the strongest.
+///
+/// The sheath is then the outermost candidate within `depth / 20` outside that ring with
+/// 40 % of its step: the outer surface of a thin double ring. With no candidate, the ring
+/// with the largest support x strength.
+fn choose_ring(rings: &[Ring], depth: usize) -> Vec<usize> {
+    let tol = (depth as f32 / 100.0).max(3.0);
+    let good: Vec<&Ring> = rings.iter().filter(|r| r.support >= 0.6 && r.roundness <= tol).collect();
+    let swinging: Vec<&Ring> = good.iter().copied().filter(|r| r.swing >= 2.0).collect();
+    let anchor = if swinging.is_empty() {
+        good.iter().max_by(|a, b| a.strength.total_cmp(&b.strength)).copied()
+    } else {
+        let top = swinging.iter().map(|r| r.strength).fold(0.0, f32::max);
+        swinging.iter().filter(|r| r.strength >= 0.4 * top).min_by(|a, b| a.mean.total_cmp(&b.mean)).copied()
+    };
+    let set = if swinging.is_empty() { &good } else { &swinging };
+    let chosen = anchor.and_then(|s| {
+        let reach = s.mean + (depth / 20) as f32;
+        set.iter()
+            .filter(|r| r.mean >= s.mean && r.mean <= reach && r.strength >= 0.4 * s.strength)
+            .max_by(|a, b| a.mean.total_cmp(&b.mean))
+            .copied()
+    });
+    chosen
+        .or_else(|| rings.iter().max_by(|a, b| (a.support * a.strength).total_cmp(&(b.support * b.strength))))
+        .map(|r| r.depths.clone())
+        .unwrap_or_default()
+}
+
+/// The outer edge of the sheath band that `ring` lies in: a step inside a thick speckled
+/// band, or the inner surface of a thin double ring, is a closed round ring too. On the
+/// ring-relative profile (30th percentile over A-lines at each distance outside the ring)
+/// the band is followed outward, across dark gaps of up to `depth / 30` (a double ring),
+/// for at most `depth / 20`; when it goes on past the ring, the strongest step around its
+/// end on each A-line, as a circular path.
+fn extend_band(
+    img: &Array2<f32>,
+    fall: &Array2<f32>,
+    ring: Vec<usize>,
+    (r_lo, r_hi): (usize, usize),
+    depth: usize,
+    stride: usize,
+    step: usize,
+) -> Result<Vec<usize>> {
+    let n = ring.len();
+    if n == 0 {
+        return Ok(ring);
+    }
+    let room = ring.iter().map(|&d| r_hi.saturating_sub(d + 1)).min().unwrap_or(0);
+    let tmax = (depth / 20).min(room);
+    let inside = ring.iter().copied().min().unwrap_or(0).min(4);
+    let mut col = Vec::with_capacity(n / stride + 1);
+    let mut prof = |t: isize| {
+        col.clear();
+        col.extend((0..n).step_by(stride).map(|i| img[[i, (ring[i] as isize + t) as usize]]));
+        quantile(&mut col, 0.3)
+    };
+    let top = (-(inside as isize)..0).map(&mut prof).fold(f32::NEG_INFINITY, f32::max);
+    let after: Vec<f32> = (0..=tmax as isize).map(&mut prof).collect();
+    let floor = after.iter().copied().fold(f32::INFINITY, f32::min);
+    let level = floor + 0.5 * (top - floor);
+    let gap = (depth / 30).max(4);
+    let (mut end, mut dark) = (0usize, 0usize);
+    for (t, &v) in after.iter().enumerate() {
+        if v > level {
+            end = t;
+            dark = 0;
+        } else {
+            dark += 1;
+            if dark > gap {
+                break;
+            }
+        }
+    }
+    if end < 3 {
+        return Ok(ring);
+    }
+    let width = r_hi - r_lo;
+    let mut cost = Array2::from_elem((n, width), f32::INFINITY);
+    for i in 0..n {
+        let c = ring[i] + end;
+        for d in c.saturating_sub(4).max(r_lo)..(c + 5).min(r_hi) {
+            cost[[i, d - r_lo]] = -fall[[i, d - r_lo]].clamp(0.0, 30.0);
+        }
+    }
+    Ok(circular_path(&cost, step, 0.3)?.into_iter().map(|k| k + r_lo).collect())
 }
 
 impl SurfaceEncoder for PathSearchEncoder {
@@ -349,31 +586,19 @@ impl PathSearchEncoder {
         self.search(frame, Some((&smooth, corridor)))
     }
 
-    fn search(&mut self, frame: ArrayView2<'_, f32>, prior: Option<(&SheathTissue, usize)>) -> Result<SurfaceSet> {
+    /// The sheath as the band bright all around the circle at constant depth (the default;
+    /// see [`PathSearchParams::sheath_by_geometry`]): `(outer path, outer boundary, inner
+    /// boundary, peak - base of the frame)`.
+    fn sheath_bands(
+        &self,
+        frame: ArrayView2<'_, f32>,
+        img: &Array2<f32>,
+        prior: Option<(&SheathTissue, usize)>,
+    ) -> Result<SheathFound> {
         let (n, depth) = frame.dim();
-        let p = self.params.clone();
+        let p = &self.params;
         let w = p.edge_window;
-        if n < 8 || depth < 16 + 4 * w {
-            return Err(Error::FrameShape {
-                got: (n, depth),
-                reason: format!("needs at least 8 A-lines and {} depth samples", 16 + 4 * w),
-            });
-        }
-        if let Some((_, b)) = p.sheath_band
-            && b > depth
-        {
-            return Err(Error::FrameShape {
-                got: (n, depth),
-                reason: format!("sheath band ends at {b}, past the depth {depth}"),
-            });
-        }
-        if self.smooth.dim() != (n, depth) {
-            self.smooth = Array2::zeros((n, depth));
-        }
-        smooth_into(&frame, p.aline_smoothing.min(n | 1), &mut self.smooth);
-        let img = &self.smooth;
         let stride = (n / 128).max(1);
-
         // 2. The band bright all around: 30th percentile over A-lines per depth.
         let mut col = Vec::with_capacity(n / stride + 1);
         let profile: Vec<f32> = (0..depth)
@@ -478,6 +703,134 @@ impl PathSearchEncoder {
                 .map(|r| (depth - 1) as f32 - r)
                 .collect();
 
+        Ok((outer_path, outer, inner, peak - base))
+    }
+
+    /// The sheath chosen among closed rings by geometry ([`PathSearchParams::sheath_by_geometry`],
+    /// [`choose_ring`]), returned as [`Self::sheath_bands`] does.
+    fn sheath_rings(&self, frame: ArrayView2<'_, f32>, img: &Array2<f32>) -> Result<SheathFound> {
+        let (n, depth) = frame.dim();
+        let p = &self.params;
+        let w = p.edge_window;
+        let stride = (n / 128).max(1);
+        // 0. A first noise spread from the whole frame (most of a frame is background).
+        let mut all: Vec<f32> = Vec::with_capacity(n / stride * depth / 2 + 1);
+        for i in (0..n).step_by(stride) {
+            all.extend((0..depth).step_by(2).map(|d| img[[i, d]]));
+        }
+        let (q05_all, q20_all) = (quantile(&mut all, 0.05), quantile(&mut all, 0.20));
+        let peak = quantile(&mut all, 0.999);
+        let base = q20_all;
+        let sigma0 = ((q20_all - q05_all) / 0.803).max(1e-4 * (peak - q05_all).abs()).max(1e-6);
+
+        // 2. Sheath rings: closed bright-to-dark paths around the circle.
+        let (r_lo, r_hi) = match p.sheath_band {
+            Some((a, b)) => (a.max(w), b.min(depth - w)),
+            None => (w.max(3), (depth * 3 / 5).min(depth - w)),
+        };
+        let r_hi = r_hi.max(r_lo + 1);
+        let width = r_hi - r_lo;
+        let mut prefix = vec![0.0f32; depth + 1];
+        let mut fall = Array2::<f32>::zeros((n, width));
+        for i in 0..n {
+            for d in 0..depth {
+                prefix[d + 1] = prefix[d] + img[[i, d]];
+            }
+            let mean = |a: usize, b: usize| (prefix[b] - prefix[a]) / (b - a) as f32;
+            for (k, d) in (r_lo..r_hi).enumerate() {
+                fall[[i, k]] = (mean(d - w, d) - mean(d, d + w)) / sigma0;
+            }
+        }
+        let ring = choose_ring(&find_rings(&fall, p.sheath_step, w, r_lo)?, depth);
+        let outer_path = extend_band(img, &fall, ring, (r_lo, r_hi), depth, stride, p.sheath_step)?;
+        // The band's thickness on the ring-relative profile (30th percentile over A-lines
+        // at each distance inside the outer boundary): thin lines closer than depth / 30
+        // form one sheath (a thin double ring).
+        let tmax = outer_path.iter().copied().min().unwrap_or(0).min(depth / 3);
+        let mut col = Vec::with_capacity(n / stride + 1);
+        let rel: Vec<f32> = (0..=tmax)
+            .map(|t| {
+                col.clear();
+                col.extend((0..n).step_by(stride).map(|i| img[[i, outer_path[i] - t]]));
+                quantile(&mut col, 0.3)
+            })
+            .collect();
+        let top = rel.iter().take(3 * w + 3).copied().fold(f32::NEG_INFINITY, f32::max);
+        let level = base + 0.5 * (top - base);
+        let gap = (depth / 30).max(4);
+        let mut thick = 1usize;
+        let mut dark = 0usize;
+        for (t, &v) in rel.iter().enumerate().skip(1) {
+            if v > level {
+                thick = t;
+                dark = 0;
+            } else if t > thick {
+                dark += 1;
+                if dark > gap && thick > 1 || t > 3 * w + 3 && thick == 1 {
+                    break;
+                }
+            }
+        }
+        let reach = thick / 2 + 6;
+
+        // Per-A-line inner boundary: the strongest dark-to-bright step near the band's start.
+        let mut rise = Array2::from_elem((n, depth), f32::INFINITY);
+        for i in 0..n {
+            for d in 0..depth {
+                prefix[d + 1] = prefix[d] + img[[i, d]];
+            }
+            let mean = |a: usize, b: usize| (prefix[b] - prefix[a]) / (b - a) as f32;
+            let centre = outer_path[i].saturating_sub(thick);
+            let (a, b) = (centre.saturating_sub(reach).max(w), (centre + reach).min(outer_path[i]).min(depth - w));
+            for d in a..b.max(a + 1).min(depth - w) {
+                rise[[i, d]] = -(mean(d, d + w) - mean(d - w, d));
+            }
+        }
+        let outer = outer_boundary(&frame, &outer_path, w, p.aline_smoothing.min(n | 1));
+        // The inner boundary: the same rule seen from the probe (depth reversed).
+        let inner_path = circular_path(&rise, p.sheath_step, 0.0)?;
+        let flipped: Vec<usize> = inner_path.iter().map(|&d| depth - d).collect();
+        let inner: Vec<f32> =
+            outer_boundary(&frame.slice(ndarray::s![.., ..;-1]), &flipped, w, p.aline_smoothing.min(n | 1))
+                .into_iter()
+                .map(|r| (depth - 1) as f32 - r)
+                .collect();
+
+        Ok((outer_path, outer, inner, peak - base))
+    }
+
+    fn search(&mut self, frame: ArrayView2<'_, f32>, prior: Option<(&SheathTissue, usize)>) -> Result<SurfaceSet> {
+        let (n, depth) = frame.dim();
+        let p = self.params.clone();
+        let w = p.edge_window;
+        if n < 8 || depth < 16 + 4 * w {
+            return Err(Error::FrameShape {
+                got: (n, depth),
+                reason: format!("needs at least 8 A-lines and {} depth samples", 16 + 4 * w),
+            });
+        }
+        if let Some((_, b)) = p.sheath_band
+            && b > depth
+        {
+            return Err(Error::FrameShape {
+                got: (n, depth),
+                reason: format!("sheath band ends at {b}, past the depth {depth}"),
+            });
+        }
+        if self.smooth.dim() != (n, depth) {
+            self.smooth = Array2::zeros((n, depth));
+        }
+        smooth_into(&frame, p.aline_smoothing.min(n | 1), &mut self.smooth);
+        let img = &self.smooth;
+        let stride = (n / 128).max(1);
+
+        let (outer_path, outer, inner, spread) = if p.sheath_by_geometry && prior.is_none() {
+            self.sheath_rings(frame, img)?
+        } else {
+            self.sheath_bands(frame, img, prior)?
+        };
+        let mut prefix = vec![0.0f32; depth + 1];
+
         // 1. Noise floor from inside the catheter and past the sheath.
         let mut sample: Vec<f32> = Vec::with_capacity(n / stride * depth / 2);
         for i in (0..n).step_by(stride) {
@@ -487,14 +840,30 @@ impl PathSearchEncoder {
         }
         let q05 = quantile(&mut sample, 0.05);
         let q20 = quantile(&mut sample, 0.20);
-        let sigma = ((q20 - q05) / 0.803).max(1e-4 * (peak - base).abs()).max(1e-6);
+        let sigma = ((q20 - q05) / 0.803).max(1e-4 * spread.abs()).max(1e-6);
         let floor = q20 + 0.842 * sigma;
         self.noise = Some((floor, sigma));
         let inv = 1.0 / sigma;
 
+        // The lumen level just past the sheath: grey in some systems (flush, haze), so
+        // contact and the first surface are told against it, not against the noise floor.
+        // The band's 20th percentile over A-lines (the contact arc is rarely 80 % of a
+        // turn), at most 6 noise units above the floor (a lumen pressed all round).
+        let band_len = (depth / 20).clamp(8, 40);
+        let band: Vec<f32> = (0..n)
+            .map(|i| {
+                let a = (outer_path[i] + p.sheath_guard + 2).min(depth - 1);
+                let row = img.row(i);
+                let b = (a + band_len).min(depth);
+                row.slice(ndarray::s![a..b]).sum() / (b - a) as f32
+            })
+            .collect();
+        let lumen = quantile(&mut band.clone(), 0.2).clamp(floor, floor + 6.0 * sigma);
+
         // 3. Tissue states: depth d = surface, column `depth` = absent.
         let mut cost = Array2::from_elem((n, depth + 1), f32::INFINITY);
         let w2 = 2 * w;
+        let cap = p.score_cap.unwrap_or(f32::INFINITY);
         for i in 0..n {
             for d in 0..depth {
                 prefix[d + 1] = prefix[d] + img[[i, d]];
@@ -516,18 +885,33 @@ impl PathSearchEncoder {
                 _ => (0, depth, true),
             };
             if start + w <= depth && contact_ok {
-                let z = ((mean(start, start + w) - floor) * inv).min(deep(start));
-                cost[[i, s.min(depth - 1)]] = -z;
+                // Bright past the guard, brighter than the lumen band elsewhere.
+                let z = ((mean(start, start + w) - floor) * inv).min(deep(start)).min((band[i] - lumen) * inv);
+                cost[[i, s.min(depth - 1)]] = -soft_cap(z, cap);
             }
+            // The first surface out of the lumen: the brightest window met so far above d
+            // (tissue already seen) lowers every deeper candidate.
+            let mut seen = f32::NEG_INFINITY;
             for d in start.max(w2).max(lo_t)..depth.saturating_sub(w).min(hi_t) {
+                if d >= start + w2 {
+                    seen = seen.max(mean(d - w2, d - w));
+                }
                 let above = mean(d.saturating_sub(w2).max(start), d.max(start + 1));
                 let below = mean(d, d + w);
-                let excess = ((above - floor) * inv - 2.0).max(0.0);
-                cost[[i, d]] = -(((below - above.max(floor)) * inv).min(deep(d)) - 0.5 * excess);
+                let z = soft_cap(((below - above.max(floor)) * inv).min(deep(d)), cap);
+                let excess = ((above - lumen) * inv - 2.0).max(0.0);
+                let earlier = ((seen - lumen) * inv - 2.0).max(0.0);
+                cost[[i, d]] = -(z - 0.5 * excess - p.first_surface * earlier);
             }
             cost[[i, depth]] = -p.presence_z;
         }
-        let path = circular_path_absent(&cost, p.tissue_step.max(p.sheath_guard + 2), p.smoothness, p.switch_cost)?;
+        let path = circular_path_absent(
+            &cost,
+            p.tissue_step.max(p.sheath_guard + 2),
+            p.smoothness,
+            p.switch_cost,
+            p.jump_cost,
+        )?;
         let last = (depth - 1) as f32;
         let mut tissue = vec![last; n];
         let mut presence = vec![0.0f32; n];

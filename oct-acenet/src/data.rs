@@ -186,7 +186,7 @@ impl std::str::FromStr for Source {
         s.parse::<Style>().map(Source::Catheter).map_err(|_| Error::InvalidParameter {
             name: "source",
             value: s.into(),
-            expected: "must be one of generator, random, phantom, clean, clinical".into(),
+            expected: "must be one of generator, random, phantom, clean, clinical, lab".into(),
         })
     }
 }

@@ -197,3 +197,36 @@ fn metrics_score_the_baseline_sheath_and_penalise_false_presence() {
     assert!(greedy > honest + 1.0, "false presence must cost: {honest} vs {greedy}");
     assert!(score(&pred, &truth, 256, PRESENCE_THRESHOLD).is_err(), "no `sheath` in the prediction set");
 }
+
+/// `sheath_by_geometry` takes the eccentric sheath line, not the brighter catheter band at
+/// constant depth next to the probe (the `lab` style of the catheter simulator), where the
+/// default band rule takes the band.
+#[test]
+fn sheath_by_geometry_passes_over_the_catheter_band() {
+    use oct_core::synth::catheter::{CatheterParams, CatheterSim, NurdLevel, SceneKind, Style};
+    let geometry = PathSearchParams { sheath_by_geometry: true, ..PathSearchParams::default() };
+    let (mut by_band, mut by_ring, mut frames) = (0.0, 0.0, 0);
+    for seed in 1..=8u64 {
+        let p = CatheterParams::from_style(Style::Lab, NurdLevel::None, seed).unwrap();
+        if p.scene != SceneKind::Lumen {
+            continue;
+        }
+        let f = CatheterSim::new(p, 416, 385, seed).unwrap().next_frame().unwrap();
+        let truth = f.surfaces.get("sheath").unwrap();
+        let err = |params: &PathSearchParams| {
+            let found = PathSearchEncoder::new(params.clone()).unwrap().encode(FrameView::try_from(&f.image).unwrap());
+            let s = found.unwrap();
+            let lower = s.get("sheath").unwrap().lower();
+            lower.iter().zip(truth.lower()).map(|(a, b)| (a - b).abs() as f64).sum::<f64>() / lower.len() as f64
+        };
+        let (b, r) = (err(&PathSearchParams::default()), err(&geometry));
+        eprintln!("lab seed {seed}: sheath error {b:.1} px by band, {r:.1} px by geometry");
+        by_band += b;
+        by_ring += r;
+        frames += 1;
+    }
+    assert!(frames >= 3, "only {frames} lumen seeds");
+    let (b, r) = (by_band / frames as f64, by_ring / frames as f64);
+    eprintln!("mean over {frames} frames: {b:.1} px by band, {r:.1} px by geometry");
+    assert!(r < 0.5 * b, "geometry {r:.1} px against band {b:.1} px");
+}

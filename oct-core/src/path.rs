@@ -17,7 +17,9 @@
 //!
 //! With [`CircularPathSearch::absent_cost`] set, the last column of the table is an
 //! *absent* state (no surface on this row): entering or leaving it costs the switch cost,
-//! staying in it costs nothing beyond its own column.
+//! staying in it costs nothing beyond its own column. With
+//! [`CircularPathSearch::jump_cost`] set, a present state may also move to any other
+//! present state for that cost (a jump), at `O(1)` extra work per cell.
 //!
 //! Ties, so the answer is the same on every machine: a row's predecessor is the cheapest,
 //! then the nearest (the same state first), then the lower state, and the absent state
@@ -32,7 +34,7 @@
 //! let mut cost = Array2::<f32>::ones((16, 8));
 //! for r in 0..16 { cost[[r, 3]] = 0.0; }
 //! cost[[7, 5]] = -5.0;
-//! let search = CircularPathSearch { max_step: 1, step_cost: 0.1, seam_margin: 8, absent_cost: None };
+//! let search = CircularPathSearch { max_step: 1, step_cost: 0.1, seam_margin: 8, absent_cost: None, jump_cost: None };
 //! let path = search.solve(cost.view())?;
 //! assert_eq!(path.states.len(), 16);
 //! assert_eq!(path.states[0], 3);
@@ -58,6 +60,11 @@ pub struct CircularPathSearch {
     /// `Some(switch)`: the last column is the absent state, and entering or leaving it
     /// costs `switch` (finite, `>= 0`). `None`: every column is a present state.
     pub absent_cost: Option<f64>,
+    /// `Some(jump)`: a move between present states of any size costs at most `jump`
+    /// (finite, `>= 0`): a move within `max_step` costs `min(step_cost t, jump)`, a wider
+    /// one `jump`. A tissue surface that leaves the sheath on a steep flank moves tens of
+    /// px between neighbouring A-lines. `None`: moves beyond `max_step` are impossible.
+    pub jump_cost: Option<f64>,
 }
 
 /// The path a [`CircularPathSearch`] found.
@@ -151,12 +158,18 @@ impl CircularPathSearch {
         {
             return Err(Error::param("absent_cost", sw, "must be finite and >= 0"));
         }
+        if let Some(j) = self.jump_cost
+            && !(j.is_finite() && j >= 0.0)
+        {
+            return Err(Error::param("jump_cost", j, "must be finite and >= 0"));
+        }
         let e = self.seam_margin.min(n);
         let m = n + 2 * e;
         let row = |k: usize| (k + n - e % n) % n;
         let step = self.max_step.min(present - 1);
         let lambda = self.step_cost;
         let absent = self.absent_cost.map(|sw| (present, A::from_f64(sw)));
+        let jump = self.jump_cost.map(A::from_f64);
         let sign = A::from_f64(sign);
         let inf = A::from_f64(f64::INFINITY);
         let table = cost.as_standard_layout();
@@ -173,9 +186,17 @@ impl CircularPathSearch {
         let mut next = vec![A::from_f64(0.0); states];
         let mut back = vec![0u32; m * states];
         // The penalty of t states of change, t = 0 ..= step.
-        let penalty: Vec<A> = (0..=step).map(|t| A::from_f64(lambda * t as f64)).collect();
+        let penalty: Vec<A> = (0..=step)
+            .map(|t| A::from_f64(self.jump_cost.map_or(lambda * t as f64, |j| (lambda * t as f64).min(j))))
+            .collect();
         for k in 1..m {
             let here = cell_row(k);
+            // The cheapest present state of the last row: the origin of every jump.
+            let (best_p, arg_p) = if jump.is_some() || absent.is_some() {
+                acc[..present].iter().enumerate().fold((inf, 0), |b, (d, &v)| if v < b.0 { (v, d) } else { b })
+            } else {
+                (inf, 0)
+            };
             let from = &mut back[k * states..(k + 1) * states];
             for d in 0..present {
                 // A state that costs +inf here is on no finite path: its predecessor does
@@ -200,6 +221,11 @@ impl CircularPathSearch {
                 } else {
                     step_search(&acc, &penalty, d, step, present, &mut best, &mut arg);
                 }
+                if let Some(j) = jump
+                    && best_p + j < best
+                {
+                    (best, arg) = (best_p + j, arg_p);
+                }
                 if let Some((ab, sw)) = absent {
                     let v = acc[ab] + sw;
                     if v <= best {
@@ -210,8 +236,6 @@ impl CircularPathSearch {
                 from[d] = arg as u32;
             }
             if let Some((ab, sw)) = absent {
-                let (best_p, arg_p) =
-                    acc[..present].iter().enumerate().fold((inf, 0), |b, (d, &v)| if v < b.0 { (v, d) } else { b });
                 let (stay, enter) = (acc[ab], best_p + sw);
                 let (best, arg) = if stay <= enter { (stay, ab) } else { (enter, arg_p) };
                 next[ab] = sign * A::from_f32(here[ab]) + best;
@@ -335,10 +359,12 @@ mod tests {
                     (true, true) => {}
                     (true, false) | (false, true) => total += s.absent_cost.unwrap_or(0.0),
                     (false, false) => {
-                        if prev.abs_diff(st) > s.max_step {
-                            return None;
-                        }
-                        total += s.step_cost * prev.abs_diff(st) as f64;
+                        let t = prev.abs_diff(st);
+                        total += match (t > s.max_step, s.jump_cost) {
+                            (true, None) => return None,
+                            (true, Some(j)) => j,
+                            (false, j) => j.map_or(s.step_cost * t as f64, |j| (s.step_cost * t as f64).min(j)),
+                        };
                     }
                 }
             }
@@ -381,10 +407,13 @@ mod tests {
         fn matches_brute_force(
             n in 1usize..5, states in 2usize..4, max_step in 1usize..3, margin in 0usize..2,
             lambda in 0.0f64..0.6, absent in proptest::option::of(0.0f64..1.0),
+            jump in proptest::option::of(0.0f64..1.5),
             cells in proptest::collection::vec(-2.0f32..2.0, 16),
         ) {
             let cost = Array2::from_shape_fn((n, states), |(r, c)| cells[(r * states + c) % cells.len()]);
-            let s = CircularPathSearch { max_step, step_cost: lambda, seam_margin: margin, absent_cost: absent };
+            let s = CircularPathSearch {
+                max_step, step_cost: lambda, seam_margin: margin, absent_cost: absent, jump_cost: jump,
+            };
             let p = s.solve(cost.view()).unwrap();
             let own = path_cost(&cost, &s, &p.unrolled, p.seam_margin).expect("path obeys the step bound");
             prop_assert!((own - p.total_cost).abs() < 1e-9, "reported {} vs {}", p.total_cost, own);
@@ -408,7 +437,8 @@ mod tests {
         for r in 0..n {
             cost[[r, if r % 2 == 0 { 10 } else { 560 }]] = -10.0;
         }
-        let s = CircularPathSearch { max_step: 550, step_cost: 0.0, seam_margin: 6, absent_cost: None };
+        let s =
+            CircularPathSearch { max_step: 550, step_cost: 0.0, seam_margin: 6, absent_cost: None, jump_cost: None };
         let p = s.solve(cost.view()).unwrap();
         let want: Vec<usize> = (0..n).map(|r| if r % 2 == 0 { 10 } else { 560 }).collect();
         assert_eq!(p.states, want);
@@ -425,7 +455,8 @@ mod tests {
             cost[[r, 2]] = f32::INFINITY;
             cost[[r, 5]] = -1.0;
         }
-        let s = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 5, absent_cost: Some(0.2) };
+        let s =
+            CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 5, absent_cost: Some(0.2), jump_cost: None };
         let p = s.solve(cost.view()).unwrap();
         let got = p.present(6);
         for (r, g) in got.iter().enumerate() {
@@ -435,7 +466,7 @@ mod tests {
 
     #[test]
     fn refuses_bad_tables_and_settings() {
-        let ok = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 2, absent_cost: None };
+        let ok = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 2, absent_cost: None, jump_cost: None };
         assert!(matches!(ok.solve(Array2::<f32>::zeros((0, 3)).view()), Err(Error::InvalidParameter { .. })));
         let mut nan = Array2::<f32>::zeros((4, 3));
         nan[[2, 1]] = f32::NAN;
@@ -446,7 +477,28 @@ mod tests {
         let neg = CircularPathSearch { step_cost: -1.0, ..ok };
         assert!(matches!(neg.solve(Array2::<f32>::zeros((4, 3)).view()), Err(Error::InvalidParameter { .. })));
         let one_col = CircularPathSearch { absent_cost: Some(0.1), ..ok };
+        assert!(CircularPathSearch { jump_cost: Some(-1.0), ..ok }.solve(Array2::<f32>::zeros((4, 3)).view()).is_err());
+        assert!(
+            CircularPathSearch { jump_cost: Some(f64::NAN), ..ok }.solve(Array2::<f32>::zeros((4, 3)).view()).is_err()
+        );
         assert!(matches!(one_col.solve(Array2::<f32>::zeros((4, 1)).view()), Err(Error::InvalidParameter { .. })));
+    }
+
+    /// A surface that steps 40 states between two rows (a steep flank) is followed with a
+    /// jump cost and cut off without one.
+    #[test]
+    fn jumps_follow_a_steep_flank() {
+        let mut cost = Array2::<f32>::from_elem((32, 64), 1.0);
+        for r in 0..32 {
+            cost[[r, if r < 16 { 10 } else { 50 }]] = -2.0;
+        }
+        let base =
+            CircularPathSearch { max_step: 2, step_cost: 0.05, seam_margin: 8, absent_cost: None, jump_cost: None };
+        let jumped = CircularPathSearch { jump_cost: Some(1.0), ..base }.solve(cost.view()).unwrap();
+        assert!(jumped.states[..16].iter().all(|&s| s == 10) && jumped.states[16..].iter().all(|&s| s == 50));
+        let stepped = base.solve(cost.view()).unwrap();
+        assert!(stepped.states.windows(2).all(|w| w[0].abs_diff(w[1]) <= 2));
+        assert_ne!(stepped.states, jumped.states, "without jumps the flank cannot be followed");
     }
 
     /// Maximising a score is minimising its negation.
@@ -454,7 +506,7 @@ mod tests {
     fn solve_max_is_solve_of_the_negation() {
         let mut rng = crate::synth::Rng::new(9);
         let score = Array2::from_shape_fn((40, 7), |_| rng.range(-1.0, 1.0) as f32);
-        let s = CircularPathSearch { max_step: 2, step_cost: 0.1, seam_margin: 10, absent_cost: None };
+        let s = CircularPathSearch { max_step: 2, step_cost: 0.1, seam_margin: 10, absent_cost: None, jump_cost: None };
         let a = s.solve_max(score.view()).unwrap();
         let b = s.solve(score.mapv(|v| -v).view()).unwrap();
         assert_eq!(a, b);
@@ -466,7 +518,7 @@ mod tests {
     /// A constant table has no information: the path sits at the middle state.
     #[test]
     fn featureless_table_gives_the_middle() {
-        let s = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 4, absent_cost: None };
+        let s = CircularPathSearch { max_step: 1, step_cost: 0.0, seam_margin: 4, absent_cost: None, jump_cost: None };
         let p = s.solve(Array2::<f32>::zeros((8, 9)).view()).unwrap();
         assert!(p.states.iter().all(|&x| x == 4), "{:?}", p.states);
     }

@@ -103,6 +103,7 @@ impl WarpEstimator for GraphSearch {
             step_cost: 0.0,
             seam_margin: p.seam_margin.min(n / 2),
             absent_cost: None,
+            jump_cost: None,
         };
         let path = search.solve_max(vals.view())?.states;
         let mut warp = vec![0.0f32; n];

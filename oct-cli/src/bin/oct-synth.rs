@@ -46,6 +46,8 @@ enum StyleArg {
     Phantom,
     Clean,
     Clinical,
+    /// The traits of real catheter frames (held out of training).
+    Lab,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
@@ -409,6 +411,7 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         StyleArg::Phantom => Style::Phantom,
         StyleArg::Clean => Style::Clean,
         StyleArg::Clinical => Style::Clinical,
+        StyleArg::Lab => Style::Lab,
     };
     let nurd = match args.nurd {
         NurdArg::None => NurdLevel::None,

@@ -406,14 +406,21 @@ impl CatheterSim {
             let r = r0 + j as f64 * dr;
             let (mut beta, mut mu) = (0.0f64, 0.0f64);
             let mut g = (0.0f32, 0.0f32);
-            if r >= shadow || r < s_in {
-                // In the guide wire's shadow, or inside the catheter: no scatterers.
+            if r < s_in {
+                // Inside the catheter: only the bands that turn with the optics.
+                if let Some(&(_, _, b)) = sh.inner_bands.iter().find(|b| r >= b.0 && r < b.1) {
+                    beta = b;
+                    g = fluid_field.sample(theta * r, r);
+                }
+            } else if r >= shadow {
+                // In the guide wire's shadow: no scatterers.
             } else if r < s_out {
                 beta = sh.backscatter * tex.max(0.0) as f64;
                 mu = sh.mu_t;
                 g = sheath_field.sample(u_sheath, r - s_in);
             } else if r < surface {
                 beta = wall.lumen_backscatter;
+                mu = wall.lumen_mu_t;
                 if beta > 0.0 {
                     g = fluid_field.sample(u_sheath, r);
                 }
@@ -499,6 +506,9 @@ impl CatheterSim {
         }
         if let Some(h) = hit.filter(|h| h.surface < shadow) {
             add_spec(h.surface, wall.surface_reflection * h.cos_in.powi(8), true);
+        }
+        if let (Some(h), Some((below, refl))) = (hit.filter(|h| h.surface < shadow), wall.buried_reflector) {
+            add_spec(h.surface + below, refl * h.cos_in.powi(2), true);
         }
         // Axial PSF, noise, intensity.
         let rad = self.psf.len() / 2;

@@ -82,8 +82,15 @@ pub struct WallParams {
     pub glands: usize,
     /// Backscatter of the lumen content (flush, residual blood).
     pub lumen_backscatter: f64,
+    /// Attenuation of the lumen content (1/m): a grey lumen dims with depth like tissue.
+    pub lumen_mu_t: f64,
     /// Specular reflection of the tissue surface at normal incidence.
     pub surface_reflection: f64,
+    /// A specular reflector under the first surface, `(distance below the surface along
+    /// the beam m, reflection)`: the back wall of a phantom or a plate behind it, far
+    /// brighter than the faint first layer above it (the first surface, not the strongest,
+    /// is the tissue surface).
+    pub buried_reflector: Option<(f64, f64)>,
     /// Length of the scene along the pullback (m); features repeat after it.
     pub scene_length_m: f64,
 }
@@ -115,6 +122,11 @@ pub struct SheathParams {
     /// Reflections of the rotating optics inside the sheath `(radius m, intensity)`: they
     /// turn with the beam, so they stay at constant depth and are not distorted by NURD.
     pub reflections: Vec<(f64, f64)>,
+    /// Speckled volume bands inside the catheter that turn with the beam, `(start radius
+    /// m, end radius m, backscatter)`: the catheter / optics band next to the probe, a
+    /// fluid-filled gap below the sheath. They stay at constant depth, like
+    /// [`SheathParams::reflections`], and end inside the sheath's inner surface.
+    pub inner_bands: Vec<(f64, f64, f64)>,
 }
 
 /// An optional guide wire beside the catheter: a bright reflection and a shadow behind it.
@@ -256,11 +268,21 @@ pub enum Style {
     Phantom,
     /// Every appearance parameter drawn from wide distributions (`docs/simulator.md`).
     Random,
+    /// The traits measured on two real catheter frames, combined: a catheter band next to
+    /// the probe and a dark gap, a thin bright eccentric sheath line, a grey lumen with
+    /// low-contrast stand-off tissue, a contact arc with steep flanks and the far wall out
+    /// of view; one seed in three a tube phantom whose faint first layer lies above a
+    /// saturating reflector, with a grey band above the sheath. Held out of every training
+    /// mixture ([`Style::ALL`] does not hold it): a look the shipped models never saw.
+    Lab,
 }
 
 impl Style {
-    /// All styles, in the order the CLI lists them.
+    /// The styles the learned models train on, in the order the CLI lists them.
     pub const ALL: [Style; 4] = [Style::Random, Style::Phantom, Style::Clean, Style::Clinical];
+
+    /// Every style: [`Style::ALL`] and the held-out [`Style::Lab`].
+    pub const EVERY: [Style; 5] = [Style::Random, Style::Phantom, Style::Clean, Style::Clinical, Style::Lab];
 
     /// The CLI name.
     pub fn name(self) -> &'static str {
@@ -269,6 +291,7 @@ impl Style {
             Style::Clinical => "clinical",
             Style::Phantom => "phantom",
             Style::Random => "random",
+            Style::Lab => "lab",
         }
     }
 }
@@ -276,10 +299,10 @@ impl Style {
 impl std::str::FromStr for Style {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Style::ALL
+        Style::EVERY
             .into_iter()
             .find(|st| st.name() == s)
-            .ok_or_else(|| Error::param("style", s, "must be one of random, phantom, clean, clinical"))
+            .ok_or_else(|| Error::param("style", s, "must be one of random, phantom, clean, clinical, lab"))
     }
 }
 
@@ -372,7 +395,9 @@ impl Default for CatheterParams {
                 vessel_radius_m: (40.0 * UM, 100.0 * UM),
                 glands: 6,
                 lumen_backscatter: 0.0,
+                lumen_mu_t: 0.0,
                 surface_reflection: 0.05,
+                buried_reflector: None,
                 scene_length_m: 20.0 * MM,
             },
             sheath: SheathParams {
@@ -386,6 +411,7 @@ impl Default for CatheterParams {
                 texture_length_m: 0.0,
                 irregularity: 0.02,
                 reflections: Vec::new(),
+                inner_bands: Vec::new(),
             },
             guide_wire: None,
             motion: MotionParams {
@@ -453,6 +479,7 @@ impl CatheterParams {
             Style::Clinical => Self::clinical(),
             Style::Phantom => Self::phantom(),
             Style::Random => Self::random(&mut rng),
+            Style::Lab => Self::lab(&mut rng),
         };
         p.nurd = nurd.motor(&mut Rng::derive(seed, 0xC0FF_EE02));
         p.check()?;
@@ -525,6 +552,7 @@ impl CatheterParams {
             texture_length_m: 0.0,
             irregularity: 0.03,
             reflections: vec![(0.18 * MM, 0.01), (0.30 * MM, 0.004)],
+            inner_bands: Vec::new(),
         };
         p.optics.start_radius_m = 0.1 * MM;
         p.optics.range_m = 2.8 * MM;
@@ -588,6 +616,7 @@ impl CatheterParams {
             texture_length_m: 0.0,
             irregularity: rng.range(0.0, 0.12),
             reflections: (0..n_refl).map(|_| (rng.range(0.05, 0.9) * inner, log_uniform(rng, 1e-3, 0.3))).collect(),
+            inner_bands: Vec::new(),
         };
         let outer = inner + thick;
         p.optics = OpticsParams {
@@ -691,6 +720,114 @@ impl CatheterParams {
             ghost_lines: (0..rng.below(3)).map(|_| (rng.range(0.0, reach), log_uniform(rng, 1e-4, 1e-2))).collect(),
             dc_line: if rng.uniform() < 0.3 { log_uniform(rng, 1e-3, 0.1) } else { 0.0 },
         };
+        p.real_frame_traits(rng, mb);
+        p
+    }
+
+    /// The traits of real catheter frames (`docs/simulator.md`, "Real-frame traits"), each
+    /// drawn with its own probability. Drawn after every other parameter of
+    /// [`Self::random`], so the draws before them are those of earlier versions.
+    fn real_frame_traits(&mut self, rng: &mut Rng, mucosa_backscatter: f64) {
+        let nf = self.optics.noise_floor;
+        // An eccentric sheath: its depth varies by up to 60 % of its radius around a turn.
+        if rng.uniform() < 0.35 {
+            self.sheath.offset_m = rng.range(0.1, 0.35) * self.sheath.inner_radius_m;
+        }
+        // A catheter / optics band next to the probe, and a grey fluid gap below it.
+        let inside = self.sheath.inner_radius_m - self.sheath.offset_m;
+        let start = self.optics.start_radius_m;
+        let (u_band, u_gap) = (rng.uniform(), rng.uniform());
+        if u_band < 0.4 && inside > start + 0.05 * MM {
+            let span = inside - start;
+            let a = start + rng.range(0.0, 0.15) * span;
+            let b = (a + rng.range(0.05, 0.3) * span).min(start + 0.9 * span);
+            self.sheath.inner_bands.push((a, b, nf * log_uniform(rng, 3.0, 100.0)));
+            if u_gap < 0.5 {
+                self.sheath.inner_bands.push((b, start + 0.98 * span, nf * log_uniform(rng, 0.3, 5.0)));
+            }
+        }
+        // A grey lumen: stand-off tissue barely brighter than the lumen above it.
+        if rng.uniform() < 0.25 {
+            self.wall.lumen_backscatter = mucosa_backscatter * rng.range(0.3, 0.9);
+            self.wall.lumen_mu_t = rng.range(0.5, 3.0) * 1e3;
+        }
+        // The first surface is faint, a saturating reflector lies under it.
+        if rng.uniform() < 0.2 {
+            self.wall.buried_reflector = Some((rng.range(0.1, 0.4) * self.optics.range_m, log_uniform(rng, 0.3, 10.0)));
+        }
+    }
+
+    /// The `lab` style ([`Style::Lab`]): the traits of two real catheter frames, with the
+    /// geometry drawn from `rng` (one draw in three a tube phantom).
+    pub fn lab(rng: &mut Rng) -> Self {
+        let mut p = Self::default();
+        let phantom = rng.uniform() < 1.0 / 3.0;
+        p.optics.start_radius_m = 0.0;
+        p.optics.range_m = rng.range(2.6, 3.0) * MM;
+        p.optics.axial_res_m = 7.0 * UM;
+        p.optics.focus_radius_m = rng.range(0.4, 0.7) * MM;
+        p.optics.rayleigh_m = rng.range(1.0, 1.6) * MM;
+        p.optics.rolloff_db = 6.0;
+        p.optics.noise_floor = 1e-4;
+        let nf = p.optics.noise_floor;
+        // A thin bright sheath line at 8 - 16 % of the depth, eccentric to the probe.
+        let inner = rng.range(0.26, 0.32) * MM;
+        p.sheath = SheathParams {
+            inner_radius_m: inner,
+            thickness_m: rng.range(0.012, 0.02) * MM,
+            offset_m: rng.range(0.25, 0.4) * inner,
+            backscatter: 20.0 * nf,
+            reflection: rng.range(0.012, 0.03),
+            mu_t: 1.0e3,
+            texture: 0.2,
+            texture_length_m: 0.0,
+            irregularity: 0.02,
+            reflections: Vec::new(),
+            inner_bands: Vec::new(),
+        };
+        let inside = inner - p.sheath.offset_m;
+        let r = p.optics.range_m;
+        if phantom {
+            // A flat grey band above the sheath; a dark floor.
+            p.sheath.inner_bands.push((0.01 * r, 0.97 * inside, 8.0 * nf));
+            p.scene = SceneKind::TubePhantom;
+            p.wall.lumen_radius_m = rng.range(1.0, 1.3) * MM;
+            p.wall.eccentricity_m = p.wall.lumen_radius_m - rng.range(0.5, 0.9) * MM;
+            p.wall.cross_section = 0.03;
+            p.wall.radius_variation = 0.0;
+            p.wall.bend_amplitude_m = 0.0;
+            // A faint speckled first layer, a saturating reflector about 0.5 mm under it.
+            p.wall.layers[0] = layer(1.5, 6.0 * nf, 0.5);
+            p.wall.surface_reflection = 0.0;
+            p.wall.buried_reflector = Some((rng.range(0.4, 0.6) * MM, rng.range(2.0, 6.0)));
+            p.wall.lumen_backscatter = 0.0;
+            p.display.floor_level = rng.range(0.03, 0.06);
+        } else {
+            // The catheter band at 1 - 3 % of the depth, a grey gap below it.
+            p.sheath.inner_bands.push((0.01 * r, 0.03 * r, 60.0 * nf));
+            p.sheath.inner_bands.push((0.03 * r, 0.97 * inside, 3.0 * nf));
+            // A lumen pressed onto the sheath on one side, its far wall out of view.
+            let radius = rng.range(1.4, 1.9) * MM;
+            let near = inner + p.sheath.thickness_m - rng.range(0.02, 0.12) * MM;
+            p.wall.lumen_radius_m = radius;
+            p.wall.eccentricity_m = radius - near;
+            p.wall.fold_amplitude_m = rng.range(0.03, 0.1) * MM;
+            p.wall.polyps = 1;
+            p.wall.layer_contrast = 0.3;
+            let mb = 40.0 * nf;
+            p.wall.layers = [layer(0.35, mb, 4.0), layer(0.4, 0.5 * mb, 3.0), layer(0.7, 0.7 * mb, 5.0)];
+            p.wall.deep = layer(1.0, 0.2 * mb, 6.0);
+            // A grey lumen: stand-off tissue barely brighter than the lumen above it.
+            p.wall.lumen_backscatter = rng.range(0.4, 0.6) * mb;
+            p.wall.lumen_mu_t = rng.range(1.0, 2.0) * 1e3;
+            p.wall.surface_reflection = 0.002;
+            p.display.floor_level = rng.range(0.08, 0.13);
+        }
+        p.wall.eccentricity_rad = rng.range(0.0, TAU);
+        p.display.compression = Compression::Log;
+        p.display.dynamic_range_db = rng.range(38.0, 44.0);
+        p.display.bits = Some(8);
+        p.artefacts.bright_alines = 0.3;
         p
     }
 
@@ -742,7 +879,12 @@ impl Check for CatheterParams {
         range("wall.vessel_radius_m.0", w.vessel_radius_m.0, 1.0 * UM, 5.0 * MM)?;
         range("wall.vessel_radius_m.1", w.vessel_radius_m.1, w.vessel_radius_m.0, 5.0 * MM)?;
         range("wall.lumen_backscatter", w.lumen_backscatter, 0.0, 10.0)?;
+        range("wall.lumen_mu_t", w.lumen_mu_t, 0.0, 1e5)?;
         range("wall.surface_reflection", w.surface_reflection, 0.0, 100.0)?;
+        if let Some((d, r)) = w.buried_reflector {
+            range("wall.buried_reflector distance", d, 1.0 * UM, 50.0 * MM)?;
+            range("wall.buried_reflector reflection", r, 0.0, 100.0)?;
+        }
         range("wall.scene_length_m", w.scene_length_m, 1.0 * MM, 10.0)?;
         if let SceneKind::FlatPhantom { distance_m, normal_rad, ruler_pitch_m } = &self.scene {
             range("scene.distance_m", *distance_m, 0.0, 50.0 * MM)?;
@@ -769,6 +911,14 @@ impl Check for CatheterParams {
         for &(r, a) in &s.reflections {
             range("sheath.reflections radius", r, 0.0, s.inner_radius_m)?;
             range("sheath.reflections intensity", a, 0.0, 100.0)?;
+        }
+        if s.inner_bands.len() > 16 {
+            return Err(Error::param("sheath.inner_bands", s.inner_bands.len(), "at most 16 bands"));
+        }
+        for &(a, b, beta) in &s.inner_bands {
+            range("sheath.inner_bands start", a, 0.0, s.inner_radius_m - s.offset_m)?;
+            range("sheath.inner_bands end", b, a, s.inner_radius_m - s.offset_m)?;
+            range("sheath.inner_bands backscatter", beta, 0.0, 10.0)?;
         }
         if let Some(g) = &self.guide_wire {
             range("guide_wire.radius_m", g.radius_m, 1.0 * UM, 2.0 * MM)?;

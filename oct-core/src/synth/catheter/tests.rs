@@ -332,3 +332,76 @@ fn a_ruler_recording_is_a_flat_plate_seen_from_the_probe() {
     }
     assert!(checked > 40, "{checked} A-lines see the plate");
 }
+
+/// The `lab` style shows the traits it is built from: a catheter band at constant depth
+/// next to the probe above a darker gap, an eccentric sheath, and (phantom seeds) a
+/// saturating reflector deeper than, and brighter than, the faint first surface.
+#[test]
+fn lab_style_shows_the_real_frame_traits() {
+    let (n, depth) = (416, 385);
+    let (mut lumens, mut phantoms) = (0, 0);
+    for seed in 1..=6u64 {
+        let p = CatheterParams::from_style(Style::Lab, NurdLevel::None, seed).unwrap();
+        let phantom = p.scene == SceneKind::TubePhantom;
+        let f = CatheterSim::new(p, n, depth, seed).unwrap().next_frame().unwrap();
+        let sheath = f.surfaces.get("sheath").unwrap();
+        let (lo, hi) = sheath.lower().iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        // Eccentric: the sheath's depth changes by a fifth of its mean around one turn.
+        assert!(hi - lo > 0.2 * 0.5 * (hi + lo), "seed {seed}: sheath {lo:.0}..{hi:.0} px is not eccentric");
+        let mean = |a: usize, b: usize| f.image.slice(ndarray::s![.., a..b]).mean().unwrap();
+        if phantom {
+            phantoms += 1;
+            // The brightest sample of each A-line lies deeper than the first surface.
+            let t = f.surfaces.get("tissue").unwrap();
+            let deeper = (0..n)
+                .filter(|&i| t.is_present(i))
+                .filter(|&i| {
+                    let row = f.image.row(i);
+                    let arg = (0..depth).max_by(|&a, &b| row[a].total_cmp(&row[b])).unwrap();
+                    arg as f32 > t.upper()[i] + 10.0
+                })
+                .count();
+            let present = (0..n).filter(|&i| t.is_present(i)).count();
+            assert!(deeper * 10 > present * 8, "seed {seed}: the reflector is the brightest on {deeper} of {present}");
+        } else {
+            lumens += 1;
+            // The catheter band at 1 - 3 % of the depth, darker below it.
+            let (band, gap) = (mean(depth / 100 + 1, depth * 3 / 100), mean(depth * 4 / 100, depth * 6 / 100));
+            assert!(band > gap + 0.1, "seed {seed}: band {band:.3} vs gap {gap:.3}");
+        }
+    }
+    assert!(lumens > 0 && phantoms > 0, "6 seeds draw both scenes ({lumens} lumens, {phantoms} phantoms)");
+}
+
+/// The `random` style draws each real-frame trait on some seeds and not on others, and the
+/// `lab` style is held out of the training styles.
+#[test]
+fn random_style_draws_the_real_frame_traits() {
+    let mut counts = [0usize; 4];
+    for seed in 0..60u64 {
+        let p = CatheterParams::from_style(Style::Random, NurdLevel::None, seed).unwrap();
+        counts[0] += usize::from(!p.sheath.inner_bands.is_empty());
+        counts[1] += usize::from(p.wall.buried_reflector.is_some());
+        counts[2] += usize::from(p.wall.lumen_mu_t > 0.0);
+        counts[3] += usize::from(p.sheath.offset_m > 0.05 * p.sheath.inner_radius_m);
+    }
+    for (name, c) in ["inner bands", "buried reflector", "grey lumen", "eccentric sheath"].iter().zip(counts) {
+        assert!((3..57).contains(&c), "{name}: drawn on {c} of 60 seeds");
+    }
+    assert!(!Style::ALL.contains(&Style::Lab) && Style::EVERY.contains(&Style::Lab));
+    assert_eq!("lab".parse::<Style>().unwrap(), Style::Lab);
+}
+
+/// Inner bands must end inside the sheath, and buried reflectors need a positive depth.
+#[test]
+fn trait_parameters_are_checked() {
+    let mut p = CatheterParams::default();
+    p.sheath.inner_bands.push((0.0, 2.0 * p.sheath.inner_radius_m, 1e-3));
+    assert!(p.check().is_err());
+    let mut p = CatheterParams::default();
+    p.wall.buried_reflector = Some((0.0, 1.0));
+    assert!(p.check().is_err());
+    let mut p = CatheterParams::default();
+    p.wall.lumen_mu_t = f64::NAN;
+    assert!(p.check().is_err());
+}
