@@ -72,6 +72,12 @@ pub struct PathSearchParams {
     /// default) turns it off: at 1 it doubled the tissue error on held-out `random` seeds
     /// (speckled lumens read as tissue seen earlier).
     pub first_surface: f32,
+    /// Tell contact from stand-off against the lumen level just past the sheath (the 20th
+    /// percentile over A-lines of the band `sheath_guard + 2 .. + depth / 20` below it, at
+    /// most 6 noise units over the floor) as well as against the noise floor: in systems
+    /// whose lumen is grey, every A-line is otherwise bright enough to read as contact.
+    /// Off by default (the behaviour every shipped number was measured with).
+    pub contact_vs_lumen: bool,
     /// Choose the sheath among closed rings by geometry ([`choose_ring`]: swinging with an
     /// off-centre probe, round, closed, then the band's outer edge) instead of the band
     /// bright all around at constant depth. For systems with bright catheter bands inside
@@ -80,7 +86,9 @@ pub struct PathSearchParams {
     /// style and the 2-D generator it is worse (9.7 and 21.3 px against 1.6 and 0.6).
     pub sheath_by_geometry: bool,
     /// Cost of a jump of the tissue surface beyond `tissue_step` between neighbouring
-    /// A-lines (noise units): a surface leaving contact on a steep flank. `None`: no jumps.
+    /// A-lines (noise units): a surface leaving contact on a steep flank. `None` (the
+    /// default, the behaviour every shipped number was measured with): no jumps; 8 changed
+    /// held-out numbers on the simulator's styles by at most 0.1 px.
     pub jump_cost: Option<f32>,
 }
 
@@ -99,7 +107,8 @@ impl Default for PathSearchParams {
             score_cap: None,
             first_surface: 0.0,
             sheath_by_geometry: false,
-            jump_cost: Some(8.0),
+            contact_vs_lumen: false,
+            jump_cost: None,
         }
     }
 }
@@ -858,7 +867,8 @@ impl PathSearchEncoder {
                 row.slice(ndarray::s![a..b]).sum() / (b - a) as f32
             })
             .collect();
-        let lumen = quantile(&mut band.clone(), 0.2).clamp(floor, floor + 6.0 * sigma);
+        let lumen =
+            if p.contact_vs_lumen { quantile(&mut band.clone(), 0.2).clamp(floor, floor + 6.0 * sigma) } else { floor };
 
         // 3. Tissue states: depth d = surface, column `depth` = absent.
         let mut cost = Array2::from_elem((n, depth + 1), f32::INFINITY);
@@ -886,7 +896,10 @@ impl PathSearchEncoder {
             };
             if start + w <= depth && contact_ok {
                 // Bright past the guard, brighter than the lumen band elsewhere.
-                let z = ((mean(start, start + w) - floor) * inv).min(deep(start)).min((band[i] - lumen) * inv);
+                let mut z = ((mean(start, start + w) - floor) * inv).min(deep(start));
+                if p.contact_vs_lumen {
+                    z = z.min((band[i] - lumen) * inv);
+                }
                 cost[[i, s.min(depth - 1)]] = -soft_cap(z, cap);
             }
             // The first surface out of the lumen: the brightest window met so far above d

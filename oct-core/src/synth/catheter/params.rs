@@ -720,14 +720,17 @@ impl CatheterParams {
             ghost_lines: (0..rng.below(3)).map(|_| (rng.range(0.0, reach), log_uniform(rng, 1e-4, 1e-2))).collect(),
             dc_line: if rng.uniform() < 0.3 { log_uniform(rng, 1e-3, 0.1) } else { 0.0 },
         };
-        p.real_frame_traits(rng, mb);
         p
     }
 
-    /// The traits of real catheter frames (`docs/simulator.md`, "Real-frame traits"), each
-    /// drawn with its own probability. Drawn after every other parameter of
-    /// [`Self::random`], so the draws before them are those of earlier versions.
-    fn real_frame_traits(&mut self, rng: &mut Rng, mucosa_backscatter: f64) {
+    /// These parameters with the traits of real catheter frames (`docs/simulator.md`,
+    /// "Real-frame traits") drawn from `rng`, each with its own probability: an eccentric
+    /// sheath (35 %), a catheter band next to the probe with a grey gap (40 %), a grey
+    /// lumen (25 %) and a saturating reflector under the first surface (20 %). The
+    /// `random` style does not draw them (its frames, and every number measured on them,
+    /// stay as they were); `CatheterParams::random(rng).with_real_frame_traits(rng)` does.
+    pub fn with_real_frame_traits(mut self, rng: &mut Rng) -> Self {
+        let mucosa_backscatter = self.wall.layers[0].backscatter;
         let nf = self.optics.noise_floor;
         // An eccentric sheath: its depth varies by up to 60 % of its radius around a turn.
         if rng.uniform() < 0.35 {
@@ -755,6 +758,7 @@ impl CatheterParams {
         if rng.uniform() < 0.2 {
             self.wall.buried_reflector = Some((rng.range(0.1, 0.4) * self.optics.range_m, log_uniform(rng, 0.3, 10.0)));
         }
+        self
     }
 
     /// The `lab` style ([`Style::Lab`]): the traits of two real catheter frames, with the

@@ -373,13 +373,15 @@ fn lab_style_shows_the_real_frame_traits() {
     assert!(lumens > 0 && phantoms > 0, "6 seeds draw both scenes ({lumens} lumens, {phantoms} phantoms)");
 }
 
-/// The `random` style draws each real-frame trait on some seeds and not on others, and the
+/// `with_real_frame_traits` draws each trait on some seeds and not on others, and the
 /// `lab` style is held out of the training styles.
 #[test]
-fn random_style_draws_the_real_frame_traits() {
+fn real_frame_traits_are_drawn() {
     let mut counts = [0usize; 4];
     for seed in 0..60u64 {
-        let p = CatheterParams::from_style(Style::Random, NurdLevel::None, seed).unwrap();
+        let mut rng = Rng::new(seed);
+        let p = CatheterParams::random(&mut rng).with_real_frame_traits(&mut rng);
+        p.check().unwrap();
         counts[0] += usize::from(!p.sheath.inner_bands.is_empty());
         counts[1] += usize::from(p.wall.buried_reflector.is_some());
         counts[2] += usize::from(p.wall.lumen_mu_t > 0.0);
