@@ -78,7 +78,7 @@ pub struct PathSearchParams {
     /// whose lumen is grey, every A-line is otherwise bright enough to read as contact.
     /// Off by default (the behaviour every shipped number was measured with).
     pub contact_vs_lumen: bool,
-    /// Choose the sheath among closed rings by geometry ([`choose_ring`]: swinging with an
+    /// Choose the sheath among closed rings by geometry (rings closed around the turn, round, swinging with an
     /// off-centre probe, round, closed, then the band's outer edge) instead of the band
     /// bright all around at constant depth. For systems with bright catheter bands inside
     /// the sheath and an eccentric thin sheath line (the `lab` style): there it cut the
