@@ -82,7 +82,7 @@ pub struct PathSearchParams {
     /// off-centre probe, round, closed, then the band's outer edge) instead of the band
     /// bright all around at constant depth. For systems with bright catheter bands inside
     /// the sheath and an eccentric thin sheath line (the `lab` style): there it cut the
-    /// sheath error from 45 to 14 px on held-out seeds. Off by default: on the `clinical`
+    /// sheath error from 38 to 14 px on held-out seeds. Off by default: on the `clinical`
     /// style and the 2-D generator it is worse (9.7 and 21.3 px against 1.6 and 0.6).
     pub sheath_by_geometry: bool,
     /// Cost of a jump of the tissue surface beyond `tissue_step` between neighbouring
