@@ -702,17 +702,7 @@ impl PathSearchEncoder {
             }
         }
         let outer_path = circular_path(&fall, p.sheath_step, 0.0)?;
-        let outer = outer_boundary(&frame, &outer_path, w, p.aline_smoothing.min(n | 1));
-        // The inner boundary: the same rule seen from the probe (depth reversed).
-        let inner_path = circular_path(&rise, p.sheath_step, 0.0)?;
-        let flipped: Vec<usize> = inner_path.iter().map(|&d| depth - d).collect();
-        let inner: Vec<f32> =
-            outer_boundary(&frame.slice(ndarray::s![.., ..;-1]), &flipped, w, p.aline_smoothing.min(n | 1))
-                .into_iter()
-                .map(|r| (depth - 1) as f32 - r)
-                .collect();
-
-        Ok((outer_path, outer, inner, peak - base))
+        self.boundaries(frame, outer_path, &rise, peak - base)
     }
 
     /// The sheath chosen among closed rings by geometry ([`PathSearchParams::sheath_by_geometry`],
@@ -795,17 +785,30 @@ impl PathSearchEncoder {
                 rise[[i, d]] = -(mean(d, d + w) - mean(d - w, d));
             }
         }
-        let outer = outer_boundary(&frame, &outer_path, w, p.aline_smoothing.min(n | 1));
-        // The inner boundary: the same rule seen from the probe (depth reversed).
-        let inner_path = circular_path(&rise, p.sheath_step, 0.0)?;
-        let flipped: Vec<usize> = inner_path.iter().map(|&d| depth - d).collect();
-        let inner: Vec<f32> =
-            outer_boundary(&frame.slice(ndarray::s![.., ..;-1]), &flipped, w, p.aline_smoothing.min(n | 1))
-                .into_iter()
-                .map(|r| (depth - 1) as f32 - r)
-                .collect();
+        self.boundaries(frame, outer_path, &rise, peak - base)
+    }
 
-        Ok((outer_path, outer, inner, peak - base))
+    /// The sheath's sub-pixel outer boundary along `outer_path` (first dark sample per
+    /// A-line) and its inner boundary along the least-cost path of `rise`, the same rule
+    /// seen from the probe (depth reversed).
+    fn boundaries(
+        &self,
+        frame: ArrayView2<'_, f32>,
+        outer_path: Vec<usize>,
+        rise: &Array2<f32>,
+        spread: f32,
+    ) -> Result<SheathFound> {
+        let (n, depth) = frame.dim();
+        let p = &self.params;
+        let (w, na) = (p.edge_window, p.aline_smoothing.min(n | 1));
+        let outer = outer_boundary(&frame, &outer_path, w, na);
+        let inner_path = circular_path(rise, p.sheath_step, 0.0)?;
+        let flipped: Vec<usize> = inner_path.iter().map(|&d| depth - d).collect();
+        let inner: Vec<f32> = outer_boundary(&frame.slice(ndarray::s![.., ..;-1]), &flipped, w, na)
+            .into_iter()
+            .map(|r| (depth - 1) as f32 - r)
+            .collect();
+        Ok((outer_path, outer, inner, spread))
     }
 
     fn search(&mut self, frame: ArrayView2<'_, f32>, prior: Option<(&SheathTissue, usize)>) -> Result<SurfaceSet> {
