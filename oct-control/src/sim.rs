@@ -525,9 +525,35 @@ struct Pending {
     estimate: TactileEstimate,
 }
 
-/// The simulator; [`Simulator::run`] is the usual entry point, [`Simulator::step`] advances
-/// one frame for programs that drive the loop themselves.
-pub struct Simulator {
+/// The ground truth of the plant at the end of a frame period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantTruth {
+    /// Time (s).
+    pub time: f64,
+    /// Platform displacement (m).
+    pub tissue_displacement: f64,
+    /// Contact force (N).
+    pub force: f64,
+    /// True contact ratio.
+    pub true_ratio: f64,
+    /// True sheath-to-tissue gap (m), 0 in contact.
+    pub true_gap: f64,
+    /// Distance from the probe axis to the tissue surface line (m).
+    pub surface_distance: f64,
+    /// Controlled bending (rad).
+    pub bending: f64,
+    /// Arm translation (m).
+    pub translation: f64,
+}
+
+/// The simulated world without a controller: the robot (endoscope and compliant arm),
+/// its actuators, the moving phantom, the contact mechanics and the imaging. The
+/// [`Simulator`] runs a controller against it with a fixed latency; the live pipeline
+/// (`oct-pipeline`) drives it as a robot and a frame source.
+///
+/// Time advances only through [`Plant::advance`]; a command set by [`Plant::apply`] moves
+/// the controlled joint towards its target at its speed from then on.
+pub struct Plant {
     config: Checked<SimParams>,
     robot: EndoscopeWithArm,
     contact: ContactModel,
@@ -535,19 +561,17 @@ pub struct Simulator {
     sheath_speckle: Array2<f32>,
     tissue_speckle: Vec<Array2<f32>>,
     tactile: TactileParams,
-    filter: TactileFilter,
     q: Vec<f64>,
     x_center: f64,
     z_ref: f64,
     time: f64,
     frame: usize,
-    pending: Vec<Pending>,
     active: Command,
     translation_target: f64,
     scan: Option<ScanTranslation>,
 }
 
-impl Simulator {
+impl Plant {
     /// Sets up the robot, the phantom and the imaging for `config`.
     pub fn new(config: SimParams) -> Result<Self> {
         let config = config.check()?;
@@ -587,7 +611,6 @@ impl Simulator {
             .collect();
         debug_assert!((scene.pixel_size_m() - config.pixel_size()).abs() <= 1e-12);
         let tactile = config.tactile_params();
-        let filter = TactileFilter::new(config.filter_gates.0, config.filter_gates.1, &tactile)?;
 
         let mut q = robot.home().to_vec();
         q[joint::BETA_A] = config.reference_bending;
@@ -612,22 +635,35 @@ impl Simulator {
             sheath_speckle,
             tissue_speckle,
             tactile,
-            filter,
             q,
             x_center,
             z_ref,
             time: 0.0,
             frame: 0,
-            pending: Vec::new(),
             active: Command { bending, speed: 0.0, mode: ControlMode::Hold },
             translation_target,
             scan,
         })
     }
 
+    /// The configuration it was built with.
+    pub fn config(&self) -> &SimParams {
+        &self.config
+    }
+
     /// The tactile parameters of the simulated catheter (pixel size, field of view).
     pub fn tactile_params(&self) -> &TactileParams {
         &self.tactile
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The command in effect.
+    pub fn active_command(&self) -> Command {
+        self.active
     }
 
     /// Depth band (px) of the sheath's outer boundary in the simulated B-scans.
@@ -637,7 +673,7 @@ impl Simulator {
     }
 
     /// The classical segmentation set up for this simulated catheter: the OCT path search
-    /// with the sheath searched in [`Simulator::sheath_band`] and a tissue step of 16 px per
+    /// with the sheath searched in [`Plant::sheath_band`] and a tissue step of 16 px per
     /// A-line (the surfaces `sheath` and `tissue`, what the default tactile reading needs).
     pub fn classical_encoder(&self) -> Result<oct_acenet::PathSearchEncoder> {
         let params = oct_acenet::PathSearchParams {
@@ -648,10 +684,7 @@ impl Simulator {
         Ok(oct_acenet::PathSearchEncoder::new(params)?)
     }
 
-    /// The platform displacements (m, lowest and highest) at which the controlled bending,
-    /// within `[min_bending, max_bending]` (rad) and the other joints as at the start, can
-    /// bring the sheath onto the tissue's surface (the slope along the arm translation
-    /// aside). A motion beyond them cannot be followed by any controller.
+    /// See [`Simulator::reach`].
     pub fn reach(&self, min_bending: f64, max_bending: f64) -> Result<(f64, f64)> {
         param("min_bending", min_bending, min_bending < max_bending, "must be below max_bending")?;
         param("max_bending", max_bending, true, "must be finite")?;
@@ -678,6 +711,73 @@ impl Simulator {
     fn axial_compliance(&self) -> Result<f64> {
         let base = self.robot.second_base(&self.q)?;
         Ok(base.rotate_vector(self.robot.second().compliance_direction(&self.q[joint::BETA_A..])?)[0].abs())
+    }
+
+    /// What a controller is told about the robot now: the controlled bending, the
+    /// unloaded probe's axial position and its sensitivity to the bending (from the
+    /// kinematic model), and the axial compliance.
+    pub fn robot_state(&self) -> Result<RobotState> {
+        let cj = self.controlled_joint();
+        let ts = self.robot.tip_state(&self.q)?;
+        Ok(RobotState {
+            bending: self.q[cj],
+            axial_position: ts.pose.translation[0],
+            axial_sensitivity: ts.jacobian.linear(cj)[0],
+            compliance: self.axial_compliance()?,
+        })
+    }
+
+    /// Puts `command` into effect now (and steps the arm translation scan, when there is
+    /// one, by the control period `dt`). Refuses a command with a non-finite target or
+    /// speed.
+    pub fn apply(&mut self, command: Command, dt: f64) -> Result<()> {
+        for (name, v) in [("command.bending", command.bending), ("command.speed", command.speed)] {
+            param(name, v, v.is_finite(), "must be finite")?;
+        }
+        self.active = command;
+        if let Some(scan) = self.scan.as_mut() {
+            self.translation_target = scan.step(self.q[joint::T_K], dt)?;
+        }
+        Ok(())
+    }
+
+    /// Moves time on by `dt` (s) without computing the contact: the actuators move
+    /// towards the active command at its speed (and the translation towards its target).
+    pub fn advance_actuators(&mut self, dt: f64) {
+        let cj = self.controlled_joint();
+        self.time += dt;
+        let speed = self.active.speed.abs().max(1e-9);
+        let diff = self.active.bending - self.q[cj];
+        self.q[cj] += diff.clamp(-speed * dt, speed * dt);
+        if let Some(s) = self.config.scan {
+            let td = self.translation_target - self.q[joint::T_K];
+            self.q[joint::T_K] += td.clamp(-s.speed * dt * 1.5, s.speed * dt * 1.5);
+        }
+    }
+
+    /// Moves on by one frame period (in [`SimParams::substeps`] steps) under the active
+    /// command and returns the truth at its end.
+    pub fn advance(&mut self) -> Result<PlantTruth> {
+        let sub = 1.0 / self.config.frame_rate / self.config.substeps as f64;
+        for _ in 0..self.config.substeps {
+            self.advance_actuators(sub);
+        }
+        self.truth()
+    }
+
+    /// The truth now: force, contact ratio, gap, joints.
+    pub fn truth(&self) -> Result<PlantTruth> {
+        let (force, h, state) = self.physics()?;
+        Ok(PlantTruth {
+            time: self.time,
+            tissue_displacement: self.config.tissue.motion.displacement(self.time),
+            force,
+            true_ratio: state.ratio,
+            true_gap: (h - SHEATH_RADIUS).max(0.0),
+            surface_distance: h,
+            bending: self.q[self.controlled_joint()],
+            translation: self.q[joint::T_K],
+        })
     }
 
     /// Contact equilibrium at the current time: (force, h, contact state).
@@ -726,7 +826,9 @@ impl Simulator {
             .collect()
     }
 
-    fn truth_surfaces(&self, radii: &[f64]) -> Result<SurfaceSet> {
+    /// The true surfaces (`sheath`, `tissue`) for a surface line at `h` (m) from the axis.
+    pub fn truth_surfaces(&self, h: f64) -> Result<SurfaceSet> {
+        let radii = self.surface_radii(h);
         let n = radii.len();
         let dz = self.scene.pixel_size_m();
         let last = (self.config.image.1 - 1) as f32;
@@ -739,6 +841,88 @@ impl Simulator {
         ])?)
     }
 
+    /// The B-scan `(n_alines, depth)` of frame `frame` for a surface line at `h` (m) from
+    /// the axis: speckle and noise from the seed and the frame index, no NURD.
+    pub fn render(&self, h: f64, frame: usize) -> Result<Array2<f32>> {
+        let radii = self.surface_radii(h);
+        let k = frame % self.tissue_speckle.len();
+        let img = self.scene.render_surface(
+            &radii,
+            &self.sheath_speckle,
+            &self.tissue_speckle[k],
+            self.config.seed ^ (frame as u64 * 7919),
+        )?;
+        Ok(img.image)
+    }
+
+    /// Per A-line, the maximum intensity beyond the sheath (a row of the en-face image).
+    pub fn enface_row(&self, image: &Array2<f32>) -> Vec<f32> {
+        let start = (SHEATH_RADIUS / self.scene.pixel_size_m()) as usize + 6;
+        image.rows().into_iter().map(|row| row.iter().skip(start).fold(0.0f32, |m, &v| m.max(v))).collect()
+    }
+
+    /// The next frame index [`Plant::next_frame`] renders.
+    pub fn frame(&self) -> usize {
+        self.frame
+    }
+
+    /// Advances one frame period and renders its B-scan: what a closed-loop frame source
+    /// delivers.
+    pub fn next_frame(&mut self) -> Result<(PlantTruth, Array2<f32>)> {
+        let truth = self.advance()?;
+        let image = self.render(truth.surface_distance, self.frame)?;
+        self.frame += 1;
+        Ok((truth, image))
+    }
+}
+
+/// The simulator; [`Simulator::run`] is the usual entry point, [`Simulator::step`] advances
+/// one frame for programs that drive the loop themselves.
+pub struct Simulator {
+    plant: Plant,
+    filter: TactileFilter,
+    pending: Vec<Pending>,
+}
+
+impl Simulator {
+    /// Sets up the robot, the phantom and the imaging for `config`.
+    pub fn new(config: SimParams) -> Result<Self> {
+        let plant = Plant::new(config)?;
+        let g = plant.config.filter_gates;
+        let filter = TactileFilter::new(g.0, g.1, &plant.tactile)?;
+        Ok(Self { plant, filter, pending: Vec::new() })
+    }
+
+    /// The simulated world this simulator runs.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The tactile parameters of the simulated catheter (pixel size, field of view).
+    pub fn tactile_params(&self) -> &TactileParams {
+        &self.plant.tactile
+    }
+
+    /// Depth band (px) of the sheath's outer boundary in the simulated B-scans.
+    pub fn sheath_band(&self) -> (usize, usize) {
+        self.plant.sheath_band()
+    }
+
+    /// The classical segmentation set up for this simulated catheter: the OCT path search
+    /// with the sheath searched in [`Simulator::sheath_band`] and a tissue step of 16 px per
+    /// A-line (the surfaces `sheath` and `tissue`, what the default tactile reading needs).
+    pub fn classical_encoder(&self) -> Result<oct_acenet::PathSearchEncoder> {
+        self.plant.classical_encoder()
+    }
+
+    /// The platform displacements (m, lowest and highest) at which the controlled bending,
+    /// within `[min_bending, max_bending]` (rad) and the other joints as at the start, can
+    /// bring the sheath onto the tissue's surface (the slope along the arm translation
+    /// aside). A motion beyond them cannot be followed by any controller.
+    pub fn reach(&self, min_bending: f64, max_bending: f64) -> Result<(f64, f64)> {
+        self.plant.reach(min_bending, max_bending)
+    }
+
     /// Advances one frame: actuators and tissue move for one period, the B-scan is taken,
     /// segmented by `encoder` (or read from the true geometry when `None`), and `controller`
     /// issues the command that takes effect after the latency.
@@ -747,91 +931,64 @@ impl Simulator {
         controller: &mut dyn ContactController,
         encoder: Option<&mut dyn SurfaceEncoder>,
     ) -> Result<(FrameLog, Option<KeptFrame>, Vec<f32>)> {
-        let dt = 1.0 / self.config.frame_rate;
-        let sub = dt / self.config.substeps as f64;
-        let cj = self.controlled_joint();
+        let dt = 1.0 / self.plant.config.frame_rate;
+        let sub = dt / self.plant.config.substeps as f64;
         let mut control_seconds = 0.0;
-        let mut mode = self.active.mode;
-        for _ in 0..self.config.substeps {
-            self.time += sub;
+        let mut mode = self.plant.active.mode;
+        for _ in 0..self.plant.config.substeps {
+            let now = self.plant.time + sub;
             // A processed frame's command is computed when its processing ends, from the
             // robot state at that moment (Algorithm 1, step 12), and takes effect at once.
-            while let Some(k) = self.pending.iter().position(|p| p.at <= self.time + 1e-12) {
+            while let Some(k) = self.pending.iter().position(|p| p.at <= now + 1e-12) {
                 let p = self.pending.remove(k);
                 let t1 = Instant::now();
-                let ts = self.robot.tip_state(&self.q)?;
-                let robot = RobotState {
-                    bending: self.q[cj],
-                    axial_position: ts.pose.translation[0],
-                    axial_sensitivity: ts.jacobian.linear(cj)[0],
-                    compliance: self.axial_compliance()?,
-                };
-                self.active = controller.command(&p.estimate, &robot, dt)?;
-                mode = self.active.mode;
-                if let Some(scan) = self.scan.as_mut() {
-                    self.translation_target = scan.step(self.q[joint::T_K], dt)?;
-                }
+                let robot = self.plant.robot_state()?;
+                let command = controller.command(&p.estimate, &robot, dt)?;
+                mode = command.mode;
+                self.plant.apply(command, dt)?;
                 control_seconds += t1.elapsed().as_secs_f64();
             }
-            let speed = self.active.speed.abs().max(1e-9);
-            let diff = self.active.bending - self.q[cj];
-            self.q[cj] += diff.clamp(-speed * sub, speed * sub);
-            if let Some(s) = self.config.scan {
-                let td = self.translation_target - self.q[joint::T_K];
-                self.q[joint::T_K] += td.clamp(-s.speed * sub * 1.5, s.speed * sub * 1.5);
-            }
+            self.plant.advance_actuators(sub);
         }
-        let (force, h, state) = self.physics()?;
-        let gap = (h - SHEATH_RADIUS).max(0.0);
-        let radii = self.surface_radii(h);
+        let truth = self.plant.truth()?;
+        let frame = self.plant.frame;
 
         let t0 = Instant::now();
         let mut kept = None;
-        let mut enface_row = vec![0.0f32; self.config.image.0];
+        let mut enface_row = vec![0.0f32; self.plant.config.image.0];
         let mut quality = None;
+        let tactile = &self.plant.tactile;
         let perceived = match encoder {
             Some(enc) => {
                 // An encoder without the objects the tactile reading needs would fail every
                 // frame without a word: refuse it instead.
                 let objects = enc.objects();
-                for name in [&self.tactile.sheath_object, &self.tactile.tissue_object] {
+                for name in [&tactile.sheath_object, &tactile.tissue_object] {
                     if !objects.contains(name) {
                         return Err(Error::EncoderObjects { missing: name.clone(), objects });
                     }
                 }
-                let k = self.frame % self.tissue_speckle.len();
-                let img = self.scene.render_surface(
-                    &radii,
-                    &self.sheath_speckle,
-                    &self.tissue_speckle[k],
-                    self.config.seed ^ (self.frame as u64 * 7919),
-                )?;
-                let start = (SHEATH_RADIUS / self.scene.pixel_size_m()) as usize + 6;
-                for (i, row) in img.image.rows().into_iter().enumerate() {
-                    enface_row[i] = row.iter().skip(start).fold(0.0f32, |m, &v| m.max(v));
-                }
-                match FrameView::try_from(&img.image)
-                    .map_err(oct_acenet::Error::from)
-                    .and_then(|f| enc.encode_scored(f))
-                {
+                let image = self.plant.render(truth.surface_distance, frame)?;
+                enface_row = self.plant.enface_row(&image);
+                match FrameView::try_from(&image).map_err(oct_acenet::Error::from).and_then(|f| enc.encode_scored(f)) {
                     Ok(scored) => {
                         let s = scored.surfaces;
                         quality = scored.quality.map(|q| q.score);
-                        if self.config.keep_frames.contains(&self.frame) {
-                            kept = Some(KeptFrame { index: self.frame, image: img.image.clone(), surfaces: s.clone() });
+                        if self.plant.config.keep_frames.contains(&frame) {
+                            kept = Some(KeptFrame { index: frame, image, surfaces: s.clone() });
                         }
                         // Below the quality floor the segmentation is not trusted.
-                        if quality.is_some_and(|q| q < self.config.min_quality) { None } else { Some(s) }
+                        if quality.is_some_and(|q| q < self.plant.config.min_quality) { None } else { Some(s) }
                     }
                     Err(_) => None,
                 }
             }
-            None => Some(self.truth_surfaces(&radii)?),
+            None => Some(self.plant.truth_surfaces(truth.surface_distance)?),
         };
         let perception_seconds = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
-        let (estimate, measured) = match perceived.as_ref().map(|s| TactileState::from_surfaces(s, &self.tactile)) {
+        let (estimate, measured) = match perceived.as_ref().map(|s| TactileState::from_surfaces(s, tactile)) {
             Some(Ok(m)) => {
                 let mut e = self.filter.update(&m);
                 e.confidence = quality.map_or(1.0, |q| f64::from(q).clamp(0.0, 1.0));
@@ -839,25 +996,25 @@ impl Simulator {
             }
             _ => (TactileEstimate::failed(), None),
         };
-        self.pending.push(Pending { at: self.time + self.config.latency, estimate });
+        self.pending.push(Pending { at: self.plant.time + self.plant.config.latency, estimate });
         control_seconds += t1.elapsed().as_secs_f64();
 
         let log = FrameLog {
-            time: self.time,
-            tissue_displacement: self.config.tissue.motion.displacement(self.time),
-            force,
-            true_ratio: state.ratio,
-            true_gap: gap,
+            time: truth.time,
+            tissue_displacement: truth.tissue_displacement,
+            force: truth.force,
+            true_ratio: truth.true_ratio,
+            true_gap: truth.true_gap,
             measured_ratio: measured.as_ref().map_or(0.0, |m| m.contact_ratio),
             measured_distance: measured.as_ref().map_or(f64::INFINITY, |m| m.min_distance),
-            bending: self.q[cj],
-            translation: self.q[joint::T_K],
+            bending: truth.bending,
+            translation: truth.translation,
             mode,
             control_seconds,
             perception_seconds,
             quality,
         };
-        self.frame += 1;
+        self.plant.frame += 1;
         Ok((log, kept, enface_row))
     }
 
@@ -867,10 +1024,10 @@ impl Simulator {
         controller: &mut dyn ContactController,
         mut encoder: Option<&mut dyn SurfaceEncoder>,
     ) -> Result<SimResult> {
-        let n = self.config.frames;
+        let n = self.plant.config.frames;
         let mut frames = Vec::with_capacity(n);
         let mut kept = Vec::new();
-        let mut enface = Array2::<f32>::zeros((n, self.config.image.0));
+        let mut enface = Array2::<f32>::zeros((n, self.plant.config.image.0));
         for k in 0..n {
             let enc: Option<&mut dyn SurfaceEncoder> = match encoder.as_mut() {
                 Some(e) => Some(&mut **e),
@@ -883,26 +1040,88 @@ impl Simulator {
                 kept.push(kf);
             }
         }
-        let metrics = metrics(&frames, self.tactile.visible_fraction * self.tactile.field_of_view);
+        let t = &self.plant.tactile;
+        let metrics = metrics(&frames, t.visible_fraction * t.field_of_view);
         Ok(SimResult { frames, enface, kept, metrics })
     }
 }
 
 /// The sec. 4.6 metrics of a run.
 pub fn metrics(frames: &[FrameLog], visible_gap: f64) -> SimMetrics {
-    let n = frames.len().max(1) as f64;
-    let rate = |f: &dyn Fn(&FrameLog) -> bool| frames.iter().filter(|x| f(x)).count() as f64 / n;
-    let mean = frames.iter().map(|f| f.force).sum::<f64>() / n;
-    let var = frames.iter().map(|f| (f.force - mean).powi(2)).sum::<f64>() / n;
-    SimMetrics {
-        visible_rate: rate(&|f| f.true_gap < visible_gap),
-        good_quality_rate: rate(&|f| f.true_ratio > 0.05),
-        force_mean_mn: mean * 1e3,
-        force_std_mn: var.sqrt() * 1e3,
-        low_force_rate: rate(&|f| f.force < 0.1),
-        perceived_visible_rate: rate(&|f| f.measured_distance < visible_gap),
-        ratio_rmse: (frames.iter().map(|f| (f.measured_ratio - f.true_ratio).powi(2)).sum::<f64>() / n).sqrt(),
-        control_us: frames.iter().map(|f| f.control_seconds).sum::<f64>() / n * 1e6,
-        perception_ms: frames.iter().map(|f| f.perception_seconds).sum::<f64>() / n * 1e3,
+    let mut sum = MetricsSum::new(visible_gap);
+    frames.iter().for_each(|f| sum.add(f));
+    sum.metrics()
+}
+
+/// The sec. 4.6 metrics accumulated frame by frame, in constant memory (a live loop of
+/// any length): [`MetricsSum::add`] each frame's log, [`MetricsSum::metrics`] at any time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricsSum {
+    visible_gap: f64,
+    n: usize,
+    visible: usize,
+    good: usize,
+    low: usize,
+    perceived: usize,
+    force: f64,
+    force_sq: f64,
+    ratio_sq: f64,
+    control_s: f64,
+    perception_s: f64,
+}
+
+impl MetricsSum {
+    /// No frames yet; a frame is visible when its true gap is below `visible_gap` (m).
+    pub fn new(visible_gap: f64) -> Self {
+        Self {
+            visible_gap,
+            n: 0,
+            visible: 0,
+            good: 0,
+            low: 0,
+            perceived: 0,
+            force: 0.0,
+            force_sq: 0.0,
+            ratio_sq: 0.0,
+            control_s: 0.0,
+            perception_s: 0.0,
+        }
+    }
+
+    /// Adds one frame.
+    pub fn add(&mut self, f: &FrameLog) {
+        self.n += 1;
+        self.visible += usize::from(f.true_gap < self.visible_gap);
+        self.good += usize::from(f.true_ratio > 0.05);
+        self.low += usize::from(f.force < 0.1);
+        self.perceived += usize::from(f.measured_distance < self.visible_gap);
+        self.force += f.force;
+        self.force_sq += f.force * f.force;
+        self.ratio_sq += (f.measured_ratio - f.true_ratio).powi(2);
+        self.control_s += f.control_seconds;
+        self.perception_s += f.perception_seconds;
+    }
+
+    /// Frames added.
+    pub fn frames(&self) -> usize {
+        self.n
+    }
+
+    /// The metrics of the frames added so far (zeros before the first).
+    pub fn metrics(&self) -> SimMetrics {
+        let n = self.n.max(1) as f64;
+        let mean = self.force / n;
+        let var = (self.force_sq / n - mean * mean).max(0.0);
+        SimMetrics {
+            visible_rate: self.visible as f64 / n,
+            good_quality_rate: self.good as f64 / n,
+            force_mean_mn: mean * 1e3,
+            force_std_mn: var.sqrt() * 1e3,
+            low_force_rate: self.low as f64 / n,
+            perceived_visible_rate: self.perceived as f64 / n,
+            ratio_rmse: (self.ratio_sq / n).sqrt(),
+            control_us: self.control_s / n * 1e6,
+            perception_ms: self.perception_s / n * 1e3,
+        }
     }
 }

@@ -215,6 +215,12 @@ fn parse_str(s: &str) -> Option<(String, &str)> {
 /// The header bytes of a little-endian, C-order `.npy` file of `shape` (version 1.0, or
 /// 2.0 for huge headers), padded to a multiple of 64 bytes.
 fn header_bytes(dtype: DType, shape: &[usize]) -> Vec<u8> {
+    header_bytes_at_least(dtype, shape, 0)
+}
+
+/// As [`header_bytes`], padded to at least `min_total` bytes (a multiple of 64): the
+/// header an open-ended stream rewrites in place once its frame count is known.
+fn header_bytes_at_least(dtype: DType, shape: &[usize], min_total: usize) -> Vec<u8> {
     let descr = match dtype {
         DType::U8 => "|u1",
         DType::U16 => "<u2",
@@ -227,7 +233,7 @@ fn header_bytes(dtype: DType, shape: &[usize]) -> Vec<u8> {
     };
     let dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
     let (ver, pre) = if dict.len() + 11 < 65536 { (1u8, 10usize) } else { (2u8, 12usize) };
-    let total = (pre + dict.len() + 1).div_ceil(64) * 64;
+    let total = ((pre + dict.len() + 1).div_ceil(64) * 64).max(min_total);
     let mut header = dict.into_bytes();
     header.resize(total - pre - 1, b' ');
     header.push(b'\n');
@@ -288,8 +294,14 @@ pub struct StreamWriter<T: Element> {
     expected: usize,
     written: usize,
     buf: Vec<u8>,
+    /// For an open-ended stream: the shape of one frame and the header's length.
+    open_ended: Option<(Vec<usize>, usize)>,
     _t: std::marker::PhantomData<T>,
 }
+
+/// The frame count an open-ended stream's first header is written with: its digits
+/// reserve the room the final count is written into.
+const OPEN_ENDED_PLACEHOLDER: usize = 99_999_999_999;
 
 impl<T: Element> StreamWriter<T> {
     /// Creates the file and writes the header for an array of `shape`.
@@ -321,11 +333,51 @@ impl<T: Element> StreamWriter<T> {
             expected,
             written: 0,
             buf: Vec::new(),
+            open_ended: None,
             _t: std::marker::PhantomData,
         };
         let header = header_bytes(T::DTYPE, shape);
         w.put(&header)?;
         Ok(w)
+    }
+
+    /// Creates a stream of frames of `frame_shape` whose count is not known yet (a live
+    /// recording): [`StreamWriter::write`] appends whole frames or parts of them, and
+    /// [`StreamWriter::finish`] writes the count into the header (`(count, *frame_shape)`).
+    /// Memory stays that of one write, however long the stream.
+    ///
+    /// ```
+    /// use ndarray::Array2;
+    /// use oct_core::io::{WriteMode, npy};
+    /// let dir = std::env::temp_dir().join(format!("oct-open-ended-doc-{}", std::process::id()));
+    /// std::fs::create_dir_all(&dir)?;
+    /// let path = dir.join("live.npy");
+    /// let mut w = npy::StreamWriter::<f32>::open_ended(&path, &[4, 5], WriteMode::CreateNew)?;
+    /// for k in 0..7 {
+    ///     w.write(Array2::from_elem((4, 5), k as f32).view().into_dyn())?;
+    /// }
+    /// w.finish()?;
+    /// assert_eq!(npy::read(&path)?.shape(), &[7, 4, 5]);
+    /// std::fs::remove_dir_all(&dir)?;
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn open_ended(path: impl AsRef<Path>, frame_shape: &[usize], mode: WriteMode) -> Result<Self> {
+        let frame = frame_shape
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .filter(|&n| n > 0 && n.checked_mul(OPEN_ENDED_PLACEHOLDER).is_some())
+            .ok_or_else(|| Error::param("NPY frame shape", Shape(frame_shape), "must be non-empty and not overflow"))?;
+        let mut shape = vec![OPEN_ENDED_PLACEHOLDER];
+        shape.extend_from_slice(frame_shape);
+        let mut w = Self::create(path, &shape, mode)?;
+        w.expected = frame * OPEN_ENDED_PLACEHOLDER;
+        w.open_ended = Some((frame_shape.to_vec(), header_bytes(T::DTYPE, &shape).len()));
+        Ok(w)
+    }
+
+    /// Elements written so far.
+    pub fn written(&self) -> usize {
+        self.written
     }
 
     fn put(&mut self, bytes: &[u8]) -> Result<()> {
@@ -356,16 +408,44 @@ impl<T: Element> StreamWriter<T> {
     }
 
     /// Checks the element count, flushes and puts the file in place.
+    ///
+    /// An open-ended stream ([`StreamWriter::open_ended`]) must hold whole frames; its
+    /// header gets their count.
     pub fn finish(mut self) -> Result<()> {
-        if self.written != self.expected {
-            return Err(Error::ShapeMismatch {
-                what: "NPY stream elements",
-                expected: vec![self.expected],
-                got: vec![self.written],
-            });
-        }
+        let header = match &self.open_ended {
+            Some((frame, len)) => {
+                let per: usize = frame.iter().product();
+                if self.written % per != 0 {
+                    return Err(Error::ShapeMismatch {
+                        what: "NPY stream elements (whole frames)",
+                        expected: vec![self.written.div_ceil(per) * per],
+                        got: vec![self.written],
+                    });
+                }
+                let mut shape = vec![self.written / per];
+                shape.extend_from_slice(frame);
+                let h = header_bytes_at_least(T::DTYPE, &shape, *len);
+                debug_assert_eq!(h.len(), *len);
+                Some(h)
+            }
+            None if self.written != self.expected => {
+                return Err(Error::ShapeMismatch {
+                    what: "NPY stream elements",
+                    expected: vec![self.expected],
+                    got: vec![self.written],
+                });
+            }
+            None => None,
+        };
         let mut f = self.file.take().expect("open until finish");
         f.flush().map_err(|e| Error::io(&self.write_path, e))?;
+        if let Some(h) = header {
+            use std::io::Seek;
+            let inner = f.get_mut();
+            inner.seek(std::io::SeekFrom::Start(0)).map_err(|e| Error::io(&self.write_path, e))?;
+            inner.write_all(&h).map_err(|e| Error::io(&self.write_path, e))?;
+            inner.flush().map_err(|e| Error::io(&self.write_path, e))?;
+        }
         drop(f);
         if self.write_path != self.target {
             std::fs::rename(&self.write_path, &self.target).map_err(|e| {
@@ -394,4 +474,140 @@ pub fn read_f32(path: impl AsRef<Path>, ndim: usize) -> Result<ArrayD<f32>> {
         return Err(Error::ShapeMismatch { what: "NPY dimensions", expected: vec![ndim], got: data.shape().to_vec() });
     }
     Ok(data.to_f32())
+}
+
+/// Reads a stream file frame by frame: memory is one frame, however long the stream (a
+/// replay of a 10 000-frame recording). The file is a 3-D `(n_frames, n_alines, depth)`
+/// array (or a 2-D single frame) of u8, u16 or f32 in C order; integers keep their values.
+///
+/// ```
+/// use ndarray::Array3;
+/// use oct_core::io::{WriteMode, npy};
+/// let dir = std::env::temp_dir().join(format!("oct-frame-reader-doc-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir)?;
+/// let path = dir.join("s.npy");
+/// npy::write(&path, Array3::<f32>::from_elem((3, 8, 16), 0.5).view().into_dyn(), WriteMode::CreateNew)?;
+/// let mut r = npy::FrameReader::open(&path)?;
+/// assert_eq!((r.frames(), r.frame_size()), (3, (8, 16)));
+/// let mut n = 0;
+/// while let Some(frame) = r.next_frame()? {
+///     assert_eq!(frame.view().dim(), (8, 16));
+///     n += 1;
+/// }
+/// assert_eq!(n, 3);
+/// std::fs::remove_dir_all(&dir)?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug)]
+pub struct FrameReader {
+    path: std::path::PathBuf,
+    file: std::io::BufReader<File>,
+    header: NpyHeader,
+    frames: usize,
+    size: (usize, usize),
+    next: usize,
+    buf: Vec<u8>,
+}
+
+impl FrameReader {
+    /// Opens `path` and checks its header and length (a truncated or padded file is refused
+    /// here, not at its last frame).
+    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let (mut f, file_len) = open_regular(path)?;
+        let header = parse_header(&mut f, path)?;
+        let (frames, size) = match header.shape[..] {
+            [a, d] => (1, (a, d)),
+            [n, a, d] => (n, (a, d)),
+            _ => {
+                return Err(Error::InFile {
+                    path: path.to_path_buf(),
+                    source: Box::new(Error::param(
+                        "stream file",
+                        format!("{} dimensions ({})", header.shape.len(), Shape(&header.shape)),
+                        "a stream file holds a 2-D frame (A-lines x depth) or a 3-D stream (frames x A-lines x depth)",
+                    )),
+                });
+            }
+        };
+        if header.fortran_order && frames > 1 {
+            return Err(fmt_err(path, 8, "a Fortran-order stream cannot be read frame by frame: save it in C order"));
+        }
+        if size.0 == 0 || size.1 == 0 {
+            return Err(fmt_err(path, 8, format!("frames of {} x {} are empty", size.0, size.1)));
+        }
+        let per = (size.0 as u128) * (size.1 as u128) * header.dtype.size() as u128;
+        let bytes = per * frames as u128;
+        let available = file_len.saturating_sub(header.data_offset) as u128;
+        if available < bytes {
+            return Err(Error::Truncated {
+                path: path.to_path_buf(),
+                offset: header.data_offset,
+                needed: bytes.min(u64::MAX as u128) as u64,
+                available: available as u64,
+            });
+        }
+        if available > bytes {
+            return Err(fmt_err(
+                path,
+                header.data_offset + bytes as u64,
+                format!("{} bytes of trailing data after the array", available - bytes),
+            ));
+        }
+        let per = usize::try_from(per).map_err(|_| fmt_err(path, 8, "one frame does not fit in memory"))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file: std::io::BufReader::with_capacity(1 << 20, f),
+            header,
+            frames,
+            size,
+            next: 0,
+            buf: vec![0u8; per],
+        })
+    }
+
+    /// Frames in the file.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// `(n_alines, depth)` of every frame.
+    pub fn frame_size(&self) -> (usize, usize) {
+        self.size
+    }
+
+    /// Index of the frame [`FrameReader::next_frame`] returns next.
+    pub fn position(&self) -> usize {
+        self.next
+    }
+
+    /// The next frame, checked as every [`crate::PolarFrame`] is (a non-finite pixel is
+    /// refused, naming the frame, A-line and sample), or `None` after the last.
+    pub fn next_frame(&mut self) -> Result<Option<crate::PolarFrame>> {
+        if self.next >= self.frames {
+            return Ok(None);
+        }
+        self.file.read_exact(&mut self.buf).map_err(|e| Error::io(&self.path, e))?;
+        let h = &self.header;
+        let data = if h.fortran_order {
+            // Only a single frame may be in Fortran order (checked at open).
+            decode_elements(&self.buf, h.dtype, h.endian, &[self.size.1, self.size.0]).into_f32().reversed_axes()
+        } else {
+            decode_elements(&self.buf, h.dtype, h.endian, &[self.size.0, self.size.1]).into_f32()
+        };
+        let data = data.into_dimensionality::<ndarray::Ix2>().expect("decoded as 2-D");
+        let k = self.next;
+        self.next += 1;
+        crate::PolarFrame::new(data).map(Some).map_err(|e| match e {
+            Error::NonFinite { index, value, .. } => Error::InFile {
+                path: self.path.clone(),
+                source: Box::new(Error::NonFinite {
+                    what: "frame stream",
+                    index: std::iter::once(k).chain(index).collect(),
+                    value,
+                }),
+            },
+            other => Error::InFile { path: self.path.clone(), source: Box::new(other) },
+        })
+    }
 }

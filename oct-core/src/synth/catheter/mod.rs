@@ -48,7 +48,7 @@ use std::f64::consts::TAU;
 use ndarray::{Array2, Axis, Zip};
 use rayon::prelude::*;
 
-pub use motor::MotorNurd;
+pub use motor::{MotorNurd, MotorWarps};
 pub use params::{
     ArtefactParams, CatheterParams, Compression, DisplayParams, GuideWire, MotionParams, NurdLevel, OpticsParams,
     SceneKind, SheathParams, Style, WallParams,
@@ -336,12 +336,7 @@ impl CatheterSim {
         let image = self.display(&intensity);
         // Truth warps.
         let nf = n as f64;
-        let mut abs: Vec<f64> =
-            theta.iter().enumerate().map(|(i, &t)| (t - TAU * (k * n + i) as f64 / nf) * nf / TAU).collect();
-        let mean = abs.iter().sum::<f64>() / nf;
-        let wrap = nf * (mean / nf).round();
-        abs.iter_mut().for_each(|v| *v -= wrap);
-        let warp_absolute = WarpVector::new(abs.iter().map(|&v| v as f32).collect())?;
+        let warp_absolute = motor::absolute_warp(&theta, k)?;
         let inverse0 = self.inverse0.get_or_insert_with(|| warp_absolute.inverse());
         let warp_relative = if k == 0 {
             WarpVector::zeros(n)?

@@ -26,7 +26,7 @@ use crate::params::{Check, Checked};
 use std::f64::consts::TAU;
 
 use super::super::{Rng, in_range};
-use crate::{Error, Result};
+use crate::{Error, Result, WarpVector};
 
 /// The parameters of the NURD part of the motor model (angles in radians).
 #[derive(Debug, Clone, PartialEq)]
@@ -300,5 +300,62 @@ mod tests {
         assert!(n.check().is_err());
         n.periodic = vec![(3, 0.1, 0.0)];
         assert!(n.check().is_ok());
+    }
+}
+
+/// The warp of frame `k` against the true beam angles from its A-lines' unwrapped angles
+/// `theta` (rad, nominal `2 pi (k n + i) / n`): `raw[i] = undistorted[(i + P[i]) mod n]`,
+/// with whole turns of the mean taken out.
+pub(crate) fn absolute_warp(theta: &[f64], k: usize) -> Result<WarpVector> {
+    let n = theta.len();
+    let nf = n as f64;
+    let mut abs: Vec<f64> =
+        theta.iter().enumerate().map(|(i, &t)| (t - TAU * (k * n + i) as f64 / nf) * nf / TAU).collect();
+    let mean = abs.iter().sum::<f64>() / nf;
+    let wrap = nf * (mean / nf).round();
+    abs.iter_mut().for_each(|v| *v -= wrap);
+    WarpVector::new(abs.iter().map(|&v| v as f32).collect())
+}
+
+/// The motor alone, for a renderer that draws its frames at the true beam angles: frame by
+/// frame, the warp the motor's NURD puts on them (the convention of
+/// [`super::CatheterFrame::warp_absolute`]). Apply it with [`crate::warp::apply`] to get the
+/// raw frame the catheter would deliver.
+///
+/// ```
+/// use oct_core::synth::{Rng, catheter::{MotorNurd, MotorWarps}};
+/// let mut motor = MotorWarps::new(MotorNurd::mild(&mut Rng::new(3)), 256, 256.0 * 30.0, 7)?;
+/// let w0 = motor.next_warp()?;
+/// let w1 = motor.next_warp()?;
+/// assert_eq!((w0.len(), w1.len()), (256, 256));
+/// assert!(w1.as_slice().iter().zip(w0.as_slice()).any(|(a, b)| a != b));
+/// # Ok::<(), oct_core::Error>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct MotorWarps {
+    motor: Motor,
+    frame: usize,
+}
+
+impl MotorWarps {
+    /// A motor with `nurd` turning once per frame of `n_alines` A-lines acquired at
+    /// `aline_rate_hz`; `seed` draws its drift, sticks and jitter.
+    pub fn new(nurd: MotorNurd, n_alines: usize, aline_rate_hz: f64, seed: u64) -> Result<Self> {
+        let nurd = nurd.check()?.into_inner();
+        if n_alines < 2 {
+            return Err(Error::param("n_alines", n_alines, "must be at least 2"));
+        }
+        if !(aline_rate_hz.is_finite() && aline_rate_hz > 0.0) {
+            return Err(Error::param("aline_rate_hz", aline_rate_hz, "must be a positive rate (Hz)"));
+        }
+        Ok(Self { motor: Motor::new(nurd, n_alines, aline_rate_hz, seed), frame: 0 })
+    }
+
+    /// The warp of the next frame.
+    pub fn next_warp(&mut self) -> Result<WarpVector> {
+        let (theta, _) = self.motor.angles();
+        let w = absolute_warp(&theta, self.frame)?;
+        self.frame += 1;
+        Ok(w)
     }
 }
