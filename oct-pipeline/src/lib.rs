@@ -54,6 +54,6 @@ pub mod stats;
 pub use error::{Error, Result};
 pub use pipeline::{FrameRecord, Outcome, Pipeline, PipelineBuilder, PipelineParams, Progress};
 pub use recorder::Recorder;
-pub use robot::Robot;
+pub use robot::{DryRun, Robot};
 pub use source::{FrameSource, PushError, PushHandle, PushSource, RawFrame, Replay};
 pub use stats::{Latency, Summary};

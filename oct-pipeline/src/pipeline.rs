@@ -8,8 +8,9 @@
 //! ```
 //!
 //! While frame `k` is segmented, frame `k + 1` is stabilised and frame `k + 2` acquired.
-//! When the loop falls behind, the oldest frame not yet stabilised is dropped (the
-//! acquisition never waits); a frame whose result reaches the controller after its deadline
+//! When the loop falls behind a live source ([`FrameSource::is_live`]), the oldest frame not
+//! yet stabilised is dropped (the acquisition never waits); a replay as fast as possible or
+//! the lock-step simulator waits instead, and loses nothing. A frame whose result reaches the controller after its deadline
 //! is not acted on. A dropped, late, failed or low-quality frame gives the robot a safe
 //! command: the controller's answer to a failed perception (hold, then back off), never a
 //! command computed from a stale frame. With a deadline, the control thread also wakes once
@@ -273,9 +274,14 @@ impl DropQueue {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Queues a frame, dropping the oldest waiting one when full; false once closed.
-    fn push(&self, item: Stamped) -> bool {
+    /// Queues a frame; when full, drops the oldest waiting one (`live`) or waits for room (a
+    /// replay as fast as possible, the lock-step simulator: nothing is lost). False once
+    /// closed.
+    fn push(&self, item: Stamped, live: bool) -> bool {
         let mut q = self.lock();
+        while !live && !q.closed && q.items.len() >= q.cap {
+            q = self.cond.wait(q).unwrap_or_else(|e| e.into_inner());
+        }
         if q.closed {
             return false;
         }
@@ -294,6 +300,8 @@ impl DropQueue {
         let mut q = self.lock();
         loop {
             if let Some(item) = q.items.pop_front() {
+                drop(q);
+                self.cond.notify_all();
                 return Some(item);
             }
             if q.closed {
@@ -615,6 +623,7 @@ fn spawn_acquisition(
         .name("oct-pipeline acquisition".into())
         .spawn(move || {
             let mut n = 0u64;
+            let live = source.is_live();
             loop {
                 if max.is_some_and(|m| n >= m) {
                     queue.close(None);
@@ -623,7 +632,7 @@ fn spawn_acquisition(
                 match source.next_frame() {
                     Ok(Some(raw)) => {
                         n += 1;
-                        if !queue.push(Stamped { raw, arrival: Instant::now() }) {
+                        if !queue.push(Stamped { raw, arrival: Instant::now() }, live) {
                             return;
                         }
                     }

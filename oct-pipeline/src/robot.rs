@@ -44,3 +44,34 @@ pub trait Robot: Send {
     /// What it is, for the manifest and the status line.
     fn describe(&self) -> String;
 }
+
+/// No hardware: every command is taken at once and the bending follows it exactly (for a
+/// replay whose commands are to be seen and recorded, not sent). The axial position and
+/// sensitivity are those a caller gives; the compliance is the STRAS-like arm's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DryRun {
+    state: RobotState,
+}
+
+impl DryRun {
+    /// Starts at `bending` (rad), with the axial sensitivity `axial_sensitivity` (m/rad).
+    pub fn new(bending: f64, axial_sensitivity: f64) -> Self {
+        Self { state: RobotState { bending, axial_position: 0.0, axial_sensitivity, compliance: 1.0 / 60.0 } }
+    }
+}
+
+impl Robot for DryRun {
+    fn state(&mut self) -> Result<RobotState> {
+        Ok(self.state)
+    }
+
+    fn apply(&mut self, command: &Command, _dt: f64) -> Result<()> {
+        self.state.axial_position += self.state.axial_sensitivity * (command.bending - self.state.bending);
+        self.state.bending = command.bending;
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        "dry run (no robot: commands recorded, not sent)".into()
+    }
+}
