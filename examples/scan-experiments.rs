@@ -58,6 +58,10 @@ struct Args {
     /// Grid: only cells up to this speed (mm/s).
     #[arg(long)]
     max_speed: Option<f64>,
+    /// Grid: run the controller through the live pipeline (motor NURD, stabiliser, the
+    /// classical encoder, threads in lock step) instead of the simulator's own loop.
+    #[arg(long)]
+    pipeline: bool,
 }
 
 fn main() {
@@ -125,6 +129,26 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 true => None,
                 false => Some(Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?),
             };
+            if a.pipeline {
+                if a.truth {
+                    return Err(oct_control::Error::InvalidParameter {
+                        name: "--truth",
+                        value: "with --pipeline".into(),
+                        expected: "one of them: the pipeline always segments".into(),
+                    });
+                }
+                return grid::judge_cell_with(cell, a.controller, a.rate, a.min_seconds, seed, |config, ctrl| {
+                    let rig = oct_pipeline::sim::SimRigParams::new(config);
+                    let summary = oct_pipeline::sim::run_session(rig, ctrl, None, true).map_err(|e| {
+                        oct_control::Error::InvalidParameter {
+                            name: "pipeline",
+                            value: cell.label(),
+                            expected: e.to_string(),
+                        }
+                    })?;
+                    Ok(summary.sim_metrics.expect("the simulated source has a truth"))
+                });
+            }
             let encoder = enc.as_mut().map(|e| e as &mut dyn SurfaceEncoder);
             grid::judge_cell(cell, a.controller, a.rate, a.min_seconds, seed, encoder)
         };
@@ -133,10 +157,11 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let csv_path = out.join("grid.csv");
     oct_core::io::write_text(&csv_path, &grid::results_csv(&runs), oct_core::io::WriteMode::CreateNew)?;
     println!(
-        "## Grid: {} cells, controller {}, encoder {}, {} Hz with one frame of latency, seed {seed}{}\n",
+        "## Grid: {} cells, controller {}, encoder {}{}, {} Hz with one frame of latency, seed {seed}{}\n",
         runs.len(),
         a.controller.label(),
         if a.truth { "truth" } else { "classical" },
+        if a.pipeline { " through the pipeline (motor NURD, stabiliser)" } else { "" },
         a.rate,
         if a.tuning { " (tuning cells)" } else { "" }
     );

@@ -7,6 +7,14 @@
 //!     --tissue-range 12 --tissue-modulus 569.2 --arm-translation off --frames 650 --seed 1 --json
 //! cargo run --release --example scan-sim -- --controller fixed:65 --out scan-sim-out   # or thesis --set kp=0.5
 //! ```
+//!
+//! By default (`--through pipeline`) every frame goes through the live loop of
+//! `oct-pipeline`: the catheter's motor NURD, the stabiliser, the encoder, the tactile
+//! filter and the controller, on their threads, in lock step with the simulated time, so
+//! the numbers include what the stabiliser and the encoder get wrong. `--through direct` is
+//! the simulator's own loop (NURD-free frames, no stabiliser: the numbers of the earlier
+//! reports, and `--encoder truth`). With the pipeline, `--out` is a recording folder with
+//! raw frames and `session.png`.
 
 mod common;
 
@@ -23,6 +31,15 @@ use oct_control::sim::{Drive, MAX_FRAMES, PhantomParams, SimParams, SimResult, S
 use oct_control::spec::{ControllerSpec, Override};
 use oct_control::tactile::TactileParams;
 use oct_core::io::{WriteMode, check_writable, png, write_text};
+
+/// `--through`: which loop runs the frames.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Through {
+    /// The live pipeline (motor NURD, stabiliser, encoder, controller on their threads).
+    Pipeline,
+    /// The simulator's own loop (no NURD, no stabiliser).
+    Direct,
+}
 
 /// `--encoder`: what perceives the tissue.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,9 +103,13 @@ struct Args {
     /// Write every frame (time, tissue, force, ratios, gap, bending, mode) as CSV here.
     #[arg(long)]
     csv: Option<String>,
-    /// Write plots, the en-face image and B-scans here (must not exist).
+    /// Write plots, the en-face image and B-scans here (must not exist); with the pipeline,
+    /// the session's recording and `session.png`.
     #[arg(long)]
     out: Option<String>,
+    /// `pipeline` (the live loop, the default) or `direct` (the simulator's own loop).
+    #[arg(long, value_enum, default_value_t = Through::Pipeline)]
+    through: Through,
 }
 
 fn main() {
@@ -121,6 +142,9 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
     // The shipped OCT ACE-Net calls the tissue layer `mucosa`: the tactile reading follows.
     if a.encoder == EncoderArg::Acenet {
         config.tactile = Some(TactileParams { tissue_object: "mucosa".into(), ..config.default_tactile() });
+    }
+    if a.through == Through::Pipeline {
+        return through_pipeline(&a, config, controller);
     }
     let sim = Simulator::new(config.clone())?;
     let mut classical = sim.classical_encoder()?;
@@ -157,6 +181,87 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         std::fs::create_dir(dir).map_err(|e| format!("--out {}: {e}", dir.display()))?;
         write_outputs(dir, &result, &config.tactile_params())?;
         println!("wrote {}", dir.display());
+    }
+    if a.json {
+        println!("{}", m.table_json());
+    }
+    Ok(())
+}
+
+/// The run through the live pipeline.
+fn through_pipeline(
+    a: &Args,
+    config: SimParams,
+    controller: Box<dyn oct_control::ContactController>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use oct_pipeline::{Pipeline, Recorder, sim};
+    if a.encoder == EncoderArg::Truth {
+        return Err("--encoder truth bypasses perception, which the pipeline does not: add --through direct".into());
+    }
+    let mut rig = sim::SimRigParams::new(config.clone());
+    // Commands take effect `in_flight - 1` frame periods after their frame.
+    rig.in_flight = (config.latency * config.frame_rate).round().max(0.0) as usize + 1;
+    let (camera, robot) = sim::rig(rig)?;
+    let encoder: Box<dyn SurfaceEncoder> = match a.encoder {
+        EncoderArg::Acenet => {
+            eprintln!("note: the shipped OCT ACE-Net never saw this probe (sheath radius 1.75 mm, 5.75 mm range)");
+            Box::new(oct_acenet::AceNetEncoder::shipped(oct_acenet::data::Task::Oct)?)
+        }
+        _ => Box::new(camera.classical_encoder()?),
+    };
+    let tactile = config.tactile_params();
+    let mut rows = String::from(
+        "time_s,tissue_mm,force_mN,true_ratio,measured_ratio,true_gap_mm,bending_deg,mode,outcome,latency_ms\n",
+    );
+    let mut b = Pipeline::builder(Box::new(camera), encoder, tactile, controller, Box::new(robot))
+        .stabilizer(oct_denurd::Stabilizer::builder().build()?);
+    if let Some(dir) = &a.out {
+        b = b.recorder(Recorder::create(dir)?.with_raw());
+    }
+    let started = std::time::Instant::now();
+    let summary = b
+        .on_frame(|r, _| {
+            if let (Some(t), Some(time)) = (&r.truth, r.time_s) {
+                rows += &format!(
+                    "{time:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.3},{},{:?},{:.3}\n",
+                    t.tissue_mm,
+                    t.force_mn,
+                    t.contact_ratio,
+                    r.tactile.map_or(0.0, |m| m.contact_ratio),
+                    t.gap_mm,
+                    t.bending_deg,
+                    r.command.mode,
+                    r.outcome,
+                    r.end_to_end_ms.unwrap_or(f64::NAN)
+                );
+            }
+        })
+        .build()?
+        .run()?;
+    let m = summary.sim_metrics.ok_or("the simulated source gave no truth")?;
+    println!(
+        "{} controller, {} drive, tissue {:.2} mm/s over {:.1} mm, {:.2} kPa, translation {}, {} frames, encoder {}, through the pipeline (motor NURD, stabiliser)",
+        a.controller,
+        a.drive,
+        a.tissue_speed,
+        a.tissue_range,
+        a.tissue_modulus,
+        if a.arm_translation { "on" } else { "off" },
+        a.frames,
+        common::cli_name(&a.encoder)
+    );
+    println!("{m}; run {:.1} s", started.elapsed().as_secs_f64());
+    println!(
+        "pipeline: {:.1} frames/s, end to end {}, dropped {}, safe commands {} of {}",
+        summary.fps, summary.end_to_end, summary.dropped, summary.safe_commands, summary.commands
+    );
+    if let Some(path) = &a.csv {
+        write_text(path, &rows, WriteMode::CreateNew)?;
+    }
+    if let Some(dir) = &a.out {
+        let png = Path::new(dir).join("session.png");
+        common::session::session_figure(Path::new(dir), &png)?;
+        println!("wrote {} and {}", dir, png.display());
     }
     if a.json {
         println!("{}", m.table_json());

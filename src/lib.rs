@@ -12,14 +12,17 @@
 //!   compliant OCT arm, Jacobians, inverse kinematics, contact force.
 //! - [`control`] (`oct-control`): tactile perception, contact controllers, the scanning
 //!   loop, force regression and the closed-loop tissue simulator.
+//! - [`pipeline`] (`oct-pipeline`): the live loop from raw frames to robot commands (frame
+//!   sources, the stages on their threads, deadlines and safe commands, the recorder).
 //!
 //! The examples and benches of the workspace live in this package, so
 //! `cargo run --release --example denurd` works from the repository root; the command lines
-//! for a lab's own data (`oct-denurd`, `oct-segment`, `oct-synth`) are the `oct-cli` crate.
+//! for a lab's own data (`oct-denurd`, `oct-segment`, `oct-synth`, `oct-run`) are the `oct-cli` crate.
 #![deny(missing_docs)]
 
 pub use oct_acenet as acenet;
 pub use oct_control as control;
 pub use oct_core as core;
 pub use oct_denurd as denurd;
+pub use oct_pipeline as pipeline;
 pub use oct_robot_kinematics as kinematics;

@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod plot;
+pub mod session;
 
 /// What an example's body returns.
 pub type AnyResult = Result<(), Box<dyn std::error::Error>>;

@@ -318,8 +318,32 @@ pub fn judge_cell(
     seed: u64,
     encoder: Option<&mut dyn SurfaceEncoder>,
 ) -> Result<CellResult> {
-    let mut ctrl = controller.build(cell.drive, 1.0 / rate, &[])?;
-    let metrics = run_cell(cell, rate, min_seconds, seed, ctrl.as_mut(), encoder)?;
+    judge_cell_with(cell, controller, rate, min_seconds, seed, |config, mut ctrl| {
+        Ok(Simulator::new(config)?.run(ctrl.as_mut(), encoder)?.metrics)
+    })
+}
+
+/// As [`judge_cell`], with the controller's run left to `run` (given the cell's
+/// configuration and the controller built for it): the live pipeline runs it through the
+/// stabiliser and the encoder (`scan-experiments --grid`). The fixed baselines run here, on
+/// the true surfaces.
+pub fn judge_cell_with(
+    cell: &GridCell,
+    controller: ControllerSpec,
+    rate: f64,
+    min_seconds: f64,
+    seed: u64,
+    run: impl FnOnce(SimParams, Box<dyn ContactController>) -> Result<SimMetrics>,
+) -> Result<CellResult> {
+    if rate.is_nan() || rate <= 0.0 || min_seconds.is_nan() || min_seconds < 0.0 {
+        return Err(Error::InvalidParameter {
+            name: "rate / min_seconds",
+            value: format!("{rate} / {min_seconds}"),
+            expected: "the rate must be positive (Hz) and the duration >= 0 (s)".into(),
+        });
+    }
+    let ctrl = controller.build(cell.drive, 1.0 / rate, &[])?;
+    let metrics = run(cell.config(rate, min_seconds, seed), ctrl)?;
     let mut fixed = Vec::new();
     if cell.drive == Drive::Arm {
         for deg in [13.0f64, 39.0, 65.0] {

@@ -340,6 +340,8 @@ struct Stabilised {
     frame: std::result::Result<Array2<f32>, String>,
     rotation: Option<(f32, f32)>,
     stabilise_s: Option<f64>,
+    /// The raw frame, kept when the recorder records raw frames.
+    raw: Option<Array2<f32>>,
 }
 
 struct Segmented {
@@ -567,7 +569,8 @@ impl Pipeline<'_> {
             let (tx_s, rx_s) = mpsc::sync_channel::<Stabilised>(1);
             let q = queue.clone();
             let stab = stabilizer.as_mut();
-            let stab_thread = scope.spawn(move || stabilise_stage(&q, stab, &tx_s));
+            let keep_raw = recorder.as_ref().is_some_and(Recorder::records_raw);
+            let stab_thread = scope.spawn(move || stabilise_stage(&q, stab, keep_raw, &tx_s));
             let (tx_e, rx_e) = mpsc::sync_channel::<Segmented>(1);
             let enc = encoder.as_mut();
             let seg_thread = scope.spawn(move || segment_stage(&rx_s, enc, &tx_e));
@@ -650,9 +653,15 @@ fn spawn_acquisition(
         .expect("spawning a thread")
 }
 
-fn stabilise_stage(queue: &DropQueue, mut stabilizer: Option<&mut Stabilizer>, tx: &mpsc::SyncSender<Stabilised>) {
+fn stabilise_stage(
+    queue: &DropQueue,
+    mut stabilizer: Option<&mut Stabilizer>,
+    keep_raw: bool,
+    tx: &mpsc::SyncSender<Stabilised>,
+) {
     while let Some(Stamped { raw, arrival }) = queue.pop() {
         let t0 = Instant::now();
+        let kept = (keep_raw && stabilizer.is_some()).then(|| raw.image.clone());
         let (frame, rotation, secs) = match stabilizer.as_deref_mut() {
             Some(s) => match s.push(raw.image.view()) {
                 Ok(c) => {
@@ -673,6 +682,7 @@ fn stabilise_stage(queue: &DropQueue, mut stabilizer: Option<&mut Stabilizer>, t
             frame,
             rotation,
             stabilise_s: secs,
+            raw: kept,
         };
         if tx.send(item).is_err() {
             return;
@@ -783,7 +793,7 @@ fn safe_record(
         end_to_end_ms: None,
         truth: None,
     };
-    emit(c, t, &rec, None)
+    emit(c, t, &rec, None, None)
 }
 
 fn handle(c: &mut Control<'_, '_>, t: &mut Tally, item: Segmented) -> Result<()> {
@@ -907,7 +917,9 @@ fn handle(c: &mut Control<'_, '_>, t: &mut Tally, item: Segmented) -> Result<()>
         truth: stab.truth.map(TruthRecord::from),
     };
     let corrected = stab.frame.ok();
-    emit(c, t, &rec, corrected.as_ref().map(|f| (f, surfaces.as_ref())))
+    // Without a stabiliser the corrected frame is the raw one.
+    let raw = stab.raw.as_ref().or(corrected.as_ref());
+    emit(c, t, &rec, corrected.as_ref().map(|f| (f, surfaces.as_ref())), raw)
 }
 
 fn emit(
@@ -915,9 +927,10 @@ fn emit(
     t: &Tally,
     rec: &FrameRecord,
     frame: Option<(&Array2<f32>, Option<&oct_core::SurfaceSet>)>,
+    raw: Option<&Array2<f32>>,
 ) -> Result<()> {
     if let Some(r) = c.recorder.as_deref_mut() {
-        r.frame(rec, frame)?;
+        r.frame(rec, frame, raw)?;
     }
     if let Some(f) = c.on_frame.as_deref_mut() {
         let elapsed = t.start.elapsed().as_secs_f64();
@@ -965,5 +978,6 @@ fn summarise(t: &Tally) -> Summary {
                 perceived_visible_rate: m.perceived_visible_rate,
             }
         }),
+        sim_metrics: t.truth.as_ref().map(MetricsSum::metrics),
     }
 }

@@ -8,6 +8,7 @@
 //! DIR/corrected.npy   the corrected stream (frames, n_alines, depth) f32, streamed
 //! DIR/surfaces.npy    per corrected frame (frames, objects, 3, n_alines) f32: upper, lower,
 //!                     presence; NaN where the segmentation failed
+//! DIR/raw.npy         with Recorder::with_raw: the raw frame of each corrected row
 //! ```
 //!
 //! `corrected.npy` rows are the frames that reached the encoder, in order
@@ -29,6 +30,8 @@ use crate::stats::Summary;
 pub const CORRECTED: &str = "corrected.npy";
 /// The surfaces' file name in a recording.
 pub const SURFACES: &str = "surfaces.npy";
+/// The raw frames' file name in a recording ([`Recorder::with_raw`]).
+pub const RAW: &str = "raw.npy";
 /// The per-frame records' file name in a recording.
 pub const FRAMES: &str = "frames.jsonl";
 /// The manifest's file name in a recording.
@@ -62,7 +65,7 @@ struct Manifest<'a> {
     session: &'a SessionInfo,
     summary: Option<&'a Summary>,
     stopped_by: Option<String>,
-    files: [&'static str; 4],
+    files: Vec<&'static str>,
 }
 
 /// Writes a session into a new folder (see the module docs).
@@ -72,6 +75,7 @@ pub struct Recorder {
     frames: std::io::BufWriter<std::fs::File>,
     corrected: Option<StreamWriter<f32>>,
     surfaces: Option<StreamWriter<f32>>,
+    raw: Option<Option<StreamWriter<f32>>>,
     size: Option<(usize, usize)>,
 }
 
@@ -88,7 +92,27 @@ impl Recorder {
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         let path = dir.join(FRAMES);
         let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&path).map_err(io(&path))?;
-        Ok(Self { dir, info: None, frames: std::io::BufWriter::new(file), corrected: None, surfaces: None, size: None })
+        Ok(Self {
+            dir,
+            info: None,
+            frames: std::io::BufWriter::new(file),
+            corrected: None,
+            surfaces: None,
+            raw: None,
+            size: None,
+        })
+    }
+
+    /// Also records the raw frame of every corrected row (`raw.npy`): the stream before
+    /// NURD correction, for an en-face before / after.
+    pub fn with_raw(mut self) -> Self {
+        self.raw = Some(None);
+        self
+    }
+
+    /// Whether raw frames are recorded.
+    pub fn records_raw(&self) -> bool {
+        self.raw.is_some()
     }
 
     /// The folder.
@@ -104,7 +128,11 @@ impl Recorder {
             session: info,
             summary,
             stopped_by,
-            files: [MANIFEST, FRAMES, CORRECTED, SURFACES],
+            files: if self.raw.is_some() {
+                vec![MANIFEST, FRAMES, CORRECTED, SURFACES, RAW]
+            } else {
+                vec![MANIFEST, FRAMES, CORRECTED, SURFACES]
+            },
         };
         oct_core::io::write_json(self.dir.join(MANIFEST), &m, WriteMode::Overwrite)?;
         Ok(())
@@ -117,8 +145,14 @@ impl Recorder {
     }
 
     /// Appends one frame (called by the pipeline after its command): its record, and the
-    /// corrected frame with its surfaces when it reached the encoder.
-    pub fn frame(&mut self, rec: &FrameRecord, frame: Option<(&Array2<f32>, Option<&SurfaceSet>)>) -> Result<()> {
+    /// corrected frame with its surfaces (and its raw frame, [`Recorder::with_raw`]) when it
+    /// reached the encoder.
+    pub fn frame(
+        &mut self,
+        rec: &FrameRecord,
+        frame: Option<(&Array2<f32>, Option<&SurfaceSet>)>,
+        raw: Option<&Array2<f32>>,
+    ) -> Result<()> {
         let path = self.dir.join(FRAMES);
         let line = serde_json::to_string(rec).map_err(|e| Error::Io { path: path.clone(), source: e.into() })?;
         writeln!(self.frames, "{line}").map_err(io(&path))?;
@@ -138,6 +172,15 @@ impl Recorder {
                 Some(StreamWriter::open_ended(self.dir.join(CORRECTED), &[dim.0, dim.1], WriteMode::CreateNew)?);
             self.surfaces =
                 Some(StreamWriter::open_ended(self.dir.join(SURFACES), &[objects, 3, dim.0], WriteMode::CreateNew)?);
+            if let Some(slot) = self.raw.as_mut() {
+                *slot = Some(StreamWriter::open_ended(self.dir.join(RAW), &[dim.0, dim.1], WriteMode::CreateNew)?);
+            }
+        }
+        if let Some(Some(w)) = self.raw.as_mut() {
+            match raw {
+                Some(r) if r.dim() == dim => w.write(r.view().into_dyn())?,
+                _ => w.write(Array2::from_elem(dim, f32::NAN).view().into_dyn())?,
+            }
         }
         if let Some(w) = self.corrected.as_mut() {
             w.write(image.view().into_dyn())?;
@@ -161,6 +204,9 @@ impl Recorder {
             w.finish()?;
         }
         if let Some(w) = self.surfaces.take() {
+            w.finish()?;
+        }
+        if let Some(Some(w)) = self.raw.take() {
             w.finish()?;
         }
         self.manifest(Some(summary), stopped_by)

@@ -137,6 +137,11 @@ pub struct Summary {
     pub control: LatencySummary,
     /// The metrics of sec. 4.6 against the source's truth, when it has one (the simulator).
     pub control_metrics: Option<ControlMetrics>,
+    /// The same as `oct_control`'s metrics (what `oct_control::grid` judges a cell by;
+    /// `control_us` is the tactile reading, controller and robot time, `perception_ms` the
+    /// stabiliser and segmentation time).
+    #[serde(skip)]
+    pub sim_metrics: Option<oct_control::sim::SimMetrics>,
 }
 
 /// The sec. 4.6 metrics of a simulated run (`oct_control::sim::SimMetrics`, serialisable).

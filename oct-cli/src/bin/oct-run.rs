@@ -71,6 +71,9 @@ struct Args {
     /// Write the session into this new folder (manifest, frames.jsonl, corrected.npy, surfaces.npy).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Also record the raw frames (`raw.npy`, before NURD correction).
+    #[arg(long, requires = "record")]
+    record_raw: bool,
     /// Per-frame deadline from arrival to command (ms); default two frame periods for a
     /// paced source, none otherwise.
     #[arg(long)]
@@ -202,7 +205,8 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         builder = builder.stabilizer(oct_denurd::Stabilizer::builder().build()?);
     }
     if let Some(dir) = &a.record {
-        builder = builder.recorder(Recorder::create(dir)?);
+        let r = Recorder::create(dir)?;
+        builder = builder.recorder(if a.record_raw { r.with_raw() } else { r });
     }
     let live = std::io::stderr().is_terminal() && !a.json;
     let mut last = Instant::now();
