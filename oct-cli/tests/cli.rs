@@ -72,3 +72,113 @@ fn synth_writes_a_stream_with_its_truth_that_denurd_corrects() {
     let nums: Vec<f64> = line.split_whitespace().filter_map(|w| w.parse().ok()).collect();
     assert!(nums[1] < nums[0], "{line}");
 }
+
+/// A free TCP port on the loopback (bound and released: the robot binds it next).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Starts `oct-robot` at `endpoint` logging into `log`, and waits until it listens.
+fn start_robot(endpoint: &str, log: &std::path::Path, idle_s: &str) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_oct-robot"))
+        .args(["--listen", endpoint, "--idle-s", idle_s, "--log", &log.display().to_string()])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
+    let start = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(start.elapsed().as_secs() < 20, "oct-robot did not listen at {endpoint}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child
+}
+
+fn logged(log: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(log).unwrap_or_default().lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
+}
+
+#[test]
+fn the_loop_commands_a_robot_in_another_process_and_stops_when_it_dies() {
+    let d = tempfile::tempdir().unwrap();
+    // 1. The sample through the loop, its commands to oct-robot over loopback TCP.
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let log = d.path().join("commands.jsonl");
+    let mut robot = start_robot(&endpoint, &log, "1");
+    let out = Command::new(env!("CARGO_BIN_EXE_oct-run"))
+        .args(["--source", SAMPLE, "--robot", "zenoh", "--connect", &endpoint, "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["commands"], 16);
+    assert!(robot.wait().unwrap().success(), "the robot ends after its idle time");
+    let seqs: Vec<u64> = logged(&log).iter().filter(|c| c["mode"] != "hold").map(|c| c["seq"].as_u64().unwrap()).collect();
+    assert_eq!(seqs, (1..=16).collect::<Vec<_>>(), "every command arrived, in order");
+
+    // 2. A robot that dies mid-session: the loop stops commanding it with a clear message.
+    let stream = d.path().join("long.npy");
+    let frames = ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
+    npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let log = d.path().join("commands2.jsonl");
+    let mut robot = start_robot(&endpoint, &log, "30");
+    let run = Command::new(env!("CARGO_BIN_EXE_oct-run"))
+        .args(["--source", &stream.display().to_string(), "--rate", "30", "--robot", "zenoh", "--connect", &endpoint])
+        .args(["--record", &d.path().join("rec").display().to_string()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while logged(&log).len() < 10 {
+        assert!(start.elapsed().as_secs() < 30, "no commands reached the robot");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    robot.kill().unwrap();
+    robot.wait().unwrap();
+    let killed_at = std::time::Instant::now();
+    let out = run.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "the loop must not carry on: {err}");
+    assert!(err.contains("did not acknowledge") && err.contains("stopped commanding"), "{err}");
+    assert!(killed_at.elapsed().as_secs() < 10, "it stopped {:?} after the kill", killed_at.elapsed());
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("rec/manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["complete"], false);
+    assert!(manifest["stopped_by"].as_str().unwrap().contains("did not acknowledge"));
+    assert!(manifest["summary"]["commands"].as_u64().unwrap() < 400);
+}
+
+#[test]
+fn a_robot_holds_on_its_own_when_the_loop_dies() {
+    let d = tempfile::tempdir().unwrap();
+    let stream = d.path().join("long.npy");
+    let frames = ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
+    npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let log = d.path().join("commands.jsonl");
+    let mut robot = start_robot(&endpoint, &log, "1");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_oct-run"))
+        .args(["--source", &stream.display().to_string(), "--rate", "30", "--robot", "zenoh", "--connect", &endpoint])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while logged(&log).len() < 10 {
+        assert!(start.elapsed().as_secs() < 30, "no commands reached the robot");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    run.kill().unwrap();
+    run.wait().unwrap();
+    assert!(robot.wait().unwrap().success());
+    let cmds = logged(&log);
+    let last = cmds.last().unwrap();
+    assert_eq!(last["mode"], "hold", "the robot's own hold ends the log: {last}");
+    assert_eq!(last["speed"], 0.0);
+    // Its own hold carries the last command's number: no new command came.
+    assert_eq!(last["seq"], cmds[cmds.len() - 2]["seq"], "{last}");
+    let own = cmds.windows(2).filter(|w| w[1]["seq"] == w[0]["seq"]).count();
+    assert_eq!(own, 1, "one hold on its own");
+}

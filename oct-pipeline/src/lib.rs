@@ -50,6 +50,8 @@ pub mod robot;
 pub mod sim;
 pub mod source;
 pub mod stats;
+#[cfg(feature = "zenoh")]
+pub mod transport;
 
 pub use error::{Error, Result};
 pub use pipeline::{FrameRecord, Outcome, Pipeline, PipelineBuilder, PipelineParams, Progress};

@@ -723,7 +723,13 @@ struct Control<'c, 'a> {
 impl Control<'_, '_> {
     /// Asks the robot for its state, the controller for a command, and sends it.
     fn command(&mut self, estimate: &TactileEstimate, frame: Option<u64>) -> Result<(RobotState, Command)> {
-        let robot_err = |e: Error| Error::Robot { frame: frame.unwrap_or(u64::MAX), message: e.to_string() };
+        let robot_err = |e: Error| {
+            let message = match e {
+                Error::Robot { message, .. } => message,
+                other => other.to_string(),
+            };
+            Error::Robot { frame: frame.unwrap_or(u64::MAX), message }
+        };
         let state = self.robot.state().map_err(robot_err)?;
         let command = self.controller.command(estimate, &state, self.dt)?;
         self.robot.apply(&command, self.dt).map_err(robot_err)?;

@@ -61,6 +61,8 @@ pub struct SessionInfo {
 #[derive(Serialize)]
 struct Manifest<'a> {
     format: &'static str,
+    /// The session ran to the end of its source (false while it runs, or when an error
+    /// stopped it: `stopped_by` says which).
     complete: bool,
     session: &'a SessionInfo,
     summary: Option<&'a Summary>,
@@ -124,7 +126,7 @@ impl Recorder {
         let Some(info) = &self.info else { return Ok(()) };
         let m = Manifest {
             format: FORMAT,
-            complete: summary.is_some(),
+            complete: summary.is_some() && stopped_by.is_none(),
             session: info,
             summary,
             stopped_by,

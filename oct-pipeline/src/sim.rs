@@ -258,3 +258,33 @@ pub fn run_session(
     }
     b.build()?.run()
 }
+
+/// The simulated robot alone (no camera): the plant's controlled bending under the
+/// commands, moving for one control period after each (what `oct-robot` serves to a
+/// pipeline in another process).
+pub struct PlantRobot {
+    plant: Plant,
+}
+
+impl PlantRobot {
+    /// The robot of `params` (its frame rate is the control rate it moves at).
+    pub fn new(params: SimParams) -> Result<Self> {
+        Ok(Self { plant: Plant::new(params)? })
+    }
+}
+
+impl Robot for PlantRobot {
+    fn state(&mut self) -> Result<RobotState> {
+        Ok(self.plant.robot_state()?)
+    }
+
+    fn apply(&mut self, command: &Command, dt: f64) -> Result<()> {
+        self.plant.apply(*command, dt)?;
+        self.plant.advance()?;
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!("simulated STRAS-like robot alone ({} bending)", self.plant.config().drive)
+    }
+}

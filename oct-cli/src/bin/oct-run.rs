@@ -5,6 +5,8 @@
 //! oct-run --source sim --frames 2000 --record run1  # ... recorded into run1/
 //! oct-run --source scan.npy --rate 30 --timings     # a replay at 30 frames/s, commands not sent
 //! oct-run --source run1                             # a recording replays
+//! oct-robot --listen tcp/127.0.0.1:7447 &            # a robot in another process ...
+//! oct-run --source scan.npy --rate 30 --robot zenoh --connect tcp/127.0.0.1:7447
 //! ```
 //!
 //! `--source sim` runs the closed-loop simulator: the thesis' phantom and STRAS-like robot
@@ -26,7 +28,16 @@ use oct_control::TactileParams;
 use oct_control::sim::{Drive, Motion, PhantomParams, SimParams};
 use oct_control::spec::{ControllerSpec, Override};
 use oct_core::synth::catheter::MotorNurd;
-use oct_pipeline::{DryRun, FrameSource, Pipeline, PipelineParams, Recorder, Replay, Robot, sim};
+use oct_pipeline::{DryRun, FrameSource, Pipeline, PipelineParams, Recorder, Replay, Robot, sim, transport};
+
+/// `--robot`: where the commands go.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum RobotArg {
+    /// The simulated robot (`--source sim`), or a dry run for a replay.
+    Auto,
+    /// A robot in another process or machine, over Zenoh (`--connect`).
+    Zenoh,
+}
 
 /// `--nurd`: the simulated motor's NURD.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,6 +57,21 @@ struct Args {
     /// or a recording folder.
     #[arg(long, default_value = "sim")]
     source: String,
+    /// `auto` (the simulated robot with `--source sim`, a dry run for a replay) or `zenoh`
+    /// (a robot in another process: `oct-robot`, or a lab's driver speaking
+    /// `oct_pipeline::transport`).
+    #[arg(long, value_enum, default_value_t = RobotArg::Auto)]
+    robot: RobotArg,
+    /// With `--robot zenoh`: the robot's endpoint.
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    connect: String,
+    /// With `--robot zenoh`: the topics' key prefix.
+    #[arg(long, default_value = "oct")]
+    prefix: String,
+    /// With `--robot zenoh`: how long to wait for each command's acknowledgement (ms);
+    /// default two frame periods at `--rate` (at least 50 ms), 250 ms without a rate.
+    #[arg(long)]
+    ack_timeout_ms: Option<f64>,
     /// `tracking` (the default law), `thesis`, `fast32`, `distance`, `distance-ff` or
     /// `fixed:DEG`: `oct_control::spec`.
     #[arg(long, default_value = "tracking")]
@@ -140,48 +166,71 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         return Err(format!("--rate {rate}: must be in (0, 1000] Hz").into());
     }
     let device = burn::prelude::Device::flex();
-    let (source, robot, encoder, tactile, drive): (Box<dyn FrameSource>, Box<dyn Robot>, _, TactileParams, Drive) =
-        if a.source == "sim" {
-            let motion = Motion::Trapezoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3, dwell: 0.0 };
-            let mut p = SimParams::thesis(
-                PhantomParams::with_modulus(a.tissue_modulus * 1e3, motion),
-                a.frames.unwrap_or(650),
-                a.seed,
-            );
-            p.frame_rate = rate;
-            p.drive = a.drive;
-            p.image = parse_image(&a.image)?;
-            if let Some(b) = a.controller.initial_arm_bending() {
-                p.initial_arm_bending = b;
-            }
-            let mut rig = sim::SimRigParams::new(p);
-            rig.realtime = a.realtime;
-            let mut nurd_rng = oct_core::synth::Rng::new(a.seed ^ 0x4E55_5244);
-            rig.nurd = match a.nurd {
-                Nurd::None => MotorNurd::none(),
-                Nurd::Mild => MotorNurd::mild(&mut nurd_rng),
-                Nurd::Strong => MotorNurd::strong(&mut nurd_rng),
-            };
-            let (camera, robot) = sim::rig(rig)?;
-            let encoder: Box<dyn oct_acenet::SurfaceEncoder> = match a.encoder {
-                ModelSpec::Classical => Box::new(camera.classical_encoder()?),
-                ref other => other.open(&device, 16)?,
-            };
-            let tactile = camera.tactile_params();
-            (Box::new(camera), Box::new(robot), encoder, tactile, a.drive)
-        } else {
-            let mut replay = Replay::open(&a.source).map_err(|e| format!("--source: {e}"))?;
-            if let Some(r) = a.rate {
-                replay = replay.at_rate(r)?;
-            }
-            let (n, d) = replay.frame_size().unwrap_or((0, 0));
-            let encoder = a.encoder.open(&device, 16)?;
-            // The replayed catheter's geometry is not known: the simulated catheter's
-            // tactile reading scaled to the frame's depth (3.5 mm of field over the frame).
-            let tactile = TactileParams::stras(5.75e-3 / d.max(1) as f64);
-            eprintln!("replay of {n} x {d} frames: commands go to a dry-run robot (recorded, not sent)");
-            (Box::new(replay), Box::new(DryRun::new(39f64.to_radians(), 0.01)), encoder, tactile, Drive::Arm)
+    let mut telemetry: Option<transport::Telemetry> = None;
+    let (source, robot, encoder, tactile, drive): (Box<dyn FrameSource>, Box<dyn Robot>, _, TactileParams, Drive) = if a
+        .source
+        == "sim"
+    {
+        if a.robot == RobotArg::Zenoh {
+            return Err("--robot zenoh: the simulated catheter images the simulated robot of this process; replay a file (--source FILE) to command a robot elsewhere".into());
+        }
+        let motion = Motion::Trapezoid { range: a.tissue_range * 1e-3, speed: a.tissue_speed * 1e-3, dwell: 0.0 };
+        let mut p = SimParams::thesis(
+            PhantomParams::with_modulus(a.tissue_modulus * 1e3, motion),
+            a.frames.unwrap_or(650),
+            a.seed,
+        );
+        p.frame_rate = rate;
+        p.drive = a.drive;
+        p.image = parse_image(&a.image)?;
+        if let Some(b) = a.controller.initial_arm_bending() {
+            p.initial_arm_bending = b;
+        }
+        let mut rig = sim::SimRigParams::new(p);
+        rig.realtime = a.realtime;
+        let mut nurd_rng = oct_core::synth::Rng::new(a.seed ^ 0x4E55_5244);
+        rig.nurd = match a.nurd {
+            Nurd::None => MotorNurd::none(),
+            Nurd::Mild => MotorNurd::mild(&mut nurd_rng),
+            Nurd::Strong => MotorNurd::strong(&mut nurd_rng),
         };
+        let (camera, robot) = sim::rig(rig)?;
+        let encoder: Box<dyn oct_acenet::SurfaceEncoder> = match a.encoder {
+            ModelSpec::Classical => Box::new(camera.classical_encoder()?),
+            ref other => other.open(&device, 16)?,
+        };
+        let tactile = camera.tactile_params();
+        (Box::new(camera), Box::new(robot), encoder, tactile, a.drive)
+    } else {
+        let mut replay = Replay::open(&a.source).map_err(|e| format!("--source: {e}"))?;
+        if let Some(r) = a.rate {
+            replay = replay.at_rate(r)?;
+        }
+        let (n, d) = replay.frame_size().unwrap_or((0, 0));
+        let encoder = a.encoder.open(&device, 16)?;
+        // The replayed catheter's geometry is not known: the simulated catheter's
+        // tactile reading scaled to the frame's depth (3.5 mm of field over the frame).
+        let tactile = TactileParams::stras(5.75e-3 / d.max(1) as f64);
+        let robot: Box<dyn Robot> = match a.robot {
+            RobotArg::Auto => {
+                eprintln!("replay of {n} x {d} frames: commands go to a dry-run robot (recorded, not sent)");
+                Box::new(DryRun::new(39f64.to_radians(), 0.01))
+            }
+            RobotArg::Zenoh => {
+                let ack_ms = a.ack_timeout_ms.unwrap_or(a.rate.map_or(250.0, |r| (2e3 / r).max(50.0)));
+                if !(ack_ms.is_finite() && ack_ms > 0.0) {
+                    return Err(format!("--ack-timeout-ms {ack_ms}: must be positive").into());
+                }
+                let mut p = transport::TransportParams::new(&a.connect);
+                p.prefix = a.prefix.clone();
+                p.ack_timeout = std::time::Duration::from_secs_f64(ack_ms * 1e-3);
+                let robot = transport::ZenohRobot::connect(p).map_err(|e| format!("--connect: {e}"))?;
+                telemetry = Some(robot.telemetry()?);
+                Box::new(robot)
+            }
+        };
+        (Box::new(replay), robot, encoder, tactile, Drive::Arm)
+    };
     let mut tactile = tactile;
     let objects = encoder.objects();
     if !objects.contains(&tactile.tissue_object) && objects.iter().any(|o| o == "mucosa") {
@@ -211,6 +260,10 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
     let live = std::io::stderr().is_terminal() && !a.json;
     let mut last = Instant::now();
     builder = builder.on_frame(move |rec, p| {
+        if let Some(t) = &telemetry {
+            // Best effort: a viewer that is not there must not stop the loop.
+            let _ = t.publish(rec);
+        }
         let mode = rec.command.mode;
         if live && last.elapsed().as_secs_f64() >= 0.25 {
             last = Instant::now();
