@@ -152,7 +152,14 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
             let encoder = enc.as_mut().map(|e| e as &mut dyn SurfaceEncoder);
             grid::judge_cell(cell, a.controller, a.rate, a.min_seconds, seed, encoder)
         };
-        cells.par_iter().map(|c| judge(c).map_err(|e| format!("{}: {e}", c.label()))).collect::<Result<_, _>>()?
+        let label = |c: &GridCell, e: oct_control::Error| format!("{}: {e}", c.label());
+        if a.pipeline {
+            // One cell at a time: each pipeline runs its own threads, and its stages use the
+            // rayon pool, which a pipeline blocked inside a rayon task would starve.
+            cells.iter().map(|c| judge(c).map_err(|e| label(c, e))).collect::<Result<_, _>>()?
+        } else {
+            cells.par_iter().map(|c| judge(c).map_err(|e| label(c, e))).collect::<Result<_, _>>()?
+        }
     };
     let csv_path = out.join("grid.csv");
     oct_core::io::write_text(&csv_path, &grid::results_csv(&runs), oct_core::io::WriteMode::CreateNew)?;

@@ -15,6 +15,8 @@
 //! - [`Pipeline`]: the stages on their own threads, bounded queues, the drop policy, the
 //!   deadline and safe commands, and the counters of [`Summary`].
 //! - [`Recorder`]: the session folder written while it runs.
+//! - [`conformance`]: the suites a [`FrameSource`] and a [`Robot`] of yours should pass.
+//! - `transport` (feature `zenoh`): the robot (and a viewer) in another process.
 //!
 //! See `docs/pipeline.md` for the data flow, the threading and drop policy, the latency
 //! budget, the recording format and how to plug in an acquisition and a robot.
@@ -43,6 +45,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod conformance;
 pub mod error;
 pub mod pipeline;
 pub mod recorder;

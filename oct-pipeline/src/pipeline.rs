@@ -514,7 +514,10 @@ impl Pipeline<'_> {
     }
 
     /// Runs until the source ends (or `max_frames`), then finishes the recording and
-    /// returns the counters. A failed source, a robot error or a dead stage stops the loop
+    /// returns the counters. The control loop runs on the calling thread and waits on the
+    /// other stages; do not call it from inside a rayon task (the stabiliser and the
+    /// simulator's rendering use the rayon pool, which a blocked worker would starve): run
+    /// several pipelines from plain threads. A failed source, a robot error or a dead stage stops the loop
     /// with an error after no further command; the recording written so far is finished
     /// and kept.
     pub fn run(self) -> Result<Summary> {

@@ -66,6 +66,9 @@ impl Robot for DryRun {
     }
 
     fn apply(&mut self, command: &Command, _dt: f64) -> Result<()> {
+        for (name, v) in [("command.bending", command.bending), ("command.speed", command.speed)] {
+            crate::error::param(name, v, v.is_finite(), "must be finite")?;
+        }
         self.state.axial_position += self.state.axial_sensitivity * (command.bending - self.state.bending);
         self.state.bending = command.bending;
         Ok(())

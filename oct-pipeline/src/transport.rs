@@ -231,6 +231,9 @@ impl Robot for ZenohRobot {
     }
 
     fn apply(&mut self, command: &Command, dt: f64) -> Result<()> {
+        for (name, v) in [("command.bending", command.bending), ("command.speed", command.speed), ("dt", dt)] {
+            crate::error::param(name, v, v.is_finite(), "must be finite")?;
+        }
         self.seq += 1;
         let msg = CommandMessage {
             seq: self.seq,

@@ -491,3 +491,162 @@ fn memory_stays_flat_over_a_10000_frame_replay_with_recording() {
     }
     eprintln!("10 000 frames in {:.1} s, resident {at:?} KiB", started.elapsed().as_secs_f64());
 }
+
+mod conformance {
+    use super::*;
+    use oct_pipeline::conformance;
+    use oct_pipeline::{DryRun, FrameSource, RawFrame};
+
+    #[test]
+    fn our_sources_pass() {
+        let _g = MEMORY.read().unwrap_or_else(|e| e.into_inner());
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("s.npy");
+        let frames = ndarray::Array3::<f32>::from_shape_fn((5, 96, 48), |(k, i, z)| ((k + i + z) % 7) as f32 / 7.0);
+        npy::write(&file, frames.view().into_dyn(), WriteMode::CreateNew).unwrap();
+        let r = conformance::source(&mut Replay::open(&file).unwrap(), 100).unwrap();
+        assert_eq!((r.frames, r.ended), (5, true));
+        let r = conformance::source(&mut Replay::open(&file).unwrap().at_rate(500.0).unwrap(), 100).unwrap();
+        assert_eq!(r.frames, 5);
+
+        let (mut source, handle) = PushSource::new(8, Some(30.0)).unwrap();
+        for k in 0..3 {
+            handle.push(k as f64 / 30.0, Array2::from_elem((96, 48), 0.5)).unwrap();
+        }
+        drop(handle);
+        let r = conformance::source(&mut source, 100).unwrap();
+        assert_eq!((r.frames, r.ended), (3, true));
+
+        let (mut camera, mut robot) = sim::rig(sim::SimRigParams::new(table_4_2(6, 2))).unwrap();
+        // The lock-step camera renders a frame once the robot has taken the commands due.
+        let mut read = 0;
+        loop {
+            let r = conformance::source(&mut camera, 2).unwrap();
+            read += r.frames;
+            if r.ended {
+                break;
+            }
+            for _ in 0..r.frames {
+                let s = robot.state().unwrap();
+                robot.apply(&Command { bending: s.bending, speed: 0.0, mode: ControlMode::Hold }, 1.0 / 32.0).unwrap();
+            }
+        }
+        assert_eq!(read, 6);
+    }
+
+    #[test]
+    fn our_robots_pass() {
+        let _g = MEMORY.read().unwrap_or_else(|e| e.into_inner());
+        let (lo, hi) = (0.0, 90f64.to_radians());
+        let r = conformance::robot(&mut DryRun::new(0.6, 0.01), lo, hi, 1.0 / 32.0).unwrap();
+        assert_eq!(r.commands, 15);
+        conformance::robot(&mut sim::PlantRobot::new(table_4_2(1, 1)).unwrap(), lo, hi, 1.0 / 32.0).unwrap();
+        let (_camera, mut robot) = sim::rig(sim::SimRigParams::new(table_4_2(1, 1))).unwrap();
+        conformance::robot(&mut robot, lo, hi, 1.0 / 32.0).unwrap();
+        conformance::robot(&mut Ideal(0.6), lo, hi, 1.0 / 32.0).expect_err("Ideal takes a NaN target");
+    }
+
+    /// Repeats its first index.
+    struct Stuck(u64);
+
+    impl FrameSource for Stuck {
+        fn next_frame(&mut self) -> oct_pipeline::Result<Option<RawFrame>> {
+            self.0 += 1;
+            Ok((self.0 < 5).then(|| RawFrame { index: 0, time_s: 0.0, image: Array2::zeros((8, 8)), truth: None }))
+        }
+        fn frame_rate(&self) -> Option<f64> {
+            None
+        }
+        fn frame_size(&self) -> Option<(usize, usize)> {
+            Some((8, 8))
+        }
+        fn describe(&self) -> String {
+            "stuck".into()
+        }
+    }
+
+    /// Announces one size, delivers another, and comes back after its end.
+    struct Liar(u64);
+
+    impl FrameSource for Liar {
+        fn next_frame(&mut self) -> oct_pipeline::Result<Option<RawFrame>> {
+            self.0 += 1;
+            Ok((self.0 % 3 != 0).then(|| RawFrame {
+                index: self.0,
+                time_s: 0.0,
+                image: Array2::zeros((8, 9)),
+                truth: None,
+            }))
+        }
+        fn frame_rate(&self) -> Option<f64> {
+            None
+        }
+        fn frame_size(&self) -> Option<(usize, usize)> {
+            Some((8, 8))
+        }
+        fn describe(&self) -> String {
+            "liar".into()
+        }
+    }
+
+    /// Ends, then delivers again.
+    struct Zombie(u64);
+
+    impl FrameSource for Zombie {
+        fn next_frame(&mut self) -> oct_pipeline::Result<Option<RawFrame>> {
+            self.0 += 1;
+            Ok((self.0 != 3).then(|| RawFrame {
+                index: self.0,
+                time_s: self.0 as f64,
+                image: Array2::zeros((8, 8)),
+                truth: None,
+            }))
+        }
+        fn frame_rate(&self) -> Option<f64> {
+            Some(30.0)
+        }
+        fn frame_size(&self) -> Option<(usize, usize)> {
+            None
+        }
+        fn describe(&self) -> String {
+            "zombie".into()
+        }
+    }
+
+    /// Drifts under a hold.
+    struct Drifting(f64);
+
+    impl Robot for Drifting {
+        fn state(&mut self) -> oct_pipeline::Result<RobotState> {
+            Ok(RobotState { bending: self.0, axial_position: 0.0, axial_sensitivity: 0.01, compliance: 0.0 })
+        }
+        fn apply(&mut self, c: &Command, _dt: f64) -> oct_pipeline::Result<()> {
+            if !c.bending.is_finite() || !c.speed.is_finite() {
+                return Err(Error::InvalidParameter {
+                    name: "command",
+                    value: "NaN".into(),
+                    expected: "finite".into(),
+                });
+            }
+            self.0 = c.bending + 1e-3;
+            Ok(())
+        }
+        fn describe(&self) -> String {
+            "drifting".into()
+        }
+    }
+
+    #[test]
+    fn broken_implementations_fail() {
+        let e = conformance::source(&mut Stuck(0), 10).unwrap_err();
+        assert_eq!(e.check, "order", "{e:?}");
+        let e = conformance::source(&mut Liar(0), 10).unwrap_err();
+        assert_eq!(e.check, "size", "{e:?}");
+        let e = conformance::source(&mut Zombie(0), 10).unwrap_err();
+        assert_eq!(e.check, "end", "{e:?}");
+        let e = conformance::robot(&mut Drifting(0.5), 0.0, 1.5, 0.03).unwrap_err();
+        assert_eq!(e.check, "hold", "{e:?}");
+        let e = conformance::robot(&mut Ideal(0.5), 0.0, 1.5, 0.03).unwrap_err();
+        assert_eq!(e.check, "refusal", "{e:?}");
+    }
+}

@@ -415,7 +415,7 @@ impl<T: Element> StreamWriter<T> {
         let header = match &self.open_ended {
             Some((frame, len)) => {
                 let per: usize = frame.iter().product();
-                if self.written % per != 0 {
+                if !self.written.is_multiple_of(per) {
                     return Err(Error::ShapeMismatch {
                         what: "NPY stream elements (whole frames)",
                         expected: vec![self.written.div_ceil(per) * per],
