@@ -62,6 +62,10 @@ struct Args {
     /// classical encoder, threads in lock step) instead of the simulator's own loop.
     #[arg(long)]
     pipeline: bool,
+    /// Grid with `--pipeline`: which frame the encoder segments, `corrected` or `raw`
+    /// (default: the pipeline's).
+    #[arg(long)]
+    segment: Option<oct_pipeline::Segment>,
 }
 
 fn main() {
@@ -139,7 +143,9 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 }
                 return grid::judge_cell_with(cell, a.controller, a.rate, a.min_seconds, seed, |config, ctrl| {
                     let rig = oct_pipeline::sim::SimRigParams::new(config);
-                    let summary = oct_pipeline::sim::run_session(rig, ctrl, None, true).map_err(|e| {
+                    let mut p = oct_pipeline::PipelineParams::default();
+                    p.segment = a.segment.unwrap_or(p.segment);
+                    let summary = oct_pipeline::sim::run_session(rig, ctrl, None, true, p).map_err(|e| {
                         oct_control::Error::InvalidParameter {
                             name: "pipeline",
                             value: cell.label(),
@@ -168,7 +174,17 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
         runs.len(),
         a.controller.label(),
         if a.truth { "truth" } else { "classical" },
-        if a.pipeline { " through the pipeline (motor NURD, stabiliser)" } else { "" },
+        if a.pipeline {
+            format!(
+                " through the pipeline (motor NURD, stabiliser, segmenting the {} frame)",
+                match a.segment.unwrap_or_default() {
+                    oct_pipeline::Segment::Corrected => "corrected",
+                    oct_pipeline::Segment::Raw => "raw",
+                }
+            )
+        } else {
+            String::new()
+        },
         a.rate,
         if a.tuning { " (tuning cells)" } else { "" }
     );

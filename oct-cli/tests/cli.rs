@@ -113,12 +113,14 @@ fn the_loop_commands_a_robot_in_another_process_and_stops_when_it_dies() {
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["commands"], 16);
     assert!(robot.wait().unwrap().success(), "the robot ends after its idle time");
-    let seqs: Vec<u64> = logged(&log).iter().filter(|c| c["mode"] != "hold").map(|c| c["seq"].as_u64().unwrap()).collect();
+    let seqs: Vec<u64> =
+        logged(&log).iter().filter(|c| c["mode"] != "hold").map(|c| c["seq"].as_u64().unwrap()).collect();
     assert_eq!(seqs, (1..=16).collect::<Vec<_>>(), "every command arrived, in order");
 
     // 2. A robot that dies mid-session: the loop stops commanding it with a clear message.
     let stream = d.path().join("long.npy");
-    let frames = ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
+    let frames =
+        ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
     npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let log = d.path().join("commands2.jsonl");
@@ -154,7 +156,8 @@ fn the_loop_commands_a_robot_in_another_process_and_stops_when_it_dies() {
 fn a_robot_holds_on_its_own_when_the_loop_dies() {
     let d = tempfile::tempdir().unwrap();
     let stream = d.path().join("long.npy");
-    let frames = ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
+    let frames =
+        ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
     npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let log = d.path().join("commands.jsonl");

@@ -57,7 +57,7 @@ pub mod stats;
 pub mod transport;
 
 pub use error::{Error, Result};
-pub use pipeline::{FrameRecord, Outcome, Pipeline, PipelineBuilder, PipelineParams, Progress};
+pub use pipeline::{FrameRecord, Outcome, Pipeline, PipelineBuilder, PipelineParams, Progress, Segment};
 pub use recorder::Recorder;
 pub use robot::{DryRun, Robot};
 pub use source::{FrameSource, PushError, PushHandle, PushSource, RawFrame, Replay};

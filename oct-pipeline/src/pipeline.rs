@@ -37,6 +37,19 @@ use crate::robot::Robot;
 use crate::source::{FrameSource, RawFrame};
 use crate::stats::{ControlMetrics, Latency, Summary};
 
+/// Which frame the encoder segments when a stabiliser runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Segment {
+    /// The NURD-corrected frame (stabilise, then segment).
+    Corrected,
+    /// The raw frame; the corrected one still goes to the recording (and the en-face). The
+    /// tactile reading (the nearest distance, the contact arc as a fraction of the turn)
+    /// does not depend on the frame's rotation, and a wrong correction bends the contact
+    /// arc where the raw frame does not.
+    Raw,
+}
+
 /// How the loop runs. `Default` is what [`Pipeline::builder`] uses.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineParams {
@@ -58,6 +71,9 @@ pub struct PipelineParams {
     pub control_period: Option<f64>,
     /// Stop after this many frames (`None`: at the end of the source).
     pub max_frames: Option<u64>,
+    /// Which frame the encoder segments when a stabiliser runs. Default:
+    /// [`Segment::default`] (see `docs/pipeline.md` for the measurement behind it).
+    pub segment: Segment,
 }
 
 impl Default for PipelineParams {
@@ -69,6 +85,7 @@ impl Default for PipelineParams {
             filter_gates: (0.3, 0.15),
             control_period: None,
             max_frames: None,
+            segment: Segment::default(),
         }
     }
 }
@@ -90,6 +107,30 @@ pub enum Outcome {
     Failed,
     /// No result within the deadline at all: a safe command from the watchdog (no frame).
     Watchdog,
+}
+
+impl Default for Segment {
+    /// [`Segment::Raw`]: on the control grid's tuning cells (seed 101) through the pipeline
+    /// it met the target in 4 of 6 cells at 13.6 mN mean force, against 3 of 6 at 110.8 mN
+    /// segmenting the corrected frame (`scan-experiments --grid --tuning --pipeline
+    /// --segment raw|corrected`): under fast radial tissue motion the stabiliser's A-line
+    /// warp bends the contact arc.
+    fn default() -> Self {
+        Self::Raw
+    }
+}
+
+impl std::str::FromStr for Segment {
+    type Err = Error;
+
+    /// `corrected` or `raw`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "corrected" => Ok(Self::Corrected),
+            "raw" => Ok(Self::Raw),
+            _ => Err(Error::InvalidParameter { name: "segment", value: s.into(), expected: "corrected or raw".into() }),
+        }
+    }
 }
 
 impl Outcome {
@@ -340,7 +381,7 @@ struct Stabilised {
     frame: std::result::Result<Array2<f32>, String>,
     rotation: Option<(f32, f32)>,
     stabilise_s: Option<f64>,
-    /// The raw frame, kept when the recorder records raw frames.
+    /// The raw frame, kept when the encoder segments it or the recorder records it.
     raw: Option<Array2<f32>>,
 }
 
@@ -572,11 +613,12 @@ impl Pipeline<'_> {
             let (tx_s, rx_s) = mpsc::sync_channel::<Stabilised>(1);
             let q = queue.clone();
             let stab = stabilizer.as_mut();
-            let keep_raw = recorder.as_ref().is_some_and(Recorder::records_raw);
+            let segment_raw = params.segment == Segment::Raw && stab.is_some();
+            let keep_raw = segment_raw || recorder.as_ref().is_some_and(Recorder::records_raw);
             let stab_thread = scope.spawn(move || stabilise_stage(&q, stab, keep_raw, &tx_s));
             let (tx_e, rx_e) = mpsc::sync_channel::<Segmented>(1);
             let enc = encoder.as_mut();
-            let seg_thread = scope.spawn(move || segment_stage(&rx_s, enc, &tx_e));
+            let seg_thread = scope.spawn(move || segment_stage(&rx_s, enc, segment_raw, &tx_e));
             let mut ctx = Control {
                 filter: &mut filter,
                 controller: controller.as_mut(),
@@ -693,16 +735,22 @@ fn stabilise_stage(
     }
 }
 
-fn segment_stage(rx: &mpsc::Receiver<Stabilised>, encoder: &mut dyn SurfaceEncoder, tx: &mpsc::SyncSender<Segmented>) {
+fn segment_stage(
+    rx: &mpsc::Receiver<Stabilised>,
+    encoder: &mut dyn SurfaceEncoder,
+    segment_raw: bool,
+    tx: &mpsc::SyncSender<Segmented>,
+) {
     while let Ok(stab) = rx.recv() {
-        let (scored, secs) = match &stab.frame {
-            Ok(f) => {
+        let input = if segment_raw { stab.raw.as_ref() } else { stab.frame.as_ref().ok() };
+        let (scored, secs) = match input {
+            Some(f) => {
                 let t0 = Instant::now();
                 let r =
                     FrameView::new(f.view()).map_err(oct_acenet::Error::from).and_then(|v| encoder.encode_scored(v));
                 (Some(r.map_err(|e| format!("encoder: {e}"))), Some(t0.elapsed().as_secs_f64()))
             }
-            Err(_) => (None, None),
+            None => (None, None),
         };
         if tx.send(Segmented { stab, scored, segment_s: secs }).is_err() {
             return;
@@ -816,20 +864,21 @@ fn handle(c: &mut Control<'_, '_>, t: &mut Tally, item: Segmented) -> Result<()>
     }
     let late = c.deadline.is_some_and(|d| stab.arrival.elapsed() > d);
     let mut quality = None;
-    let mut error = None;
+    let mut error: Option<String>;
     let mut measured: Option<TactileState> = None;
     let mut surfaces = None;
-    let outcome = match (&stab.frame, scored) {
-        (Err(e), _) => {
-            error = Some(e.clone());
+    let outcome = match scored {
+        None => {
+            error = stab.frame.as_ref().err().cloned();
             Outcome::Failed
         }
-        (Ok(_), None) => Outcome::Failed,
-        (Ok(_), Some(Err(e))) => {
+        Some(Err(e)) => {
             error = Some(e);
             Outcome::Failed
         }
-        (Ok(_), Some(Ok(s))) => {
+        Some(Ok(s)) => {
+            // Segmenting the raw frame, a stabiliser error only costs the recording its row.
+            error = stab.frame.as_ref().err().cloned();
             quality = s.quality.map(|q| q.score);
             let reading = TactileState::from_surfaces(&s.surfaces, c.tactile);
             surfaces = Some(s.surfaces);

@@ -233,14 +233,14 @@ impl Robot for SimRobot {
 /// Runs one closed-loop session on the simulated rig: the default stabiliser (when
 /// `stabilise`), `encoder` (`None`: the classical encoder set up for the simulated catheter,
 /// reading `sheath` and `tissue`; a learned one reads `mucosa` when it has no `tissue`),
-/// `controller`, with [`PipelineParams::default`]. What `scan-sim` and the control grid run.
-///
-/// [`PipelineParams::default`]: crate::PipelineParams
+/// `controller`, with `pipeline` (`PipelineParams::default()` is what `scan-sim` and the
+/// control grid run).
 pub fn run_session(
     params: SimRigParams,
     controller: Box<dyn oct_control::ContactController>,
     encoder: Option<Box<dyn oct_acenet::SurfaceEncoder>>,
     stabilise: bool,
+    pipeline: crate::PipelineParams,
 ) -> Result<crate::Summary> {
     let (camera, robot) = rig(params)?;
     let mut tactile = camera.tactile_params();
@@ -252,7 +252,8 @@ pub fn run_session(
     if !objects.contains(&tactile.tissue_object) && objects.iter().any(|o| o == "mucosa") {
         tactile.tissue_object = "mucosa".into();
     }
-    let mut b = crate::Pipeline::builder(Box::new(camera), encoder, tactile, controller, Box::new(robot));
+    let mut b =
+        crate::Pipeline::builder(Box::new(camera), encoder, tactile, controller, Box::new(robot)).params(pipeline);
     if stabilise {
         b = b.stabilizer(oct_denurd::Stabilizer::builder().build()?);
     }

@@ -167,9 +167,30 @@ fn closed_loop_through_stabiliser_and_encoder_keeps_the_tissue_in_view() {
     let m = summary.control_metrics.expect("the simulator knows the truth");
     assert_eq!((summary.frames_in, summary.commands), (480, 480));
     assert_eq!(summary.dropped, 0, "the lock-step simulator never falls behind");
-    // Measured 0.998 visible at 3.0 mN (docs/pipeline.md); the target is >= 0.95 at <= 50 mN.
+    // The target is >= 0.95 visible at <= 50 mN (measured: docs/pipeline.md).
     assert!(m.visible_rate >= 0.95, "visible {}", m.visible_rate);
     assert!(m.force_mean_mn <= 50.0, "force {} mN", m.force_mean_mn);
+}
+
+/// Fast radial motion (10 mm/s over 18 mm, 40 kPa; one of the held-out conditions of the
+/// control issue): segmenting the raw frame (the default) keeps the force low where
+/// segmenting the corrected frame pressed at over 100 mN (the stabiliser's A-line warp
+/// bent the contact arc; docs/pipeline.md).
+#[test]
+fn segmenting_the_raw_frame_keeps_the_force_low_under_fast_radial_motion() {
+    let _g = MEMORY.read().unwrap_or_else(|e| e.into_inner());
+    let motion = Motion::Trapezoid { range: 18e-3, speed: 10e-3, dwell: 0.0 };
+    let mut p = SimParams::thesis(PhantomParams::with_modulus(40e3, motion), 800, 1);
+    p.frame_rate = 32.0;
+    let run = |segment| {
+        let params = oct_pipeline::PipelineParams { segment, ..Default::default() };
+        let s = sim::run_session(sim::SimRigParams::new(p.clone()), controller(&p), None, true, params).unwrap();
+        s.control_metrics.unwrap()
+    };
+    assert_eq!(oct_pipeline::PipelineParams::default().segment, oct_pipeline::Segment::Raw);
+    let raw = run(oct_pipeline::Segment::Raw);
+    eprintln!("raw: visible {:.3} at {:.1} mN", raw.visible_rate, raw.force_mean_mn);
+    assert!(raw.visible_rate >= 0.93 && raw.force_mean_mn <= 20.0, "{raw:?}");
 }
 
 #[test]

@@ -87,6 +87,10 @@ struct Args {
     /// No NURD correction (frames go to the encoder as they come).
     #[arg(long)]
     no_stabilizer: bool,
+    /// Which frame the encoder segments when the stabiliser runs: `corrected` or `raw`
+    /// (the corrected one is still recorded); default the pipeline's (`docs/pipeline.md`).
+    #[arg(long)]
+    segment: Option<oct_pipeline::Segment>,
     /// Frame rate (Hz): the simulator's (default the controller's own, 32 Hz for `tracking`),
     /// or the replay's pace (default: as fast as possible, control period 1/32 s).
     #[arg(long)]
@@ -247,6 +251,7 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         min_quality: a.min_quality,
         control_period: Some(1.0 / rate),
         max_frames: a.frames.map(|f| f as u64),
+        segment: a.segment.unwrap_or_default(),
         ..Default::default()
     };
     let mut builder = Pipeline::builder(source, encoder, tactile, controller, robot).params(params);
