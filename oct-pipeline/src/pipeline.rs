@@ -391,7 +391,7 @@ struct Segmented {
     segment_s: Option<f64>,
 }
 
-type FrameCallback<'a> = Box<dyn FnMut(&FrameRecord, &Progress) + 'a>;
+type FrameCallback<'a> = Box<dyn FnMut(&FrameRecord, &Progress) + Send + 'a>;
 
 /// Builds a [`Pipeline`].
 pub struct PipelineBuilder<'a> {
@@ -428,7 +428,7 @@ impl<'a> PipelineBuilder<'a> {
 
     /// Called on the control thread after every command, with the frame's record and the
     /// running counters (a status line, a live plot). Keep it short: it is inside the loop.
-    pub fn on_frame(mut self, f: impl FnMut(&FrameRecord, &Progress) + 'a) -> Self {
+    pub fn on_frame(mut self, f: impl FnMut(&FrameRecord, &Progress) + Send + 'a) -> Self {
         self.on_frame = Some(Box::new(f));
         self
     }

@@ -134,6 +134,21 @@ impl ToPyErr for oct_control::Error {
     }
 }
 
+impl ToPyErr for oct_pipeline::Error {
+    fn kind(&self) -> Kind {
+        use oct_pipeline::Error as E;
+        match self {
+            E::Core(c) => core_kind(c),
+            E::Denurd(d) => d.kind(),
+            E::Encoder(a) => acenet_kind(a),
+            E::Control(c) => c.kind(),
+            E::InvalidParameter { .. } => Kind::Value,
+            E::Io { .. } => Kind::Os,
+            _ => Kind::Other,
+        }
+    }
+}
+
 /// `result.py()?`: a crate result as a Python result.
 pub trait PyResultExt<T> {
     /// The value, or the error as its Python exception.

@@ -22,6 +22,7 @@
 mod convert;
 mod errors;
 mod io;
+mod pipeline;
 mod robot;
 mod segment;
 mod sim;
@@ -46,5 +47,6 @@ fn endoscopic_oct(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(io::scan_convert, m)?)?;
     m.add_class::<robot::ContinuumModel>()?;
     m.add_class::<robot::ContactController>()?;
+    m.add_class::<pipeline::Pipeline>()?;
     Ok(())
 }
