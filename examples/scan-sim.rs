@@ -110,6 +110,9 @@ struct Args {
     /// `pipeline` (the live loop, the default) or `direct` (the simulator's own loop).
     #[arg(long, value_enum, default_value_t = Through::Pipeline)]
     through: Through,
+    /// With the pipeline: which frame the encoder segments, `raw` (the default) or `corrected`.
+    #[arg(long)]
+    segment: Option<oct_pipeline::Segment>,
 }
 
 fn main() {
@@ -213,7 +216,9 @@ fn through_pipeline(
     let mut rows = String::from(
         "time_s,tissue_mm,force_mN,true_ratio,measured_ratio,true_gap_mm,bending_deg,mode,outcome,latency_ms\n",
     );
+    let params = oct_pipeline::PipelineParams { segment: a.segment.unwrap_or_default(), ..Default::default() };
     let mut b = Pipeline::builder(Box::new(camera), encoder, tactile, controller, Box::new(robot))
+        .params(params)
         .stabilizer(oct_denurd::Stabilizer::builder().build()?);
     if let Some(dir) = &a.out {
         b = b.recorder(Recorder::create(dir)?.with_raw());

@@ -73,7 +73,8 @@ pub fn session_figure(dir: &Path, out: &Path) -> AnyResult {
     let corrected = enface(&dir.join("corrected.npy"), &start, 240)?;
 
     let mut c = Canvas::new(1400, 1000, WHITE);
-    c.text(20.0, 10.0, &format!("pipeline session {}", dir.display()), BLACK, 2);
+    let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+    c.text(20.0, 10.0, &format!("pipeline session {name}"), BLACK, 2);
     let (ew, eh) = (420usize, 240usize);
     for (k, (title, img)) in
         [("EN FACE, RAW (MOTOR NURD)", &raw), ("EN FACE, CORRECTED", &corrected)].into_iter().enumerate()
@@ -91,7 +92,12 @@ pub fn session_figure(dir: &Path, out: &Path) -> AnyResult {
         && s.dim().0 > 0
     {
         let k = s.dim().0 / 2;
-        let mut r = npy::FrameReader::open(dir.join("corrected.npy"))?;
+        // The surfaces belong to the frame the encoder saw.
+        let seen = match manifest["session"]["segmented"].as_str() {
+            Some("raw") if dir.join("raw.npy").exists() => "raw",
+            _ => "corrected",
+        };
+        let mut r = npy::FrameReader::open(dir.join(format!("{seen}.npy")))?;
         let mut frame = None;
         while let Some(f) = r.next_frame()? {
             if r.position() - 1 == k {
@@ -102,7 +108,8 @@ pub fn session_figure(dir: &Path, out: &Path) -> AnyResult {
         if let Some(f) = frame {
             let (n, d) = f.dim();
             let (x, y, w, h) = (960.0, 62.0, 400usize, 240usize);
-            c.text(x, 44.0, &format!("B-SCAN {k} (POLAR), SHEATH RED, TISSUE GREEN"), BLACK, 1);
+            let title = format!("B-SCAN {k} ({}, POLAR), SHEATH RED, TISSUE GREEN", seen.to_uppercase());
+            c.text(x, 44.0, &title, BLACK, 1);
             blit(&mut c, &f.t().to_owned(), x, y, w, h);
             let objects = s.dim().1;
             for (o, col) in [(0usize, [230u8, 40, 40]), (1, [40, 220, 60])] {

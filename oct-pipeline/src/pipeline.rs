@@ -585,6 +585,10 @@ impl Pipeline<'_> {
                 control_period_s: dt,
                 deadline_s: deadline.map(|d| d.as_secs_f64()),
                 stabilised: stabilizer.is_some(),
+                segmented: match (stabilizer.is_some(), params.segment) {
+                    (true, Segment::Corrected) => "corrected",
+                    _ => "raw",
+                },
             })?;
         }
         let queue = Arc::new(DropQueue::new(params.queue));

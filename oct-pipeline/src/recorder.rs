@@ -6,8 +6,9 @@
 //! DIR/frames.jsonl    one FrameRecord per line: outcome, quality, tactile reading, robot
 //!                     state, command, timings, truth (simulator)
 //! DIR/corrected.npy   the corrected stream (frames, n_alines, depth) f32, streamed
-//! DIR/surfaces.npy    per corrected frame (frames, objects, 3, n_alines) f32: upper, lower,
-//!                     presence; NaN where the segmentation failed
+//! DIR/surfaces.npy    per corrected row (frames, objects, 3, n_alines) f32: upper, lower,
+//!                     presence of the frame the encoder saw (the raw one by default:
+//!                     `session.segmented`); NaN where the segmentation failed
 //! DIR/raw.npy         with Recorder::with_raw: the raw frame of each corrected row
 //! ```
 //!
@@ -56,6 +57,9 @@ pub struct SessionInfo {
     pub deadline_s: Option<f64>,
     /// Whether a stabiliser ran.
     pub stabilised: bool,
+    /// Which frame the encoder segmented: `corrected` or `raw` (so `surfaces.npy` belongs
+    /// to `corrected.npy`'s rows or to `raw.npy`'s).
+    pub segmented: &'static str,
 }
 
 #[derive(Serialize)]

@@ -53,9 +53,10 @@ impl SimRigParams {
 
 struct Shared {
     plant: Plant,
-    /// Frames rendered and commands taken.
+    /// Frames rendered and commands taken, and the frames the camera will render.
     rendered: u64,
     applied: u64,
+    frames: u64,
     /// The camera or the robot has gone: the other stops waiting.
     closed: bool,
 }
@@ -81,7 +82,7 @@ pub fn rig(params: SimRigParams) -> Result<(SimCamera, SimRobot)> {
     let aline_rate = n as f64 * params.sim.frame_rate;
     let motor = MotorWarps::new(params.nurd.clone(), n, aline_rate, params.sim.seed ^ 0x6D6F_746F)?;
     let rig = Arc::new(Rig {
-        state: Mutex::new(Shared { plant, rendered: 0, applied: 0, closed: false }),
+        state: Mutex::new(Shared { plant, rendered: 0, applied: 0, frames: params.sim.frames as u64, closed: false }),
         cond: Condvar::new(),
     });
     let camera = SimCamera {
@@ -95,7 +96,7 @@ pub fn rig(params: SimRigParams) -> Result<(SimCamera, SimRobot)> {
         size: (n, d),
         start: None,
     };
-    let robot = SimRobot { rig, drive: params.sim.drive };
+    let robot = SimRobot { rig, drive: params.sim.drive, in_flight: params.in_flight as u64, wait: params.wait };
     Ok((camera, robot))
 }
 
@@ -160,6 +161,7 @@ impl FrameSource for SimCamera {
         let (truth, image) = s.plant.next_frame()?;
         s.rendered += 1;
         drop(s);
+        self.rig.cond.notify_all();
         let raw = warp::apply(image.view(), &self.motor.next_warp()?)?;
         if self.realtime {
             let start = *self.start.get_or_insert_with(Instant::now);
@@ -199,9 +201,16 @@ impl FrameSource for SimCamera {
 
 /// The simulated robot: the plant's controlled bending (arm or endoscope, as
 /// `SimParams::drive` says) under the commands it is given.
+///
+/// In lock step the state a command is computed from is the plant's right after the frame
+/// `in_flight - 1` periods after the command's own frame (the moment the command takes
+/// effect): [`Robot::state`] waits for the camera to get there, so a run does not depend on
+/// how the threads were scheduled.
 pub struct SimRobot {
     rig: Arc<Rig>,
     drive: oct_control::sim::Drive,
+    in_flight: u64,
+    wait: Duration,
 }
 
 impl Drop for SimRobot {
@@ -213,7 +222,26 @@ impl Drop for SimRobot {
 
 impl Robot for SimRobot {
     fn state(&mut self) -> Result<RobotState> {
-        Ok(self.rig.lock().plant.robot_state()?)
+        let mut s = self.rig.lock();
+        // The next command belongs to frame `applied`; it takes effect when the camera
+        // renders frame `applied + in_flight`, so it sees the plant after the frame before
+        // that one: `applied + in_flight` frames rendered.
+        let due = s.applied + self.in_flight;
+        let deadline = Instant::now() + self.wait;
+        while s.rendered < due.min(s.frames) && !s.closed {
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(Error::Robot {
+                    frame: s.applied,
+                    message: format!(
+                        "the simulated camera rendered no frame for {:.1} s ({due} frames needed)",
+                        self.wait.as_secs_f64()
+                    ),
+                });
+            }
+            s = self.rig.cond.wait_timeout(s, deadline - now).unwrap_or_else(|e| e.into_inner()).0;
+        }
+        Ok(s.plant.robot_state()?)
     }
 
     fn apply(&mut self, command: &Command, dt: f64) -> Result<()> {

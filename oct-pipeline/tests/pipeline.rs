@@ -196,7 +196,7 @@ fn segmenting_the_raw_frame_keeps_the_force_low_under_fast_radial_motion() {
 #[test]
 fn the_simulated_loop_is_deterministic() {
     let _g = MEMORY.read().unwrap_or_else(|e| e.into_inner());
-    let run = || run_sim(60, PipelineParams::default(), |e| Box::new(e), None);
+    let run = || run_sim(200, PipelineParams::default(), |e| Box::new(e), None);
     let (a, _, ca) = run();
     let (b, _, cb) = run();
     assert_eq!(ca, cb, "same commands in the same order");
@@ -228,25 +228,39 @@ fn a_late_result_is_not_acted_on() {
 #[test]
 fn a_stuck_stage_gets_a_safe_command_every_deadline() {
     let _g = MEMORY.read().unwrap_or_else(|e| e.into_inner());
-    let params = PipelineParams { deadline: Some(0.02), ..Default::default() };
-    let (summary, records, commands) = run_sim(
-        20,
-        params,
-        |e| {
-            let mut f = Faulty::new(e);
-            f.sleep = Box::new(|k| if k == 5 { Duration::from_millis(400) } else { Duration::ZERO });
-            Box::new(f)
-        },
-        None,
-    );
-    summary.unwrap();
+    // A live acquisition (frames pushed at 100 Hz) and a robot that answers at once.
+    let (frames, tactile) = plant_frames(20);
+    let (source, handle) = PushSource::new(64, Some(100.0)).unwrap();
+    let plant = Plant::new(table_4_2(1, 5)).unwrap();
+    let mut enc = Faulty::new(plant.classical_encoder().unwrap());
+    enc.sleep = Box::new(|k| if k == 5 { Duration::from_millis(400) } else { Duration::ZERO });
+    let pusher = std::thread::spawn(move || {
+        for (k, f) in frames.into_iter().enumerate() {
+            let _ = handle.push(k as f64 / 100.0, f);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    });
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let robot = Logged { inner: Ideal(39f64.to_radians()), log: log.clone(), fail_after: None };
+    let mut records = Vec::new();
+    Pipeline::builder(Box::new(source), Box::new(enc), tactile, controller(&table_4_2(1, 5)), Box::new(robot))
+        .params(PipelineParams { deadline: Some(0.02), ..Default::default() })
+        .on_frame(|r, _| records.push(r.clone()))
+        .build()
+        .unwrap()
+        .run()
+        .unwrap();
+    pusher.join().unwrap();
+    let commands = log.lock().unwrap().clone();
     let watchdog = records.iter().filter(|r| r.outcome == Outcome::Watchdog).count();
     // 400 ms stuck at a 20 ms deadline: one safe command per deadline (scheduling allows
     // half of them to be lost).
     assert!(watchdog >= 10, "{watchdog} watchdog commands");
-    let first = records.iter().position(|r| r.outcome == Outcome::Watchdog).unwrap();
-    let held = &commands[first..first + watchdog];
-    assert!(held.iter().all(is_safe), "{held:?}");
+    for (r, c) in records.iter().zip(&commands) {
+        if r.outcome == Outcome::Watchdog {
+            assert!(is_safe(c), "{c:?}");
+        }
+    }
 }
 
 #[test]
@@ -562,8 +576,12 @@ mod conformance {
         let r = conformance::robot(&mut DryRun::new(0.6, 0.01), lo, hi, 1.0 / 32.0).unwrap();
         assert_eq!(r.commands, 15);
         conformance::robot(&mut sim::PlantRobot::new(table_4_2(1, 1)).unwrap(), lo, hi, 1.0 / 32.0).unwrap();
-        let (_camera, mut robot) = sim::rig(sim::SimRigParams::new(table_4_2(1, 1))).unwrap();
+        // The lock-step robot answers once its camera has rendered the frames due.
+        let (mut camera, mut robot) = sim::rig(sim::SimRigParams::new(table_4_2(100, 1))).unwrap();
+        let frames = std::thread::spawn(move || while let Ok(Some(_)) = camera.next_frame() {});
         conformance::robot(&mut robot, lo, hi, 1.0 / 32.0).unwrap();
+        drop(robot);
+        frames.join().unwrap();
         conformance::robot(&mut Ideal(0.6), lo, hi, 1.0 / 32.0).expect_err("Ideal takes a NaN target");
     }
 
