@@ -8,7 +8,7 @@ overwrite); other failures raise :class:`OctError`. The work runs with the GIL r
 """
 
 from os import PathLike
-from typing import Literal, Optional, Sequence, Tuple, TypedDict, Union, overload
+from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, TypedDict, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -274,3 +274,35 @@ class ContactController:
     @property
     def limits(self) -> Tuple[float, float, float]:
         """``(min_bending, max_bending, max_speed)``."""
+
+class Pipeline:
+    """The live loop: frames -> NURD correction -> segmentation -> tactile state -> contact
+    controller -> robot, on its own threads (docs/pipeline.md).
+
+    source: "sim" (the closed-loop simulator with the catheter's motor NURD, in lock step) or
+    a stream file / recording folder to replay (commands to a dry-run robot); controller: a
+    name of oct_control::spec ("tracking", "thesis", "fixed:39", ...); frames: to simulate
+    (650) or at most to replay; rate: Hz (the controller's own for the simulator; a replay is
+    paced at it when given); segment: "raw" (the default) or "corrected"; tissue_speed mm/s,
+    tissue_range mm, tissue_modulus kPa: the simulated phantom (the thesis' Table 4.2
+    condition by default); record: a new folder for the session's recording."""
+
+    def __init__(
+        self,
+        source: str = "sim",
+        controller: str = "tracking",
+        frames: Optional[int] = None,
+        rate: Optional[float] = None,
+        segment: Literal["raw", "corrected"] = "raw",
+        stabilise: bool = True,
+        tissue_speed: float = 3.6,
+        tissue_range: float = 12.0,
+        tissue_modulus: float = 26.25,
+        seed: int = 1,
+        record: Optional[Union[str, PathLike[str]]] = None,
+    ) -> None: ...
+    def run(self, on_frame: Optional[Callable[[Dict[str, Any]], Any]] = None) -> Dict[str, Any]:
+        """Runs the session once (GIL released; taken back for each callback, which gets one
+        frame's record: outcome, quality, tactile, robot, command, timings, truth) and returns
+        the summary (frames, fps, latencies in ms, control metrics). A callback's exception
+        is raised here after the run."""
