@@ -94,6 +94,24 @@ fn start_robot(endpoint: &str, log: &std::path::Path, idle_s: &str) -> std::proc
     child
 }
 
+/// A 400-frame stream of 128 x 96 (13 s at 30 Hz), for sessions to interrupt.
+fn long_stream(dir: &std::path::Path) -> std::path::PathBuf {
+    let stream = dir.join("long.npy");
+    let frames =
+        ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
+    npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
+    stream
+}
+
+/// Waits until the robot's log holds `n` commands (at most 30 s).
+fn wait_for_commands(log: &std::path::Path, n: usize) {
+    let start = std::time::Instant::now();
+    while logged(log).len() < n {
+        assert!(start.elapsed().as_secs() < 30, "no commands reached the robot");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 fn logged(log: &std::path::Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(log).unwrap_or_default().lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
 }
@@ -118,10 +136,7 @@ fn the_loop_commands_a_robot_in_another_process_and_stops_when_it_dies() {
     assert_eq!(seqs, (1..=16).collect::<Vec<_>>(), "every command arrived, in order");
 
     // 2. A robot that dies mid-session: the loop stops commanding it with a clear message.
-    let stream = d.path().join("long.npy");
-    let frames =
-        ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
-    npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
+    let stream = long_stream(d.path());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let log = d.path().join("commands2.jsonl");
     let mut robot = start_robot(&endpoint, &log, "30");
@@ -132,11 +147,7 @@ fn the_loop_commands_a_robot_in_another_process_and_stops_when_it_dies() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let start = std::time::Instant::now();
-    while logged(&log).len() < 10 {
-        assert!(start.elapsed().as_secs() < 30, "no commands reached the robot");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for_commands(&log, 10);
     robot.kill().unwrap();
     robot.wait().unwrap();
     let killed_at = std::time::Instant::now();
@@ -155,10 +166,7 @@ fn the_loop_commands_a_robot_in_another_process_and_stops_when_it_dies() {
 #[test]
 fn a_robot_holds_on_its_own_when_the_loop_dies() {
     let d = tempfile::tempdir().unwrap();
-    let stream = d.path().join("long.npy");
-    let frames =
-        ndarray::Array3::<u8>::from_shape_fn((400, 128, 96), |(k, i, z)| ((i * 5 + z * 3 + k) % 180) as u8 + 30);
-    npy::write(&stream, frames.view().into_dyn(), oct_core::io::WriteMode::CreateNew).unwrap();
+    let stream = long_stream(d.path());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let log = d.path().join("commands.jsonl");
     let mut robot = start_robot(&endpoint, &log, "1");
@@ -168,11 +176,7 @@ fn a_robot_holds_on_its_own_when_the_loop_dies() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let start = std::time::Instant::now();
-    while logged(&log).len() < 10 {
-        assert!(start.elapsed().as_secs() < 30, "no commands reached the robot");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for_commands(&log, 10);
     run.kill().unwrap();
     run.wait().unwrap();
     assert!(robot.wait().unwrap().success());

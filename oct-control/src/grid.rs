@@ -247,6 +247,18 @@ impl Grid {
     }
 }
 
+/// Refuses a non-positive rate or a negative duration.
+fn check_run(rate: f64, min_seconds: f64) -> Result<()> {
+    if rate.is_nan() || rate <= 0.0 || min_seconds.is_nan() || min_seconds < 0.0 {
+        return Err(Error::InvalidParameter {
+            name: "rate / min_seconds",
+            value: format!("{rate} / {min_seconds}"),
+            expected: "the rate must be positive (Hz) and the duration >= 0 (s)".into(),
+        });
+    }
+    Ok(())
+}
+
 /// Runs one cell with `controller` and `encoder` (`None`: the true surfaces).
 pub fn run_cell(
     cell: &GridCell,
@@ -256,13 +268,7 @@ pub fn run_cell(
     controller: &mut dyn ContactController,
     encoder: Option<&mut dyn SurfaceEncoder>,
 ) -> Result<SimMetrics> {
-    if rate.is_nan() || rate <= 0.0 || min_seconds.is_nan() || min_seconds < 0.0 {
-        return Err(Error::InvalidParameter {
-            name: "rate / min_seconds",
-            value: format!("{rate} / {min_seconds}"),
-            expected: "the rate must be positive (Hz) and the duration >= 0 (s)".into(),
-        });
-    }
+    check_run(rate, min_seconds)?;
     let sim = Simulator::new(cell.config(rate, min_seconds, seed))?;
     Ok(sim.run(controller, encoder)?.metrics)
 }
@@ -335,13 +341,7 @@ pub fn judge_cell_with(
     seed: u64,
     run: impl FnOnce(SimParams, Box<dyn ContactController>) -> Result<SimMetrics>,
 ) -> Result<CellResult> {
-    if rate.is_nan() || rate <= 0.0 || min_seconds.is_nan() || min_seconds < 0.0 {
-        return Err(Error::InvalidParameter {
-            name: "rate / min_seconds",
-            value: format!("{rate} / {min_seconds}"),
-            expected: "the rate must be positive (Hz) and the duration >= 0 (s)".into(),
-        });
-    }
+    check_run(rate, min_seconds)?;
     let ctrl = controller.build(cell.drive, 1.0 / rate, &[])?;
     let metrics = run(cell.config(rate, min_seconds, seed), ctrl)?;
     let mut fixed = Vec::new();

@@ -374,6 +374,35 @@ pub struct FrameLog {
     pub quality: Option<f32>,
 }
 
+impl FrameLog {
+    /// The log of a frame from the plant's truth and what the perception measured
+    /// (`None`: nothing, the segmentation failed or was not trusted).
+    pub fn from_truth(
+        truth: &PlantTruth,
+        measured: Option<&TactileState>,
+        mode: ControlMode,
+        control_seconds: f64,
+        perception_seconds: f64,
+        quality: Option<f32>,
+    ) -> Self {
+        Self {
+            time: truth.time,
+            tissue_displacement: truth.tissue_displacement,
+            force: truth.force,
+            true_ratio: truth.true_ratio,
+            true_gap: truth.true_gap,
+            measured_ratio: measured.map_or(0.0, |m| m.contact_ratio),
+            measured_distance: measured.map_or(f64::INFINITY, |m| m.min_distance),
+            bending: truth.bending,
+            translation: truth.translation,
+            mode,
+            control_seconds,
+            perception_seconds,
+            quality,
+        }
+    }
+}
+
 /// A kept B-scan with what the encoder found.
 #[derive(Debug, Clone)]
 pub struct KeptFrame {
@@ -999,21 +1028,7 @@ impl Simulator {
         self.pending.push(Pending { at: self.plant.time + self.plant.config.latency, estimate });
         control_seconds += t1.elapsed().as_secs_f64();
 
-        let log = FrameLog {
-            time: truth.time,
-            tissue_displacement: truth.tissue_displacement,
-            force: truth.force,
-            true_ratio: truth.true_ratio,
-            true_gap: truth.true_gap,
-            measured_ratio: measured.as_ref().map_or(0.0, |m| m.contact_ratio),
-            measured_distance: measured.as_ref().map_or(f64::INFINITY, |m| m.min_distance),
-            bending: truth.bending,
-            translation: truth.translation,
-            mode,
-            control_seconds,
-            perception_seconds,
-            quality,
-        };
+        let log = FrameLog::from_truth(&truth, measured.as_ref(), mode, control_seconds, perception_seconds, quality);
         self.plant.frame += 1;
         Ok((log, kept, enface_row))
     }

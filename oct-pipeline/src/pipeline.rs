@@ -934,21 +934,8 @@ fn handle(c: &mut Control<'_, '_>, t: &mut Tally, item: Segmented) -> Result<()>
     t.control.add(control_s);
     if let Some(truth) = stab.truth {
         let sum = t.truth.get_or_insert_with(|| MetricsSum::new(c.visible_gap));
-        sum.add(&FrameLog {
-            time: truth.time,
-            tissue_displacement: truth.tissue_displacement,
-            force: truth.force,
-            true_ratio: truth.true_ratio,
-            true_gap: truth.true_gap,
-            measured_ratio: measured.as_ref().map_or(0.0, |m| m.contact_ratio),
-            measured_distance: measured.as_ref().map_or(f64::INFINITY, |m| m.min_distance),
-            bending: truth.bending,
-            translation: truth.translation,
-            mode: command.mode,
-            control_seconds: control_s,
-            perception_seconds: stab.stabilise_s.unwrap_or(0.0) + segment_s.unwrap_or(0.0),
-            quality,
-        });
+        let perception_s = stab.stabilise_s.unwrap_or(0.0) + segment_s.unwrap_or(0.0);
+        sum.add(&FrameLog::from_truth(&truth, measured.as_ref(), command.mode, control_s, perception_s, quality));
         t.force_max = t.force_max.max(truth.force);
     }
     let corrected_row = stab.frame.as_ref().ok().map(|_| {

@@ -610,7 +610,7 @@ mod conformance {
     impl FrameSource for Liar {
         fn next_frame(&mut self) -> oct_pipeline::Result<Option<RawFrame>> {
             self.0 += 1;
-            Ok((self.0 % 3 != 0).then(|| RawFrame {
+            Ok((!self.0.is_multiple_of(3)).then(|| RawFrame {
                 index: self.0,
                 time_s: 0.0,
                 image: Array2::zeros((8, 9)),
