@@ -107,3 +107,46 @@ fn synth_refuses_absurd_counts_and_existing_outputs_at_once() {
     assert_eq!(std::fs::read(d.path().join("truth.npy")).unwrap(), b"precious");
     assert!(!d.path().join("v.npy").exists(), "no stream was started");
 }
+
+fn oct_run(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_oct-run"), args)
+}
+
+#[test]
+fn run_refuses_bad_sources_settings_and_recordings() {
+    let d = tempfile::tempdir().unwrap();
+    assert_refused(&oct_run(&["--source", &s(&d, "missing.npy")]), &["--source", "missing.npy"]);
+    std::fs::write(d.path().join("notes.txt"), b"x").unwrap();
+    assert_refused(&oct_run(&["--source", &s(&d, "notes.txt")]), &["--source", ".npy"]);
+    assert_refused(&oct_run(&["--frames", "0"]), &["frames"]);
+    assert_refused(&oct_run(&["--rate=-1"]), &["--rate"]);
+    assert_refused(&oct_run(&["--image", "10x10"]), &["--image", "832x512"]);
+    assert_refused(&oct_run(&["--segment", "sideways"]), &["segment", "corrected or raw"]);
+    assert_refused(&oct_run(&["--controller", "nonsense"]), &["controller"]);
+    assert_refused(&oct_run(&["--robot", "zenoh"]), &["--robot zenoh", "replay a file"]);
+    // A recording is never written over another.
+    std::fs::create_dir(d.path().join("rec")).unwrap();
+    std::fs::write(d.path().join("rec/keep.txt"), b"mine").unwrap();
+    assert_refused(&oct_run(&["--frames", "5", "--record", &s(&d, "rec")]), &["--record"]);
+    assert_eq!(std::fs::read(d.path().join("rec/keep.txt")).unwrap(), b"mine");
+    // A robot that is not there: a clear error naming the endpoint, not a hang.
+    write_stream(&d.path().join("ok.npy"), &[3, 96, 64]);
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    assert_refused(
+        &oct_run(&["--source", &s(&d, "ok.npy"), "--robot", "zenoh", "--connect", &endpoint]),
+        &["--connect", &endpoint],
+    );
+    assert_refused(&oct_run(&["--source", &s(&d, "ok.npy"), "--robot", "zenoh", "--connect", "udp/x"]), &["endpoint"]);
+}
+
+#[test]
+fn robot_refuses_bad_settings() {
+    let d = tempfile::tempdir().unwrap();
+    let robot = env!("CARGO_BIN_EXE_oct-robot");
+    assert_refused(&run(robot, &["--rate", "0"]), &["--rate"]);
+    assert_refused(&run(robot, &["--listen", "somewhere"]), &["endpoint", "tcp/HOST:PORT"]);
+    std::fs::write(d.path().join("log.jsonl"), b"mine").unwrap();
+    assert_refused(&run(robot, &["--log", &s(&d, "log.jsonl")]), &["--log"]);
+    assert_eq!(std::fs::read(d.path().join("log.jsonl")).unwrap(), b"mine");
+}

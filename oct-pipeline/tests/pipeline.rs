@@ -553,20 +553,17 @@ mod conformance {
         assert_eq!((r.frames, r.ended), (3, true));
 
         let (mut camera, mut robot) = sim::rig(sim::SimRigParams::new(table_4_2(6, 2))).unwrap();
-        // The lock-step camera renders a frame once the robot has taken the commands due.
-        let mut read = 0;
-        loop {
-            let r = conformance::source(&mut camera, 2).unwrap();
-            read += r.frames;
-            if r.ended {
-                break;
-            }
-            for _ in 0..r.frames {
+        // The lock-step camera renders a frame once the robot has taken the commands due:
+        // a robot side answers one command per frame beside it.
+        let commands = std::thread::spawn(move || {
+            for _ in 0..6 {
                 let s = robot.state().unwrap();
                 robot.apply(&Command { bending: s.bending, speed: 0.0, mode: ControlMode::Hold }, 1.0 / 32.0).unwrap();
             }
-        }
-        assert_eq!(read, 6);
+        });
+        let r = conformance::source(&mut camera, 100).unwrap();
+        assert_eq!((r.frames, r.ended), (6, true));
+        commands.join().unwrap();
     }
 
     #[test]
