@@ -41,38 +41,33 @@ def test_python_runs_while_push_works(frames):
     assert ticks > 100, ticks
 
 
-@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
-def test_two_threads_push_faster_than_in_series(frames):
-    def run(parallel):
-        stabs = [eo.Stabilizer(), eo.Stabilizer()]
-        for s in stabs:
-            s.push(frames[0])
-        start = time.perf_counter()
-        if parallel:
-            ts = [threading.Thread(target=push_all, args=(s, frames[1:])) for s in stabs]
-            for t in ts:
-                t.start()
-            for t in ts:
-                t.join()
-        else:
-            for s in stabs:
-                push_all(s, frames[1:])
-        return time.perf_counter() - start
+def test_pushes_from_two_threads_overlap(frames):
+    # Each thread times its own pushes. With the GIL held through a push, the other thread
+    # could not even enter its call, so no two pushes would ever overlap in time; with it
+    # released they do (on one core too: the kernel interleaves them). This replaced a
+    # speed ratio (parallel / series < 0.95) that measured 0.70 - 0.87 when written and
+    # 0.90 - 0.99 on 2026-12-24 with the code before and after that day's changes alike:
+    # with RAYON_NUM_THREADS=1 both stabilisers' parallel sections queue on one worker, so
+    # the ratio measured the stabiliser's share of Rayon work, not the GIL.
+    stabs = [eo.Stabilizer(), eo.Stabilizer()]
+    for s in stabs:
+        s.push(frames[0])
+    spans = [[], []]
+    go = threading.Barrier(2)
 
-    # Alternate the two, best of five each, so a passing load on the machine hits both alike.
-    # With the GIL held through a push the two threads would take turns: parallel >= series,
-    # in every attempt. Released, they overlap, but not fully: conftest's RAYON_NUM_THREADS=1
-    # gives Rayon's global pool one worker, and both stabilisers' parallel sections queue on
-    # it. Measured ratios on 2-vCPU machines: 0.70 to 0.87 (a 0.85 bound failed CI at 0.872
-    # and 0.87), and once 0.955 during a clean-clone CI run (0.83 - 0.87 in four reruns
-    # right after). So up to three attempts: one that overlaps passes, a held GIL fails all.
-    ratios = []
-    for _ in range(3):
-        series, parallel = float("inf"), float("inf")
-        for _ in range(5):
-            series = min(series, run(False))
-            parallel = min(parallel, run(True))
-        ratios.append(parallel / series)
-        if parallel < 0.95 * series:
-            return
-    pytest.fail(f"parallel / series in three attempts: {', '.join(f'{r:.3f}' for r in ratios)} (need < 0.95)")
+    def work(k):
+        go.wait()
+        for f in frames[1:]:
+            t0 = time.perf_counter()
+            stabs[k].push(f)
+            spans[k].append((t0, time.perf_counter()))
+
+    ts = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    overlap = sum(max(0.0, min(a1, b1) - max(a0, b0)) for a0, a1 in spans[0] for b0, b1 in spans[1])
+    busy = sum(b - a for a, b in spans[0])
+    # Held, the overlap would be zero; measured here it is most of a thread's busy time.
+    assert overlap > 0.25 * busy, (overlap, busy)
