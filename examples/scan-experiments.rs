@@ -5,7 +5,8 @@
 //! ```text
 //! cargo run --release --example scan-experiments              # all, plots in scan-experiments-out/
 //! cargo run --release --example scan-experiments -- --quick   # fewer frames, for a smoke test
-//! cargo run --release --example scan-experiments -- --grid    # the default controller over the grid
+//! cargo run --release --example scan-experiments -- --grid    # the default controller over the grid, through the pipeline
+//! cargo run --release --example scan-experiments -- --grid --direct   # ... through the simulator's own loop
 //! ```
 
 mod common;
@@ -58,11 +59,12 @@ struct Args {
     /// Grid: only cells up to this speed (mm/s).
     #[arg(long)]
     max_speed: Option<f64>,
-    /// Grid: run the controller through the live pipeline (motor NURD, stabiliser, the
-    /// classical encoder, threads in lock step) instead of the simulator's own loop.
+    /// Grid: the simulator's own loop (no NURD, no stabiliser; the reports before
+    /// 2026-12-24) instead of the live pipeline, which runs by default (motor NURD,
+    /// stabiliser, the classical encoder, threads in lock step). `--truth` implies it.
     #[arg(long)]
-    pipeline: bool,
-    /// Grid with `--pipeline`: which frame the encoder segments, `corrected` or `raw`
+    direct: bool,
+    /// Grid through the pipeline: which frame the encoder segments, `corrected` or `raw`
     /// (default: the pipeline's).
     #[arg(long)]
     segment: Option<oct_pipeline::Segment>,
@@ -126,6 +128,8 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
         cells.into_iter().filter(|c| a.max_speed.is_none_or(|v| c.speed <= v * 1e-3 + 1e-12)).collect();
     let out = out_dir(&a.out, "scan-grid-out")?;
     let started = std::time::Instant::now();
+    // Perfect perception bypasses the pipeline, which always segments.
+    let pipeline = !a.direct && !a.truth;
     let runs: Vec<CellResult> = {
         use rayon::prelude::*;
         let judge = |cell: &GridCell| -> Result<CellResult, oct_control::Error> {
@@ -133,14 +137,7 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 true => None,
                 false => Some(Simulator::new(cell.config(a.rate, 1.0, seed))?.classical_encoder()?),
             };
-            if a.pipeline {
-                if a.truth {
-                    return Err(oct_control::Error::InvalidParameter {
-                        name: "--truth",
-                        value: "with --pipeline".into(),
-                        expected: "one of them: the pipeline always segments".into(),
-                    });
-                }
+            if pipeline {
                 return grid::judge_cell_with(cell, a.controller, a.rate, a.min_seconds, seed, |config, ctrl| {
                     let rig = oct_pipeline::sim::SimRigParams::new(config);
                     let mut p = oct_pipeline::PipelineParams::default();
@@ -159,7 +156,7 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
             grid::judge_cell(cell, a.controller, a.rate, a.min_seconds, seed, encoder)
         };
         let label = |c: &GridCell, e: oct_control::Error| format!("{}: {e}", c.label());
-        if a.pipeline {
+        if pipeline {
             // One cell at a time: each pipeline runs its own threads, and its stages use the
             // rayon pool, which a pipeline blocked inside a rayon task would starve.
             cells.iter().map(|c| judge(c).map_err(|e| label(c, e))).collect::<Result<_, _>>()?
@@ -174,7 +171,7 @@ fn run_grid(a: &Args) -> Result<(), Box<dyn std::error::Error>> {
         runs.len(),
         a.controller.label(),
         if a.truth { "truth" } else { "classical" },
-        if a.pipeline {
+        if pipeline {
             format!(
                 " through the pipeline (motor NURD, stabiliser, segmenting the {} frame)",
                 match a.segment.unwrap_or_default() {

@@ -112,8 +112,8 @@ pub enum Outcome {
 impl Default for Segment {
     /// [`Segment::Raw`]: on the control grid's tuning cells (seed 101) through the pipeline
     /// it met the target in 4 of 6 cells at 13.6 mN mean force, against 3 of 6 at 110.8 mN
-    /// segmenting the corrected frame (`scan-experiments --grid --tuning --pipeline
-    /// --segment raw|corrected`): under fast radial tissue motion the stabiliser's A-line
+    /// segmenting the corrected frame (`scan-experiments --grid --tuning --segment
+    /// raw|corrected`): under fast radial tissue motion the stabiliser's A-line
     /// warp bends the contact arc.
     fn default() -> Self {
         Self::Raw
