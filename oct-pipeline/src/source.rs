@@ -178,6 +178,7 @@ impl FrameSource for Replay {
 #[derive(Debug, Clone)]
 pub struct PushHandle {
     tx: mpsc::SyncSender<(f64, Array2<f32>)>,
+    refused: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// Why a push was not taken.
@@ -185,7 +186,8 @@ pub struct PushHandle {
 #[non_exhaustive]
 pub enum PushError {
     /// The pipeline has not taken the previous frames yet (its input queue is full): the
-    /// frame was not queued. The acquisition goes on; the pipeline counts it as dropped.
+    /// frame was not queued. The acquisition goes on; [`PushHandle::refused`] counts these
+    /// (the pipeline never saw them, so its own drop counter does not).
     #[error("the pipeline's input queue is full: frame not queued")]
     Full,
     /// The pipeline has stopped.
@@ -198,9 +200,17 @@ impl PushHandle {
     /// The frame is checked by the pipeline, not here (a bad frame gets a safe command).
     pub fn push(&self, time_s: f64, frame: Array2<f32>) -> std::result::Result<(), PushError> {
         self.tx.try_send((time_s, frame)).map_err(|e| match e {
-            mpsc::TrySendError::Full(_) => PushError::Full,
+            mpsc::TrySendError::Full(_) => {
+                self.refused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                PushError::Full
+            }
             mpsc::TrySendError::Disconnected(_) => PushError::Stopped,
         })
+    }
+
+    /// Frames refused so far because the queue was full (by every clone of this handle).
+    pub fn refused(&self) -> u64 {
+        self.refused.load(std::sync::atomic::Ordering::Relaxed)
     }
 }
 
@@ -223,7 +233,7 @@ impl PushSource {
             param("push rate", r, r.is_finite() && r > 0.0, "must be a positive frame rate")?;
         }
         let (tx, rx) = mpsc::sync_channel(capacity);
-        Ok((Self { rx, rate, size: None, index: 0 }, PushHandle { tx }))
+        Ok((Self { rx, rate, size: None, index: 0 }, PushHandle { tx, refused: std::sync::Arc::default() }))
     }
 
     /// Declares the frame size (for the manifest before the first frame).

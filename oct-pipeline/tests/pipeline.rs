@@ -544,10 +544,13 @@ mod conformance {
         let r = conformance::source(&mut Replay::open(&file).unwrap().at_rate(500.0).unwrap(), 100).unwrap();
         assert_eq!(r.frames, 5);
 
-        let (mut source, handle) = PushSource::new(8, Some(30.0)).unwrap();
+        let (mut source, handle) = PushSource::new(3, Some(30.0)).unwrap();
         for k in 0..3 {
             handle.push(k as f64 / 30.0, Array2::from_elem((96, 48), 0.5)).unwrap();
         }
+        // A full queue refuses at once and counts it.
+        assert_eq!(handle.push(0.1, Array2::from_elem((96, 48), 0.5)), Err(oct_pipeline::PushError::Full));
+        assert_eq!(handle.clone().refused(), 1);
         drop(handle);
         let r = conformance::source(&mut source, 100).unwrap();
         assert_eq!((r.frames, r.ended), (3, true));
