@@ -21,7 +21,7 @@ use std::sync::mpsc;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use ndarray::Array2;
+use ndarray::{Array2, ArrayView2};
 use oct_acenet::{Scored, SurfaceEncoder};
 use oct_control::sim::{FrameLog, MetricsSum, PlantTruth};
 use oct_control::{
@@ -392,6 +392,7 @@ struct Segmented {
 }
 
 type FrameCallback<'a> = Box<dyn FnMut(&FrameRecord, &Progress) + Send + 'a>;
+type ImageCallback<'a> = Box<dyn FnMut(u64, ArrayView2<'_, f32>, Option<&oct_core::SurfaceSet>) + Send + 'a>;
 
 /// Builds a [`Pipeline`].
 pub struct PipelineBuilder<'a> {
@@ -404,6 +405,7 @@ pub struct PipelineBuilder<'a> {
     params: PipelineParams,
     recorder: Option<Recorder>,
     on_frame: Option<FrameCallback<'a>>,
+    on_image: Option<ImageCallback<'a>>,
 }
 
 impl<'a> PipelineBuilder<'a> {
@@ -430,6 +432,17 @@ impl<'a> PipelineBuilder<'a> {
     /// running counters (a status line, a live plot). Keep it short: it is inside the loop.
     pub fn on_frame(mut self, f: impl FnMut(&FrameRecord, &Progress) + Send + 'a) -> Self {
         self.on_frame = Some(Box::new(f));
+        self
+    }
+
+    /// Called on the control thread after the command of every frame that reached the
+    /// encoder, with its index, the frame the encoder saw and its surfaces (`None` when the
+    /// segmentation failed): a live view, or `transport::Telemetry`'s surfaces and previews.
+    pub fn on_image(
+        mut self,
+        f: impl FnMut(u64, ArrayView2<'_, f32>, Option<&oct_core::SurfaceSet>) + Send + 'a,
+    ) -> Self {
+        self.on_image = Some(Box::new(f));
         self
     }
 
@@ -479,6 +492,7 @@ impl<'a> PipelineBuilder<'a> {
             deadline: deadline.map(Duration::from_secs_f64),
             recorder: self.recorder,
             on_frame: self.on_frame,
+            on_image: self.on_image,
         })
     }
 }
@@ -498,6 +512,7 @@ pub struct Pipeline<'a> {
     deadline: Option<Duration>,
     recorder: Option<Recorder>,
     on_frame: Option<FrameCallback<'a>>,
+    on_image: Option<ImageCallback<'a>>,
 }
 
 /// The control thread's running state.
@@ -541,6 +556,7 @@ impl Pipeline<'_> {
             params: PipelineParams::default(),
             recorder: None,
             on_frame: None,
+            on_image: None,
         }
     }
 
@@ -575,6 +591,7 @@ impl Pipeline<'_> {
             deadline,
             mut recorder,
             mut on_frame,
+            mut on_image,
         } = self;
         if let Some(r) = recorder.as_mut() {
             r.begin(&crate::recorder::SessionInfo {
@@ -633,6 +650,7 @@ impl Pipeline<'_> {
                 deadline,
                 recorder: recorder.as_mut(),
                 on_frame: on_frame.as_mut(),
+                on_image: on_image.as_mut(),
                 visible_gap,
             };
             let r = control_loop(&mut ctx, &rx_e, &queue, &mut t);
@@ -772,6 +790,7 @@ struct Control<'c, 'a> {
     deadline: Option<Duration>,
     recorder: Option<&'c mut Recorder>,
     on_frame: Option<&'c mut FrameCallback<'a>>,
+    on_image: Option<&'c mut ImageCallback<'a>>,
     visible_gap: f64,
 }
 
@@ -980,6 +999,14 @@ fn emit(
 ) -> Result<()> {
     if let Some(r) = c.recorder.as_deref_mut() {
         r.frame(rec, frame, raw)?;
+    }
+    if let (Some(f), Some(index), Some((corrected, surfaces))) = (c.on_image.as_deref_mut(), rec.index, frame) {
+        // The frame the encoder saw, so the surfaces lie on it.
+        let seen = match (c.params.segment, raw) {
+            (Segment::Raw, Some(r)) => r,
+            _ => corrected,
+        };
+        f(index, seen.view(), surfaces);
     }
     if let Some(f) = c.on_frame.as_deref_mut() {
         let elapsed = t.start.elapsed().as_secs_f64();

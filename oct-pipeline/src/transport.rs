@@ -8,7 +8,8 @@
 //!   nothing stale: the robot side holds its last command, and a lab's robot controller
 //!   should hold or retreat when commands stop).
 //! - [`ZenohRobot::telemetry`] publishes each frame's record (tactile state, quality,
-//!   command, timings) on `PREFIX/frame` for a viewer.
+//!   command, timings) on `PREFIX/frame`, its surfaces on `PREFIX/surfaces` and low-rate
+//!   previews on `PREFIX/preview`; [`Viewer`] receives them in another process.
 //! - [`serve`] is the robot's side: it takes the commands for any [`Robot`] (a lab's
 //!   driver, the simulated one) and publishes its state.
 //!
@@ -202,14 +203,15 @@ impl ZenohRobot {
         }
     }
 
-    /// A publisher of frame records on `PREFIX/frame`, for a viewer in another process.
+    /// The publishers of what a viewer in another process shows ([`Telemetry`]).
     pub fn telemetry(&self) -> Result<Telemetry> {
-        let p = self
-            .session
-            .declare_publisher(self.params.key("frame"))
-            .wait()
-            .map_err(zerr("declaring the frame publisher"))?;
-        Ok(Telemetry { publisher: p })
+        let declare = |topic: &str| {
+            self.session
+                .declare_publisher(self.params.key(topic))
+                .wait()
+                .map_err(zerr("declaring a telemetry publisher"))
+        };
+        Ok(Telemetry { frames: declare("frame")?, surfaces: declare("surfaces")?, previews: declare("preview")? })
     }
 }
 
@@ -261,16 +263,140 @@ impl Robot for ZenohRobot {
     }
 }
 
-/// Publishes frame records for a viewer ([`ZenohRobot::telemetry`]).
+/// Publishes what a viewer shows ([`ZenohRobot::telemetry`]): each frame's record on
+/// `PREFIX/frame`, its surfaces on `PREFIX/surfaces` ([`SurfacesMessage`]) and a low-rate
+/// preview on `PREFIX/preview` ([`PreviewMessage`]). Best effort: a viewer that is not
+/// there costs nothing.
 pub struct Telemetry {
-    publisher: zenoh::pubsub::Publisher<'static>,
+    frames: zenoh::pubsub::Publisher<'static>,
+    surfaces: zenoh::pubsub::Publisher<'static>,
+    previews: zenoh::pubsub::Publisher<'static>,
 }
 
+/// A frame's surfaces on the wire (depth samples, per A-line).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SurfacesMessage {
+    /// Frame index.
+    pub index: u64,
+    /// Object names, in the order of the arrays.
+    pub objects: Vec<String>,
+    /// Per object, the upper boundary of every A-line.
+    pub upper: Vec<Vec<f32>>,
+    /// Per object, the lower boundary.
+    pub lower: Vec<Vec<f32>>,
+    /// Per object, the presence in `[0, 1]`.
+    pub presence: Vec<Vec<f32>>,
+}
+
+/// A preview on the wire: the frame the encoder saw, subsampled to at most
+/// [`PREVIEW_SIDE`] per axis, as display bytes (`0..=255`, row-major `(rows, cols)` with rows
+/// the A-lines).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PreviewMessage {
+    /// Frame index.
+    pub index: u64,
+    /// A-lines kept.
+    pub rows: usize,
+    /// Depth samples kept.
+    pub cols: usize,
+    /// `rows * cols` bytes.
+    pub pixels: Vec<u8>,
+}
+
+/// Largest side of a preview.
+pub const PREVIEW_SIDE: usize = 128;
+
 impl Telemetry {
-    /// Publishes one record (best effort: a viewer that is not there costs nothing).
+    /// Publishes one record.
     pub fn publish(&self, rec: &FrameRecord) -> Result<()> {
         let text = serde_json::to_vec(rec).map_err(|e| Error::Source { frame: 0, message: e.to_string() })?;
-        self.publisher.put(text).wait().map_err(zerr("publishing a frame record"))
+        self.frames.put(text).wait().map_err(zerr("publishing a frame record"))
+    }
+
+    /// Publishes a frame's surfaces.
+    pub fn publish_surfaces(&self, index: u64, set: &oct_core::SurfaceSet) -> Result<()> {
+        let msg = SurfacesMessage {
+            index,
+            objects: set.surfaces().iter().map(|s| s.name().to_string()).collect(),
+            upper: set.surfaces().iter().map(|s| s.upper().to_vec()).collect(),
+            lower: set.surfaces().iter().map(|s| s.lower().to_vec()).collect(),
+            presence: set.surfaces().iter().map(|s| s.presence().to_vec()).collect(),
+        };
+        let text = serde_json::to_vec(&msg).map_err(|e| Error::Source { frame: index, message: e.to_string() })?;
+        self.surfaces.put(text).wait().map_err(zerr("publishing surfaces"))
+    }
+
+    /// Publishes a preview of `frame` (display values, clamped to `[0, 1]`).
+    pub fn publish_preview(&self, index: u64, frame: ndarray::ArrayView2<'_, f32>) -> Result<()> {
+        let (n, d) = frame.dim();
+        let (si, sd) = (n.div_ceil(PREVIEW_SIDE).max(1), d.div_ceil(PREVIEW_SIDE).max(1));
+        let (rows, cols) = (n.div_ceil(si), d.div_ceil(sd));
+        let mut pixels = Vec::with_capacity(rows * cols);
+        for i in (0..n).step_by(si) {
+            for z in (0..d).step_by(sd) {
+                let v = frame[[i, z]];
+                pixels.push(if v.is_finite() { (v.clamp(0.0, 1.0) * 255.0).round() as u8 } else { 0 });
+            }
+        }
+        let msg = PreviewMessage { index, rows, cols, pixels };
+        let text = serde_json::to_vec(&msg).map_err(|e| Error::Source { frame: index, message: e.to_string() })?;
+        self.previews.put(text).wait().map_err(zerr("publishing a preview"))
+    }
+}
+
+/// One message a [`Viewer`] received.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shown {
+    /// A frame's record (as JSON: [`FrameRecord`]'s fields).
+    Frame(serde_json::Value),
+    /// A frame's surfaces.
+    Surfaces(SurfacesMessage),
+    /// A preview.
+    Preview(PreviewMessage),
+}
+
+/// A viewer in another process: subscribes to what [`Telemetry`] publishes, through the
+/// robot side's endpoint.
+pub struct Viewer {
+    _session: zenoh::Session,
+    rx: std::sync::mpsc::Receiver<Shown>,
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+}
+
+impl Viewer {
+    /// Connects to `params.endpoint` (the robot side) and subscribes.
+    pub fn connect(params: &TransportParams) -> Result<Self> {
+        params.check()?;
+        let session = zenoh::open(config(params, false)?)
+            .wait()
+            .map_err(|e| Error::Source { frame: 0, message: format!("cannot reach {}: {e}", params.endpoint) })?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        let mut subs = Vec::new();
+        for topic in ["frame", "surfaces", "preview"] {
+            let tx = tx.clone();
+            let sub = session
+                .declare_subscriber(params.key(topic))
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    let shown = match topic {
+                        "frame" => serde_json::from_slice(&bytes).ok().map(Shown::Frame),
+                        "surfaces" => serde_json::from_slice(&bytes).ok().map(Shown::Surfaces),
+                        _ => serde_json::from_slice(&bytes).ok().map(Shown::Preview),
+                    };
+                    if let Some(s) = shown {
+                        let _ = tx.send(s);
+                    }
+                })
+                .wait()
+                .map_err(zerr("subscribing for the viewer"))?;
+            subs.push(sub);
+        }
+        Ok(Self { _session: session, rx, _subs: subs })
+    }
+
+    /// The next message, waiting at most `timeout`; `None` when none came.
+    pub fn next(&self, timeout: Duration) -> Option<Shown> {
+        self.rx.recv_timeout(timeout).ok()
     }
 }
 

@@ -689,3 +689,90 @@ mod conformance {
         assert_eq!(e.check, "refusal", "{e:?}");
     }
 }
+
+/// The robot side, the pipeline and a viewer as three Zenoh sessions over loopback TCP:
+/// commands acknowledged in order, and the viewer sees records, surfaces and previews.
+#[cfg(feature = "zenoh")]
+#[test]
+fn a_viewer_sees_records_surfaces_and_previews_over_zenoh() {
+    use oct_pipeline::transport::{ServeParams, Shown, TransportParams, Viewer, ZenohRobot, serve};
+    let _g = MEMORY.read().unwrap_or_else(|e| e.into_inner());
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut params = TransportParams::new(format!("tcp/127.0.0.1:{port}"));
+    params.prefix = format!("test-{port}");
+    let served = {
+        let params = params.clone();
+        std::thread::spawn(move || {
+            let mut robot = sim::PlantRobot::new(table_4_2(1, 1)).unwrap();
+            let serve_params = ServeParams { idle: Duration::from_millis(500), ..Default::default() };
+            serve(&params, &mut robot, serve_params, |_| {}).unwrap()
+        })
+    };
+    // The robot side listens first; the others connect (retry while it starts).
+    let start = Instant::now();
+    let robot = loop {
+        match ZenohRobot::connect(params.clone()) {
+            Ok(r) => break r,
+            Err(e) if start.elapsed() < Duration::from_secs(20) => {
+                let _ = e;
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let viewer = Viewer::connect(&params).unwrap();
+    let telemetry = robot.telemetry().unwrap();
+    std::thread::sleep(Duration::from_millis(200)); // the viewer's subscriptions propagate
+    let (frames, tactile) = plant_frames(12);
+    // Pushed all at once, without a rate: not a live source, so nothing is dropped.
+    let (source, handle) = PushSource::new(16, None).unwrap();
+    for (k, f) in frames.into_iter().enumerate() {
+        handle.push(k as f64 / 30.0, f).unwrap();
+    }
+    drop(handle);
+    let plant = Plant::new(table_4_2(1, 5)).unwrap();
+    let telemetry = &telemetry;
+    let summary = Pipeline::builder(
+        Box::new(source),
+        Box::new(plant.classical_encoder().unwrap()),
+        tactile,
+        controller(&table_4_2(1, 5)),
+        Box::new(robot),
+    )
+    .params(PipelineParams { control_period: Some(1.0 / 30.0), ..Default::default() })
+    .on_frame(move |r, _| telemetry.publish(r).unwrap())
+    .on_image(move |k, frame, surfaces| {
+        if let Some(s) = surfaces {
+            telemetry.publish_surfaces(k, s).unwrap();
+        }
+        if k % 4 == 0 {
+            telemetry.publish_preview(k, frame).unwrap();
+        }
+    })
+    .build()
+    .unwrap()
+    .run()
+    .unwrap();
+    assert_eq!(summary.commands, 12);
+    let served = served.join().unwrap();
+    assert_eq!((served.commands, served.out_of_order), (12, 0));
+    let (mut records, mut surfaces, mut previews) = (0, 0, 0);
+    while let Some(m) = viewer.next(Duration::from_millis(500)) {
+        match m {
+            Shown::Frame(r) => {
+                assert!(r["command"]["mode"].is_string());
+                records += 1;
+            }
+            Shown::Surfaces(s) => {
+                assert_eq!(s.objects, ["sheath", "tissue"]);
+                assert_eq!(s.upper[0].len(), 256);
+                surfaces += 1;
+            }
+            Shown::Preview(p) => {
+                assert_eq!((p.rows, p.cols, p.pixels.len()), (128, 128, 128 * 128));
+                previews += 1;
+            }
+        }
+    }
+    assert_eq!((records, surfaces, previews), (12, 12, 3));
+}

@@ -68,6 +68,10 @@ struct Args {
     /// With `--robot zenoh`: the topics' key prefix.
     #[arg(long, default_value = "oct")]
     prefix: String,
+    /// With `--robot zenoh`: publish a preview of every N-th frame (`PREFIX/preview`, at most
+    /// 128 x 128); 0 for none. Records and surfaces go out for every frame.
+    #[arg(long, default_value_t = 10)]
+    preview_every: usize,
     /// With `--robot zenoh`: how long to wait for each command's acknowledgement (ms);
     /// default two frame periods at `--rate` (at least 50 ms), 250 ms without a rate.
     #[arg(long)]
@@ -264,8 +268,24 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let live = std::io::stderr().is_terminal() && !a.json;
     let mut last = Instant::now();
+    let telemetry = std::sync::Arc::new(telemetry);
+    if telemetry.is_some() {
+        let t = telemetry.clone();
+        let every = a.preview_every as u64;
+        builder = builder.on_image(move |k, frame, surfaces| {
+            if let Some(t) = t.as_ref() {
+                // Best effort, as the records.
+                if let Some(s) = surfaces {
+                    let _ = t.publish_surfaces(k, s);
+                }
+                if every > 0 && k % every == 0 {
+                    let _ = t.publish_preview(k, frame);
+                }
+            }
+        });
+    }
     builder = builder.on_frame(move |rec, p| {
-        if let Some(t) = &telemetry {
+        if let Some(t) = telemetry.as_ref() {
             // Best effort: a viewer that is not there must not stop the loop.
             let _ = t.publish(rec);
         }
