@@ -48,6 +48,7 @@
 pub mod conformance;
 pub mod error;
 pub mod pipeline;
+pub mod record;
 pub mod recorder;
 pub mod robot;
 pub mod sim;
@@ -60,5 +61,5 @@ pub use error::{Error, Result};
 pub use pipeline::{FrameRecord, Outcome, Pipeline, PipelineBuilder, PipelineParams, Progress, Segment};
 pub use recorder::Recorder;
 pub use robot::{DryRun, Robot};
-pub use source::{FrameSource, PushError, PushHandle, PushSource, RawFrame, Replay};
+pub use source::{FrameSource, PushError, PushHandle, PushSource, RawFrame, Replay, tactile_for};
 pub use stats::{Latency, Summary};

@@ -24,7 +24,7 @@ use oct_core::io::{WriteMode, npy::StreamWriter};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::pipeline::FrameRecord;
+use crate::record::FrameRecord;
 use crate::stats::Summary;
 
 /// The corrected stream's file name in a recording.

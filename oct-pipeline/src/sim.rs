@@ -271,15 +271,11 @@ pub fn run_session(
     pipeline: crate::PipelineParams,
 ) -> Result<crate::Summary> {
     let (camera, robot) = rig(params)?;
-    let mut tactile = camera.tactile_params();
     let encoder = match encoder {
         Some(e) => e,
         None => Box::new(camera.classical_encoder()?),
     };
-    let objects = encoder.objects();
-    if !objects.contains(&tactile.tissue_object) && objects.iter().any(|o| o == "mucosa") {
-        tactile.tissue_object = "mucosa".into();
-    }
+    let tactile = crate::tactile_for(camera.tactile_params(), &encoder.objects());
     let mut b =
         crate::Pipeline::builder(Box::new(camera), encoder, tactile, controller, Box::new(robot)).params(pipeline);
     if stabilise {

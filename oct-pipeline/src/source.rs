@@ -7,6 +7,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use ndarray::Array2;
+use oct_control::TactileParams;
 use oct_control::sim::PlantTruth;
 use oct_core::PolarFrame;
 use oct_core::io::npy::FrameReader;
@@ -123,6 +124,29 @@ impl Replay {
     pub fn frames(&self) -> usize {
         self.total
     }
+
+    /// The tactile reading assumed for a file whose probe geometry is not known: the
+    /// simulated catheter's (sheath radius plus field of view, 5.75 mm) over the frame's
+    /// depth. A lab reading its own probe sets `TactileParams` from its geometry instead.
+    pub fn assumed_tactile(&self) -> TactileParams {
+        TactileParams::stras(SIMULATED_RANGE_M / self.size.1.max(1) as f64)
+    }
+}
+
+/// Depth range of the simulated catheter's B-scans (m): sheath radius plus field of view.
+const SIMULATED_RANGE_M: f64 = 5.75e-3;
+
+/// `tactile` reading the tissue from what `objects` calls it: its own `tissue_object` if the
+/// encoder segments it, else the first of `oct_acenet::metrics::SheathTissue::TISSUE_NAMES`
+/// the encoder has (the shipped OCT ACE-Net calls the surface layer `mucosa`).
+pub fn tactile_for(mut tactile: TactileParams, objects: &[String]) -> TactileParams {
+    if !objects.contains(&tactile.tissue_object)
+        && let Some(name) =
+            oct_acenet::metrics::SheathTissue::TISSUE_NAMES.iter().find(|n| objects.iter().any(|o| o == *n))
+    {
+        tactile.tissue_object = (*name).to_string();
+    }
+    tactile
 }
 
 impl FrameSource for Replay {

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use zenoh::Wait;
 
 use crate::error::{Error, Result};
-use crate::pipeline::FrameRecord;
+use crate::record::FrameRecord;
 use crate::robot::Robot;
 
 /// Where and how the two sides meet.

@@ -130,9 +130,8 @@ impl Pipeline {
             if let Some(r) = self.rate {
                 replay = replay.at_rate(r).py()?;
             }
-            let d = replay.frame_size().map_or(1, |s| s.1.max(1));
             let encoder = Box::new(oct_acenet::PathSearchEncoder::new(oct_acenet::PathSearchParams::default()).py()?);
-            let tactile = oct_control::TactileParams::stras(5.75e-3 / d as f64);
+            let tactile = replay.assumed_tactile();
             (
                 Box::new(replay),
                 Box::new(DryRun::new(39f64.to_radians(), 0.01)),

@@ -216,9 +216,8 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         let (n, d) = replay.frame_size().unwrap_or((0, 0));
         let encoder = a.encoder.open(&device, 16)?;
-        // The replayed catheter's geometry is not known: the simulated catheter's
-        // tactile reading scaled to the frame's depth (3.5 mm of field over the frame).
-        let tactile = TactileParams::stras(5.75e-3 / d.max(1) as f64);
+        // The replayed catheter's geometry is not known: the simulated catheter's.
+        let tactile = replay.assumed_tactile();
         let robot: Box<dyn Robot> = match a.robot {
             RobotArg::Auto => {
                 eprintln!("replay of {n} x {d} frames: commands go to a dry-run robot (recorded, not sent)");
@@ -239,11 +238,8 @@ fn run(a: Args) -> Result<(), Box<dyn std::error::Error>> {
         };
         (Box::new(replay), robot, encoder, tactile, Drive::Arm)
     };
-    let mut tactile = tactile;
     let objects = encoder.objects();
-    if !objects.contains(&tactile.tissue_object) && objects.iter().any(|o| o == "mucosa") {
-        tactile.tissue_object = "mucosa".into();
-    }
+    let tactile = oct_pipeline::tactile_for(tactile, &objects);
     if !SheathTissue::fits(&objects) {
         return Err(
             format!("--encoder {}: segments {objects:?}, without a sheath and a tissue surface", a.encoder).into()
