@@ -39,7 +39,11 @@ use crate::{Error, Result, SurfaceEncoder};
 
 /// Settings of [`PathSearchEncoder`]. Scores are in units of the frame's own noise
 /// spread (see the module docs); lengths in native pixels.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Serialised (a calibrated model folder's `classical.json`, [`crate::calibrate`]) with
+/// every field optional (missing = default) and unknown fields refused.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PathSearchParams {
     /// Depth band `[start, end)` (px) that holds the sheath's outer boundary; `None` finds
     /// the sheath from the frame (the band bright all around the circle).

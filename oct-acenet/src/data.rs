@@ -183,10 +183,13 @@ impl std::str::FromStr for Source {
         if s == "generator" {
             return Ok(Source::Generator);
         }
-        s.parse::<Style>().map(Source::Catheter).map_err(|_| Error::InvalidParameter {
-            name: "source",
-            value: s.into(),
-            expected: "must be one of generator, random, phantom, clean, clinical, lab".into(),
+        s.parse::<Style>().map(Source::Catheter).map_err(|_| {
+            let names: Vec<&str> = Style::EVERY.iter().map(|s| s.name()).collect();
+            Error::InvalidParameter {
+                name: "source",
+                value: s.into(),
+                expected: format!("must be one of generator, {}", names.join(", ")),
+            }
         })
     }
 }
@@ -310,6 +313,10 @@ pub struct Sample {
     pub surfaces: SurfaceSet,
     /// Which of the surfaces' numbers are known (all of them for generated samples).
     pub supervision: Supervision,
+    /// The A-lines whose targets the losses and the validation use (`None`: every A-line).
+    /// [`Sample::split_alines`] holds a contiguous range of one annotated frame out this
+    /// way, so that a single file can train and validate.
+    pub supervised_alines: Option<Vec<bool>>,
 }
 
 /// What an annotation says about one object: each flag marks a target the training
@@ -358,7 +365,43 @@ impl Supervision {
 impl Sample {
     /// A fully supervised sample.
     pub fn new(image: Array2<f32>, surfaces: SurfaceSet) -> Self {
-        Self { image, surfaces, supervision: Supervision::Full }
+        Self { image, surfaces, supervision: Supervision::Full, supervised_alines: None }
+    }
+
+    /// Whether the targets of A-line `i` are used (see [`Sample::supervised_alines`]).
+    pub fn supervises(&self, i: usize) -> bool {
+        self.supervised_alines.as_ref().is_none_or(|m| m.get(i).copied().unwrap_or(false))
+    }
+
+    /// Splits one annotated frame into a training sample and a validation sample by
+    /// A-lines: the contiguous range `from..to` (fractions of the turn, `0 <= from < to
+    /// <= 1`) is held out for validation, the rest trains. Both keep the whole image (the
+    /// network sees every A-line); only the targets are masked. A range outside `[0, 1]`,
+    /// empty, or leaving fewer than 8 A-lines on either side is
+    /// [`Error::InvalidParameter`].
+    pub fn split_alines(self, from: f64, to: f64) -> Result<(Self, Self)> {
+        let n = self.image.nrows();
+        let bad = |why: &str| Error::InvalidParameter {
+            name: "val_alines",
+            value: format!("{from}:{to}"),
+            expected: why.into(),
+        };
+        if !(from.is_finite() && to.is_finite() && (0.0..1.0).contains(&from) && to > from && to <= 1.0) {
+            return Err(bad("fractions of the turn FROM:TO with 0 <= FROM < TO <= 1"));
+        }
+        let (a, b) = ((from * n as f64).round() as usize, (to * n as f64).round() as usize);
+        let held: Vec<bool> = (0..n).map(|i| (a..b).contains(&i) && self.supervises(i)).collect();
+        let kept: Vec<bool> = (0..n).map(|i| !held[i] && self.supervises(i)).collect();
+        for (m, what) in [(&held, "validation"), (&kept, "training")] {
+            if m.iter().filter(|&&v| v).count() < 8 {
+                return Err(bad(&format!("at least 8 A-lines for {what} (the frame has {n})")));
+            }
+        }
+        let mut val = self.clone();
+        val.supervised_alines = Some(held);
+        let mut train = self;
+        train.supervised_alines = Some(kept);
+        Ok((train, val))
     }
 
     /// Relabels a sample of `task` with [`SHARED_OBJECTS`]:
@@ -448,6 +491,10 @@ impl Sample {
             })
             .collect::<std::result::Result<Vec<_>, _>>()?;
         self.surfaces = SurfaceSet::new(surfaces)?;
+        if let Some(m) = &self.supervised_alines {
+            let src = m.clone();
+            self.supervised_alines = Some((0..n).map(|i| src.get(map(i)).copied().unwrap_or(false)).collect());
+        }
         Ok(self)
     }
 }
@@ -644,6 +691,166 @@ impl std::str::FromStr for Layout {
     }
 }
 
+/// Which part of a folder of annotated frames validates.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Holdout {
+    /// Every `n`-th file (from the first) is held out whole.
+    EveryNth(usize),
+    /// On every file, the contiguous A-line range `from..to` (fractions of the turn) is
+    /// held out and the rest trains ([`Sample::split_alines`]): one annotated frame is
+    /// enough.
+    Alines {
+        /// Start of the held-out range (fraction of the turn).
+        from: f64,
+        /// End of the held-out range.
+        to: f64,
+    },
+}
+
+impl Holdout {
+    /// What [`TrainingData::from_folder`] does when not told: every 10th file for a folder
+    /// of two files or more, the last quarter of the A-lines for a single file.
+    pub fn default_for(files: usize) -> Self {
+        if files >= 2 { Holdout::EveryNth(10) } else { Holdout::Alines { from: 0.75, to: 1.0 } }
+    }
+
+    /// Parses `FROM:TO` fractions of the turn (`0.75:1`), the `--val-alines` syntax.
+    pub fn parse_alines(s: &str) -> Result<Self> {
+        let bad = || Error::InvalidParameter {
+            name: "val_alines",
+            value: s.to_string(),
+            expected: "FROM:TO, fractions of the turn with 0 <= FROM < TO <= 1 (e.g. 0.5:1)".into(),
+        };
+        let (a, b) = s.split_once(':').ok_or_else(bad)?;
+        let (from, to): (f64, f64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+        if !(from.is_finite() && to.is_finite() && (0.0..1.0).contains(&from) && to > from && to <= 1.0) {
+            return Err(bad());
+        }
+        Ok(Holdout::Alines { from, to })
+    }
+}
+
+impl std::fmt::Display for Holdout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Holdout::EveryNth(n) => write!(f, "every {n}th file"),
+            Holdout::Alines { from, to } => write!(f, "A-lines {from}:{to} of the turn of every file"),
+        }
+    }
+}
+
+/// Splits annotated frames into (training, validation) as `holdout` says (`None`:
+/// [`Holdout::default_for`] their count): whole files, or an A-line range of every file
+/// ([`Sample::split_alines`]).
+pub fn hold_out(samples: Vec<Sample>, holdout: Option<Holdout>) -> Result<(Vec<Sample>, Vec<Sample>)> {
+    match holdout.unwrap_or(Holdout::default_for(samples.len())) {
+        Holdout::EveryNth(n) => {
+            let n = n.max(1);
+            let (mut val, mut train) = (Vec::new(), Vec::new());
+            for (k, s) in samples.into_iter().enumerate() {
+                if k % n == 0 { val.push(s) } else { train.push(s) }
+            }
+            Ok((train, val))
+        }
+        Holdout::Alines { from, to } => {
+            let (mut train, mut val) = (Vec::new(), Vec::new());
+            for s in samples {
+                let (t, v) = s.split_alines(from, to)?;
+                train.push(t);
+                val.push(v);
+            }
+            Ok((train, val))
+        }
+    }
+}
+
+/// What [`pseudo_label`] made of a lab's unannotated frames.
+#[derive(Debug, Clone)]
+pub struct PseudoLabels {
+    /// The kept frames as training samples: the teacher's sheath outer boundary and
+    /// tissue surface and presence ([`Supervision::Partial`], as a polar annotation).
+    pub samples: Vec<Sample>,
+    /// Indices (into the frames given) of the kept frames, with their quality.
+    pub kept: Vec<(usize, f32)>,
+    /// Indices of the dropped frames, with their quality (`None`: the teacher reports
+    /// none, or no sheath and tissue).
+    pub dropped: Vec<(usize, Option<f32>)>,
+}
+
+/// Pseudo-labels for adaptation without annotations (`train-acenet --unlabelled`): the
+/// `teacher` (the classical encoder, or a calibrated one) segments each frame with its
+/// quality score ([`SurfaceEncoder::encode_scored`]); frames scoring at least
+/// `min_quality` become samples supervising, for `objects` (a task's), the sheath's outer
+/// boundary and the tissue surface (`tissue`, or `mucosa`'s upper boundary) with its
+/// presence, and nothing else. Frames below the threshold stay out of the loss
+/// altogether. A `min_quality` outside `[0, 1]`, or `objects` without a sheath and a
+/// tissue or mucosa, is [`Error::InvalidParameter`].
+pub fn pseudo_label(
+    frames: &[ArrayView2<'_, f32>],
+    teacher: &mut dyn crate::SurfaceEncoder,
+    objects: &[&str],
+    min_quality: f32,
+) -> Result<PseudoLabels> {
+    use crate::metrics::SheathTissue;
+    if !(0.0..=1.0).contains(&min_quality) {
+        return Err(Error::InvalidParameter {
+            name: "min_quality",
+            value: min_quality.to_string(),
+            expected: "a quality threshold in [0, 1]".into(),
+        });
+    }
+    let sheath_j = objects.iter().position(|o| SheathTissue::SHEATH_NAMES.contains(o));
+    let tissue_j = objects.iter().position(|o| *o == "tissue").or_else(|| objects.iter().position(|o| *o == "mucosa"));
+    let (Some(sj), Some(tj)) = (sheath_j, tissue_j) else {
+        return Err(Error::InvalidParameter {
+            name: "objects",
+            value: List(objects).to_string(),
+            expected: "a sheath and a tissue (or mucosa) to pseudo-label".into(),
+        });
+    };
+    let mut out = PseudoLabels { samples: Vec::new(), kept: Vec::new(), dropped: Vec::new() };
+    for (k, f) in frames.iter().enumerate() {
+        let scored = teacher.encode_scored(oct_core::FrameView::new(*f)?)?;
+        let st = SheathTissue::from_set(&scored.surfaces);
+        let q = scored.quality.map(|q| q.score);
+        let (Some(st), Some(q)) = (st, q) else {
+            out.dropped.push((k, q));
+            continue;
+        };
+        if q < min_quality {
+            out.dropped.push((k, Some(q)));
+            continue;
+        }
+        let n = f.nrows();
+        let mut surfaces = Vec::with_capacity(objects.len());
+        let mut known = Vec::with_capacity(objects.len());
+        for (j, name) in objects.iter().enumerate() {
+            let (depth, presence, k) = if j == sj {
+                (st.sheath.clone(), vec![1.0; n], Known { upper: false, lower: true, presence: true, region: false })
+            } else if j == tj {
+                let p: Vec<f32> = st
+                    .presence
+                    .iter()
+                    .map(|&p| if p >= crate::metrics::PRESENCE_THRESHOLD { 1.0 } else { 0.0 })
+                    .collect();
+                (st.tissue.clone(), p, Known { upper: true, lower: false, presence: true, region: false })
+            } else {
+                (vec![0.0; n], vec![0.0; n], Known::NONE)
+            };
+            surfaces.push(Surface::new(*name, depth.clone(), depth, presence)?);
+            known.push(k);
+        }
+        out.samples.push(Sample {
+            image: f.to_owned(),
+            surfaces: SurfaceSet::new(surfaces)?,
+            supervision: Supervision::Partial(known),
+            supervised_alines: None,
+        });
+        out.kept.push((k, q));
+    }
+    Ok(out)
+}
+
 /// Loads a folder of annotated frames, polar or Cartesian ([`Layout`]): every `NAME.json`
 /// (LabelMe), sorted by name, with its image (embedded, `imagePath`, or `NAME.png`).
 ///
@@ -750,7 +957,12 @@ fn polar_sample(
             region: u.is_some() && l.is_some(),
         });
     }
-    Ok(Sample { image, surfaces: SurfaceSet::new(surfaces)?, supervision: Supervision::Partial(known) })
+    Ok(Sample {
+        image,
+        surfaces: SurfaceSet::new(surfaces)?,
+        supervision: Supervision::Partial(known),
+        supervised_alines: None,
+    })
 }
 
 /// Loads a folder of annotated Cartesian frames for training: every `NAME.json` (LabelMe)

@@ -81,25 +81,30 @@ pub enum TrainingData {
     Frames(Vec<Sample>),
 }
 
+pub use crate::data::Holdout;
+
 impl TrainingData {
     /// A user's annotated frames from the folder `dir` ([`crate::data::load_folder`] at the
-    /// network's `alines` x `depth`), with every 10th file held out: the training data and
-    /// the validation frames. Fewer than two frames is [`Error::InvalidParameter`].
+    /// network's `alines` x `depth`): the training data and the validation frames, held out
+    /// as `holdout` says (`None`: [`Holdout::default_for`] the folder's file count). No
+    /// training frame left is [`Error::InvalidParameter`].
     pub fn from_folder(
         dir: &Path,
         task: Task,
         layout: crate::data::Layout,
         labels: &crate::labelme::PolarLabels,
+        holdout: Option<Holdout>,
         alines: usize,
         depth: usize,
     ) -> Result<(Self, Vec<Sample>)> {
         let all = crate::data::load_folder(dir, task.objects(), layout, labels, alines, depth)?;
-        let (val, train) = split_every(all, 10);
+        let (train, val) = crate::data::hold_out(all, holdout)?;
         if train.is_empty() {
             return Err(Error::InvalidParameter {
                 name: "data",
                 value: dir.display().to_string(),
-                expected: "a folder with at least 2 annotated frames".into(),
+                expected: "a folder with at least 2 annotated frames, or an A-line hold-out (--val-alines) for one"
+                    .into(),
             });
         }
         Ok((TrainingData::Frames(train), val))
@@ -150,7 +155,7 @@ pub enum DataSource {
         /// Validation frames.
         validation_frames: usize,
     },
-    /// A folder of annotated frames, every 10th file held out
+    /// A folder of annotated frames, held out as `holdout` says
     /// ([`TrainingData::from_folder`]).
     Folder {
         /// The folder.
@@ -159,6 +164,8 @@ pub enum DataSource {
         layout: Layout,
         /// Label map of polar annotations.
         labels: PolarLabels,
+        /// What validates (`None`: [`Holdout::default_for`] the folder).
+        holdout: Option<Holdout>,
     },
 }
 
@@ -173,8 +180,8 @@ impl DataSource {
                 let val = data.validation_set(*validation_frames)?;
                 Ok((data, val))
             }
-            DataSource::Folder { dir, layout, labels } => {
-                TrainingData::from_folder(dir, task, *layout, labels, alines, depth)
+            DataSource::Folder { dir, layout, labels, holdout } => {
+                TrainingData::from_folder(dir, task, *layout, labels, *holdout, alines, depth)
             }
         }
     }
@@ -187,7 +194,13 @@ impl DataSource {
                 let names: Vec<_> = mixture.sources.iter().map(|s| s.name()).collect();
                 format!("{validation} ({})", names.join(","))
             }
-            DataSource::Folder { dir, .. } => format!("every 10th file of {}: {validation}", dir.display()),
+            DataSource::Folder { dir, holdout, .. } => match holdout {
+                Some(h) => format!("{h} of {}: {validation}", dir.display()),
+                None => format!(
+                    "held out of {} (every 10th file, or A-lines 0.75:1 of a single file): {validation}",
+                    dir.display()
+                ),
+            },
         }
     }
 }
@@ -435,7 +448,8 @@ impl std::fmt::Display for Validation {
 }
 
 /// Scores `model` on `val`: JI, DSC and MBD per object, or, when any frame is only partly
-/// annotated, the mean error of the annotated boundaries.
+/// annotated or holds only some A-lines out ([`Sample::supervised_alines`]), the mean error
+/// of the annotated boundaries on those A-lines.
 pub fn validate(
     model: &AceNet,
     cfg: &AceNetConfig,
@@ -452,13 +466,13 @@ pub fn validate(
         dice: Vec::new(),
         mbd_px: Vec::new(),
     };
-    if val.iter().any(|s| s.supervision != Supervision::Full) {
+    if val.iter().any(|s| s.supervision != Supervision::Full || s.supervised_alines.is_some()) {
         let mut err = vec![(0.0f64, 0usize); cfg.n_objects()];
         for s in val {
             let pred = enc.encode(FrameView::try_from(&s.image)?)?;
             for (j, (p, t)) in pred.surfaces().iter().zip(s.surfaces.surfaces()).enumerate() {
                 let k = s.supervision.known(j);
-                for i in (0..t.n_alines()).filter(|&i| t.is_present(i)) {
+                for i in (0..t.n_alines()).filter(|&i| t.is_present(i) && s.supervises(i)) {
                     for (on, a, b) in [(k.upper, p.upper()[i], t.upper()[i]), (k.lower, p.lower()[i], t.lower()[i])] {
                         if on {
                             err[j].0 += (a - b).abs() as f64;

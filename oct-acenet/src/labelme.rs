@@ -12,7 +12,9 @@
 //! Only what the encoding needs is read: `imageWidth`, `imageHeight` and `shapes` with
 //! `label`, `points` and `shape_type` (`polygon`, `linestrip` or `line`). Anything else in the
 //! file is ignored; anything wrong in what is read is an [`Error::Annotation`] naming the
-//! shape.
+//! shape. Points on or past the image edge (up to one image size out) are clamped to it,
+//! as annotators drag contours past the edge: on a polar image, a contour dragged below
+//! the last row marks the object absent there.
 
 use std::path::Path;
 
@@ -67,7 +69,7 @@ pub struct Shape {
     pub label: String,
     /// Region or boundary.
     pub kind: ShapeKind,
-    /// Vertices `[col, row]` in image pixels.
+    /// Vertices `[col, row]` in image pixels, clamped to the image.
     pub points: Vec<[f64; 2]>,
 }
 
@@ -139,19 +141,26 @@ impl Annotation {
                 return Err(bad(format!("shape {k} (`{}`): {} points, needs at least {min}", s.label, s.points.len())));
             }
             let (w, h) = (raw.image_width as f64, raw.image_height as f64);
+            // Annotators drag a contour onto and past the image edge (the thesis' own
+            // file reaches row 785 of a 770-row image, meaning "absent there"): points
+            // up to one image size outside are clamped to the edge; farther, or not
+            // finite, is a coordinate error.
+            let margin = w.max(h);
             if let Some(p) = s.points.iter().find(|p| {
                 !(p[0].is_finite() && p[1].is_finite())
-                    || p[0] < -0.5
-                    || p[1] < -0.5
-                    || p[0] > w - 0.5
-                    || p[1] > h - 0.5
+                    || p[0] < -margin
+                    || p[1] < -margin
+                    || p[0] > w - 1.0 + margin
+                    || p[1] > h - 1.0 + margin
             }) {
                 return Err(bad(format!(
-                    "shape {k} (`{}`): point ({}, {}) lies outside the {w} x {h} image",
+                    "shape {k} (`{}`): point ({}, {}) lies far outside the {w} x {h} image (more than {margin} px past its edge)",
                     s.label, p[0], p[1]
                 )));
             }
-            shapes.push(Shape { label: s.label, kind, points: s.points });
+            let points: Vec<[f64; 2]> =
+                s.points.iter().map(|p| [p[0].clamp(0.0, w - 1.0), p[1].clamp(0.0, h - 1.0)]).collect();
+            shapes.push(Shape { label: s.label, kind, points });
         }
         Ok(Self {
             width: raw.image_width,

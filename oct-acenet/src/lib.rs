@@ -48,6 +48,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod calibrate;
 pub mod classical;
 pub mod classical_ivus;
 pub mod conformance;

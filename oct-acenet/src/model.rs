@@ -8,7 +8,7 @@
 //! | `classical` | [`PathSearchEncoder`] with default parameters (sheath + tissue) |
 //! | `classical-ivus` | [`IvusPathSearchEncoder`] with default parameters (the five IVUS objects) |
 //! | `guided:M` | the OCT model `M` (`oct`, `oct-catheter` or a folder) refined by the path search in a corridor ([`GuidedEncoder`]) |
-//! | anything else | a model folder (`config.json` + `model.bpk`, [`AceNetEncoder::load`]) |
+//! | anything else | a model folder: a network (`config.json` + `model.bpk`, [`AceNetEncoder::load`]) or a calibrated classical encoder (`classical.json`, [`crate::calibrate`]) |
 //!
 //! ```
 //! use oct_acenet::ModelSpec;
@@ -74,7 +74,9 @@ impl FromStr for ModelSpec {
                 Some(inner) => {
                     let inner: ModelSpec = inner.parse().map_err(|_| refuse("guided:M with M an OCT model"))?;
                     if !inner.is_learned() || matches!(inner, Self::Guided(_)) {
-                        return Err(refuse("guided:M with M a learned OCT model (oct, oct-catheter or a folder)"));
+                        return Err(refuse(
+                            "guided:M with M a learned OCT model (oct, oct-catheter or a network folder)",
+                        ));
                     }
                     Self::Guided(Box::new(inner))
                 }
@@ -98,9 +100,14 @@ impl fmt::Display for ModelSpec {
 }
 
 impl ModelSpec {
-    /// Whether the model is a network (it then runs on a Burn device).
+    /// Whether the model is a network (it then runs on a Burn device): not the classical
+    /// names, nor a calibrated classical folder.
     pub fn is_learned(&self) -> bool {
-        !matches!(self, Self::Classical | Self::ClassicalIvus)
+        match self {
+            Self::Classical | Self::ClassicalIvus => false,
+            Self::Folder(dir) => !crate::calibrate::is_classical_folder(dir),
+            _ => true,
+        }
     }
 
     /// Opens the encoder. Networks go to `device` (the classical encoders ignore it);
@@ -113,6 +120,9 @@ impl ModelSpec {
     pub fn open(&self, device: &Device, corridor: usize) -> Result<Box<dyn SurfaceEncoder>> {
         Ok(match self {
             Self::Classical => Box::new(PathSearchEncoder::new(PathSearchParams::default())?),
+            Self::Folder(dir) if crate::calibrate::is_classical_folder(dir) => {
+                Box::new(PathSearchEncoder::new(crate::calibrate::load_params(dir)?)?)
+            }
             Self::ClassicalIvus => Box::new(IvusPathSearchEncoder::default()),
             Self::Guided(inner) => {
                 let prior = inner.open(device, corridor)?;
@@ -147,6 +157,13 @@ impl ModelSpec {
                         name: "model",
                         value: dir.display().to_string(),
                         expected: format!("one of {MODEL_NAMES} (no such folder)"),
+                    });
+                }
+                if crate::calibrate::is_classical_folder(dir) {
+                    return Err(Error::InvalidParameter {
+                        name: "model",
+                        value: dir.display().to_string(),
+                        expected: "a network; this folder is a calibrated classical encoder".into(),
                     });
                 }
                 AceNetEncoder::load(dir, device)

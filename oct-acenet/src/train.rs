@@ -125,18 +125,21 @@ impl Batch {
             let img = resample(s.image.view(), a, d);
             let set = if (na, nd) == (a, d) { s.surfaces.clone() } else { resample_surfaces(&s.surfaces, nd, a, d)? };
             x.extend(img.iter().copied());
+            // The sample's A-line mask, at the network's A-lines (nearest source A-line).
+            let line_w: Vec<f32> =
+                (0..a).map(|i| if s.supervises(((2 * i + 1) * na) / (2 * a)) { 1.0 } else { 0.0 }).collect();
             for (j, surf) in set.surfaces().iter().enumerate() {
                 let known = s.supervision.known(j);
                 let on = |k: bool| if k { 1.0 } else { 0.0 };
                 for i in 0..a {
-                    let p = surf.presence()[i];
+                    let p = surf.presence()[i] * line_w[i];
                     let base = ((bi * 2 * n) + 2 * j) * a + i;
                     coords[base] = surf.upper()[i] / d as f32;
                     coords[base + a] = surf.lower()[i] / d as f32;
                     coord_w[base] = p * on(known.upper);
                     coord_w[base + a] = p * on(known.lower);
-                    presence[(bi * n + j) * a + i] = p;
-                    presence_w[(bi * n + j) * a + i] = on(known.presence);
+                    presence[(bi * n + j) * a + i] = surf.presence()[i];
+                    presence_w[(bi * n + j) * a + i] = on(known.presence) * line_w[i];
                 }
                 if !known.region {
                     continue;
@@ -148,8 +151,9 @@ impl Batch {
                 let beta = pos / (a * dh) as f32;
                 for (k, &v) in m.iter().enumerate() {
                     masks[off + k] = if v { 1.0 } else { 0.0 };
-                    // eq. 3.1: negatives weighted by beta, positives by 1 - beta.
-                    mask_w[off + k] = if v { 1.0 - beta } else { beta };
+                    // eq. 3.1: negatives weighted by beta, positives by 1 - beta; nothing
+                    // on A-lines the sample does not supervise.
+                    mask_w[off + k] = if v { 1.0 - beta } else { beta } * line_w[k / dh];
                 }
                 let sum: f32 = mask_w[off..off + a * dh].iter().sum();
                 if sum > 0.0 {
@@ -208,6 +212,12 @@ pub struct LossParts {
     pub presence: f32,
     /// `L_I` (eq. 3.1), balanced L1 pixel loss.
     pub pixel: f32,
+    /// The ordering term (network pixels): the mean of `max(0, upper - lower)` over every
+    /// object and A-line, weighted as `L_c`. A partial annotation trains one boundary of
+    /// an object (a lab marks the sheath's outer line); without this term the other
+    /// boundary drifts across it and the decoder's sorting swaps the two.
+    #[serde(default)]
+    pub order_px: f32,
 }
 
 fn weighted_l1(pred: Tensor<3>, truth: Tensor<3>, w: Tensor<3>) -> Tensor<1> {
@@ -223,6 +233,13 @@ pub fn losses(out: &AceNetOutput, batch: &Batch, cfg: &AceNetConfig, p: &TrainPa
     let l_c = weighted_l1(out.coords.clone(), batch.coords.clone(), batch.coord_w.clone());
     let mut total = l_c.clone() * lc;
     let mut parts = LossParts { coord_px: l_c.into_scalar::<f32>() * d, ..Default::default() };
+    let [b, rows, a] = out.coords.dims();
+    let pairs = out.coords.clone().reshape([b, rows / 2, 2, a]);
+    let upper = pairs.clone().slice([0..b, 0..rows / 2, 0..1, 0..a]);
+    let lower = pairs.slice([0..b, 0..rows / 2, 1..2, 0..a]);
+    let order = (upper - lower).clamp_min(0.0).mean();
+    parts.order_px = order.clone().into_scalar::<f32>() * d;
+    total = total + order * lc;
     if !out.auxiliary.is_empty() {
         let mut sum: Option<Tensor<1>> = None;
         for (c, s) in &out.auxiliary {

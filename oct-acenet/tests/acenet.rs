@@ -389,7 +389,7 @@ fn training_settings_are_checked_and_the_manifest_records_the_run() {
     let (_t, dir) = temp_dir("frames");
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = tiny(Task::Oct);
-    let empty = TrainingData::from_folder(&dir, Task::Oct, Layout::Auto, &PolarLabels::identity(), 64, 128);
+    let empty = TrainingData::from_folder(&dir, Task::Oct, Layout::Auto, &PolarLabels::identity(), None, 64, 128);
     assert!(empty.is_err(), "a folder without annotated frames is refused");
     let validation = Validation {
         frames: 3,
@@ -434,7 +434,9 @@ fn training_settings_are_checked_and_the_manifest_records_the_run() {
 fn a_run_writes_its_model_folder_and_names_its_data() {
     use oct_acenet::Ablation;
     use oct_acenet::data::{Layout, Mixture, Source};
-    use oct_acenet::fit::{DataSource, FitParams, Manifest, Progress, Record, Start, TrainingData, Validation};
+    use oct_acenet::fit::{
+        DataSource, FitParams, Holdout, Manifest, Progress, Record, Start, TrainingData, Validation,
+    };
     use oct_acenet::labelme::PolarLabels;
     // Every ablation round-trips its name and switches off exactly its own part.
     let full = tiny(Task::Ivus);
@@ -467,9 +469,18 @@ fn a_run_writes_its_model_folder_and_names_its_data() {
     assert!(matches!(generated.open(Task::Ivus, 64, 128), Err(Error::InvalidParameter { name: "sources", .. })));
     let (_t, empty) = temp_dir("frames");
     std::fs::create_dir_all(&empty).unwrap();
-    let folder = DataSource::Folder { dir: empty.clone(), layout: Layout::Auto, labels: PolarLabels::identity() };
+    let folder =
+        DataSource::Folder { dir: empty.clone(), layout: Layout::Auto, labels: PolarLabels::identity(), holdout: None };
     assert!(folder.open(Task::Oct, 64, 128).is_err(), "a folder without annotated frames is refused");
-    assert!(folder.describe("held out").starts_with("every 10th file of "));
+    assert!(folder.describe("held out").starts_with("held out of "));
+    let halves = DataSource::Folder {
+        dir: empty.clone(),
+        layout: Layout::Auto,
+        labels: PolarLabels::identity(),
+        holdout: Some(Holdout::parse_alines("0.5:1").unwrap()),
+    };
+    assert!(Holdout::parse_alines("0.8:0.2").is_err() && Holdout::parse_alines("half").is_err());
+    assert!(halves.describe("v").starts_with("A-lines 0.5:1 of the turn of every file of "));
 
     // The model folder: network, history and manifest, loadable as a model.
     let cfg = tiny(Task::Oct);

@@ -230,3 +230,59 @@ fn sheath_by_geometry_passes_over_the_catheter_band() {
     eprintln!("mean over {frames} frames: {b:.1} px by band, {r:.1} px by geometry");
     assert!(r < 0.5 * b, "geometry {r:.1} px against band {b:.1} px");
 }
+
+/// One annotated frame of a system the defaults fail on (the `lab-phantom` system: a grey
+/// band above the sheath, a faint first surface over a saturating reflector): calibrating
+/// on half its A-lines fixes the other half and a second frame of the system, and the
+/// result is a model folder every `--model` option opens.
+#[test]
+fn calibrating_on_half_a_frame_fixes_the_other_half_and_other_frames() {
+    use oct_acenet::ModelSpec;
+    use oct_acenet::calibrate::{CLASSICAL_FILE, CalibrationGrid, calibrate, line_agreement, score_params};
+    use oct_acenet::data::{Sample, Task};
+    use oct_acenet::metrics::SheathTissue;
+    use oct_core::synth::catheter::Style;
+    let frame = |seed| Task::Oct.generate_catheter(512, 384, seed, Style::LabPhantom).unwrap();
+    let (train, val) = frame(301).split_alines(0.5, 1.0).unwrap();
+    let cal = calibrate(&[train], std::slice::from_ref(&val), &CalibrationGrid::default()).unwrap();
+    let (v, d) = (cal.validation.unwrap(), cal.default_validation.unwrap());
+    eprintln!("held-out half: calibrated {v} | default {d}; {}", serde_json::to_string(&cal.params).unwrap());
+    // Measured 2026-12-24: calibrated 1.29 / 1.31 px / 1.000, default 8.9 / 72 px; the
+    // limits are twice the measured errors.
+    assert!(v.sheath_px < 2.6 && v.tissue_px < 2.6 && v.presence > 0.95, "calibrated {v}");
+    assert!(d.tissue_px > 10.0 * v.tissue_px, "the defaults fail here ({d}), or the test proves nothing");
+    let other = frame(302);
+    let whole = Sample { supervised_alines: None, ..other.clone() };
+    let (on_other, default_other) = (
+        score_params(&cal.params, std::slice::from_ref(&whole)).unwrap(),
+        score_params(&PathSearchParams::default(), &[whole]).unwrap(),
+    );
+    eprintln!("another frame: calibrated {on_other} | default {default_other}");
+    // Measured: 1.08 / 0.87 px against the defaults' 16.5 / 50.7 px.
+    assert!(on_other.sheath_px < 2.2 && on_other.tissue_px < 1.8, "{on_other}");
+
+    // The model folder: `classical.json` opens as a classical encoder, giving what the
+    // parameters give; a broken file is refused naming it.
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("my-system");
+    cal.save(&folder, &serde_json::json!({"test": true}), oct_core::io::WriteMode::CreateNew).unwrap();
+    assert!(
+        cal.save(&folder, &serde_json::json!({}), oct_core::io::WriteMode::CreateNew).is_err(),
+        "no silent replace"
+    );
+    let spec: ModelSpec = folder.display().to_string().parse().unwrap();
+    assert!(!spec.is_learned());
+    let mut opened = spec.open(&burn::prelude::Device::flex(), 16).unwrap();
+    let view = FrameView::try_from(&other.image).unwrap();
+    let got = SheathTissue::from_set(&opened.encode(view).unwrap()).unwrap();
+    let direct =
+        SheathTissue::from_set(&PathSearchEncoder::new(cal.params.clone()).unwrap().encode(view).unwrap()).unwrap();
+    assert_eq!(got, direct);
+    assert!(line_agreement(&got, &other).unwrap().tissue_px < 4.0);
+    assert!(spec.open_acenet(&burn::prelude::Device::flex()).is_err(), "not a network");
+    std::fs::write(folder.join(CLASSICAL_FILE), r#"{"edge_windw": 5}"#).unwrap();
+    let Err(e) = spec.open(&burn::prelude::Device::flex(), 16) else { panic!("a typo must be refused") };
+    assert!(e.to_string().contains(CLASSICAL_FILE) && e.to_string().contains("edge_windw"), "{e}");
+    std::fs::write(folder.join(CLASSICAL_FILE), r#"{"edge_window": 0}"#).unwrap();
+    assert!(spec.open(&burn::prelude::Device::flex(), 16).is_err(), "out of range");
+}

@@ -149,8 +149,16 @@ fn labelme_files_are_read_checked_and_encoded() {
     assert!(
         err(&base(r#"{"label": "a", "points": [[1,1],[2,2]], "shape_type": "polygon"}"#)).contains("needs at least 3")
     );
+    // Past the edge is clamped to it (annotators drag contours there); more than one
+    // image size past it is a coordinate error.
+    let past = Annotation::parse(
+        &base(r#"{"label": "a", "points": [[1,1],[2,2],[500,2]], "shape_type": "polygon"}"#),
+        "t.json",
+    );
+    assert_eq!(past.unwrap().shapes[0].points[2], [399.0, 2.0]);
     assert!(
-        err(&base(r#"{"label": "a", "points": [[1,1],[2,2],[500,2]], "shape_type": "polygon"}"#)).contains("outside")
+        err(&base(r#"{"label": "a", "points": [[1,1],[2,2],[900,2]], "shape_type": "polygon"}"#))
+            .contains("far outside")
     );
     assert!(err(&base(r#"{"label": "a", "points": [[1,1],[2,2]], "shape_type": "circle"}"#)).contains("unsupported"));
     assert!(err(r#"{"imageWidth": 0, "imageHeight": 400, "shapes": []}"#).contains("out of range"));

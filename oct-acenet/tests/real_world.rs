@@ -324,3 +324,137 @@ fn the_guided_search_follows_a_good_prior_and_refuses_bad_ones() {
         Err(Error::FrameShape { .. })
     ));
 }
+
+#[test]
+fn labelme_points_on_and_past_the_edge_are_clamped_and_past_the_bottom_mean_absent() {
+    // The thesis' own file drags a contour to row 785 of a 770-row image, and points past
+    // the left and right edges: a 40 x 30 polar image here.
+    let json = r#"{"imageWidth": 40, "imageHeight": 30, "shapes": [
+        {"label": "1", "points": [[-3,5],[43,6]], "shape_type": "linestrip"},
+        {"label": "2", "points": [[-2,10],[20,10],[25,35],[44,36]], "shape_type": "linestrip"}]}"#;
+    let a = Annotation::parse(json, "edge.json").unwrap();
+    assert!(
+        a.shapes.iter().flat_map(|s| &s.points).all(|p| (0.0..=39.0).contains(&p[0]) && (0.0..=29.0).contains(&p[1]))
+    );
+    let b = a.polar_boundaries(&PolarLabels::parse("1=sheath,2=tissue").unwrap(), 1.5, "edge.json").unwrap();
+    let tissue = b.iter().find(|x| x.name == "tissue").unwrap();
+    assert!(tissue.present[..=20].iter().all(|&p| p), "above the bottom: present");
+    assert!(tissue.present[25..].iter().all(|&p| !p), "dragged past the bottom: absent");
+    assert!(b[0].present.iter().all(|&p| p) && b[0].depth.iter().all(|d| (5.0..=6.0).contains(d)));
+    // Far outside (more than one image size past the edge) is a coordinate error, named.
+    let far = json.replace("[44,36]", "[44,3600]");
+    let e = Annotation::parse(&far, "far.json").unwrap_err().to_string();
+    assert!(e.contains("far.json") && e.contains("far outside"), "{e}");
+    assert!(Annotation::parse(&json.replace("[44,36]", "[44,NaN]"), "nan.json").is_err());
+}
+
+#[test]
+fn an_a_line_hold_out_lets_one_frame_train_and_validate() {
+    use burn::prelude::*;
+    use oct_acenet::AceNetConfig;
+    use oct_acenet::data::{Holdout, hold_out};
+    use oct_acenet::train::Batch;
+    let s = frames(Source::Catheter(Style::Clinical), 1).pop().unwrap();
+    let n = s.image.nrows();
+    let (train, val) = hold_out(vec![s.clone()], None).unwrap();
+    assert_eq!((train.len(), val.len()), (1, 1), "one file: the default holds A-lines out, not the file");
+    let (t, v) = (&train[0], &val[0]);
+    for i in 0..n {
+        assert_ne!(t.supervises(i), v.supervises(i), "A-line {i}: in exactly one of the two");
+        assert_eq!(v.supervises(i), i >= (0.75 * n as f64).round() as usize, "A-line {i}");
+    }
+    // The held-out A-lines carry no weight in training, the others all of it.
+    let cfg = AceNetConfig::small(Task::Oct.objects());
+    let a = cfg.alines;
+    let weights = |s: &Sample| {
+        let b = Batch::new(std::slice::from_ref(s), &cfg, &Device::flex()).unwrap();
+        let cw: Vec<f32> = b.coord_w.into_data().try_to_vec::<f32>().unwrap();
+        let pw: Vec<f32> = b.presence_w.into_data().try_to_vec::<f32>().unwrap();
+        let mw: Vec<f32> = b.mask_w.into_data().try_to_vec::<f32>().unwrap();
+        (cw, pw, mw)
+    };
+    let (cw, pw, mw) = weights(t);
+    let tail = (3 * a / 4 + 1)..a;
+    assert!(tail.clone().all(|i| cw[a + i] == 0.0 && pw[i] == 0.0), "sheath lower / presence on held-out A-lines");
+    let dh = cfg.depth / 2;
+    assert!(tail.clone().all(|i| mw[i * dh..(i + 1) * dh].iter().all(|&w| w == 0.0)), "no pixel loss there");
+    assert!((0..3 * a / 4 - 1).all(|i| pw[i] == 1.0));
+    let (cw_v, _, _) = weights(v);
+    assert!(tail.clone().any(|i| cw_v[a + i] > 0.0) && (0..a / 2).all(|i| cw_v[a + i] == 0.0));
+    // A circular shift moves the mask with the image.
+    let shifted = t.clone().augment(&mut Rng::new(3)).unwrap();
+    assert_eq!(
+        shifted.supervised_alines.as_ref().unwrap().iter().filter(|&&m| m).count(),
+        (0..n).filter(|&i| t.supervises(i)).count()
+    );
+    // Ranges that leave nothing on one side, or are not FROM < TO in [0, 1], are refused.
+    for (from, to) in [(0.0, 1.0), (0.5, 0.5), (-0.1, 0.5), (0.5, 1.2), (0.999, 1.0)] {
+        assert!(s.clone().split_alines(from, to).is_err(), "{from}:{to}");
+    }
+    assert_eq!(Holdout::parse_alines("0.25:0.5").unwrap(), Holdout::Alines { from: 0.25, to: 0.5 });
+}
+
+#[test]
+fn the_ordering_term_penalises_an_upper_boundary_below_the_lower() {
+    use burn::prelude::*;
+    use oct_acenet::AceNetConfig;
+    use oct_acenet::net::AceNetOutput;
+    use oct_acenet::train::{Batch, TrainParams, losses};
+    // A partial annotation trains the sheath's outer line only; the untrained inner line
+    // must not drift below it (the decoder sorts the two, which would swap them).
+    let s = frames(Source::Catheter(Style::Clinical), 1).pop().unwrap();
+    let cfg = AceNetConfig::small(Task::Oct.objects());
+    let (n, a, d) = (cfg.n_objects(), cfg.alines, cfg.depth as f32);
+    let batch = Batch::new(&[s], &cfg, &Device::flex()).unwrap();
+    let out = |upper: f32, lower: f32| {
+        let v: Vec<f32> = (0..2 * n).flat_map(|r| vec![if r % 2 == 0 { upper } else { lower }; a]).collect();
+        AceNetOutput {
+            coords: Tensor::<3>::from_data(TensorData::new(v, [1, 2 * n, a]), &Device::flex()),
+            presence: None,
+            pixel: None,
+            auxiliary: Vec::new(),
+        }
+    };
+    let p = TrainParams::default();
+    let (_, crossed) = losses(&out(0.6, 0.5), &batch, &cfg, &p);
+    let (_, ordered) = losses(&out(0.4, 0.5), &batch, &cfg, &p);
+    assert!((crossed.order_px - 0.1 * d).abs() < 1e-3 * d, "{}", crossed.order_px);
+    assert_eq!(ordered.order_px, 0.0);
+    assert!(crossed.total > ordered.total);
+}
+
+#[test]
+fn pseudo_labels_keep_the_teachers_confident_frames_and_drop_the_rest() {
+    use oct_acenet::data::pseudo_label;
+    let good = frames(Source::Catheter(Style::Clinical), 2);
+    // A frame of pure speckle-free noise: nothing a sheath or a surface could be.
+    let mut rng = Rng::new(9);
+    let noise = Array2::from_shape_fn((512, 384), |_| rng.uniform() as f32 * 0.2);
+    let views = vec![good[0].image.view(), noise.view(), good[1].image.view()];
+    let mut teacher = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
+    let pl = pseudo_label(&views, &mut teacher, Task::Oct.objects(), 0.7).unwrap();
+    let kept: Vec<usize> = pl.kept.iter().map(|k| k.0).collect();
+    assert_eq!(kept, vec![0, 2], "kept {:?}, dropped {:?}", pl.kept, pl.dropped);
+    assert_eq!(pl.dropped.len(), 1);
+    assert!(pl.dropped[0].1.unwrap() < 0.7);
+    // The kept frames supervise the sheath's outer line and the tissue surface only, with
+    // the teacher's values.
+    let s = &pl.samples[1];
+    let Supervision::Partial(known) = &s.supervision else { panic!("pseudo-labels are partial") };
+    assert_eq!(known[0], Known { upper: false, lower: true, presence: true, region: false });
+    assert_eq!(known[1], Known { upper: true, lower: false, presence: true, region: false });
+    assert_eq!(known[2], Known::NONE);
+    let direct = SheathTissue::from_set(&teacher.encode(FrameView::new(views[2]).unwrap()).unwrap()).unwrap();
+    assert_eq!(s.surfaces.get("sheath").unwrap().lower(), &direct.sheath[..]);
+    let a = agreement(
+        &SheathTissue::from_set(&s.surfaces).unwrap(),
+        &SheathTissue::from_set(&good[1].surfaces).unwrap(),
+        0.6,
+    )
+    .unwrap();
+    assert!(a.sheath_px < 3.0 && a.tissue_px < 3.0, "a confident clinical frame is a good label: {a:?}");
+    // Every frame is dropped at a threshold no result reaches; bad thresholds are refused.
+    assert!(pseudo_label(&views, &mut teacher, Task::Oct.objects(), 1.0).unwrap().samples.is_empty());
+    assert!(pseudo_label(&views, &mut teacher, Task::Oct.objects(), 1.5).is_err());
+    assert!(pseudo_label(&views, &mut teacher, Task::Ivus.objects(), 0.7).is_err(), "IVUS has no sheath");
+}

@@ -189,3 +189,53 @@ fn a_robot_holds_on_its_own_when_the_loop_dies() {
     let own = cmds.windows(2).filter(|w| w[1]["seq"] == w[0]["seq"]).count();
     assert_eq!(own, 1, "one hold on its own");
 }
+
+/// `oct-segment --labelme` writes pre-labels that `train-acenet --data` reads back as the
+/// boundaries the encoder found (sheath outer line, tissue surface, absent along the bottom).
+#[test]
+fn segment_prelabels_round_trip_through_the_training_reader() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).display().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_oct-segment"))
+        .args(["--input", SAMPLE, "--model", "classical", "--out", &p("s.npy"), "--labelme", &p("pre")])
+        .args(["--labelme-step", "1"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = npy::read_f32(d.path().join("s.npy"), 4).unwrap();
+    let objects = oct_acenet::data::Task::Oct.objects();
+    let labels = oct_acenet::labelme::PolarLabels::identity();
+    let samples =
+        oct_acenet::data::load_folder(&d.path().join("pre"), objects, oct_acenet::data::Layout::Auto, &labels, 64, 64)
+            .unwrap();
+    assert_eq!(samples.len(), 16);
+    let (sheath, mucosa) =
+        (objects.iter().position(|o| *o == "sheath").unwrap(), objects.iter().position(|o| *o == "mucosa").unwrap());
+    for (k, sample) in samples.iter().enumerate() {
+        let known = sample.supervision.known(sheath);
+        assert!(known.lower && !known.upper, "the sheath label trains the outer boundary");
+        let back = &sample.surfaces.surfaces()[sheath];
+        let tissue = &sample.surfaces.surfaces()[mucosa];
+        let mut worst = 0f32;
+        for i in 0..832 {
+            worst = worst.max((back.lower()[i] - s[[k, 0, 1, i]]).abs());
+            let present = s[[k, 1, 2, i]] >= oct_acenet::metrics::PRESENCE_THRESHOLD;
+            assert_eq!(tissue.is_present(i), present, "frame {k} A-line {i}: presence read back");
+            if present {
+                worst = worst.max((tissue.upper()[i] - s[[k, 1, 0, i]]).abs());
+            }
+        }
+        // 8-bit PNG aside, the contours are written to 1e-6 px by serde.
+        assert!(worst < 0.01, "frame {k}: {worst} px between the pre-label and the segmentation");
+    }
+    let flags: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("pre/frame_0000.json")).unwrap()).unwrap();
+    assert!(flags["flags"]["check_first"].is_boolean());
+    // A second run refuses to replace the pre-labels.
+    let again = Command::new(env!("CARGO_BIN_EXE_oct-segment"))
+        .args(["--input", SAMPLE, "--model", "classical", "--out", &p("t.npy"), "--labelme", &p("pre")])
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("frame_0000.png exists"));
+}

@@ -238,6 +238,7 @@ impl Site {
                 sum.aux_px += p.aux_px;
                 sum.presence += p.presence;
                 sum.pixel += p.pixel;
+                sum.order_px += p.order_px;
                 n += 1;
                 self.progress.steps += 1;
             }
@@ -250,6 +251,7 @@ impl Site {
             aux_px: sum.aux_px / k,
             presence: sum.presence / k,
             pixel: sum.pixel / k,
+            order_px: sum.order_px / k,
         })
     }
 

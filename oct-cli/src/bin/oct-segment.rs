@@ -5,6 +5,7 @@
 //! oct-segment --input frames.npy --model ivus --out surfaces.npy --overlay pics
 //! oct-segment --input stack.tif --model path/to/model-folder --out s.npy
 //! oct-segment --input my-pngs/ --model classical --out s.npy --overlay pics
+//! oct-segment --input frames.npy --model classical --out s.npy --labelme prelabels   # correct, then train-acenet --data prelabels
 //! ```
 //!
 //! `--input` is NPY `[n, n_alines, depth]` or `[n_alines, depth]`, a TIFF stack, a PNG, a
@@ -57,10 +58,13 @@ struct Args {
     /// Frames: .npy, .tif / .tiff, .png (or a folder of them) or .dcm (IVOCT / IVUS DICOM).
     #[arg(long)]
     input: PathBuf,
-    /// `oct`, `ivus`, `oct-catheter` (the shipped models), `classical`, `classical-ivus`, a
-    /// model folder (config.json + model.bpk), or `guided:M` (OCT model `M` refined by the
-    /// path search within `--corridor` px).
-    #[arg(long, default_value = "oct")]
+    /// `classical` (the OCT path search: sheath and tissue surface; the default, as it
+    /// scores best on every held-out style, docs/acenet.md), `classical-ivus`, `oct`,
+    /// `ivus`, `oct-catheter` (the shipped networks; `oct` also finds the submucosa and
+    /// muscularis), a model folder (a network: config.json + model.bpk; or a calibrated
+    /// classical encoder: classical.json, from `train-acenet --classical`), or `guided:M`
+    /// (OCT model `M` refined by the path search within `--corridor` px).
+    #[arg(long, default_value = "classical")]
     model: ModelSpec,
     /// Output NPY; `.json` beside it gets the sidecar.
     #[arg(long)]
@@ -91,6 +95,53 @@ struct Args {
     /// True surfaces `[n_objects, 3, n_alines]` of the first frame, to score against.
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// Pre-label: write every frame into this folder as a polar LabelMe annotation
+    /// (`frame_NNNN.png`, rows = depth and columns = A-lines, and `frame_NNNN.json` with
+    /// the linestrips `sheath` = the sheath's outer boundary and `tissue` = the tissue
+    /// surface, drawn along the bottom where the tissue is absent), so a lab corrects the
+    /// labels in LabelMe instead of drawing them; `train-acenet --data DIR` reads the
+    /// folder back. Each file's `flags` say whether the frame's quality is below 0.7
+    /// (`check_first`). OCT models with a sheath and a tissue surface only.
+    #[arg(long)]
+    labelme: Option<PathBuf>,
+    /// A-lines between the points of a pre-labelled contour (`--labelme`).
+    #[arg(long, default_value_t = 4)]
+    labelme_step: usize,
+}
+
+/// The pre-labels of `--labelme`: one polar LabelMe file and its PNG per frame.
+fn write_labelme(
+    dir: &Path,
+    views: &[FrameView<'_>],
+    results: &[SurfaceSet],
+    quality: &[Option<FrameQuality>],
+    step: usize,
+    mode: WriteMode,
+) -> Result<(), Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("--labelme {}: {e}", dir.display()))?;
+    for (k, (f, set)) in views.iter().zip(results).enumerate() {
+        let st = SheathTissue::from_set(set)
+            .ok_or("--labelme needs a model with a sheath and a tissue surface (an OCT model)")?;
+        let (na, nd) = f.dim();
+        let stem = format!("frame_{k:04}");
+        let img = f.array().mapv(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8);
+        png::write_gray(dir.join(format!("{stem}.png")), img.t(), mode)?;
+        let sheath_seen = vec![true; na];
+        let tissue_seen: Vec<bool> = st.presence.iter().map(|&p| p >= PRESENCE_THRESHOLD).collect();
+        let json = oct_acenet::labelme::polar_json(
+            na,
+            nd,
+            &[("sheath", &st.sheath, &sheath_seen), ("tissue", &st.tissue, &tissue_seen)],
+            step,
+            Some(&format!("{stem}.png")),
+            None,
+        );
+        let mut v: serde_json::Value = serde_json::from_str(&json)?;
+        let q = quality.get(k).copied().flatten();
+        v["flags"] = serde_json::json!({ "check_first": q.is_none_or(|q| q.score < 0.7) });
+        oct_core::io::write_text(dir.join(format!("{stem}.json")), &serde_json::to_string_pretty(&v)?, mode)?;
+    }
+    Ok(())
 }
 
 fn main() {
@@ -148,6 +199,24 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(dir) = &args.overlay {
         for k in 0..frames.len().min(args.max_overlays) {
             check_new(&dir.join(format!("overlay_{k:03}.png")), args.overwrite)?;
+        }
+    }
+    if let Some(dir) = &args.labelme {
+        if !objects.iter().any(|o| o == "sheath") || !objects.iter().any(|o| o == "tissue" || o == "mucosa") {
+            return Err(format!(
+                "--labelme: model {} has no sheath and tissue surface ({})",
+                args.model,
+                objects.join(", ")
+            )
+            .into());
+        }
+        if args.labelme_step == 0 {
+            return Err("--labelme-step 0: points every N A-lines, N >= 1".into());
+        }
+        for k in 0..frames.len() {
+            for ext in ["png", "json"] {
+                check_new(&dir.join(format!("frame_{k:04}.{ext}")), args.overwrite)?;
+            }
         }
     }
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -218,6 +287,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         for (o, sc) in objects.iter().zip(score(&results[0], &truth, nd, PRESENCE_THRESHOLD)?) {
             println!("  {o:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", sc.jaccard, sc.dice, sc.mbd);
         }
+    }
+    if let Some(dir) = &args.labelme {
+        write_labelme(dir, &views, &results, &quality, args.labelme_step, mode)?;
+        println!(
+            "pre-labels in {}: frame_NNNN.png + .json (sheath, tissue); correct them in LabelMe, then \
+             train-acenet --data {} (frames flagged check_first scored below 0.7)",
+            dir.display(),
+            dir.display()
+        );
     }
     if let Some(dir) = &args.overlay {
         std::fs::create_dir_all(dir).map_err(|e| format!("--overlay {}: {e}", dir.display()))?;

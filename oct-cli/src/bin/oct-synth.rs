@@ -48,6 +48,10 @@ enum StyleArg {
     Clinical,
     /// The traits of real catheter frames (held out of training).
     Lab,
+    /// The tissue system of `lab` alone.
+    LabTissue,
+    /// The tube-phantom system of `lab` alone.
+    LabPhantom,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
@@ -412,6 +416,8 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         StyleArg::Clean => Style::Clean,
         StyleArg::Clinical => Style::Clinical,
         StyleArg::Lab => Style::Lab,
+        StyleArg::LabTissue => Style::LabTissue,
+        StyleArg::LabPhantom => Style::LabPhantom,
     };
     let nurd = match args.nurd {
         NurdArg::None => NurdLevel::None,

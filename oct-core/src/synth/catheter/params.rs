@@ -275,14 +275,21 @@ pub enum Style {
     /// saturating reflector, with a grey band above the sheath. Held out of every training
     /// mixture ([`Style::ALL`] does not hold it): a look the shipped models never saw.
     Lab,
+    /// The tissue system of [`Style::Lab`] alone (every seed a tissue frame): one catheter
+    /// system with its scenes drawn per seed, to measure how a calibration or a fine-tune
+    /// from one of its frames transfers to its other frames.
+    LabTissue,
+    /// The tube-phantom system of [`Style::Lab`] alone (every seed a phantom frame).
+    LabPhantom,
 }
 
 impl Style {
     /// The styles the learned models train on, in the order the CLI lists them.
     pub const ALL: [Style; 4] = [Style::Random, Style::Phantom, Style::Clean, Style::Clinical];
 
-    /// Every style: [`Style::ALL`] and the held-out [`Style::Lab`].
-    pub const EVERY: [Style; 5] = [Style::Random, Style::Phantom, Style::Clean, Style::Clinical, Style::Lab];
+    /// Every style: [`Style::ALL`] and the held-out [`Style::Lab`] with its two systems.
+    pub const EVERY: [Style; 7] =
+        [Style::Random, Style::Phantom, Style::Clean, Style::Clinical, Style::Lab, Style::LabTissue, Style::LabPhantom];
 
     /// The CLI name.
     pub fn name(self) -> &'static str {
@@ -292,6 +299,8 @@ impl Style {
             Style::Phantom => "phantom",
             Style::Random => "random",
             Style::Lab => "lab",
+            Style::LabTissue => "lab-tissue",
+            Style::LabPhantom => "lab-phantom",
         }
     }
 }
@@ -299,10 +308,10 @@ impl Style {
 impl std::str::FromStr for Style {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Style::EVERY
-            .into_iter()
-            .find(|st| st.name() == s)
-            .ok_or_else(|| Error::param("style", s, "must be one of random, phantom, clean, clinical, lab"))
+        Style::EVERY.into_iter().find(|st| st.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = Style::EVERY.iter().map(|s| s.name()).collect();
+            Error::param("style", s, format!("must be one of {}", names.join(", ")))
+        })
     }
 }
 
@@ -480,6 +489,8 @@ impl CatheterParams {
             Style::Phantom => Self::phantom(),
             Style::Random => Self::random(&mut rng),
             Style::Lab => Self::lab(&mut rng),
+            Style::LabTissue => Self::lab_system(&mut rng, false),
+            Style::LabPhantom => Self::lab_system(&mut rng, true),
         };
         p.nurd = nurd.motor(&mut Rng::derive(seed, 0xC0FF_EE02));
         p.check()?;
@@ -764,8 +775,14 @@ impl CatheterParams {
     /// The `lab` style ([`Style::Lab`]): the traits of two real catheter frames, with the
     /// geometry drawn from `rng` (one draw in three a tube phantom).
     pub fn lab(rng: &mut Rng) -> Self {
-        let mut p = Self::default();
         let phantom = rng.uniform() < 1.0 / 3.0;
+        Self::lab_system(rng, phantom)
+    }
+
+    /// One of the two systems of [`Self::lab`]: the tube phantom or the tissue frame, with
+    /// the geometry drawn from `rng`.
+    pub fn lab_system(rng: &mut Rng, phantom: bool) -> Self {
+        let mut p = Self::default();
         p.optics.start_radius_m = 0.0;
         p.optics.range_m = rng.range(2.6, 3.0) * MM;
         p.optics.axial_res_m = 7.0 * UM;
