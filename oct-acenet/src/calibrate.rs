@@ -365,10 +365,11 @@ pub fn is_classical_folder(dir: &Path) -> bool {
 /// file: unreadable, not JSON, an unknown field, a value out of range.
 pub fn load_params(dir: &Path) -> Result<PathSearchParams> {
     let path = dir.join(CLASSICAL_FILE);
+    let model_error = |path: &Path, reason: String| Error::Model { path: path.display().to_string(), reason };
     let text = oct_core::io::read_text_bounded(&path, 1 << 20, "max_text_bytes")
-        .map_err(|e| Error::model(&path, e.to_string()))?;
+        .map_err(|e| model_error(&path, e.to_string()))?;
     let p: PathSearchParams = serde_json::from_str(&text)
-        .map_err(|e| Error::model(&path, format!("not classical encoder parameters: {e}")))?;
-    p.check().map_err(|e| Error::model(&path, e.to_string()))?;
+        .map_err(|e| model_error(&path, format!("not classical encoder parameters: {e}")))?;
+    p.check().map_err(|e| model_error(&path, e.to_string()))?;
     Ok(p)
 }

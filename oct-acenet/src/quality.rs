@@ -19,7 +19,10 @@ use crate::{Error, Result};
 /// Evidence for one frame's result, each part the fraction of A-lines it holds on.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FrameQuality {
-    /// Overall score in `[0, 1]`: `0.3 sheath + 0.7 tissue`.
+    /// Overall score in `[0, 1]`: `0.3 sheath + 0.7 tissue`, scaled down by
+    /// `sheath / 0.5` when the sheath holds on fewer than half its A-lines (without a
+    /// sheath the tissue calls mean nothing: a frame of noise, where "no tissue" is
+    /// trivially backed, scored 0.7 before).
     pub score: f32,
     /// A-lines (off contact arcs) with a bright-to-dark step at the outer sheath boundary.
     pub sheath: f32,
@@ -32,6 +35,11 @@ pub struct FrameQuality {
 
 /// Edge score (in noise units) a boundary must show to count as supported.
 pub const EDGE_Z: f32 = 3.0;
+
+/// Level (noise units over the floor) no window of the lumen between the sheath and a
+/// stand-off surface may reach (means over `2 x 5` samples): brighter, and the reported
+/// surface lies under tissue already seen.
+pub const LUMEN_Z: f32 = 1.5 * EDGE_Z;
 
 /// Scores `result` against `frame` (`(n_alines, depth)`, display units).
 ///
@@ -122,7 +130,14 @@ pub fn assess(frame: FrameView<'_>, result: &SheathTissue) -> Result<FrameQualit
         let ok = if contact {
             (mean(s + 4, s + 4 + w) - floor) / sigma >= EDGE_Z
         } else if present {
-            (t.saturating_sub(2)..=(t + 2).min(depth - 1)).map(edge).fold(f32::MIN, f32::max) >= EDGE_Z
+            // A rising edge at the surface, and lumen above it: a surface reported under
+            // tissue already seen (a reflector taken for the first, faint surface; a grey
+            // lumen read as tissue) has bright samples between the sheath and it.
+            let edge_ok = (t.saturating_sub(2)..=(t + 2).min(depth - 1)).map(edge).fold(f32::MIN, f32::max) >= EDGE_Z;
+            let (a, b) = (s + 2 * w, t.saturating_sub(w));
+            let brightest = (a..b.saturating_sub(2 * w)).step_by(w).map(|d| mean(d, d + 2 * w)).fold(floor, f32::max);
+            let lumen_ok = (brightest - floor) / sigma < LUMEN_Z;
+            edge_ok && lumen_ok
         } else {
             (s + 8..depth.saturating_sub(w)).step_by(2).map(edge).fold(f32::MIN, f32::max) < 2.0 * EDGE_Z
         };
@@ -130,5 +145,6 @@ pub fn assess(frame: FrameView<'_>, result: &SheathTissue) -> Result<FrameQualit
     }
     let sheath = if sheath_n > 0 { sheath_ok as f32 / sheath_n as f32 } else { 1.0 };
     let tissue = tissue_ok as f32 / n as f32;
-    Ok(FrameQuality { score: 0.3 * sheath + 0.7 * tissue, sheath, tissue, sigma })
+    let gate = (sheath / 0.5).min(1.0);
+    Ok(FrameQuality { score: (0.3 * sheath + 0.7 * tissue) * gate, sheath, tissue, sigma })
 }

@@ -486,9 +486,9 @@ fn the_simulators_classical_encoder_and_drive_presets_fit_the_simulated_catheter
     let mut enc = sim.classical_encoder().unwrap();
     let (lo, hi) = sim.sheath_band();
     let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
-    let r = sim.run(&mut ctrl, Some(&mut enc)).unwrap();
+    let good = sim.run(&mut ctrl, Some(&mut enc)).unwrap();
     // The contact ratio read from its segmentation follows the true one.
-    let errs: Vec<f64> = r.frames.iter().map(|f| (f.measured_ratio - f.true_ratio).abs()).collect();
+    let errs: Vec<f64> = good.frames.iter().map(|f| (f.measured_ratio - f.true_ratio).abs()).collect();
     let mean = errs.iter().sum::<f64>() / errs.len() as f64;
     assert!(mean < 0.05, "mean contact-ratio error {mean:.3}");
     // And a wrong band (a third of the true radius) does not.
@@ -496,7 +496,18 @@ fn the_simulators_classical_encoder_and_drive_presets_fit_the_simulated_catheter
         oct_acenet::PathSearchParams { sheath_band: Some((lo / 3, hi / 3)), tissue_step: 16, ..Default::default() };
     let mut bad = oct_acenet::PathSearchEncoder::new(wrong).unwrap();
     let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
-    let r = Simulator::new(cfg).unwrap().run(&mut ctrl, Some(&mut bad)).unwrap();
+    let r = Simulator::new(cfg.clone()).unwrap().run(&mut ctrl, Some(&mut bad)).unwrap();
+    // Its quality says so: every frame falls below the simulator's floor, so none is read
+    // (the right band's frames all pass it).
+    let trusted = |r: &oct_control::sim::SimResult| {
+        r.frames.iter().filter(|f| f.quality.is_some_and(|q| q >= cfg.min_quality)).count()
+    };
+    assert_eq!(trusted(&good), good.frames.len());
+    assert_eq!(trusted(&r), 0, "a wrong sheath band must not pass the quality floor");
+    // Read anyway (no quality floor), it reads worse.
+    let no_floor = SimParams { min_quality: 0.0, ..cfg };
+    let mut ctrl = AdaptiveContact::new(AdaptiveParams::arm(), SafetyLimits::arm()).unwrap();
+    let r = Simulator::new(no_floor).unwrap().run(&mut ctrl, Some(&mut bad)).unwrap();
     let bad_mean =
         r.frames.iter().map(|f| (f.measured_ratio - f.true_ratio).abs()).sum::<f64>() / r.frames.len() as f64;
     assert!(bad_mean > 2.0 * mean, "a wrong sheath band reads as well ({bad_mean:.3} vs {mean:.3})");
