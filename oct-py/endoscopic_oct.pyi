@@ -91,13 +91,15 @@ ModelName = Union[Literal["oct", "ivus", "oct-catheter", "classical", "classical
 class Segmenter:
     """A loaded surface encoder.
 
-    model: "oct" (ACE-Net: sheath, mucosa, submucosa, muscularis), "ivus" (ACE-Net:
+    model: "classical" (path search: sheath, tissue; the default, the best on every held-out
+    style), "oct" (ACE-Net: sheath, mucosa, submucosa, muscularis), "ivus" (ACE-Net:
     catheter, lumen, wall, plaque, calcium), "oct-catheter" (ACE-Net trained on the catheter
-    simulator), "classical" (path search: sheath, tissue), "classical-ivus" (path search, the
-    five IVUS objects), or a model folder written by ``train-acenet``.
+    simulator), "classical-ivus" (path search, the five IVUS objects), or a model folder
+    written by ``train-acenet`` (a network, or a calibrated classical encoder from
+    ``--classical``).
     """
 
-    def __init__(self, model: ModelName = "oct") -> None: ...
+    def __init__(self, model: ModelName = "classical") -> None: ...
     @property
     def objects(self) -> list[str]:
         """Object names, in the order of the surfaces' second axis."""
@@ -115,7 +117,7 @@ class Segmenter:
         surface to check): a low score says do not act on that frame."""
 
 @overload
-def segment(frames: ArrayLike, model: ModelName = "oct", quality: Literal[False] = False) -> Tuple[F32, list[str]]: ...
+def segment(frames: ArrayLike, model: ModelName = "classical", quality: Literal[False] = False) -> Tuple[F32, list[str]]: ...
 @overload
 def segment(frames: ArrayLike, model: ModelName, quality: Literal[True]) -> Tuple[F32, list[str], F32]: ...
 @overload

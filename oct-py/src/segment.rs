@@ -109,7 +109,7 @@ impl Segmenter {
 #[pymethods]
 impl Segmenter {
     #[new]
-    #[pyo3(signature = (model = "oct"))]
+    #[pyo3(signature = (model = "classical"))]
     fn new(model: &str) -> PyResult<Self> {
         let encoder = Encoder::open(model)?;
         Ok(Self { model: model.to_string(), objects: encoder.objects(), encoder: Mutex::new(encoder) })
@@ -142,7 +142,7 @@ impl Segmenter {
 /// Segments frames with `model` (see `Segmenter`); loads the model on every call, so keep a
 /// `Segmenter` for repeated use.
 #[pyfunction]
-#[pyo3(signature = (frames, model = "oct", quality = false))]
+#[pyo3(signature = (frames, model = "classical", quality = false))]
 pub fn segment<'py>(
     py: Python<'py>,
     frames: &Bound<'py, PyAny>,
