@@ -1,5 +1,5 @@
 //! Entry points shared by the fuzz targets (`fuzz/fuzz_targets/`, nightly, cargo-fuzz) and
-//! the stable replay test (`tests/fuzz_corpus.rs`): each takes arbitrary bytes, feeds them
+//! the stable replay test (`tests/suite/fuzz_corpus.rs`): each takes arbitrary bytes, feeds them
 //! to one reader, and panics only when an invariant breaks (a reader that panics, or an
 //! accepted result above the budget it was given).
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes fuzz/corpus/<target>/: the hostile inputs that once panicked, aborted, hung or
-were trusted, as small files (standard library only). `tests/fuzz_corpus.rs` replays them
+were trusted, as small files (standard library only). `tests/suite/fuzz_corpus.rs` replays them
 on the stable toolchain; cargo-fuzz starts from them.  Run from the repository root:
 
     python3 fuzz/make_corpus.py

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="session")
 def fixtures():
-    """The Rust API's outputs on one small NURD video (tests/python_fixtures.rs)."""
+    """The Rust API's outputs on one small NURD video (tests/suite/python_fixtures.rs)."""
     return {p.stem: np.load(p) for p in DATA.glob("*.npy")}
 
 

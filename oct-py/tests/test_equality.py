@@ -1,7 +1,7 @@
 """The Python package gives what the Rust API gives on the same input.
 
 The expected arrays in tests/data were written by the Rust API, and the Rust test
-`tests/python_fixtures.rs` (cargo test) checks them against it on every run.
+`tests/suite/python_fixtures.rs` (cargo test) checks them against it on every run.
 """
 
 import numpy as np

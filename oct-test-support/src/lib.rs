@@ -1,4 +1,4 @@
-//! Test helpers shared by the workspace's command-line tests (`tests/hostile_cli.rs`,
+//! Test helpers shared by the workspace's command-line tests (`tests/suite/hostile_cli.rs`,
 //! `oct-cli/tests`, `oct-fed-client/tests`). Not published; a dev-dependency only.
 
 use std::process::Output;

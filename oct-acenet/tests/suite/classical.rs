@@ -237,10 +237,8 @@ fn sheath_by_geometry_passes_over_the_catheter_band() {
 /// result is a model folder every `--model` option opens.
 #[test]
 fn calibrating_on_half_a_frame_fixes_the_other_half_and_other_frames() {
-    use oct_acenet::ModelSpec;
-    use oct_acenet::calibrate::{CLASSICAL_FILE, CalibrationGrid, calibrate, line_agreement, score_params};
+    use oct_acenet::calibrate::{CalibrationGrid, calibrate, score_params};
     use oct_acenet::data::{Sample, Task};
-    use oct_acenet::metrics::SheathTissue;
     use oct_core::synth::catheter::Style;
     let frame = |seed| Task::Oct.generate_catheter(512, 384, seed, Style::LabPhantom).unwrap();
     let (train, val) = frame(301).split_alines(0.5, 1.0).unwrap();
@@ -261,8 +259,17 @@ fn calibrating_on_half_a_frame_fixes_the_other_half_and_other_frames() {
     // Measured: 1.08 / 0.87 px against the defaults' 16.5 / 50.7 px.
     assert!(on_other.sheath_px < 2.2 && on_other.tissue_px < 1.8, "{on_other}");
 
-    // The model folder: `classical.json` opens as a classical encoder, giving what the
-    // parameters give; a broken file is refused naming it.
+    #[cfg(feature = "nn")]
+    model_folder(&cal, &other);
+}
+
+/// The model folder of a calibration: `classical.json` opens as a classical encoder,
+/// giving what the parameters give; a broken file is refused naming it.
+#[cfg(feature = "nn")]
+fn model_folder(cal: &oct_acenet::calibrate::Calibration, other: &oct_acenet::data::Sample) {
+    use oct_acenet::ModelSpec;
+    use oct_acenet::calibrate::{CLASSICAL_FILE, line_agreement};
+    use oct_acenet::metrics::SheathTissue;
     let dir = tempfile::tempdir().unwrap();
     let folder = dir.path().join("my-system");
     cal.save(&folder, &serde_json::json!({"test": true}), oct_core::io::WriteMode::CreateNew).unwrap();
@@ -278,7 +285,7 @@ fn calibrating_on_half_a_frame_fixes_the_other_half_and_other_frames() {
     let direct =
         SheathTissue::from_set(&PathSearchEncoder::new(cal.params.clone()).unwrap().encode(view).unwrap()).unwrap();
     assert_eq!(got, direct);
-    assert!(line_agreement(&got, &other).unwrap().tissue_px < 4.0);
+    assert!(line_agreement(&got, other).unwrap().tissue_px < 4.0);
     assert!(spec.open_acenet(&burn::prelude::Device::flex()).is_err(), "not a network");
     std::fs::write(folder.join(CLASSICAL_FILE), r#"{"edge_windw": 5}"#).unwrap();
     let Err(e) = spec.open(&burn::prelude::Device::flex(), 16) else { panic!("a typo must be refused") };

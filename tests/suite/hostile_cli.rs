@@ -1,7 +1,7 @@
 //! Hostile input to the example programs, as a user or attacker would give it: absurd
 //! counts, bad options, outputs that exist (the `fed-client` binary's own cases are in
-//! `oct-fed-client/tests/hostile.rs`, the `oct-denurd`, `oct-segment` and `oct-synth` command lines' in
-//! `oct-cli/tests/hostile.rs`). Every case must
+//! `oct-fed-client/tests/suite/hostile.rs`, the `oct-denurd`, `oct-segment` and `oct-synth` command lines' in
+//! `oct-cli/tests/suite/hostile.rs`). Every case must
 //! end in a clear error (exit status 1 or clap's 2), never a panic (101), an abort (a
 //! signal) or a silently wrong result. Each is a regression test for a found defect.
 //!

@@ -7,7 +7,7 @@
 //! the same input. Together: Python == Rust.
 //!
 //! Regenerate the files (after a deliberate change of behaviour) with
-//! `OCT_WRITE_PY_FIXTURES=1 cargo test --test python_fixtures`.
+//! `OCT_WRITE_PY_FIXTURES=1 cargo test --test suite python_fixtures`.
 
 use std::path::PathBuf;
 

@@ -2,7 +2,7 @@
 //! `fuzz/make_corpus.py`: the inputs that once panicked, aborted, hung or were trusted)
 //! through the same entry points as the cargo-fuzz targets, on the stable toolchain.
 
-#[path = "../fuzz/harness.rs"]
+#[path = "../../fuzz/harness.rs"]
 #[allow(dead_code)]
 mod harness;
 

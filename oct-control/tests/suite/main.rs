@@ -1,0 +1,8 @@
+//! Every integration test of `oct-control` in one binary: one link of the crate and its
+//! dependencies (Burn among them) instead of one per file, which is most of a clean
+//! build's time. Each module is one former test file; run one with
+//! `cargo test -p oct-control --test suite MODULE::`.
+
+mod conformance;
+mod control;
+mod tracking;

@@ -1,0 +1,7 @@
+//! Every integration test of `oct-fed-client` in one binary: one link of the crate and its
+//! dependencies (Burn among them) instead of one per file, which is most of a clean
+//! build's time. Each module is one former test file; run one with
+//! `cargo test -p oct-fed-client --test suite MODULE::`.
+
+mod cli;
+mod hostile;

@@ -1,0 +1,6 @@
+//! Every integration test of `oct-pipeline` in one binary: one link of the crate and its
+//! dependencies (Burn among them) instead of one per file, which is most of a clean
+//! build's time. Each module is one former test file; run one with
+//! `cargo test -p oct-pipeline --test suite MODULE::`.
+
+mod pipeline;
