@@ -708,7 +708,7 @@ pub enum Holdout {
 }
 
 impl Holdout {
-    /// What [`TrainingData::from_folder`] does when not told: every 10th file for a folder
+    /// What `fit::TrainingData::from_folder` does when not told: every 10th file for a folder
     /// of two files or more, the last quarter of the A-lines for a single file.
     pub fn default_for(files: usize) -> Self {
         if files >= 2 { Holdout::EveryNth(10) } else { Holdout::Alines { from: 0.75, to: 1.0 } }
@@ -779,7 +779,7 @@ pub struct PseudoLabels {
 
 /// Pseudo-labels for adaptation without annotations (`train-acenet --unlabelled`): the
 /// `teacher` (the classical encoder, or a calibrated one) segments each frame with its
-/// quality score ([`SurfaceEncoder::encode_scored`]); frames scoring at least
+/// quality score ([`crate::SurfaceEncoder::encode_scored`]); frames scoring at least
 /// `min_quality` become samples supervising, for `objects` (a task's), the sheath's outer
 /// boundary and the tissue surface (`tissue`, or `mucosa`'s upper boundary) with its
 /// presence, and nothing else. Frames below the threshold stay out of the loss
