@@ -15,21 +15,8 @@ use crate::error::{Error, Result, finite, param};
 use crate::estimate::{EstimatorParams, TissueEstimate, TissueEstimator, contact_phi, ratio_for_force};
 use crate::tactile::TactileEstimate;
 
-/// What the controller knows about the robot this frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RobotState {
-    /// Current value of the controlled bending (rad).
-    pub bending: f64,
-    /// Axial tip coordinate `T[0]` of the unloaded probe at the current configuration (m),
-    /// from a `ContinuumModel`.
-    pub axial_position: f64,
-    /// `dT[0] / d bending` at the current configuration (m/rad), from the model's Jacobian.
-    pub axial_sensitivity: f64,
-    /// Axial compliance of the probe at the current configuration (m/N, the `|c_x|` of
-    /// eq. 4.1; about 1/60 for the STRAS-like arm); 0 when unknown. The tracking law uses it
-    /// to turn the identified contact gain into a stiffness and a force.
-    pub compliance: f64,
-}
+pub use crate::state::RobotState;
+use crate::state::tissue_offset;
 
 /// Why the command is what it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -672,15 +659,6 @@ impl AdaptiveContact {
             LawState::Thesis { .. } => None,
             LawState::Tracking { estimator, .. } => estimator.estimate(),
         }
-    }
-}
-
-/// Distance from the probe axis to the tissue surface implied by the estimate (m).
-pub(crate) fn tissue_offset(t: &TactileEstimate, sheath_radius: f64, field_of_view: f64) -> f64 {
-    if t.contact_ratio > 0.0 {
-        sheath_radius * (PI * t.contact_ratio.min(0.5)).cos()
-    } else {
-        sheath_radius + t.distance_ratio * field_of_view
     }
 }
 

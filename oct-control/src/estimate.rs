@@ -35,8 +35,8 @@
 use oct_core::params::{Check, Checked};
 use std::f64::consts::PI;
 
-use crate::controller::{RobotState, tissue_offset};
 use crate::error::{Result, param};
+use crate::state::{RobotState, tissue_offset};
 use crate::tactile::TactileEstimate;
 
 /// Settings of [`TissueEstimator`].

@@ -30,6 +30,7 @@ pub mod regression;
 pub mod scan;
 pub mod sim;
 pub mod spec;
+pub mod state;
 pub mod tactile;
 
 pub use controller::{

@@ -133,6 +133,7 @@ impl Error {
         Error::InvalidParameter { name, value: value.to_string(), expected: reason.into() }
     }
 
+    #[cfg_attr(not(feature = "nn"), allow(dead_code))]
     pub(crate) fn model(path: impl std::fmt::Display, reason: impl Into<String>) -> Self {
         Error::Model { path: path.to_string(), reason: reason.into() }
     }

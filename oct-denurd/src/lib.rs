@@ -16,12 +16,15 @@
 //! - [`reference`](mod@reference): reference sheath stacks for internal pullbacks, calibrated against a
 //!   ruler (sec. 2.5), looked up by lens position;
 //! - [`stabilizer`]: the causal, frame-by-frame [`Stabilizer`];
-//! - [`cnn`]: the learned branches A (warp vector) and B (group rotation) in Burn, with
-//!   shipped weights and online training.
+//! - `cnn` (feature `nn`, on by default): the learned branches A (warp vector) and B
+//!   (group rotation) in Burn, with shipped weights and online training. With
+//!   `default-features = false` the crate is the classical stabiliser and has no Burn in
+//!   its build.
 //!
 //! Sign convention (`docs/architecture.md`): a warp `P` means `raw[i] = true[(i + P[i]) mod n]`.
 #![deny(missing_docs)]
 
+#[cfg(feature = "nn")]
 pub mod cnn;
 pub mod conformance;
 pub mod consensus;

@@ -358,11 +358,11 @@ fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, u
         });
     }
     let dim = first.dim();
-    if dim.0 < crate::stabilizer::MIN_FRAME_ALINES || dim.1 < crate::stabilizer::MIN_FRAME_DEPTH {
+    if dim.0 < crate::traits::MIN_FRAME_ALINES || dim.1 < crate::traits::MIN_FRAME_DEPTH {
         return Err(Error::FrameTooSmall {
             frame: 0,
             got: [dim.0, dim.1],
-            min: [crate::stabilizer::MIN_FRAME_ALINES, crate::stabilizer::MIN_FRAME_DEPTH],
+            min: [crate::traits::MIN_FRAME_ALINES, crate::traits::MIN_FRAME_DEPTH],
         });
     }
     for (k, f) in frames.iter().enumerate() {

@@ -182,13 +182,7 @@ const LOOP_CAP_PX2: f32 = 100.0;
 /// Memory of the running relative-warp error across loop checks.
 const LOOP_MEMORY: f32 = 0.8;
 
-/// Fewest A-lines a pushed frame may have (the correlation patch and the A-line warp need
-/// neighbours on both sides).
-pub const MIN_FRAME_ALINES: usize = 8;
-/// Fewest depth samples a pushed frame may have: a correlation along depth (Pearson over the
-/// A-line's samples) and the sheath band need that many; a depth-1 frame has no structure
-/// to correlate.
-pub const MIN_FRAME_DEPTH: usize = 8;
+pub use crate::traits::{MIN_FRAME_ALINES, MIN_FRAME_DEPTH};
 
 /// Smallest band (depth samples) the absolute warp is measured in.
 const ABSOLUTE_MIN_ROWS: usize = 8;

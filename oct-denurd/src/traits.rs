@@ -28,6 +28,14 @@ use oct_core::{FrameView, PolarFrame, WarpVector};
 
 use crate::{CorrelationMatrix, CorrelationParams, Error, Result};
 
+/// Fewest A-lines a pushed frame may have (the correlation patch and the A-line warp need
+/// neighbours on both sides).
+pub const MIN_FRAME_ALINES: usize = 8;
+/// Fewest depth samples a pushed frame may have: a correlation along depth (Pearson over the
+/// A-line's samples) and the sheath band need that many; a depth-1 frame has no structure
+/// to correlate.
+pub const MIN_FRAME_DEPTH: usize = 8;
+
 /// Computes correlation matrices between two frames (eq. 2.3).
 ///
 /// [`Correlator::correlate`] is all an implementation must write. A stream correlates

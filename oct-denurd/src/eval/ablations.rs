@@ -13,10 +13,13 @@
 //! # Ok::<(), oct_denurd::Error>(())
 //! ```
 
+#[cfg(feature = "nn")]
 use std::path::Path;
 
+#[cfg(feature = "nn")]
 use burn::prelude::Device;
 
+#[cfg(feature = "nn")]
 use crate::cnn::{CnnRotationEstimator, CnnWarpEstimator};
 use crate::{ConsensusRotation, FusionMode, FusionParams, Result, RotationEstimator, SheathRotation, Stabilizer};
 
@@ -58,7 +61,8 @@ pub fn classical(fusion: FusionParams) -> Result<Vec<Variant>> {
 /// gains of Table 2.2: kp 0.85 / 0.55 / 0.95, ki 1e-4 / 1e-3 / 1e-5), `CNN A only` (CNN warp
 /// and sheath FFT rotation, P2), `CNN B only` (graph search and CNN rotation, P2) and
 /// `CNN A+DP fusion` (the CNN warp with the continuity search). `fusion` supplies every
-/// other setting.
+/// other setting. Needs the `nn` feature.
+#[cfg(feature = "nn")]
 pub fn learned(fusion: FusionParams, weights: Option<&Path>) -> Result<Vec<Variant>> {
     let warp = || -> Result<CnnWarpEstimator> {
         match weights {

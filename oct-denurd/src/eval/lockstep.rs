@@ -60,8 +60,8 @@ pub const ENFACE_TRACKED: [&str; 3] = ["none", "fusion", "CNN fusion P2"];
 
 /// The evaluation's variants in table order: `none`, then with `classical` the default
 /// `fusion`, `oracle rotation` and the ablations of [`ablations::classical`] (without it
-/// `fusion` alone), then with `learned` the variants of [`ablations::learned`] on `weights`
-/// (or the shipped weights).
+/// `fusion` alone), then with `learned` the variants of `ablations::learned` on `weights`
+/// (or the shipped weights; the `nn` feature).
 pub fn variants(
     classical: bool,
     learned: bool,
@@ -80,8 +80,20 @@ pub fn variants(
         out.push(("fusion", Method::Stabilizer(Box::new(Stabilizer::builder().fusion(fusion).build()?))));
     }
     if learned {
-        let list = ablations::learned(fusion, weights)?;
-        out.extend(list.into_iter().map(|(n, s)| (n, Method::Stabilizer(Box::new(s)))));
+        #[cfg(feature = "nn")]
+        {
+            let list = ablations::learned(fusion, weights)?;
+            out.extend(list.into_iter().map(|(n, s)| (n, Method::Stabilizer(Box::new(s)))));
+        }
+        #[cfg(not(feature = "nn"))]
+        {
+            let _ = weights;
+            return Err(crate::Error::InvalidParameter {
+                name: "learned",
+                value: "true".into(),
+                expected: "the learned variants need oct-denurd's `nn` feature".into(),
+            });
+        }
     }
     Ok(out)
 }

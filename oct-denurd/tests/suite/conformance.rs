@@ -1,6 +1,7 @@
 //! Every Correlator, WarpEstimator and RotationEstimator of ours passes its conformance
 //! suite, and deliberately broken ones fail it.
 
+#[cfg(feature = "nn")]
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
 use oct_denurd::conformance::{correlator, rotation, warp};
 use oct_denurd::{
@@ -25,6 +26,7 @@ fn our_correlators_conform() {
 fn our_warp_estimators_conform() {
     let r = warp::check(&mut GraphSearch::default(), &Default::default()).unwrap();
     assert!(r.worst_mean_error < 0.75);
+    #[cfg(feature = "nn")]
     warp::check(&mut CnnWarpEstimator::shipped().unwrap(), &Default::default()).unwrap();
 }
 
@@ -33,6 +35,7 @@ fn our_rotation_estimators_conform() {
     let r = rotation::check(&mut SheathRotation::default(), &Default::default()).unwrap();
     assert!(r.rotations > 40 && r.max_error <= 1.0);
     rotation::check(&mut ConsensusRotation::default(), &Default::default()).unwrap();
+    #[cfg(feature = "nn")]
     rotation::check(&mut CnnRotationEstimator::shipped().unwrap(), &Default::default()).unwrap();
 }
 

@@ -3,6 +3,7 @@
 //! build's time. Each module is one former test file; run one with
 //! `cargo test -p oct-denurd --test suite MODULE::`.
 
+#[cfg(feature = "nn")]
 mod cnn;
 mod conformance;
 mod correlation;
