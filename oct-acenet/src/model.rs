@@ -100,6 +100,14 @@ impl fmt::Display for ModelSpec {
 }
 
 impl ModelSpec {
+    /// The OCT segmentation a user gets when naming none (`oct-segment`, the Python
+    /// `Segmenter`): the classical encoder, which scores best on every held-out style of
+    /// `docs/acenet.md` (on clinical-style frames at 832 x 512, 1.5 / 1.3 px sheath /
+    /// tissue against the shipped ACE-Net's 9.3 / 67.8).
+    pub fn default_oct() -> Self {
+        Self::Classical
+    }
+
     /// Whether the model is a network (it then runs on a Burn device): not the classical
     /// names, nor a calibrated classical folder.
     pub fn is_learned(&self) -> bool {

@@ -57,11 +57,12 @@ pub fn surface_set(surfaces: ArrayView3<'_, f32>, names: &[String]) -> PyResult<
 
 /// A loaded encoder, for segmenting many batches without reloading the model.
 ///
-/// `model`: "oct" (ACE-Net, sheath / mucosa / submucosa / muscularis), "ivus" (ACE-Net,
-/// catheter / lumen / wall / plaque / calcium), "oct-catheter" (ACE-Net trained on the
-/// catheter simulator), "classical" (path search: sheath + tissue), "classical-ivus" (path
-/// search, the five IVUS objects), "guided:M" (the OCT model M refined by the path search
-/// in a 16 px corridor), or a model folder written by `train-acenet`.
+/// `model`: "classical" (the default: path search, sheath + tissue; the best on every
+/// held-out style), "oct" (ACE-Net, sheath / mucosa / submucosa / muscularis), "ivus"
+/// (ACE-Net, catheter / lumen / wall / plaque / calcium), "oct-catheter" (ACE-Net trained
+/// on the catheter simulator), "classical-ivus" (path search, the five IVUS objects),
+/// "guided:M" (the OCT model M refined by the path search in a 16 px corridor), or a model
+/// folder written by `train-acenet` (a network, or a calibrated classical encoder).
 #[pyclass(module = "endoscopic_oct")]
 pub struct Segmenter {
     model: String,
@@ -109,6 +110,7 @@ impl Segmenter {
 #[pymethods]
 impl Segmenter {
     #[new]
+    // The default is `oct_acenet::ModelSpec::default_oct()` (pyo3 wants a literal here).
     #[pyo3(signature = (model = "classical"))]
     fn new(model: &str) -> PyResult<Self> {
         let encoder = Encoder::open(model)?;

@@ -47,6 +47,10 @@ def test_classical_segmentation_equals_rust(fixtures):
     surfaces, names = eo.segment(fixtures["video"], model="classical")
     assert names == ["sheath", "tissue"]
     close(surfaces, fixtures["classical_surfaces"])
+    # The classical encoder is the default (the best on held-out styles, docs/acenet.md).
+    default, names = eo.segment(fixtures["video"])
+    assert names == eo.Segmenter().objects == ["sheath", "tissue"]
+    close(default, fixtures["classical_surfaces"])
 
 
 def test_acenet_segmentation_equals_rust(fixtures):

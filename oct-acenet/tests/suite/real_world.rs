@@ -458,3 +458,39 @@ fn pseudo_labels_keep_the_teachers_confident_frames_and_drop_the_rest() {
     assert!(pseudo_label(&views, &mut teacher, Task::Oct.objects(), 1.5).is_err());
     assert!(pseudo_label(&views, &mut teacher, Task::Ivus.objects(), 0.7).is_err(), "IVUS has no sheath");
 }
+
+/// The default segmentation (`ModelSpec::default_oct()`, what `oct-segment` and the
+/// Python `Segmenter` use) is the one that scores best on held-out frames: on clinical-
+/// style frames at the native 832 x 512 the classical encoder beats the shipped ACE-Net
+/// (docs/acenet.md: 1.5 / 1.3 px against 9.3 / 67.8 px over 24 frames).
+#[test]
+fn the_default_encoder_beats_the_shipped_network_on_held_out_frames() {
+    use oct_acenet::ModelSpec;
+    let fs = Mixture { sources: vec![Source::Catheter(Style::Clinical)], alines: (832, 832), depth: (512, 512) }
+        .draw_many(Task::Oct, SEED + 200, 2)
+        .unwrap();
+    let device = burn::prelude::Device::flex();
+    let error = |spec: &ModelSpec| {
+        let mut enc = spec.open(&device, 16).unwrap();
+        fs.iter()
+            .map(|f| {
+                let found = enc.encode(FrameView::new(f.image.view()).unwrap()).unwrap();
+                let a = agreement(
+                    &SheathTissue::from_set(&found).unwrap(),
+                    &SheathTissue::from_set(&f.surfaces).unwrap(),
+                    0.6,
+                )
+                .unwrap();
+                a.sheath_px + a.tissue_px
+            })
+            .sum::<f64>()
+            / fs.len() as f64
+    };
+    let default = ModelSpec::default_oct();
+    assert_eq!(default, ModelSpec::Classical);
+    let (ours, net) = (error(&default), error(&"oct".parse().unwrap()));
+    eprintln!("sheath + tissue error: default {ours:.1} px, shipped ACE-Net {net:.1} px");
+    // Measured 2026-12-24 on these two frames: 2.9 px against 74.0 px; the limits are
+    // twice the default's error, and a quarter of the network's.
+    assert!(ours < 5.8 && ours < 0.25 * net, "default {ours:.1} px, ACE-Net {net:.1} px");
+}

@@ -64,7 +64,7 @@ struct Args {
     /// muscularis), a model folder (a network: config.json + model.bpk; or a calibrated
     /// classical encoder: classical.json, from `train-acenet --classical`), or `guided:M`
     /// (OCT model `M` refined by the path search within `--corridor` px).
-    #[arg(long, default_value = "classical")]
+    #[arg(long, default_value_t = ModelSpec::default_oct())]
     model: ModelSpec,
     /// Output NPY; `.json` beside it gets the sidecar.
     #[arg(long)]

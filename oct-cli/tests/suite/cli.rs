@@ -197,12 +197,15 @@ fn segment_prelabels_round_trip_through_the_training_reader() {
     let d = tempfile::tempdir().unwrap();
     let p = |n: &str| d.path().join(n).display().to_string();
     let out = Command::new(env!("CARGO_BIN_EXE_oct-segment"))
-        .args(["--input", SAMPLE, "--model", "classical", "--out", &p("s.npy"), "--labelme", &p("pre")])
+        .args(["--input", SAMPLE, "--out", &p("s.npy"), "--labelme", &p("pre")])
         .args(["--labelme-step", "1"])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let s = npy::read_f32(d.path().join("s.npy"), 4).unwrap();
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("s.json")).unwrap()).unwrap();
+    assert_eq!(side["model"], "classical", "the default model is the classical encoder");
     let objects = oct_acenet::data::Task::Oct.objects();
     let labels = oct_acenet::labelme::PolarLabels::identity();
     let samples =
