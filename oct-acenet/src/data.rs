@@ -386,7 +386,7 @@ impl Sample {
             value: format!("{from}:{to}"),
             expected: why.into(),
         };
-        if !(from.is_finite() && to.is_finite() && (0.0..1.0).contains(&from) && to > from && to <= 1.0) {
+        if !is_turn_range(from, to) {
             return Err(bad("fractions of the turn FROM:TO with 0 <= FROM < TO <= 1"));
         }
         let (a, b) = ((from * n as f64).round() as usize, (to * n as f64).round() as usize);
@@ -723,7 +723,7 @@ impl Holdout {
         };
         let (a, b) = s.split_once(':').ok_or_else(bad)?;
         let (from, to): (f64, f64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
-        if !(from.is_finite() && to.is_finite() && (0.0..1.0).contains(&from) && to > from && to <= 1.0) {
+        if !is_turn_range(from, to) {
             return Err(bad());
         }
         Ok(Holdout::Alines { from, to })
@@ -739,17 +739,29 @@ impl std::fmt::Display for Holdout {
     }
 }
 
+/// Splits `samples` into (validation, training): every `every`-th one (from the first) is
+/// held out.
+pub fn split_every(samples: Vec<Sample>, every: usize) -> (Vec<Sample>, Vec<Sample>) {
+    let every = every.max(1);
+    let (mut val, mut train) = (Vec::new(), Vec::new());
+    for (k, s) in samples.into_iter().enumerate() {
+        if k % every == 0 { val.push(s) } else { train.push(s) }
+    }
+    (val, train)
+}
+
+/// Whether `from..to` is an A-line range of the turn: fractions with `0 <= from < to <= 1`.
+fn is_turn_range(from: f64, to: f64) -> bool {
+    from.is_finite() && to.is_finite() && (0.0..1.0).contains(&from) && to > from && to <= 1.0
+}
+
 /// Splits annotated frames into (training, validation) as `holdout` says (`None`:
 /// [`Holdout::default_for`] their count): whole files, or an A-line range of every file
 /// ([`Sample::split_alines`]).
 pub fn hold_out(samples: Vec<Sample>, holdout: Option<Holdout>) -> Result<(Vec<Sample>, Vec<Sample>)> {
     match holdout.unwrap_or(Holdout::default_for(samples.len())) {
         Holdout::EveryNth(n) => {
-            let n = n.max(1);
-            let (mut val, mut train) = (Vec::new(), Vec::new());
-            for (k, s) in samples.into_iter().enumerate() {
-                if k % n == 0 { val.push(s) } else { train.push(s) }
-            }
+            let (val, train) = split_every(samples, n);
             Ok((train, val))
         }
         Holdout::Alines { from, to } => {

@@ -205,16 +205,7 @@ impl DataSource {
     }
 }
 
-/// Splits `samples` into (validation, training): every `every`-th one (from the first) is
-/// held out.
-pub fn split_every(samples: Vec<Sample>, every: usize) -> (Vec<Sample>, Vec<Sample>) {
-    let every = every.max(1);
-    let (mut val, mut train) = (Vec::new(), Vec::new());
-    for (k, s) in samples.into_iter().enumerate() {
-        if k % every == 0 { val.push(s) } else { train.push(s) }
-    }
-    (val, train)
-}
+pub use crate::data::split_every;
 
 /// When a run stops (one type for both trainers, from `oct-core`).
 pub use oct_core::budget::Budget;
