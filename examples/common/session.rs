@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use ndarray::{Array2, Array4, s};
+use oct_core::io::FrameReader;
 use oct_core::io::npy;
 
 use super::AnyResult;
@@ -15,7 +16,7 @@ fn enface(path: &Path, start: &[usize], rows: usize) -> Result<Option<Array2<f32
     if !path.exists() {
         return Ok(None);
     }
-    let mut r = npy::FrameReader::open(path)?;
+    let mut r = npy::NpyReader::open(path)?;
     let (n, d) = r.frame_size();
     let total = r.frames();
     let step = total.div_ceil(rows.max(1)).max(1);
@@ -97,7 +98,7 @@ pub fn session_figure(dir: &Path, out: &Path) -> AnyResult {
             Some("raw") if dir.join("raw.npy").exists() => "raw",
             _ => "corrected",
         };
-        let mut r = npy::FrameReader::open(dir.join(format!("{seen}.npy")))?;
+        let mut r = npy::NpyReader::open(dir.join(format!("{seen}.npy")))?;
         let mut frame = None;
         while let Some(f) = r.next_frame()? {
             if r.position() - 1 == k {

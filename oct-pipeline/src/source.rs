@@ -10,7 +10,7 @@ use ndarray::Array2;
 use oct_control::TactileParams;
 use oct_control::sim::PlantTruth;
 use oct_core::PolarFrame;
-use oct_core::io::npy::FrameReader;
+use oct_core::io::{FrameReader, StreamParams, open_frames};
 
 use crate::error::{Error, Result, param};
 
@@ -53,23 +53,16 @@ pub trait FrameSource: Send {
     fn describe(&self) -> String;
 }
 
-enum ReplayData {
-    /// An NPY stream read frame by frame.
-    Npy(FrameReader),
-    /// A TIFF or DICOM stream read whole (within the readers' limits).
-    Whole { frames: oct_core::FrameStream, next: usize },
-}
-
 /// A stream file replayed frame by frame, paced at a frame rate or as fast as the pipeline
 /// takes it.
 ///
-/// - `.npy`: read one frame at a time (memory is one frame however long the file);
-/// - `.tif` / `.tiff` / `.dcm`: read whole through `oct_core::io::read_stream` (within its
-///   [`oct_core::io::ReadLimits`]), then handed out frame by frame;
-/// - a recording folder written by [`crate::Recorder`]: its `corrected.npy`.
+/// `.npy`, `.tif` / `.tiff` or `.dcm` files are read one frame at a time through
+/// [`oct_core::io::open_frames`] (memory is one frame however long the file; a compressed
+/// DICOM file is decoded whole within [`oct_core::io::ReadLimits`]); a recording folder
+/// written by [`crate::Recorder`] replays its `corrected.npy`.
 pub struct Replay {
     path: PathBuf,
-    data: ReplayData,
+    data: Box<dyn FrameReader>,
     size: (usize, usize),
     total: usize,
     rate: Option<f64>,
@@ -83,25 +76,15 @@ impl Replay {
         let path = path.as_ref();
         let file = if path.is_dir() { path.join(crate::recorder::CORRECTED) } else { path.to_path_buf() };
         let ext = file.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
-        let (data, size, total) = match ext.as_str() {
-            "npy" => {
-                let r = FrameReader::open(&file)?;
-                let (size, total) = (r.frame_size(), r.frames());
-                (ReplayData::Npy(r), size, total)
-            }
-            "tif" | "tiff" | "dcm" => {
-                let frames = oct_core::io::read_stream(&file, oct_core::NonFinitePolicy::Reject)?;
-                let (size, total) = ((frames.n_alines(), frames.depth()), frames.n_frames());
-                (ReplayData::Whole { frames, next: 0 }, size, total)
-            }
-            _ => {
-                return Err(Error::InvalidParameter {
-                    name: "replay path",
-                    value: path.display().to_string(),
-                    expected: "an .npy, .tif / .tiff or .dcm stream, or a recording folder (with corrected.npy)".into(),
-                });
-            }
-        };
+        if !matches!(ext.as_str(), "npy" | "tif" | "tiff" | "dcm") {
+            return Err(Error::InvalidParameter {
+                name: "replay path",
+                value: path.display().to_string(),
+                expected: "an .npy, .tif / .tiff or .dcm stream, or a recording folder (with corrected.npy)".into(),
+            });
+        }
+        let data = open_frames(&file, &StreamParams::default())?;
+        let (size, total) = (data.info().frame_size, data.info().frames);
         if total == 0 {
             return Err(Error::InvalidParameter {
                 name: "replay path",
@@ -151,14 +134,7 @@ pub fn tactile_for(mut tactile: TactileParams, objects: &[String]) -> TactilePar
 
 impl FrameSource for Replay {
     fn next_frame(&mut self) -> Result<Option<RawFrame>> {
-        let image = match &mut self.data {
-            ReplayData::Npy(r) => r.next_frame()?.map(PolarFrame::into_inner),
-            ReplayData::Whole { frames, next } => {
-                let f = frames.frame(*next).map(|v| v.to_owned());
-                *next += 1;
-                f
-            }
-        };
+        let image = self.data.next_frame()?.map(PolarFrame::into_inner);
         let Some(image) = image else { return Ok(None) };
         let k = self.index;
         self.index += 1;

@@ -13,7 +13,10 @@ pub mod frames;
 pub mod npy;
 pub mod png;
 pub mod raw;
+pub mod reader;
 pub mod tiff;
+
+pub use reader::{FrameReader, StreamInfo, StreamParams, open_frames};
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -314,31 +317,22 @@ pub fn read_stream(path: impl AsRef<Path>, policy: NonFinitePolicy) -> Result<Fr
     read_stream_with_limits(path, policy, ReadLimits::default())
 }
 
-/// Reads a stream from `.npy`, `.tif` / `.tiff` or `.dcm` (by extension) under `limits`.
+/// Reads a stream from `.npy`, `.tif` / `.tiff` or `.dcm` (by extension) under `limits`:
+/// the frames of [`open_frames`] collected into one array, which `limits.max_bytes` bounds
+/// (counted as `f32`). A stream of any length can be read frame by frame instead.
 pub fn read_stream_with_limits(
     path: impl AsRef<Path>,
     policy: NonFinitePolicy,
     limits: ReadLimits,
 ) -> Result<FrameStream> {
     let path = path.as_ref();
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-    let data = match ext.as_deref() {
-        Some("npy") => npy::read_with_limits(path, limits)?,
-        Some("tif") | Some("tiff") => tiff::read_with_limits(path, limits)?,
-        #[cfg(feature = "dicom")]
-        Some("dcm") | Some("dicom") => {
-            let opts = dicom::DicomParams { limits, ..Default::default() };
-            return dicom::read_stream(path, policy, &opts).map(|(stream, _, _)| stream);
-        }
-        _ => {
-            return Err(Error::param(
-                "path",
-                path.display(),
-                "unknown extension: use .npy, .tif/.tiff or .dcm (raw files need io::raw::read with an explicit shape)",
-            ));
-        }
-    };
-    data.into_stream(policy).map_err(|e| Error::InFile { path: path.to_path_buf(), source: Box::new(e) })
+    #[cfg(feature = "dicom")]
+    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm") || e.eq_ignore_ascii_case("dicom")) {
+        let opts = dicom::DicomParams { limits, ..Default::default() };
+        return dicom::read_stream(path, policy, &opts).map(|(stream, _, _)| stream);
+    }
+    let params = StreamParams { policy, limits, ..StreamParams::default() };
+    reader::collect(open_frames(path, &params)?, limits)
 }
 
 /// Creates and returns the first of `base`, `base-2`, `base-3`, ... that does not exist
@@ -475,6 +469,67 @@ pub(crate) fn write_file(
         Err(e) => {
             let _ = std::fs::remove_file(&write_path);
             Err(e)
+        }
+    }
+}
+
+/// A file written piece by piece under [`WriteMode`]'s rules: a new file is written in
+/// place, an overwrite goes to a temporary file beside the target that
+/// [`AtomicFile::finish`] renames over it. Dropped unfinished, it removes what it wrote, so
+/// an interrupted run leaves no half-written file.
+pub(crate) struct AtomicFile {
+    target: PathBuf,
+    write_path: PathBuf,
+    file: Option<BufWriter<File>>,
+}
+
+impl AtomicFile {
+    pub(crate) fn create(path: &Path, mode: WriteMode) -> Result<Self> {
+        let target = path.to_path_buf();
+        let (write_path, is_temp) = match mode {
+            WriteMode::CreateNew => (target.clone(), false),
+            WriteMode::Overwrite => {
+                let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                (target.with_file_name(format!(".{name}.tmp-{}", std::process::id())), true)
+            }
+        };
+        let file = OpenOptions::new().write(true).create_new(true).open(&write_path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists && !is_temp {
+                Error::WouldOverwrite { path: target.clone() }
+            } else {
+                Error::io(&write_path, e)
+            }
+        })?;
+        Ok(Self { target, write_path, file: Some(BufWriter::with_capacity(1 << 20, file)) })
+    }
+
+    /// The open file.
+    pub(crate) fn writer(&mut self) -> &mut BufWriter<File> {
+        self.file.as_mut().expect("open until finish")
+    }
+
+    /// Flushes and, for an overwrite, renames the file over its target.
+    pub(crate) fn finish(mut self) -> Result<()> {
+        let mut w = self.file.take().expect("open until finish");
+        if let Err(e) = w.flush() {
+            let _ = std::fs::remove_file(&self.write_path);
+            return Err(Error::io(&self.write_path, e));
+        }
+        drop(w);
+        if self.write_path != self.target {
+            std::fs::rename(&self.write_path, &self.target).map_err(|e| {
+                let _ = std::fs::remove_file(&self.write_path);
+                Error::io(&self.target, e)
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.write_path);
         }
     }
 }

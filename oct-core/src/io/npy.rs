@@ -12,9 +12,10 @@ use std::path::Path;
 use ndarray::{ArrayD, ArrayViewD};
 
 use super::{
-    ArrayData, DType, Element, Endian, ReadLimits, WriteMode, decode_elements, encode_elements, open_regular,
-    write_file,
+    ArrayData, DType, Element, Endian, FrameReader, ReadLimits, StreamInfo, WriteMode, decode_elements,
+    encode_elements, open_regular, write_file,
 };
+use crate::NonFinitePolicy;
 use crate::text::Shape;
 use crate::{Error, Result};
 
@@ -476,18 +477,22 @@ pub fn read_f32(path: impl AsRef<Path>, ndim: usize) -> Result<ArrayD<f32>> {
     Ok(data.to_f32())
 }
 
-/// Reads a stream file frame by frame: memory is one frame, however long the stream (a
+/// Reads an NPY stream frame by frame: memory is one frame, however long the stream (a
 /// replay of a 10 000-frame recording). The file is a 3-D `(n_frames, n_alines, depth)`
-/// array (or a 2-D single frame) of u8, u16 or f32 in C order; integers keep their values.
+/// array (or a 2-D single frame) of u8, u16 or f32 in either byte order; integers keep
+/// their values. C order is read one frame at a time; a Fortran-order stream, whose frames
+/// are interleaved through the whole file, is read in batches of frames of at most
+/// [`FORTRAN_BATCH_BYTES`] (one short read per A-line sample and batch, so it is several
+/// times slower than C order).
 ///
 /// ```
 /// use ndarray::Array3;
-/// use oct_core::io::{WriteMode, npy};
+/// use oct_core::io::{FrameReader, WriteMode, npy};
 /// let dir = std::env::temp_dir().join(format!("oct-frame-reader-doc-{}", std::process::id()));
 /// std::fs::create_dir_all(&dir)?;
 /// let path = dir.join("s.npy");
 /// npy::write(&path, Array3::<f32>::from_elem((3, 8, 16), 0.5).view().into_dyn(), WriteMode::CreateNew)?;
-/// let mut r = npy::FrameReader::open(&path)?;
+/// let mut r = npy::NpyReader::open(&path)?;
 /// assert_eq!((r.frames(), r.frame_size()), (3, (8, 16)));
 /// let mut n = 0;
 /// while let Some(frame) = r.next_frame()? {
@@ -499,20 +504,31 @@ pub fn read_f32(path: impl AsRef<Path>, ndim: usize) -> Result<ArrayD<f32>> {
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 #[derive(Debug)]
-pub struct FrameReader {
-    path: std::path::PathBuf,
+pub struct NpyReader {
     file: std::io::BufReader<File>,
     header: NpyHeader,
-    frames: usize,
-    size: (usize, usize),
+    info: StreamInfo,
+    policy: NonFinitePolicy,
     next: usize,
     buf: Vec<u8>,
+    /// Fortran order: the first frame of the batch in `buf`, and its frame count.
+    batch: Option<(usize, usize)>,
+    batch_bytes: usize,
 }
 
-impl FrameReader {
-    /// Opens `path` and checks its header and length (a truncated or padded file is refused
-    /// here, not at its last frame).
+/// The most bytes of a Fortran-order stream [`NpyReader`] holds at once (one batch of
+/// frames, as stored): 64 MiB.
+pub const FORTRAN_BATCH_BYTES: usize = 64 << 20;
+
+impl NpyReader {
+    /// Opens `path` with default limits, refusing non-finite samples.
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        Self::open_with(path, NonFinitePolicy::Reject, ReadLimits::default())
+    }
+
+    /// Opens `path` and checks its header and length (a truncated or padded file is refused
+    /// here, not at its last frame). `limits` bounds one frame, not the stream.
+    pub fn open_with(path: impl AsRef<Path>, policy: NonFinitePolicy, limits: ReadLimits) -> Result<Self> {
         let path = path.as_ref();
         let (mut f, file_len) = open_regular(path)?;
         let header = parse_header(&mut f, path)?;
@@ -530,12 +546,14 @@ impl FrameReader {
                 });
             }
         };
-        if header.fortran_order && frames > 1 {
-            return Err(fmt_err(path, 8, "a Fortran-order stream cannot be read frame by frame: save it in C order"));
+        if frames == 0 || size.0 == 0 || size.1 == 0 {
+            return Err(Error::InFile {
+                path: path.to_path_buf(),
+                source: Box::new(Error::Empty { what: "stream", shape: header.shape.clone() }),
+            });
         }
-        if size.0 == 0 || size.1 == 0 {
-            return Err(fmt_err(path, 8, format!("frames of {} x {} are empty", size.0, size.1)));
-        }
+        super::check_axes(path, &header.shape)?;
+        super::reader::check_frame(path, &limits, size, header.dtype)?;
         let per = (size.0 as u128) * (size.1 as u128) * header.dtype.size() as u128;
         let bytes = per * frames as u128;
         let available = file_len.saturating_sub(header.data_offset) as u128;
@@ -555,59 +573,116 @@ impl FrameReader {
             ));
         }
         let per = usize::try_from(per).map_err(|_| fmt_err(path, 8, "one frame does not fit in memory"))?;
+        let batched = header.fortran_order && frames > 1;
+        let buf = if batched { Vec::new() } else { vec![0u8; per] };
+        let info =
+            StreamInfo { path: path.to_path_buf(), format: "NPY", frames, frame_size: size, dtype: header.dtype };
         Ok(Self {
-            path: path.to_path_buf(),
             file: std::io::BufReader::with_capacity(1 << 20, f),
             header,
-            frames,
-            size,
+            info,
+            policy,
             next: 0,
-            buf: vec![0u8; per],
+            buf,
+            batch: None,
+            batch_bytes: FORTRAN_BATCH_BYTES,
         })
     }
 
     /// Frames in the file.
     pub fn frames(&self) -> usize {
-        self.frames
+        self.info.frames
     }
 
     /// `(n_alines, depth)` of every frame.
     pub fn frame_size(&self) -> (usize, usize) {
-        self.size
+        self.info.frame_size
     }
 
-    /// Index of the frame [`FrameReader::next_frame`] returns next.
-    pub fn position(&self) -> usize {
+    /// Holds at most `bytes` of a Fortran-order stream at once instead of
+    /// [`FORTRAN_BATCH_BYTES`] (at least one frame); C-order streams are not affected.
+    pub fn with_fortran_batch(mut self, bytes: usize) -> Self {
+        self.batch_bytes = bytes;
+        self.batch = None;
+        self
+    }
+
+    /// Frame `k` of a Fortran-order stream, from the batch that holds it (read when needed).
+    fn fortran_frame(&mut self, k: usize) -> Result<ndarray::Array2<f32>> {
+        let (a, d) = self.info.frame_size;
+        let n = self.info.frames;
+        let size = self.header.dtype.size();
+        let (start, len) = match self.batch {
+            Some((s, l)) if (s..s + l).contains(&k) => (s, l),
+            _ => {
+                let len = (self.batch_bytes / (a * d * size)).clamp(1, n - k);
+                self.buf.resize(len * a * d * size, 0);
+                // On disk the array is C-order (depth, A-line, frame): for every sample
+                // (j, i) the batch's frames are one contiguous run.
+                let file = self.file.get_mut();
+                for col in 0..a * d {
+                    let at = self.header.data_offset + ((col * n + k) * size) as u64;
+                    read_exact_at(file, &mut self.buf[col * len * size..(col + 1) * len * size], at)
+                        .map_err(|e| Error::io(&self.info.path, e))?;
+                }
+                self.batch = Some((k, len));
+                (k, len)
+            }
+        };
+        let b = k - start;
+        let run = len * size;
+        let mut one = vec![0u8; a * d * size];
+        for col in 0..a * d {
+            let src = col * run + b * size;
+            one[col * size..(col + 1) * size].copy_from_slice(&self.buf[src..src + size]);
+        }
+        // `one` is the frame in (depth, A-line) order.
+        let data = decode_elements(&one, self.header.dtype, self.header.endian, &[d, a]).into_f32().reversed_axes();
+        Ok(data.into_dimensionality::<ndarray::Ix2>().expect("decoded as 2-D").as_standard_layout().into_owned())
+    }
+}
+
+#[cfg(unix)]
+fn read_exact_at(file: &File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
+    std::os::unix::fs::FileExt::read_exact_at(file, buf, at)
+}
+
+#[cfg(not(unix))]
+fn read_exact_at(mut file: &File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
+    use std::io::Seek;
+    file.seek(std::io::SeekFrom::Start(at))?;
+    file.read_exact(buf)
+}
+
+impl FrameReader for NpyReader {
+    fn info(&self) -> &StreamInfo {
+        &self.info
+    }
+
+    fn position(&self) -> usize {
         self.next
     }
 
-    /// The next frame, checked as every [`crate::PolarFrame`] is (a non-finite pixel is
-    /// refused, naming the frame, A-line and sample), or `None` after the last.
-    pub fn next_frame(&mut self) -> Result<Option<crate::PolarFrame>> {
-        if self.next >= self.frames {
+    fn next_frame(&mut self) -> Result<Option<crate::PolarFrame>> {
+        if self.next >= self.info.frames {
             return Ok(None);
         }
-        self.file.read_exact(&mut self.buf).map_err(|e| Error::io(&self.path, e))?;
-        let h = &self.header;
-        let data = if h.fortran_order {
-            // Only a single frame may be in Fortran order (checked at open).
-            decode_elements(&self.buf, h.dtype, h.endian, &[self.size.1, self.size.0]).into_f32().reversed_axes()
-        } else {
-            decode_elements(&self.buf, h.dtype, h.endian, &[self.size.0, self.size.1]).into_f32()
-        };
-        let data = data.into_dimensionality::<ndarray::Ix2>().expect("decoded as 2-D");
         let k = self.next;
+        let (a, d) = self.info.frame_size;
+        let data = if self.header.fortran_order && self.info.frames > 1 {
+            self.fortran_frame(k)?
+        } else {
+            self.file.read_exact(&mut self.buf).map_err(|e| Error::io(&self.info.path, e))?;
+            let h = &self.header;
+            let data = if h.fortran_order {
+                // A single frame in Fortran order.
+                decode_elements(&self.buf, h.dtype, h.endian, &[d, a]).into_f32().reversed_axes()
+            } else {
+                decode_elements(&self.buf, h.dtype, h.endian, &[a, d]).into_f32()
+            };
+            data.into_dimensionality::<ndarray::Ix2>().expect("decoded as 2-D")
+        };
         self.next += 1;
-        crate::PolarFrame::new(data).map(Some).map_err(|e| match e {
-            Error::NonFinite { index, value, .. } => Error::InFile {
-                path: self.path.clone(),
-                source: Box::new(Error::NonFinite {
-                    what: "frame stream",
-                    index: std::iter::once(k).chain(index).collect(),
-                    value,
-                }),
-            },
-            other => Error::InFile { path: self.path.clone(), source: Box::new(other) },
-        })
+        super::reader::checked_frame(&self.info.path, k, data, self.policy).map(Some)
     }
 }

@@ -4,6 +4,7 @@
 //! LZW, Deflate or PackBits); the whole stack's size is checked against [`ReadLimits`]
 //! before any page is decoded.
 
+use std::fs::File;
 use std::io::BufReader;
 use std::path::Path;
 
@@ -11,10 +12,12 @@ use ::tiff::ColorType;
 use ::tiff::decoder::{Decoder, DecodingResult, Limits};
 use ::tiff::encoder::{Rational, TiffEncoder, colortype};
 use ::tiff::tags::{ResolutionUnit, Tag};
-use ndarray::{ArrayD, ArrayView3, IxDyn};
+use ndarray::{Array2, ArrayD, ArrayView3, IxDyn};
 
-use super::{ArrayData, DType, Element, ReadLimits, SliceRef, WriteMode, open_regular, write_file};
-use crate::{Error, Result};
+use super::{
+    ArrayData, DType, Element, FrameReader, ReadLimits, SliceRef, StreamInfo, WriteMode, open_regular, write_file,
+};
+use crate::{Error, NonFinitePolicy, Result};
 
 fn fmt_err(path: &Path, offset: u64, reason: impl Into<String>) -> Error {
     Error::Format { format: "TIFF", path: path.to_path_buf(), offset, reason: reason.into() }
@@ -40,55 +43,15 @@ fn ifd_offset<R: std::io::Read + std::io::Seek>(dec: &mut Decoder<R>) -> u64 {
 /// directory.
 pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<ArrayData> {
     let path = path.as_ref();
-    let (file, file_len) = open_regular(path)?;
-    let tl = {
-        let mut l = Limits::default();
-        l.decoding_buffer_size = limits.max_bytes.min(usize::MAX as u64) as usize;
-        l
-    };
-    let mut dec = Decoder::new(BufReader::new(file))
-        .map_err(|e| fmt_err(path, 0, format!("not a readable TIFF: {e}")))?
-        .with_limits(tl);
-    // Pass 1: page directories only.
-    let (w, h, dtype) = page_format(&mut dec, path, 0)?;
-    let mut pages = 1usize;
-    while dec.more_images() {
-        if pages >= limits.max_pages {
-            return Err(fmt_err(
-                path,
-                ifd_offset(&mut dec),
-                format!("more than {} pages (raise `ReadLimits::max_pages` to read it)", limits.max_pages),
-            ));
-        }
-        dec.next_image().map_err(|e| fmt_err(path, ifd_offset(&mut dec), format!("page {pages}: {e}")))?;
-        let got = page_format(&mut dec, path, pages)?;
-        if got != (w, h, dtype) {
-            let (w1, h1, d1) = got;
-            return Err(fmt_err(
-                path,
-                ifd_offset(&mut dec),
-                format!("page {pages} is {w1}x{h1} {d1}, page 0 is {w}x{h} {dtype}: a stack needs equal pages"),
-            ));
-        }
-        pages += 1;
-    }
+    let (mut dec, file_len) = open_decoder(path, &limits)?;
+    let Pages { w, h, dtype, pages } = scan_pages(&mut dec, path, &limits)?;
     let page_elems = w as u128 * h as u128;
     limits.check_array(
         path,
         &format!("the {pages}-page stack of {w}x{h} {dtype} pages"),
         page_elems * pages as u128,
     )?;
-    // Uncompressed data cannot be larger than the file, and no codec here expands more
-    // than about 1000 times: refuse a page the file cannot hold.
-    let page_bytes = page_elems * dtype.size() as u128;
-    if page_bytes > (file_len as u128).saturating_mul(1024) {
-        return Err(Error::Truncated {
-            path: path.to_path_buf(),
-            offset: 0,
-            needed: page_bytes as u64,
-            available: file_len,
-        });
-    }
+    check_page_fits(path, page_elems * dtype.size() as u128, file_len)?;
     // Pass 2: decode every page into one buffer of the final size.
     let total = page_elems as usize * pages;
     let mut out = match dtype {
@@ -98,30 +61,12 @@ pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Ar
     };
     let mut buf = DecodingResult::U8(Vec::new());
     for page in 0..pages {
-        dec.seek_to_image(page).map_err(|e| fmt_err(path, ifd_offset(&mut dec), format!("page {page}: {e}")))?;
-        let at = ifd_offset(&mut dec);
-        dec.read_image_to_buffer(&mut buf).map_err(|e| fmt_err(path, at, format!("page {page}: {e}")))?;
-        let ok = match (&mut out, &buf) {
-            (Out::U8(o), DecodingResult::U8(v)) if v.len() as u128 == page_elems => {
-                o.extend_from_slice(v);
-                true
-            }
-            (Out::U16(o), DecodingResult::U16(v)) if v.len() as u128 == page_elems => {
-                o.extend_from_slice(v);
-                true
-            }
-            (Out::F32(o), DecodingResult::F32(v)) if v.len() as u128 == page_elems => {
-                o.extend_from_slice(v);
-                true
-            }
-            _ => false,
-        };
-        if !ok {
-            return Err(Error::DType {
-                path: path.to_path_buf(),
-                found: format!("page {page} (directory at byte {at}) decodes to an unexpected sample format or size"),
-                expected: "unsigned integer u8/u16 or IEEE float f32 samples, one per pixel".into(),
-            });
+        decode_page(&mut dec, path, page, page_elems, &mut buf)?;
+        match (&mut out, &buf) {
+            (Out::U8(o), DecodingResult::U8(v)) => o.extend_from_slice(v),
+            (Out::U16(o), DecodingResult::U16(v)) => o.extend_from_slice(v),
+            (Out::F32(o), DecodingResult::F32(v)) => o.extend_from_slice(v),
+            _ => unreachable!("decode_page checks the sample format"),
         }
     }
     let shape = IxDyn(&[pages, h as usize, w as usize]);
@@ -130,6 +75,163 @@ pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Ar
         Out::U16(v) => ArrayData::U16(ArrayD::from_shape_vec(shape, v).expect("sizes checked")),
         Out::F32(v) => ArrayData::F32(ArrayD::from_shape_vec(shape, v).expect("sizes checked")),
     })
+}
+
+/// A decoder over `path` whose buffers `limits.max_bytes` bounds, and the file's length.
+fn open_decoder(path: &Path, limits: &ReadLimits) -> Result<(Decoder<BufReader<File>>, u64)> {
+    let (file, file_len) = open_regular(path)?;
+    let tl = {
+        let mut l = Limits::default();
+        l.decoding_buffer_size = limits.max_bytes.min(usize::MAX as u64) as usize;
+        l
+    };
+    let dec = Decoder::new(BufReader::new(file))
+        .map_err(|e| fmt_err(path, 0, format!("not a readable TIFF: {e}")))?
+        .with_limits(tl);
+    Ok((dec, file_len))
+}
+
+/// The stack's page format and page count.
+struct Pages {
+    w: u32,
+    h: u32,
+    dtype: DType,
+    pages: usize,
+}
+
+/// Pass 1: walks the page directories only (at most [`ReadLimits::max_pages`]), checking
+/// that every page has page 0's size and element type.
+fn scan_pages(dec: &mut Decoder<BufReader<File>>, path: &Path, limits: &ReadLimits) -> Result<Pages> {
+    let (w, h, dtype) = page_format(dec, path, 0)?;
+    let mut pages = 1usize;
+    while dec.more_images() {
+        if pages >= limits.max_pages {
+            return Err(fmt_err(
+                path,
+                ifd_offset(dec),
+                format!("more than {} pages (raise `ReadLimits::max_pages` to read it)", limits.max_pages),
+            ));
+        }
+        dec.next_image().map_err(|e| fmt_err(path, ifd_offset(dec), format!("page {pages}: {e}")))?;
+        let got = page_format(dec, path, pages)?;
+        if got != (w, h, dtype) {
+            let (w1, h1, d1) = got;
+            return Err(fmt_err(
+                path,
+                ifd_offset(dec),
+                format!("page {pages} is {w1}x{h1} {d1}, page 0 is {w}x{h} {dtype}: a stack needs equal pages"),
+            ));
+        }
+        pages += 1;
+    }
+    Ok(Pages { w, h, dtype, pages })
+}
+
+/// Uncompressed data cannot be larger than the file, and no codec here expands more than
+/// about 1000 times: refuses a page the file cannot hold.
+fn check_page_fits(path: &Path, page_bytes: u128, file_len: u64) -> Result<()> {
+    if page_bytes > (file_len as u128).saturating_mul(1024) {
+        return Err(Error::Truncated {
+            path: path.to_path_buf(),
+            offset: 0,
+            needed: page_bytes as u64,
+            available: file_len,
+        });
+    }
+    Ok(())
+}
+
+/// Decodes page `page` into `buf`, checking that it holds `page_elems` samples of one
+/// supported type.
+fn decode_page(
+    dec: &mut Decoder<BufReader<File>>,
+    path: &Path,
+    page: usize,
+    page_elems: u128,
+    buf: &mut DecodingResult,
+) -> Result<()> {
+    dec.seek_to_image(page).map_err(|e| fmt_err(path, ifd_offset(dec), format!("page {page}: {e}")))?;
+    let at = ifd_offset(dec);
+    dec.read_image_to_buffer(buf).map_err(|e| fmt_err(path, at, format!("page {page}: {e}")))?;
+    let len = match buf {
+        DecodingResult::U8(v) => Some(v.len()),
+        DecodingResult::U16(v) => Some(v.len()),
+        DecodingResult::F32(v) => Some(v.len()),
+        _ => None,
+    };
+    if len.map(|l| l as u128) != Some(page_elems) {
+        return Err(Error::DType {
+            path: path.to_path_buf(),
+            found: format!("page {page} (directory at byte {at}) decodes to an unexpected sample format or size"),
+            expected: "unsigned integer u8/u16 or IEEE float f32 samples, one per pixel".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Reads a TIFF stack page by page: memory is one page, however many pages there are. The
+/// page directories are walked (and checked for equal pages) when it opens, so the frame
+/// count and size are known before the first frame. Page rows are A-lines, columns depth;
+/// integers keep their values.
+pub struct TiffReader {
+    dec: Decoder<BufReader<File>>,
+    info: StreamInfo,
+    policy: NonFinitePolicy,
+    next: usize,
+    buf: DecodingResult,
+}
+
+impl std::fmt::Debug for TiffReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TiffReader").field("info", &self.info).field("next", &self.next).finish()
+    }
+}
+
+impl TiffReader {
+    /// Opens `path` with default limits, refusing non-finite samples.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        Self::open_with(path, NonFinitePolicy::Reject, ReadLimits::default())
+    }
+
+    /// Opens `path`; `limits` bounds one page and the page count, not the stack's size.
+    pub fn open_with(path: impl AsRef<Path>, policy: NonFinitePolicy, limits: ReadLimits) -> Result<Self> {
+        let path = path.as_ref();
+        let (mut dec, file_len) = open_decoder(path, &limits)?;
+        let Pages { w, h, dtype, pages } = scan_pages(&mut dec, path, &limits)?;
+        let size = (h as usize, w as usize);
+        super::reader::check_frame(path, &limits, size, dtype)?;
+        check_page_fits(path, w as u128 * h as u128 * dtype.size() as u128, file_len)?;
+        let info = StreamInfo { path: path.to_path_buf(), format: "TIFF", frames: pages, frame_size: size, dtype };
+        Ok(Self { dec, info, policy, next: 0, buf: DecodingResult::U8(Vec::new()) })
+    }
+}
+
+impl FrameReader for TiffReader {
+    fn info(&self) -> &StreamInfo {
+        &self.info
+    }
+
+    fn position(&self) -> usize {
+        self.next
+    }
+
+    fn next_frame(&mut self) -> Result<Option<crate::PolarFrame>> {
+        if self.next >= self.info.frames {
+            return Ok(None);
+        }
+        let k = self.next;
+        let (h, w) = self.info.frame_size;
+        decode_page(&mut self.dec, &self.info.path, k, h as u128 * w as u128, &mut self.buf)?;
+        let v: Vec<f32> = match &self.buf {
+            DecodingResult::U8(v) => v.iter().map(|&x| f32::from(x)).collect(),
+            DecodingResult::U16(v) => v.iter().map(|&x| f32::from(x)).collect(),
+            DecodingResult::F32(v) => v.clone(),
+            _ => unreachable!("decode_page checks the sample format"),
+        };
+        self.next += 1;
+        let data = Array2::from_shape_vec((h, w), v).expect("size checked by decode_page");
+        super::reader::checked_frame(&self.info.path, k, data, self.policy).map(Some)
+    }
 }
 
 enum Out {
@@ -187,6 +289,186 @@ pub fn write<T: Element>(path: impl AsRef<Path>, stack: ArrayView3<'_, T>, mode:
         }
         Ok(())
     })
+}
+
+/// Writes a TIFF stack page by page, so a long stream never has to be held in memory: one
+/// uncompressed page per frame, as [`write`] and (with units) [`write_imagej`] write them,
+/// except that a float stack's display range is not recorded (it needs every page first).
+///
+/// The file is created (under `mode`'s rules) when the writer is made and is complete only
+/// after [`StackWriter::finish`], which checks that every promised page was written; a
+/// writer dropped before that removes its file. Classic TIFF addresses 4 GiB: a larger
+/// stack is refused when the writer is made (write NPY instead).
+///
+/// ```
+/// use ndarray::Array2;
+/// use oct_core::io::{WriteMode, tiff};
+/// let dir = tempfile::tempdir()?;
+/// let path = dir.path().join("stack.tif");
+/// let mut w = tiff::StackWriter::<u8>::create(&path, 3, (4, 5), None, WriteMode::CreateNew)?;
+/// for k in 0..3 {
+///     w.write(Array2::from_elem((4, 5), k as u8).view())?;
+/// }
+/// w.finish()?;
+/// assert_eq!(tiff::read(&path)?.shape(), &[3, 4, 5]);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct StackWriter<T: Element> {
+    path: std::path::PathBuf,
+    shared: std::sync::Arc<std::sync::Mutex<Option<super::AtomicFile>>>,
+    enc: Option<TiffEncoder<SharedFile>>,
+    frames: usize,
+    size: (usize, usize),
+    written: usize,
+    meta: Option<(ImageJMeta, String)>,
+    _t: std::marker::PhantomData<T>,
+}
+
+impl<T: Element> std::fmt::Debug for StackWriter<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StackWriter").field("path", &self.path).field("written", &self.written).finish()
+    }
+}
+
+/// The file a [`TiffEncoder`] writes through, shared with the writer that finishes it.
+struct SharedFile(std::sync::Arc<std::sync::Mutex<Option<super::AtomicFile>>>);
+
+impl SharedFile {
+    fn with<R>(&self, f: impl FnOnce(&mut std::io::BufWriter<File>) -> std::io::Result<R>) -> std::io::Result<R> {
+        let mut g = self.0.lock().map_err(|_| std::io::Error::other("TIFF writer poisoned"))?;
+        let file = g.as_mut().ok_or_else(|| std::io::Error::other("TIFF writer closed"))?;
+        f(file.writer())
+    }
+}
+
+impl std::io::Write for SharedFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.with(|w| w.write(buf))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.with(|w| w.flush())
+    }
+}
+
+impl std::io::Seek for SharedFile {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.with(|w| w.seek(pos))
+    }
+}
+
+/// The largest stack [`StackWriter`] writes: classic TIFF's 32-bit offsets, less room for
+/// the page directories.
+const MAX_CLASSIC_BYTES: u128 = (u32::MAX as u128) - (64 << 20);
+
+impl<T: Element> StackWriter<T> {
+    /// Creates `path` for `frames` pages of `(rows, cols)` (A-lines x depth), with Fiji units
+    /// when `meta` is given.
+    pub fn create(
+        path: impl AsRef<Path>,
+        frames: usize,
+        (rows, cols): (usize, usize),
+        meta: Option<&ImageJMeta>,
+        mode: WriteMode,
+    ) -> Result<Self> {
+        let path = path.as_ref();
+        if frames == 0 || rows == 0 || cols == 0 {
+            return Err(Error::Empty { what: "TIFF stack", shape: vec![frames, rows, cols] });
+        }
+        if rows > u32::MAX as usize || cols > u32::MAX as usize {
+            return Err(Error::param("TIFF page size", format!("{cols}x{rows}"), "exceeds u32"));
+        }
+        let bytes = frames as u128 * rows as u128 * cols as u128 * T::DTYPE.size() as u128;
+        if bytes > MAX_CLASSIC_BYTES {
+            return Err(Error::param(
+                "TIFF stack",
+                format!("{frames} x {rows} x {cols} {} ({bytes} bytes)", T::DTYPE),
+                "at most 4 GiB in a classic TIFF: write .npy for longer streams",
+            ));
+        }
+        if let Some(m) = meta {
+            m.check()?;
+        }
+        let shared = std::sync::Arc::new(std::sync::Mutex::new(Some(super::AtomicFile::create(path, mode)?)));
+        let enc = TiffEncoder::new(SharedFile(shared.clone())).map_err(|e| fmt_err(path, 0, e.to_string()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            shared,
+            enc: Some(enc),
+            frames,
+            size: (rows, cols),
+            written: 0,
+            meta: meta.map(|m| (m.clone(), m.description(frames, None))),
+            _t: std::marker::PhantomData,
+        })
+    }
+
+    /// Pages written so far.
+    pub fn written(&self) -> usize {
+        self.written
+    }
+
+    /// Appends one page `(rows, cols)`.
+    pub fn write(&mut self, page: ndarray::ArrayView2<'_, T>) -> Result<()> {
+        let path = &self.path;
+        if page.dim() != self.size {
+            return Err(Error::ShapeMismatch {
+                what: "TIFF page (rows x columns)",
+                expected: vec![self.size.0, self.size.1],
+                got: vec![page.nrows(), page.ncols()],
+            });
+        }
+        if self.written >= self.frames {
+            return Err(Error::ShapeMismatch {
+                what: "TIFF stack pages",
+                expected: vec![self.frames],
+                got: vec![self.written + 1],
+            });
+        }
+        let k = self.written;
+        let (h, w) = (self.size.0 as u32, self.size.1 as u32);
+        let page = page.as_standard_layout();
+        let data = page.as_slice().expect("standard layout");
+        let enc = self.enc.as_mut().expect("open until finish");
+        let err = |e: ::tiff::TiffError| fmt_err(path, 0, format!("encoding page {k} failed: {e}"));
+        macro_rules! page {
+            ($ct:ty, $d:expr) => {{
+                match &self.meta {
+                    None => enc.write_image::<$ct>(w, h, $d).map_err(err)?,
+                    Some((m, description)) => {
+                        let mut img = enc.new_image::<$ct>(w, h).map_err(err)?;
+                        if k == 0 {
+                            img.encoder().write_tag(Tag::ImageDescription, description.as_str()).map_err(err)?;
+                        }
+                        img.resolution_unit(ResolutionUnit::None);
+                        img.x_resolution(per_unit(m.pixel_width));
+                        img.y_resolution(per_unit(m.pixel_height));
+                        img.write_data($d).map_err(err)?;
+                    }
+                }
+            }};
+        }
+        match T::slice_ref(data) {
+            SliceRef::U8(d) => page!(colortype::Gray8, d),
+            SliceRef::U16(d) => page!(colortype::Gray16, d),
+            SliceRef::F32(d) => page!(colortype::Gray32Float, d),
+        }
+        self.written += 1;
+        Ok(())
+    }
+
+    /// Completes the file: every promised page must have been written.
+    pub fn finish(mut self) -> Result<()> {
+        if self.written != self.frames {
+            return Err(Error::ShapeMismatch {
+                what: "TIFF stack pages",
+                expected: vec![self.frames],
+                got: vec![self.written],
+            });
+        }
+        drop(self.enc.take());
+        let file = self.shared.lock().ok().and_then(|mut g| g.take());
+        file.ok_or_else(|| fmt_err(&self.path, 0, "the TIFF writer lost its file"))?.finish()
+    }
 }
 
 /// Physical units of a stack for Fiji / ImageJ: written into the first page's ImageJ

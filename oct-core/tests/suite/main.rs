@@ -10,6 +10,7 @@ mod geometry;
 mod hostile;
 mod io;
 mod metrics_frames;
+mod streams;
 mod surfaces;
 mod synth;
 mod warp;
