@@ -98,7 +98,7 @@ impl DisplayMap {
 ///
 /// Refuses a stream of fewer than 3 frames, a `k` without both neighbours, or a side below 8.
 pub fn rgb_consecutive(stream: ndarray::ArrayView3<'_, f32>, k: usize, side: usize) -> Result<ndarray::Array3<u8>> {
-    let (n, h, w) = stream.dim();
+    let n = stream.dim().0;
     if n < 3 || k == 0 || k + 1 >= n {
         return Err(Error::param(
             "k",
@@ -109,13 +109,27 @@ pub fn rgb_consecutive(stream: ndarray::ArrayView3<'_, f32>, k: usize, side: usi
     if side < 8 {
         return Err(Error::param("side", side.to_string(), "at least 8 pixels"));
     }
-    let conv = crate::ScanConverter::new(crate::ScanGeometry::builder(h, w).output_size(side).build()?);
     let lo = stream.iter().copied().filter(|v| v.is_finite()).fold(f32::INFINITY, f32::min);
     let hi = stream.iter().copied().filter(|v| v.is_finite()).fold(f32::NEG_INFINITY, f32::max);
+    let at = |kk| stream.index_axis(ndarray::Axis(0), kk);
+    rgb_frames([at(k - 1), at(k), at(k + 1)], (lo, hi), side)
+}
+
+/// [`rgb_consecutive`] of three frames `(n_alines, depth)` whose grey range `(lo, hi)` is
+/// given (a long stream's, gathered while it passed): `lo` shows as 0 and `hi` as 255.
+pub fn rgb_frames(frames: [ArrayView2<'_, f32>; 3], (lo, hi): (f32, f32), side: usize) -> Result<ndarray::Array3<u8>> {
+    let (h, w) = frames[0].dim();
+    if frames.iter().any(|f| f.dim() != (h, w)) {
+        return Err(Error::param("frames", "three frames", "one size (A-lines x depth)"));
+    }
+    if side < 8 {
+        return Err(Error::param("side", side.to_string(), "at least 8 pixels"));
+    }
+    let conv = crate::ScanConverter::new(crate::ScanGeometry::builder(h, w).output_size(side).build()?);
     let span = (hi - lo).max(1e-12);
     let mut rgb = ndarray::Array3::<u8>::zeros((side, side, 3));
-    for (ch, kk) in [k - 1, k, k + 1].into_iter().enumerate() {
-        let cart = conv.convert(stream.index_axis(ndarray::Axis(0), kk))?;
+    for (ch, f) in frames.into_iter().enumerate() {
+        let cart = conv.convert(f)?;
         let to = |v: f32| (((v - lo) / span).clamp(0.0, 1.0) * 255.0) as u8;
         rgb.slice_mut(ndarray::s![.., .., ch]).assign(&cart.mapv(to));
     }

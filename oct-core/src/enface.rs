@@ -34,13 +34,29 @@ pub fn project(stream: ArrayView3<'_, f32>, start: usize, end: usize, projection
     check_depth_range(start, end, depth)?;
     let mut out = Array2::zeros((n_alines, n_frames));
     for (k, frame) in stream.axis_iter(Axis(0)).enumerate() {
-        for (i, aline) in frame.outer_iter().enumerate() {
-            let band = aline.slice(ndarray::s![start..end]);
-            out[[i, k]] = match projection {
-                Projection::Mean => band.iter().map(|&v| v as f64).sum::<f64>() as f32 / (end - start) as f32,
-                Projection::Max => band.iter().copied().fold(f32::NEG_INFINITY, f32::max),
-            };
-        }
+        out.column_mut(k).assign(&project_frame(frame, start, end, projection)?);
     }
     Ok(out)
+}
+
+/// One frame's column of [`project`]: each A-line's projection over depth `start..end`. A
+/// long stream's en-face image is built from these one frame at a time, with the same
+/// values [`project`] gives.
+pub fn project_frame(
+    frame: ndarray::ArrayView2<'_, f32>,
+    start: usize,
+    end: usize,
+    projection: Projection,
+) -> Result<ndarray::Array1<f32>> {
+    check_depth_range(start, end, frame.ncols())?;
+    Ok(frame
+        .outer_iter()
+        .map(|aline| {
+            let band = aline.slice(ndarray::s![start..end]);
+            match projection {
+                Projection::Mean => band.iter().map(|&v| v as f64).sum::<f64>() as f32 / (end - start) as f32,
+                Projection::Max => band.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            }
+        })
+        .collect())
 }

@@ -162,16 +162,41 @@ impl StackStdStream {
 /// assert_eq!(oct_core::metrics::frame_to_frame_change(still.view()), 0.0);
 /// ```
 pub fn frame_to_frame_change(stream: ArrayView3<'_, f32>) -> f64 {
-    let n = stream.dim().0;
-    if n < 2 || stream.is_empty() {
-        return 0.0;
+    let mut c = FrameChange::default();
+    stream.outer_iter().for_each(|f| c.push(f));
+    c.value()
+}
+
+/// [`frame_to_frame_change`] of a stream seen one frame at a time: memory is one frame.
+#[derive(Debug, Clone, Default)]
+pub struct FrameChange {
+    last: Option<ndarray::Array2<f32>>,
+    sum: f64,
+    pairs: usize,
+}
+
+impl FrameChange {
+    /// Takes the next frame (all frames of one size; an empty frame adds nothing).
+    pub fn push(&mut self, frame: ndarray::ArrayView2<'_, f32>) {
+        if frame.is_empty() {
+            return;
+        }
+        if let Some(a) = &self.last
+            && a.dim() == frame.dim()
+        {
+            self.sum += a.iter().zip(frame.iter()).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>() / a.len() as f64;
+            self.pairs += 1;
+        }
+        match &mut self.last {
+            Some(a) if a.dim() == frame.dim() => a.assign(&frame),
+            last => *last = Some(frame.to_owned()),
+        }
     }
-    let mut sum = 0.0f64;
-    for k in 1..n {
-        let (a, b) = (stream.index_axis(Axis(0), k - 1), stream.index_axis(Axis(0), k));
-        sum += a.iter().zip(b.iter()).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>() / a.len() as f64;
+
+    /// The mean over consecutive pairs so far (0 before two frames).
+    pub fn value(&self) -> f64 {
+        if self.pairs == 0 { 0.0 } else { self.sum / self.pairs as f64 }
     }
-    sum / (n - 1) as f64
 }
 
 /// En-face max-intensity drift: for every frame (column of an `(n_alines, n_frames)` en-face

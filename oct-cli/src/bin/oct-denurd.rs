@@ -28,14 +28,17 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+#[path = "../progress.rs"]
+mod progress;
+
 use burn::prelude::Device;
 use clap::Parser;
 use ndarray::{Array2, Array3, Axis};
-use oct_core::display::{DisplayMap, rgb_consecutive};
-use oct_core::enface::{Projection, project};
-use oct_core::io::{self, WriteMode, npy, png};
-use oct_core::metrics::{frame_to_frame_change, warp_mse};
-use oct_core::{NonFinitePolicy, WarpVector};
+use oct_core::WarpVector;
+use oct_core::display::{DisplayMap, rgb_frames};
+use oct_core::enface::{Projection, project_frame};
+use oct_core::io::{self, StreamParams, WriteMode, npy, png};
+use oct_core::metrics::{FrameChange, warp_mse};
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
 use oct_denurd::{
     ConsensusRotation, CorrelationMatrix, CorrelationParams, FusionParams, GateMode, GraphSearch, Reference,
@@ -210,17 +213,17 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 .map_err(|e| format!("{flag} {}: cannot create its folder: {e}", p.display()))?;
         }
     }
-    let is_dicom = input.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm") || e.eq_ignore_ascii_case("dicom"));
-    let raw = if is_dicom {
-        let (stream, meta, centre) =
-            io::dicom::read_stream(&input, NonFinitePolicy::Reject, &io::dicom::DicomParams::default())?;
-        println!("{}", meta.summary(centre.as_ref()));
-        let scale = 1.0 / meta.full_scale();
-        stream.into_inner().mapv_into(|v| v * scale)
-    } else {
-        io::read_stream(&input, NonFinitePolicy::Reject)?.into_inner()
-    };
-    let (n, h, w) = raw.dim();
+    let params = StreamParams::default();
+    let mut reader = io::open_frames(&input, &params)?;
+    // DICOM frames are brought to 0..1 by the file's full scale; other inputs keep theirs.
+    let dicom_scale = reader.dicom().map(|(meta, centre)| {
+        println!("{}", meta.summary(centre));
+        1.0 / meta.full_scale()
+    });
+    let is_dicom = dicom_scale.is_some();
+    let scale = dicom_scale.unwrap_or(1.0);
+    let n = reader.info().frames;
+    let (h, w) = reader.info().frame_size;
     println!("input    {} ({n} frames x {h} A-lines x {w} depth)", input.display());
     // The truth is checked before the work, not after it.
     if let Some(tp) = &args.truth {
@@ -264,7 +267,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             Reference::Calibrated(Box::new(oct_denurd::StackReference { stack, lookup, pullback: Some(pullback) }))
         }
         (None, None) => Reference::FirstFrame,
-        (Some(k), _) if k < n => Reference::Frame(raw.index_axis(Axis(0), k).to_owned()),
+        (Some(k), _) if k < n => {
+            let mut r = io::open_frames(&input, &params)?;
+            let mut frame = None;
+            while r.position() <= k {
+                frame = r.next_frame()?;
+            }
+            let f = frame.expect("k < n frames").into_inner();
+            Reference::Frame(if scale == 1.0 { f } else { f.mapv_into(|v| v * scale) })
+        }
         (Some(k), _) => return Err(format!("--reference {k}: the input has {n} frames").into()),
     };
     let device = if learned_rotation || learned_warp { args.device.device()? } else { Device::flex() };
@@ -329,18 +340,41 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         .diagnostics(args.report.is_some())
         .build()?;
     let report_frame = args.report_frame.unwrap_or(n / 2).min(n - 1).max(1.min(n - 1));
-    let mut corrected = Array3::<f32>::zeros((n, h, w));
-    let mut warps = Array2::<f32>::zeros((n, h));
+    // Outputs are written frame by frame; a run that fails leaves none behind.
+    let to_dicom = args.output.as_ref().is_some_and(|o| o.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm")));
+    let mut out = match &args.output {
+        Some(o) if to_dicom => {
+            // DICOM inputs were brought to 0..1; for other inputs the input's largest value
+            // goes to 65535 (the correction moves samples, it does not amplify them).
+            let full_scale = if is_dicom { 1.0 } else { max_abs(&input, &params)?.max(1e-12) };
+            let meta = io::dicom::IvoctWriteMeta { full_scale, ..Default::default() };
+            Some(Output::Dicom(io::dicom::IvoctWriter::create(o, n, (h, w), &meta, mode)?))
+        }
+        Some(o) => Some(Output::Npy(npy::StreamWriter::<f32>::create(o, &[n, h, w], mode)?)),
+        None => None,
+    };
+    let mut warp_out =
+        args.warp_out.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode)).transpose()?;
+    let truth = match &args.truth {
+        Some(tp) => Some(npy::read_f32(tp, 2)?),
+        None => None,
+    };
+    let mut report = args.report.as_ref().map(|_| Report::new(n, h, w, report_frame));
+    let (mut mse_before, mut mse_after) = (0.0, 0.0);
+    let (mut drift_in, mut drift_out) = (FrameChange::default(), FrameChange::default());
     let mut stage: [Vec<f64>; 5] = Default::default();
     let mut report_matrix = None;
     let mut modes = [0usize; 3];
+    let bar = progress::frames_bar(n, "oct-denurd");
     let t_all = Instant::now();
     for k in 0..n {
+        let raw = reader.next_frame()?.ok_or_else(|| format!("{}: ended at frame {k} of {n}", input.display()))?;
+        let raw = if scale == 1.0 { raw.into_inner() } else { raw.into_inner().mapv_into(|v| v * scale) };
         let t = Instant::now();
-        let out = stab.push(raw.index_axis(Axis(0), k))?;
+        let out_k = stab.push(raw.view())?;
         let total = t.elapsed().as_secs_f64() * 1e3;
         if k > 0 {
-            let tm = out.timings;
+            let tm = out_k.timings;
             for (v, x) in
                 stage.iter_mut().zip([tm.correlation_ms, tm.warp_estimate_ms, tm.rotation_ms, tm.fusion_warp_ms, total])
             {
@@ -348,18 +382,37 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         if k == report_frame
-            && let (Some(m), Some(p)) = (out.correlation.clone(), out.relative.clone())
+            && let (Some(m), Some(p)) = (out_k.correlation.clone(), out_k.relative.clone())
         {
             report_matrix = Some((m, p));
         }
-        modes[match out.gate {
+        modes[match out_k.gate {
             GateMode::Fused => 0,
             GateMode::WarpOnly => 1,
             GateMode::RotationOnly => 2,
         }] += 1;
-        corrected.index_axis_mut(Axis(0), k).assign(&out.frame);
-        warps.row_mut(k).assign(&ndarray::ArrayView1::from(out.warp.as_slice()));
+        match &mut out {
+            Some(Output::Npy(wr)) => wr.write(out_k.frame.view().into_dyn())?,
+            Some(Output::Dicom(wr)) => wr.write(out_k.frame.view())?,
+            None => {}
+        }
+        let warp = ndarray::ArrayView1::from(out_k.warp.as_slice());
+        if let Some(wr) = &mut warp_out {
+            wr.write(warp.into_dyn())?;
+        }
+        if let (Some(truth), true) = (&truth, k > 0) {
+            let t = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
+            mse_before += warp_mse(&WarpVector::zeros(h)?, &t)?;
+            mse_after += warp_mse(&out_k.warp, &t)?;
+        }
+        drift_in.push(raw.view());
+        drift_out.push(out_k.frame.view());
+        if let Some(r) = &mut report {
+            r.push(k, raw.view(), out_k.frame.view())?;
+        }
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     let secs = t_all.elapsed().as_secs_f64();
     println!(
         "corrected {n} frames in {secs:.2} s ({:.1} frames/s); gate: {} fused, {} warp only, {} rotation only",
@@ -368,54 +421,38 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         modes[1],
         modes[2]
     );
-    if let Some(o) = &args.output {
-        if o.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm")) {
-            // DICOM inputs were brought to 0..1; other inputs keep their scale, and the
-            // largest value goes to 65535.
-            let full_scale =
-                if is_dicom { 1.0 } else { corrected.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12) };
-            let meta = io::dicom::IvoctWriteMeta { full_scale, ..Default::default() };
-            io::dicom::write_ivoct(o, corrected.view(), &meta, mode)?;
+    match out {
+        Some(Output::Dicom(wr)) => {
+            wr.finish()?;
+            let o = args.output.as_ref().expect("an output");
             println!("output   {} (IVOCT For Processing DICOM, u16, {n} x {h} x {w})", o.display());
-        } else {
-            npy::write(o, corrected.view().into_dyn(), mode)?;
-            println!("output   {} (f32, {n} x {h} x {w})", o.display());
         }
+        Some(Output::Npy(wr)) => {
+            wr.finish()?;
+            println!("output   {} (f32, {n} x {h} x {w})", args.output.as_ref().expect("an output").display());
+        }
+        None => {}
     }
-    if let Some(o) = &args.warp_out {
-        npy::write(o, warps.view().into_dyn(), mode)?;
-        println!("warps    {} (f32, {n} x {h})", o.display());
+    if let Some(wr) = warp_out {
+        wr.finish()?;
+        println!("warps    {} (f32, {n} x {h})", args.warp_out.as_ref().expect("a warp output").display());
     }
     if let Some(tp) = &args.truth {
-        let truth = npy::read_f32(tp, 2)?;
-        if truth.shape() != [n, h] {
-            return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), truth.shape()).into());
-        }
-        let mut before = 0.0;
-        let mut after = 0.0;
-        for k in 1..n {
-            let t = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
-            before += warp_mse(&WarpVector::zeros(h)?, &t)?;
-            after += warp_mse(&WarpVector::new(warps.row(k).to_vec())?, &t)?;
-        }
         let m = (n - 1).max(1) as f64;
         println!(
             "warp MSE vs {}: uncorrected {:.2} px^2, corrected {:.2} px^2 (frames 1..{})",
             tp.display(),
-            before / m,
-            after / m,
+            mse_before / m,
+            mse_after / m,
             n - 1
         );
     }
-    if let Some(dir) = &args.report {
+    if let (Some(dir), Some(r)) = (&args.report, report) {
         std::fs::create_dir_all(dir).map_err(|e| format!("--report {}: {e}", dir.display()))?;
-        write_report(dir, &raw, &corrected, report_frame, report_matrix.as_ref())?;
-        println!(
-            "report   {}/ (enface_before/after, correlation_frame{report_frame}, rgb_before/after)",
-            dir.display()
-        );
+        let written = r.write(dir, report_frame, report_matrix.as_ref())?;
+        println!("report   {}/ ({})", dir.display(), written.join(", "));
     }
-    let (drift_in, drift_out) = (frame_to_frame_change(raw.view()), frame_to_frame_change(corrected.view()));
+    let (drift_in, drift_out) = (drift_in.value(), drift_out.value());
     println!("frame-to-frame change (mean squared): input {drift_in:.4e}, corrected {drift_out:.4e}");
     let worse = n >= 2 && drift_out > 1.05 * drift_in;
     if worse {
@@ -445,39 +482,96 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// Report pictures: en-face before / after, the correlation matrix of `frame` with the
-/// estimated path, and three consecutive Cartesian frames as RGB before / after.
-fn write_report(
-    dir: &Path,
-    raw: &Array3<f32>,
-    fixed: &Array3<f32>,
-    frame: usize,
-    matrix: Option<&(CorrelationMatrix, WarpVector)>,
-) -> Result<(), Box<dyn std::error::Error>> {
-    let (n, _, w) = raw.dim();
-    let band = (w / 4, w);
-    let map = DisplayMap::default();
-    let m = WriteMode::Overwrite;
-    png::write_mapped(
-        dir.join("enface_before.png"),
-        project(raw.view(), band.0, band.1, Projection::Mean)?.view(),
-        &map,
-        m,
-    )?;
-    png::write_mapped(
-        dir.join("enface_after.png"),
-        project(fixed.view(), band.0, band.1, Projection::Mean)?.view(),
-        &map,
-        m,
-    )?;
-    if let Some((mat, path)) = matrix {
-        // Scaled 4x horizontally.
-        png::write_rgb(dir.join(format!("correlation_frame{frame}.png")), mat.picture(path, 4)?.view(), m)?;
+/// Where the corrected stream goes.
+enum Output {
+    Npy(npy::StreamWriter<f32>),
+    Dicom(io::dicom::IvoctWriter),
+}
+
+/// The largest absolute value of the input stream (one pass, frame by frame).
+fn max_abs(input: &Path, params: &StreamParams) -> Result<f32, Box<dyn std::error::Error>> {
+    let mut r = io::open_frames(input, params)?;
+    let mut m = 0.0f32;
+    while let Some(f) = r.next_frame()? {
+        m = f.view().iter().fold(m, |m, v| m.max(v.abs()));
     }
-    if n >= 3 {
-        let k = frame.clamp(1, n - 2);
-        png::write_rgb(dir.join("rgb_before.png"), rgb_consecutive(raw.view(), k, 768)?.view(), m)?;
-        png::write_rgb(dir.join("rgb_after.png"), rgb_consecutive(fixed.view(), k, 768)?.view(), m)?;
+    Ok(m)
+}
+
+/// Report pictures built while the stream passes: the en-face images one column per frame,
+/// and the three frames around the report frame, before and after.
+struct Report {
+    band: (usize, usize),
+    before: Array2<f32>,
+    after: Array2<f32>,
+    /// Frames `k - 1 ..= k + 1` around the report frame, raw and corrected.
+    around: Option<(usize, Array3<f32>, Array3<f32>)>,
+    /// The grey range (finite values) of the raw and the corrected stream.
+    range: [(f32, f32); 2],
+}
+
+impl Report {
+    fn new(n: usize, h: usize, w: usize, frame: usize) -> Self {
+        let around = (n >= 3).then(|| (frame.clamp(1, n - 2), Array3::zeros((3, h, w)), Array3::zeros((3, h, w))));
+        let empty = (f32::INFINITY, f32::NEG_INFINITY);
+        Self {
+            band: (w / 4, w),
+            before: Array2::zeros((h, n)),
+            after: Array2::zeros((h, n)),
+            around,
+            range: [empty; 2],
+        }
     }
-    Ok(())
+
+    fn push(
+        &mut self,
+        k: usize,
+        raw: ndarray::ArrayView2<'_, f32>,
+        fixed: ndarray::ArrayView2<'_, f32>,
+    ) -> Result<(), Box<dyn std::error::Error>> {
+        let (a, b) = self.band;
+        self.before.column_mut(k).assign(&project_frame(raw, a, b, Projection::Mean)?);
+        self.after.column_mut(k).assign(&project_frame(fixed, a, b, Projection::Mean)?);
+        for (r, f) in self.range.iter_mut().zip([raw, fixed]) {
+            *r = f.iter().filter(|v| v.is_finite()).fold(*r, |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        }
+        if let Some((c, r, f)) = &mut self.around
+            && (*c - 1..=*c + 1).contains(&k)
+        {
+            r.index_axis_mut(Axis(0), k + 1 - *c).assign(&raw);
+            f.index_axis_mut(Axis(0), k + 1 - *c).assign(&fixed);
+        }
+        Ok(())
+    }
+
+    /// Writes the pictures and returns the names of those written: en-face before / after,
+    /// the correlation matrix of `frame` with the estimated path, and three consecutive
+    /// Cartesian frames as RGB before / after (a stream of three frames or more).
+    fn write(
+        self,
+        dir: &Path,
+        frame: usize,
+        matrix: Option<&(CorrelationMatrix, WarpVector)>,
+    ) -> Result<Vec<String>, Box<dyn std::error::Error>> {
+        let map = DisplayMap::default();
+        let m = WriteMode::Overwrite;
+        let mut written = vec!["enface_before.png".to_string(), "enface_after.png".to_string()];
+        png::write_mapped(dir.join(&written[0]), self.before.view(), &map, m)?;
+        png::write_mapped(dir.join(&written[1]), self.after.view(), &map, m)?;
+        if let Some((mat, path)) = matrix {
+            // Scaled 4x horizontally.
+            let name = format!("correlation_frame{frame}.png");
+            png::write_rgb(dir.join(&name), mat.picture(path, 4)?.view(), m)?;
+            written.push(name);
+        }
+        if let Some((_, raw, fixed)) = &self.around {
+            fn three(s: &Array3<f32>) -> [ndarray::ArrayView2<'_, f32>; 3] {
+                [0, 1, 2].map(|j| s.index_axis(Axis(0), j))
+            }
+            png::write_rgb(dir.join("rgb_before.png"), rgb_frames(three(raw), self.range[0], 768)?.view(), m)?;
+            png::write_rgb(dir.join("rgb_after.png"), rgb_frames(three(fixed), self.range[1], 768)?.view(), m)?;
+            written.extend(["rgb_before.png".to_string(), "rgb_after.png".to_string()]);
+        }
+        Ok(written)
+    }
 }

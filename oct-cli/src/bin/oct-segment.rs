@@ -28,12 +28,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Parser;
+
+#[path = "../progress.rs"]
+mod progress;
 use oct_acenet::metrics::{PRESENCE_THRESHOLD, SheathTissue, score};
 use oct_acenet::quality::{self, FrameQuality};
 use oct_acenet::tissue::{TissueParams, identify};
 use oct_acenet::{ModelSpec, encode_all};
 use oct_core::display::{PALETTE, surface_overlay};
-use oct_core::io::frames::{FrameParams, PngLayout, read_frames};
+use oct_core::io::frames::{self, FrameParams, PngLayout};
 use oct_core::io::{WriteMode, npy, png};
 use oct_core::{FrameView, NonFinitePolicy, PolarFrame, SurfaceSet};
 
@@ -112,6 +115,7 @@ struct Args {
 /// The pre-labels of `--labelme`: one polar LabelMe file and its PNG per frame.
 fn write_labelme(
     dir: &Path,
+    first: usize,
     views: &[FrameView<'_>],
     results: &[SurfaceSet],
     quality: &[Option<FrameQuality>],
@@ -119,7 +123,8 @@ fn write_labelme(
     mode: WriteMode,
 ) -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(dir).map_err(|e| format!("--labelme {}: {e}", dir.display()))?;
-    for (k, (f, set)) in views.iter().zip(results).enumerate() {
+    for (j, (f, set)) in views.iter().zip(results).enumerate() {
+        let k = first + j;
         let st = SheathTissue::from_set(set)
             .ok_or("--labelme needs a model with a sheath and a tissue surface (an OCT model)")?;
         let (na, nd) = f.dim();
@@ -137,7 +142,7 @@ fn write_labelme(
             None,
         );
         let mut v: serde_json::Value = serde_json::from_str(&json)?;
-        let q = quality.get(k).copied().flatten();
+        let q = quality.get(j).copied().flatten();
         v["flags"] = serde_json::json!({ "check_first": q.is_none_or(|q| q.score < 0.7) });
         oct_core::io::write_text(dir.join(format!("{stem}.json")), &serde_json::to_string_pretty(&v)?, mode)?;
     }
@@ -176,16 +181,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Layout::Cartesian => PngLayout::Cartesian,
     };
     let opts = FrameParams { png_layout, cartesian_alines: args.cartesian_alines, policy: NonFinitePolicy::Reject };
-    let input = read_frames(&args.input, &opts)?;
-    if let Some((meta, centre)) = &input.dicom {
-        println!("{}", meta.summary(centre.as_ref()));
+    let mut input = frames::open(&args.input, &opts)?;
+    if let Some((meta, centre)) = input.dicom() {
+        println!("{}", meta.summary(centre));
     }
-    let (names, frames) = (&input.names, &input.frames);
+    let n = input.len();
     let (na, nd) = input.frame_size();
     println!(
-        "{}: {} frames of {na} A-lines x {nd} depth; model {} ({})",
+        "{}: {n} frames of {na} A-lines x {nd} depth; model {} ({})",
         args.input.display(),
-        frames.len(),
         args.model,
         objects.join(", ")
     );
@@ -197,7 +201,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         None => None,
     };
     if let Some(dir) = &args.overlay {
-        for k in 0..frames.len().min(args.max_overlays) {
+        for k in 0..n.min(args.max_overlays) {
             check_new(&dir.join(format!("overlay_{k:03}.png")), args.overwrite)?;
         }
     }
@@ -213,7 +217,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if args.labelme_step == 0 {
             return Err("--labelme-step 0: points every N A-lines, N >= 1".into());
         }
-        for k in 0..frames.len() {
+        for k in 0..n {
             for ext in ["png", "json"] {
                 check_new(&dir.join(format!("frame_{k:04}.{ext}")), args.overwrite)?;
             }
@@ -222,24 +226,76 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| format!("--out {}: {e}", args.out.display()))?;
     }
+    if let Some(dir) = &args.overlay {
+        std::fs::create_dir_all(dir).map_err(|e| format!("--overlay {}: {e}", dir.display()))?;
+    }
 
-    // Warm-up, then timed segmentation; the quality check is timed apart.
-    // The reader checked every frame.
-    let views: Vec<FrameView<'_>> = frames.iter().map(PolarFrame::checked).collect();
-    enc.encode(views[0]).map_err(|e| format!("{}: {e}", names[0]))?;
-    let started = Instant::now();
-    let results = encode_all(&mut enc, &views, args.batch).map_err(|(k, e)| format!("{}: {e}", names[k]))?;
-    let ms = started.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
-    let tq = Instant::now();
-    let quality: Vec<Option<FrameQuality>> = views
-        .iter()
-        .zip(&results)
-        .map(|(f, set)| SheathTissue::from_set(set).map(|st| quality::assess(*f, &st)).transpose())
-        .collect::<Result<_, _>>()?;
-    let ms_q = tq.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
-
+    // Frames are read, segmented, scored and written one batch at a time: memory is one
+    // batch however long the stream. The first frame warms the encoder up untimed.
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    npy::write(&args.out, SurfaceSet::stack(&results)?.view().into_dyn(), mode)?;
+    let mut out = npy::StreamWriter::<f32>::create(&args.out, &[n, objects.len(), 3, na], mode)?;
+    let mut names: Vec<String> = Vec::with_capacity(n);
+    let mut quality: Vec<Option<FrameQuality>> = Vec::with_capacity(n);
+    let mut first_set: Option<SurfaceSet> = None;
+    let mut sectors: Vec<String> = Vec::new();
+    let (mut secs, mut secs_q) = (0.0f64, 0.0f64);
+    let bar = progress::frames_bar(n, "oct-segment");
+    let mut batch: Vec<(String, PolarFrame)> = Vec::with_capacity(args.batch);
+    let mut done = 0usize;
+    loop {
+        batch.clear();
+        for f in input.by_ref().take(args.batch) {
+            batch.push(f?);
+        }
+        if batch.is_empty() {
+            break;
+        }
+        // The reader checked every frame.
+        let views: Vec<FrameView<'_>> = batch.iter().map(|(_, f)| f.checked()).collect();
+        if done == 0 {
+            enc.encode(views[0]).map_err(|e| format!("{}: {e}", batch[0].0))?;
+        }
+        let started = Instant::now();
+        let results = encode_all(&mut enc, &views, args.batch).map_err(|(k, e)| format!("{}: {e}", batch[k].0))?;
+        secs += started.elapsed().as_secs_f64();
+        let tq = Instant::now();
+        let q: Vec<Option<FrameQuality>> = views
+            .iter()
+            .zip(&results)
+            .map(|(f, set)| SheathTissue::from_set(set).map(|st| quality::assess(*f, &st)).transpose())
+            .collect::<Result<_, _>>()?;
+        secs_q += tq.elapsed().as_secs_f64();
+        out.write(SurfaceSet::stack(&results)?.view().into_dyn())?;
+        if objects.iter().any(|o| o == "submucosa") && objects.iter().any(|o| o == "mucosa") {
+            for (j, set) in results.iter().enumerate().filter(|(j, _)| done + j < 16) {
+                let sec = identify(set, &TissueParams::default())?;
+                let codes: String = sec.iter().map(|s| s.class.code()).collect();
+                let layered: f32 = sec.iter().map(|s| s.layered_fraction).sum::<f32>() / sec.len() as f32;
+                sectors.push(format!("  frame {:>3}: {codes}  (mean layered fraction {layered:.2})", done + j));
+            }
+        }
+        if let Some(dir) = &args.labelme {
+            write_labelme(dir, done, &views, &results, &q, args.labelme_step, mode)?;
+        }
+        if let Some(dir) = &args.overlay {
+            for (j, (f, set)) in views.iter().zip(&results).enumerate().filter(|(j, _)| done + j < args.max_overlays) {
+                let p = dir.join(format!("overlay_{:03}.png", done + j));
+                let pic = surface_overlay(f.array(), set, 512, 30, PRESENCE_THRESHOLD)?;
+                png::write_rgb(&p, pic.view(), mode)?;
+            }
+        }
+        if first_set.is_none() {
+            first_set = results.into_iter().next();
+        }
+        names.extend(batch.iter().map(|(name, _)| name.clone()));
+        quality.extend(q);
+        done += views.len();
+        bar.inc(views.len() as u64);
+    }
+    bar.finish_and_clear();
+    out.finish()?;
+    let ms = secs * 1e3 / n as f64;
+    let ms_q = secs_q * 1e3 / n as f64;
     let per_frame: Vec<serde_json::Value> = names
         .iter()
         .zip(&quality)
@@ -248,7 +304,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     let sidecar = serde_json::json!({
         "surfaces": args.out.file_name().map(|f| f.to_string_lossy().to_string()),
-        "shape": [frames.len(), objects.len(), 3, na],
+        "shape": [n, objects.len(), 3, na],
         "objects": objects,
         "rows": ["upper", "lower", "presence"],
         "model": args.model.to_string(),
@@ -256,9 +312,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     });
     oct_core::io::write_text(&side, &serde_json::to_string_pretty(&sidecar)?, mode)?;
     println!(
-        "wrote {} [{}, {}, 3, {na}] and {}; {ms:.1} ms per frame to segment (batch {}), {ms_q:.1} ms to score",
+        "wrote {} [{n}, {}, 3, {na}] and {}; {ms:.1} ms per frame to segment (batch {}), {ms_q:.1} ms to score",
         args.out.display(),
-        frames.len(),
         objects.len(),
         side.display(),
         args.batch
@@ -273,23 +328,17 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             scored.len()
         );
     }
-    if objects.iter().any(|o| o == "submucosa") && objects.iter().any(|o| o == "mucosa") {
+    if !sectors.is_empty() {
         println!("tissue identification, 16 sectors (H healthy, S suspicious, - no tissue):");
-        for (k, set) in results.iter().enumerate().take(16) {
-            let sectors = identify(set, &TissueParams::default())?;
-            let codes: String = sectors.iter().map(|s| s.class.code()).collect();
-            let layered: f32 = sectors.iter().map(|s| s.layered_fraction).sum::<f32>() / sectors.len() as f32;
-            println!("  frame {k:>3}: {codes}  (mean layered fraction {layered:.2})");
-        }
+        sectors.iter().for_each(|l| println!("{l}"));
     }
-    if let Some((t, truth)) = truth {
+    if let (Some((t, truth)), Some(first)) = (truth, &first_set) {
         println!("frame 0 against {}:", t.display());
-        for (o, sc) in objects.iter().zip(score(&results[0], &truth, nd, PRESENCE_THRESHOLD)?) {
+        for (o, sc) in objects.iter().zip(score(first, &truth, nd, PRESENCE_THRESHOLD)?) {
             println!("  {o:<12} JI {:.3}  DSC {:.3}  MBD {:.2} px", sc.jaccard, sc.dice, sc.mbd);
         }
     }
     if let Some(dir) = &args.labelme {
-        write_labelme(dir, &views, &results, &quality, args.labelme_step, mode)?;
         println!(
             "pre-labels in {}: frame_NNNN.png + .json (sheath, tissue); correct them in LabelMe, then \
              train-acenet --data {} (frames flagged check_first scored below 0.7)",
@@ -298,12 +347,6 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     if let Some(dir) = &args.overlay {
-        std::fs::create_dir_all(dir).map_err(|e| format!("--overlay {}: {e}", dir.display()))?;
-        for (k, (f, set)) in views.iter().zip(&results).enumerate().take(args.max_overlays) {
-            let p = dir.join(format!("overlay_{k:03}.png"));
-            let pic = surface_overlay(f.array(), set, 512, 30, PRESENCE_THRESHOLD)?;
-            png::write_rgb(&p, pic.view(), mode)?;
-        }
         let legend: Vec<String> =
             objects.iter().enumerate().map(|(j, o)| format!("{o} {:?}", PALETTE[j % PALETTE.len()])).collect();
         println!("overlays in {} (colours RGB: {})", dir.display(), legend.join(", "));

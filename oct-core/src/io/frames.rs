@@ -19,9 +19,9 @@
 
 use std::path::{Path, PathBuf};
 
-use ndarray::{Array2, Axis, Ix3};
+use ndarray::Array2;
 
-use super::{ArrayData, npy, png, tiff};
+use super::png;
 use crate::{Error, NonFinitePolicy, PolarFrame, PolarSampler, Result, ScanGeometry};
 
 /// How a PNG is read.
@@ -87,13 +87,37 @@ fn refuse(path: &Path, expected: impl Into<String>) -> Error {
     Error::InvalidParameter { name: "path", value: path.display().to_string(), expected: expected.into() }
 }
 
-/// Reads the frames at `path` (a file or a folder of PNGs, sorted by name).
+/// Reads the frames at `path` (a file or a folder of PNGs, sorted by name): every frame of
+/// [`open`], collected.
 ///
 /// Errors name the file: an unknown extension, an empty folder or stack, an array that is
 /// neither `[n, n_alines, depth]` nor `[n_alines, depth]`, a folder whose pictures differ in
 /// size, a non-square Cartesian picture or one too small, and everything the format
 /// readers refuse.
 pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames> {
+    let mut it = open(path, opts)?;
+    let mut names = Vec::with_capacity(it.len());
+    let mut frames = Vec::with_capacity(it.len());
+    #[cfg(feature = "dicom")]
+    let dicom = it.dicom().map(|(m, c)| (m.clone(), c.cloned()));
+    for f in &mut it {
+        let (name, frame) = f?;
+        names.push(name);
+        frames.push(frame);
+    }
+    Ok(Frames {
+        names,
+        frames,
+        #[cfg(feature = "dicom")]
+        dicom,
+    })
+}
+
+/// The frames at `path`, one at a time: a stream file (`.npy`, `.tif`, `.dcm`) is read frame
+/// by frame through [`super::open_frames`] (memory is one frame however long it is; the
+/// stream's limits bound one frame); PNGs are read when opened. Frames are scaled to
+/// `0..=1` as [`read_frames`] says, each named `PATH[k]` (a stack) or by its file (a PNG).
+pub fn open(path: impl AsRef<Path>, opts: &FrameParams) -> Result<FrameIter> {
     let path = path.as_ref();
     if opts.cartesian_alines < 8 {
         return Err(Error::InvalidParameter {
@@ -102,11 +126,9 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames>
             expected: "at least 8".into(),
         });
     }
-    let frames = |names, frames| Frames {
-        names,
-        frames,
-        #[cfg(feature = "dicom")]
-        dicom: None,
+    let listed = |names: Vec<String>, frames: Vec<PolarFrame>| {
+        let size = frames[0].view().dim();
+        FrameIter { len: frames.len(), size, inner: Inner::Listed(names.into_iter().zip(frames).collect()) }
     };
     if path.is_dir() {
         let entries = std::fs::read_dir(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
@@ -135,80 +157,102 @@ pub fn read_frames(path: impl AsRef<Path>, opts: &FrameParams) -> Result<Frames>
             names.push(p.display().to_string());
             out.push(f);
         }
-        return Ok(frames(names, out));
+        return Ok(listed(names, out));
     }
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
-    let data = match ext.as_str() {
-        "npy" => npy::read(path)?,
-        "tif" | "tiff" => tiff::read(path)?,
-        "png" => return Ok(frames(vec![path.display().to_string()], vec![read_png(path, opts)?])),
+    match ext.as_str() {
+        "png" => return Ok(listed(vec![path.display().to_string()], vec![read_png(path, opts)?])),
+        "npy" | "tif" | "tiff" => {}
         #[cfg(feature = "dicom")]
-        "dcm" | "dicom" => {
-            use super::dicom;
-            let (stream, meta, centre) =
-                dicom::read_stream(path, NonFinitePolicy::Reject, &dicom::DicomParams::default())?;
-            let scale = 1.0 / meta.full_scale();
-            let (names, out) = stacked(path, stream.view().outer_iter().map(|f| f.mapv(|v| v * scale)))?;
-            return Ok(Frames { names, frames: out, dicom: Some((meta, centre)) });
-        }
+        "dcm" | "dicom" => {}
         _ => {
             let dicom = if cfg!(feature = "dicom") { ", .dcm" } else { "" };
             return Err(refuse(path, format!("a .npy, .tif, .tiff, .png{dicom} file or a folder of PNGs")));
         }
-    };
-    let scale = match &data {
-        ArrayData::U8(_) => 1.0 / 255.0,
-        ArrayData::U16(_) => 1.0 / 65535.0,
-        ArrayData::F32(_) => 1.0,
-    };
-    let a = data.into_f32();
-    let a = match a.ndim() {
-        2 => a.insert_axis(Axis(0)),
-        3 => a,
-        n => {
-            return Err(refuse(path, format!("an array [n, n_alines, depth] or [n_alines, depth]; this one is {n}-D")));
-        }
-    };
-    let a = a.into_dimensionality::<Ix3>().expect("3-D by the match above");
-    if a.is_empty() {
-        return Err(in_file(path, Error::Empty { what: "stack", shape: a.shape().to_vec() }));
     }
-    // `Reject` needs no scan here: `stacked` checks every frame and names the stack index.
-    let a = match opts.policy {
-        NonFinitePolicy::Reject => a,
-        NonFinitePolicy::Replace(r) => a.mapv_into(|v| if v.is_finite() { v } else { r }),
+    let reader = super::open_frames(path, &super::StreamParams::with_policy(opts.policy))?;
+    let info = reader.info();
+    let scale = match info.dtype {
+        #[cfg(feature = "dicom")]
+        _ if reader.dicom().is_some() => 1.0 / reader.dicom().expect("checked").0.full_scale(),
+        super::DType::U8 => 1.0 / 255.0,
+        super::DType::U16 => 1.0 / 65535.0,
+        super::DType::F32 => 1.0,
     };
-    let (names, out) =
-        stacked(path, a.outer_iter().map(|f| if scale == 1.0 { f.to_owned() } else { f.mapv(|v| v * scale) }))?;
-    Ok(frames(names, out))
+    let (len, size) = (info.frames, info.frame_size);
+    Ok(FrameIter { len, size, inner: Inner::Stream { reader, scale, name: path.display().to_string() } })
 }
 
-/// The frames of one stack, checked, and their names `PATH[k]`.
-fn stacked(path: &Path, frames: impl Iterator<Item = Array2<f32>>) -> Result<(Vec<String>, Vec<PolarFrame>)> {
-    let name = path.display().to_string();
-    let mut names = Vec::new();
-    let mut out = Vec::new();
-    for (k, f) in frames.enumerate() {
-        let f = PolarFrame::named(f, "stack").map_err(|e| in_file(path, in_stack(e, k)))?;
-        names.push(format!("{name}[{k}]"));
-        out.push(f);
-    }
-    Ok((names, out))
+/// The frames of [`open`], one at a time, each `Ok((name, frame))` or the error that ends
+/// the stream.
+pub struct FrameIter {
+    len: usize,
+    size: (usize, usize),
+    inner: Inner,
 }
 
-/// A frame's refusal as the stack's: the frame index leads the pixel's.
-fn in_stack(e: Error, k: usize) -> Error {
-    match e {
-        Error::NonFinite { what, mut index, value } => {
-            index.insert(0, k);
-            Error::NonFinite { what, index, value }
-        }
-        Error::OutOfRange { what, mut index, value, limit } => {
-            index.insert(0, k);
-            Error::OutOfRange { what, index, value, limit }
-        }
-        e => e,
+enum Inner {
+    Listed(std::collections::VecDeque<(String, PolarFrame)>),
+    Stream { reader: Box<dyn super::FrameReader>, scale: f32, name: String },
+}
+
+impl std::fmt::Debug for FrameIter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameIter").field("len", &self.len).field("size", &self.size).finish()
     }
+}
+
+impl FrameIter {
+    /// Frames in all (read or not).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are no frames (never: an empty input is refused when opened).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// `(n_alines, depth)` of every frame.
+    pub fn frame_size(&self) -> (usize, usize) {
+        self.size
+    }
+
+    /// For DICOM input, what the file said and the catheter centre, if one was looked for.
+    #[cfg(feature = "dicom")]
+    pub fn dicom(&self) -> Option<(&super::dicom::DicomMeta, Option<&super::dicom::CatheterCentre>)> {
+        match &self.inner {
+            Inner::Stream { reader, .. } => reader.dicom(),
+            Inner::Listed(_) => None,
+        }
+    }
+}
+
+impl Iterator for FrameIter {
+    type Item = Result<(String, PolarFrame)>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match &mut self.inner {
+            Inner::Listed(q) => q.pop_front().map(Ok),
+            Inner::Stream { reader, scale, name } => {
+                let k = reader.position();
+                match reader.next_frame() {
+                    Ok(None) => None,
+                    Err(e) => Some(Err(e)),
+                    Ok(Some(f)) => {
+                        let f = if *scale == 1.0 { f } else { scaled(f, *scale) };
+                        Some(Ok((format!("{name}[{k}]"), f)))
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A checked frame times `scale` (a scale at most 1 keeps it within range).
+fn scaled(f: PolarFrame, scale: f32) -> PolarFrame {
+    let a = f.into_inner().mapv_into(|v| v * scale);
+    PolarFrame::new(a).expect("a checked frame scaled down stays finite and in range")
 }
 
 /// One PNG as a checked polar frame `(n_alines, depth)`.

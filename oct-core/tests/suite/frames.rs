@@ -75,7 +75,7 @@ fn what_cannot_be_segmented_is_refused_naming_the_file() {
     assert!(matches!(read_frames(&txt, &FrameParams::default()), Err(Error::InvalidParameter { name: "path", .. })));
     let p4 = d.path().join("four.npy");
     npy::write(&p4, ndarray::Array4::<u8>::zeros((1, 2, 8, 8)).view().into_dyn(), WriteMode::CreateNew).unwrap();
-    assert!(read_frames(&p4, &FrameParams::default()).unwrap_err().to_string().contains("4-D"));
+    assert!(read_frames(&p4, &FrameParams::default()).unwrap_err().to_string().contains("4 dimensions"));
     let nan = d.path().join("nan.npy");
     let mut a = Array3::<f32>::zeros((2, 8, 8));
     a[[1, 2, 3]] = f32::NAN;

@@ -391,11 +391,8 @@ impl Header {
         }
         let (rows, cols, n_frames, samples) = (rows as usize, cols as usize, n_frames as usize, samples as usize);
         super::check_axes(path, &[n_frames, rows, cols, samples])?;
-        match limits {
-            Some(limits) => {
-                limits.check_array(path, "the decoded frames", (n_frames * rows * cols * samples) as u128)?
-            }
-            None => {}
+        if let Some(limits) = limits {
+            limits.check_array(path, "the decoded frames", (n_frames * rows * cols * samples) as u128)?;
         }
         let photometric = text(obj, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_else(|| "MONOCHROME2".into());
         let transfer_syntax = obj.meta().transfer_syntax().trim_end_matches('\0').to_string();
