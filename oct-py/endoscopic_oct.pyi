@@ -175,6 +175,21 @@ def read_stream(path: StrPath) -> F32:
     """Reads NPY, TIFF or DICOM as a float32 stream ``(n_frames, n_alines, depth)`` with the
     stored values."""
 
+class Frames:
+    """A stream read one frame at a time (``frames(path)``): iterating gives float32
+    ``(n_alines, depth)`` frames with the values ``read_stream`` gives, one in memory at a
+    time however long the file."""
+    def __iter__(self) -> "Frames": ...
+    def __next__(self) -> F32: ...
+    def __len__(self) -> int: ...
+    @property
+    def frame_size(self) -> Tuple[int, int]: ...
+    @property
+    def position(self) -> int: ...
+
+def frames(path: StrPath) -> Frames:
+    """Opens NPY, TIFF or DICOM for reading frame by frame (see ``Frames``)."""
+
 class DicomMeta(TypedDict):
     kind: Literal["ivoct-for-processing", "ivoct-for-presentation", "ultrasound", "other"]
     sop_class_uid: str

@@ -26,6 +26,56 @@ pub fn read_stream<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, P
     Ok(s.into_inner().into_pyarray(py).into_any())
 }
 
+/// A stream read one frame at a time: `for frame in endoscopic_oct.frames(path)` gives
+/// float32 `(n_alines, depth)` frames with the values `read_stream` gives, holding one frame
+/// in memory however long the file (NPY, TIFF, DICOM). `len()` is the frame count,
+/// `frame_size` `(n_alines, depth)`, `position` the index of the next frame.
+#[pyclass(module = "endoscopic_oct")]
+pub struct Frames {
+    reader: std::sync::Mutex<Box<dyn io::FrameReader>>,
+    frames: usize,
+    size: (usize, usize),
+}
+
+#[pymethods]
+impl Frames {
+    fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+        slf
+    }
+
+    fn __next__<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let next = py.detach(|| {
+            let mut r = self.reader.lock().unwrap_or_else(|p| p.into_inner());
+            r.next_frame()
+        });
+        Ok(next.py()?.map(|f| f.into_inner().into_pyarray(py).into_any()))
+    }
+
+    fn __len__(&self) -> usize {
+        self.frames
+    }
+
+    /// `(n_alines, depth)` of every frame.
+    #[getter]
+    fn frame_size(&self) -> (usize, usize) {
+        self.size
+    }
+
+    /// Index of the frame the iterator gives next.
+    #[getter]
+    fn position(&self) -> usize {
+        self.reader.lock().unwrap_or_else(|p| p.into_inner()).position()
+    }
+}
+
+/// Opens a stream for reading frame by frame (see `Frames`).
+#[pyfunction]
+pub fn frames(py: Python<'_>, path: PathBuf) -> PyResult<Frames> {
+    let reader = py.detach(|| io::open_frames(&path, &io::StreamParams::default())).py()?;
+    let (frames, size) = (reader.info().frames, reader.info().frame_size);
+    Ok(Frames { reader: std::sync::Mutex::new(reader), frames, size })
+}
+
 /// Reads a DICOM file (IVOCT For Processing / For Presentation, IVUS, ultrasound
 /// multi-frame) as a polar stream.
 ///

@@ -8,7 +8,7 @@
 //!   search), surfaces as `[n, n_obj, 3, n_alines]` (upper, lower, presence).
 //! - `simulate_catheter`, `nurd_video`: the catheter simulator and the NURD generator, with
 //!   their truth.
-//! - `read_stream`, `read_dicom`, `write_npy`, `scan_convert`: the readers and the scan
+//! - `read_stream`, `frames` (frame by frame), `read_dicom`, `write_npy`, `scan_convert`: the readers and the scan
 //!   converter.
 //! - `ContinuumModel`, `ContactController`: forward kinematics / Jacobian and one contact
 //!   controller step.
@@ -42,6 +42,8 @@ fn endoscopic_oct(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate_catheter, m)?)?;
     m.add_function(wrap_pyfunction!(sim::nurd_video, m)?)?;
     m.add_function(wrap_pyfunction!(io::read_stream, m)?)?;
+    m.add_function(wrap_pyfunction!(io::frames, m)?)?;
+    m.add_class::<io::Frames>()?;
     m.add_function(wrap_pyfunction!(io::read_dicom, m)?)?;
     m.add_function(wrap_pyfunction!(io::write_npy, m)?)?;
     m.add_function(wrap_pyfunction!(io::scan_convert, m)?)?;

@@ -136,3 +136,26 @@ def test_tiff_stacks_are_read(repo):
     z = eo.read_stream(d / "deflate_u8.tif")
     expect = (np.arange(5 * 16 * 9).reshape(5, 16, 9) % 251).astype(np.float32)
     assert np.array_equal(z, expect)
+
+
+def test_frames_iterates_the_stream_read_stream_reads(tmp_path, repo):
+    rng = np.random.default_rng(4)
+    a = rng.integers(0, 255, size=(9, 16, 12), dtype=np.uint8)
+    np.save(tmp_path / "c.npy", a)
+    np.save(tmp_path / "f.npy", np.asfortranarray(a.astype(np.float32)))
+    for name in ["c.npy", "f.npy"]:
+        it = eo.frames(tmp_path / name)
+        assert len(it) == 9 and it.frame_size == (16, 12) and it.position == 0
+        got = np.stack(list(it))
+        assert got.dtype == np.float32 and np.array_equal(got, eo.read_stream(tmp_path / name)), name
+        assert it.position == 9 and next(iter(it), None) is None
+    dcm = repo / "oct-core/tests/data/dicom/ivoct_processing.dcm"
+    assert np.array_equal(np.stack(list(eo.frames(dcm))), eo.read_stream(dcm))
+    bad = a.astype(np.float32)
+    bad[4, 3, 2] = np.nan
+    np.save(tmp_path / "nan.npy", bad)
+    it = eo.frames(tmp_path / "nan.npy")
+    for _ in range(4):
+        next(it)
+    with pytest.raises(ValueError, match=r"\(4, 3, 2\)"):
+        next(it)

@@ -286,3 +286,16 @@ fn the_dicom_writer_streams_and_its_uids_follow_the_pixels() {
     .to_string();
     assert!(e.contains("4 GiB"), "{e}");
 }
+
+#[test]
+fn raw_frames_match_the_whole_read() {
+    use oct_core::io::raw::{self, RawReader, RawSpec};
+    let (_t, p) = tmp("s.raw");
+    let s = Array3::from_shape_fn((5, 4, 3), |(k, i, j)| (k * 12 + i * 3 + j) as u16 * 7);
+    raw::write(&p, s.view().into_dyn(), io::Endian::Big, WriteMode::CreateNew).unwrap();
+    let spec = RawSpec { shape: vec![5, 4, 3], dtype: io::DType::U16, endian: io::Endian::Big, offset: 0 };
+    let r = RawReader::open(&p, &spec, NonFinitePolicy::Reject, ReadLimits::default()).unwrap();
+    assert_eq!(drain(Box::new(r)), s.mapv(f32::from));
+    let wrong = RawSpec { shape: vec![4, 4, 3], ..spec };
+    assert!(RawReader::open(&p, &wrong, NonFinitePolicy::Reject, ReadLimits::default()).is_err());
+}
