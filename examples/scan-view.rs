@@ -5,8 +5,8 @@
 //! cargo run --release --example scan-view                 # the bundled sample scan
 //! cargo run --release --example scan-view -- --input video.npy --truth warp.npy --out view
 //! ```
-//! Reads NPY or multi-page TIFF streams `[frames, A-lines, depth]` (u8 data is scaled to
-//! [0, 1]). Writes PNGs into a fresh folder (or `--out`) and prints sigma_3 / sigma_10
+//! Reads NPY, multi-page TIFF or DICOM streams `[frames, A-lines, depth]` frame by frame, so
+//! a pullback of any length fits (u8 data is scaled to [0, 1]). Writes PNGs into a fresh folder (or `--out`) and prints sigma_3 / sigma_10
 //! (eq. 2.12, mean over windows) and the en-face max-intensity drift.
 
 mod common;
@@ -15,12 +15,12 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Parser;
-use ndarray::{Array3, Axis};
+use ndarray::{Array2, Axis};
 use oct_core::display::{DisplayMap, Window};
-use oct_core::enface::{Projection, project};
+use oct_core::enface::{Projection, project_frame};
 use oct_core::io::{self, WriteMode, npy, png};
-use oct_core::metrics::{enface_drift, stack_std};
-use oct_core::{NonFinitePolicy, ScanConverter, ScanGeometry, WarpVector, warp};
+use oct_core::metrics::{StackStdStream, enface_drift};
+use oct_core::{ScanConverter, ScanGeometry, WarpVector, warp};
 
 #[derive(Parser, Debug)]
 #[command(about = "Cartesian views, en-face images and stability metrics of a polar OCT stream")]
@@ -58,27 +58,21 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(p) => (p, args.truth),
         None => (root.join(SAMPLE), args.truth.or(Some(root.join(SAMPLE_TRUTH)))),
     };
-    let ext = input.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-    let (stream, scale, dtype) = match ext.as_deref() {
-        Some("dcm") | Some("dicom") => {
-            let opts = io::dicom::DicomParams::default();
-            let (stream, meta, centre) = io::dicom::read_stream(&input, NonFinitePolicy::Reject, &opts)?;
-            println!("{}", meta.summary(centre.as_ref()));
-            (stream, 1.0 / meta.full_scale(), format!("DICOM, {} bits", meta.bits_stored))
+    // Read frame by frame: memory is a few frames and the en-face images, however long the
+    // stream.
+    let mut reader = io::open_frames(&input, &io::StreamParams::default())?;
+    let (scale, dtype) = match reader.dicom() {
+        Some((meta, centre)) => {
+            println!("{}", meta.summary(centre));
+            (1.0 / meta.full_scale(), format!("DICOM, {} bits", meta.bits_stored))
         }
-        _ => {
-            let data = match ext.as_deref() {
-                Some("npy") => npy::read(&input)?,
-                _ => io::tiff::read(&input)?,
-            };
-            let dtype = data.dtype();
-            let scale = if dtype == io::DType::U8 { 1.0 / 255.0 } else { 1.0 };
-            let stream = data.into_stream(NonFinitePolicy::Reject).map_err(|e| format!("{}: {e}", input.display()))?;
-            (stream, scale, dtype.to_string())
+        None => {
+            let dtype = reader.info().dtype;
+            (if dtype == io::DType::U8 { 1.0 / 255.0 } else { 1.0 }, dtype.to_string())
         }
     };
-    let raw: Array3<f32> = stream.view().mapv(|v| v * scale);
-    let (n, h, w) = raw.dim();
+    let n = reader.info().frames;
+    let (h, w) = reader.info().frame_size;
     println!("input    {} ({n} frames x {h} A-lines x {w} depth, {dtype})", input.display());
     let band = match &args.band {
         Some(b) => {
@@ -96,6 +90,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         None => (w / 4, w),
     };
+    let truth = match truth.filter(|p| p.exists()) {
+        Some(tp) => {
+            let t = npy::read_f32(&tp, 2)?;
+            if t.shape() != [n, h] {
+                return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), t.shape()).into());
+            }
+            Some((tp, t))
+        }
+        None => None,
+    };
     let out = match args.out {
         Some(d) => {
             std::fs::create_dir_all(&d)?;
@@ -106,17 +110,38 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     let conv = ScanConverter::new(ScanGeometry::builder(h, w).output_size(args.size).build()?);
     let fixed = DisplayMap { log: false, window: Window::Fixed(0.0, 1.0) };
-    let t = Instant::now();
-    let first = conv.convert(raw.index_axis(Axis(0), 0))?;
-    let conv_ms = t.elapsed().as_secs_f64() * 1e3;
-    png::write_mapped(out.join("cartesian_first.png"), first.view(), &fixed, mode)?;
-    png::write_mapped(
-        out.join("cartesian_last.png"),
-        conv.convert(raw.index_axis(Axis(0), n - 1))?.view(),
-        &fixed,
-        mode,
-    )?;
-    let enface = project(raw.view(), band.0, band.1, Projection::Mean)?;
+    let stats = || -> Result<[StackStdStream; 2], oct_core::Error> {
+        Ok([StackStdStream::new(3, band.0, band.1, 1)?, StackStdStream::new(10.min(n.max(2)), band.0, band.1, 1)?])
+    };
+    let (mut raw_stats, mut fixed_stats) = (stats()?, stats()?);
+    let mut enface = Array2::<f32>::zeros((h, n));
+    let mut enface_fixed = truth.as_ref().map(|_| Array2::<f32>::zeros((h, n)));
+    let (mut conv_ms, mut corr_ms) = (0.0, 0.0);
+    for k in 0..n {
+        let f = reader.next_frame()?.ok_or_else(|| format!("{}: ended at frame {k} of {n}", input.display()))?;
+        let raw = f.into_inner().mapv_into(|v| v * scale);
+        if k == 0 || k + 1 == n {
+            let t = Instant::now();
+            let cart = conv.convert(raw.view())?;
+            if k == 0 {
+                conv_ms = t.elapsed().as_secs_f64() * 1e3;
+                png::write_mapped(out.join("cartesian_first.png"), cart.view(), &fixed, mode)?;
+            }
+            if k + 1 == n {
+                png::write_mapped(out.join("cartesian_last.png"), cart.view(), &fixed, mode)?;
+            }
+        }
+        enface.column_mut(k).assign(&project_frame(raw.view(), band.0, band.1, Projection::Mean)?);
+        raw_stats.iter_mut().try_for_each(|s| s.push(raw.view()))?;
+        if let (Some((_, truth)), Some(e)) = (&truth, &mut enface_fixed) {
+            let t = Instant::now();
+            let p = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
+            let c = warp::correct(raw.view(), &p)?;
+            corr_ms += t.elapsed().as_secs_f64() * 1e3 / n as f64;
+            e.column_mut(k).assign(&project_frame(c.view(), band.0, band.1, Projection::Mean)?);
+            fixed_stats.iter_mut().try_for_each(|s| s.push(c.view()))?;
+        }
+    }
     png::write_mapped(out.join("enface_raw.png"), enface.view(), &DisplayMap::default(), mode)?;
     println!(
         "band     depth {}..{}; Cartesian {s}x{s} (one conversion {conv_ms:.2} ms)",
@@ -124,41 +149,24 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         band.1,
         s = args.size
     );
-    let report = |name: &str, s: &Array3<f32>| -> Result<(), Box<dyn std::error::Error>> {
-        let mean = |k: usize| -> Result<f64, oct_core::Error> {
-            let v = stack_std(s.view(), k.min(n), band.0, band.1)?;
-            Ok(v.iter().sum::<f64>() / v.len() as f64)
-        };
-        let e = project(s.view(), band.0, band.1, Projection::Mean)?;
+    let report = |name: &str, s: &[StackStdStream; 2], e: &Array2<f32>| -> Result<(), Box<dyn std::error::Error>> {
+        let mean = |st: &StackStdStream| st.mean().unwrap_or(f64::NAN);
         println!(
             "{name:<20} sigma_3 {:.4}  sigma_10 {:.4}  en-face drift {:.2} px/frame",
-            mean(3)?,
-            mean(10)?,
+            mean(&s[0]),
+            mean(&s[1]),
             enface_drift(e.view())?
         );
         Ok(())
     };
     if n >= 3 {
         println!("metrics over {n} frames (lower is steadier):");
-        report("raw", &raw)?;
+        report("raw", &raw_stats, &enface)?;
     }
-    if let Some(tp) = truth.filter(|p| p.exists()) {
-        let truth = npy::read_f32(&tp, 2)?;
-        if truth.shape() != [n, h] {
-            return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), truth.shape()).into());
-        }
-        let t = Instant::now();
-        let mut fixed_stream = Array3::<f32>::zeros((n, h, w));
-        for k in 0..n {
-            let p = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
-            let c = warp::correct(raw.index_axis(Axis(0), k), &p)?;
-            fixed_stream.index_axis_mut(Axis(0), k).assign(&c);
-        }
-        let corr_ms = t.elapsed().as_secs_f64() * 1e3 / n as f64;
-        let e = project(fixed_stream.view(), band.0, band.1, Projection::Mean)?;
+    if let (Some((tp, _)), Some(e)) = (&truth, &enface_fixed) {
         png::write_mapped(out.join("enface_corrected_by_truth.png"), e.view(), &DisplayMap::default(), mode)?;
         if n >= 3 {
-            report("corrected by truth", &fixed_stream)?;
+            report("corrected by truth", &fixed_stats, e)?;
         }
         println!("truth    {} (oracle correction {corr_ms:.2} ms/frame)", tp.display());
     }
