@@ -117,7 +117,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut enface = Array2::<f32>::zeros((h, n));
     let mut enface_fixed = truth.as_ref().map(|_| Array2::<f32>::zeros((h, n)));
     let (mut conv_ms, mut corr_ms) = (0.0, 0.0);
+    let bar = common::frames_bar(n, "scan-view");
     for k in 0..n {
+        bar.inc(1);
         let f = reader.next_frame()?.ok_or_else(|| format!("{}: ended at frame {k} of {n}", input.display()))?;
         let raw = f.into_inner().mapv_into(|v| v * scale);
         if k == 0 || k + 1 == n {
@@ -142,6 +144,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             fixed_stats.iter_mut().try_for_each(|s| s.push(c.view()))?;
         }
     }
+    bar.finish_and_clear();
     png::write_mapped(out.join("enface_raw.png"), enface.view(), &DisplayMap::default(), mode)?;
     println!(
         "band     depth {}..{}; Cartesian {s}x{s} (one conversion {conv_ms:.2} ms)",

@@ -50,6 +50,18 @@ pub fn cli_name<T: clap::ValueEnum>(v: &T) -> String {
     v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_string())
 }
 
+/// A progress bar over `frames` frames (frames/s, time left), drawn on stderr when it is a
+/// terminal and hidden otherwise.
+pub fn frames_bar(frames: usize, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(frames as u64);
+    let style = indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} frames  {per_sec}  {eta} left")
+        .expect("a valid template")
+        .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_message(what.to_string());
+    bar
+}
+
 /// A progress bar over a training budget of `minutes` (positions in seconds), drawn on
 /// stderr when it is a terminal and hidden otherwise.
 pub fn budget_bar(minutes: f64) -> indicatif::ProgressBar {

@@ -23,6 +23,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+#[path = "../progress.rs"]
+mod progress;
+
 use clap::{Parser, ValueEnum};
 use ndarray::{Array2, Array3, Axis};
 use oct_core::display::DisplayMap;
@@ -179,6 +182,49 @@ fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
+/// The stream written frame by frame: NPY or TIFF, f32 or u8.
+enum VideoWriter {
+    NpyF32(npy::StreamWriter<f32>),
+    NpyU8(npy::StreamWriter<u8>),
+    TifF32(tiff::StackWriter<f32>),
+    TifU8(tiff::StackWriter<u8>),
+}
+
+impl VideoWriter {
+    fn create(
+        path: &std::path::Path,
+        dtype: OutType,
+        (n, h, w): (usize, usize, usize),
+        mode: WriteMode,
+    ) -> oct_core::Result<Self> {
+        let tif = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("tif") || e.eq_ignore_ascii_case("tiff"));
+        Ok(match (tif, dtype) {
+            (false, OutType::F32) => Self::NpyF32(npy::StreamWriter::create(path, &[n, h, w], mode)?),
+            (false, OutType::U8) => Self::NpyU8(npy::StreamWriter::create(path, &[n, h, w], mode)?),
+            (true, OutType::F32) => Self::TifF32(tiff::StackWriter::create(path, n, (h, w), None, mode)?),
+            (true, OutType::U8) => Self::TifU8(tiff::StackWriter::create(path, n, (h, w), None, mode)?),
+        })
+    }
+
+    fn write(&mut self, f: &Array2<f32>) -> oct_core::Result<()> {
+        match self {
+            Self::NpyF32(w) => w.write(f.view().into_dyn()),
+            Self::NpyU8(w) => w.write(f.mapv(to_u8).view().into_dyn()),
+            Self::TifF32(w) => w.write(f.view()),
+            Self::TifU8(w) => w.write(f.mapv(to_u8).view()),
+        }
+    }
+
+    fn finish(self) -> oct_core::Result<()> {
+        match self {
+            Self::NpyF32(w) => w.finish(),
+            Self::NpyU8(w) => w.finish(),
+            Self::TifF32(w) => w.finish(),
+            Self::TifU8(w) => w.finish(),
+        }
+    }
+}
+
 fn main() {
     if let Err(e) = run(Args::parse()) {
         eprintln!("error: {e}");
@@ -186,8 +232,6 @@ fn main() {
     }
 }
 
-/// Largest stream written as TIFF (from memory).
-const MAX_TIFF_BYTES: u64 = 2 << 30;
 /// Most frames per run.
 const MAX_FRAMES: usize = 100_000;
 /// Most A-lines or depth samples per frame.
@@ -247,6 +291,12 @@ fn check_counts(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 
 fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     check_counts(&args)?;
+    if let Some(o) = &args.out {
+        let ext = o.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+        if !matches!(ext.as_str(), "npy" | "tif" | "tiff") {
+            return Err(format!("--out {}: the stream is written as .npy or .tif / .tiff", o.display()).into());
+        }
+    }
     if args.out.is_none()
         && args.truth.is_none()
         && args.png.is_none()
@@ -298,14 +348,6 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     // Every output is opened (and refused if it exists) before the first frame is made; the
     // stream goes to disk frame by frame, so memory does not grow with --frames.
     let is_tif = args.out.as_ref().is_some_and(|o| o.extension().is_some_and(|e| e == "tif" || e == "tiff"));
-    if is_tif && (n * h * w) as u64 * 4 > MAX_TIFF_BYTES {
-        return Err(format!(
-            "--out {}: a TIFF stack is written from memory, at most {} MiB; write .npy, which streams",
-            args.out.as_ref().expect("is_tif").display(),
-            MAX_TIFF_BYTES >> 20
-        )
-        .into());
-    }
     if let Some(t) = &args.truth {
         check_new(t, args.overwrite)?;
     }
@@ -325,10 +367,16 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         (Some(o), OutType::U8, false) => Some(npy::StreamWriter::<u8>::create(o, &[n, h, w], mode_w)?),
         _ => None,
     };
-    if let (Some(o), true) = (&args.out, is_tif) {
-        check_new(o, args.overwrite)?;
-    }
-    let mut tif_frames: Vec<Array2<f32>> = Vec::new();
+    // Fiji shows a TIFF stack in millimetres along depth and degrees around.
+    let units = tiff::ImageJMeta::polar(sample_m * 1e3, h, None);
+    let mut tif_f32 = match (&args.out, args.dtype, is_tif) {
+        (Some(o), OutType::F32, true) => Some(tiff::StackWriter::<f32>::create(o, n, (h, w), Some(&units), mode_w)?),
+        _ => None,
+    };
+    let mut tif_u8 = match (&args.out, args.dtype, is_tif) {
+        (Some(o), OutType::U8, true) => Some(tiff::StackWriter::<u8>::create(o, n, (h, w), Some(&units), mode_w)?),
+        _ => None,
+    };
     let mut clean_enface = Array2::<f32>::zeros((h, n));
     let mut raw_enface = Array2::<f32>::zeros((h, n));
     let mut warps = Array2::<f32>::zeros((n, h));
@@ -336,7 +384,9 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut last_raw = None;
     let mut surfaces0: Option<SurfaceSet> = None;
     let band = (sheath_end.min(w - 1), w);
+    let bar = progress::frames_bar(n, "oct-synth");
     for (k, frame) in generator.enumerate() {
+        bar.inc(1);
         let f = frame?;
         warps.row_mut(k).assign(&ndarray::ArrayView1::from(f.warp.as_slice()));
         let e = project(f.clean.view().insert_axis(Axis(0)), band.0, band.1, Projection::Mean)?;
@@ -349,8 +399,11 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if let Some(sw) = stream_u8.as_mut() {
             sw.write(f.raw.mapv(to_u8).view().into_dyn())?;
         }
-        if is_tif {
-            tif_frames.push(f.raw.clone());
+        if let Some(tw) = tif_f32.as_mut() {
+            tw.write(f.raw.view())?;
+        }
+        if let Some(tw) = tif_u8.as_mut() {
+            tw.write(f.raw.mapv(to_u8).view())?;
         }
         if k == 0 {
             first_clean = Some(f.clean);
@@ -358,6 +411,7 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         last_raw = Some(f.raw);
     }
+    bar.finish_and_clear();
     let gen_s = t0.elapsed().as_secs_f64();
     if let Some(sw) = stream_f32 {
         sw.finish()?;
@@ -365,17 +419,11 @@ fn run(mut args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(sw) = stream_u8 {
         sw.finish()?;
     }
-    if let (Some(out), true) = (&args.out, is_tif) {
-        let mut raw = Array3::<f32>::zeros((n, h, w));
-        for (k, f) in tif_frames.iter().enumerate() {
-            raw.index_axis_mut(Axis(0), k).assign(f);
-        }
-        // Fiji shows the stack in millimetres along depth and degrees around.
-        let units = tiff::ImageJMeta::polar(sample_m * 1e3, h, None);
-        match args.dtype {
-            OutType::F32 => tiff::write_imagej(out, raw.view(), &units, mode_w)?,
-            OutType::U8 => tiff::write_imagej(out, raw.mapv(to_u8).view(), &units, mode_w)?,
-        }
+    if let Some(tw) = tif_f32 {
+        tw.finish()?;
+    }
+    if let Some(tw) = tif_u8 {
+        tw.finish()?;
     }
     if let Some(out) = &args.out {
         println!("stream   {} ({n} x {h} x {w}, {:?})", out.display(), args.dtype);
@@ -447,19 +495,7 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     );
     let (n, h, w) = (args.frames, args.alines, args.depth);
     let mode_w = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
-    if let Some(out) = &args.out
-        && out.extension().is_some_and(|e| e == "tif" || e == "tiff")
-    {
-        return Err("--kind catheter streams its frames: write the stream as .npy".into());
-    }
-    let mut video_f32 = match (&args.out, args.dtype) {
-        (Some(o), OutType::F32) => Some(npy::StreamWriter::<f32>::create(o, &[n, h, w], mode_w)?),
-        _ => None,
-    };
-    let mut video_u8 = match (&args.out, args.dtype) {
-        (Some(o), OutType::U8) => Some(npy::StreamWriter::<u8>::create(o, &[n, h, w], mode_w)?),
-        _ => None,
-    };
+    let mut video = args.out.as_ref().map(|o| VideoWriter::create(o, args.dtype, (n, h, w), mode_w)).transpose()?;
     let mut truth = args.truth.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode_w)).transpose()?;
     let mut truth_abs =
         args.truth_absolute.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode_w)).transpose()?;
@@ -492,15 +528,14 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut pullback = Vec::with_capacity(n);
     let t0 = Instant::now();
     let mut gen_s = 0.0;
+    let bar = progress::frames_bar(n, "oct-synth");
     for k in 0..n {
+        bar.inc(1);
         let tg = Instant::now();
         let f = sim.next_frame()?;
         gen_s += tg.elapsed().as_secs_f64();
-        if let Some(v) = video_f32.as_mut() {
-            v.write(f.image.view().into_dyn())?;
-        }
-        if let Some(v) = video_u8.as_mut() {
-            v.write(f.image.mapv(to_u8).view().into_dyn())?;
+        if let Some(v) = video.as_mut() {
+            v.write(&f.image)?;
         }
         if let Some(t) = truth.as_mut() {
             t.write(ndarray::ArrayView1::from(f.warp_relative.as_slice()).into_dyn())?;
@@ -555,19 +590,13 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             last = Some(f.image);
         }
     }
-    for wr in [
-        video_f32.map(|v| v.finish()),
-        truth.map(|t| t.finish()),
-        truth_abs.map(|t| t.finish()),
-        surf.map(|s| s.finish()),
-    ]
-    .into_iter()
-    .flatten()
+    bar.finish_and_clear();
+    if let Some(v) = video {
+        v.finish()?;
+    }
+    for wr in [truth.map(|t| t.finish()), truth_abs.map(|t| t.finish()), surf.map(|s| s.finish())].into_iter().flatten()
     {
         wr?;
-    }
-    if let Some(v) = video_u8 {
-        v.finish()?;
     }
     if let Some(c) = contact {
         c.finish()?;
