@@ -214,7 +214,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let params = StreamParams::default();
-    let mut reader = io::open_frames(&input, &params)?;
+    let reader = io::open_frames(&input, &params)?;
     // DICOM frames are brought to 0..1 by the file's full scale; other inputs keep theirs.
     let dicom_scale = reader.dicom().map(|(meta, centre)| {
         println!("{}", meta.summary(centre));
@@ -342,7 +342,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let report_frame = args.report_frame.unwrap_or(n / 2).min(n - 1).max(1.min(n - 1));
     // Outputs are written frame by frame; a run that fails leaves none behind.
     let to_dicom = args.output.as_ref().is_some_and(|o| o.extension().is_some_and(|e| e.eq_ignore_ascii_case("dcm")));
-    let mut out = match &args.output {
+    let out = match &args.output {
         Some(o) if to_dicom => {
             // DICOM inputs were brought to 0..1; for other inputs the input's largest value
             // goes to 65535 (the correction moves samples, it does not amplify them).
@@ -353,65 +353,112 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(o) => Some(Output::Npy(npy::StreamWriter::<f32>::create(o, &[n, h, w], mode)?)),
         None => None,
     };
-    let mut warp_out =
-        args.warp_out.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode)).transpose()?;
+    let warp_out = args.warp_out.as_ref().map(|p| npy::StreamWriter::<f32>::create(p, &[n, h], mode)).transpose()?;
     let truth = match &args.truth {
         Some(tp) => Some(npy::read_f32(tp, 2)?),
         None => None,
     };
-    let mut report = args.report.as_ref().map(|_| Report::new(n, h, w, report_frame));
+    let report = args.report.as_ref().map(|_| Report::new(n, h, w, report_frame));
     let (mut mse_before, mut mse_after) = (0.0, 0.0);
-    let (mut drift_in, mut drift_out) = (FrameChange::default(), FrameChange::default());
     let mut stage: [Vec<f64>; 5] = Default::default();
     let mut report_matrix = None;
     let mut modes = [0usize; 3];
     let bar = progress::frames_bar(n, "oct-denurd");
     let t_all = Instant::now();
-    for k in 0..n {
-        let raw = reader.next_frame()?.ok_or_else(|| format!("{}: ended at frame {k} of {n}", input.display()))?;
-        let raw = if scale == 1.0 { raw.into_inner() } else { raw.into_inner().mapv_into(|v| v * scale) };
-        let t = Instant::now();
-        let out_k = stab.push(raw.view())?;
-        let total = t.elapsed().as_secs_f64() * 1e3;
-        if k > 0 {
-            let tm = out_k.timings;
-            for (v, x) in
-                stage.iter_mut().zip([tm.correlation_ms, tm.warp_estimate_ms, tm.rotation_ms, tm.fusion_warp_ms, total])
-            {
-                v.push(x);
+    // Three threads: one reads (and scales) frames ahead, this one corrects them, one writes
+    // the outputs and builds the report, so reading and writing overlap the correction.
+    // The channels hold a few frames each: memory stays a few frames.
+    let name = input.display().to_string();
+    let mut sink = Sink { out, warp_out, drift_in: FrameChange::default(), drift_out: FrameChange::default(), report };
+    let sink = std::thread::scope(|scope| -> Result<Sink, Box<dyn std::error::Error>> {
+        let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel::<oct_core::Result<Array2<f32>>>(4);
+        let mut reader = reader;
+        scope.spawn(move || {
+            for _ in 0..n {
+                let f = match reader.next_frame() {
+                    Ok(Some(f)) if scale == 1.0 => Ok(f.into_inner()),
+                    Ok(Some(f)) => Ok(f.into_inner().mapv_into(|v| v * scale)),
+                    Ok(None) => Err(oct_core::Error::InvalidParameter {
+                        name: "input",
+                        value: name.clone(),
+                        expected: "as many frames as its header gives (the stream ended early)".into(),
+                    }),
+                    Err(e) => Err(e),
+                };
+                let stop = f.is_err();
+                if frame_tx.send(f).is_err() || stop {
+                    break;
+                }
             }
+        });
+        let (done_tx, done_rx) = std::sync::mpsc::sync_channel::<Done>(4);
+        let writer = scope.spawn(move || -> oct_core::Result<Sink> {
+            for d in done_rx {
+                sink.take(d)?;
+            }
+            Ok(sink)
+        });
+        let mut failed: Option<Box<dyn std::error::Error>> = None;
+        for k in 0..n {
+            let raw = match frame_rx.recv() {
+                Ok(Ok(f)) => f,
+                Ok(Err(e)) => {
+                    failed = Some(e.into());
+                    break;
+                }
+                Err(_) => break, // the writer failed and the reader stopped: its error follows
+            };
+            let t = Instant::now();
+            let out_k = match stab.push(raw.view()) {
+                Ok(o) => o,
+                Err(e) => {
+                    failed = Some(e.into());
+                    break;
+                }
+            };
+            let total = t.elapsed().as_secs_f64() * 1e3;
+            if k > 0 {
+                let tm = out_k.timings;
+                for (v, x) in stage.iter_mut().zip([
+                    tm.correlation_ms,
+                    tm.warp_estimate_ms,
+                    tm.rotation_ms,
+                    tm.fusion_warp_ms,
+                    total,
+                ]) {
+                    v.push(x);
+                }
+            }
+            if k == report_frame
+                && let (Some(m), Some(p)) = (out_k.correlation.clone(), out_k.relative.clone())
+            {
+                report_matrix = Some((m, p));
+            }
+            modes[match out_k.gate {
+                GateMode::Fused => 0,
+                GateMode::WarpOnly => 1,
+                GateMode::RotationOnly => 2,
+            }] += 1;
+            if let (Some(truth), true) = (&truth, k > 0) {
+                let t = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
+                mse_before += warp_mse(&WarpVector::zeros(h)?, &t)?;
+                mse_after += warp_mse(&out_k.warp, &t)?;
+            }
+            let warp = out_k.warp.as_slice().to_vec();
+            if done_tx.send(Done { k, raw, fixed: out_k.frame, warp }).is_err() {
+                break; // the writer failed: its error follows
+            }
+            bar.inc(1);
         }
-        if k == report_frame
-            && let (Some(m), Some(p)) = (out_k.correlation.clone(), out_k.relative.clone())
-        {
-            report_matrix = Some((m, p));
+        drop(done_tx);
+        drop(frame_rx);
+        let sink = writer.join().map_err(|_| "the output writer panicked")??;
+        match failed {
+            Some(e) => Err(e),
+            None => Ok(sink),
         }
-        modes[match out_k.gate {
-            GateMode::Fused => 0,
-            GateMode::WarpOnly => 1,
-            GateMode::RotationOnly => 2,
-        }] += 1;
-        match &mut out {
-            Some(Output::Npy(wr)) => wr.write(out_k.frame.view().into_dyn())?,
-            Some(Output::Dicom(wr)) => wr.write(out_k.frame.view())?,
-            None => {}
-        }
-        let warp = ndarray::ArrayView1::from(out_k.warp.as_slice());
-        if let Some(wr) = &mut warp_out {
-            wr.write(warp.into_dyn())?;
-        }
-        if let (Some(truth), true) = (&truth, k > 0) {
-            let t = WarpVector::new(truth.index_axis(Axis(0), k).iter().copied().collect())?;
-            mse_before += warp_mse(&WarpVector::zeros(h)?, &t)?;
-            mse_after += warp_mse(&out_k.warp, &t)?;
-        }
-        drift_in.push(raw.view());
-        drift_out.push(out_k.frame.view());
-        if let Some(r) = &mut report {
-            r.push(k, raw.view(), out_k.frame.view())?;
-        }
-        bar.inc(1);
-    }
+    })?;
+    let Sink { out, warp_out, drift_in, drift_out, report } = sink;
     bar.finish_and_clear();
     let secs = t_all.elapsed().as_secs_f64();
     println!(
@@ -488,6 +535,43 @@ enum Output {
     Dicom(io::dicom::IvoctWriter),
 }
 
+/// One corrected frame on its way to the writer thread.
+struct Done {
+    k: usize,
+    raw: Array2<f32>,
+    fixed: Array2<f32>,
+    warp: Vec<f32>,
+}
+
+/// What the writer thread holds: the outputs, the frame-to-frame change of the input and of
+/// the corrected stream, and the report being built.
+struct Sink {
+    out: Option<Output>,
+    warp_out: Option<npy::StreamWriter<f32>>,
+    drift_in: FrameChange,
+    drift_out: FrameChange,
+    report: Option<Report>,
+}
+
+impl Sink {
+    fn take(&mut self, d: Done) -> oct_core::Result<()> {
+        match &mut self.out {
+            Some(Output::Npy(wr)) => wr.write(d.fixed.view().into_dyn())?,
+            Some(Output::Dicom(wr)) => wr.write(d.fixed.view())?,
+            None => {}
+        }
+        if let Some(wr) = &mut self.warp_out {
+            wr.write(ndarray::ArrayView1::from(d.warp.as_slice()).into_dyn())?;
+        }
+        self.drift_in.push(d.raw.view());
+        self.drift_out.push(d.fixed.view());
+        if let Some(r) = &mut self.report {
+            r.push(d.k, d.raw.view(), d.fixed.view())?;
+        }
+        Ok(())
+    }
+}
+
 /// The largest absolute value of the input stream (one pass, frame by frame).
 fn max_abs(input: &Path, params: &StreamParams) -> Result<f32, Box<dyn std::error::Error>> {
     let mut r = io::open_frames(input, params)?;
@@ -528,7 +612,7 @@ impl Report {
         k: usize,
         raw: ndarray::ArrayView2<'_, f32>,
         fixed: ndarray::ArrayView2<'_, f32>,
-    ) -> Result<(), Box<dyn std::error::Error>> {
+    ) -> oct_core::Result<()> {
         let (a, b) = self.band;
         self.before.column_mut(k).assign(&project_frame(raw, a, b, Projection::Mean)?);
         self.after.column_mut(k).assign(&project_frame(fixed, a, b, Projection::Mean)?);

@@ -99,3 +99,29 @@ fn streamed_correction_equals_the_whole_stream_path_on_600_frames() {
     npy::write(p("s_whole.npy"), whole.view().into_dyn(), WriteMode::CreateNew).unwrap();
     assert_same_bytes(&p("s.npy"), &p("s_whole.npy"));
 }
+
+#[test]
+fn synth_streams_tiff_for_both_kinds_and_refuses_other_extensions() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n);
+    for (kind, name) in [("oct", "a.tif"), ("catheter", "b.tif")] {
+        let run = Command::new(env!("CARGO_BIN_EXE_oct-synth"))
+            .args(["--kind", kind, "--frames", "5", "--alines", "64", "--depth", "48", "--seed", "2", "--dtype", "u8"])
+            .arg("--out")
+            .arg(p(name))
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{kind}: {}", String::from_utf8_lossy(&run.stderr));
+        let r = io::open_frames(p(name), &io::StreamParams::default()).unwrap();
+        assert_eq!((r.info().frames, r.info().frame_size, r.info().dtype), (5, (64, 48), io::DType::U8), "{kind}");
+    }
+    let run = Command::new(env!("CARGO_BIN_EXE_oct-synth"))
+        .args(["--frames", "3", "--alines", "64", "--depth", "48"])
+        .arg("--out")
+        .arg(p("8.xyz"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && err.contains("8.xyz") && err.contains(".npy"), "{err}");
+    assert!(!p("8.xyz").exists());
+}

@@ -152,6 +152,7 @@ fn decode_page(
 ) -> Result<()> {
     dec.seek_to_image(page).map_err(|e| fmt_err(path, ifd_offset(dec), format!("page {page}: {e}")))?;
     let at = ifd_offset(dec);
+    check_byte_counts(dec, path, page, page_elems)?;
     dec.read_image_to_buffer(buf).map_err(|e| fmt_err(path, at, format!("page {page}: {e}")))?;
     let len = match buf {
         DecodingResult::U8(v) => Some(v.len()),
@@ -165,6 +166,35 @@ fn decode_page(
             found: format!("page {page} (directory at byte {at}) decodes to an unexpected sample format or size"),
             expected: "unsigned integer u8/u16 or IEEE float f32 samples, one per pixel".into(),
         });
+    }
+    Ok(())
+}
+
+/// An uncompressed page's strips (or tiles) must hold the whole page: a file whose byte
+/// counts claim less is refused naming the page, instead of being read past what it
+/// declares.
+fn check_byte_counts(dec: &mut Decoder<BufReader<File>>, path: &Path, page: usize, page_elems: u128) -> Result<()> {
+    let at = ifd_offset(dec);
+    let err = |e: ::tiff::TiffError| fmt_err(path, at, format!("page {page}: {e}"));
+    let compression = dec.find_tag_unsigned::<u64>(Tag::Compression).map_err(err)?.unwrap_or(1);
+    if compression != 1 {
+        return Ok(());
+    }
+    let bits = dec.find_tag_unsigned_vec::<u64>(Tag::BitsPerSample).map_err(err)?.unwrap_or_else(|| vec![1]);
+    let need = page_elems * u128::from(bits.first().copied().unwrap_or(1)).div_ceil(8);
+    let counts = match dec.find_tag_unsigned_vec::<u64>(Tag::StripByteCounts).map_err(err)? {
+        Some(c) => c,
+        None => dec.find_tag_unsigned_vec::<u64>(Tag::TileByteCounts).map_err(err)?.unwrap_or_default(),
+    };
+    let have: u128 = counts.iter().map(|&c| u128::from(c)).sum();
+    if have < need {
+        return Err(fmt_err(
+            path,
+            at,
+            format!(
+                "page {page}: its strips / tiles declare {have} bytes, but an uncompressed page of {page_elems} samples needs {need}"
+            ),
+        ));
     }
     Ok(())
 }

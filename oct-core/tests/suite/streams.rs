@@ -299,3 +299,49 @@ fn raw_frames_match_the_whole_read() {
     let wrong = RawSpec { shape: vec![4, 4, 3], ..spec };
     assert!(RawReader::open(&p, &wrong, NonFinitePolicy::Reject, ReadLimits::default()).is_err());
 }
+
+/// An uncompressed TIFF page whose strip declares fewer bytes than the page needs (issue
+/// 47's case: 1000 of 212 992) is refused naming the page, by both readers.
+#[test]
+fn a_tiff_strip_shorter_than_its_page_is_refused() {
+    let (w, h) = (256u16, 832u16);
+    let entries: [(u16, u16, u32); 8] = [
+        (256, 3, u32::from(w)),
+        (257, 3, u32::from(h)),
+        (258, 3, 8),
+        (259, 3, 1),
+        (262, 3, 1),
+        (273, 4, 110),
+        (278, 3, u32::from(h)),
+        (279, 4, 1000),
+    ];
+    let mut f = b"II".to_vec();
+    f.extend_from_slice(&42u16.to_le_bytes());
+    f.extend_from_slice(&8u32.to_le_bytes());
+    f.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for (tag, ty, v) in entries {
+        f.extend_from_slice(&tag.to_le_bytes());
+        f.extend_from_slice(&ty.to_le_bytes());
+        f.extend_from_slice(&1u32.to_le_bytes());
+        if ty == 3 {
+            f.extend_from_slice(&(v as u16).to_le_bytes());
+            f.extend_from_slice(&[0, 0]);
+        } else {
+            f.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    f.extend_from_slice(&0u32.to_le_bytes());
+    assert_eq!(f.len(), 110);
+    f.extend(std::iter::repeat_n(7u8, usize::from(w) * usize::from(h)));
+    let (_t, p) = tmp("short-strip.tif");
+    std::fs::write(&p, &f).unwrap();
+    let e = tiff::read(&p).unwrap_err().to_string();
+    assert!(e.contains("short-strip.tif") && e.contains("page 0") && e.contains("1000") && e.contains("212992"), "{e}");
+    let mut r = io::open_frames(&p, &StreamParams::default()).unwrap();
+    let e = r.next_frame().unwrap_err().to_string();
+    assert!(e.contains("page 0") && e.contains("1000"), "{e}");
+    // Declaring the whole page makes the same file readable.
+    f[110 - 4 - 12 + 8..110 - 4 - 12 + 12].copy_from_slice(&212_992u32.to_le_bytes());
+    std::fs::write(&p, &f).unwrap();
+    assert_eq!(tiff::read(&p).unwrap().shape(), &[1, 832, 256]);
+}
