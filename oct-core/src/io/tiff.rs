@@ -322,7 +322,7 @@ pub fn write<T: Element>(path: impl AsRef<Path>, stack: ArrayView3<'_, T>, mode:
 }
 
 /// Writes a TIFF stack page by page, so a long stream never has to be held in memory: one
-/// uncompressed page per frame, as [`write`] and (with units) [`write_imagej`] write them,
+/// uncompressed page per frame, as [`write()`] and (with units) [`write_imagej`] write them,
 /// except that a float stack's display range is not recorded (it needs every page first).
 ///
 /// The file is created (under `mode`'s rules) when the writer is made and is complete only

@@ -12,7 +12,7 @@ use super::CatheterCentre;
 /// miss); the candidate whose ray lengths vary least (mean absolute
 /// deviation from their median, over the 80 % of rays nearest it) wins. The search covers the middle 60 % of the picture on a 2-pixel
 /// grid, then refines to 0.25 pixels. [`CatheterCentre::is_confident`] says whether to trust
-/// the answer; give the centre in [`DicomParams::centre`] when it is not.
+/// the answer; give the centre in [`DicomParams::centre`](super::DicomParams::centre) when it is not.
 pub fn find_catheter_centre(picture: ArrayView2<'_, f32>) -> CatheterCentre {
     let (rows, cols) = picture.dim();
     let mut values: Vec<f32> = picture.iter().copied().filter(|v| v.is_finite()).collect();
