@@ -48,10 +48,6 @@ pub struct Params {
     pub seam_tolerance: f32,
 }
 
-/// The old name of [`Params`].
-#[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
-pub type Options = Params;
-
 impl Default for Params {
     fn default() -> Self {
         Self { task: Task::Oct, sizes: vec![(256, 192), (97, 71), (160, 256)], seed: 21, seam_tolerance: 2.0 }

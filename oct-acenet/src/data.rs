@@ -260,12 +260,6 @@ impl Mixture {
         Ok(())
     }
 
-    /// The old name of [`Mixture::check_for`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check_for`: a `check` takes no argument and gives `Checked`")]
-    pub fn check(&self, task: Task) -> Result<()> {
-        self.check_for(task)
-    }
-
     /// Draws sample `seed`: a source, a native size, then the scene (same seed, same sample).
     pub fn draw(&self, task: Task, seed: u64) -> Result<(Source, Sample)> {
         self.check_for(task)?;

@@ -171,7 +171,7 @@ pub enum DataSource {
 
 impl DataSource {
     /// The training data and the validation frames for `task` at the network's `alines` x
-    /// `depth`; a mixture is checked for the task first ([`Mixture::check`]).
+    /// `depth`; a mixture is checked for the task first ([`Mixture::check_for`]).
     pub fn open(&self, task: Task, alines: usize, depth: usize) -> Result<(TrainingData, Vec<Sample>)> {
         match self {
             DataSource::Generated { mixture, validation_frames } => {

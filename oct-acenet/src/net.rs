@@ -199,12 +199,6 @@ impl AceNetConfig {
         n
     }
 
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
-    }
-
     /// Checks that the sizes fit together and stay within [`MAX_ALINES`], [`MAX_DEPTH`] and
     /// [`MAX_INPUT_PIXELS`] (so a hostile `config.json` cannot make a loader allocate or
     /// compute without bound).

@@ -37,10 +37,6 @@ pub struct Params {
     pub lost_frames: usize,
 }
 
-/// The old name of [`Params`].
-#[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
-pub type Options = Params;
-
 impl Default for Params {
     fn default() -> Self {
         Self { steps: 2000, seed: 0xC0_17, lost_frames: 60 }

@@ -134,10 +134,6 @@ pub struct PhantomParams {
     pub motion: Motion,
 }
 
-/// The old name of [`PhantomParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `PhantomParams`: settings structs are `*Params`")]
-pub type TissueParams = PhantomParams;
-
 impl PhantomParams {
     /// A phantom of modulus `modulus` (Pa) with the contact model's assumed geometry
     /// (10 mm thick, 10 mm axial contact) and a 0.15 slope.
@@ -226,10 +222,6 @@ pub struct SimParams {
     /// [`Simulator::new`] refuses a different one.
     pub tactile: Option<TactileParams>,
 }
-
-/// The old name of [`SimParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `SimParams`: settings structs are `*Params`")]
-pub type SimConfig = SimParams;
 
 impl SimParams {
     /// The thesis' setting: 8 Hz, one frame of latency, 256 x 256 B-scans, tissue touching

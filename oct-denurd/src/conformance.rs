@@ -76,10 +76,6 @@ pub mod correlator {
         pub tolerance: f32,
     }
 
-    /// The old name of [`Params`].
-    #[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
-    pub type Options = Params;
-
     impl Default for Params {
         fn default() -> Self {
             Self { n_alines: 160, depth: 96, seed: 11, tolerance: 1e-4 }
@@ -221,10 +217,6 @@ pub mod warp {
         pub identity_tolerance: f32,
     }
 
-    /// The old name of [`Params`].
-    #[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
-    pub type Options = Params;
-
     impl Default for Params {
         fn default() -> Self {
             Self { n_alines: 256, depth: 128, seed: 5, window: 64, mean_tolerance: 0.75, identity_tolerance: 1.0 }
@@ -319,10 +311,6 @@ pub mod rotation {
         /// Rotation change between consecutive calls of the walk (A-lines).
         pub step: f32,
     }
-
-    /// The old name of [`Params`].
-    #[deprecated(since = "0.1.1", note = "renamed to `Params`: settings structs are `*Params`")]
-    pub type Options = Params;
 
     impl Default for Params {
         fn default() -> Self {

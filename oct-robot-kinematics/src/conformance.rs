@@ -35,10 +35,6 @@ pub struct ConformanceParams {
     pub ik: IkParams,
 }
 
-/// The old name of [`ConformanceParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `ConformanceParams`: settings structs are `*Params`")]
-pub type ConformanceOptions = ConformanceParams;
-
 impl Default for ConformanceParams {
     fn default() -> Self {
         Self { samples: 200, seed: 0x5eed, jacobian_tolerance: 1e-7, ik: IkParams::default() }

@@ -77,10 +77,6 @@ pub struct IkParams {
     pub max_length_step: f64,
 }
 
-/// The old name of [`IkParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `IkParams`: settings structs are `*Params`")]
-pub type IkOptions = IkParams;
-
 impl Default for IkParams {
     fn default() -> Self {
         Self {

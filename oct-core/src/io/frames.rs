@@ -48,10 +48,6 @@ pub struct FrameParams {
     pub policy: NonFinitePolicy,
 }
 
-/// The old name of [`FrameParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `FrameParams`: settings structs are `*Params`")]
-pub type FrameOptions = FrameParams;
-
 impl Default for FrameParams {
     fn default() -> Self {
         Self { png_layout: PngLayout::Auto, cartesian_alines: 832, policy: NonFinitePolicy::Reject }

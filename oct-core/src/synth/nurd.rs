@@ -86,12 +86,6 @@ impl Default for NurdParams {
 }
 
 impl NurdParams {
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
-    }
-
     /// Validates the parameters.
     pub fn check(&self) -> Result<Checked<Self>> {
         Checked::new(self.clone())

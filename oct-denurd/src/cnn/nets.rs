@@ -59,12 +59,6 @@ impl Default for WarpNetConfig {
 }
 
 impl WarpNetConfig {
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
-    }
-
     /// Checks the sizes.
     pub fn check(&self) -> Result<Checked<Self>> {
         Checked::new(*self)
@@ -257,12 +251,6 @@ impl RotationNetConfig {
     /// Number of shift hypotheses `2R + 1`.
     pub fn hypotheses(&self) -> usize {
         2 * self.radius + 1
-    }
-
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
     }
 
     /// Checks the sizes.

@@ -86,10 +86,6 @@ pub struct DataParams {
     pub catheter_styles: [bool; 4],
 }
 
-/// The old name of [`DataParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `DataParams`: settings structs are `*Params`")]
-pub type DataSpec = DataParams;
-
 fn all_styles() -> [bool; 4] {
     [true; 4]
 }
@@ -114,12 +110,6 @@ impl DataParams {
         if let Some(k) = Style::ALL.iter().position(|&s| s == style) {
             self.catheter_styles[k] = false;
         }
-    }
-
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
     }
 
     /// Checks the sizes.

@@ -29,10 +29,6 @@ pub struct InternalParams {
     pub sheath_texture_m: f64,
 }
 
-/// The old name of [`InternalParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `InternalParams`: settings structs are `*Params`")]
-pub type InternalSetup = InternalParams;
-
 /// The calibration of the ruler recording.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CalibrationScore {

@@ -243,10 +243,6 @@ pub struct DicomParams {
     pub depth: Option<usize>,
 }
 
-/// The old name of [`DicomParams`].
-#[deprecated(since = "0.1.1", note = "renamed to `DicomParams`: settings structs are `*Params`")]
-pub type DicomOptions = DicomParams;
-
 impl Default for DicomParams {
     fn default() -> Self {
         Self {

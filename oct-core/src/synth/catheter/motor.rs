@@ -106,12 +106,6 @@ impl MotorNurd {
         Self { periodic: Vec::new(), ..Self::strong(rng) }
     }
 
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
-    }
-
     /// Checks the parameters.
     pub fn check(&self) -> Result<Checked<Self>> {
         Checked::new(self.clone())

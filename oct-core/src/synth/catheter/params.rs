@@ -852,12 +852,6 @@ impl CatheterParams {
         p
     }
 
-    /// The old name of [`Self::check`].
-    #[deprecated(since = "0.1.1", note = "renamed to `check`, the one name of parameter checks")]
-    pub fn validate(&self) -> Result<()> {
-        self.check_values()
-    }
-
     /// Checks every parameter (ranges that keep the simulation physical and its cost
     /// bounded).
     pub fn check(&self) -> Result<Checked<Self>> {
