@@ -22,7 +22,8 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use crate::controller::{Command, ContactController, ControlMode, RobotState};
+use crate::controller::ContactController;
+use crate::robot::{Command, ControlMode, RobotState};
 use crate::tactile::TactileEstimate;
 use oct_core::synth::Rng;
 

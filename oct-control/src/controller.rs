@@ -15,63 +15,8 @@ use crate::error::{Error, Result, finite, param};
 use crate::estimate::{EstimatorParams, TissueEstimate, TissueEstimator, contact_phi, ratio_for_force};
 use crate::tactile::TactileEstimate;
 
-pub use crate::state::RobotState;
-use crate::state::tissue_offset;
-
-/// Why the command is what it is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ControlMode {
-    /// Open-loop fixed bending.
-    Fixed,
-    /// Closed-loop contact regulation.
-    Track,
-    /// Tissue lost or perception failed: holding the bending.
-    Hold,
-    /// Tissue lost for longer than the hold: bending away at the back-off speed.
-    BackOff,
-    /// Contact ratio above the force-proxy limit: bending away (at least at the force-limit speed).
-    ForceLimit,
-}
-
-/// A bending command: target and the speed to move at. Always inside the limits.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Command {
-    /// Target bending (rad), within `[min_bending, max_bending]`.
-    pub bending: f64,
-    /// Commanded bending speed (rad/s), within `[-max_speed, max_speed]`.
-    pub speed: f64,
-    /// Why.
-    pub mode: ControlMode,
-}
-
-impl std::fmt::Display for RobotState {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "bending {} rad, axial position {} m, axial sensitivity {} m/rad, compliance {} m/N",
-            self.bending, self.axial_position, self.axial_sensitivity, self.compliance
-        )
-    }
-}
-
-impl ControlMode {
-    /// The mode in words: `fixed`, `track`, `hold`, `back-off` or `force-limit`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Fixed => "fixed",
-            Self::Track => "track",
-            Self::Hold => "hold",
-            Self::BackOff => "back-off",
-            Self::ForceLimit => "force-limit",
-        }
-    }
-}
-
-impl std::fmt::Display for ControlMode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+use crate::robot::tissue_offset;
+pub use crate::robot::{Command, ControlMode, Drive, RobotState};
 
 /// `bending 0.12 rad at 0.5 rad/s (track)`.
 impl std::fmt::Display for Command {
@@ -116,10 +61,10 @@ pub enum OutOfView {
 
 impl SafetyLimits {
     /// [`SafetyLimits::arm`] or [`SafetyLimits::endoscope`], for the bending `drive` moves.
-    pub fn for_drive(drive: crate::sim::Drive) -> Self {
+    pub fn for_drive(drive: Drive) -> Self {
         match drive {
-            crate::sim::Drive::Arm => Self::arm(),
-            crate::sim::Drive::Endoscope => Self::endoscope(),
+            Drive::Arm => Self::arm(),
+            Drive::Endoscope => Self::endoscope(),
         }
     }
 
@@ -358,19 +303,19 @@ impl AdaptiveParams {
 
     /// The thesis' controller for `drive` at 8 Hz: [`AdaptiveParams::arm`] or
     /// [`AdaptiveParams::endoscope`].
-    pub fn for_drive(drive: crate::sim::Drive) -> Self {
+    pub fn for_drive(drive: Drive) -> Self {
         match drive {
-            crate::sim::Drive::Arm => Self::arm(),
-            crate::sim::Drive::Endoscope => Self::endoscope(),
+            Drive::Arm => Self::arm(),
+            Drive::Endoscope => Self::endoscope(),
         }
     }
 
     /// The thesis' controller for `drive` at 32 Hz: [`AdaptiveParams::arm_32hz`] or
     /// [`AdaptiveParams::endoscope_32hz`].
-    pub fn for_drive_32hz(drive: crate::sim::Drive) -> Self {
+    pub fn for_drive_32hz(drive: Drive) -> Self {
         match drive {
-            crate::sim::Drive::Arm => Self::arm_32hz(),
-            crate::sim::Drive::Endoscope => Self::endoscope_32hz(),
+            Drive::Arm => Self::arm_32hz(),
+            Drive::Endoscope => Self::endoscope_32hz(),
         }
     }
 

@@ -36,7 +36,7 @@ use oct_core::params::{Check, Checked};
 use std::f64::consts::PI;
 
 use crate::error::{Result, param};
-use crate::state::{RobotState, tissue_offset};
+use crate::robot::{RobotState, tissue_offset};
 use crate::tactile::TactileEstimate;
 
 /// Settings of [`TissueEstimator`].

@@ -10,6 +10,8 @@
 //!   [`tactile::TactileFilter`].
 //! - [`controller`]: [`ContactController`], [`FixedBending`], [`AdaptiveContact`] (the tracking
 //!   law by default, the thesis' eq. 4.6 - 4.9 as an option), safety limits.
+//! - [`robot`]: what the loop exchanges with the robot: [`RobotState`], [`Command`],
+//!   [`ControlMode`], [`robot::Drive`].
 //! - [`estimate`]: the Kalman filter on the tissue's motion and the contact stiffness.
 //! - [`scan`]: [`scan::ScanLoop`], the state machine of Algorithm 1.
 //! - [`regression`]: force -> contact ratio fits (log, cubic, 8-neuron network).
@@ -27,10 +29,10 @@ pub mod estimate;
 pub mod experiments;
 pub mod grid;
 pub mod regression;
+pub mod robot;
 pub mod scan;
 pub mod sim;
 pub mod spec;
-pub mod state;
 pub mod tactile;
 
 pub use controller::{

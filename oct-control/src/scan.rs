@@ -1,8 +1,9 @@
 //! The scanning loop of Algorithm 1: repeated arm translation between a proximal and a
 //! distal limit at speed `V_t`, with the contact controller running every frame.
 
-use crate::controller::{Command, ContactController, RobotState};
+use crate::controller::ContactController;
 use crate::error::{Result, finite, param};
+use crate::robot::{Command, RobotState};
 use crate::tactile::TactileEstimate;
 use oct_core::params::{Check, Checked};
 

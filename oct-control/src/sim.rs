@@ -27,8 +27,10 @@ use oct_robot_kinematics::contact::{ContactModel, ContactParams, SHEATH_FIELD_OF
 use oct_robot_kinematics::serial::joint;
 use oct_robot_kinematics::{ArmMount, ArmParams, ContinuumModel, EndoscopeParams, EndoscopeWithArm};
 
-use crate::controller::{Command, ContactController, ControlMode, RobotState};
+use crate::controller::ContactController;
 use crate::error::{Error, Result, param};
+pub use crate::robot::Drive;
+use crate::robot::{Command, ControlMode, RobotState};
 use crate::scan::{ScanParams, ScanTranslation};
 use crate::tactile::{TactileEstimate, TactileFilter, TactileParams, TactileState};
 
@@ -140,41 +142,6 @@ impl PhantomParams {
     pub fn with_modulus(modulus: f64, motion: Motion) -> Self {
         let c = ContactParams::stras(modulus);
         Self { modulus, thickness: c.tissue_thickness, contact_length: c.contact_length, tilt: 0.15, motion }
-    }
-}
-
-/// Which bending the contact controller drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Drive {
-    /// The OCT arm bending `beta_a` (sec. 4.6.1 - 4.6.2).
-    Arm,
-    /// The main endoscope bending `beta_e`, arm fixed (sec. 4.6.4).
-    Endoscope,
-}
-
-impl std::str::FromStr for Drive {
-    type Err = Error;
-
-    /// `arm` or `endoscope`.
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "arm" => Ok(Self::Arm),
-            "endoscope" => Ok(Self::Endoscope),
-            _ => Err(Error::InvalidParameter {
-                name: "drive",
-                value: s.to_string(),
-                expected: "arm or endoscope".into(),
-            }),
-        }
-    }
-}
-
-impl std::fmt::Display for Drive {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Arm => "arm",
-            Self::Endoscope => "endoscope",
-        })
     }
 }
 

@@ -1,7 +1,5 @@
 //! The crate's one error type.
 
-use crate::model::JointVector;
-
 /// Everything that can go wrong in this crate.
 ///
 /// Library code never panics on user input: wrong joint counts, non-finite values,
@@ -56,8 +54,8 @@ pub enum Error {
         tolerance: f64,
         /// Whether the solver stopped because every free joint sat on a limit.
         at_limit: bool,
-        /// Best joint vector found.
-        best: JointVector,
+        /// Best joint vector found (its values; `JointVector::from_slice` makes it one again).
+        best: Vec<f64>,
     },
     /// Too few or degenerate samples for a fit.
     #[error("cannot fit {what}: {reason}")]

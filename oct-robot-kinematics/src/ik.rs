@@ -305,5 +305,5 @@ pub fn solve<M: ContinuumModel + ?Sized>(
     if residual <= options.tolerance {
         return Ok(IkSolution { joints: q, iterations, residual });
     }
-    Err(Error::NoConvergence { iterations, residual, tolerance: options.tolerance, at_limit, best: q })
+    Err(Error::NoConvergence { iterations, residual, tolerance: options.tolerance, at_limit, best: q.to_vec() })
 }
