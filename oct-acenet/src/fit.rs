@@ -401,7 +401,7 @@ impl Manifest {
             plan: plan.clone(),
             sources: String::new(),
             init: None,
-            params: trainer.params.clone(),
+            params: trainer.params().clone(),
             parameters: trainer.model.num_params(),
             config: trainer.cfg.clone(),
             validation,

@@ -278,15 +278,22 @@ pub struct Trainer {
     pub cfg: AceNetConfig,
     /// The network (on the autodiff device).
     pub model: AceNet,
-    /// Loss weights and learning rates.
-    pub params: TrainParams,
+    /// Loss weights and learning rates ([`Trainer::params`]; checked by [`Trainer::new`] and
+    /// `Trainer::start`).
+    params: TrainParams,
     optim: ModuleOptimizer,
     device: Device,
 }
 
 impl Trainer {
+    /// The loss weights and learning rates it trains with.
+    pub fn params(&self) -> &TrainParams {
+        &self.params
+    }
+
     /// A fresh network on `device` (made autodiff if it is not), seeded.
     pub fn new(cfg: AceNetConfig, params: TrainParams, device: &Device, seed: u64) -> Result<Self> {
+        params.check()?;
         let device = if device.is_autodiff() { device.clone() } else { device.clone().autodiff() };
         let model = cfg.init_seeded(&device, seed)?;
         Ok(Self { cfg, model, params, optim: AdamConfig::new().init(), device })

@@ -241,9 +241,8 @@ pub fn enface_drift(enface: ArrayView2<'_, f32>) -> Result<f64> {
         let xc: Vec<f64> = (0..n).map(|s| (0..n).map(|i| a[(i + s) % n] * b[i]).sum()).collect();
         let best = (0..n).max_by(|&i, &j| xc[i].total_cmp(&xc[j])).unwrap_or(0);
         let (l, c, r) = (xc[(best + n - 1) % n], xc[best], xc[(best + 1) % n]);
-        let den = l - 2.0 * c + r;
-        let frac = if den.abs() > 1e-12 { (0.5 * (l - r) / den).clamp(-0.5, 0.5) } else { 0.0 };
-        let shift = circular_diff(best as f32 + frac as f32, 0.0, n);
+        let frac = crate::path::parabolic_offset(l as f32, c as f32, r as f32);
+        let shift = circular_diff(best as f32 + frac, 0.0, n);
         total += shift.abs() as f64;
     }
     Ok(total / (nf - 1) as f64)

@@ -164,6 +164,28 @@ pub fn circular_diff(a: f32, b: f32, n: usize) -> f32 {
     (a - b + nf / 2.0).rem_euclid(nf) - nf / 2.0
 }
 
+/// The signed smallest difference `a - b` on a circle of `period` (radians with `TAU`,
+/// millimetres around a circumference, ...), in `(-period / 2, period / 2]`: the `f64`,
+/// any-period form of [`circular_diff`].
+///
+/// ```
+/// use oct_core::warp::signed_circular;
+/// use std::f64::consts::{PI, TAU};
+/// assert!((signed_circular(0.1, TAU - 0.1, TAU) - 0.2).abs() < 1e-12);
+/// assert_eq!(signed_circular(PI, 0.0, TAU), PI);
+/// ```
+pub fn signed_circular(a: f64, b: f64, period: f64) -> f64 {
+    let d = (a - b).rem_euclid(period);
+    if d > period / 2.0 { d - period } else { d }
+}
+
+/// The smallest absolute difference between `a` and `b` on a circle of `period`, in
+/// `[0, period / 2]` (the magnitude of [`signed_circular`]).
+pub fn circular_distance(a: f64, b: f64, period: f64) -> f64 {
+    let d = (a - b).rem_euclid(period);
+    d.min(period - d)
+}
+
 #[inline]
 fn lerp_row(dst: &mut [f32], a: &[f32], b: &[f32], f: f32) {
     if f == 0.0 {

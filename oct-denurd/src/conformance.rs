@@ -55,8 +55,7 @@ fn fv(a: &Array2<f32>) -> Result<FrameView<'_>, ConformanceFailure> {
 
 /// Circular distance between two shifts on a circle of `n` A-lines.
 fn circular(a: f32, b: f32, n: usize) -> f32 {
-    let d = (a - b).rem_euclid(n as f32);
-    d.min(n as f32 - d)
+    oct_core::warp::circular_diff(a, b, n).abs()
 }
 
 /// The [`Correlator`] suite.
@@ -352,7 +351,7 @@ pub mod rotation {
         for &truth in &path {
             // Keep the claimed range: fold the rotation into it where one is given.
             let truth = if limit.is_finite() {
-                let wrapped = (truth + n as f32 / 2.0).rem_euclid(n as f32) - n as f32 / 2.0;
+                let wrapped = oct_core::warp::circular_diff(truth, 0.0, n);
                 wrapped.clamp(-limit, limit)
             } else {
                 truth

@@ -339,7 +339,7 @@ struct StackFile {
 }
 
 fn wrap_angle(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(TAU) - std::f64::consts::PI
+    oct_core::warp::signed_circular(a, 0.0, TAU)
 }
 
 fn check_frames(frames: &[Array2<f32>], positions_m: &[f64]) -> Result<(usize, usize)> {
@@ -553,7 +553,7 @@ impl ReferenceStack {
         // the drift passes half a turn.
         for k in 1..count {
             let step = delta[k] - delta[k - 1];
-            delta[k] = delta[k - 1] + (step + nf / 2.0).rem_euclid(nf) - nf / 2.0;
+            delta[k] = delta[k - 1] + oct_core::warp::signed_circular(step, 0.0, nf);
         }
 
         // Joint robust Gauss-Newton: unknowns [a, b, delta_0 .. delta_{N-1}].
@@ -721,7 +721,7 @@ impl ReferenceStack {
         };
         for e in entries.iter_mut() {
             // Back into one turn, (-n/2, n/2].
-            e.rotation_px = nf / 2.0 - (nf / 2.0 - (e.rotation_px + shift)).rem_euclid(nf);
+            e.rotation_px = oct_core::warp::signed_circular(e.rotation_px + shift, 0.0, nf);
         }
         let ruler = RulerFit { distance_px: a, start_px: b, normal_rad: wrap_angle(phi + TAU * shift / nf) };
         let stack_frames: Vec<Array2<f32>> = frames

@@ -150,6 +150,27 @@ impl Rng {
 mod tests {
     use super::*;
 
+    /// Known answers, so the stream cannot change unnoticed on another platform or after an
+    /// edit: SplitMix64 from seed 1234567 gives the published test vector of Vigna's
+    /// `splitmix64.c` (the one `java.util.SplittableRandom` and `rand_xoshiro` check), and
+    /// `Rng` (xoshiro256++ seeded by four SplitMix64 outputs) the values an independent
+    /// Python transcription of `xoshiro256plusplus.c` gives for seeds 0 and 7.
+    #[test]
+    fn known_answers() {
+        let mut sm = SplitMix64::new(1234567);
+        let got: Vec<u64> = (0..5).map(|_| sm.next_u64()).collect();
+        assert_eq!(
+            got,
+            [6457827717110365317, 3203168211198807973, 9817491932198370423, 4593380528125082431, 16408922859458223821]
+        );
+        let mut r = Rng::new(0);
+        let got: Vec<u64> = (0..4).map(|_| r.next_u64()).collect();
+        assert_eq!(got, [5987356902031041503, 7051070477665621255, 6633766593972829180, 211316841551650330]);
+        let mut r = Rng::new(7);
+        let got: Vec<u64> = (0..4).map(|_| r.next_u64()).collect();
+        assert_eq!(got, [1021219803524665661, 3174977118032272916, 13236943193235544178, 7880630202246103356]);
+    }
+
     #[test]
     fn same_seed_same_stream_and_streams_differ() {
         let a: Vec<u64> = (0..8).scan(Rng::new(5), |r, _| Some(r.next_u64())).collect();

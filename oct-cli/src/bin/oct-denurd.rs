@@ -205,13 +205,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mode = if args.overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
     for (flag, p) in [("--output", &args.output), ("--warp-out", &args.warp_out)] {
         let Some(p) = p else { continue };
-        if p.exists() && !args.overwrite {
-            return Err(format!("{flag} {}: exists; pass --overwrite to replace it", p.display()).into());
-        }
         if let Some(parent) = p.parent().filter(|q| !q.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent)
                 .map_err(|e| format!("{flag} {}: cannot create its folder: {e}", p.display()))?;
         }
+        io::check_writable(p, mode).map_err(|e| match e {
+            oct_core::Error::WouldOverwrite { .. } => {
+                format!("{flag} {}: exists; pass --overwrite to replace it", p.display())
+            }
+            other => format!("{flag}: {other}"),
+        })?;
     }
     let params = StreamParams::default();
     let reader = io::open_frames(&input, &params)?;

@@ -158,10 +158,14 @@ fn main() {
 
 /// Refuses an existing file unless `--overwrite`.
 fn check_new(p: &Path, overwrite: bool) -> Result<(), String> {
-    if p.exists() && !overwrite {
-        return Err(format!("{} exists; pass --overwrite to replace it", p.display()));
+    if let Some(parent) = p.parent().filter(|q| !q.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| format!("{}: cannot create its folder: {e}", p.display()))?;
     }
-    Ok(())
+    let mode = if overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    oct_core::io::check_writable(p, mode).map_err(|e| match e {
+        oct_core::Error::WouldOverwrite { .. } => format!("{} exists; pass --overwrite to replace it", p.display()),
+        other => other.to_string(),
+    })
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {

@@ -247,16 +247,18 @@ const PNG_NAMES: [&str; 5] = [
 
 /// Refuses an existing output before any work is done.
 fn check_new(path: &std::path::Path, overwrite: bool) -> Result<(), Box<dyn std::error::Error>> {
-    if path.exists() && !overwrite {
-        return Err(format!("{} exists; pass --overwrite to replace it", path.display()).into());
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| format!("{}: cannot create its folder: {e}", path.display()))?;
     }
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty())
-        && parent.exists()
-        && !parent.is_dir()
-    {
-        return Err(format!("{}: {} is not a folder", path.display(), parent.display()).into());
-    }
-    Ok(())
+    let mode = if overwrite { WriteMode::Overwrite } else { WriteMode::CreateNew };
+    oct_core::io::check_writable(path, mode).map_err(|e| -> Box<dyn std::error::Error> {
+        match e {
+            oct_core::Error::WouldOverwrite { .. } => {
+                format!("{} exists; pass --overwrite to replace it", path.display()).into()
+            }
+            other => other.to_string().into(),
+        }
+    })
 }
 
 /// Bounds on the counts, before anything is allocated or simulated.
@@ -569,10 +571,12 @@ fn run_catheter(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 None,
             );
             let path = dir.join(format!("{stem}.json"));
-            if path.exists() && !args.overwrite {
-                return Err(format!("{} exists; pass --overwrite to replace it", path.display()).into());
-            }
-            std::fs::write(path, json)?;
+            oct_core::io::write_text(&path, &json, mode_w).map_err(|e| match e {
+                oct_core::Error::WouldOverwrite { .. } => {
+                    format!("{} exists; pass --overwrite to replace it", path.display())
+                }
+                other => other.to_string(),
+            })?;
         }
         if let Some(c) = contact.as_mut() {
             let v: Vec<u8> = f.contact.iter().map(|&b| b as u8).collect();

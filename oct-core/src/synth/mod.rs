@@ -181,8 +181,7 @@ impl Harmonics {
 
 /// Smallest absolute angular difference in `[0, pi]`.
 pub(crate) fn ang_dist(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(std::f64::consts::TAU);
-    d.min(std::f64::consts::TAU - d)
+    crate::warp::circular_distance(a, b, std::f64::consts::TAU)
 }
 
 /// Depth interval (radii) where the ray at angle `theta` crosses a circle of radius `rho`

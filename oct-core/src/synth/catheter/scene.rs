@@ -197,9 +197,7 @@ impl Scene {
 
     /// Circular distance along the scene length.
     fn zdist(&self, a: f64, b: f64) -> f64 {
-        let len = self.p.wall.scene_length_m;
-        let d = (a - b).rem_euclid(len);
-        d.min(len - d)
+        crate::warp::circular_distance(a, b, self.p.wall.scene_length_m)
     }
 
     /// Lumen centre at `(z, t)`.
@@ -446,8 +444,7 @@ impl Scene {
 
 /// Signed smallest angle `a - b` in `(-pi, pi]`.
 fn signed_arc(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(TAU);
-    if d > std::f64::consts::PI { d - TAU } else { d }
+    crate::warp::signed_circular(a, b, TAU)
 }
 
 #[cfg(test)]
