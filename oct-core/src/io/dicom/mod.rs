@@ -37,19 +37,25 @@ use std::path::Path;
 use dicom_dictionary_std::tags;
 use dicom_object::{DefaultDicomObject, InMemDicomObject, OpenFileOptions, file::ReadPreamble};
 use dicom_pixeldata::PixelDecoder;
-use ndarray::{Array2, Array3, ArrayView2, Axis, s};
+use ndarray::{Array3, Axis, s};
 
 use super::ReadLimits;
-use crate::{Error, FrameStream, NonFinitePolicy, PolarSampler, Result, ScanGeometry};
+use crate::{Error, FrameStream, NonFinitePolicy, Result};
 
 mod centre;
+mod decode;
 mod frames;
+mod ivoct;
 mod palette;
+mod resample;
 mod write;
 
 pub use centre::find_catheter_centre;
+use decode::{Header, SampleFormat, Sampler};
 pub use frames::DicomReader;
+use ivoct::IvoctSteps;
 use palette::Palette;
+use resample::Resampler;
 pub use write::{IvoctWriteMeta, IvoctWriter, write_ivoct};
 
 /// SOP Class UID of IVOCT images for presentation (Cartesian).
@@ -350,208 +356,6 @@ pub fn read_with(path: impl AsRef<Path>, opts: &DicomParams) -> Result<DicomImag
     Ok(DicomImage { frames: out, layout: Layout::Polar, meta })
 }
 
-/// What the header says of the frames, checked, before any pixel is decoded.
-pub(super) struct Header {
-    pub(super) kind: DicomKind,
-    sop: String,
-    pub(super) rows: usize,
-    pub(super) cols: usize,
-    pub(super) n_frames: usize,
-    pub(super) samples: usize,
-    photometric: String,
-    pub(super) transfer_syntax: String,
-    palette: Option<Palette>,
-}
-
-impl Header {
-    /// Reads and checks the frame count, size and samples, and the palette; with `limits`,
-    /// the decoded frames (counted as `f32`) must fit them.
-    pub(super) fn read(path: &Path, obj: &DefaultDicomObject, limits: Option<&ReadLimits>) -> Result<Self> {
-        let fmt = |reason: String| format_err(path, reason);
-        let sop = text(obj, tags::SOP_CLASS_UID).unwrap_or_default();
-        let kind = match sop.as_str() {
-            IVOCT_PROCESSING => DicomKind::IvoctForProcessing,
-            IVOCT_PRESENTATION => DicomKind::IvoctForPresentation,
-            US_MULTIFRAME | "1.2.840.10008.5.1.4.1.1.6.1" => DicomKind::Ultrasound,
-            _ => DicomKind::Other,
-        };
-        let rows = int(obj, tags::ROWS).ok_or_else(|| fmt("no Rows (0028,0010)".into()))?;
-        let cols = int(obj, tags::COLUMNS).ok_or_else(|| fmt("no Columns (0028,0011)".into()))?;
-        let n_frames = int(obj, tags::NUMBER_OF_FRAMES).unwrap_or(1);
-        let samples = int(obj, tags::SAMPLES_PER_PIXEL).unwrap_or(1);
-        if rows <= 0 || cols <= 0 || n_frames <= 0 || !(samples == 1 || samples == 3) {
-            return Err(fmt(format!(
-                "{n_frames} frames of {rows} x {cols} with {samples} samples per pixel: need at least one frame, \
-                 one row and one column, and 1 or 3 samples per pixel"
-            )));
-        }
-        let (rows, cols, n_frames, samples) = (rows as usize, cols as usize, n_frames as usize, samples as usize);
-        super::check_axes(path, &[n_frames, rows, cols, samples])?;
-        if let Some(limits) = limits {
-            limits.check_array(path, "the decoded frames", (n_frames * rows * cols * samples) as u128)?;
-        }
-        let photometric = text(obj, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_else(|| "MONOCHROME2".into());
-        let transfer_syntax = obj.meta().transfer_syntax().trim_end_matches('\0').to_string();
-        let palette = if photometric == "PALETTE COLOR" { Some(Palette::from_obj(path, obj)?) } else { None };
-        Ok(Self { kind, sop, rows, cols, n_frames, samples, photometric, transfer_syntax, palette })
-    }
-
-    /// The file's metadata (the IVOCT steps are recorded by [`IvoctSteps::record`]).
-    pub(super) fn meta(&self, obj: &DefaultDicomObject, grey: GreyConversion, bits_stored: u16) -> DicomMeta {
-        let intensity = match text(obj, tags::PIXEL_INTENSITY_RELATIONSHIP).as_deref() {
-            Some("LIN") => Some(Intensity::Linear),
-            Some("LOG") => Some(Intensity::Log),
-            _ => None,
-        };
-        DicomMeta {
-            sop_class_uid: self.sop.clone(),
-            kind: self.kind,
-            modality: text(obj, tags::MODALITY),
-            transfer_syntax: self.transfer_syntax.clone(),
-            photometric: self.photometric.clone(),
-            grey,
-            bits_stored,
-            aline_rate_hz: float(obj, tags::A_LINE_RATE),
-            aline_spacing_mm: float(obj, tags::A_LINE_PIXEL_SPACING),
-            pixel_spacing_mm: floats(obj, tags::PIXEL_SPACING).and_then(|v| (v.len() == 2).then(|| [v[0], v[1]])),
-            first_aline_deg: float(obj, tags::FIRST_A_LINE_LOCATION),
-            intensity,
-            log_compressed: false,
-            seam_line_index: Vec::new(),
-            seam_rolled: false,
-            z_offset: Vec::new(),
-            z_offset_applied: false,
-            padded_alines: 0,
-            frame_times_ms: frame_times(obj, self.n_frames),
-            pullback_rate_mm_s: float(obj, tags::IVUS_PULLBACK_RATE),
-            pullback_frames: match (
-                int(obj, tags::IVUS_PULLBACK_START_FRAME_NUMBER),
-                int(obj, tags::IVUS_PULLBACK_STOP_FRAME_NUMBER),
-            ) {
-                (Some(a), Some(b)) if a >= 0 && b >= 0 => Some((a as u32, b as u32)),
-                _ => None,
-            },
-        }
-    }
-}
-
-/// How the samples are stored (after decoding, for compressed files).
-pub(super) struct SampleFormat {
-    pub(super) bits_allocated: u16,
-    pub(super) bits_stored: u16,
-    pub(super) signed: bool,
-    /// Colour planes one after the other (Planar Configuration 1).
-    pub(super) planar: bool,
-    pub(super) samples: usize,
-    pub(super) photometric: String,
-}
-
-/// Turns one frame's stored samples into grey `f32`.
-pub(super) struct Sampler {
-    bytes_per: usize,
-    bits_stored: u16,
-    signed: bool,
-    planar: bool,
-    grey: GreyConversion,
-    rows: usize,
-    cols: usize,
-    samples: usize,
-    palette: Option<Palette>,
-}
-
-impl Sampler {
-    pub(super) fn new(path: &Path, head: &Header, f: SampleFormat) -> Result<Self> {
-        let bits_alloc = f.bits_allocated;
-        let bits_stored = f.bits_stored.clamp(1, bits_alloc.max(1));
-        let bytes_per = match bits_alloc {
-            8 => 1,
-            16 => 2,
-            _ => {
-                return Err(Error::DType {
-                    path: path.to_path_buf(),
-                    found: format!("{bits_alloc}-bit samples"),
-                    expected: "8- or 16-bit samples".into(),
-                });
-            }
-        };
-        let grey = match (f.samples, f.photometric.as_str(), &head.palette) {
-            (1, _, Some(_)) => GreyConversion::Palette,
-            (1, "MONOCHROME1", _) => GreyConversion::Inverted,
-            (1, _, _) => GreyConversion::AsStored,
-            (3, "YBR_FULL" | "YBR_FULL_422", _) => GreyConversion::LumaChannel,
-            (3, "RGB", _) => GreyConversion::Luma,
-            _ => {
-                return Err(Error::DType {
-                    path: path.to_path_buf(),
-                    found: format!("photometric interpretation {} with {} samples", f.photometric, f.samples),
-                    expected: "MONOCHROME1/2, PALETTE COLOR, RGB or YBR_FULL(_422)".into(),
-                });
-            }
-        };
-        Ok(Self {
-            bytes_per,
-            bits_stored,
-            signed: f.signed,
-            planar: f.planar,
-            grey,
-            rows: head.rows,
-            cols: head.cols,
-            samples: f.samples,
-            palette: head.palette.clone(),
-        })
-    }
-
-    /// Bytes of one stored frame.
-    pub(super) fn frame_bytes(&self) -> usize {
-        self.rows * self.cols * self.samples * self.bytes_per
-    }
-
-    /// One frame `(rows, cols)` as grey, from its `frame_bytes()` stored bytes.
-    pub(super) fn frame(&self, raw: &[u8]) -> Array2<f32> {
-        let bits_stored = self.bits_stored;
-        let sample = |i: usize| -> f32 {
-            let v = if self.bytes_per == 1 {
-                raw[i] as u32
-            } else {
-                u16::from_le_bytes([raw[2 * i], raw[2 * i + 1]]) as u32
-            };
-            let mask = if bits_stored >= 32 { u32::MAX } else { (1u32 << bits_stored) - 1 };
-            let v = v & mask;
-            if self.signed && bits_stored < 32 && v >> (bits_stored - 1) & 1 == 1 {
-                v as f32 - (1u64 << bits_stored) as f32
-            } else {
-                v as f32
-            }
-        };
-        let max_val = ((1u64 << bits_stored) - 1) as f32;
-        let (cols, planar) = (self.cols, self.planar);
-        let plane = self.rows * cols;
-        Array2::from_shape_fn((self.rows, cols), |(r, c)| {
-            let p = r * cols + c;
-            match self.grey {
-                GreyConversion::AsStored => sample(p),
-                GreyConversion::Inverted => max_val - sample(p),
-                GreyConversion::Palette => self.palette.as_ref().map_or(0.0, |pal| pal.grey(sample(p))),
-                GreyConversion::LumaChannel => {
-                    if planar {
-                        sample(p)
-                    } else {
-                        sample(3 * p)
-                    }
-                }
-                GreyConversion::Luma => {
-                    let (r0, g0, b0) = if planar {
-                        (sample(p), sample(plane + p), sample(2 * plane + p))
-                    } else {
-                        (sample(3 * p), sample(3 * p + 1), sample(3 * p + 2))
-                    };
-                    luma(r0, g0, b0)
-                }
-            }
-        })
-    }
-}
-
 /// Reads a DICOM file as a polar [`FrameStream`] (Cartesian frames resampled around the
 /// catheter centre), with the file's metadata and the centre used.
 pub fn read_stream(
@@ -614,201 +418,6 @@ impl DicomImage {
     }
 }
 
-/// Resamples Cartesian frames to polar around the catheter centre.
-pub(super) struct Resampler {
-    sampler: PolarSampler,
-    size: usize,
-    /// The part of the frame inside the square (rows, columns) and where it lands there.
-    rows: (usize, usize, usize),
-    cols: (usize, usize, usize),
-}
-
-impl Resampler {
-    /// The centre given in `opts`, checked, or found in the mean frame `mean()`.
-    pub(super) fn centre(
-        opts: &DicomParams,
-        rows: usize,
-        cols: usize,
-        mean: impl FnOnce() -> Array2<f32>,
-    ) -> Result<CatheterCentre> {
-        Ok(match opts.centre {
-            Some(c) => {
-                if !(c[0].is_finite()
-                    && c[1].is_finite()
-                    && (0.0..cols as f64).contains(&c[0])
-                    && (0.0..rows as f64).contains(&c[1]))
-                {
-                    return Err(Error::param(
-                        "centre",
-                        format!("[{}, {}]", c[0], c[1]),
-                        format!("the catheter centre [column, row] must lie inside the {cols} x {rows} frame"),
-                    ));
-                }
-                CatheterCentre { centre: c, sheath_radius: 0.0, spread: 0.0, coverage: 1.0, given: true }
-            }
-            None => find_catheter_centre(mean().view()),
-        })
-    }
-
-    pub(super) fn new(centre: CatheterCentre, rows: usize, cols: usize, opts: &DicomParams) -> Result<Self> {
-        let (cx, cy) = (centre.centre[0].round() as isize, centre.centre[1].round() as isize);
-        // Depth: by default the distance to the farthest corner, so that nothing is lost.
-        let depth = opts.depth.unwrap_or_else(|| {
-            [(0, 0), (cols - 1, 0), (0, rows - 1), (cols - 1, rows - 1)]
-                .iter()
-                .map(|&(c, r)| ((c as f64 - cx as f64).hypot(r as f64 - cy as f64)).ceil() as usize)
-                .max()
-                .unwrap_or(2)
-                .max(2)
-        });
-        if opts.n_alines < 4 {
-            return Err(Error::param("n_alines", opts.n_alines, "at least 4 A-lines"));
-        }
-        // A square of side 2 depth + 1 centred on the catheter pixel: the sampler's radius
-        // reaches its border at `depth` samples, (depth + 1/2) / depth pixels per sample.
-        let half = depth;
-        let size = 2 * half + 1;
-        let geometry = ScanGeometry::builder(opts.n_alines, depth).output_size(size).build()?;
-        // The part of the frame inside the square, and where it lands there (square index =
-        // frame index - centre + half).
-        let span = |centre: isize, len: usize| {
-            let lo = (centre - half as isize).max(0);
-            let hi = (centre + half as isize + 1).min(len as isize);
-            (lo as usize, hi.max(lo) as usize, (lo - centre + half as isize) as usize)
-        };
-        Ok(Self { sampler: PolarSampler::new(geometry), size, rows: span(cy, rows), cols: span(cx, cols) })
-    }
-
-    /// Depth samples of the polar frames.
-    pub(super) fn depth(&self) -> usize {
-        self.sampler.geometry().depth()
-    }
-
-    /// One Cartesian frame as polar `(n_alines, depth)`.
-    pub(super) fn convert(&self, frame: ArrayView2<'_, f32>) -> Result<Array2<f32>> {
-        let ((r0, r1, sr), (c0, c1, sc)) = (self.rows, self.cols);
-        let mut square = Array2::zeros((self.size, self.size));
-        square.slice_mut(s![sr..sr + (r1 - r0), sc..sc + (c1 - c0)]).assign(&frame.slice(s![r0..r1, c0..c1]));
-        self.sampler.convert(square.view())
-    }
-}
-
-/// Padding, seam, Z offset and intensity of IVOCT For Processing frames, read from the
-/// header and applied frame by frame.
-pub(super) struct IvoctSteps {
-    pub(super) n_alines: usize,
-    depth: usize,
-    seams: Vec<usize>,
-    zs: Vec<i32>,
-    pad: usize,
-    roll: bool,
-    apply_z: bool,
-    log: bool,
-}
-
-impl IvoctSteps {
-    /// Reads the steps of `n` frames of `rows` stored A-lines (padding included) and
-    /// `depth` samples.
-    pub(super) fn read(
-        path: &Path,
-        obj: &DefaultDicomObject,
-        n: usize,
-        rows: usize,
-        depth: usize,
-        intensity: Option<Intensity>,
-        opts: &DicomParams,
-    ) -> Result<Self> {
-        let fmt = |reason: String| format_err(path, reason);
-        let per_frame = obj.get(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE).and_then(|e| e.items());
-        let shared =
-            obj.get(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE).and_then(|e| e.items()).and_then(|items| items.first());
-        // A frame-content attribute: the frame's own item, else the shared one, else top level.
-        let content = |k: usize, tag| -> Option<i64> {
-            let from = |item: &InMemDicomObject| {
-                item.get(tags::INTRAVASCULAR_OCT_FRAME_CONTENT_SEQUENCE)
-                    .and_then(|e| e.items())
-                    .and_then(|c| c.first())
-                    .and_then(|c| int(c, tag))
-            };
-            per_frame
-                .and_then(|items| items.get(k))
-                .and_then(from)
-                .or_else(|| shared.and_then(from))
-                .or_else(|| int(obj, tag))
-        };
-        let mut pads = (0..n).map(|k| content(k, tags::NUMBER_OF_PADDED_A_LINES).unwrap_or(0));
-        let pad = pads.next().unwrap_or(0);
-        if pads.any(|p| p != pad) {
-            return Err(fmt(
-                "Number of Padded A-lines (0052,0038) differs between frames; this reader needs one value".into(),
-            ));
-        }
-        if pad < 0 || pad as usize >= rows {
-            return Err(fmt(format!("Number of Padded A-lines (0052,0038) is {pad}, but a frame has {rows} rows")));
-        }
-        let n_alines = rows - pad as usize;
-        let mut seams = Vec::with_capacity(n);
-        let mut zs = Vec::with_capacity(n);
-        for k in 0..n {
-            let seam = content(k, tags::SEAM_LINE_INDEX).unwrap_or(0);
-            if seam < 0 || seam as usize >= n_alines {
-                return Err(fmt(format!(
-                    "frame {k}: Seam Line Index (0052,0036) is {seam}, outside the {n_alines} A-lines"
-                )));
-            }
-            let z = content(k, tags::OCTZ_OFFSET_CORRECTION).unwrap_or(0);
-            if z.unsigned_abs() as usize >= depth {
-                return Err(fmt(format!(
-                    "frame {k}: OCT Z Offset Correction (0052,0030) is {z} samples, but an A-line has {depth}"
-                )));
-            }
-            seams.push(seam as usize);
-            zs.push(z as i32);
-        }
-        let already = text(obj, tags::OCTZ_OFFSET_APPLIED).is_some_and(|t| t == "YES");
-        Ok(Self {
-            n_alines,
-            depth,
-            seams,
-            zs,
-            pad: pad as usize,
-            roll: opts.roll_seam,
-            apply_z: opts.apply_z_offset && !already,
-            log: opts.log_compress_linear && intensity == Some(Intensity::Linear),
-        })
-    }
-
-    /// Frame `k` (stored rows x depth) with its padding removed, seam rolled to row 0, Z
-    /// offset applied and `LIN` data log-compressed, as the steps say.
-    pub(super) fn apply(&self, k: usize, frame: ArrayView2<'_, f32>) -> Array2<f32> {
-        let (n_alines, depth) = (self.n_alines, self.depth);
-        let seam = if self.roll { self.seams[k] } else { 0 };
-        let z = if self.apply_z { self.zs[k] as isize } else { 0 };
-        let mut out = Array2::zeros((n_alines, depth));
-        for a in 0..n_alines {
-            let src_row = (a + seam) % n_alines;
-            for d in 0..depth {
-                let sd = d as isize - z;
-                if (0..depth as isize).contains(&sd) {
-                    let v = frame[[src_row, sd as usize]];
-                    out[[a, d]] = if self.log { 10.0 * v.max(1.0).log10() } else { v };
-                }
-            }
-        }
-        out
-    }
-
-    /// Records the steps in the file's metadata.
-    pub(super) fn record(&self, meta: &mut DicomMeta) {
-        meta.seam_line_index = self.seams.clone();
-        meta.seam_rolled = self.roll;
-        meta.z_offset = self.zs.clone();
-        meta.z_offset_applied = self.apply_z;
-        meta.padded_alines = self.pad;
-        meta.log_compressed = self.log;
-    }
-}
-
 /// Parses a DICOM file held in memory (with or without the 128-byte preamble).
 fn parse(path: &Path, bytes: &[u8]) -> Result<DefaultDicomObject> {
     let body = if bytes.len() >= 132 && &bytes[128..132] == b"DICM" {
@@ -848,7 +457,7 @@ pub(super) fn floats(obj: &InMemDicomObject, tag: dicom_object::Tag) -> Option<V
     obj.get(tag).and_then(|e| e.to_multi_float64().ok()).filter(|v| v.iter().all(|x| x.is_finite()))
 }
 
-fn frame_times(obj: &InMemDicomObject, n: usize) -> Option<Vec<f64>> {
+pub(super) fn frame_times(obj: &InMemDicomObject, n: usize) -> Option<Vec<f64>> {
     if let Some(v) = floats(obj, tags::FRAME_TIME_VECTOR).filter(|v| v.len() == n) {
         let mut t = 0.0;
         return Some(
