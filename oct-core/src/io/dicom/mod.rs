@@ -18,7 +18,7 @@
 //!   expect; `LOG` data pass as stored. Each step can be turned off in [`DicomParams`].
 //! - **IVOCT For Presentation** (`.14.1`) and **ultrasound / IVUS multi-frame**: Cartesian
 //!   frames. [`read`] returns them as they are (converted to grey); [`DicomImage::to_polar`]
-//!   resamples them with [`PolarSampler`] around the catheter centre, which is given in
+//!   resamples them with [`PolarSampler`](crate::PolarSampler) around the catheter centre, which is given in
 //!   [`DicomParams::centre`] or found by [`find_catheter_centre`].
 //!
 //! Colour is converted to grey with the ITU-R BT.601 luma weights
@@ -371,7 +371,7 @@ pub fn read_stream(
 
 impl DicomImage {
     /// The frames as a polar [`FrameStream`]: as they are for [`Layout::Polar`]; resampled
-    /// with [`PolarSampler`] around the catheter centre for [`Layout::Cartesian`] (A-line 0
+    /// with [`PolarSampler`](crate::PolarSampler) around the catheter centre for [`Layout::Cartesian`] (A-line 0
     /// points along +column, A-lines turn clockwise on screen, one depth sample per pixel).
     /// Returns the centre used for Cartesian frames.
     pub fn to_polar(
