@@ -39,7 +39,7 @@ pub struct PlantTruth {
 
 /// The simulated world without a controller: the robot (endoscope and compliant arm),
 /// its actuators, the moving phantom, the contact mechanics and the imaging. The
-/// [`Simulator`] runs a controller against it with a fixed latency; the live pipeline
+/// [`Simulator`](super::Simulator) runs a controller against it with a fixed latency; the live pipeline
 /// (`oct-pipeline`) drives it as a robot and a frame source.
 ///
 /// Time advances only through [`Plant::advance`]; a command set by [`Plant::apply`] moves
@@ -175,7 +175,7 @@ impl Plant {
         Ok(oct_acenet::PathSearchEncoder::new(params)?)
     }
 
-    /// See [`Simulator::reach`].
+    /// See [`Simulator::reach`](super::Simulator::reach).
     pub fn reach(&self, min_bending: f64, max_bending: f64) -> Result<(f64, f64)> {
         param("min_bending", min_bending, min_bending < max_bending, "must be below max_bending")?;
         param("max_bending", max_bending, true, "must be finite")?;
