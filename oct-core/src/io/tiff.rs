@@ -61,7 +61,7 @@ pub fn read_with_limits(path: impl AsRef<Path>, limits: ReadLimits) -> Result<Ar
     };
     let mut buf = DecodingResult::U8(Vec::new());
     for page in 0..pages {
-        decode_page(&mut dec, path, page, page_elems, &mut buf)?;
+        decode_page(&mut dec, path, page, page_elems, file_len, &mut buf)?;
         match (&mut out, &buf) {
             (Out::U8(o), DecodingResult::U8(v)) => o.extend_from_slice(v),
             (Out::U16(o), DecodingResult::U16(v)) => o.extend_from_slice(v),
@@ -148,11 +148,12 @@ fn decode_page(
     path: &Path,
     page: usize,
     page_elems: u128,
+    file_len: u64,
     buf: &mut DecodingResult,
 ) -> Result<()> {
     dec.seek_to_image(page).map_err(|e| fmt_err(path, ifd_offset(dec), format!("page {page}: {e}")))?;
     let at = ifd_offset(dec);
-    check_byte_counts(dec, path, page, page_elems)?;
+    check_byte_counts(dec, path, page, page_elems, file_len)?;
     dec.read_image_to_buffer(buf).map_err(|e| fmt_err(path, at, format!("page {page}: {e}")))?;
     let len = match buf {
         DecodingResult::U8(v) => Some(v.len()),
@@ -170,12 +171,38 @@ fn decode_page(
     Ok(())
 }
 
-/// An uncompressed page's strips (or tiles) must hold the whole page: a file whose byte
-/// counts claim less is refused naming the page, instead of being read past what it
-/// declares.
-fn check_byte_counts(dec: &mut Decoder<BufReader<File>>, path: &Path, page: usize, page_elems: u128) -> Result<()> {
+/// Every strip (or tile) must lie inside the file, so a cut file is refused rather than
+/// decoded from what is left; and an uncompressed page's strips must hold the whole page:
+/// a file whose byte counts claim less is refused naming the page, instead of being read
+/// past what it declares.
+fn check_byte_counts(
+    dec: &mut Decoder<BufReader<File>>,
+    path: &Path,
+    page: usize,
+    page_elems: u128,
+    file_len: u64,
+) -> Result<()> {
     let at = ifd_offset(dec);
     let err = |e: ::tiff::TiffError| fmt_err(path, at, format!("page {page}: {e}"));
+    let (offsets, counts) = match dec.find_tag_unsigned_vec::<u64>(Tag::StripOffsets).map_err(err)? {
+        Some(o) => (o, dec.find_tag_unsigned_vec::<u64>(Tag::StripByteCounts).map_err(err)?.unwrap_or_default()),
+        None => (
+            dec.find_tag_unsigned_vec::<u64>(Tag::TileOffsets).map_err(err)?.unwrap_or_default(),
+            dec.find_tag_unsigned_vec::<u64>(Tag::TileByteCounts).map_err(err)?.unwrap_or_default(),
+        ),
+    };
+    if let Some((k, (o, c))) = offsets
+        .iter()
+        .zip(&counts)
+        .enumerate()
+        .find(|(_, (o, c))| u128::from(**o) + u128::from(**c) > u128::from(file_len))
+    {
+        return Err(fmt_err(
+            path,
+            *o,
+            format!("page {page}: strip / tile {k} ends at byte {}, past the file's end ({file_len} bytes)", o + c),
+        ));
+    }
     let compression = dec.find_tag_unsigned::<u64>(Tag::Compression).map_err(err)?.unwrap_or(1);
     if compression != 1 {
         return Ok(());
@@ -205,6 +232,7 @@ fn check_byte_counts(dec: &mut Decoder<BufReader<File>>, path: &Path, page: usiz
 /// integers keep their values.
 pub struct TiffReader {
     dec: Decoder<BufReader<File>>,
+    file_len: u64,
     info: StreamInfo,
     policy: NonFinitePolicy,
     next: usize,
@@ -232,7 +260,7 @@ impl TiffReader {
         super::reader::check_frame(path, &limits, size, dtype)?;
         check_page_fits(path, w as u128 * h as u128 * dtype.size() as u128, file_len)?;
         let info = StreamInfo { path: path.to_path_buf(), format: "TIFF", frames: pages, frame_size: size, dtype };
-        Ok(Self { dec, info, policy, next: 0, buf: DecodingResult::U8(Vec::new()) })
+        Ok(Self { dec, file_len, info, policy, next: 0, buf: DecodingResult::U8(Vec::new()) })
     }
 }
 
@@ -251,7 +279,7 @@ impl FrameReader for TiffReader {
         }
         let k = self.next;
         let (h, w) = self.info.frame_size;
-        decode_page(&mut self.dec, &self.info.path, k, h as u128 * w as u128, &mut self.buf)?;
+        decode_page(&mut self.dec, &self.info.path, k, h as u128 * w as u128, self.file_len, &mut self.buf)?;
         let v: Vec<f32> = match &self.buf {
             DecodingResult::U8(v) => v.iter().map(|&x| f32::from(x)).collect(),
             DecodingResult::U16(v) => v.iter().map(|&x| f32::from(x)).collect(),

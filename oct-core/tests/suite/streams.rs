@@ -345,3 +345,51 @@ fn a_tiff_strip_shorter_than_its_page_is_refused() {
     std::fs::write(&p, &f).unwrap();
     assert_eq!(tiff::read(&p).unwrap().shape(), &[1, 832, 256]);
 }
+
+/// Every prefix of a real file, and the file with bytes overwritten along its header, fails
+/// with a typed error or reads, through the frame readers too: no panic, no hang, and a
+/// prefix that reads gives the whole file's frames (it lost only metadata no frame needs,
+/// such as a trailing resolution tag) rather than frames made from what was left.
+#[test]
+fn frame_readers_refuse_cut_and_damaged_files_cleanly() {
+    let (t, _) = tmp("x");
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let mut inputs = vec![data.join("deflate_u8.tif"), data.join("imagej_f32.tif"), data.join("numpy_be_u16.npy")];
+    if cfg!(feature = "dicom") {
+        inputs.extend(
+            ["ivoct_processing.dcm", "ivoct_presentation.dcm", "us_palette.dcm"].map(|n| data.join("dicom").join(n)),
+        );
+    }
+    let read_all = |p: &std::path::Path| -> Result<Vec<ndarray::Array2<f32>>, Error> {
+        let mut r = io::open_frames(p, &StreamParams::default())?;
+        let mut out = Vec::new();
+        while let Some(f) = r.next_frame()? {
+            out.push(f.into_inner());
+        }
+        Ok(out)
+    };
+    for input in inputs {
+        let bytes = std::fs::read(&input).unwrap();
+        let ext = input.extension().unwrap().to_str().unwrap().to_string();
+        let whole = read_all(&input).unwrap_or_else(|e| panic!("{}: {e}", input.display()));
+        assert!(!whole.is_empty());
+        let step = (bytes.len() / 40).max(1);
+        let mut refused = 0;
+        for cut in (0..bytes.len()).step_by(step) {
+            let p = t.path().join(format!("cut-{cut}.{ext}"));
+            std::fs::write(&p, &bytes[..cut]).unwrap();
+            match read_all(&p) {
+                Ok(frames) => assert!(frames == whole, "{}: a {cut}-byte prefix read other frames", input.display()),
+                Err(_) => refused += 1,
+            }
+        }
+        assert!(refused >= 30, "{}: only {refused} of about 40 prefixes refused", input.display());
+        for at in (0..bytes.len().min(2048)).step_by(29) {
+            let mut b = bytes.clone();
+            b[at] ^= 0xA5;
+            let p = t.path().join(format!("flip-{at}.{ext}"));
+            std::fs::write(&p, &b).unwrap();
+            let _ = read_all(&p);
+        }
+    }
+}
