@@ -442,35 +442,10 @@ pub(crate) fn write_file(
     mode: WriteMode,
     body: impl FnOnce(&mut BufWriter<File>) -> Result<()>,
 ) -> Result<()> {
-    let target: PathBuf = path.to_path_buf();
-    let (write_path, is_temp) = match mode {
-        WriteMode::CreateNew => (target.clone(), false),
-        WriteMode::Overwrite => {
-            let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            (target.with_file_name(format!(".{name}.tmp-{}", std::process::id())), true)
-        }
-    };
-    let file = OpenOptions::new().write(true).create_new(true).open(&write_path).map_err(|e| {
-        if e.kind() == std::io::ErrorKind::AlreadyExists && !is_temp {
-            Error::WouldOverwrite { path: target.clone() }
-        } else {
-            Error::io(&write_path, e)
-        }
-    })?;
-    let mut w = BufWriter::new(file);
-    let result = body(&mut w).and_then(|()| w.flush().map_err(|e| Error::io(&write_path, e)));
-    drop(w);
-    match result {
-        Ok(()) if is_temp => std::fs::rename(&write_path, &target).map_err(|e| {
-            let _ = std::fs::remove_file(&write_path);
-            Error::io(&target, e)
-        }),
-        Ok(()) => Ok(()),
-        Err(e) => {
-            let _ = std::fs::remove_file(&write_path);
-            Err(e)
-        }
-    }
+    let mut f = AtomicFile::create(path, mode)?;
+    // On an error `f` is dropped, which removes what was written.
+    body(f.writer())?;
+    f.finish()
 }
 
 /// A file written piece by piece under [`WriteMode`]'s rules: a new file is written in
@@ -523,6 +498,12 @@ impl AtomicFile {
             })?;
         }
         Ok(())
+    }
+}
+
+impl std::fmt::Debug for AtomicFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AtomicFile").field("target", &self.target).field("write_path", &self.write_path).finish()
     }
 }
 

@@ -290,8 +290,7 @@ pub fn write<T: Element>(path: impl AsRef<Path>, array: ArrayViewD<'_, T>, mode:
 #[derive(Debug)]
 pub struct StreamWriter<T: Element> {
     target: std::path::PathBuf,
-    write_path: std::path::PathBuf,
-    file: Option<std::io::BufWriter<File>>,
+    file: Option<super::AtomicFile>,
     expected: usize,
     written: usize,
     buf: Vec<u8>,
@@ -313,24 +312,10 @@ impl<T: Element> StreamWriter<T> {
             .try_fold(1usize, |a, &d| a.checked_mul(d))
             .filter(|n| n.checked_mul(T::DTYPE.size()).is_some())
             .ok_or_else(|| Error::param("NPY shape", Shape(shape), "element count overflows"))?;
-        let (write_path, is_temp) = match mode {
-            WriteMode::CreateNew => (target.clone(), false),
-            WriteMode::Overwrite => {
-                let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                (target.with_file_name(format!(".{name}.tmp-{}", std::process::id())), true)
-            }
-        };
-        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&write_path).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::AlreadyExists && !is_temp {
-                Error::WouldOverwrite { path: target.clone() }
-            } else {
-                Error::io(&write_path, e)
-            }
-        })?;
+        let file = super::AtomicFile::create(&target, mode)?;
         let mut w = Self {
             target,
-            write_path,
-            file: Some(std::io::BufWriter::with_capacity(1 << 20, file)),
+            file: Some(file),
             expected,
             written: 0,
             buf: Vec::new(),
@@ -383,7 +368,7 @@ impl<T: Element> StreamWriter<T> {
 
     fn put(&mut self, bytes: &[u8]) -> Result<()> {
         let f = self.file.as_mut().expect("open until finish");
-        f.write_all(bytes).map_err(|e| Error::io(&self.write_path, e))
+        f.writer().write_all(bytes).map_err(|e| Error::io(&self.target, e))
     }
 
     /// Appends the elements of `part` in logical (row-major) order.
@@ -439,30 +424,14 @@ impl<T: Element> StreamWriter<T> {
             None => None,
         };
         let mut f = self.file.take().expect("open until finish");
-        f.flush().map_err(|e| Error::io(&self.write_path, e))?;
         if let Some(h) = header {
             use std::io::Seek;
-            let inner = f.get_mut();
-            inner.seek(std::io::SeekFrom::Start(0)).map_err(|e| Error::io(&self.write_path, e))?;
-            inner.write_all(&h).map_err(|e| Error::io(&self.write_path, e))?;
-            inner.flush().map_err(|e| Error::io(&self.write_path, e))?;
+            let w = f.writer();
+            w.seek(std::io::SeekFrom::Start(0))
+                .and_then(|_| w.write_all(&h))
+                .map_err(|e| Error::io(&self.target, e))?;
         }
-        drop(f);
-        if self.write_path != self.target {
-            std::fs::rename(&self.write_path, &self.target).map_err(|e| {
-                let _ = std::fs::remove_file(&self.write_path);
-                Error::io(&self.target, e)
-            })?;
-        }
-        Ok(())
-    }
-}
-
-impl<T: Element> Drop for StreamWriter<T> {
-    fn drop(&mut self) {
-        if self.file.take().is_some() {
-            let _ = std::fs::remove_file(&self.write_path);
-        }
+        f.finish()
     }
 }
 

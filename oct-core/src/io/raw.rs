@@ -47,16 +47,31 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
     limits.check_array(path, &format!("the raw {} {} array", Shape(&spec.shape), spec.dtype), count)?;
     let bytes = count * spec.dtype.size() as u128;
     let (mut file, len) = open_regular(path)?;
-    let available = len.saturating_sub(spec.offset);
+    check_length(path, spec, bytes, len)?;
     let bytes = bytes as u64;
+    file.seek(SeekFrom::Start(spec.offset)).map_err(|e| Error::io(path, e))?;
+    let mut data = vec![0u8; bytes as usize];
+    file.read_exact(&mut data).map_err(|e| Error::io(path, e))?;
+    Ok(decode_elements(&data, spec.dtype, spec.endian, &spec.shape))
+}
+
+/// Refuses a file of `len` bytes that does not hold exactly `bytes` after `spec.offset`: a
+/// wrong shape, type or offset is caught instead of silently misread.
+fn check_length(path: &Path, spec: &RawSpec, bytes: u128, len: u64) -> Result<()> {
+    let available = u128::from(len.saturating_sub(spec.offset));
     if available < bytes {
-        return Err(Error::Truncated { path: path.to_path_buf(), offset: spec.offset, needed: bytes, available });
+        return Err(Error::Truncated {
+            path: path.to_path_buf(),
+            offset: spec.offset,
+            needed: bytes.min(u64::MAX as u128) as u64,
+            available: available as u64,
+        });
     }
     if available > bytes {
         return Err(Error::Format {
             format: "raw",
             path: path.to_path_buf(),
-            offset: spec.offset + bytes,
+            offset: spec.offset + bytes as u64,
             reason: format!(
                 "{} bytes beyond shape {} of {}: wrong shape, type or offset?",
                 available - bytes,
@@ -65,10 +80,7 @@ pub fn read_with_limits(path: impl AsRef<Path>, spec: &RawSpec, limits: ReadLimi
             ),
         });
     }
-    file.seek(SeekFrom::Start(spec.offset)).map_err(|e| Error::io(path, e))?;
-    let mut data = vec![0u8; bytes as usize];
-    file.read_exact(&mut data).map_err(|e| Error::io(path, e))?;
-    Ok(decode_elements(&data, spec.dtype, spec.endian, &spec.shape))
+    Ok(())
 }
 
 /// Writes `array` as raw elements in C order with the given byte order (no header).
@@ -131,28 +143,7 @@ impl RawReader {
         let per = size.0 as u128 * size.1 as u128 * spec.dtype.size() as u128;
         let bytes = per * frames as u128;
         let (mut file, len) = open_regular(path)?;
-        let available = len.saturating_sub(spec.offset) as u128;
-        if available < bytes {
-            return Err(Error::Truncated {
-                path: path.to_path_buf(),
-                offset: spec.offset,
-                needed: bytes.min(u64::MAX as u128) as u64,
-                available: available as u64,
-            });
-        }
-        if available > bytes {
-            return Err(Error::Format {
-                format: "raw",
-                path: path.to_path_buf(),
-                offset: spec.offset + bytes as u64,
-                reason: format!(
-                    "{} bytes beyond shape {} of {}: wrong shape, type or offset?",
-                    available - bytes,
-                    Shape(&spec.shape),
-                    spec.dtype
-                ),
-            });
-        }
+        check_length(path, spec, bytes, len)?;
         file.seek(SeekFrom::Start(spec.offset)).map_err(|e| Error::io(path, e))?;
         let info =
             super::StreamInfo { path: path.to_path_buf(), format: "raw", frames, frame_size: size, dtype: spec.dtype };

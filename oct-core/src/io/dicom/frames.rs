@@ -10,7 +10,7 @@ use ndarray::{Array2, Array3, Axis};
 
 use super::{
     CatheterCentre, DicomKind, DicomMeta, DicomParams, Header, IvoctSteps, Resampler, SampleFormat, Sampler,
-    format_err, int, read_with, text,
+    body_offset, format_err, int, read_with, text,
 };
 use crate::io::{DType, FrameReader, StreamInfo, open_regular, reader};
 use crate::{Error, NonFinitePolicy, PolarFrame, Result};
@@ -103,18 +103,7 @@ impl DicomReader {
         let (mut file, file_len) = open_regular(path)?;
         let mut pre = [0u8; 132];
         let got = read_up_to(&mut file, &mut pre).map_err(|e| Error::io(path, e))?;
-        let body = if got >= 132 && &pre[128..132] == b"DICM" {
-            128
-        } else if got >= 4 && &pre[..4] == b"DICM" {
-            0
-        } else {
-            return Err(Error::Format {
-                format: "DICOM",
-                path: path.to_path_buf(),
-                offset: 128,
-                reason: "no \"DICM\" marker at byte 128 (or 0): not a DICOM Part 10 file".into(),
-            });
-        };
+        let body = body_offset(path, &pre[..got])? as u64;
         file.seek(SeekFrom::Start(body)).map_err(|e| Error::io(path, e))?;
         let mut head_reader = BufReader::new(&mut file).take(opts.limits.max_bytes);
         let obj = OpenFileOptions::new()

@@ -420,22 +420,28 @@ impl DicomImage {
 
 /// Parses a DICOM file held in memory (with or without the 128-byte preamble).
 fn parse(path: &Path, bytes: &[u8]) -> Result<DefaultDicomObject> {
-    let body = if bytes.len() >= 132 && &bytes[128..132] == b"DICM" {
-        &bytes[128..]
-    } else if bytes.starts_with(b"DICM") {
-        bytes
-    } else {
-        return Err(Error::Format {
-            format: "DICOM",
-            path: path.to_path_buf(),
-            offset: 128,
-            reason: "no \"DICM\" marker at byte 128 (or 0): not a DICOM Part 10 file".into(),
-        });
-    };
+    let body = &bytes[body_offset(path, bytes)?..];
     OpenFileOptions::new()
         .read_preamble(ReadPreamble::Never)
         .from_reader(body)
         .map_err(|e| format_err(path, format!("cannot parse: {e}")))
+}
+
+/// Where the file meta group starts: after the 128-byte preamble and its `DICM` marker
+/// (or at 0 for a file that starts with the marker), from the file's first bytes.
+pub(super) fn body_offset(path: &Path, head: &[u8]) -> Result<usize> {
+    if head.len() >= 132 && &head[128..132] == b"DICM" {
+        Ok(128)
+    } else if head.starts_with(b"DICM") {
+        Ok(0)
+    } else {
+        Err(Error::Format {
+            format: "DICOM",
+            path: path.to_path_buf(),
+            offset: 128,
+            reason: "no \"DICM\" marker at byte 128 (or 0): not a DICOM Part 10 file".into(),
+        })
+    }
 }
 
 pub(super) fn text(obj: &InMemDicomObject, tag: dicom_object::Tag) -> Option<String> {
