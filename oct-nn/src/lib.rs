@@ -17,6 +17,8 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod device;
+
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer};
