@@ -302,6 +302,13 @@ impl FrameStream {
         Ok(Self { data })
     }
 
+    /// A stream of frames that were each checked already (a frame reader's, stacked), in
+    /// standard layout: no second scan.
+    pub(crate) fn from_checked_frames(data: Array3<f32>) -> Self {
+        debug_assert!(data.is_standard_layout() && !data.is_empty());
+        Self { data }
+    }
+
     /// Stacks frames of equal shape into a stream.
     pub fn from_frames(frames: &[PolarFrame]) -> Result<Self> {
         let first = frames.first().ok_or(Error::Empty { what: "frame list", shape: vec![0] })?;

@@ -153,7 +153,8 @@ pub fn collect(mut reader: Box<dyn FrameReader>, limits: ReadLimits) -> Result<c
         })?;
         slot.assign(&f.view());
     }
-    crate::FrameStream::new(data).map_err(|e| Error::InFile { path: info.path.clone(), source: Box::new(e) })
+    // Every frame was checked as it was read.
+    Ok(crate::FrameStream::from_checked_frames(data))
 }
 
 /// Checks a decoded frame as every [`PolarFrame`] is, naming the file and putting the

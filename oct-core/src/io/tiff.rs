@@ -209,10 +209,6 @@ fn check_byte_counts(
     }
     let bits = dec.find_tag_unsigned_vec::<u64>(Tag::BitsPerSample).map_err(err)?.unwrap_or_else(|| vec![1]);
     let need = page_elems * u128::from(bits.first().copied().unwrap_or(1)).div_ceil(8);
-    let counts = match dec.find_tag_unsigned_vec::<u64>(Tag::StripByteCounts).map_err(err)? {
-        Some(c) => c,
-        None => dec.find_tag_unsigned_vec::<u64>(Tag::TileByteCounts).map_err(err)?.unwrap_or_default(),
-    };
     let have: u128 = counts.iter().map(|&c| u128::from(c)).sum();
     if have < need {
         return Err(fmt_err(
