@@ -29,6 +29,7 @@ use oct_acenet::eval::{EvalColumns, evaluate_encoder as evaluate, markdown_table
 use oct_acenet::metrics::PRESENCE_THRESHOLD;
 use oct_acenet::{AceNetEncoder, IvusPathSearchEncoder, PathSearchEncoder, PathSearchParams, SurfaceEncoder};
 use oct_core::io::WriteMode;
+use oct_core::params::in_range;
 
 /// First seed of the test frames.
 const TEST_SEED: u64 = 9 << 56;
@@ -37,7 +38,8 @@ const TEST_SEED: u64 = 9 << 56;
 #[command(about = "Evaluate ACE-Net and the classical baselines on held-out generated frames")]
 struct Args {
     /// Test frames per modality.
-    #[arg(long, default_value_t = 48)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 48)]
     frames: usize,
     /// OCT model folder (default: the shipped model).
     #[arg(long)]
@@ -82,7 +84,8 @@ struct Args {
     #[arg(long)]
     classical_only: bool,
     /// Corridor (px) of the `guided:` models.
-    #[arg(long, default_value_t = 16)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 16)]
     corridor: usize,
     /// Print every frame's agreement in `--styles` (stderr).
     #[arg(long)]

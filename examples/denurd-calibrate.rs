@@ -30,6 +30,7 @@ use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
 use ndarray::Array2;
 use oct_core::NonFinitePolicy;
 use oct_core::io::{self, WriteMode};
+use oct_core::params::in_range;
 use oct_denurd::Pullback;
 use oct_denurd::reference::{Calibration, ReferenceStack, RulerModel};
 
@@ -40,29 +41,36 @@ struct Args {
     #[arg(long)]
     input: PathBuf,
     /// Pitch of the ruler's marks (mm).
-    #[arg(long)]
+    /// [range: 0.01 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.01, 100.0))]
     pitch: f64,
     /// Output folder for the calibrated stack.
     #[arg(long)]
     out: PathBuf,
     /// Pullback speed of the recording (mm/s).
-    #[arg(long)]
+    /// [range: 0.001 to 200]
+    #[arg(long, value_parser = in_range::<f64>(0.001, 200.0))]
     pullback_speed: f64,
     /// Frame rate of the recording (Hz).
-    #[arg(long)]
+    /// [range: 0.1 to 100000]
+    #[arg(long, value_parser = in_range::<f64>(0.1, 100000.0))]
     frame_rate: f64,
     /// Lens position of the first entry (mm).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -1000 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(-1000.0, 1000.0), default_value_t = 0.0)]
     start: f64,
     /// Direction of the ruler's normal (degrees), if known: fixes the stack's absolute
     /// orientation (default: rotations centred on zero).
-    #[arg(long)]
+    /// [range: -360 to 360]
+    #[arg(long, value_parser = in_range::<f64>(-360.0, 360.0))]
     normal_deg: Option<f64>,
     /// First depth sample to look for the ruler in (default: just below the sheath).
-    #[arg(long)]
+    /// [range: 0 to 16384]
+    #[arg(long, value_parser = in_range::<usize>(0, 16384))]
     min_depth: Option<usize>,
     /// Least share of entries whose own ruler must calibrate them.
-    #[arg(long, default_value_t = 0.8)]
+    /// [range: 0 to 1]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 1.0), default_value_t = 0.8)]
     min_quality: f64,
     /// Replace an existing stack in --out.
     #[arg(long)]

@@ -20,6 +20,7 @@ use std::time::Instant;
 use clap::Parser;
 use oct_core::display::DisplayMap;
 use oct_core::io::{WriteMode, png};
+use oct_core::params::in_range;
 use oct_denurd::FusionParams;
 use oct_denurd::eval::lockstep;
 use oct_denurd::eval::videos::{CatheterRun, EvalVideo};
@@ -50,13 +51,16 @@ enum Source {
 #[command(about = "Evaluate the classical NURD stabiliser on semi-synthetic videos")]
 struct Args {
     /// Frames per video (the thesis: 501).
-    #[arg(long, default_value_t = 501)]
+    /// [range: 2 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(2, 100000), default_value_t = 501)]
     frames: usize,
     /// A-lines per frame.
-    #[arg(long, default_value_t = 832)]
+    /// [range: 8 to 16384]
+    #[arg(long, value_parser = in_range::<usize>(8, 16384), default_value_t = 832)]
     alines: usize,
     /// Depth samples.
-    #[arg(long, default_value_t = 512)]
+    /// [range: 8 to 16384]
+    #[arg(long, value_parser = in_range::<usize>(8, 16384), default_value_t = 512)]
     depth: usize,
     /// Scene types, comma-separated: vascular, airway, digestive, tube, colon.
     #[arg(long, value_delimiter = ',', default_value = "vascular,airway,digestive,tube,colon")]
@@ -94,11 +98,13 @@ struct Args {
     #[arg(long, value_delimiter = ',', default_value = "2:strong,5:strong,2:periodic")]
     internal_runs: Vec<CatheterRun>,
     /// Internal pullbacks: length along the sheath over which its texture changes (mm).
-    #[arg(long, default_value_t = 1.5)]
+    /// [range: 0.01 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.01, 1000.0), default_value_t = 1.5)]
     sheath_texture_mm: f64,
     /// Shift every frame in depth by a drift growing linearly to this many samples at the
     /// last frame (an optical path length drift), applied to any source.
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -1000 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(-1000.0, 1000.0), default_value_t = 0.0)]
     depth_drift: f64,
 }
 

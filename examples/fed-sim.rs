@@ -23,6 +23,7 @@ use oct_acenet::federated::simulation::{
     Report, RoundProgress, RoundRecord, RunResult, SimulationParams, header, mean_dice, simulate, sites_from_list,
 };
 use oct_acenet::federated::{SiteSpec, Strategy, Weights};
+use oct_core::params::in_range;
 
 #[derive(Parser, Debug)]
 #[command(about = "Simulated federated training of ACE-Net across OCT and IVUS sites")]
@@ -31,32 +32,39 @@ struct Args {
     #[arg(long, default_value = "oct,ivus")]
     sites: String,
     /// Federated rounds.
-    #[arg(long, default_value_t = 40)]
+    /// [range: 1 to 10000]
+    #[arg(long, value_parser = in_range::<usize>(1, 10000), default_value_t = 40)]
     rounds: usize,
     /// Local epochs per round (passes over a site's private training set).
-    #[arg(long, default_value_t = 1)]
+    /// [range: 1 to 1000]
+    #[arg(long, value_parser = in_range::<usize>(1, 1000), default_value_t = 1)]
     local_epochs: usize,
     /// `fedavg`, `partial`, `local-only` (comma-separated), or `all` (the three).
     #[arg(long, default_value = "all")]
     strategy: String,
     /// FedAvg pre-training rounds before PartialFed (strategy `partial`).
-    #[arg(long, default_value_t = 8)]
+    /// [range: 0 to 10000]
+    #[arg(long, value_parser = in_range::<usize>(0, 10000), default_value_t = 8)]
     pretrain_rounds: usize,
     /// Rounds in ACE-Net's early stage (lr 1e-3), in every strategy; fine-tuning after.
-    #[arg(long, default_value_t = 24)]
+    /// [range: 0 to 10000]
+    #[arg(long, value_parser = in_range::<usize>(0, 10000), default_value_t = 24)]
     early_rounds: usize,
     /// PartialFed averages the BatchNorm running statistics of the shared part too (the
     /// thesis' PartialFed-fix to the letter); by default they stay local like the backbone.
     #[arg(long)]
     share_bn_stats: bool,
     /// Private training samples per site.
-    #[arg(long, default_value_t = 96)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 96)]
     train_size: usize,
     /// Private test samples per site.
-    #[arg(long, default_value_t = 24)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 24)]
     test_size: usize,
     /// Batch size of local training.
-    #[arg(long, default_value_t = 8)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 8)]
     batch: usize,
     /// Seed of the data, the initial model and the augmentation.
     #[arg(long, default_value_t = 1)]

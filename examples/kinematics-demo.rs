@@ -14,6 +14,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use common::plot::{Axes, BLACK, CYCLE, Canvas, GREY, WHITE};
+use oct_core::params::in_range;
 use oct_robot_kinematics::contact::{ContactParams, SOFT_PHANTOM_MODULUS, STIFF_PHANTOM_MODULUS};
 use oct_robot_kinematics::ik::IkParams;
 use oct_robot_kinematics::serial::joint;
@@ -23,19 +24,24 @@ use oct_robot_kinematics::{ArmMount, ArmParams, AxialDrive, ContinuumModel, Endo
 #[command(about = "Continuum kinematics of the endoscope and its compliant OCT arm")]
 struct Args {
     /// OCT arm bending beta_a (degrees).
-    #[arg(long, default_value_t = 39.0)]
+    /// [range: -180 to 180]
+    #[arg(long, value_parser = in_range::<f64>(-180.0, 180.0), default_value_t = 39.0)]
     beta_a_deg: f64,
     /// Main endoscope bending beta_e (degrees).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -180 to 180]
+    #[arg(long, value_parser = in_range::<f64>(-180.0, 180.0), default_value_t = 0.0)]
     beta_e_deg: f64,
     /// Bending plane of the endoscope eta_e (degrees).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -180 to 180]
+    #[arg(long, value_parser = in_range::<f64>(-180.0, 180.0), default_value_t = 0.0)]
     eta_e_deg: f64,
     /// Arm translation t_k (mm).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -1000 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(-1000.0, 1000.0), default_value_t = 0.0)]
     translation_mm: f64,
     /// Contact force on the probe tip (mN).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -1000 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(-1000.0, 1000.0), default_value_t = 0.0)]
     force_mn: f64,
     /// How the arm sits on the endoscope: `channel` (physical) or `thesis` (eq. as printed).
     #[arg(long, default_value = "channel")]
@@ -66,6 +72,26 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     q[joint::ETA_E] = args.eta_e_deg.to_radians();
     q[joint::BETA_A] = args.beta_a_deg.to_radians();
     q[joint::T_K] = args.translation_mm * 1e-3;
+    // A configuration outside the joints' limits is refused, naming the option: the model's
+    // pose there is an extrapolation the robot cannot reach.
+    let given = [
+        ("--beta-e-deg", joint::BETA_E, args.beta_e_deg, "degrees", 180.0 / std::f64::consts::PI),
+        ("--eta-e-deg", joint::ETA_E, args.eta_e_deg, "degrees", 180.0 / std::f64::consts::PI),
+        ("--beta-a-deg", joint::BETA_A, args.beta_a_deg, "degrees", 180.0 / std::f64::consts::PI),
+        ("--translation-mm", joint::T_K, args.translation_mm, "mm", 1e3),
+    ];
+    for (flag, k, v, unit, scale) in given {
+        let j = &r.joints()[k];
+        if !j.contains(q[k]) {
+            return Err(format!(
+                "{flag} {v}: outside the {} joint's limits, {:.1} to {:.1} {unit}",
+                j.name,
+                j.min * scale,
+                j.max * scale
+            )
+            .into());
+        }
+    }
     println!("STRAS-like endoscope + OCT arm ({} mount), tip force {:.1} mN", args.mount, args.force_mn);
     println!("joints:");
     for (v, j) in q.iter().zip(r.joints()) {

@@ -17,15 +17,18 @@ use oct_acenet::SurfaceEncoder;
 use oct_control::experiments::{self as exp, SWEEP_SPEEDS_MM_S};
 use oct_control::grid::{self, CellResult, FORCE_TARGET_MN, Grid, GridCell, VISIBLE_TARGET};
 use oct_control::{sim::Simulator, spec::ControllerSpec};
+use oct_core::params::in_range;
 
 #[derive(Parser)]
 #[command(about = "Table 4.2, Table 4.3 and fig. 4.15 of the thesis, in simulation")]
 struct Args {
     /// Frames per Table 4.2 run (650 in sec. 4.6.1).
-    #[arg(long, default_value_t = 650)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 650)]
     frames: usize,
     /// Frames per speed-sweep run (1000 in sec. 4.6.4).
-    #[arg(long, default_value_t = 1000)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 1000)]
     sweep_frames: usize,
     /// A quick smoke run (120 / 160 frames).
     #[arg(long)]
@@ -44,7 +47,8 @@ struct Args {
     #[arg(long)]
     tuning: bool,
     /// Grid: control rate (Hz), one frame of latency.
-    #[arg(long, default_value_t = 32.0)]
+    /// [range: 0.5 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.5, 1000.0), default_value_t = 32.0)]
     rate: f64,
     /// Grid: controller (`tracking`, the default law; `thesis`; `fast32`; any name of
     /// `oct_control::spec`).
@@ -54,10 +58,12 @@ struct Args {
     #[arg(long)]
     truth: bool,
     /// Grid: shortest simulated time per cell (s); every cell covers two motion cycles.
-    #[arg(long, default_value_t = 20.0)]
+    /// [range: 0.1 to 36000]
+    #[arg(long, value_parser = in_range::<f64>(0.1, 36000.0), default_value_t = 20.0)]
     min_seconds: f64,
     /// Grid: only cells up to this speed (mm/s).
-    #[arg(long)]
+    /// [range: 0 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 100.0))]
     max_speed: Option<f64>,
     /// Grid: the simulator's own loop (no NURD, no stabiliser; the reports before
     /// 2026-12-24) instead of the live pipeline, which runs by default (motor NURD,

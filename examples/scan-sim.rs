@@ -31,6 +31,7 @@ use oct_control::sim::{Drive, MAX_FRAMES, PhantomParams, SimParams, SimResult, S
 use oct_control::spec::{ControllerSpec, Override};
 use oct_control::tactile::TactileParams;
 use oct_core::io::{WriteMode, check_writable, png, write_text};
+use oct_core::params::in_range;
 
 /// `--through`: which loop runs the frames.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -64,13 +65,16 @@ struct Args {
     #[arg(long = "set", value_name = "NAME=VALUE")]
     overrides: Vec<Override>,
     /// Tissue ramp speed (mm/s).
-    #[arg(long, default_value_t = 3.6)]
+    /// [range: 0 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 100.0), default_value_t = 3.6)]
     tissue_speed: f64,
     /// Tissue motion range, peak to peak (mm).
-    #[arg(long, default_value_t = 12.0)]
+    /// [range: 0 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 100.0), default_value_t = 12.0)]
     tissue_range: f64,
     /// Tissue Young's modulus (kPa): 26.25 (softer) or 569.2 (stiffer) in the thesis.
-    #[arg(long, default_value_t = 26.25)]
+    /// [range: 1 to 10000]
+    #[arg(long, value_parser = in_range::<f64>(1.0, 10000.0), default_value_t = 26.25)]
     tissue_modulus: f64,
     /// `trapezoid` (the thesis' stage) or `sinusoid`.
     #[arg(long, default_value = "trapezoid")]
@@ -83,13 +87,16 @@ struct Args {
     drive: Drive,
     /// Control / OCT processing rate (Hz); the controller's own by default (8 in the
     /// thesis, 32 for `tracking` and `fast32`).
-    #[arg(long)]
+    /// [range: 0.5 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.5, 1000.0))]
     rate: Option<f64>,
     /// Processing latency (s); one frame at 8 Hz by default.
-    #[arg(long)]
+    /// [range: 0 to 10]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 10.0))]
     latency: Option<f64>,
     /// Frames (at the control rate).
-    #[arg(long, default_value_t = 650)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 650)]
     frames: usize,
     /// Seed of speckle and noise.
     #[arg(long, default_value_t = 1)]

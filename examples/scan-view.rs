@@ -20,6 +20,7 @@ use oct_core::display::{DisplayMap, Window};
 use oct_core::enface::{Projection, project_frame};
 use oct_core::io::{self, WriteMode, npy, png};
 use oct_core::metrics::{StackStdStream, enface_drift};
+use oct_core::params::in_range;
 use oct_core::{ScanConverter, ScanGeometry, WarpVector, warp};
 
 #[derive(Parser, Debug)]
@@ -37,8 +38,9 @@ struct Args {
     /// Depth band for en-face and metrics, `START:END` (default: last three quarters).
     #[arg(long)]
     band: Option<String>,
-    /// Cartesian output size.
-    #[arg(long, default_value_t = 1024)]
+    /// Cartesian picture side (pixels); the largest picture, 4096 x 4096, takes about a second.
+    /// [range: 16 to 4096]
+    #[arg(long, value_parser = in_range::<usize>(16, 4096), default_value_t = 1024)]
     size: usize,
     /// Replace existing pictures in `--out`.
     #[arg(long)]
@@ -74,6 +76,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let n = reader.info().frames;
     let (h, w) = reader.info().frame_size;
     println!("input    {} ({n} frames x {h} A-lines x {w} depth, {dtype})", input.display());
+    if h < 8 || w < 8 {
+        return Err(format!(
+            "--input {}: frames of {h} x {w} (A-lines x depth); at least 8 x 8 are needed",
+            input.display()
+        )
+        .into());
+    }
     let band = match &args.band {
         Some(b) => {
             let (a, c) = b.split_once(':').ok_or_else(|| format!("--band {b:?}: expected START:END depth samples"))?;
@@ -92,7 +101,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     let truth = match truth.filter(|p| p.exists()) {
         Some(tp) => {
-            let t = npy::read_f32(&tp, 2)?;
+            let t = npy::read_f32(&tp, 2).map_err(|e| format!("--truth: {e}"))?;
             if t.shape() != [n, h] {
                 return Err(format!("truth {} has shape {:?}, expected [{n}, {h}]", tp.display(), t.shape()).into());
             }
@@ -102,7 +111,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     };
     let out = match args.out {
         Some(d) => {
-            std::fs::create_dir_all(&d)?;
+            std::fs::create_dir_all(&d).map_err(|e| format!("--out {}: {e}", d.display()))?;
             d
         }
         None => oct_core::io::fresh_dir("scan-view-out")?,

@@ -35,6 +35,7 @@ use oct_acenet::labelme::PolarLabels;
 use oct_acenet::learned::{CONFIG_FILE, WEIGHTS_FILE};
 use oct_acenet::train::{TrainParams, Trainer};
 use oct_acenet::{Ablation, AceNetConfig, ModelSpec};
+use oct_core::params::in_range;
 
 #[derive(Parser, Debug)]
 #[command(about = "Train ACE-Net on generated OCT or IVUS scenes")]
@@ -66,28 +67,35 @@ struct Args {
     #[arg(long)]
     out: PathBuf,
     /// Training time budget in minutes (both stages together).
-    #[arg(long, default_value_t = 30.0)]
+    /// [range: 0.01 to 100000]
+    #[arg(long, value_parser = in_range::<f64>(0.01, 100000.0), default_value_t = 30.0)]
     minutes: f64,
     /// Seed of the training stream and of the initialisation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Batch size.
-    #[arg(long, default_value_t = 8)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 8)]
     batch: usize,
     /// Fraction of the budget spent in the early stage (default 0.6, or 0 with `--init`).
-    #[arg(long)]
+    /// [range: 0 to 1]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 1.0))]
     stage1: Option<f64>,
     /// Adam learning rate of the early stage.
-    #[arg(long, default_value_t = TrainParams::default().lr_stage1)]
+    /// [range: 0.00000001 to 1]
+    #[arg(long, value_parser = in_range::<f64>(0.00000001, 1.0), default_value_t = TrainParams::default().lr_stage1)]
     lr_stage1: f64,
     /// Adam learning rate of the fine-tuning stage.
-    #[arg(long, default_value_t = TrainParams::default().lr_stage2)]
+    /// [range: 0.00000001 to 1]
+    #[arg(long, value_parser = in_range::<f64>(0.00000001, 1.0), default_value_t = TrainParams::default().lr_stage2)]
     lr_stage2: f64,
     /// Steps between validations and checkpoints.
-    #[arg(long, default_value_t = 100)]
+    /// [range: 1 to 1000000]
+    #[arg(long, value_parser = in_range::<usize>(1, 1000000), default_value_t = 100)]
     val_every: usize,
     /// Validation frames.
-    #[arg(long, default_value_t = 32)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 32)]
     val_frames: usize,
     /// Continue from the checkpoint in `--out` (the budget counts from the checkpoint's time).
     #[arg(long)]
@@ -130,7 +138,8 @@ struct Args {
     #[arg(long, default_value = "classical", requires = "unlabelled")]
     teacher: ModelSpec,
     /// Lowest teacher quality a frame of `--unlabelled` is trained on.
-    #[arg(long, default_value_t = 0.7, requires = "unlabelled")]
+    /// [range: 0 to 1]
+    #[arg(long, value_parser = in_range::<f32>(0.0, 1.0), default_value_t = 0.7, requires = "unlabelled")]
     min_quality: f32,
 }
 

@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Parser;
 use common::plot::{Axes, Canvas, WHITE};
+use oct_core::params::in_range;
 use oct_core::synth::catheter::Style;
 use oct_denurd::cnn::fit::{BranchTrainer, Budget, FitEvent, FitParams, Manifest, Record, Start};
 use oct_denurd::cnn::train::{Branch, ClipSource};
@@ -39,7 +40,8 @@ struct Args {
     #[arg(long)]
     out: PathBuf,
     /// Training budget in minutes (total, including a resumed run's time).
-    #[arg(long, default_value_t = 55.0)]
+    /// [range: 0.01 to 100000]
+    #[arg(long, value_parser = in_range::<f64>(0.01, 100000.0), default_value_t = 55.0)]
     minutes: f64,
     /// Seed (network initialisation and training stream).
     #[arg(long, default_value_t = 1)]
@@ -48,13 +50,16 @@ struct Args {
     #[arg(long)]
     resume: bool,
     /// Validation clips (4 pairs each).
-    #[arg(long, default_value_t = 16)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<u64>(1, 100000), default_value_t = 16)]
     val_clips: u64,
     /// Seconds between validations and checkpoints.
-    #[arg(long, default_value_t = 90.0)]
+    /// [range: 1 to 86400]
+    #[arg(long, value_parser = in_range::<f64>(1.0, 86400.0), default_value_t = 90.0)]
     val_every: f64,
     /// Clips of the small fixed data set (SDS stage).
-    #[arg(long, default_value_t = 8)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<u64>(1, 100000), default_value_t = 8)]
     sds_clips: u64,
     /// Where clips come from: generator (the 2-D warp generator), catheter (the catheter
     /// simulator) or mixed (every other clip from each). Validation uses the same source.
@@ -69,7 +74,8 @@ struct Args {
     #[arg(long)]
     init: Option<PathBuf>,
     /// Multiplies every stage's learning rate (e.g. 0.3 when fine-tuning with --init).
-    #[arg(long, default_value_t = 1.0)]
+    /// [range: 0.000001 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.000001, 1000.0), default_value_t = 1.0)]
     lr_scale: f64,
 }
 

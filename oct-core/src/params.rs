@@ -15,7 +15,9 @@
 //! # Ok::<(), oct_core::Error>(())
 //! ```
 
+use std::fmt::Display;
 use std::ops::Deref;
+use std::str::FromStr;
 
 /// Settings whose values can be checked: the rules of one `*Params` struct.
 ///
@@ -76,6 +78,34 @@ impl<P: serde::Serialize> serde::Serialize for Checked<P> {
     }
 }
 
+/// A parser of numbers in the closed range `lo ..= hi`, for a number typed as text: a
+/// command-line option (clap's `value_parser`), a `NAME=VALUE` setting.
+///
+/// NaN, infinities and values outside the range are refused, as is text that is not a
+/// number of type `T`; the message states the range, and clap prints it after the
+/// option's name (`invalid value 'nan' for '--rate <HZ>': nan is outside 0.5 to 1000`).
+/// The workspace's programs state the same range in each option's help as
+/// `[range: LO to HI]`, and a test checks that help and parser agree.
+///
+/// ```
+/// let hz = oct_core::params::in_range(0.5_f64, 1000.0);
+/// assert_eq!(hz("32"), Ok(32.0));
+/// assert!(hz("0").unwrap_err().contains("0.5 to 1000"));
+/// assert!(hz("nan").is_err() && hz("inf").is_err() && hz("1e308").is_err());
+/// let frames = oct_core::params::in_range(1_usize, 100_000);
+/// assert!(frames("-1").unwrap_err().contains("1 to 100000"));
+/// ```
+pub fn in_range<T>(lo: T, hi: T) -> impl Fn(&str) -> Result<T, String> + Clone + Send + Sync + 'static
+where
+    T: FromStr + PartialOrd + Display + Copy + Send + Sync + 'static,
+{
+    move |text: &str| {
+        let v: T = text.trim().parse().map_err(|_| format!("`{text}` is not a number from {lo} to {hi}"))?;
+        // NaN fails both comparisons.
+        if v >= lo && v <= hi { Ok(v) } else { Err(format!("{} is outside {lo} to {hi}", text.trim())) }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -89,6 +119,23 @@ mod tests {
         type Error = String;
         fn check_values(&self) -> Result<(), String> {
             if self.k > 0.0 { Ok(()) } else { Err(format!("k = {} must be > 0", self.k)) }
+        }
+    }
+
+    #[test]
+    fn ranges_refuse_nan_infinities_and_the_outside() {
+        let f = in_range(-1.0_f64, 2.5);
+        for ok in ["-1", "2.5", "0", " 1e-3 "] {
+            assert!(f(ok).is_ok(), "{ok}");
+        }
+        for bad in ["nan", "NaN", "inf", "-inf", "1e308", "-1.0000001", "2.6", "", "x", "1,5"] {
+            assert!(f(bad).is_err(), "{bad}");
+        }
+        assert_eq!(f("3"), Err("3 is outside -1 to 2.5".to_string()));
+        let n = in_range(1_u32, 10);
+        assert_eq!(n("10"), Ok(10));
+        for bad in ["0", "11", "-1", "1.5", "1e3", "nan"] {
+            assert!(n(bad).is_err(), "{bad}");
         }
     }
 

@@ -28,6 +28,7 @@ use oct_acenet::AceNetConfig;
 use oct_acenet::data::{SHARED_OBJECTS, Task};
 use oct_acenet::federated::{NewSite, Part, Partition, SiteStore, Update, UpdateRecord, Weights, aggregate};
 use oct_acenet::train::Stage;
+use oct_core::params::in_range;
 
 #[derive(Parser, Debug)]
 #[command(about = "Rust trainer and aggregator behind the Flower app of federated ACE-Net")]
@@ -56,6 +57,7 @@ enum Cmd {
         /// Tiny network (64 x 128), for integration tests.
         #[arg(long)]
         tiny: bool,
+        /// Seed of the initial weights.
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
@@ -75,16 +77,24 @@ enum Cmd {
         /// Where the returned weights go (must not exist).
         #[arg(long)]
         out: PathBuf,
-        #[arg(long, default_value_t = 1)]
+        /// Passes over the site's private training set this round.
+        /// [range: 1 to 1000]
+        #[arg(long, value_parser = in_range::<usize>(1, MAX_LOCAL_EPOCHS), default_value_t = 1)]
         local_epochs: usize,
         /// `early` or `fine-tune`; by default early for `--part all`, fine-tune for `shared`.
         #[arg(long)]
         stage: Option<String>,
-        #[arg(long, default_value_t = 96)]
+        /// Generated training samples of the site (without `--data`).
+        /// [range: 1 to 20000]
+        #[arg(long, value_parser = in_range::<usize>(1, MAX_GENERATED_SAMPLES), default_value_t = 96)]
         train_size: usize,
-        #[arg(long, default_value_t = 24)]
+        /// Generated test samples of the site (without `--data`).
+        /// [range: 1 to 20000]
+        #[arg(long, value_parser = in_range::<usize>(1, MAX_GENERATED_SAMPLES), default_value_t = 24)]
         test_size: usize,
-        #[arg(long, default_value_t = 8)]
+        /// Batch size of local training.
+        /// [range: 1 to 1024]
+        #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 8)]
         batch: usize,
         /// Seed of the site's data.
         #[arg(long, default_value_t = 1)]
@@ -137,7 +147,9 @@ enum Cmd {
     Compare {
         a: PathBuf,
         b: PathBuf,
-        #[arg(long, default_value_t = 0.0)]
+        /// Largest accepted absolute difference.
+        /// [range: 0 to 1e30]
+        #[arg(long, value_parser = in_range::<f32>(0.0, 1e30), default_value_t = 0.0)]
         tolerance: f32,
         /// Compare only the tensors of this part (`all`, `shared`, `local`).
         #[arg(long, default_value = "all")]
@@ -234,7 +246,8 @@ fn real_main() -> Res<()> {
             let new = NewSite { task, data: data.clone(), tiny, train_size, test_size, batch, seed };
             let store = SiteStore::new(&site_dir);
             let (mut site, batch) = store.open(&global, part, &new, &device())?;
-            site.load_global(&global, part, &partition)?;
+            site.load_global(&global, part, &partition)
+                .map_err(|e| format!("--received {}: {e}", received.display()))?;
             if let Some(log) = &log {
                 site.weights()?.save_dir(log.join("start"), true)?;
             }
@@ -279,7 +292,8 @@ fn real_main() -> Res<()> {
             let global = Weights::load_dir(&received)?;
             let new = NewSite { task: None, data: None, tiny: false, train_size: 1, test_size: 1, batch: 1, seed: 1 };
             let (mut site, _) = SiteStore::new(&site_dir).open(&global, Part::Shared, &new, &device())?;
-            site.load_global(&global, part, &partition)?;
+            site.load_global(&global, part, &partition)
+                .map_err(|e| format!("--received {}: {e}", received.display()))?;
             let scores = site.evaluate(site.test_set())?;
             let n = scores.len().max(1) as f64;
             let mut m = serde_json::Map::new();

@@ -13,7 +13,7 @@ use std::process::{Command, Output};
 
 use oct_test_support::assert_refused;
 
-fn example(name: &str) -> PathBuf {
+pub(crate) fn example(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let profile_dir = exe.parent().and_then(Path::parent).unwrap();
     let p = profile_dir.join("examples").join(name);
@@ -50,7 +50,7 @@ fn zero_intervals_are_refused_before_any_output() {
     let d = tempfile::tempdir().unwrap();
     assert_refused(
         &run("train-acenet", &["--task", "oct", "--val-every", "0", "--minutes", "1", "--out", &s(&d, "train")]),
-        &["--val-every 0"],
+        &["--val-every", "0 is outside 1 to"],
     );
     assert!(!d.path().join("train").exists(), "refused before creating its output");
 }

@@ -6,4 +6,5 @@
 mod architecture_doc;
 mod fuzz_corpus;
 mod hostile_cli;
+mod options;
 mod python_fixtures;

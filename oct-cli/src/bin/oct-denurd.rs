@@ -39,6 +39,7 @@ use oct_core::display::{DisplayMap, rgb_frames};
 use oct_core::enface::{Projection, project_frame};
 use oct_core::io::{self, StreamParams, WriteMode, npy, png};
 use oct_core::metrics::{FrameChange, warp_mse};
+use oct_core::params::in_range;
 use oct_denurd::cnn::{CnnRotationEstimator, CnnWarpEstimator};
 use oct_denurd::{
     ConsensusRotation, CorrelationMatrix, CorrelationParams, FusionParams, GateMode, GraphSearch, Reference,
@@ -92,16 +93,20 @@ struct Args {
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Proportional fusion gain.
-    #[arg(long, default_value_t = 0.85)]
+    /// [range: 0 to 1]
+    #[arg(long, value_parser = in_range::<f32>(0.0, 1.0), default_value_t = 0.85)]
     kp: f32,
     /// Integral fusion gain.
-    #[arg(long, default_value_t = 1e-4)]
+    /// [range: 0 to 1]
+    #[arg(long, value_parser = in_range::<f32>(0.0, 1.0), default_value_t = 1e-4)]
     ki: f32,
     /// Correlation window w (shifts).
-    #[arg(long, default_value_t = 64)]
+    /// [range: 1 to 4096]
+    #[arg(long, value_parser = in_range::<usize>(1, 4096), default_value_t = 64)]
     window: usize,
     /// Correlation patch h (A-lines).
-    #[arg(long, default_value_t = 3)]
+    /// [range: 1 to 64]
+    #[arg(long, value_parser = in_range::<usize>(1, 64), default_value_t = 3)]
     patch: usize,
     /// Sheath band for the rotation, START:END (the sheath FFT only; default: searched).
     #[arg(long)]
@@ -115,20 +120,24 @@ struct Args {
     #[arg(long)]
     thesis: bool,
     /// Use frame N of the input as the reference (default: the first frame).
-    #[arg(long)]
+    /// [range: 0 to 100000000]
+    #[arg(long, value_parser = in_range::<usize>(0, 100000000))]
     reference: Option<usize>,
     /// Internal pullback: a reference stack calibrated by `denurd-calibrate`; frame `k` is
     /// compared with the entry at lens position `--start + k * --pullback-speed / --frame-rate`.
     #[arg(long, conflicts_with = "reference")]
     reference_stack: Option<PathBuf>,
     /// With --reference-stack: pullback speed (mm/s).
-    #[arg(long, requires = "reference_stack")]
+    /// [range: 0.001 to 200]
+    #[arg(long, value_parser = in_range::<f64>(0.001, 200.0), requires = "reference_stack")]
     pullback_speed: Option<f64>,
     /// With --reference-stack: frame rate (Hz).
-    #[arg(long, requires = "reference_stack")]
+    /// [range: 0.1 to 100000]
+    #[arg(long, value_parser = in_range::<f64>(0.1, 100000.0), requires = "reference_stack")]
     frame_rate: Option<f64>,
     /// With --reference-stack: lens position of frame 0 (mm).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: -1000 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(-1000.0, 1000.0), default_value_t = 0.0)]
     start: f64,
     /// With --reference-stack: blend the two entries around the lens position instead of
     /// taking the nearest.
@@ -138,7 +147,8 @@ struct Args {
     #[arg(long)]
     report: Option<PathBuf>,
     /// Frame shown in the report's correlation matrix (default: the middle one).
-    #[arg(long)]
+    /// [range: 1 to 100000000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000000))]
     report_frame: Option<usize>,
     /// Print per-frame median timings as one JSON line.
     #[arg(long)]
@@ -372,6 +382,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     // the outputs and builds the report, so reading and writing overlap the correction.
     // The channels hold a few frames each: memory stays a few frames.
     let name = input.display().to_string();
+    let shown = name.clone();
     let mut sink = Sink { out, warp_out, drift_in: FrameChange::default(), drift_out: FrameChange::default(), report };
     let sink = std::thread::scope(|scope| -> Result<Sink, Box<dyn std::error::Error>> {
         let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel::<oct_core::Result<Array2<f32>>>(4);
@@ -415,7 +426,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             let out_k = match stab.push(raw.view()) {
                 Ok(o) => o,
                 Err(e) => {
-                    failed = Some(e.into());
+                    // The stabiliser's refusals concern this file's frames: name it.
+                    failed = Some(format!("--input {shown}: {e}").into());
                     break;
                 }
             };

@@ -19,6 +19,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use oct_control::sim::{Drive, Motion, PhantomParams, SimParams};
+use oct_core::params::in_range;
 use oct_pipeline::{sim, transport};
 
 #[derive(Parser, Debug)]
@@ -34,16 +35,20 @@ struct Args {
     #[arg(long, default_value = "arm")]
     drive: Drive,
     /// The control rate (Hz) the robot moves at between commands.
-    #[arg(long, default_value_t = 32.0)]
+    /// [range: 0.5 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.5, 1000.0), default_value_t = 32.0)]
     rate: f64,
     /// State every this many ms while no command comes.
-    #[arg(long, default_value_t = 50.0)]
+    /// [range: 1 to 60000]
+    #[arg(long, value_parser = in_range::<f64>(1.0, 60000.0), default_value_t = 50.0)]
     heartbeat_ms: f64,
     /// Hold on its own when no command has come for this many ms (the pipeline stopped).
-    #[arg(long, default_value_t = 100.0)]
+    /// [range: 1 to 600000]
+    #[arg(long, value_parser = in_range::<f64>(1.0, 600000.0), default_value_t = 100.0)]
     hold_after_ms: f64,
     /// End this many seconds after the last command.
-    #[arg(long, default_value_t = 5.0)]
+    /// [range: 0 to 86400]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 86400.0), default_value_t = 5.0)]
     idle_s: f64,
     /// Write every command applied here (JSON lines; a new file).
     #[arg(long)]

@@ -27,6 +27,7 @@ use oct_acenet::metrics::SheathTissue;
 use oct_control::TactileParams;
 use oct_control::sim::{Drive, Motion, PhantomParams, SimParams};
 use oct_control::spec::{ControllerSpec, Override};
+use oct_core::params::in_range;
 use oct_core::synth::catheter::MotorNurd;
 use oct_pipeline::{DryRun, FrameSource, Pipeline, PipelineParams, Recorder, Replay, Robot, sim, transport};
 
@@ -70,11 +71,13 @@ struct Args {
     prefix: String,
     /// With `--robot zenoh`: publish a preview of every N-th frame (`PREFIX/preview`, at most
     /// 128 x 128); 0 for none. Records and surfaces go out for every frame.
-    #[arg(long, default_value_t = 10)]
+    /// [range: 0 to 1000000]
+    #[arg(long, value_parser = in_range::<usize>(0, 1000000), default_value_t = 10)]
     preview_every: usize,
     /// With `--robot zenoh`: how long to wait for each command's acknowledgement (ms);
     /// default two frame periods at `--rate` (at least 50 ms), 250 ms without a rate.
-    #[arg(long)]
+    /// [range: 1 to 600000]
+    #[arg(long, value_parser = in_range::<f64>(1.0, 600000.0))]
     ack_timeout_ms: Option<f64>,
     /// `tracking` (the default law), `thesis`, `fast32`, `distance`, `distance-ff` or
     /// `fixed:DEG`: `oct_control::spec`.
@@ -97,10 +100,12 @@ struct Args {
     segment: Option<oct_pipeline::Segment>,
     /// Frame rate (Hz): the simulator's (default the controller's own, 32 Hz for `tracking`),
     /// or the replay's pace (default: as fast as possible, control period 1/32 s).
-    #[arg(long)]
+    /// [range: 0.5 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.5, 1000.0))]
     rate: Option<f64>,
     /// Frames (simulator: default 650; replay: at most this many).
-    #[arg(long)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000))]
     frames: Option<usize>,
     /// Write the session into this new folder (manifest, frames.jsonl, corrected.npy, surfaces.npy).
     #[arg(long)]
@@ -110,22 +115,27 @@ struct Args {
     record_raw: bool,
     /// Per-frame deadline from arrival to command (ms); default two frame periods for a
     /// paced source, none otherwise.
-    #[arg(long)]
+    /// [range: 0.1 to 600000]
+    #[arg(long, value_parser = in_range::<f64>(0.1, 600000.0))]
     deadline_ms: Option<f64>,
     /// Segmentations scoring below this are not acted on.
-    #[arg(long, default_value_t = 0.5)]
+    /// [range: 0 to 1]
+    #[arg(long, value_parser = in_range::<f32>(0.0, 1.0), default_value_t = 0.5)]
     min_quality: f32,
     /// Simulator: pace the frames at the rate in wall-clock time.
     #[arg(long)]
     realtime: bool,
     /// Simulator: tissue ramp speed (mm/s); the default is the thesis' Table 4.2 condition.
-    #[arg(long, default_value_t = 3.6)]
+    /// [range: 0 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 100.0), default_value_t = 3.6)]
     tissue_speed: f64,
     /// Simulator: tissue motion range, peak to peak (mm).
-    #[arg(long, default_value_t = 12.0)]
+    /// [range: 0 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 100.0), default_value_t = 12.0)]
     tissue_range: f64,
     /// Simulator: tissue Young's modulus (kPa).
-    #[arg(long, default_value_t = 26.25)]
+    /// [range: 1 to 10000]
+    #[arg(long, value_parser = in_range::<f64>(1.0, 10000.0), default_value_t = 26.25)]
     tissue_modulus: f64,
     /// Simulator: which bending the controller drives (`arm` or `endoscope`).
     #[arg(long, default_value = "arm")]

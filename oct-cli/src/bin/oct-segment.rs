@@ -28,6 +28,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Parser;
+use oct_core::params::in_range;
 
 #[path = "../progress.rs"]
 mod progress;
@@ -76,7 +77,8 @@ struct Args {
     #[arg(long)]
     overlay: Option<PathBuf>,
     /// Most frames to draw overlays for.
-    #[arg(long, default_value_t = 8)]
+    /// [range: 0 to 10000]
+    #[arg(long, value_parser = in_range::<usize>(0, 10000), default_value_t = 8)]
     max_overlays: usize,
     /// Replace existing output files.
     #[arg(long)]
@@ -87,13 +89,16 @@ struct Args {
     layout: Layout,
     /// A-lines of the polar frame sampled from a Cartesian PNG (its depth is half the
     /// image side).
-    #[arg(long, default_value_t = 832)]
+    /// [range: 8 to 16384]
+    #[arg(long, value_parser = in_range::<usize>(8, 16384), default_value_t = 832)]
     cartesian_alines: usize,
     /// Corridor (px) of `--model guided:M`.
-    #[arg(long, default_value_t = 16)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 16)]
     corridor: usize,
     /// Frames per forward pass.
-    #[arg(long, default_value_t = 4)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 4)]
     batch: usize,
     /// True surfaces `[n_objects, 3, n_alines]` of the first frame, to score against.
     #[arg(long)]
@@ -108,7 +113,8 @@ struct Args {
     #[arg(long)]
     labelme: Option<PathBuf>,
     /// A-lines between the points of a pre-labelled contour (`--labelme`).
-    #[arg(long, default_value_t = 4)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<usize>(1, 1024), default_value_t = 4)]
     labelme_step: usize,
 }
 

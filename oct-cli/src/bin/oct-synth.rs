@@ -31,6 +31,7 @@ use ndarray::{Array2, Array3, Axis};
 use oct_core::display::DisplayMap;
 use oct_core::enface::{Projection, project};
 use oct_core::io::{WriteMode, npy, png, tiff};
+use oct_core::params::in_range;
 use oct_core::synth::catheter::{self, CatheterParams, CatheterSim, NurdLevel, Style};
 use oct_core::synth::nurd::{NurdGenerator, VideoMode};
 use oct_core::synth::{IvusParams, IvusScene, NurdParams, OctScene};
@@ -83,13 +84,16 @@ enum OutType {
 #[command(about = "Synthetic OCT / IVUS streams with known NURD")]
 struct Args {
     /// Number of frames.
-    #[arg(long, default_value_t = 16)]
+    /// [range: 1 to 100000]
+    #[arg(long, value_parser = in_range::<usize>(1, 100000), default_value_t = 16)]
     frames: usize,
     /// A-lines per frame.
-    #[arg(long, default_value_t = 832)]
+    /// [range: 8 to 16384]
+    #[arg(long, value_parser = in_range::<usize>(8, 16384), default_value_t = 832)]
     alines: usize,
     /// Depth samples per A-line.
-    #[arg(long, default_value_t = 512)]
+    /// [range: 8 to 16384]
+    #[arg(long, value_parser = in_range::<usize>(8, 16384), default_value_t = 512)]
     depth: usize,
     /// Seed of everything random.
     #[arg(long, default_value_t = 0)]
@@ -102,7 +106,8 @@ struct Args {
     #[arg(long, value_enum, default_value_t = Kind::Oct)]
     kind: Kind,
     /// Catheter: pullback speed (mm/s).
-    #[arg(long, default_value_t = 0.0)]
+    /// [range: 0 to 200]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 200.0), default_value_t = 0.0)]
     pullback_speed: f64,
     /// Catheter: NURD of the motor.
     #[arg(long, value_enum, default_value_t = NurdArg::Mild)]
@@ -115,7 +120,8 @@ struct Args {
     #[arg(long)]
     internal_pullback: bool,
     /// Catheter, internal pullback: length along the sheath over which its texture changes (mm).
-    #[arg(long, default_value_t = 1.5)]
+    /// [range: 0.01 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.01, 1000.0), default_value_t = 1.5)]
     sheath_texture_mm: f64,
     /// Catheter: draw the sheath from this seed instead of --seed, so a ruler recording and a
     /// later scan share one catheter.
@@ -126,14 +132,17 @@ struct Args {
     #[arg(long)]
     ruler: bool,
     /// Catheter, --ruler: pitch of the marks (mm).
-    #[arg(long, default_value_t = 0.3)]
+    /// [range: 0.01 to 100]
+    #[arg(long, value_parser = in_range::<f64>(0.01, 100.0), default_value_t = 0.3)]
     ruler_pitch_mm: f64,
     /// Catheter, --ruler: distance of the plate from the probe axis (mm; default: the sheath's
     /// outer radius plus 30 % of the depth range).
-    #[arg(long)]
+    /// [range: 0 to 1000]
+    #[arg(long, value_parser = in_range::<f64>(0.0, 1000.0))]
     ruler_distance_mm: Option<f64>,
     /// Catheter, --ruler: direction of the plate's normal (degrees).
-    #[arg(long, default_value_t = 60.0)]
+    /// [range: -360 to 360]
+    #[arg(long, value_parser = in_range::<f64>(-360.0, 360.0), default_value_t = 60.0)]
     ruler_normal_deg: f64,
     /// Catheter: output warps against the true beam angles (.npy, [N, H]).
     #[arg(long)]
@@ -142,10 +151,12 @@ struct Args {
     #[arg(long)]
     contact: Option<PathBuf>,
     /// Maximum non-uniform shift m_s (A-line pixels).
-    #[arg(long, default_value_t = 20.0)]
+    /// [range: 0 to 1000]
+    #[arg(long, value_parser = in_range::<f32>(0.0, 1000.0), default_value_t = 20.0)]
     max_shift: f32,
     /// Maximum group-rotation step per frame (A-line pixels).
-    #[arg(long, default_value_t = 2.0)]
+    /// [range: 0 to 1000]
+    #[arg(long, value_parser = in_range::<f32>(0.0, 1000.0), default_value_t = 2.0)]
     max_rotation_step: f32,
     /// Output stream (.npy or .tif).
     #[arg(long)]
@@ -173,7 +184,8 @@ struct Args {
     #[arg(long)]
     overwrite: bool,
     /// Largest stream file this run may write (GiB).
-    #[arg(long, default_value_t = 64)]
+    /// [range: 1 to 1024]
+    #[arg(long, value_parser = in_range::<u64>(1, 1024), default_value_t = 64)]
     max_output_gib: u64,
 }
 

@@ -111,7 +111,10 @@ fn fed_client_refuses_untrained_updates_and_clobbering() {
             .collect()
     };
     let a = args(&["--local-epochs", "0"]);
-    assert_refused(&fed_client(&a.iter().map(String::as_str).collect::<Vec<_>>()), &["--local-epochs 0"]);
+    assert_refused(
+        &fed_client(&a.iter().map(String::as_str).collect::<Vec<_>>()),
+        &["--local-epochs", "0 is outside 1 to 1000"],
+    );
     let a = args(&["--train-size", "1000000000"]);
     assert_refused(&fed_client(&a.iter().map(String::as_str).collect::<Vec<_>>()), &["--train-size"]);
     std::fs::write(d.path().join("metrics.json"), b"precious").unwrap();
@@ -157,4 +160,18 @@ fn os_errors_name_their_path() {
         &["--site-dir"],
     );
     assert!(e.contains(&site) && !e.contains("Os {"), "{e}");
+}
+
+/// Every numeric option of every subcommand states its range in `--help` and refuses the
+/// values outside it, naming the option (`oct_test_support::check_numeric_options`).
+#[test]
+fn fed_client_numeric_options_are_ranged() {
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_fed-client"));
+    let check = oct_test_support::check_numeric_options;
+    assert_eq!(check(exe, &["init"], &["seed"], &["device", "out"]), 1);
+    let not = ["device", "site-dir", "task", "received", "part", "out", "stage", "log", "data"];
+    assert_eq!(check(exe, &["train"], &["seed"], &not), 5);
+    assert_eq!(check(exe, &["evaluate"], &[], &["device", "site-dir", "received", "part", "out"]), 0);
+    assert_eq!(check(exe, &["aggregate"], &[], &["device", "global", "part", "update", "out"]), 0);
+    assert_eq!(check(exe, &["compare"], &[], &["device", "part"]), 1);
 }
