@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::prelude::*;
-use burn::store::ModuleRecord;
 use oct_core::{FrameView, Surface, SurfaceSet};
 
 use crate::data::{Task, resample, resample_line};
@@ -86,9 +85,7 @@ impl AceNetEncoder {
     /// A model from a config and burnpack bytes compiled into the crate.
     fn embedded(cfg: &str, weights: &[u8], name: &str, device: &Device) -> Result<Self> {
         let cfg = parse_config(cfg, name)?;
-        let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(weights.to_vec()))
-            .map_err(|e| Error::model(name, e.to_string()))?;
-        Self::from_record(cfg, record, device, name)
+        Self::from_bytes(cfg, weights, device, name)
     }
 
     /// The OCT model trained for frames from other systems: the catheter simulator's
@@ -119,13 +116,16 @@ impl AceNetEncoder {
         let cfg = parse_config(&text, &cfg_path.display().to_string())?;
         let w = dir.join(WEIGHTS_FILE);
         oct_core::io::check_regular(&w, limits.max_bytes, "max_bytes").map_err(|e| Error::model(&w, e.to_string()))?;
-        let record = ModuleRecord::load(&w).map_err(|e| Error::model(&w, e.to_string()))?;
-        Self::from_record(cfg, record, device, &w.display().to_string())
+        let bytes = std::fs::read(&w).map_err(|e| Error::model(&w, e.to_string()))?;
+        Self::from_bytes(cfg, &bytes, device, &w.display().to_string())
     }
 
-    fn from_record(cfg: AceNetConfig, record: ModuleRecord, device: &Device, name: &str) -> Result<Self> {
+    /// The network `cfg` describes with the burnpack `bytes` loaded, after
+    /// `oct_nn::weights::check` (names, shapes, data types, finite values of sane size).
+    fn from_bytes(cfg: AceNetConfig, bytes: &[u8], device: &Device, name: &str) -> Result<Self> {
         let device = device.clone().inner();
-        let model = cfg.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        let model =
+            oct_nn::weights::load_into(cfg.skeleton(&device)?, bytes).map_err(|e| Error::model(name, e.to_string()))?;
         Self::new(cfg, model, &device)
     }
 

@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod device;
+pub mod weights;
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};

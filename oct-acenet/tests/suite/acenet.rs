@@ -152,7 +152,8 @@ fn bad_model_folders_give_typed_errors() {
     std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string(&other).unwrap()).unwrap();
     let msg = expect_model("mismatched");
     assert!(msg.contains(WEIGHTS_FILE), "{msg}");
-    assert!(msg.to_lowercase().contains("shape") || msg.contains("24") || msg.contains("16"), "{msg}");
+    assert!(msg.contains("tensor `") && msg.contains("the config's network"), "{msg}");
+    assert!(!msg.contains("Shape {") && msg.len() < 400, "a Debug dump, not words: {msg}");
     // Malformed and invalid configurations.
     std::fs::write(dir.join(CONFIG_FILE), "{ not json").unwrap();
     assert!(expect_model("malformed").contains("malformed"));
@@ -167,6 +168,16 @@ fn bad_model_folders_give_typed_errors() {
     expect_model("truncated");
     std::fs::write(dir.join(WEIGHTS_FILE), vec![0x5Au8; 4096]).unwrap();
     expect_model("garbage");
+    // NaN or absurd weights are refused at load, naming the tensor (not blamed later on
+    // the frames the network cannot segment).
+    for (bad, why) in [(f32::NAN, "non-finite"), (3e38, "3e38")] {
+        let mut b = good.clone();
+        let n = b.len();
+        b[n - 4..].copy_from_slice(&bad.to_le_bytes());
+        std::fs::write(dir.join(WEIGHTS_FILE), &b).unwrap();
+        let msg = expect_model("poisoned");
+        assert!(msg.contains(WEIGHTS_FILE) && msg.contains("tensor `") && msg.contains(why), "{msg}");
+    }
     std::fs::remove_file(dir.join(WEIGHTS_FILE)).unwrap();
     assert!(expect_model("missing").contains(WEIGHTS_FILE));
     std::fs::remove_dir_all(&dir).unwrap();

@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use burn::prelude::*;
-use burn::store::ModuleRecord;
 use ndarray::{Array2, ArrayView2};
 use serde::{Deserialize, Serialize};
 
@@ -49,7 +48,7 @@ fn parse_config(text: &str, name: &str) -> Result<ModelConfig> {
     serde_json::from_str(text).map_err(|e| Error::model(name, format!("config.json: {e}")))
 }
 
-pub(crate) fn read_folder(dir: &Path) -> Result<(ModelConfig, ModuleRecord, String)> {
+pub(crate) fn read_folder(dir: &Path) -> Result<(ModelConfig, Vec<u8>, String)> {
     let cfg_path = dir.join(CONFIG_FILE);
     let limits = oct_core::io::ReadLimits::default();
     let text = oct_core::io::read_text_bounded(&cfg_path, limits.max_text_bytes, "max_text_bytes")
@@ -58,15 +57,12 @@ pub(crate) fn read_folder(dir: &Path) -> Result<(ModelConfig, ModuleRecord, Stri
     let w = dir.join(WEIGHTS_FILE);
     oct_core::io::check_regular(&w, limits.max_bytes, "max_bytes")
         .map_err(|e| Error::model(w.display(), e.to_string()))?;
-    let record = ModuleRecord::load(&w).map_err(|e| Error::model(w.display(), e.to_string()))?;
-    Ok((cfg, record, w.display().to_string()))
+    let bytes = std::fs::read(&w).map_err(|e| Error::model(w.display(), e.to_string()))?;
+    Ok((cfg, bytes, w.display().to_string()))
 }
 
-fn embedded(cfg: &str, weights: &[u8], name: &str) -> Result<(ModelConfig, ModuleRecord)> {
-    let cfg = parse_config(cfg, name)?;
-    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(weights.to_vec()))
-        .map_err(|e| Error::model(name, e.to_string()))?;
-    Ok((cfg, record))
+fn embedded(cfg: &str, weights: &[u8], name: &str) -> Result<(ModelConfig, Vec<u8>)> {
+    Ok((parse_config(cfg, name)?, weights.to_vec()))
 }
 
 /// Writes `config.json` and `model.bpk` for `module` into `dir` (created if needed).
@@ -161,12 +157,13 @@ impl CnnWarpEstimator {
         Self::from_record(cfg, record, device, &name)
     }
 
-    fn from_record(cfg: ModelConfig, record: ModuleRecord, device: &Device, name: &str) -> Result<Self> {
+    fn from_record(cfg: ModelConfig, record: Vec<u8>, device: &Device, name: &str) -> Result<Self> {
         let ModelConfig::Warp(cfg) = cfg else {
             return Err(Error::model(name, "holds a branch-B (rotation) model, not a warp model"));
         };
         let device = device.clone().inner();
-        let net = cfg.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        let net = oct_nn::weights::load_into(cfg.skeleton(&device)?, &record)
+            .map_err(|e| Error::model(name, e.to_string()))?;
         Self::new(cfg, net)
     }
 
@@ -334,12 +331,13 @@ impl CnnRotationEstimator {
         Self::from_record(cfg, record, device, &name)
     }
 
-    fn from_record(cfg: ModelConfig, record: ModuleRecord, device: &Device, name: &str) -> Result<Self> {
+    fn from_record(cfg: ModelConfig, record: Vec<u8>, device: &Device, name: &str) -> Result<Self> {
         let ModelConfig::Rotation(cfg) = cfg else {
             return Err(Error::model(name, "holds a branch-A (warp) model, not a rotation model"));
         };
         let device = device.clone().inner();
-        let net = cfg.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(name, e.to_string()))?;
+        let net = oct_nn::weights::load_into(cfg.skeleton(&device)?, &record)
+            .map_err(|e| Error::model(name, e.to_string()))?;
         Self::new(cfg, net)
     }
 

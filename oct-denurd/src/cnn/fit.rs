@@ -401,11 +401,13 @@ impl BranchTrainer {
         let trainee = match &cfg {
             ModelConfig::Warp(c) => Trainee::A(
                 *c,
-                c.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(&name, e.to_string()))?,
+                oct_nn::weights::load_into(c.skeleton(&device)?, &record)
+                    .map_err(|e| Error::model(&name, e.to_string()))?,
             ),
             ModelConfig::Rotation(c) => Trainee::B(
                 *c,
-                c.skeleton(&device)?.try_load_record(record).map_err(|e| Error::model(&name, e.to_string()))?,
+                oct_nn::weights::load_into(c.skeleton(&device)?, &record)
+                    .map_err(|e| Error::model(&name, e.to_string()))?,
             ),
         };
         Ok(Self { trainee, optim: optimizer(), model: cfg, device })

@@ -218,7 +218,15 @@ fn bad_weights_give_typed_errors_naming_the_problem() {
     save_model(&ModelConfig::Warp(big), &big.init(&dev).unwrap(), &other, false).unwrap();
     std::fs::copy(good.join("config.json"), other.join("config.json")).unwrap();
     let m = msg(CnnWarpEstimator::load(&other, &dev));
-    assert!(m.contains("model.bpk"), "{m}");
+    assert!(m.contains("model.bpk") && m.contains("tensor `") && m.contains("has shape"), "{m}");
+    assert!(!m.contains("Shape {") && m.len() < 400, "a Debug dump, not words: {m}");
+    // NaN weights are refused at load, naming the tensor.
+    let mut poisoned = bytes.clone();
+    let n = poisoned.len();
+    poisoned[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(trunc.join("model.bpk"), &poisoned).unwrap();
+    let m = msg(CnnWarpEstimator::load(&trunc, &dev));
+    assert!(m.contains("model.bpk") && m.contains("non-finite value"), "{m}");
     // A rotation model where a warp model is expected.
     let rot = dir.join("rot");
     let rcfg = RotationNetConfig::default();
