@@ -65,12 +65,13 @@ pub enum Error {
         reason: String,
     },
     /// A site's federated update was refused; the other sites' updates are unaffected.
-    #[error("update from site `{site}` refused: tensor `{tensor}` {reason}")]
+    #[error("update from site `{site}` refused: {}{reason}", tensor.as_ref().map_or(String::new(), |t| format!("tensor `{t}` ")))]
     BadUpdate {
         /// The site that sent it.
         site: String,
-        /// The first tensor at fault (`-` when the update as a whole is wrong).
-        tensor: String,
+        /// The first tensor at fault (`None` when the update as a whole is wrong: its
+        /// sample count, a second update from one site).
+        tensor: Option<String>,
         /// What is wrong.
         reason: String,
     },

@@ -6,6 +6,7 @@ use crate::{Error, Result};
 use std::collections::BTreeSet;
 
 use super::weights::{NamedTensor, TensorSpec, Weights};
+pub use oct_nn::weights::MAX_WEIGHT_MAGNITUDE;
 
 /// What a site returns after its local epochs.
 #[derive(Debug, Clone)]
@@ -45,22 +46,24 @@ pub struct Aggregation {
 pub const MAX_UPDATE_EXAMPLES: u64 = 1 << 40;
 
 /// Checks an update against the expected tensors: exactly these names, these shapes, only
-/// finite values, a sample count from 1 to [`MAX_UPDATE_EXAMPLES`]. The error ([`Error::BadUpdate`]) names the site
+/// finite values no larger than [`MAX_WEIGHT_MAGNITUDE`] in magnitude, a sample count from
+/// 1 to [`MAX_UPDATE_EXAMPLES`]. The error ([`Error::BadUpdate`]) names the site
 /// and the first tensor at fault.
 pub fn validate_update(expected: &[TensorSpec], update: &Update) -> Result<()> {
     let bad = |tensor: &str, reason: String| Error::BadUpdate {
         site: update.site.clone(),
-        tensor: tensor.to_string(),
+        tensor: Some(tensor.to_string()),
         reason,
     };
+    let whole = |reason: String| Error::BadUpdate { site: update.site.clone(), tensor: None, reason };
     if update.num_examples == 0 {
-        return Err(bad("-", "reports 0 training samples".into()));
+        return Err(whole("it reports 0 training samples".into()));
     }
     if update.num_examples > MAX_UPDATE_EXAMPLES {
-        return Err(bad(
-            "-",
-            format!("reports {} training samples, above the cap of {MAX_UPDATE_EXAMPLES}", update.num_examples),
-        ));
+        return Err(whole(format!(
+            "it reports {} training samples, above the cap of {MAX_UPDATE_EXAMPLES}",
+            update.num_examples
+        )));
     }
     for spec in expected {
         let Some(t) = update.weights.get(&spec.name) else {
@@ -71,6 +74,14 @@ pub fn validate_update(expected: &[TensorSpec], update: &Update) -> Result<()> {
         }
         if let Some((i, v)) = t.values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(bad(&spec.name, format!("value {i} is {v}")));
+        }
+        if let Some((i, v)) = t.values.iter().enumerate().find(|(_, v)| v.abs() > MAX_WEIGHT_MAGNITUDE) {
+            return Err(bad(
+                &spec.name,
+                format!(
+                    "value {i} is {v:e}, above {MAX_WEIGHT_MAGNITUDE:e} in magnitude: no float32 network trains from it"
+                ),
+            ));
         }
     }
     let names: BTreeSet<&str> = expected.iter().map(|s| s.name.as_str()).collect();
@@ -94,8 +105,8 @@ pub fn aggregate(expected: &[TensorSpec], updates: &[Update]) -> Result<Aggregat
         let check = if seen.contains(u.site.as_str()) {
             Err(Error::BadUpdate {
                 site: u.site.clone(),
-                tensor: "-".into(),
-                reason: "a second update this round".into(),
+                tensor: None,
+                reason: "it is a second update from this site this round".into(),
             })
         } else {
             validate_update(expected, u)

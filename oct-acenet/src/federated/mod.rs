@@ -47,7 +47,9 @@ mod site;
 pub mod store;
 mod weights;
 
-pub use aggregate::{Aggregation, MAX_UPDATE_EXAMPLES, Refusal, Update, aggregate, validate_update};
+pub use aggregate::{
+    Aggregation, MAX_UPDATE_EXAMPLES, MAX_WEIGHT_MAGNITUDE, Refusal, Update, aggregate, validate_update,
+};
 pub use federation::{Federation, RoundOutcome};
 pub use partition::{BN_STATISTICS, Part, Partition, Schedule, Strategy};
 pub use site::{Site, SiteProgress, SiteSpec};

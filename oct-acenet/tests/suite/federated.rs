@@ -3,7 +3,8 @@
 use burn::prelude::*;
 use oct_acenet::data::{SHARED_OBJECTS, Task};
 use oct_acenet::federated::{
-    NamedTensor, Part, Partition, Schedule, Site, SiteSpec, Strategy, Update, Weights, aggregate, validate_update,
+    MAX_WEIGHT_MAGNITUDE, NamedTensor, Part, Partition, Schedule, Site, SiteSpec, Strategy, Update, Weights, aggregate,
+    validate_update,
 };
 use oct_acenet::train::{Stage, TrainParams};
 use oct_acenet::{AceNetConfig, Error};
@@ -133,6 +134,8 @@ fn a_bad_update_is_refused_by_name_and_the_others_still_count() {
         (upd("inf", 10, w("fuse.weight", &[1.0, f32::INFINITY])), "value 1 is inf"),
         (upd("shape", 10, w("fuse.weight", &[1.0, 2.0, 3.0])), "shape 3, expected 2"),
         (upd("missing", 10, w("other.weight", &[1.0, 2.0])), "missing"),
+        // Finite but beyond any trained float32 weight: the poisoned update of issue 47.
+        (upd("huge", 10, w("fuse.weight", &[3e38, 3e38])), "value 0 is 3e38, above 1e6"),
         (upd("zero", 0, w("fuse.weight", &[1.0, 2.0])), "0 training samples"),
         (upd("oct", 10, w("fuse.weight", &[7.0, 7.0])), "second update"),
     ];
@@ -144,7 +147,11 @@ fn a_bad_update_is_refused_by_name_and_the_others_still_count() {
         assert_eq!(agg.refused.len(), 1);
         let msg = agg.refused[0].error.to_string();
         assert!(msg.contains(&format!("site `{site}`")) && msg.contains(why), "{msg}");
+        assert!(!msg.contains("tensor `-`"), "{msg}");
     }
+    // Just at the magnitude limit is an update like any other.
+    let edge = upd("edge", 10, w("fuse.weight", &[MAX_WEIGHT_MAGNITUDE, -MAX_WEIGHT_MAGNITUDE]));
+    assert!(validate_update(&spec, &edge).is_ok());
     // An extra tensor is refused too (PartialFed: a backbone must not reach the server's average).
     let mut t = w("fuse.weight", &[1.0, 2.0]).tensors().to_vec();
     t.push(NamedTensor::new("backbone.stem.weight", vec![1], vec![0.5]).unwrap());
