@@ -397,7 +397,7 @@ pub struct TrackingParams {
     pub target_ratio: f64,
     /// Contact ratio the force cap never lowers the target below.
     pub min_target_ratio: f64,
-    /// Force cap (N) on the target, applied once the stiffness is identified.
+    /// Force cap (N) on the target, applied once the stiffness is identified; at most 1 N.
     pub max_force: f64,
     /// Relative standard deviation of `kappa` below which it is trusted for the force cap.
     pub confident_scale: f64,
@@ -459,7 +459,12 @@ impl Check for TrackingParams {
             self.min_target_ratio > 0.0 && self.min_target_ratio <= self.target_ratio,
             "must be in (0, target_ratio]",
         )?;
-        param("max_force", self.max_force, self.max_force > 0.0, "must be positive (N)")?;
+        param(
+            "max_force",
+            self.max_force,
+            self.max_force > 0.0 && self.max_force <= 1.0,
+            "must be in (0, 1] N (contact forces are tens of mN)",
+        )?;
         param("confident_scale", self.confident_scale, self.confident_scale > 0.0, "must be positive")?;
         param(
             "time_constant_periods",

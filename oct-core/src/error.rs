@@ -75,7 +75,7 @@ pub enum Error {
         source: std::io::Error,
     },
     /// A writer refused to replace an existing file.
-    #[error("{path} already exists; pass an explicit overwrite to replace it")]
+    #[error("{path} already exists and is not replaced")]
     WouldOverwrite {
         /// The existing file.
         path: PathBuf,

@@ -441,7 +441,8 @@ pub fn read_f32(path: impl AsRef<Path>, ndim: usize) -> Result<ArrayD<f32>> {
     let path = path.as_ref();
     let data = read(path)?;
     if data.shape().len() != ndim {
-        return Err(Error::ShapeMismatch { what: "NPY dimensions", expected: vec![ndim], got: data.shape().to_vec() });
+        let wrong = Error::ShapeMismatch { what: "NPY dimensions", expected: vec![ndim], got: data.shape().to_vec() };
+        return Err(Error::InFile { path: path.to_path_buf(), source: Box::new(wrong) });
     }
     Ok(data.to_f32())
 }

@@ -131,12 +131,14 @@ fn scan_pages(dec: &mut Decoder<BufReader<File>>, path: &Path, limits: &ReadLimi
 /// about 1000 times: refuses a page the file cannot hold.
 fn check_page_fits(path: &Path, page_bytes: u128, file_len: u64) -> Result<()> {
     if page_bytes > (file_len as u128).saturating_mul(1024) {
-        return Err(Error::Truncated {
-            path: path.to_path_buf(),
-            offset: 0,
-            needed: page_bytes as u64,
-            available: file_len,
-        });
+        return Err(fmt_err(
+            path,
+            0,
+            format!(
+                "a page needs {page_bytes} bytes decoded, more than 1024 times the {file_len}-byte file: \
+                 no TIFF codec expands that much (a compression bomb or a damaged header)"
+            ),
+        ));
     }
     Ok(())
 }

@@ -195,6 +195,11 @@ fn tiff_hostile_and_truncated_files_are_refused() {
     // Claims 60000 x 60000 f32 (14.4 GB) in a tiny file.
     std::fs::write(&p, tiny_tiff(60_000, 60_000, 16)).unwrap();
     assert!(matches!(tiff::read(&p), Err(Error::TooLarge { .. })));
+    // Claims 4000 x 4000 f32 (64 MB, within the limits) in a 140-byte file: no codec
+    // expands that much, and the message says so rather than "truncated".
+    std::fs::write(&p, tiny_tiff(4000, 4000, 16)).unwrap();
+    let e = tiff::read(&p).unwrap_err().to_string();
+    assert!(e.contains("compression bomb") && e.contains("hostile.tif"), "{e}");
     // Claims 64 x 64 but holds 16 bytes of pixels.
     std::fs::write(&p, tiny_tiff(64, 64, 16)).unwrap();
     let e = tiff::read(&p).unwrap_err();
