@@ -8,9 +8,10 @@ use std::path::PathBuf;
 use oct_acenet::AceNetConfig;
 use oct_acenet::federated::{TensorSpec, Update, Weights, aggregate};
 use oct_acenet::labelme::Annotation;
+use oct_core::NonFinitePolicy;
 use oct_core::ScanGeometry;
 use oct_core::io::raw::RawSpec;
-use oct_core::io::{DType, Endian, ReadLimits, npy, png, raw, tiff};
+use oct_core::io::{DType, Endian, ReadLimits, StreamParams, dicom, npy, open_frames, png, raw, tiff};
 
 /// Budgets small enough that a fuzzer never needs gigabytes.
 pub fn limits() -> ReadLimits {
@@ -33,21 +34,105 @@ fn within(elements: usize) {
     assert!(elements as u64 * 4 <= limits().max_bytes, "accepted {elements} elements above the budget");
 }
 
-/// NPY reader.
+/// The frame reader of `path` ([`open_frames`]): every frame it yields has the size its
+/// [`oct_core::io::StreamInfo`] announced and finite values, and there are no more frames
+/// than announced. The reader may refuse the file at open or at any frame.
+fn frame_by_frame(path: &std::path::Path) {
+    let params = StreamParams {
+        policy: NonFinitePolicy::Reject,
+        limits: limits(),
+        dicom: dicom::DicomParams { limits: limits(), ..dicom::DicomParams::default() },
+    };
+    let Ok(mut reader) = open_frames(path, &params) else { return };
+    let info = reader.info().clone();
+    assert!(info.frame_size.0 as u64 * info.frame_size.1 as u64 * 4 <= limits().max_bytes, "frame above the budget");
+    let mut seen = 0usize;
+    while let Ok(Some(frame)) = reader.next_frame() {
+        seen += 1;
+        assert!(seen <= info.frames, "more frames than the {} announced", info.frames);
+        assert_eq!((frame.n_alines(), frame.depth()), info.frame_size, "frame {seen} is not the announced size");
+        assert!(frame.view().iter().all(|v| v.is_finite()), "frame {seen} holds a non-finite value");
+    }
+}
+
+/// NPY reader: the whole file, then frame by frame.
 pub fn npy(data: &[u8]) {
     let p = scratch("x.npy");
     std::fs::write(&p, data).expect("write");
     if let Ok(a) = npy::read_with_limits(&p, limits()) {
         within(a.shape().iter().product());
     }
+    frame_by_frame(&p);
 }
 
-/// TIFF reader.
+/// TIFF reader: the whole file, then frame by frame.
 pub fn tiff(data: &[u8]) {
     let p = scratch("x.tif");
     std::fs::write(&p, data).expect("write");
     if let Ok(a) = tiff::read_with_limits(&p, limits()) {
         within(a.shape().iter().product());
+    }
+    frame_by_frame(&p);
+}
+
+/// DICOM reader (`io::dicom`): the whole file, then frame by frame. Cartesian frames are
+/// converted to 64 A-lines so a fuzzed image never costs a large polar resampling.
+pub fn dicom(data: &[u8]) {
+    let p = scratch("x.dcm");
+    std::fs::write(&p, data).expect("write");
+    let opts = dicom::DicomParams { limits: limits(), n_alines: 64, ..dicom::DicomParams::default() };
+    if let Ok(img) = dicom::read_with(&p, &opts) {
+        within(img.frames.len());
+        assert!(img.frames.iter().all(|v| v.is_finite()), "a decoded DICOM frame holds a non-finite value");
+    }
+    frame_by_frame(&p);
+}
+
+/// The stabiliser over a short stream of small frames with fuzzed settings: header bytes
+/// give the frame size (8-71 A-lines x 8-39 samples), the correlation window (below the
+/// A-lines) and patch,
+/// the loop check, the absolute warp and the frame count; the rest are the pixels (byte
+/// 255 is NaN, which `push` must refuse). Every corrected frame keeps its shape and is
+/// finite, and every warp is finite.
+pub fn stabilizer(data: &[u8]) {
+    use oct_denurd::{CorrelationParams, Stabilizer};
+    if data.len() < 6 {
+        return;
+    }
+    let (h, pixels) = data.split_at(6);
+    let n = 8 + h[0] as usize % 64;
+    let depth = 8 + h[1] as usize % 32;
+    let window = 1 + h[2] as usize % (n - 1);
+    let patch = 1 + h[3] as usize % 5;
+    let loop_check = (h[4] % 4 != 0).then_some(1 + h[4] as usize % 5);
+    let frames = 1 + (h[5] as usize % 4);
+    let Ok(mut s) = Stabilizer::builder()
+        .correlation(CorrelationParams { window, patch, normalize_rows: h[5] & 0x10 != 0 })
+        .loop_check(loop_check)
+        .absolute_warp(h[5] & 0x20 != 0)
+        .parallel(false)
+        .build()
+    else {
+        return;
+    };
+    for k in 0..frames {
+        let frame = ndarray::Array2::from_shape_fn((n, depth), |(i, j)| {
+            let b = pixels.get((k * n * depth + i * depth + j) % pixels.len().max(1)).copied().unwrap_or(0);
+            if b == 255 { f32::NAN } else { b as f32 / 254.0 }
+        });
+        match s.push(frame.view()) {
+            Ok(c) => {
+                assert_eq!(c.frame.dim(), (n, depth), "a corrected frame changed shape");
+                assert!(c.frame.iter().all(|v| v.is_finite()), "a corrected frame holds a non-finite value");
+                assert!(c.warp.as_slice().iter().all(|v| v.is_finite()), "a warp holds a non-finite value");
+            }
+            // A stream of finite frames of one valid size is always corrected; only a
+            // non-finite pixel is refused.
+            Err(e) => {
+                assert!(frame.iter().any(|v| v.is_nan()), "a finite {n} x {depth} frame {k} was refused: {e}");
+                return;
+            }
+        }
     }
 }
 

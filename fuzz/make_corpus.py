@@ -108,6 +108,16 @@ def main() -> None:
     put("fed_update", "zero_samples", count(0) + good)
     put("fed_update", "wrong_shape", count(10) + idx([{"name": "fuse.weight", "shape": [3]}]) + b"\0" + ok)
     put("fed_update", "valid", count(10) + good)
+    # DICOM: the two smallest test files, and the IVOCT For Processing one cut inside its
+    # pixel data (the in-place frame reader must refuse the missing frames).
+    dcm = ROOT.parent.parent / "oct-core" / "tests" / "data" / "dicom"
+    for name in ("us_palette.dcm", "us_rgb_planar.dcm"):
+        put("dicom", name, (dcm / name).read_bytes())
+    put("dicom", "ivoct_cut.dcm", (dcm / "ivoct_processing.dcm").read_bytes()[:6000])
+    # Stabiliser: header (A-lines, depth, window, patch, loop check, flags + frames), pixels.
+    put("stabilizer", "smallest", bytes([0, 0, 0, 0, 0, 0]) + bytes(range(64)))
+    put("stabilizer", "window_one_nan", bytes([40, 20, 0, 2, 1, 0x33]) + bytes([7, 255, 9] * 300))
+    put("stabilizer", "constant", bytes([56, 31, 63, 4, 3, 0x13]) + bytes([128] * 2000))
     total = sum(p.stat().st_size for p in ROOT.rglob("*") if p.is_file())
     print(f"wrote {sum(1 for p in ROOT.rglob('*') if p.is_file())} files, {total} bytes, under {ROOT}")
 

@@ -4,8 +4,12 @@ limit and a 30 s timeout, and counts the outcomes: accepted, refused with a clea
 flagged (denurd's exit 3), panic, abort, hang, damaged file, unclear message.
 
     python3 fuzz/make_corpus.py
-    cargo build --profile test --examples      # or --release, with --bin-dir target/release/examples
-    python3 fuzz/sweep.py --bin-dir target/debug/examples
+    cargo build --release --workspace --bins --examples
+    python3 fuzz/sweep.py --bin-dir target/release/examples   # the command lines beside it
+
+The command lines (oct-denurd, oct-segment, oct-synth, fed-client) are taken from the
+folder above `--bin-dir`. A case marked "must refuse" that exits 0 counts as "silent
+wrong"; a case with a check counts as "silent wrong" when its check fails.
 
 A refusal is "clear" when it exits 1 or 2 and its message names what is wrong in words: no
 Rust Debug output (`Name { field: .. }`), no panic text, and a path or `--option` named.
@@ -47,8 +51,11 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="oct-sweep-"))
     cases = []  # (name, argv, precious files that must survive)
 
-    def case(name, argv, precious=()):
-        cases.append((name, [str(x) for x in argv], list(precious)))
+    bins = b.parent if b.name == "examples" else b
+    sample0 = ROOT / "examples" / "data" / "sample_oct.npy"
+
+    def case(name, argv, precious=(), must_refuse=False, check=None):
+        cases.append((name, [str(x) for x in argv], list(precious), must_refuse, check))
 
     # Stream inputs: every corpus file through each program that reads streams.
     streams = [p for t in ("npy", "tiff") for p in sorted((CORPUS / t).iterdir())]
@@ -68,21 +75,23 @@ def main() -> int:
     streams += [zero, tmp]
     for s in streams:
         out = tmp / f"out-{s.name}"
-        case(f"denurd {s.name}", [b / "denurd", "--input", s, "--output", out / "c.npy"])
+        case(f"oct-denurd {s.name}", [bins / "oct-denurd", "--input", s, "--output", out / "c.npy"])
         case(f"scan-view {s.name}", [b / "scan-view", "--input", s, "--out", out / "view"])
-        case(f"acenet {s.name}", [b / "acenet", "--input", s, "--model", "classical", "--out", out / "s.npy"])
+        case(f"oct-segment {s.name}", [bins / "oct-segment", "--input", s, "--model", "classical", "--out", out / "s.npy"])
     for p in sorted((CORPUS / "png").iterdir()):
         d = tmp / f"pngdir-{p.stem}"
         d.mkdir()
         shutil.copy(p, d / "frame.png")
-        case(f"acenet png {p.name}", [b / "acenet", "--input", d, "--model", "classical", "--out", tmp / f"{p.stem}.npy"])
+        case(f"oct-segment png {p.name}", [bins / "oct-segment", "--input", d / "frame.png", "--model", "classical",
+                                           "--out", tmp / f"{p.stem}.npy"])
     # Model folders with hostile configs.
     for p in sorted((CORPUS / "model_config").iterdir()):
         d = tmp / f"model-{p.stem}"
         d.mkdir()
         shutil.copy(p, d / "config.json")
         (d / "model.bpk").write_bytes(b"x")
-        case(f"acenet --model {p.name}", [b / "acenet", "--model", d, "--out", tmp / f"m-{p.stem}.npy"])
+        case(f"oct-segment --model {p.name}", [bins / "oct-segment", "--input", sample0, "--model", d,
+                                               "--out", tmp / f"m-{p.stem}.npy"], must_refuse=True)
     # Annotated training folders: hostile LabelMe files beside a valid picture, and a
     # hostile picture beside a valid annotation.
     def grey_png(size: int) -> bytes:
@@ -121,12 +130,14 @@ def main() -> int:
                                                "--out", tmp / f"trainpng-{p.stem}"])
     # Counts and options.
     for n in ("1000000000", "18446744073709551615"):
-        case(f"synth --frames {n}", [b / "synth", "--frames", n, "--out", tmp / f"synth-{n}.npy"])
+        case(f"oct-synth --frames {n}", [bins / "oct-synth", "--frames", n, "--out", tmp / f"synth-{n}.npy"],
+             must_refuse=True)
         case(f"scan-sim --frames {n}", [b / "scan-sim", "--frames", n])
     sample = ROOT / "examples" / "data" / "sample_oct.npy"
     for opt in (["--band=-5:10"], ["--band", "10:5"], ["--report-frame", "99999"], ["--truth", tmp / "missing.npy"],
                 ["--window", "100000"], ["--reference", "99999"]):
-        case(f"denurd {' '.join(map(str, opt))}", [b / "denurd", "--input", sample, "--output", tmp / "d.npy", *opt])
+        case(f"oct-denurd {' '.join(map(str, opt))}", [bins / "oct-denurd", "--input", sample, "--output",
+                                                        tmp / f"d{len(cases)}.npy", *opt], must_refuse=True)
     case("scan-sim --csv into a missing folder", [b / "scan-sim", "--csv", tmp / "no" / "x.csv"])
     # Federated: hostile folders from the weights corpus, aggregated with an honest one.
     g = tmp / "global"
@@ -145,25 +156,99 @@ def main() -> int:
         (d / "index.json").write_bytes(data[:i])
         (d / "fuse.weight.npy").write_bytes(data[i + 1:])
         case(f"fed-client aggregate {p.name} first",
-             [b / "fed-client", "aggregate", "--global", g, "--update", f"{d}:10", "--update", f"{honest}:10",
+             [bins / "fed-client", "aggregate", "--global", g, "--update", f"{d}:10", "--update", f"{honest}:10",
               "--out", tmp / f"agg-{p.name}"])
-        case(f"fed-client compare {p.name}", [b / "fed-client", "compare", honest, d, "--tolerance", "1e9"])
-    case("fed-client aggregate u64::MAX", [b / "fed-client", "aggregate", "--global", g, "--update",
+        case(f"fed-client compare {p.name}", [bins / "fed-client", "compare", honest, d, "--tolerance", "1e9"])
+    case("fed-client aggregate u64::MAX", [bins / "fed-client", "aggregate", "--global", g, "--update",
                                            f"{honest}:18446744073709551615", "--out", tmp / "agg-max"])
-    case("fed-client compare --tolerance nan", [b / "fed-client", "compare", g, honest, "--tolerance", "nan"])
+    case("fed-client compare --tolerance nan", [bins / "fed-client", "compare", g, honest, "--tolerance", "nan"])
     precious = tmp / "metrics.json"
     precious.write_text("precious")
-    case("fed-client evaluate --out existing", [b / "fed-client", "evaluate", "--site-dir", tmp / "site", "--received",
+    case("fed-client evaluate --out existing", [bins / "fed-client", "evaluate", "--site-dir", tmp / "site", "--received",
                                                  g, "--part", "all", "--out", precious], [precious])
-    case("fed-client train --local-epochs 0", [b / "fed-client", "train", "--site-dir", tmp / "site", "--task", "oct",
+    case("fed-client train --local-epochs 0", [bins / "fed-client", "train", "--site-dir", tmp / "site", "--task", "oct",
                                                 "--received", g, "--part", "all", "--out", tmp / "u", "--local-epochs", "0"])
-    case("fed-client train --train-size 1e9", [b / "fed-client", "train", "--site-dir", tmp / "site", "--task", "oct",
+    case("fed-client train --train-size 1e9", [bins / "fed-client", "train", "--site-dir", tmp / "site", "--task", "oct",
                                                 "--received", g, "--part", "all", "--out", tmp / "u2", "--train-size",
                                                 "1000000000"])
 
+    # Issue 47's cases, each as the class it stands for.
+    # A TIFF whose one strip claims 1000 bytes while its 832 x 256 u8 page needs 212 992.
+    def short_strip_tiff(w, h, claimed):
+        data = bytes((i * 7) % 251 for i in range(w * h))
+        ifd = 8 + len(data)
+        entries = [(256, 4, 1, w), (257, 4, 1, h), (258, 3, 1, 8), (259, 3, 1, 1), (262, 3, 1, 1),
+                   (273, 4, 1, 8), (277, 3, 1, 1), (278, 4, 1, h), (279, 4, 1, claimed)]
+        body = struct.pack("<H", len(entries)) + b"".join(struct.pack("<HHII", *e) for e in entries) + b"\0" * 4
+        return b"II*\0" + struct.pack("<I", ifd) + data + body
+    (tmp / "short_strip.tif").write_bytes(short_strip_tiff(256, 832, 1000))
+    for prog in ("oct-denurd", "oct-segment"):
+        flag = "--output" if prog == "oct-denurd" else "--out"
+        extra = [] if prog == "oct-denurd" else ["--model", "classical"]
+        case(f"{prog} short-strip TIFF", [bins / prog, "--input", tmp / "short_strip.tif", *extra,
+                                          flag, tmp / f"{prog}-ss.npy"], must_refuse=True)
+    case("scan-view short-strip TIFF", [b / "scan-view", "--input", tmp / "short_strip.tif", "--out", tmp / "ssv"],
+         must_refuse=True)
+    for v in ("1e308", "120", "nan"):
+        case(f"kinematics-demo --beta-a-deg {v}", [b / "kinematics-demo", "--beta-a-deg", v,
+                                                   "--figure", tmp / f"k{v}.png"], must_refuse=True)
+    case("scan-sim --tissue-speed 1e9", [b / "scan-sim", "--tissue-speed", "1e9", "--frames", "50"], must_refuse=True)
+    for v in ("0", "-1", "nan", "inf"):
+        case(f"scan-sim --rate {v}", [b / "scan-sim", f"--rate={v}", "--frames", "50"], must_refuse=True,
+             check=lambda t: "--rate" in t)
+    case("oct-synth --out 8.xyz", [bins / "oct-synth", "--frames", "2", "--alines", "64", "--depth", "32",
+                                   "--out", tmp / "8.xyz"], must_refuse=True)
+    case("scan-view --size 16384", [b / "scan-view", "--size", "16384", "--out", tmp / "big"], must_refuse=True)
+    # A one-frame stream's report names exactly the pictures it wrote.
+    one = tmp / "one_frame.npy"
+    one.write_bytes(npy((1, 64, 32), struct.pack("<2048f", *[float(k % 13) / 13 for k in range(2048)])))
+    rep = tmp / "one-report"
+
+    def report_names_what_it_wrote(text):
+        line = next((x for x in text.splitlines() if x.startswith("report")), "")
+        named = sorted(n.strip() for n in line.split("(", 1)[-1].rstrip(")").split(","))
+        return rep.is_dir() and named == sorted(p.name for p in rep.iterdir())
+    case("oct-denurd --report on one frame", [bins / "oct-denurd", "--input", one, "--report", rep],
+         check=report_names_what_it_wrote)
+    # A poisoned update alone: nothing valid to average.
+    poisoned = tmp / "poisoned"
+    shutil.copytree(g, poisoned)
+    (poisoned / "fuse.weight.npy").write_bytes(npy((2,), struct.pack("<ff", 3e38, 3e38)))
+    case("fed-client aggregate 3e38 alone", [bins / "fed-client", "aggregate", "--global", g, "--update",
+                                             f"{poisoned}:10", "--out", tmp / "agg-poisoned"], must_refuse=True,
+         check=lambda t: "3e38" in t and "fuse.weight" in t)
+    case("fed-client aggregate 3e38 + honest", [bins / "fed-client", "aggregate", "--global", g, "--update",
+                                                f"{poisoned}:10", "--update", f"{honest}:10",
+                                                "--out", tmp / "agg-mixed"],
+         check=lambda t: "1 refused" in t or "refused" in t)
+    # Model folders whose weights do not fit, or hold NaN / 3e38.
+    tiny = tmp / "tiny-model"
+    r = subprocess.run([str(b / "train-acenet"), "--task", "oct", "--minutes", "0.01", "--out", str(tiny)],
+                       capture_output=True, cwd=ROOT)
+    if r.returncode == 0 and (tiny / "config.json").exists():
+        cfg = json.loads((tiny / "config.json").read_text())
+        other = tmp / "model-other-config"
+        shutil.copytree(tiny, other)
+        cfg2 = dict(cfg, nx=cfg.get("nx", 8) * 2)
+        (other / "config.json").write_text(json.dumps(cfg2))
+        case("oct-segment --model weights of another config", [bins / "oct-segment", "--input", sample0, "--model",
+                                                                other, "--out", tmp / "mo.npy"], must_refuse=True,
+             check=lambda t: "tensor `" in t and "Shape {" not in t)
+        for tag, v in (("nan", float("nan")), ("huge", 3e38)):
+            bad = tmp / f"model-{tag}"
+            shutil.copytree(tiny, bad)
+            w = bytearray((bad / "model.bpk").read_bytes())
+            w[-4:] = struct.pack("<f", v)
+            (bad / "model.bpk").write_bytes(bytes(w))
+            case(f"oct-segment --model {tag} weights", [bins / "oct-segment", "--input", sample0, "--model", bad,
+                                                        "--out", tmp / f"m{tag}.npy"], must_refuse=True,
+                 check=lambda t: "model.bpk" in t and "tensor `" in t)
+    else:
+        print("note: train-acenet did not make a model folder; the model-folder cases are skipped")
+
     counts = {}
     results = []
-    for name, argv, keep in cases:
+    for name, argv, keep, must_refuse, check in cases:
         before = {p: p.read_bytes() for p in map(Path, keep)}
         try:
             r = subprocess.run(argv, capture_output=True, timeout=a.timeout, preexec_fn=limit, cwd=ROOT)
@@ -183,6 +268,10 @@ def main() -> int:
                 outcome = f"exit {r.returncode}"
         except subprocess.TimeoutExpired:
             outcome, text = "hang", ""
+        if outcome == "accepted" and must_refuse:
+            outcome = "silent wrong"
+        elif check is not None and outcome in ("accepted", "refused") and not check(text):
+            outcome = "silent wrong" if outcome == "accepted" else "unclear"
         if any(p.read_bytes() != v for p, v in before.items()):
             outcome = "damaged"
         counts[outcome] = counts.get(outcome, 0) + 1

@@ -62,3 +62,13 @@ fn weights_dir_corpus() {
 fn fed_update_corpus() {
     replay("fed_update", harness::fed_update, 4);
 }
+
+#[test]
+fn dicom_corpus() {
+    replay("dicom", harness::dicom, 3);
+}
+
+#[test]
+fn stabilizer_corpus() {
+    replay("stabilizer", harness::stabilizer, 3);
+}
