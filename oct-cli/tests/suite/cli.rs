@@ -242,3 +242,45 @@ fn segment_prelabels_round_trip_through_the_training_reader() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("frame_0000.png exists"));
 }
+
+/// "Worse than doing nothing" is flagged with exit status 3. A catheter stream without
+/// NURD (seed 0, 24 frames of 256 x 128), corrected by the thesis fusion with its sheath
+/// FFT pointed at a band below the tissue (depth 110..128, speckle and noise only): the
+/// rotations it measures there are noise, and the output changes about twice as much from
+/// frame to frame as the input (measured 1.68e-3 vs 9.56e-4 on 2026-12-24). The same
+/// stream with the default settings is left steadier (exit 0). The corrected stream is
+/// still written: the status is the warning.
+#[test]
+fn denurd_exits_3_when_its_correction_makes_the_stream_worse() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).display().to_string();
+    let synth = Command::new(env!("CARGO_BIN_EXE_oct-synth"))
+        .args(["--frames", "24", "--alines", "256", "--depth", "128", "--nurd", "none", "--kind", "catheter"])
+        .args(["--out", &p("still.npy")])
+        .output()
+        .unwrap();
+    assert!(synth.status.success(), "{}", String::from_utf8_lossy(&synth.stderr));
+    let denurd = |extra: &[&str], out: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_oct-denurd"))
+            .args(["--input", &p("still.npy"), "--output", &p(out)])
+            .args(extra)
+            .output()
+            .unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr))
+    };
+    let change = |log: &str| -> (f64, f64) {
+        let line = log.lines().find(|l| l.starts_with("frame-to-frame change")).expect("a change line");
+        let nums: Vec<f64> = line.split([' ', ',']).filter_map(|w| w.parse().ok()).collect();
+        (nums[0], nums[1])
+    };
+    let (code, log) = denurd(&["--thesis", "--band", "110:128"], "worse.npy");
+    assert_eq!(code, Some(3), "{log}");
+    assert!(log.contains("made it worse and should not be trusted"), "{log}");
+    let (input, corrected) = change(&log);
+    assert!(corrected > 1.3 * input, "the wrong band should make it clearly worse: {input:e} -> {corrected:e}");
+    assert_eq!(npy::read_f32(d.path().join("worse.npy"), 3).unwrap().shape(), &[24, 256, 128]);
+    let (code, log) = denurd(&[], "fine.npy");
+    assert_eq!(code, Some(0), "{log}");
+    let (input, corrected) = change(&log);
+    assert!(corrected < input, "{input:e} -> {corrected:e}");
+}
