@@ -72,3 +72,18 @@ fn dicom_corpus() {
 fn stabilizer_corpus() {
     replay("stabilizer", harness::stabilizer, 3);
 }
+
+/// Found by the `dicom` target: a few KB whose element headers claim 800-900 MB. dicom-rs
+/// allocates at the declared length, so each cost 0.8-0.9 GB and about a second (a 30 s
+/// timeout under ASan); the length pass refuses them first, naming the element.
+#[test]
+fn dicom_length_claims_past_the_file_are_refused_before_parsing() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/dicom");
+    for name in ["element_claims_900mb.dcm", "element_claims_800mb_slow.dcm"] {
+        let e = oct_core::io::dicom::read(dir.join(name)).expect_err(name).to_string();
+        assert!(e.contains("declares") && e.contains("bytes, but the file has"), "{name}: {e}");
+        let r = oct_core::io::open_frames(dir.join(name), &oct_core::io::StreamParams::default());
+        let e = r.map(|_| ()).expect_err(name).to_string();
+        assert!(e.contains("declares"), "{name}: {e}");
+    }
+}

@@ -104,6 +104,9 @@ impl DicomReader {
         let mut pre = [0u8; 132];
         let got = read_up_to(&mut file, &mut pre).map_err(|e| Error::io(path, e))?;
         let body = body_offset(path, &pre[..got])? as u64;
+        // No declared length before the pixel data may run past the file (dicom-rs
+        // allocates at the declared length).
+        super::lengths::check(path, &mut file, body, file_len, true)?;
         file.seek(SeekFrom::Start(body)).map_err(|e| Error::io(path, e))?;
         let mut head_reader = BufReader::new(&mut file).take(opts.limits.max_bytes);
         let obj = OpenFileOptions::new()

@@ -46,6 +46,7 @@ mod centre;
 mod decode;
 mod frames;
 mod ivoct;
+mod lengths;
 mod palette;
 mod resample;
 mod write;
@@ -420,7 +421,10 @@ impl DicomImage {
 
 /// Parses a DICOM file held in memory (with or without the 128-byte preamble).
 fn parse(path: &Path, bytes: &[u8]) -> Result<DefaultDicomObject> {
-    let body = &bytes[body_offset(path, bytes)?..];
+    let start = body_offset(path, bytes)?;
+    // No declared length may run past the file: dicom-rs allocates at the declared length.
+    lengths::check(path, &mut std::io::Cursor::new(bytes), start as u64, bytes.len() as u64, false)?;
+    let body = &bytes[start..];
     OpenFileOptions::new()
         .read_preamble(ReadPreamble::Never)
         .from_reader(body)
