@@ -184,8 +184,14 @@ pub mod correlator {
                     format!("{name}: shape {:?} vs {:?}", got_s.values.dim(), want_s.values.dim()),
                 );
             }
-            let d = got_s.values.iter().zip(want_s.values.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-            if d > 1e-6 {
+            // NaN-aware: a NaN anywhere is a difference, never "no difference".
+            let d = got_s
+                .values
+                .iter()
+                .zip(want_s.values.iter())
+                .map(|(x, y)| if x == y { 0.0 } else { (x - y).abs() })
+                .fold(0.0f32, |m, d| if d.is_nan() || m.is_nan() { f32::NAN } else { m.max(d) });
+            if d.is_nan() || d > 1e-6 {
                 return fail("stream form", format!("{name}: correlate_into differs from correlate by {d}"));
             }
         }

@@ -86,6 +86,11 @@ def test_dicom_reader_matches_pydicom(repo):
     stream, meta = eo.read_dicom(d / "ivoct_processing.dcm")
     assert meta["kind"] == "ivoct-for-processing" and meta["padded_alines"] == 8
     assert stream.ndim == 3 and stream.dtype == np.float32
+    # The pixels pydicom gives (written by make_fixtures.py), after the padding, seam and
+    # Z-offset steps: the same values, not only the same shape.
+    want = np.load(d / "ivoct_processing_expected.npy")
+    assert stream.shape == want.shape == (3, 64, 48)
+    np.testing.assert_array_equal(stream, want)
     assert np.array_equal(eo.read_stream(d / "ivoct_processing.dcm"), stream)
     pres, meta = eo.read_dicom(d / "ivoct_presentation.dcm")
     assert meta["centre"] is not None and pres.shape[1] == 512

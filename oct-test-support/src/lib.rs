@@ -1,5 +1,6 @@
-//! Test helpers shared by the workspace's command-line tests (`tests/suite/hostile_cli.rs`,
-//! `oct-cli/tests`, `oct-fed-client/tests`). Not published; a dev-dependency only.
+//! Test helpers shared by the workspace's tests: command-line refusals and option ranges
+//! (`tests/suite/hostile_cli.rs`, `oct-cli/tests`, `oct-fed-client/tests`) and the one
+//! NaN-aware comparison, [`max_abs_diff`]. Not published; a dev-dependency only.
 
 use std::process::Output;
 
@@ -164,6 +165,17 @@ mod tests {
     use super::*;
 
     #[test]
+    fn max_abs_diff_fails_on_nan_and_length() {
+        assert_eq!(max_abs_diff(&[1.0f32, 2.0], &[1.5f32, 2.0]), 0.5);
+        assert_eq!(max_abs_diff([f64::INFINITY], [f64::INFINITY]), 0.0);
+        assert_eq!(max_abs_diff([1.0f32], [f32::INFINITY]), f64::INFINITY);
+        for (a, b) in [([f32::NAN, 0.0], [0.0, 0.0]), ([0.0, 0.0], [0.0, f32::NAN])] {
+            assert!(std::panic::catch_unwind(|| max_abs_diff(&a, &b)).is_err());
+        }
+        assert!(std::panic::catch_unwind(|| max_abs_diff(&[0.0f32, 1.0], &[0.0f32])).is_err());
+    }
+
+    #[test]
     fn help_options_reads_both_layouts() {
         let help = "Usage: x [OPTIONS]\n\nOptions:\n      --rate <RATE>\n          Frame rate (Hz).\n          [range: 0.5 to 1000]\n\n      --json  Print JSON\n  -s, --seed <SEED>  Seed [default: 1]\n  -h, --help  Print help\n";
         let o = help_options(help);
@@ -172,5 +184,60 @@ mod tests {
         assert!(o[0].takes_value && !o[1].takes_value && o[2].takes_value);
         assert_eq!(stated_range(&o[0].help), Some((0.5, 1000.0)));
         assert_eq!(stated_range(&o[2].help), None);
+    }
+}
+
+/// A number [`max_abs_diff`] compares: `f32` or `f64`, by value or by reference.
+pub trait Number: Copy {
+    /// The value as `f64`.
+    fn value(self) -> f64;
+}
+
+impl Number for f32 {
+    fn value(self) -> f64 {
+        f64::from(self)
+    }
+}
+impl Number for f64 {
+    fn value(self) -> f64 {
+        self
+    }
+}
+impl Number for &f32 {
+    fn value(self) -> f64 {
+        f64::from(*self)
+    }
+}
+impl Number for &f64 {
+    fn value(self) -> f64 {
+        *self
+    }
+}
+
+/// The largest `|a_i - b_i|` of two sequences of one length, for tests: panics when the
+/// lengths differ or when either holds a NaN (a NaN never reads as "no difference", as it
+/// does in `fold(0.0, f32::max)`). Equal infinities differ by 0, others by infinity.
+pub fn max_abs_diff<A, B>(a: A, b: B) -> f64
+where
+    A: IntoIterator,
+    B: IntoIterator,
+    A::Item: Number,
+    B::Item: Number,
+{
+    let (mut a, mut b) = (a.into_iter(), b.into_iter());
+    let mut worst = 0.0f64;
+    let mut i = 0usize;
+    loop {
+        match (a.next(), b.next()) {
+            (None, None) => return worst,
+            (Some(x), Some(y)) => {
+                let (x, y) = (x.value(), y.value());
+                assert!(!x.is_nan() && !y.is_nan(), "element {i} is NaN ({x} vs {y})");
+                let d = if x == y { 0.0 } else { (x - y).abs() };
+                worst = worst.max(d);
+            }
+            _ => panic!("the sequences differ in length (one ends at element {i})"),
+        }
+        i += 1;
     }
 }

@@ -97,7 +97,7 @@ fn python_fixtures_are_what_the_rust_api_gives() {
         let path = dir().join(format!("{name}.npy"));
         let stored = npy::read_f32(&path, a.ndim()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(stored.shape(), a.shape(), "{name}: shape");
-        let worst = stored.iter().zip(a.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let worst = oct_test_support::max_abs_diff(stored.iter(), a.iter());
         assert!(worst <= 1e-4, "{name}: differs from the Rust API by up to {worst}");
     }
 }

@@ -90,7 +90,7 @@ fn the_early_stage_leaves_the_backbone_to_the_pixel_loss() {
         let out = tr.model.forward(&cfg, b.x.clone(), false, false);
         out.pixel.unwrap().into_data().try_to_vec::<f32>().unwrap()
     };
-    let diff = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+    let diff = |x: &[f32], y: &[f32]| oct_test_support::max_abs_diff(x, y);
     for (stage, moves) in [(Stage::Early, false), (Stage::FineTune, true)] {
         let mut tr = Trainer::new(cfg.clone(), params.clone(), &Device::flex(), 4).unwrap();
         let batch = batch_of(&tr);
@@ -354,7 +354,7 @@ fn fit_checkpoints_and_a_resumed_run_continues_where_it_stopped() {
         .try_to_vec::<f32>()
         .unwrap();
     let yb = resumed.inference_model().forward(&cfg, x, false, false).coords.into_data().try_to_vec::<f32>().unwrap();
-    let diff = ya.iter().zip(&yb).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    let diff = oct_test_support::max_abs_diff(&ya, &yb);
     assert!(diff < 1e-4, "resumed network differs from the straight one by {diff}");
     // A user's frames instead of generated ones; a broken plan and a missing checkpoint are refused.
     let frames = TrainingData::Frames(samples(Task::Oct, &cfg, 40, 3));

@@ -276,6 +276,28 @@ proptest! {
         }
     }
 
+    /// The aggregate is the sample-weighted mean (eq. 3.5), computed here in f64 from the
+    /// updates: with counts drawn far apart (1 to 10^6), an unweighted mean misses it.
+    #[test]
+    fn fedavg_is_the_sample_weighted_mean(
+        vals in proptest::collection::vec((proptest::collection::vec(-100f32..100.0, 3), 0u32..7), 2..6)
+    ) {
+        let spec = w("t", &[0.0; 3]).spec();
+        // Counts 10^0 .. 10^6: unequal on purpose.
+        let counts: Vec<u64> = vals.iter().map(|(_, e)| 10u64.pow(*e)).collect();
+        let ups: Vec<Update> =
+            vals.iter().zip(&counts).enumerate().map(|(i, ((v, _), n))| upd(&format!("s{i}"), *n, w("t", v))).collect();
+        let agg = aggregate(&spec, &ups).unwrap();
+        let total: u64 = counts.iter().sum();
+        prop_assert_eq!(agg.total_examples, total);
+        let got = &agg.weights.get("t").unwrap().values;
+        for k in 0..3 {
+            let want: f64 =
+                vals.iter().zip(&counts).map(|((v, _), &n)| f64::from(v[k]) * n as f64).sum::<f64>() / total as f64;
+            prop_assert!((f64::from(got[k]) - want).abs() <= 1e-4 * (1.0 + want.abs()), "tensor value {k}: {} vs {want}", got[k]);
+        }
+    }
+
     #[test]
     fn fedavg_of_identical_updates_is_the_identity(v in proptest::collection::vec(-1e3f32..1e3, 4), n in proptest::collection::vec(1u64..10_000, 2..5)) {
         let spec = w("t", &[0.0; 4]).spec();

@@ -64,7 +64,7 @@ fn encode_all_batches_and_names_the_failed_batch() {
     for (b, f) in batched.iter().zip(&views) {
         let single = enc.encode(*f).unwrap();
         for (x, y) in b.surfaces().iter().zip(single.surfaces()) {
-            let d = x.upper().iter().zip(y.upper()).map(|(u, v)| (u - v).abs()).fold(0.0f32, f32::max);
+            let d = oct_test_support::max_abs_diff(x.upper(), y.upper());
             assert!(d < 1e-3, "{}: batched differs by {d}", x.name());
         }
     }

@@ -217,7 +217,8 @@ fn the_tracking_law_approaches_a_distant_tissue_and_retreats_from_a_deep_contact
 proptest! {
     #[test]
     fn no_tracking_command_leaves_the_limits(
-        d in 0.0f64..1.0, c in 0.0f64..0.5, bend in -1.2f64..2.5, found in any::<bool>(), ok in any::<bool>(),
+        d in 0.0f64..1.0, c in prop_oneof![Just(0.0f64), 0.0f64..0.5, Just(0.5)], approach in any::<bool>(),
+        bend in -1.2f64..2.5, found in any::<bool>(), ok in any::<bool>(),
         steps in 1usize..16, sens in prop_oneof![-0.05f64..-1e-4, 1e-4f64..0.05], conf in 0.0f64..=1.0,
         compliance in 0.0f64..0.1, rate in 4.0f64..100.0, arm in any::<bool>(), x0 in -0.05f64..0.05,
         target in 0.02f64..0.3, tau in 0.5f64..5.0, ki in 0.0f64..50.0,
@@ -228,10 +229,14 @@ proptest! {
         let dt = 1.0 / rate;
         let mut b = bend;
         for k in 0..steps {
+            // Half the cases approach: no contact at all (ratio exactly 0) and a distance
+            // to close, the branch a continuous contact ratio never reaches; the others are
+            // in contact, from exactly 0 (touching) up to the force proxy's 0.5.
+            let contact_ratio = if approach { 0.0 } else { (c + 0.07 * k as f64) % 0.5 };
             let t = TactileEstimate {
-                distance_ratio: if c > 0.0 { 0.0 } else { (d + 0.13 * k as f64) % 1.0 },
-                contact_ratio: (c + 0.07 * k as f64) % 0.5,
-                quality: c >= 0.05,
+                distance_ratio: if approach { (d + 0.13 * k as f64) % 1.0 } else { 0.0 },
+                contact_ratio,
+                quality: contact_ratio >= 0.05,
                 tissue_found: found || k % 3 == 0,
                 perception_ok: ok || k % 2 == 0,
                 confidence: conf,

@@ -21,7 +21,7 @@ fn expected(name: &str) -> Array3<f32> {
 
 fn max_abs_diff(a: &Array3<f32>, b: &Array3<f32>) -> f32 {
     assert_eq!(a.dim(), b.dim());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    oct_test_support::max_abs_diff(a.iter(), b.iter()) as f32
 }
 
 #[test]
@@ -179,13 +179,16 @@ fn hostile_dicom_is_refused_with_a_typed_error() {
 
 /// pydicom's bundled `examples_ybr_color.dcm` (30 frames, JPEG baseline, YBR_FULL_422), when
 /// `OCT_PYDICOM_EXAMPLE` names it and `OCT_PYDICOM_EXAMPLE_EXPECTED` the grey decode that
-/// `make_fixtures.py --pydicom-example OUT.npy` writes. Not committed (see the script).
+/// `make_fixtures.py --pydicom-example OUT.npy` writes. Not committed (see the script), so
+/// the test is ignored unless asked for: `OCT_PYDICOM_EXAMPLE=.. OCT_PYDICOM_EXAMPLE_EXPECTED=..
+/// cargo test -p oct-core --test suite dicom::pydicom_example -- --ignored`. Asked for
+/// without the files, it fails.
 #[test]
-fn pydicom_example_when_available() {
+#[ignore = "needs pydicom's examples_ybr_color.dcm (OCT_PYDICOM_EXAMPLE, OCT_PYDICOM_EXAMPLE_EXPECTED)"]
+fn pydicom_example() {
     let (Ok(file), Ok(want)) = (std::env::var("OCT_PYDICOM_EXAMPLE"), std::env::var("OCT_PYDICOM_EXAMPLE_EXPECTED"))
     else {
-        eprintln!("OCT_PYDICOM_EXAMPLE not set: skipped");
-        return;
+        panic!("set OCT_PYDICOM_EXAMPLE and OCT_PYDICOM_EXAMPLE_EXPECTED (see the doc comment)");
     };
     let img = dicom::read(&file).unwrap();
     let want: Array3<f32> = npy::read(&want).unwrap().into_f32().into_dimensionality().unwrap();

@@ -254,7 +254,8 @@ fn the_dicom_writer_streams_and_its_uids_follow_the_pixels() {
     }
     w.finish().unwrap();
     let back = read(&p).unwrap().frames;
-    let err = back.iter().zip(&s).map(|(a, b)| (a / 65535.0 - b).abs()).fold(0.0, f32::max);
+    assert_eq!(back.dim(), s.dim());
+    let err = oct_test_support::max_abs_diff(back.iter().map(|a| a / 65535.0), s.iter());
     assert!(err < 1e-4, "{err}");
     // The same stream gives the same bytes; another stream other UIDs.
     let q = t.path().join("b.dcm");

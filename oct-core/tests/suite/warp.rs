@@ -32,7 +32,8 @@ fn interp_tol(n: usize) -> f32 {
 }
 
 fn max_abs_diff(a: &Array2<f32>, b: &Array2<f32>) -> f32 {
-    a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    assert_eq!(a.dim(), b.dim());
+    oct_test_support::max_abs_diff(a.iter(), b.iter()) as f32
 }
 
 proptest! {

@@ -28,7 +28,8 @@ proptest! {
         if n > 4 { b.row_mut(2).fill(offset); b.row_mut(3).assign(&a.row(1)); }
         let r = ReferenceCorrelator::new(params).unwrap().correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
         let f = FastCorrelator::new(params).unwrap().correlate(FrameView::new(a.view()).unwrap(), FrameView::new(b.view()).unwrap()).unwrap();
-        let err = r.values().iter().zip(f.values().iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        prop_assert_eq!(r.values().dim(), f.values().dim());
+        let err = oct_test_support::max_abs_diff(r.values().iter(), f.values().iter());
         prop_assert!(err < 1e-4, "max error {err} for n {n} depth {depth} w {w} h {h}");
     }
 }
