@@ -11,6 +11,10 @@ from flwr.serverapp.strategy import FedAvg
 
 from .weights import is_local
 
+#: Largest weight magnitude an update may hold: `oct_acenet::federated::MAX_WEIGHT_MAGNITUDE`
+#: (no trained float32 weight of the network reaches it; 3e38 poisons the average).
+MAX_WEIGHT_MAGNITUDE = 1e6
+
 
 def check_reply(content: RecordDict, expected: dict[str, tuple], key: str, weight_key: str) -> str | None:
     """Why a reply cannot be averaged (naming the tensor), or None."""
@@ -30,6 +34,8 @@ def check_reply(content: RecordDict, expected: dict[str, tuple], key: str, weigh
             return f"tensor `{name}` has shape {a.shape}, expected {shape}"
         if not np.isfinite(a).all():
             return f"tensor `{name}` has non-finite values"
+        if a.size and float(np.abs(a).max()) > MAX_WEIGHT_MAGNITUDE:
+            return f"tensor `{name}` holds {float(np.abs(a).max()):e}, above {MAX_WEIGHT_MAGNITUDE:e} in magnitude"
     extra = [n for n in arrays.keys() if n not in expected]
     if extra:
         return f"tensor `{extra[0]}` not expected in this round"

@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 VENV="${FLWR_VENV:-target/flwr-venv}"
-if ! "$VENV/bin/flwr" --version 2>/dev/null | grep -q "1.42.0"; then
+if ! "$VENV/bin/flwr" --version 2>/dev/null | grep -q "1.42.0" || ! "$VENV/bin/python" -c "import pytest" 2>/dev/null; then
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet --disable-pip-version-check -r federated/flower/requirements.txt
 fi
@@ -22,4 +22,6 @@ if [ ! -x "$BIN" ]; then
 fi
 VENV="$(cd "$VENV" && pwd)"
 export PATH="$VENV/bin:$PATH"
+# The server's update checks and its FedAvg against the Rust one, without a network.
+FED_CLIENT="$BIN" timeout 300 python -m pytest -q -p no:cacheprovider federated/flower/tests
 timeout 600 python federated/flower/ci/integration.py "$BIN"
