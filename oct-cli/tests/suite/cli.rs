@@ -27,10 +27,28 @@ fn denurd_corrects_the_sample_and_segment_reads_the_result_back() {
     for f in ["enface_before.png", "enface_after.png", "rgb_before.png", "rgb_after.png"] {
         assert!(d.path().join("report").join(f).exists(), "{f}");
     }
-    // "uncorrected A px^2, corrected B px^2": B must be below A.
-    let line = log.lines().find(|l| l.starts_with("warp MSE")).expect("a warp MSE line");
-    let nums: Vec<f64> = line.split_whitespace().filter_map(|w| w.parse().ok()).collect();
-    assert!(nums.len() >= 2 && nums[1] < 0.1 * nums[0], "{line}");
+    // "uncorrected A px^2, corrected B px^2". The README's headline: 87.30 -> 0.23 px^2 on
+    // the bundled sample (measured 2026-12-24); guarded within 2x.
+    let mse = |log: &str| -> (f64, f64) {
+        let line = log.lines().find(|l| l.starts_with("warp MSE")).expect("a warp MSE line");
+        let nums: Vec<f64> = line.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+        assert!(nums.len() >= 2, "{line}");
+        (nums[0], nums[1])
+    };
+    let (before, default) = mse(&log);
+    assert!((before - 87.30).abs() < 0.01, "the sample changed: uncorrected {before} px^2");
+    assert!(default <= 2.0 * 0.23, "default: {default} px^2, the README says 0.23");
+    // The thesis fusion as printed (0.90 px^2 here) is worse than the default, and within
+    // 2x of its own measurement.
+    let thesis = Command::new(env!("CARGO_BIN_EXE_oct-denurd"))
+        .args(["--input", SAMPLE, "--truth", SAMPLE_WARP, "--thesis"])
+        .output()
+        .unwrap();
+    let tlog = String::from_utf8_lossy(&thesis.stdout).to_string() + &String::from_utf8_lossy(&thesis.stderr);
+    assert!(thesis.status.success(), "{tlog}");
+    let (_, fusion) = mse(&tlog);
+    assert!(fusion <= 2.0 * 0.90, "thesis fusion: {fusion} px^2 (measured 0.90)");
+    assert!(default < fusion, "the default ({default} px^2) must beat the thesis fusion ({fusion} px^2)");
 
     let out = Command::new(env!("CARGO_BIN_EXE_oct-segment"))
         .args(["--input", &p("c.npy"), "--model", "classical", "--out", &p("s.npy"), "--overlay", &p("pics")])

@@ -176,7 +176,9 @@ fn stabilizer_corrects_a_noisy_video() {
         after += warp_mse(&out.warp, &f.warp).unwrap();
     }
     let (before, after) = (before / (frames - 1) as f64, after / (frames - 1) as f64);
-    assert!(after < 2.0 && after < 0.05 * before, "warp MSE {after} px^2 (uncorrected {before})");
+    // Measured 0.093 px^2 (uncorrected 764) on 2026-12-24, inside the README's 0.04 - 0.20
+    // for the noise videos; guarded within 2x.
+    assert!(after <= 2.0 * 0.093, "warp MSE {after} px^2 (uncorrected {before}); measured 0.093");
 }
 
 #[test]
