@@ -214,6 +214,69 @@ fn the_tracking_law_approaches_a_distant_tissue_and_retreats_from_a_deep_contact
     assert_eq!(cmd.mode, ControlMode::ForceLimit);
 }
 
+/// Two cells where the default law misses the target (issue 43), as known failures: the
+/// gap is recorded with its measured value, guarded against getting 2x worse, and the test
+/// fails too when the gap closes, so a fix updates it rather than passing unnoticed.
+/// Classical segmentation in the loop, two motion cycles, seed 1, 32 Hz (measured
+/// 2026-12-24; the 2026-12-15 grid, 20 s per cell: 0.834 visible at 26.6 mN and 0.948 at
+/// 100.5 mN).
+#[test]
+fn known_failures_reversal_and_stiff_tissue_cells() {
+    // (cell, measured visible, measured mean force mN)
+    let cells = [
+        // A 16 mm/s trapezoid: the probe learns of each reversal 2-3 frames late.
+        (
+            GridCell {
+                speed: 16e-3,
+                range: 10e-3,
+                modulus: 20e3,
+                translation: false,
+                drive: Drive::Arm,
+                shape: MotionShape::Trapezoid,
+            },
+            MEASURED_REVERSAL,
+        ),
+        // 600 kPa at 9 mm/s: force spikes on the approach.
+        (
+            GridCell {
+                speed: 9e-3,
+                range: 10e-3,
+                modulus: 600e3,
+                translation: false,
+                drive: Drive::Arm,
+                shape: MotionShape::Trapezoid,
+            },
+            MEASURED_STIFF,
+        ),
+    ];
+    for (cell, (visible, force)) in cells {
+        let mut ctrl = AdaptiveContact::tracking(TrackingParams::stras(1.0 / 32.0), cell.limits()).unwrap();
+        let mut enc = classical(&cell);
+        let m = run_cell(&cell, 32.0, 1.0, 1, &mut ctrl, Some(&mut enc as &mut dyn SurfaceEncoder)).unwrap();
+        eprintln!("{}: visible {:.4}, force {:.2} mN", cell.label(), m.visible_rate, m.force_mean_mn);
+        // Not 2x worse: the missed fraction and the force at most doubled.
+        assert!(
+            1.0 - m.visible_rate <= 2.0 * (1.0 - visible),
+            "{}: visible {} (measured {visible})",
+            cell.label(),
+            m.visible_rate
+        );
+        assert!(m.force_mean_mn <= 2.0 * force, "{}: force {} mN (measured {force})", cell.label(), m.force_mean_mn);
+        // Still a failure (visible below 0.95 or force above 50 mN): when it is fixed, say so here.
+        assert!(
+            m.visible_rate < 0.95 || m.force_mean_mn > 50.0,
+            "{}: now meets the target ({} visible, {} mN): turn this known failure into a guard",
+            cell.label(),
+            m.visible_rate,
+            m.force_mean_mn
+        );
+    }
+}
+
+/// Measured (visible, force mN) of the two known-failure cells.
+const MEASURED_REVERSAL: (f64, f64) = (0.8000, 28.20);
+const MEASURED_STIFF: (f64, f64) = (0.9301, 102.40);
+
 proptest! {
     #[test]
     fn no_tracking_command_leaves_the_limits(
