@@ -34,9 +34,14 @@ fn within(elements: usize) {
     assert!(elements as u64 * 4 <= limits().max_bytes, "accepted {elements} elements above the budget");
 }
 
-/// The frame reader of `path` ([`open_frames`]): every frame it yields has the size its
-/// [`oct_core::io::StreamInfo`] announced and finite values, and there are no more frames
-/// than announced. The reader may refuse the file at open or at any frame.
+/// Frames [`frame_by_frame`] reads at most: a valid 1000-page stream is 1000 reads, which
+/// is its cost by design, not a finding (a shared-strip TIFF took 43 s under ASan).
+const MAX_FRAMES_READ: usize = 32;
+
+/// The frame reader of `path` ([`open_frames`]): every frame it yields (up to
+/// [`MAX_FRAMES_READ`]) has the size its [`oct_core::io::StreamInfo`] announced and finite
+/// values, and there are no more frames than announced. The reader may refuse the file at
+/// open or at any frame.
 fn frame_by_frame(path: &std::path::Path) {
     let params = StreamParams {
         policy: NonFinitePolicy::Reject,
@@ -47,7 +52,9 @@ fn frame_by_frame(path: &std::path::Path) {
     let info = reader.info().clone();
     assert!(info.frame_size.0 as u64 * info.frame_size.1 as u64 * 4 <= limits().max_bytes, "frame above the budget");
     let mut seen = 0usize;
-    while let Ok(Some(frame)) = reader.next_frame() {
+    while seen < MAX_FRAMES_READ
+        && let Ok(Some(frame)) = reader.next_frame()
+    {
         seen += 1;
         assert!(seen <= info.frames, "more frames than the {} announced", info.frames);
         assert_eq!((frame.n_alines(), frame.depth()), info.frame_size, "frame {seen} is not the announced size");

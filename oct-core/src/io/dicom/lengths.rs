@@ -14,9 +14,17 @@ use crate::{Error, Result};
 
 /// A length of 0xFFFFFFFF: a sequence, item or encapsulated pixel data closed by a delimiter.
 const UNDEFINED: u32 = u32::MAX;
-/// Explicit-VR value representations with a 2-byte reserved field and a 4-byte length.
-const LONG_VRS: [&[u8; 2]; 13] =
-    [b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"SV", b"UC", b"UN", b"UR", b"UT", b"UV"];
+/// Explicit-VR value representations with a 2-byte length (PS3.5 7.1.2); every other VR,
+/// and any two bytes that are no VR (which dicom-rs reads as UN), has a 2-byte reserved
+/// field and a 4-byte length.
+const SHORT_VRS: [&[u8; 2]; 21] = [
+    b"AE", b"AS", b"AT", b"CS", b"DA", b"DS", b"DT", b"FL", b"FD", b"IS", b"LO", b"LT", b"PN", b"SH", b"SL", b"SS",
+    b"ST", b"TM", b"UI", b"UL", b"US",
+];
+
+fn long_vr(vr: &[u8; 2]) -> bool {
+    !SHORT_VRS.contains(&vr)
+}
 
 #[derive(Clone, Copy, PartialEq)]
 enum Encoding {
@@ -93,7 +101,7 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
             s.src.seek(SeekFrom::Start(at)).map_err(|e| Error::io(path, e))?;
             break;
         }
-        let len = if LONG_VRS.contains(&&[head[4], head[5]]) {
+        let len = if long_vr(&[head[4], head[5]]) {
             if s.left() < 4 {
                 break;
             }
@@ -146,7 +154,7 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
             Encoding::ImplicitLittle => (u32_of(s.bytes()?, false), None),
             _ => {
                 let vr: [u8; 2] = s.bytes()?;
-                let len = if LONG_VRS.contains(&&vr) {
+                let len = if long_vr(&vr) {
                     if s.left() < 6 {
                         return Ok(()); // cut inside a header: dicom-rs says where
                     }
@@ -230,6 +238,13 @@ mod tests {
         b.extend_from_slice(&0x7000_0000u32.to_le_bytes());
         let e = run(&b).unwrap_err().to_string();
         assert!(e.contains("(0008,1150)"), "{e}");
+        // Two bytes that are no VR are read as UN (dicom-rs does): a 4-byte length after
+        // two reserved bytes, here the text "Phan" = 1851877456 (found by the fuzzer).
+        let mut b = meta("1.2.840.10008.1.2.1");
+        b.extend_from_slice(&[0x10, 0x00, 0x10, 0x00, b'H', b'N', 18, 0]);
+        b.extend_from_slice(b"Phantom^Catheter^^");
+        let e = run(&b).unwrap_err().to_string();
+        assert!(e.contains("(0010,0010) declares 1851877456 bytes"), "{e}");
         // A meta element that overruns.
         let mut b = b"DICM".to_vec();
         b.extend_from_slice(&[0x02, 0x00, 0x01, 0x00, b'O', b'B', 0, 0]);
