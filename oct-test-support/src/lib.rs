@@ -160,33 +160,6 @@ pub fn check_numeric_options(
     checked
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn max_abs_diff_fails_on_nan_and_length() {
-        assert_eq!(max_abs_diff(&[1.0f32, 2.0], &[1.5f32, 2.0]), 0.5);
-        assert_eq!(max_abs_diff([f64::INFINITY], [f64::INFINITY]), 0.0);
-        assert_eq!(max_abs_diff([1.0f32], [f32::INFINITY]), f64::INFINITY);
-        for (a, b) in [([f32::NAN, 0.0], [0.0, 0.0]), ([0.0, 0.0], [0.0, f32::NAN])] {
-            assert!(std::panic::catch_unwind(|| max_abs_diff(&a, &b)).is_err());
-        }
-        assert!(std::panic::catch_unwind(|| max_abs_diff(&[0.0f32, 1.0], &[0.0f32])).is_err());
-    }
-
-    #[test]
-    fn help_options_reads_both_layouts() {
-        let help = "Usage: x [OPTIONS]\n\nOptions:\n      --rate <RATE>\n          Frame rate (Hz).\n          [range: 0.5 to 1000]\n\n      --json  Print JSON\n  -s, --seed <SEED>  Seed [default: 1]\n  -h, --help  Print help\n";
-        let o = help_options(help);
-        let names: Vec<&str> = o.iter().map(|o| o.name.as_str()).collect();
-        assert_eq!(names, ["rate", "json", "seed", "help"]);
-        assert!(o[0].takes_value && !o[1].takes_value && o[2].takes_value);
-        assert_eq!(stated_range(&o[0].help), Some((0.5, 1000.0)));
-        assert_eq!(stated_range(&o[2].help), None);
-    }
-}
-
 /// A number [`max_abs_diff`] compares: `f32` or `f64`, by value or by reference.
 pub trait Number: Copy {
     /// The value as `f64`.
@@ -239,5 +212,32 @@ where
             _ => panic!("the sequences differ in length (one ends at element {i})"),
         }
         i += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn max_abs_diff_fails_on_nan_and_length() {
+        assert_eq!(max_abs_diff(&[1.0f32, 2.0], &[1.5f32, 2.0]), 0.5);
+        assert_eq!(max_abs_diff([f64::INFINITY], [f64::INFINITY]), 0.0);
+        assert_eq!(max_abs_diff([1.0f32], [f32::INFINITY]), f64::INFINITY);
+        for (a, b) in [([f32::NAN, 0.0], [0.0, 0.0]), ([0.0, 0.0], [0.0, f32::NAN])] {
+            assert!(std::panic::catch_unwind(|| max_abs_diff(&a, &b)).is_err());
+        }
+        assert!(std::panic::catch_unwind(|| max_abs_diff(&[0.0f32, 1.0], &[0.0f32])).is_err());
+    }
+
+    #[test]
+    fn help_options_reads_both_layouts() {
+        let help = "Usage: x [OPTIONS]\n\nOptions:\n      --rate <RATE>\n          Frame rate (Hz).\n          [range: 0.5 to 1000]\n\n      --json  Print JSON\n  -s, --seed <SEED>  Seed [default: 1]\n  -h, --help  Print help\n";
+        let o = help_options(help);
+        let names: Vec<&str> = o.iter().map(|o| o.name.as_str()).collect();
+        assert_eq!(names, ["rate", "json", "seed", "help"]);
+        assert!(o[0].takes_value && !o[1].takes_value && o[2].takes_value);
+        assert_eq!(stated_range(&o[0].help), Some((0.5, 1000.0)));
+        assert_eq!(stated_range(&o[2].help), None);
     }
 }
