@@ -19,10 +19,12 @@ fn the_baseline_finds_lumen_and_wall_on_generated_frames() {
         lumen += sc[1].dice / 12.0;
         wall += sc[2].dice / 12.0;
     }
-    // Measured 2026-12-13 on seeds 900..924: catheter MBD 0.84 px, lumen DSC 0.984, wall 0.926.
-    assert!(cath < 1.5, "catheter MBD {cath}");
-    assert!(lumen > 0.95, "lumen Dice {lumen}");
-    assert!(wall > 0.85, "wall Dice {wall}");
+    // Measured 2026-12-24 on these frames (seeds 300..311, 256 x 256): catheter MBD
+    // 0.836 px, lumen DSC 0.982, wall DSC 0.896. Each guarded within 2x: the MBD, and the
+    // missing 1 - DSC.
+    assert!(cath <= 2.0 * 0.836, "catheter MBD {cath} (measured 0.836)");
+    assert!(1.0 - lumen <= 2.0 * (1.0 - 0.982), "lumen Dice {lumen} (measured 0.982)");
+    assert!(1.0 - wall <= 2.0 * (1.0 - 0.896), "wall Dice {wall} (measured 0.896)");
 }
 
 #[test]

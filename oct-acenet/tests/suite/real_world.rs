@@ -33,14 +33,16 @@ fn frames(source: Source, n: usize) -> Vec<Sample> {
 #[test]
 fn classical_encoder_holds_on_every_style() {
     let mut enc = PathSearchEncoder::new(PathSearchParams::default()).unwrap();
-    // Limits sit above what these frames measured (2026-12-14, in the comments as
-    // sheath / tissue px / presence) so that a regression fails, noise does not.
-    for (source, sheath_max, tissue_max, presence_min) in [
-        (Source::Catheter(Style::Clinical), 3.0, 3.0, 0.97),
-        (Source::Catheter(Style::Random), 4.0, 5.0, 0.93),
-        (Source::Catheter(Style::Phantom), 3.0, 3.0, 0.97),
-        (Source::Catheter(Style::Clean), 2.0, 3.0, 0.97),
-        (Source::Generator, 2.0, 2.0, 0.95),
+    // Measured 2026-12-24 on these frames (4 per source, seed SEED, 512-832 A-lines x
+    // 384-640 depth): sheath px, tissue px, presence. Each is guarded within 2x (the
+    // presence on its missing part 1 - p), with a floor of 0.25 px and 0.01 so that a
+    // near-zero error does not become a sub-pixel tripwire.
+    for (source, sheath, tissue, presence) in [
+        (Source::Catheter(Style::Clinical), 1.33, 1.09, 0.998),
+        (Source::Catheter(Style::Random), 3.27, 3.05, 0.996),
+        (Source::Catheter(Style::Phantom), 0.18, 1.22, 1.000),
+        (Source::Catheter(Style::Clean), 0.04, 1.02, 1.000),
+        (Source::Generator, 0.81, 0.77, 0.984),
     ] {
         let fs = frames(source, 4);
         let (mut sh, mut ti, mut pr) = (0.0, 0.0, 0.0);
@@ -54,9 +56,11 @@ fn classical_encoder_holds_on_every_style() {
             pr += a.presence / fs.len() as f64;
         }
         eprintln!("{source}: sheath {sh:.2} px, tissue {ti:.2} px, presence {pr:.3}");
-        assert!(sh <= sheath_max, "{source}: sheath {sh:.2} px");
-        assert!(ti <= tissue_max, "{source}: tissue {ti:.2} px");
-        assert!(pr >= presence_min, "{source}: presence {pr:.3}");
+        let px = |measured: f64| (2.0 * measured).max(measured + 0.25);
+        assert!(sh <= px(sheath), "{source}: sheath {sh:.2} px (measured {sheath})");
+        assert!(ti <= px(tissue), "{source}: tissue {ti:.2} px (measured {tissue})");
+        let missing = f64::max(2.0 * (1.0 - presence), 0.01);
+        assert!(1.0 - pr <= missing, "{source}: presence {pr:.3} (measured {presence})");
     }
 }
 
