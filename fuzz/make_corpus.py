@@ -117,7 +117,9 @@ def main() -> None:
     # Found by the `dicom` target (2026-12-24): files of a few KB whose element headers
     # claim 800-900 MB, which dicom-rs allocated before reading (0.8-1 s and 0.8-0.9 GB
     # each, a 30 s timeout under ASan), and unknown_vr_read_as_un.dcm, whose VR bytes "HN"
-    # dicom-rs reads as UN with a 4-byte length (1.85 GB). Kept as the fuzzer wrote them.
+    # dicom-rs reads as UN with a 4-byte length (1.85 GB), and meta_length_covers_pixels.dcm,
+    # whose meta group length runs past the pixel data, where dicom-rs then reads a 3 GB
+    # length. Kept as the fuzzer wrote them.
     # Stabiliser: header (A-lines, depth, window, patch, loop check, flags + frames), pixels.
     put("stabilizer", "smallest", bytes([0, 0, 0, 0, 0, 0]) + bytes(range(64)))
     put("stabilizer", "window_one_nan", bytes([40, 20, 0, 2, 1, 0x33]) + bytes([7, 255, 9] * 300))

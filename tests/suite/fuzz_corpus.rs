@@ -81,7 +81,14 @@ fn dicom_length_claims_past_the_file_are_refused_before_parsing() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/dicom");
     // The third: a tag whose two VR bytes are no VR, which dicom-rs reads as UN (a 4-byte
     // length: the text "Phan", 1.85 GB), found by the target after the first fix.
-    for name in ["element_claims_900mb.dcm", "element_claims_800mb_slow.dcm", "unknown_vr_read_as_un.dcm"] {
+    // The fourth: a meta group length that covers the pixel data, so dicom-rs starts the data
+    // set after it, in bytes claiming 3 GB (found after the second fix).
+    for name in [
+        "element_claims_900mb.dcm",
+        "element_claims_800mb_slow.dcm",
+        "unknown_vr_read_as_un.dcm",
+        "meta_length_covers_pixels.dcm",
+    ] {
         let e = oct_core::io::dicom::read(dir.join(name)).expect_err(name).to_string();
         assert!(e.contains("declares") && e.contains("bytes, but the file has"), "{name}: {e}");
         let r = oct_core::io::open_frames(dir.join(name), &oct_core::io::StreamParams::default());

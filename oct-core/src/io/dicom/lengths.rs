@@ -90,13 +90,19 @@ fn u32_of(b: [u8; 4], big: bool) -> u32 {
 pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u64, until_pixels: bool) -> Result<()> {
     src.seek(SeekFrom::Start(start + 4)).map_err(|e| Error::io(path, e))?;
     let mut s = Scan { src, path, pos: start + 4, end };
-    // The file meta group: explicit VR little endian, group 0002.
+    // The file meta group: explicit VR little endian. As dicom-rs reads it: when it starts
+    // with its group length (0002,0000), every element that starts within that length
+    // belongs to it, whatever its group; without one, the elements of group 0002.
     let mut syntax = Vec::new();
+    let mut meta_end: Option<u64> = None;
     while s.left() >= 8 {
         let at = s.pos;
+        if meta_end.is_some_and(|end| at >= end) {
+            break;
+        }
         let head: [u8; 8] = s.bytes()?;
         let tag = (u16::from_le_bytes([head[0], head[1]]), u16::from_le_bytes([head[2], head[3]]));
-        if tag.0 != 0x0002 {
+        if meta_end.is_none() && tag.0 != 0x0002 {
             s.pos = at;
             s.src.seek(SeekFrom::Start(at)).map_err(|e| Error::io(path, e))?;
             break;
@@ -112,7 +118,10 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
         if u64::from(len) > s.left() {
             return Err(s.too_long(tag, at, len));
         }
-        if tag.1 == 0x0010 && len <= 256 {
+        if tag == (0x0002, 0x0000) && len == 4 && at == start + 4 {
+            let v: [u8; 4] = s.bytes()?;
+            meta_end = Some(s.pos + u64::from(u32::from_le_bytes(v)));
+        } else if tag == (0x0002, 0x0010) && len <= 256 {
             let mut v = vec![0u8; len as usize];
             s.src.read_exact(&mut v).map_err(|e| Error::io(path, e))?;
             s.pos += u64::from(len);
@@ -245,6 +254,19 @@ mod tests {
         b.extend_from_slice(b"Phantom^Catheter^^");
         let e = run(&b).unwrap_err().to_string();
         assert!(e.contains("(0010,0010) declares 1851877456 bytes"), "{e}");
+        // The meta group's length decides where it ends, as dicom-rs reads it: here it
+        // covers a Pixel Data element, so the data set starts after it, in bytes claiming
+        // 3 GB (found by the fuzzer), which the in-place reader's pass must see too.
+        let mut b = b"DICM".to_vec();
+        b.extend_from_slice(&[0x02, 0x00, 0x00, 0x00, b'U', b'L', 4, 0]);
+        b.extend_from_slice(&20u32.to_le_bytes());
+        b.extend_from_slice(&[0xE0, 0x7F, 0x10, 0x00, b'O', b'B', 0, 0]);
+        b.extend_from_slice(&8u32.to_le_bytes());
+        b.extend_from_slice(&[7; 8]);
+        b.extend_from_slice(&[0x08, 0x00, 0x16, 0x00, b'O', b'B', 0, 0]);
+        b.extend_from_slice(&0xB400_C136u32.to_le_bytes());
+        let e = check(Path::new("x.dcm"), &mut Cursor::new(&b), 0, b.len() as u64, true).unwrap_err().to_string();
+        assert!(e.contains("(0008,0016) declares 3019948342"), "{e}");
         // A meta element that overruns.
         let mut b = b"DICM".to_vec();
         b.extend_from_slice(&[0x02, 0x00, 0x01, 0x00, b'O', b'B', 0, 0]);
