@@ -38,7 +38,8 @@ struct Args {
     /// Depth band for en-face and metrics, `START:END` (default: last three quarters).
     #[arg(long)]
     band: Option<String>,
-    /// Cartesian picture side (pixels); the largest picture, 4096 x 4096, takes about a second.
+    /// Cartesian picture side (pixels); at the largest, 4096, the bundled sample takes 4 s and
+    /// 340 MB.
     /// [range: 16 to 4096]
     #[arg(long, value_parser = in_range::<usize>(16, 4096), default_value_t = 1024)]
     size: usize,
