@@ -288,7 +288,9 @@ fn internal_pullback_sheath_texture_changes_along_the_sheath() {
     };
     let (fixed, varying) = (run(0.0), run(1e-3));
     eprintln!("sheath texture correlation 4 mm apart: fixed {fixed:.3}, over 1 mm {varying:.3}");
-    assert!(fixed > 0.6, "fixed texture: {fixed:.2}");
+    // Measured 0.729 (fixed) and -0.081 (over 1 mm) on 2026-12-24. The limit was 0.7
+    // when written, lowered to 0.6 by a later commit; the code meets 0.7 again.
+    assert!(fixed > 0.7, "fixed texture: {fixed:.2}");
     assert!(varying < 0.4 && varying < fixed - 0.4, "texture over 1 mm: {varying:.2} vs {fixed:.2}");
 }
 
