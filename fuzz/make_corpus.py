@@ -119,7 +119,8 @@ def main() -> None:
     # each, a 30 s timeout under ASan), and unknown_vr_read_as_un.dcm, whose VR bytes "HN"
     # dicom-rs reads as UN with a 4-byte length (1.85 GB), and meta_length_covers_pixels.dcm,
     # whose meta group length runs past the pixel data, where dicom-rs then reads a 3 GB
-    # length. Kept as the fuzzer wrote them.
+    # length, and ul_of_two_bytes.dcm, after whose 2-byte UL dicom-rs reads every header out
+    # of line (3.3 GB). Kept as the fuzzer wrote them.
     # Stabiliser: header (A-lines, depth, window, patch, loop check, flags + frames), pixels.
     put("stabilizer", "smallest", bytes([0, 0, 0, 0, 0, 0]) + bytes(range(64)))
     put("stabilizer", "window_one_nan", bytes([40, 20, 0, 2, 1, 0x33]) + bytes([7, 255, 9] * 300))

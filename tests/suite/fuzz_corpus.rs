@@ -82,7 +82,8 @@ fn dicom_length_claims_past_the_file_are_refused_before_parsing() {
     // The third: a tag whose two VR bytes are no VR, which dicom-rs reads as UN (a 4-byte
     // length: the text "Phan", 1.85 GB), found by the target after the first fix.
     // The fourth: a meta group length that covers the pixel data, so dicom-rs starts the data
-    // set after it, in bytes claiming 3 GB (found after the second fix).
+    // set after it, in bytes claiming 3 GB (found after the second fix). The fifth, below: a
+    // UL of 2 bytes, after which dicom-rs reads every header 2 bytes out of line (3.3 GB).
     for name in [
         "element_claims_900mb.dcm",
         "element_claims_800mb_slow.dcm",
@@ -94,5 +95,16 @@ fn dicom_length_claims_past_the_file_are_refused_before_parsing() {
         let r = oct_core::io::open_frames(dir.join(name), &oct_core::io::StreamParams::default());
         let e = r.map(|_| ()).expect_err(name).to_string();
         assert!(e.contains("declares"), "{name}: {e}");
+    }
+}
+
+#[test]
+fn dicom_numeric_values_of_a_broken_length_are_refused_before_parsing() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/dicom/ul_of_two_bytes.dcm");
+    for e in [
+        oct_core::io::dicom::read(&p).map(|_| ()).unwrap_err().to_string(),
+        oct_core::io::open_frames(&p, &oct_core::io::StreamParams::default()).map(|_| ()).unwrap_err().to_string(),
+    ] {
+        assert!(e.contains("(0028,0102): a UL value of 2 bytes is not a whole number of 4-byte values"), "{e}");
     }
 }

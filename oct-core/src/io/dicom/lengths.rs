@@ -26,6 +26,28 @@ fn long_vr(vr: &[u8; 2]) -> bool {
     !SHORT_VRS.contains(&vr)
 }
 
+/// Bytes per value of a binary VR (1 for the others). dicom-rs reads `len / size` values
+/// but advances its position by `len`, so a length that is not a whole number of values
+/// puts every later header out of step (found by the fuzzer: a UL of 2 bytes).
+fn value_size(vr: &[u8; 2]) -> u32 {
+    match vr {
+        b"US" | b"SS" | b"OW" => 2,
+        b"UL" | b"SL" | b"FL" | b"AT" | b"OF" | b"OL" => 4,
+        b"FD" | b"OD" | b"SV" | b"UV" | b"OV" => 8,
+        _ => 1,
+    }
+}
+
+/// The VR the standard dictionary gives `tag` (how dicom-rs reads implicit-VR data).
+fn dictionary_vr(tag: (u16, u16)) -> Option<[u8; 2]> {
+    use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry, VirtualVr};
+    let entry = dicom_dictionary_std::StandardDataDictionary.by_tag(dicom_core::Tag(tag.0, tag.1))?;
+    match entry.vr() {
+        VirtualVr::Exact(vr) => vr.to_string().as_bytes().try_into().ok(),
+        _ => None,
+    }
+}
+
 #[derive(Clone, Copy, PartialEq)]
 enum Encoding {
     ImplicitLittle,
@@ -159,8 +181,8 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
             }
             continue;
         }
-        let (len, sequence) = match enc {
-            Encoding::ImplicitLittle => (u32_of(s.bytes()?, false), None),
+        let (len, sequence, vr) = match enc {
+            Encoding::ImplicitLittle => (u32_of(s.bytes()?, false), None, dictionary_vr(tag)),
             _ => {
                 let vr: [u8; 2] = s.bytes()?;
                 let len = if long_vr(&vr) {
@@ -172,7 +194,7 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
                 } else {
                     u32::from(u16_of(s.bytes()?, big))
                 };
-                (len, Some(&vr == b"SQ"))
+                (len, Some(&vr == b"SQ"), Some(vr))
             }
         };
         let pixels = tag == (0x7FE0, 0x0010);
@@ -186,6 +208,22 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
         }
         if u64::from(len) > s.left() {
             return Err(s.too_long(tag, at, len));
+        }
+        if let Some(vr) = vr
+            && len % value_size(&vr) != 0
+        {
+            return Err(Error::Format {
+                format: "DICOM",
+                path: path.to_path_buf(),
+                offset: at,
+                reason: format!(
+                    "element ({:04X},{:04X}): a {} value of {len} bytes is not a whole number of {}-byte values",
+                    tag.0,
+                    tag.1,
+                    String::from_utf8_lossy(&vr),
+                    value_size(&vr)
+                ),
+            });
         }
         let step_in = match sequence {
             Some(sq) => sq,
@@ -254,6 +292,16 @@ mod tests {
         b.extend_from_slice(b"Phantom^Catheter^^");
         let e = run(&b).unwrap_err().to_string();
         assert!(e.contains("(0010,0010) declares 1851877456 bytes"), "{e}");
+        // A UL of 2 bytes: dicom-rs would read no value and step 2 bytes out of line.
+        let mut b = meta("1.2.840.10008.1.2.1");
+        b.extend_from_slice(&[0x28, 0x00, 0x02, 0x01, b'U', b'L', 2, 0, 0, 0]);
+        let e = run(&b).unwrap_err().to_string();
+        assert!(e.contains("(0028,0102): a UL value of 2 bytes"), "{e}");
+        // The same in implicit VR, where the VR comes from the dictionary (US, 2 bytes).
+        let mut b = meta("1.2.840.10008.1.2");
+        b.extend_from_slice(&[0x28, 0x00, 0x10, 0x00, 3, 0, 0, 0, 1, 2, 3]);
+        let e = run(&b).unwrap_err().to_string();
+        assert!(e.contains("(0028,0010): a US value of 3 bytes"), "{e}");
         // The meta group's length decides where it ends, as dicom-rs reads it: here it
         // covers a Pixel Data element, so the data set starts after it, in bytes claiming
         // 3 GB (found by the fuzzer), which the in-place reader's pass must see too.
