@@ -120,7 +120,8 @@ def main() -> None:
     # dicom-rs reads as UN with a 4-byte length (1.85 GB), and meta_length_covers_pixels.dcm,
     # whose meta group length runs past the pixel data, where dicom-rs then reads a 3 GB
     # length, and ul_of_two_bytes.dcm, after whose 2-byte UL dicom-rs reads every header out
-    # of line (3.3 GB). Kept as the fuzzer wrote them.
+    # of line (3.3 GB), and group_fffe_element.dcm, a (FFFE,FFFF) tag that dicom-rs reads as a
+    # 4.26 GB UN element. Kept as the fuzzer wrote them.
     # Stabiliser: header (A-lines, depth, window, patch, loop check, flags + frames), pixels.
     put("stabilizer", "smallest", bytes([0, 0, 0, 0, 0, 0]) + bytes(range(64)))
     put("stabilizer", "window_one_nan", bytes([40, 20, 0, 2, 1, 0x33]) + bytes([7, 255, 9] * 300))

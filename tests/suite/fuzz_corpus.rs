@@ -84,11 +84,13 @@ fn dicom_length_claims_past_the_file_are_refused_before_parsing() {
     // The fourth: a meta group length that covers the pixel data, so dicom-rs starts the data
     // set after it, in bytes claiming 3 GB (found after the second fix). The fifth, below: a
     // UL of 2 bytes, after which dicom-rs reads every header 2 bytes out of line (3.3 GB).
+    // The sixth: a (FFFE,FFFF) tag, no item, which dicom-rs reads as a 4.26 GB UN element.
     for name in [
         "element_claims_900mb.dcm",
         "element_claims_800mb_slow.dcm",
         "unknown_vr_read_as_un.dcm",
         "meta_length_covers_pixels.dcm",
+        "group_fffe_element.dcm",
     ] {
         let e = oct_core::io::dicom::read(dir.join(name)).expect_err(name).to_string();
         assert!(e.contains("declares") && e.contains("bytes, but the file has"), "{name}: {e}");

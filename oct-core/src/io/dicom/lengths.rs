@@ -176,8 +176,13 @@ pub(super) fn check<R: Read + Seek>(path: &Path, src: &mut R, start: u64, end: u
                     s.skip(u64::from(len))?;
                 }
                 0xE000 if len != UNDEFINED && u64::from(len) > s.left() => return Err(s.too_long(tag, at, len)),
+                0xE000 | 0xE00D => {} // an item of a sequence (its elements follow), or its end
                 0xE0DD => fragments = false,
-                _ => {} // an item of a sequence: its elements follow
+                // Any other tag of group FFFE is no item: dicom-rs reads it as a UN element
+                // of this length (found by the fuzzer: (FFFE,FFFF) claiming 4.26 GB).
+                _ if len == UNDEFINED => {}
+                _ if u64::from(len) > s.left() => return Err(s.too_long(tag, at, len)),
+                _ => s.skip(u64::from(len))?,
             }
             continue;
         }
@@ -292,6 +297,12 @@ mod tests {
         b.extend_from_slice(b"Phantom^Catheter^^");
         let e = run(&b).unwrap_err().to_string();
         assert!(e.contains("(0010,0010) declares 1851877456 bytes"), "{e}");
+        // A group-FFFE tag that is no item or delimiter is an element with a length.
+        let mut b = meta("1.2.840.10008.1.2.1");
+        b.extend_from_slice(&[0xFE, 0xFF, 0xFF, 0xFF]);
+        b.extend_from_slice(&0xFDFF_FFFFu32.to_le_bytes());
+        let e = run(&b).unwrap_err().to_string();
+        assert!(e.contains("(FFFE,FFFF) declares 4261412863"), "{e}");
         // A UL of 2 bytes: dicom-rs would read no value and step 2 bytes out of line.
         let mut b = meta("1.2.840.10008.1.2.1");
         b.extend_from_slice(&[0x28, 0x00, 0x02, 0x01, b'U', b'L', 2, 0, 0, 0]);
