@@ -165,10 +165,14 @@ pub fn load_into<M: Module>(skeleton: M, bytes: &[u8]) -> Result<M, WeightsError
     skeleton.try_load_record(record).map_err(|e| WeightsError::Unreadable(plain(&e.to_string())))
 }
 
-/// [`load_into`]'s checks alone.
+/// [`load_into`]'s checks alone. Takes [`crate::global_section`] (not reentrant: do not
+/// call it from inside the section).
 pub fn check<M: Module>(skeleton: &M, bytes: &[u8]) -> Result<(), WeightsError> {
     let found = entries(Bytes::from_bytes_vec(bytes.to_vec()))?;
-    let expected = entries(Bytes::from_bytes_vec(to_bytes(skeleton)?))?;
+    // The skeleton's parameters are drawn to learn their names and shapes: inside the
+    // global section, so the draws never fall between another thread's seed and its
+    // initialisation (`crate::initialise`).
+    let expected = entries(Bytes::from_bytes_vec(crate::global_section(|| to_bytes(skeleton))?))?;
     for e in &expected {
         if !found.iter().any(|f| f.name == e.name) {
             return Err(WeightsError::Missing { tensor: e.name.clone() });
@@ -216,8 +220,11 @@ mod tests {
     use burn::nn::{Linear, LinearConfig};
     use burn::prelude::*;
 
+    /// Drawn inside the global section (through `initialise`): a draw outside it races
+    /// with the seeded-initialisation test running beside this one.
     fn net(i: usize, o: usize) -> Linear {
-        LinearConfig::new(i, o).init(&Device::flex())
+        let device = Device::flex();
+        crate::initialise(&device, None, || LinearConfig::new(i, o).init(&device))
     }
 
     /// `bytes` with the f32 at byte `at` of the data section replaced by `v`.
@@ -255,7 +262,8 @@ mod tests {
         // Just below the limit is a weight like any other.
         assert!(load_into(net(4, 2), &poke(&bytes, w[1], MAX_WEIGHT_MAGNITUDE)).is_ok());
         // Missing and unexpected tensors.
-        let no_bias = LinearConfig::new(4, 2).with_bias(false).init(&Device::flex());
+        let device = Device::flex();
+        let no_bias = crate::initialise(&device, None, || LinearConfig::new(4, 2).with_bias(false).init(&device));
         let e = load_into(no_bias.clone(), &bytes).unwrap_err();
         assert_eq!(e, WeightsError::Unexpected { tensor: "bias".into() });
         let e = load_into(net(4, 2), &to_bytes(&no_bias).unwrap()).unwrap_err();
